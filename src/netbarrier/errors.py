@@ -1,0 +1,38 @@
+"""Exceptions raised by netbarrier.
+
+Every exception the package raises on purpose derives from :class:`NetbarrierError`
+and from the built-in it refines (``ValueError`` for bad input, ``TypeError`` for a
+wrong kind of object, ``RuntimeError`` for an environment problem), so callers can
+catch either.  A failed certificate search is *not* an exception: it is a result
+whose status says so.
+"""
+
+from __future__ import annotations
+
+
+class NetbarrierError(Exception):
+    """Base class of every exception raised deliberately by netbarrier."""
+
+
+class PolynomialError(NetbarrierError, ValueError):
+    """A polynomial was built or combined from invalid data."""
+
+
+class VariableMismatchError(PolynomialError):
+    """Two polynomials over different variable tuples were combined."""
+
+
+class PolynomialTypeError(NetbarrierError, TypeError):
+    """An operand is not something a polynomial can be combined with."""
+
+
+class SOSProgramError(NetbarrierError, ValueError):
+    """An SOS program was given an invalid constraint, basis, set or objective."""
+
+
+class SolverUnavailableError(NetbarrierError, RuntimeError):
+    """The requested solver backend is not installed or not licensed."""
+
+
+class ModelError(NetbarrierError, ValueError):
+    """A model (subsystem, network, model file) is invalid."""

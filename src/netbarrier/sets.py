@@ -1,0 +1,185 @@
+"""Sets described by polynomial inequalities: boxes and basic semialgebraic sets.
+
+========================  =============================================
+set                       polynomial description ``{z : g_k(z) >= 0}``
+========================  =============================================
+``Box(lo, hi)``           ``g_k = (z_k - lo_k)(hi_k - z_k)``, one per coordinate
+``SemialgebraicSet``      the given ``g_k``
+``intersection(A, B)``    the inequalities of both
+========================  =============================================
+
+A box keeps its bounds so that SOS programs can rescale it to ``[-1, 1]^n``
+and samplers can draw from it.  This module imports no solver.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from .errors import SOSProgramError
+from .poly.polynomial import Polynomial, check_variables
+
+
+@dataclass(frozen=True, eq=False)
+class Box:
+    """Axis-aligned box ``{z : lower <= z <= upper}`` over named variables.
+
+    Parameters
+    ----------
+    variables : tuple of str
+        Coordinates constrained by the box.
+    lower, upper : array_like of float
+        Finite bounds with ``lower <= upper`` componentwise.
+    """
+
+    variables: tuple[str, ...]
+    lower: np.ndarray
+    upper: np.ndarray
+
+    def __post_init__(self):
+        variables = check_variables(self.variables)
+        lower = np.atleast_1d(np.asarray(self.lower, dtype=float))
+        upper = np.atleast_1d(np.asarray(self.upper, dtype=float))
+        if lower.shape != (len(variables),) or upper.shape != (len(variables),):
+            raise SOSProgramError(
+                f"box over {list(variables)} needs {len(variables)} lower and upper bounds, "
+                f"got {lower.shape[0]} and {upper.shape[0]}"
+            )
+        if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
+            raise SOSProgramError("box bounds must be finite numbers")
+        bad = [v for v, lo, hi in zip(variables, lower, upper) if lo > hi]
+        if bad:
+            raise SOSProgramError(f"box is empty: lower bound exceeds upper bound for {bad}")
+        lower.setflags(write=False)
+        upper.setflags(write=False)
+        object.__setattr__(self, "variables", variables)
+        object.__setattr__(self, "lower", lower)
+        object.__setattr__(self, "upper", upper)
+
+    @property
+    def center(self) -> np.ndarray:
+        return (self.lower + self.upper) / 2
+
+    @property
+    def half_width(self) -> np.ndarray:
+        return (self.upper - self.lower) / 2
+
+    def inequalities(self, space=None) -> tuple[Polynomial, ...]:
+        """``(z_k - lo_k)(hi_k - z_k) >= 0`` for each coordinate, over ``space``."""
+        space = self.variables if space is None else check_variables(space)
+        out = []
+        for name, lo, hi in zip(self.variables, self.lower, self.upper):
+            z = Polynomial.variable(name, space)
+            out.append((z - lo) * (hi - z))
+        return tuple(out)
+
+    def contains(self, points) -> np.ndarray:
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+        return np.all((pts >= self.lower) & (pts <= self.upper), axis=1)
+
+    def sample(self, count: int, rng) -> np.ndarray:
+        rng = np.random.default_rng(rng)
+        return self.lower + (self.upper - self.lower) * rng.random((count, len(self.variables)))
+
+    def corners(self, limit: int = 256) -> np.ndarray:
+        """Vertices of the box (at most ``limit``, the first ones in binary order)."""
+        n = len(self.variables)
+        count = min(2**n, limit)
+        bits = (np.arange(count)[:, None] >> np.arange(n)) & 1
+        return np.where(bits == 1, self.upper, self.lower)
+
+
+@dataclass(frozen=True, eq=False)
+class SemialgebraicSet:
+    """``{z : g_k(z) >= 0 for all k}`` with optional box bounds for sampling.
+
+    Parameters
+    ----------
+    variables : tuple of str
+        The space the inequalities live in.
+    inequalities : sequence of Polynomial
+        The ``g_k``, each over ``variables``.
+    boxes : sequence of Box, optional
+        Boxes whose intersection with the inequalities is the set (their
+        constraints are part of the set).  They enable rescaling and sampling.
+    """
+
+    variables: tuple[str, ...]
+    inequalities: tuple[Polynomial, ...] = ()
+    boxes: tuple[Box, ...] = field(default=())
+
+    def __post_init__(self):
+        variables = check_variables(self.variables)
+        ineqs = tuple(self.inequalities)
+        for g in ineqs:
+            if not isinstance(g, Polynomial):
+                raise SOSProgramError(f"set inequalities must be Polynomial objects, got {type(g).__name__}")
+            if g.variables != variables:
+                raise SOSProgramError(
+                    f"set inequality over {list(g.variables)} does not match the set's variables {list(variables)}"
+                )
+        boxes = tuple(self.boxes)
+        for b in boxes:
+            stray = [v for v in b.variables if v not in variables]
+            if stray:
+                raise SOSProgramError(f"box variables {stray} are not variables of the set {list(variables)}")
+        object.__setattr__(self, "variables", variables)
+        object.__setattr__(self, "inequalities", ineqs)
+        object.__setattr__(self, "boxes", boxes)
+
+    def all_inequalities(self) -> tuple[Polynomial, ...]:
+        out = list(self.inequalities)
+        for b in self.boxes:
+            out.extend(b.inequalities(self.variables))
+        return tuple(out)
+
+    def bounding_box(self) -> Box | None:
+        """The box spanned by the boxes' bounds when they cover every variable."""
+        lower = np.full(len(self.variables), -np.inf)
+        upper = np.full(len(self.variables), np.inf)
+        for b in self.boxes:
+            for name, lo, hi in zip(b.variables, b.lower, b.upper):
+                j = self.variables.index(name)
+                lower[j], upper[j] = max(lower[j], lo), min(upper[j], hi)
+        if np.all(np.isfinite(lower)) and np.all(np.isfinite(upper)) and np.all(lower <= upper):
+            return Box(self.variables, lower, upper)
+        return None
+
+    def contains(self, points) -> np.ndarray:
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+        inside = np.ones(pts.shape[0], dtype=bool)
+        for g in self.all_inequalities():
+            inside &= g.evaluate(pts) >= 0
+        return inside
+
+
+def as_semialgebraic(domain, space) -> SemialgebraicSet:
+    """View a Box or SemialgebraicSet as a SemialgebraicSet over ``space``."""
+    space = check_variables(space)
+    if isinstance(domain, Box):
+        return SemialgebraicSet(space, (), (domain,))
+    if isinstance(domain, SemialgebraicSet):
+        if domain.variables == space:
+            return domain
+        return SemialgebraicSet(space, tuple(g.embed(space) for g in domain.inequalities), domain.boxes)
+    raise SOSProgramError(f"expected a Box or SemialgebraicSet, got {type(domain).__name__}")
+
+
+def intersection(*domains: Box | SemialgebraicSet, space: Sequence[str] | None = None) -> SemialgebraicSet:
+    """Intersection of boxes and semialgebraic sets (product sets when disjoint in variables)."""
+    if not domains:
+        raise SOSProgramError("intersection needs at least one set")
+    if space is None:
+        names: list[str] = []
+        for d in domains:
+            names.extend(v for v in d.variables if v not in names)
+        space = tuple(names)
+    parts = [as_semialgebraic(d, space) for d in domains]
+    return SemialgebraicSet(
+        tuple(space),
+        tuple(g for p in parts for g in p.inequalities),
+        tuple(b for p in parts for b in p.boxes),
+    )

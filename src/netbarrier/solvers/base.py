@@ -1,0 +1,85 @@
+"""Solver-facing types: the status enum, settings and the raw solver output."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+
+class SolverStatus(str, Enum):
+    """Outcome of a conic solve, mapped from each solver's own status.
+
+    Only ``OPTIMAL`` can lead to a verified certificate; ``ALMOST_OPTIMAL``
+    ("inaccurate") never does.
+    """
+
+    OPTIMAL = "optimal"
+    ALMOST_OPTIMAL = "almost-optimal"
+    INFEASIBLE = "infeasible"
+    UNBOUNDED = "unbounded"
+    FAILURE = "failure"
+
+    @property
+    def has_solution(self) -> bool:
+        return self in (SolverStatus.OPTIMAL, SolverStatus.ALMOST_OPTIMAL)
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Settings shared by every backend (each adapter translates them).
+
+    Attributes
+    ----------
+    tolerance_gap_abs : float
+        Absolute duality-gap tolerance (default ``1e-9``).
+    tolerance_gap_rel : float
+        Relative duality-gap tolerance (default ``1e-9``).
+    tolerance_feasibility : float
+        Primal and dual feasibility tolerance (default ``1e-9``).
+    max_iterations : int
+        Iteration limit (default ``200``; SCS uses ``100 * max_iterations``).
+    time_limit : float or None
+        Wall-clock limit in seconds (default ``None``: no limit).
+    verbose : bool
+        Let the solver print its log (default ``False``).
+    threads : int or None
+        Threads for backends that take them (default ``None``: solver default).
+    """
+
+    tolerance_gap_abs: float = 1e-9
+    tolerance_gap_rel: float = 1e-9
+    tolerance_feasibility: float = 1e-9
+    max_iterations: int = 200
+    time_limit: float | None = None
+    verbose: bool = False
+    threads: int | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class SolverOutput:
+    """What a backend returns: status, primal ``x``/``s``, dual ``z`` and figures."""
+
+    solver: str
+    status: SolverStatus
+    raw_status: str
+    x: np.ndarray | None = None
+    s: np.ndarray | None = None
+    z: np.ndarray | None = None
+    primal_objective: float = float("nan")
+    dual_objective: float = float("nan")
+    iterations: int = 0
+    solve_time: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {
+            "solver": self.solver,
+            "status": self.status.value,
+            "raw_status": self.raw_status,
+            "primal_objective": self.primal_objective,
+            "dual_objective": self.dual_objective,
+            "iterations": self.iterations,
+            "solve_time_s": self.solve_time,
+        }

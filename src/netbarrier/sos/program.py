@@ -1,0 +1,384 @@
+"""SOS programs over named indeterminates.
+
+=====================================  ==========================================================
+user condition                         identity imposed (coefficient-wise, ``Q_b >= 0``)
+=====================================  ==========================================================
+``add_sos(p)``                         ``p = m_0^T Q_0 m_0``
+``add_nonnegative_on(p, S)``           ``p~ = m_0^T Q_0 m_0 + sum_k g~_k * m_k^T Q_k m_k``  (Putinar)
+``add_equality(p)``                    every coefficient of ``p`` is ``0``
+``add_inequality(c)``                  ``c >= 0`` for an affine scalar ``c`` of the decisions
+=====================================  ==========================================================
+
+``S = {g_k >= 0}``.  Box coordinates of ``S`` are rescaled, ``z = center + half_width * t``,
+so ``p~(t) = p(center + half_width * t)`` and box inequalities become ``1 - t_k^2``;
+the identity in ``t`` implies ``p >= 0`` on ``S`` because the map is a bijection.
+Every decision (scalar, polynomial coefficient or Gram entry) is one column of the
+conic problem; Gram blocks are the PSD cones.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import SOSProgramError
+from ..poly.monomials import as_exponents, monomials_up_to, unique_rows
+from ..poly.parametric import ParametricPolynomial
+from ..poly.polynomial import Polynomial, check_variables
+from ..sets import Box, SemialgebraicSet, as_semialgebraic
+from .basis import PRUNING_RULES, gram_basis
+from .conic import SQRT2, svec_indices, triangle_size
+
+
+@dataclass(frozen=True, eq=False)
+class DecisionBlock:
+    """A contiguous range of decision columns.
+
+    ``kind`` is ``"free"``, ``"nonnegative"`` or ``"gram"``; a Gram block holds
+    ``svec(Q)`` of a PSD matrix ``Q`` indexed by ``basis`` (its monomials).
+    """
+
+    name: str
+    kind: str
+    start: int
+    size: int
+    basis: np.ndarray | None = None
+
+    @property
+    def columns(self) -> slice:
+        return slice(self.start, self.start + self.size)
+
+    @property
+    def order(self) -> int:
+        return 0 if self.basis is None else self.basis.shape[0]
+
+
+@dataclass(frozen=True, eq=False)
+class Rescaling:
+    """``z_j = center_j + half_width_j * t_j`` on the listed coordinates, identity elsewhere."""
+
+    variables: tuple[str, ...]
+    center: np.ndarray
+    half_width: np.ndarray
+
+    def forward(self, space) -> list[Polynomial]:
+        """Substitutes ``z(t)`` for every variable of ``space`` (as polynomials in ``t``)."""
+        out = []
+        for name in space:
+            t = Polynomial.variable(name, space)
+            if name in self.variables:
+                j = self.variables.index(name)
+                t = self.center[j] + self.half_width[j] * t
+            out.append(t)
+        return out
+
+    def backward(self, space) -> list[Polynomial]:
+        """Substitutes ``t(z)`` for every variable of ``space``."""
+        out = []
+        for name in space:
+            z = Polynomial.variable(name, space)
+            if name in self.variables:
+                j = self.variables.index(name)
+                z = (z - self.center[j]) * (1.0 / self.half_width[j])
+            out.append(z)
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class SOSConstraint:
+    """A nonnegativity condition and the data of its certificate.
+
+    ``weights[b]`` multiplies Gram block ``blocks[b]`` (``weights[0] == 1``).
+    ``reference``, when given, recomputes the constrained polynomial from the
+    decision values by an independent code path (used by the validator).
+    """
+
+    name: str
+    expression: ParametricPolynomial
+    domain: SemialgebraicSet | None
+    rescaling: Rescaling | None
+    scaled_expression: ParametricPolynomial
+    weights: tuple[Polynomial, ...]
+    blocks: tuple[DecisionBlock, ...]
+    reference: Callable[[np.ndarray], Polynomial] | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class EqualityConstraint:
+    """Every coefficient of ``expression`` must vanish.
+
+    ``certificate`` is the name of the SOS constraint whose identity this is
+    (``None`` for a user equality); the validator checks identities itself.
+    """
+
+    name: str
+    expression: ParametricPolynomial
+    certificate: str | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class InequalityConstraint:
+    name: str
+    expression: ParametricPolynomial
+
+
+@dataclass
+class SOSProgram:
+    """A sum-of-squares program (see module doc for the conditions).
+
+    Parameters
+    ----------
+    variables : tuple of str
+        Indeterminates shared by every polynomial of the program.
+    pruning : {"newton", "diagonal", "none"}
+        Gram basis pruning rule (default ``"newton"``), see :mod:`netbarrier.sos.basis`.
+    rescale_boxes : bool
+        Rescale box coordinates to ``[-1, 1]`` in Putinar conditions (default True).
+    """
+
+    variables: tuple[str, ...]
+    pruning: str = "newton"
+    rescale_boxes: bool = True
+    blocks: list[DecisionBlock] = field(default_factory=list)
+    sos_constraints: list[SOSConstraint] = field(default_factory=list)
+    equalities: list[EqualityConstraint] = field(default_factory=list)
+    inequalities: list[InequalityConstraint] = field(default_factory=list)
+    objective: ParametricPolynomial | None = None
+    objective_sign: float = 1.0
+
+    def __post_init__(self):
+        self.variables = check_variables(self.variables)
+        if self.pruning not in PRUNING_RULES:
+            raise SOSProgramError(f"unknown pruning rule {self.pruning!r}; expected one of {PRUNING_RULES}")
+        self._names: set[str] = set()
+
+    # ------------------------------------------------------------- decisions
+    @property
+    def width(self) -> int:
+        return self.blocks[-1].start + self.blocks[-1].size if self.blocks else 0
+
+    def _claim(self, name: str) -> str:
+        if not isinstance(name, str) or not name:
+            raise SOSProgramError(f"names must be non-empty strings, got {name!r}")
+        if name in self._names:
+            raise SOSProgramError(f"name {name!r} is already used in this program")
+        self._names.add(name)
+        return name
+
+    def _add_block(self, name, kind, size, basis=None) -> DecisionBlock:
+        block = DecisionBlock(self._claim(name), kind, self.width, size, basis)
+        self.blocks.append(block)
+        return block
+
+    def monomials(self, variables, max_degree: int, min_degree: int = 0) -> np.ndarray:
+        """Exponent rows (over the program's variables) of all monomials in ``variables``."""
+        variables = check_variables(variables)
+        unknown = [v for v in variables if v not in self.variables]
+        if unknown:
+            raise SOSProgramError(f"unknown variables {unknown}; the program has {list(self.variables)}")
+        sub = monomials_up_to(len(variables), max_degree, min_degree)
+        out = np.zeros((sub.shape[0], len(self.variables)), dtype=np.int64)
+        out[:, [self.variables.index(v) for v in variables]] = sub
+        return out
+
+    def new_scalar(self, name: str, nonnegative: bool = False) -> ParametricPolynomial:
+        """A decision scalar, as a constant parametric polynomial."""
+        block = self._add_block(name, "nonnegative" if nonnegative else "free", 1)
+        return ParametricPolynomial.decision_combination(
+            np.zeros((1, len(self.variables)), np.int64), self.variables, block.start
+        )
+
+    def new_polynomial(self, name: str, monomials) -> ParametricPolynomial:
+        """``sum_t d_t z^monomials[t]`` with fresh free coefficients ``d``."""
+        basis = self._check_basis(monomials)
+        block = self._add_block(name, "free", basis.shape[0], basis)
+        return ParametricPolynomial.decision_combination(basis, self.variables, block.start)
+
+    def new_sos_polynomial(self, name: str, half_basis) -> ParametricPolynomial:
+        """``m(z)^T Q m(z)`` with a fresh PSD Gram matrix ``Q`` over ``half_basis``."""
+        basis = self._check_basis(half_basis)
+        block = self._add_block(name, "gram", triangle_size(basis.shape[0]), basis)
+        return gram_polynomial(block, self.variables)
+
+    def _check_basis(self, monomials) -> np.ndarray:
+        basis = as_exponents(monomials, len(self.variables))
+        if basis.shape[0] == 0:
+            raise SOSProgramError("a monomial basis must contain at least one monomial")
+        uniq, _ = unique_rows(basis)
+        if uniq.shape[0] != basis.shape[0]:
+            raise SOSProgramError("a monomial basis must not repeat a monomial")
+        return uniq
+
+    # ----------------------------------------------------------- constraints
+    def _as_parametric(self, expr, what: str) -> ParametricPolynomial:
+        if isinstance(expr, (int, float)) and not isinstance(expr, bool):
+            expr = Polynomial.constant(float(expr), self.variables)
+        if isinstance(expr, Polynomial):
+            expr = ParametricPolynomial.from_polynomial(expr)
+        if not isinstance(expr, ParametricPolynomial):
+            raise SOSProgramError(f"{what} must be a polynomial, got {type(expr).__name__}")
+        if expr.variables != self.variables:
+            raise SOSProgramError(
+                f"{what} is over variables {list(expr.variables)} but the program's variables are "
+                f"{list(self.variables)}; build it in the program's space or .embed(...) it"
+            )
+        if expr.width > self.width:
+            raise SOSProgramError(f"{what} uses decision variables that do not belong to this program")
+        return expr
+
+    def add_sos(self, expr, name: str, reference=None) -> SOSConstraint:
+        """Require ``expr`` to be a sum of squares (so ``expr >= 0`` everywhere)."""
+        return self._add_certificate(expr, None, name, None, reference)
+
+    def add_nonnegative_on(self, expr, domain, name: str, multiplier_degree: int | None = None,
+                           reference=None) -> SOSConstraint:
+        """Require ``expr >= 0`` on ``domain`` via a Putinar certificate.
+
+        Parameters
+        ----------
+        multiplier_degree : int, optional
+            Degree of every SOS multiplier ``s_k`` (even).  Default: the largest even
+            number with ``deg s_k + deg g_k <= 2 * ceil(deg expr / 2)``.
+        """
+        if domain is None:
+            raise SOSProgramError(f"constraint {name!r}: a set is required; use add_sos for a global condition")
+        domain = as_semialgebraic(domain, self.variables) if isinstance(domain, (Box, SemialgebraicSet)) else domain
+        if not isinstance(domain, SemialgebraicSet):
+            raise SOSProgramError(f"constraint {name!r}: expected a Box or SemialgebraicSet, got {type(domain).__name__}")
+        if not domain.all_inequalities():
+            raise SOSProgramError(
+                f"constraint {name!r}: the set has no inequalities; a set {{g_k >= 0}} with at least one g_k is required"
+            )
+        if multiplier_degree is not None and (int(multiplier_degree) != multiplier_degree or multiplier_degree < 0
+                                              or multiplier_degree % 2):
+            raise SOSProgramError(
+                f"constraint {name!r}: multiplier_degree must be a non-negative even integer, got {multiplier_degree!r}"
+            )
+        return self._add_certificate(expr, domain, name, multiplier_degree, reference)
+
+    def add_equality(self, expr, name: str) -> EqualityConstraint:
+        """Require every coefficient of ``expr`` to vanish."""
+        con = EqualityConstraint(self._claim(name), self._as_parametric(expr, f"equality {name!r}"))
+        self.equalities.append(con)
+        return con
+
+    def add_inequality(self, expr, name: str) -> InequalityConstraint:
+        """Require the affine scalar ``expr`` (degree 0) to be ``>= 0``."""
+        expr = self._as_parametric(expr, f"inequality {name!r}")
+        if not expr.is_constant():
+            raise SOSProgramError(
+                f"inequality {name!r} must be a scalar (degree 0) expression; use add_sos or add_nonnegative_on"
+            )
+        con = InequalityConstraint(self._claim(name), expr)
+        self.inequalities.append(con)
+        return con
+
+    def minimize(self, expr) -> None:
+        self._set_objective(expr, 1.0)
+
+    def maximize(self, expr) -> None:
+        self._set_objective(expr, -1.0)
+
+    def _set_objective(self, expr, sign):
+        expr = self._as_parametric(expr, "the objective")
+        if not expr.is_constant():
+            raise SOSProgramError("the objective must be a scalar (degree 0) expression of the decisions")
+        self.objective, self.objective_sign = expr, sign
+
+    # --------------------------------------------------------- certificates
+    def _add_certificate(self, expr, domain, name, multiplier_degree, reference) -> SOSConstraint:
+        expr = self._as_parametric(expr, f"constraint {name!r}")
+        self._claim(name)
+        rescaling, weights = None, [Polynomial.constant(1.0, self.variables)]
+        scaled = expr
+        if domain is not None:
+            rescaling = self._rescaling(domain) if self.rescale_boxes else None
+            weights += scaled_inequalities(domain, rescaling, self.variables)
+            if rescaling is not None:
+                scaled = expr.compose(rescaling.forward(self.variables))
+        if scaled.nterms == 0 and len(weights) == 1:
+            raise SOSProgramError(f"constraint {name!r}: the polynomial is identically zero")
+        blocks, gram_parts = self._certificate_blocks(name, scaled, weights, multiplier_degree)
+        identity = scaled
+        for weight, part in zip(weights, gram_parts):
+            identity = identity - part * weight if part is not None else identity
+        self.equalities.append(EqualityConstraint(name + "/identity", identity, certificate=name))
+        con = SOSConstraint(name, expr, domain, rescaling, scaled, tuple(weights), tuple(blocks), reference)
+        self.sos_constraints.append(con)
+        return con
+
+    def _rescaling(self, domain: SemialgebraicSet) -> Rescaling | None:
+        names, centers, widths = [], [], []
+        for box in domain.boxes:
+            for v, c, h in zip(box.variables, box.center, box.half_width):
+                if v not in names:
+                    names.append(v)
+                    centers.append(c)
+                    widths.append(h if h > 0 else 1.0)
+        if not names:
+            return None
+        return Rescaling(tuple(names), np.array(centers), np.array(widths))
+
+    def _certificate_blocks(self, name, scaled, weights, multiplier_degree):
+        used = set(scaled.used_variables())
+        for g in weights[1:]:
+            used.update(g.used_variables())
+        active = [v for v in self.variables if v in used]
+        target = 2 * ((max(scaled.degree, 0) + 1) // 2)
+        if multiplier_degree is not None:
+            target = max(target, max((multiplier_degree + g.degree for g in weights[1:]), default=0))
+            target += target % 2
+        blocks, parts = [None], [None]
+        support_parts = [scaled.exponents]
+        for k, g in enumerate(weights[1:], start=1):
+            degree = multiplier_degree if multiplier_degree is not None else max(0, target - g.degree)
+            degree -= degree % 2
+            basis = self.monomials(active, degree // 2) if active else np.zeros((1, len(self.variables)), np.int64)
+            block = self._add_block(f"{name}/multiplier{k}", "gram", triangle_size(basis.shape[0]), basis)
+            blocks.append(block)
+            part = gram_polynomial(block, self.variables)
+            parts.append(part)
+            support_parts.append((part * g).exponents)
+        support, _ = unique_rows(np.vstack(support_parts))
+        basis = gram_basis(support, self.pruning)
+        if basis.shape[0] == 0:
+            raise SOSProgramError(
+                f"constraint {name!r}: no Gram basis fits the polynomial's support (its degree may be odd "
+                f"or its Newton polytope empty); the condition cannot hold as a sum of squares"
+            )
+        block = self._add_block(f"{name}/gram", "gram", triangle_size(basis.shape[0]), basis)
+        blocks[0], parts[0] = block, gram_polynomial(block, self.variables)
+        return blocks, parts
+
+
+def scaled_inequalities(domain: SemialgebraicSet, rescaling: Rescaling | None, space) -> list[Polynomial]:
+    """The set's inequalities in rescaled coordinates; box ones as ``(t - lo')(hi' - t)``."""
+    out = []
+    forward = rescaling.forward(space) if rescaling is not None else None
+    for g in domain.inequalities:
+        out.append(g.compose(forward) if forward is not None else g)
+    for box in domain.boxes:
+        lower, upper = box.lower.copy(), box.upper.copy()
+        if rescaling is not None:
+            for k, v in enumerate(box.variables):
+                if v in rescaling.variables:
+                    j = rescaling.variables.index(v)
+                    lower[k] = (lower[k] - rescaling.center[j]) / rescaling.half_width[j]
+                    upper[k] = (upper[k] - rescaling.center[j]) / rescaling.half_width[j]
+        out.extend(Box(box.variables, lower, upper).inequalities(space))
+    return out
+
+
+def gram_polynomial(block: DecisionBlock, space) -> ParametricPolynomial:
+    """``m^T Q m`` with ``svec(Q)`` in the block's columns (off-diagonals count twice)."""
+    rows, cols = svec_indices(block.order)
+    exps = block.basis[rows] + block.basis[cols]
+    factor = np.where(rows == cols, 1.0, SQRT2)  # 2 * Q_ij = 2 * x_ij / sqrt(2)
+    npairs = rows.shape[0]
+    linear = sp.csr_matrix(
+        (factor, (np.arange(npairs), block.start + np.arange(npairs))), shape=(npairs, block.start + npairs)
+    )
+    return ParametricPolynomial._make(tuple(space), exps, np.zeros(npairs), linear)

@@ -1,0 +1,281 @@
+"""Independent validation of SOS certificates (SPEC section 5).
+
+For every SOS condition ``p~ = sigma_0 + sum_k g~_k s_k`` the validator
+
+1. rebuilds ``p`` from the decision values (or from the constraint's
+   ``reference`` callable, an independent code path such as recomputing an
+   expectation from the model) and rescales it with the polynomial layer;
+2. rebuilds ``s_k = m_k^T Q_k m_k`` from the Gram matrices by polynomial
+   multiplication, first shifting ``Q_k`` by ``eps_k I`` so it is PSD with margin;
+3. forms the residual ``r = p~ - sum_k g~_k s_k - m_0^T Q_0 m_0`` and requires
+   every residual monomial to lie in the span of ``m_0 m_0^T``;
+4. requires ``lambda_min(Q_0) >= n_0 * max|r| + fp`` (Löfberg 2009): then
+   ``Q_0 + R`` with ``m_0^T R m_0 = r``, ``|R_ij| <= max|r|``, is PSD and the
+   identity holds exactly with a PSD Gram matrix;
+5. runs a sampling falsifier that evaluates ``p`` on random and corner points of
+   its set and fails on any value below ``-tolerance``.
+
+Nothing here reads the compiled conic matrices.  A solve whose status is not
+``optimal`` is never ``verified``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from .poly.monomials import locate_rows, unique_rows
+from .poly.polynomial import Polynomial
+from .sets import Box
+from .solvers.base import SolverStatus
+from .sos.program import SOSConstraint
+from .sos.result import SOSResult, gram_to_polynomial
+
+EPS = np.finfo(float).eps
+
+
+class CertificateStatus(str, Enum):
+    VERIFIED = "verified"
+    UNVERIFIED = "unverified"
+    INFEASIBLE = "infeasible"
+    SOLVER_FAILURE = "solver-failure"
+
+
+@dataclass(frozen=True)
+class VerificationSettings:
+    """Validator settings.
+
+    Attributes
+    ----------
+    falsifier_samples : int
+        Random points per condition for the sampling falsifier (default 2000).
+    falsifier_tolerance : float
+        Relative tolerance: a sample fails when ``p(z) < -tol * (1 + |p|(|z|))``
+        (``|p|`` has absolute coefficients); default ``1e-9``.
+    equality_tolerance : float
+        Largest allowed coefficient of a user equality at the solution (default ``1e-7``).
+    inequality_tolerance : float
+        Largest allowed violation of a scalar inequality (default ``1e-9``).
+    fp_factor : float
+        Multiplier of machine epsilon in floating-point allowances (default ``1e3``).
+    """
+
+    falsifier_samples: int = 2000
+    falsifier_tolerance: float = 1e-9
+    equality_tolerance: float = 1e-7
+    inequality_tolerance: float = 1e-9
+    fp_factor: float = 1e3
+
+
+@dataclass(frozen=True)
+class GramCheck:
+    block: str
+    order: int
+    min_eigenvalue: float
+    required: float
+    shift: float = 0.0
+
+    @property
+    def margin(self) -> float:
+        return self.min_eigenvalue - self.required
+
+
+@dataclass(frozen=True)
+class ConstraintCheck:
+    name: str
+    kind: str
+    passed: bool
+    reason: str = ""
+    residual: float = 0.0
+    grams: tuple[GramCheck, ...] = ()
+    falsifier_min: float | None = None
+    falsifier_point: tuple[float, ...] | None = None
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name, "kind": self.kind, "passed": self.passed, "reason": self.reason,
+            "residual": self.residual, "falsifier_min": self.falsifier_min,
+            "grams": [{"block": g.block, "order": g.order, "min_eigenvalue": g.min_eigenvalue,
+                       "required": g.required, "margin": g.margin, "shift": g.shift} for g in self.grams],
+        }
+
+
+@dataclass(frozen=True)
+class Verification:
+    """Outcome of :func:`verify_certificate`: a status, the reason and every check."""
+
+    status: CertificateStatus
+    reason: str
+    checks: tuple[ConstraintCheck, ...] = field(default=())
+    decisions: np.ndarray | None = None
+
+    @property
+    def verified(self) -> bool:
+        return self.status is CertificateStatus.VERIFIED
+
+    def check(self, name: str) -> ConstraintCheck:
+        for c in self.checks:
+            if c.name == name:
+                return c
+        raise KeyError(name)
+
+    def min_margin(self) -> float:
+        margins = [g.margin for c in self.checks for g in c.grams if c.kind == "sos"]
+        return min(margins, default=float("nan"))
+
+    def to_dict(self) -> dict:
+        return {"status": self.status.value, "reason": self.reason, "checks": [c.to_dict() for c in self.checks]}
+
+
+def _fp_allowance(matrix: np.ndarray, settings: VerificationSettings) -> float:
+    return settings.fp_factor * EPS * matrix.shape[0] * float(np.abs(matrix).max(initial=0.0))
+
+
+def _projected_decisions(result: SOSResult) -> tuple[np.ndarray, float]:
+    """Decision values with nonnegative scalars' tiny negative values set to 0 (recorded)."""
+    d = result.decisions.copy()
+    clipped = 0.0
+    for blk in result.compiled.blocks:
+        if blk.kind == "nonnegative":
+            part = d[blk.columns]
+            clipped = max(clipped, float(-part.min(initial=0.0)))
+            d[blk.columns] = np.maximum(part, 0.0)
+    return d, clipped
+
+
+def _certificate_polynomial(con: SOSConstraint, decisions: np.ndarray) -> Polynomial:
+    poly = con.reference(decisions) if con.reference is not None else con.expression.with_decisions(decisions)
+    if not isinstance(poly, Polynomial) or poly.variables != con.expression.variables:
+        raise TypeError(f"reference of constraint {con.name!r} must return a Polynomial over the program variables")
+    return poly
+
+
+def check_identity(con: SOSConstraint, result: SOSResult, decisions: np.ndarray,
+                   settings: VerificationSettings) -> ConstraintCheck:
+    """Steps 1-4 of the module doc for one SOS condition."""
+    space = result.program.variables
+    poly = _certificate_polynomial(con, decisions)
+    scaled = poly.compose(con.rescaling.forward(space)) if con.rescaling is not None else poly
+    grams, multiplier_sum = [], Polynomial.zero(space)
+    scale = scaled.max_abs_coefficient()
+    for weight, block in zip(con.weights[1:], con.blocks[1:]):
+        q = result.gram(block)
+        lam = float(np.linalg.eigvalsh(q)[0]) if q.size else 0.0
+        shift = max(0.0, -lam) + _fp_allowance(q, settings)
+        shifted = q + shift * np.eye(q.shape[0])
+        grams.append(GramCheck(block.name, q.shape[0], lam, 0.0, shift))
+        s = gram_to_polynomial(shifted, block.basis, space)
+        multiplier_sum = multiplier_sum + s * weight
+        scale = max(scale, s.max_abs_coefficient() * np.abs(weight.coefficients).sum())
+    main = con.blocks[0]
+    q0 = result.gram(main)
+    residual = scaled - multiplier_sum - gram_to_polynomial(q0, main.basis, space)
+    scale = max(scale, float(np.abs(q0).max(initial=0.0)) * q0.shape[0])
+    r = residual.max_abs_coefficient() + settings.fp_factor * EPS * scale
+    n0 = q0.shape[0]
+    lam0 = float(np.linalg.eigvalsh(q0)[0])
+    required = n0 * r + _fp_allowance(q0, settings)
+    grams.insert(0, GramCheck(main.name, n0, lam0, required))
+    if residual.nterms:
+        sums, _ = unique_rows((main.basis[:, None, :] + main.basis[None, :, :]).reshape(-1, len(space)))
+        outside = locate_rows(sums, residual.exponents) < 0
+        if outside.any():
+            worst = float(np.abs(residual.coefficients[outside]).max())
+            return ConstraintCheck(con.name, "sos", False,
+                                   f"residual term of size {worst:.3g} lies outside the Gram basis span",
+                                   residual=r, grams=tuple(grams))
+    if lam0 < required:
+        return ConstraintCheck(con.name, "sos", False,
+                               f"Gram matrix {main.name!r}: lambda_min {lam0:.3g} < required {required:.3g} "
+                               f"(order {n0} x residual {r:.3g})", residual=r, grams=tuple(grams))
+    return ConstraintCheck(con.name, "sos", True, "", residual=r, grams=tuple(grams))
+
+
+def _sample_points(con: SOSConstraint, space, count: int, rng) -> np.ndarray:
+    n = len(space)
+    if con.domain is None:
+        scales = np.repeat([0.1, 1.0, 10.0], -(-count // 3))[:count, None]
+        return rng.standard_normal((count, n)) * scales
+    box = con.domain.bounding_box()
+    if box is None:
+        # unbounded coordinates: draw from the boxes where given, a normal elsewhere
+        pts = rng.standard_normal((count, n)) * 3.0
+        for b in con.domain.boxes:
+            idx = [space.index(v) for v in b.variables]
+            pts[:, idx] = b.sample(count, rng)
+        corners = np.zeros((0, n))
+    else:
+        pts = box.sample(count, rng)
+        corners = np.vstack([box.corners(), box.center[None, :]])
+    pts = np.vstack([corners, pts])
+    return pts[con.domain.contains(pts)]
+
+
+def falsify(con: SOSConstraint, result: SOSResult, decisions: np.ndarray, settings: VerificationSettings,
+            rng) -> tuple[float | None, tuple | None, bool]:
+    """Evaluate ``p`` on samples of its set; returns (min value, its point, passed)."""
+    space = result.program.variables
+    poly = _certificate_polynomial(con, decisions)
+    pts = _sample_points(con, space, settings.falsifier_samples, rng)
+    if pts.shape[0] == 0:
+        return None, None, True
+    values = poly.evaluate(pts)
+    magnitude = Polynomial._canonical(space, poly.exponents, np.abs(poly.coefficients)).evaluate(np.abs(pts))
+    slack = values + settings.falsifier_tolerance * (1.0 + magnitude)
+    k = int(np.argmin(values))
+    return float(values[k]), tuple(float(v) for v in pts[k]), bool(slack.min() >= 0)
+
+
+def verify_certificate(result: SOSResult, settings: VerificationSettings | None = None,
+                       rng=0) -> Verification:
+    """Decide whether a solved SOS program is a certificate (see module doc).
+
+    Parameters
+    ----------
+    result : SOSResult
+    settings : VerificationSettings, optional
+    rng : numpy Generator or int seed
+        Randomness of the sampling falsifier (default seed 0).
+    """
+    settings = settings or VerificationSettings()
+    status = result.status
+    if status is SolverStatus.INFEASIBLE:
+        return Verification(CertificateStatus.INFEASIBLE, f"solver reports infeasible ({result.output.raw_status})")
+    if not status.has_solution or result.output.x is None:
+        return Verification(CertificateStatus.SOLVER_FAILURE,
+                            f"solver returned {status.value} ({result.output.raw_status})")
+    rng = np.random.default_rng(rng)
+    decisions, clipped = _projected_decisions(result)
+    checks: list[ConstraintCheck] = []
+    for con in result.program.sos_constraints:
+        check = check_identity(con, result, decisions, settings)
+        fmin, fpoint, fpassed = falsify(con, result, decisions, settings, rng)
+        if check.passed and not fpassed:
+            check = ConstraintCheck(con.name, "sos", False, f"falsifier found p = {fmin:.3g} < 0 at {fpoint}",
+                                    check.residual, check.grams, fmin, fpoint)
+        else:
+            check = ConstraintCheck(check.name, check.kind, check.passed, check.reason, check.residual,
+                                    check.grams, fmin, fpoint)
+        checks.append(check)
+    for eq in result.program.equalities:
+        if eq.certificate is not None:
+            continue
+        size = eq.expression.with_decisions(decisions).max_abs_coefficient()
+        ok = size <= settings.equality_tolerance
+        checks.append(ConstraintCheck(eq.name, "equality", ok, "" if ok else f"coefficient {size:.3g} != 0", size))
+    for ineq in result.program.inequalities:
+        value = ineq.expression.with_decisions(decisions).constant_term()
+        ok = value >= -settings.inequality_tolerance
+        checks.append(ConstraintCheck(ineq.name, "inequality", ok, "" if ok else f"value {value:.3g} < 0", value))
+    failed = [c for c in checks if not c.passed]
+    if status is not SolverStatus.OPTIMAL:
+        reason = f"solver status is {status.value}, not optimal"
+        return Verification(CertificateStatus.UNVERIFIED, reason, tuple(checks), decisions)
+    if failed:
+        reason = "; ".join(f"{c.name}: {c.reason}" for c in failed)
+        return Verification(CertificateStatus.UNVERIFIED, reason, tuple(checks), decisions)
+    note = f" (nonnegative scalars projected by {clipped:.1e})" if clipped else ""
+    return Verification(CertificateStatus.VERIFIED, "all identities, margins and samples passed" + note,
+                        tuple(checks), decisions)

@@ -1,0 +1,46 @@
+"""Backend adapters agree on reference problems; unknown solvers are refused."""
+
+import numpy as np
+import pytest
+
+from netbarrier import SolverUnavailableError, variables
+from netbarrier.sets import Box
+from netbarrier.solvers import available_solvers, get_backend
+from netbarrier.solvers.scs_backend import lower_from_upper
+from netbarrier.sos import SOSProgram, solve_program
+from netbarrier.verify import verify_certificate
+
+
+def bound_program():
+    x, y = variables(("x", "y"))
+    prog = SOSProgram(("x", "y"))
+    gamma = prog.new_scalar("gamma")
+    prog.add_sos(x**4 + y**4 - 3 * x**2 * y + x + 5 - gamma, "lower")
+    prog.add_nonnegative_on(x**2 + 2 - gamma * 0.5, Box(("x", "y"), [-1, 0], [2, 1]), "box")
+    prog.maximize(gamma)
+    return prog, gamma
+
+
+def test_scs_agrees_with_clarabel():
+    assert "scs" in available_solvers()
+    values = {}
+    for name in ("clarabel", "scs"):
+        prog, gamma = bound_program()
+        result = solve_program(prog, solver=name)
+        values[name] = result.value(gamma)
+        if name == "clarabel":
+            assert verify_certificate(result).verified
+    assert values["scs"] == pytest.approx(values["clarabel"], rel=1e-5)
+
+
+def test_scs_triangle_permutation():
+    # lower-triangle column-major (0,0),(1,0),(2,0),(1,1),(2,1),(2,2) -> upper indices
+    assert lower_from_upper(3).tolist() == [0, 1, 3, 2, 4, 5]
+
+
+def test_unknown_solver_is_refused():
+    with pytest.raises(SolverUnavailableError, match="unknown solver"):
+        get_backend("sedumi")
+    prog, _ = bound_program()
+    with pytest.raises(SolverUnavailableError):
+        solve_program(prog, solver=object())
