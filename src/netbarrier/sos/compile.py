@@ -40,6 +40,12 @@ class CompiledProgram:
     blocks: tuple[DecisionBlock, ...]
     equality_names: tuple[str, ...]
     equality_rows: tuple[slice, ...]
+    main_gram_blocks: tuple[str, ...] = ()
+
+    def margin_flags(self) -> list[bool]:
+        """Per PSD cone (block order): is it the main Gram matrix of a certificate?"""
+        main = set(self.main_gram_blocks)
+        return [blk.name in main for blk in self.blocks if blk.kind == "gram"]
 
     @property
     def width(self) -> int:
@@ -109,11 +115,17 @@ def compile_program(program: SOSProgram) -> CompiledProgram:
             offset = float(obj.constant[0])
     problem = ConicProblem(A=A, b=b, q=q, cones=tuple(cones), objective_offset=offset,
                            objective_sign=program.objective_sign)
-    return CompiledProgram(problem, tuple(program.blocks), tuple(names), tuple(slices))
+    main = tuple(con.blocks[0].name for con in program.sos_constraints)
+    return CompiledProgram(problem, tuple(program.blocks), tuple(names), tuple(slices), main)
 
 
-def with_gram_margin(problem: ConicProblem, objective_bound: float | None, margin_cap: float = 1.0) -> ConicProblem:
+def with_gram_margin(problem: ConicProblem, objective_bound: float | None, margin_blocks=None,
+                     margin_cap: float = 1.0) -> ConicProblem:
     """Reduction for the *interior* re-solve: maximise a common Gram margin ``t``.
+
+    ``margin_blocks`` flags, per PSD cone in order, whether it gets the margin
+    (default: all).  Multiplier Gram matrices need none: the validator shifts
+    them and absorbs the shift into the residual of the main Gram matrix.
 
     .. math::  \\max_{x,t}\\; t \\quad\\text{s.t.}\\quad Q_b(x) - t I \\succeq 0\\ \\forall b,\\quad
                q^T x \\le \\text{objective\\_bound},\\quad t \\le \\text{margin\\_cap}
@@ -129,9 +141,11 @@ def with_gram_margin(problem: ConicProblem, objective_bound: float | None, margi
     psd_cones = [c for c in problem.cones if c.kind is ConeKind.PSD_TRIANGLE]
     t_column = np.zeros((A.shape[0], 1))
     start = zero_rows + nonneg_rows
-    for cone in psd_cones:
-        rows, cols = svec_indices(cone.order)
-        t_column[start + np.nonzero(rows == cols)[0], 0] = 1.0  # s = svec(Q) - t * svec(I)
+    flags = [True] * len(psd_cones) if margin_blocks is None else list(margin_blocks)
+    for cone, flagged in zip(psd_cones, flags):
+        if flagged:
+            rows, cols = svec_indices(cone.order)
+            t_column[start + np.nonzero(rows == cols)[0], 0] = 1.0  # s = svec(Q) - t * svec(I)
         start += cone.dim
     body = sp.hstack([A, sp.csr_matrix(t_column)], format="csr")
     extra_a, extra_b = [], []
