@@ -1,0 +1,156 @@
+"""Core SOS benchmark (issue: core).  Not a test.
+
+(a) random SOS problems ``max gamma s.t. m(x)^T Q m(x) - gamma`` SOS for
+    (n, 2d) in {(2,4), (4,4), (6,4), (8,4), (4,6), (6,6)};
+(b) the ACC augmented-system barrier program of SPEC section 8 (``acc_sos.py``).
+
+Each case runs through netbarrier (one SDP, Clarabel; ``interior=False`` so the
+work matches the peer's single solve) and through the ``sumofsquares`` package
+(sympy + picos).  picos cannot call Clarabel, so the peer uses CVXOPT (the only
+SDP solver picos finds here).  SDPA and SCS solve times on the same conic
+problem are printed beside Clarabel's.  Last line: one JSON object.
+
+Usage: ``python benchmarks/sos_core.py [--smallest] [--no-peer]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import warnings
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+CASES = [(2, 4), (4, 4), (6, 4), (8, 4), (4, 6), (6, 6)]
+TARGET_CASES = {(6, 4), (8, 4), (6, 6)}
+
+
+def random_gram(n, d, seed):
+    from netbarrier.poly import monomials_up_to
+
+    rng = np.random.default_rng(seed)
+    basis = monomials_up_to(n, d)
+    g = rng.normal(size=(basis.shape[0], basis.shape[0]))
+    return basis, g @ g.T / basis.shape[0] + 0.1 * np.eye(basis.shape[0])
+
+
+def netbarrier_random(n, d, seed):
+    from netbarrier.sos import SOSProgram, solve_program
+    from netbarrier.sos.result import gram_to_polynomial
+
+    start = time.perf_counter()
+    names = tuple(f"x{i}" for i in range(n))
+    basis, q = random_gram(n, d, seed)
+    p = gram_to_polynomial(q, basis, names)
+    prog = SOSProgram(names)
+    gamma = prog.new_scalar("gamma")
+    prog.add_sos(p - gamma, "random")
+    prog.maximize(gamma)
+    result = solve_program(prog, interior=False, build_started=start)
+    return result.build_time, result.solve_time, result.value(gamma), result
+
+
+def peer_random(n, d, seed):
+    import sympy as sym
+    from SumOfSquares import SOSProblem
+
+    start = time.perf_counter()
+    basis, q = random_gram(n, d, seed)
+    xs = sym.symbols(f"x0:{n}")
+    mono = [sym.Mul(*[x**int(e) for x, e in zip(xs, row)]) for row in basis]
+    p = sym.expand(sum(q[i, j] * mono[i] * mono[j] for i in range(len(mono)) for j in range(len(mono))))
+    prob = SOSProblem()
+    gamma = sym.Symbol("gamma")
+    prob.add_sos_constraint(p - gamma, list(xs), sparse=True)
+    prob.set_objective("max", prob.sym_to_var(gamma))
+    return timed_peer_solve(prob, start)
+
+
+def timed_peer_solve(prob, start):
+    build = time.perf_counter() - start
+    t = time.perf_counter()
+    prob.solve(solver="cvxopt")
+    solve = time.perf_counter() - t
+    return build, solve, float(prob.value)
+
+
+def other_backends(result):
+    """Solve the same conic problem with SCS and SDPA; (name -> (status, seconds))."""
+    from netbarrier.solvers import SolverSettings, get_backend
+
+    out = {}
+    for name in ("scs", "sdpa"):
+        try:
+            backend = get_backend(name)
+        except Exception as exc:  # noqa: BLE001 - reported, not hidden
+            out[name] = {"status": f"unavailable: {exc}", "solve_s": None}
+            continue
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sol = backend.solve(result.compiled.problem, SolverSettings())
+        out[name] = {"status": sol.status.value, "solve_s": round(sol.solve_time, 4),
+                     "objective": None if sol.x is None else result.compiled.objective(sol.x)}
+    return out
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--smallest", action="store_true", help="only the (2,4) case and no ACC")
+    parser.add_argument("--no-peer", action="store_true", help="skip the sumofsquares peer")
+    args = parser.parse_args()
+    cases = CASES[:1] if args.smallest else CASES
+    rows = []
+    for n, two_d in cases:
+        build, solve, obj, result = netbarrier_random(n, two_d // 2, seed=n * 100 + two_d)
+        row = {"name": f"random_n{n}_2d{two_d}", "build_s": build, "solve_s": solve, "objective": obj}
+        if not args.no_peer:
+            pb, ps, pobj = peer_random(n, two_d // 2, seed=n * 100 + two_d)
+            row.update(peer_total_s=pb + ps, peer_build_s=pb, peer_objective=pobj)
+        row["backends"] = other_backends(result)
+        row["target"] = (n, two_d) in TARGET_CASES
+        rows.append(row)
+        print_row(row)
+    if not args.smallest:
+        import acc_sos
+
+        result, gamma, psi = acc_sos.timed_netbarrier(interior=False)
+        row = {"name": "acc_approach_A_degree4", "build_s": result.build_time, "solve_s": result.solve_time,
+               "objective": result.objective, "target": True}
+        if not args.no_peer:
+            start = time.perf_counter()
+            prob = acc_sos.build_peer()
+            pb, ps, pobj = timed_peer_solve(prob, start)
+            row.update(peer_total_s=pb + ps, peer_build_s=pb, peer_objective=pobj)
+        row["backends"] = other_backends(result)
+        rows.append(row)
+        print_row(row)
+    acc = [r for r in rows if r["name"].startswith("acc")]
+    speedup = (acc[0]["peer_total_s"] / (acc[0]["build_s"] + acc[0]["solve_s"])
+               if acc and "peer_total_s" in acc[0] else None)
+    ratios = [r["build_s"] / r["solve_s"] for r in rows if r["target"]]
+    summary = {"cases": [{k: r.get(k) for k in ("name", "build_s", "solve_s", "objective", "peer_total_s",
+                                                 "peer_objective", "backends")} for r in rows],
+               "acc_speedup_vs_peer": speedup, "max_build_over_solve": max(ratios, default=None),
+               "peer_solver": None if args.no_peer else "cvxopt (picos offers no Clarabel interface)"}
+    print(json.dumps(summary))
+
+
+def print_row(row):
+    total = row["build_s"] + row["solve_s"]
+    line = (f"{row['name']:<26} build {row['build_s']:8.4f}s  solve {row['solve_s']:8.4f}s  total {total:8.4f}s  "
+            f"obj {row['objective']:.8g}")
+    if "peer_total_s" in row:
+        rel = abs(row["objective"] - row["peer_objective"]) / max(1e-12, abs(row["peer_objective"]))
+        line += (f" | peer total {row['peer_total_s']:8.3f}s obj {row['peer_objective']:.8g} "
+                 f"rel.diff {rel:.1e} ratio {row['peer_total_s'] / total:6.1f}x")
+    line += "".join(f" | {k} {v['status']} {v['solve_s']}s" for k, v in row["backends"].items())
+    print(line, flush=True)
+
+
+if __name__ == "__main__":
+    main()

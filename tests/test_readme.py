@@ -1,0 +1,18 @@
+"""The README's commands stay true: CI runs the README's test command verbatim."""
+
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_ci_runs_the_readme_test_command():
+    readme = (ROOT / "README.md").read_text()
+    ci = (ROOT / ".ci" / "run").read_text()
+    command = "python3 -m venv .venv && .venv/bin/pip install -e '.[test]' && .venv/bin/python -m pytest"
+    assert command in readme and command in ci
+
+
+def test_readme_main_command_names_existing_files():
+    readme = (ROOT / "README.md").read_text()
+    assert "benchmarks/sos_core.py --smallest" in readme
+    assert (ROOT / "benchmarks" / "sos_core.py").exists()
