@@ -102,8 +102,12 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--smallest", action="store_true", help="only the (2,4) case and no ACC")
     parser.add_argument("--no-peer", action="store_true", help="skip the sumofsquares peer")
+    parser.add_argument("--cases", default=None, help="comma-separated n:2d list (default: all six)")
+    parser.add_argument("--no-acc", action="store_true", help="skip the ACC case")
     args = parser.parse_args()
     cases = CASES[:1] if args.smallest else CASES
+    if args.cases is not None:
+        cases = [tuple(int(v) for v in item.split(":")) for item in args.cases.split(",") if item]
     rows = []
     for n, two_d in cases:
         build, solve, obj, result = netbarrier_random(n, two_d // 2, seed=n * 100 + two_d)
@@ -115,7 +119,7 @@ def main():
         row["target"] = (n, two_d) in TARGET_CASES
         rows.append(row)
         print_row(row)
-    if not args.smallest:
+    if not (args.smallest or args.no_acc):
         import acc_sos
 
         result, gamma, psi = acc_sos.timed_netbarrier(interior=False)

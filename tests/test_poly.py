@@ -127,3 +127,10 @@ def test_bad_input_is_reported():
     with pytest.raises(PolynomialError, match="shape"):
         x.evaluate(np.zeros((3, 5)))
     assert isinstance(VariableMismatchError("m"), ValueError)
+
+
+@settings(max_examples=40, deadline=None)
+@given(polys(), st.lists(st.floats(-3, 3), min_size=3, max_size=3), st.lists(st.floats(0.1, 3), min_size=3, max_size=3))
+def test_rescale_equals_composition(p, shift, scale):
+    subs = [s + h * v for s, h, v in zip(shift, scale, variables(NAMES))]
+    assert p.rescale(shift, scale).equals(p.compose(subs), atol=1e-9, rtol=1e-12)

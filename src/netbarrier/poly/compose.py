@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .monomials import unique_rows
+from .monomials import monomials_up_to, unique_rows
 
 
 def monomial_images(exponents: np.ndarray, substitutes) -> list:
@@ -60,3 +60,33 @@ def composition_matrix(exponents: np.ndarray, substitutes) -> tuple[np.ndarray, 
         (values, (inverse, owner)), shape=(result_exponents.shape[0], exponents.shape[0])
     )
     return result_exponents, matrix
+
+
+def affine_scaling_matrix(exponents: np.ndarray, shift, scale) -> tuple[np.ndarray, sp.csr_matrix]:
+    """:func:`composition_matrix` for the separable map ``z_j = shift_j + scale_j * t_j``.
+
+    Each monomial expands binomially,
+    ``prod_j (s_j + h_j t_j)^{e_j} = sum_{k <= e} prod_j C(e_j, k_j) s_j^{e_j - k_j} h_j^{k_j} t^k``,
+    so the map is built in one vectorised pass over all pairs ``k <= e``.
+    """
+    from math import comb
+
+    shift = np.asarray(shift, dtype=float)
+    scale = np.asarray(scale, dtype=float)
+    m, n = exponents.shape
+    top = int(exponents.max(initial=0))
+    candidates = monomials_up_to(n, int(exponents.sum(axis=1).max(initial=0)))
+    candidates = candidates[np.all(candidates <= exponents.max(axis=0, initial=0), axis=1)]
+    below = np.all(candidates[None, :, :] <= exponents[:, None, :], axis=2)  # (m, candidates)
+    owner, cand = np.nonzero(below)
+    e, k = exponents[owner], candidates[cand]
+    binom = np.array([[comb(a, b) for b in range(top + 1)] for a in range(top + 1)], dtype=float)
+    with np.errstate(invalid="ignore"):
+        factors = binom[e, k] * np.where(e - k > 0, shift ** (e - k), 1.0) * scale**k
+    values = factors.prod(axis=1)
+    used = np.unique(cand)
+    remap = -np.ones(candidates.shape[0], np.int64)
+    remap[used] = np.arange(used.size)
+    matrix = sp.csr_matrix((values, (remap[cand], owner)), shape=(used.size, m))
+    return candidates[used], matrix
+

@@ -22,7 +22,7 @@ import scipy.sparse as sp
 
 from ..errors import PolynomialError, PolynomialTypeError, VariableMismatchError
 from .monomials import as_exponents, grlex_order, unique_rows
-from .polynomial import Polynomial, check_variables, substitution_list
+from .polynomial import Polynomial, check_variables, require_same_variables, substitution_list
 
 
 def _aggregate(exponents, constant, linear):
@@ -141,18 +141,10 @@ class ParametricPolynomial:
     # ---------------------------------------------------------------- arithmetic
     def _coerce(self, other) -> "ParametricPolynomial":
         if isinstance(other, ParametricPolynomial):
-            if other.variables != self.variables:
-                raise VariableMismatchError(
-                    f"polynomials over different variables {list(self.variables)} and "
-                    f"{list(other.variables)}; embed both into one space with .embed(...) first"
-                )
+            require_same_variables(self.variables, other.variables)
             return other
         if isinstance(other, Polynomial):
-            if other.variables != self.variables:
-                raise VariableMismatchError(
-                    f"polynomials over different variables {list(self.variables)} and "
-                    f"{list(other.variables)}; embed both into one space with .embed(...) first"
-                )
+            require_same_variables(self.variables, other.variables)
             return ParametricPolynomial.from_polynomial(other)
         if isinstance(other, Real) and not isinstance(other, bool):
             return ParametricPolynomial.from_polynomial(Polynomial.constant(float(other), self.variables))
@@ -192,11 +184,7 @@ class ParametricPolynomial:
             )
         if not isinstance(other, Polynomial):
             raise PolynomialTypeError(f"cannot multiply a ParametricPolynomial by {type(other).__name__}")
-        if other.variables != self.variables:
-            raise VariableMismatchError(
-                f"polynomials over different variables {list(self.variables)} and "
-                f"{list(other.variables)}; embed both into one space with .embed(...) first"
-            )
+        require_same_variables(self.variables, other.variables)
         m1, m2 = self.nterms, other.nterms
         if m1 == 0 or m2 == 0:
             return ParametricPolynomial._make(
@@ -225,6 +213,13 @@ class ParametricPolynomial:
         target = subs[0].variables if subs else ()
         exps, matrix = composition_matrix(self.exponents, subs)
         return ParametricPolynomial._make(target, exps, matrix @ self.constant, matrix @ self.linear)
+
+    def rescale(self, shift, scale) -> "ParametricPolynomial":
+        """``p(shift + scale * t; d)`` coordinate-wise (see :meth:`Polynomial.rescale`)."""
+        from .compose import affine_scaling_matrix
+
+        exps, matrix = affine_scaling_matrix(self.exponents, shift, scale)
+        return ParametricPolynomial._make(self.variables, exps, matrix @ self.constant, matrix @ self.linear)
 
     def embed(self, variables) -> "ParametricPolynomial":
         variables = check_variables(variables)

@@ -33,6 +33,15 @@ def check_variables(variables) -> tuple[str, ...]:
     return out
 
 
+def require_same_variables(left, right) -> None:
+    """Raise VariableMismatchError unless two variable tuples are identical."""
+    if left != right:
+        raise VariableMismatchError(
+            f"polynomials over different variables {list(left)} and {list(right)}; "
+            f"embed both into one space with .embed(...) first"
+        )
+
+
 def merge_terms(exponents: np.ndarray, coefficients: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Sum duplicate monomials, sort canonically and drop zero coefficients."""
     uniq, inverse = unique_rows(exponents)
@@ -183,11 +192,7 @@ class Polynomial:
     # ---------------------------------------------------------------- arithmetic
     def _coerce(self, other) -> "Polynomial":
         if isinstance(other, Polynomial):
-            if other.variables != self.variables:
-                raise VariableMismatchError(
-                    f"polynomials over different variables {list(self.variables)} and "
-                    f"{list(other.variables)}; embed both into one space with .embed(...) first"
-                )
+            require_same_variables(self.variables, other.variables)
             return other
         if isinstance(other, Real) and not isinstance(other, bool):
             return Polynomial.constant(float(other), self.variables)
@@ -362,6 +367,13 @@ class Polynomial:
             return Polynomial.constant(self.constant_term(), target)
         exps, matrix = composition_matrix(self.exponents, subs)
         return Polynomial._merged(target, exps, matrix @ self.coefficients)
+
+    def rescale(self, shift, scale) -> "Polynomial":
+        """``p(shift + scale * t)`` coordinate-wise (same variable names), by binomial expansion."""
+        from .compose import affine_scaling_matrix
+
+        exps, matrix = affine_scaling_matrix(self.exponents, shift, scale)
+        return Polynomial._merged(self.variables, exps, matrix @ self.coefficients)
 
     # ------------------------------------------------------------------ display
     def __repr__(self) -> str:

@@ -88,15 +88,3 @@ def gram_basis(support: np.ndarray, rule: str = "newton") -> np.ndarray:
             keep[t] = _in_hull(doubled[t], support)
         cand = cand[keep]
     return _diagonal_consistent(cand, support)
-
-
-def gram_pair_exponents(basis: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Upper-triangle pairs ``(i <= j)`` of a basis, in svec order, and their sums.
-
-    The order is Clarabel's PSD-triangle order (upper triangle, column-major):
-    ``(0,0), (0,1), (1,1), (0,2), ...``.
-    """
-    k = basis.shape[0]
-    cols = np.repeat(np.arange(k), np.arange(1, k + 1))
-    rows = np.concatenate([np.arange(j + 1) for j in range(k)]) if k else np.zeros(0, np.int64)
-    return rows, cols, basis[rows] + basis[cols]

@@ -91,10 +91,8 @@ def compile_program(program: SOSProgram) -> CompiledProgram:
         nonneg_rows += blk.size
     for ineq in program.inequalities:
         a_parts.append(-_pad(ineq.expression.linear, width))
-        b_parts.append(ineq.expression.constant.copy() if ineq.expression.nterms else np.zeros(0))
+        b_parts.append(ineq.expression.constant.copy())
         nonneg_rows += ineq.expression.nterms
-        if ineq.expression.nterms == 0:
-            continue
     if nonneg_rows:
         cones.append(Cone(ConeKind.NONNEGATIVE, nonneg_rows))
     for blk in program.blocks:

@@ -64,6 +64,18 @@ class Rescaling:
     center: np.ndarray
     half_width: np.ndarray
 
+    def coefficients(self, space) -> tuple[np.ndarray, np.ndarray]:
+        """``(shift, scale)`` over every variable of ``space`` (identity where not rescaled)."""
+        shift, scale = np.zeros(len(space)), np.ones(len(space))
+        for j, name in enumerate(self.variables):
+            k = space.index(name)
+            shift[k], scale[k] = self.center[j], self.half_width[j]
+        return shift, scale
+
+    def apply(self, poly, space):
+        """``p(center + half_width * t)`` for a numeric or parametric polynomial over ``space``."""
+        return poly.rescale(*self.coefficients(tuple(space)))
+
     def forward(self, space) -> list[Polynomial]:
         """Substitutes ``z(t)`` for every variable of ``space`` (as polynomials in ``t``)."""
         out = []
@@ -298,7 +310,7 @@ class SOSProgram:
             rescaling = self._rescaling(domain) if self.rescale_boxes else None
             weights += scaled_inequalities(domain, rescaling, self.variables)
             if rescaling is not None:
-                scaled = expr.compose(rescaling.forward(self.variables))
+                scaled = rescaling.apply(expr, self.variables)
         if scaled.nterms == 0 and len(weights) == 1:
             raise SOSProgramError(f"constraint {name!r}: the polynomial is identically zero")
         blocks, gram_parts = self._certificate_blocks(name, scaled, weights, multiplier_degree)
