@@ -4,9 +4,8 @@ from math import comb
 
 import numpy as np
 import pytest
-import sympy
 
-from netbarrier import ParametricPolynomial, Polynomial, expectation, gaussian_moments, variables
+from netbarrier import ParametricPolynomial, expectation, gaussian_moments, variables
 from netbarrier.errors import PolynomialTypeError
 from netbarrier.poly import monomials_up_to
 

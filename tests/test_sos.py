@@ -1,6 +1,5 @@
 """SOS programs with known answers, round trips and the validator's ability to fail."""
 
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -114,8 +113,9 @@ def test_round_trip_with_fake_backend(rng):
     result = solve_program(prog, solver=fake, interior=False)
     assert fake.calls and fake.calls[0].A.shape == compiled.problem.A.shape
     assert result.value(a) == x[prog.blocks[0].start]
-    np.testing.assert_array_equal(result.polynomial(q).coefficients[::-1] if False else
-                                  q.with_decisions(x).coefficients, result.polynomial(q).coefficients)
+    block_q = prog.blocks[1]
+    expected_q = Polynomial(prog.variables, block_q.basis, x[block_q.columns])
+    assert result.polynomial(q).equals(expected_q)
     block = prog.sos_constraints[0].blocks[0]
     np.testing.assert_array_equal(result.gram(block), smat(x[block.columns], block.order))
     # random numbers are no certificate

@@ -28,7 +28,6 @@ import numpy as np
 
 from .poly.monomials import locate_rows, unique_rows
 from .poly.polynomial import Polynomial
-from .sets import Box
 from .solvers.base import SolverStatus
 from .sos.program import SOSConstraint
 from .sos.result import SOSResult, gram_to_polynomial
