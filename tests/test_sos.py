@@ -11,7 +11,7 @@ from netbarrier.solvers.fake import FakeSolver
 from netbarrier.sos import SOSProgram, compile_program, smat, solve_program
 from netbarrier.sos.conic import ConeKind
 from netbarrier.sos.result import NoSolutionError
-from netbarrier.verify import CertificateStatus, verify_certificate
+from netbarrier.verify import CertificateStatus, VerificationSettings, verify_certificate
 
 
 def motzkin():
@@ -29,7 +29,7 @@ def test_motzkin_is_not_sos():
         result.decisions
 
 
-def test_motzkin_times_sum_of_squares_is_feasible():
+def test_motzkin_times_sum_of_squares_is_verified_exactly():
     x, y = variables(("x", "y"))
     prog = SOSProgram(("x", "y"))
     con = prog.add_sos((x**2 + y**2 + 1) * motzkin(), "motzkin-product")
@@ -37,6 +37,12 @@ def test_motzkin_times_sum_of_squares_is_feasible():
     assert result.status is SolverStatus.OPTIMAL
     # Newton polytope pruning keeps only the 9 monomials in conv(support)/2
     assert con.blocks[0].order == 9
+    # real zeros at (+-1, +-1) make every Gram matrix singular: the float test must fail ...
+    assert not verify_certificate(result, VerificationSettings(exact=False)).verified
+    # ... and the exact re-check with facial reduction through those zeros succeeds
+    verification = verify_certificate(result)
+    assert verification.verified, verification.reason
+    assert "4 rational zeros" in verification.check("motzkin-product").reason
 
 
 def test_univariate_minimum_to_1e6():
@@ -153,22 +159,34 @@ def solved_motzkin_bound():
     return prog, solve_program(prog)
 
 
+FLOAT_ONLY = VerificationSettings(exact=False)
+
+
 def test_validator_rejects_corrupted_gram():
     prog, result = solved_motzkin_bound()
-    assert verify_certificate(result).verified
+    assert verify_certificate(result, FLOAT_ONLY).verified
     x = result.output.x.copy()
     block = prog.sos_constraints[0].blocks[0]
     x[block.start] += 1e-3  # corrupt one diagonal Gram entry
     corrupted = solve_program(prog, solver=FakeSolver(x=x), interior=False)
-    verification = verify_certificate(corrupted)
+    verification = verify_certificate(corrupted, FLOAT_ONLY)
     assert verification.status is CertificateStatus.UNVERIFIED
     assert "Gram" in verification.reason or "residual" in verification.reason
+
+
+def test_validator_rejects_a_bound_above_the_minimum_even_exactly():
+    prog, result = solved_motzkin_bound()
+    x = result.output.x.copy()
+    x[prog.blocks[0].start] += 0.05  # claim gamma larger than the true minimum
+    wrong = solve_program(prog, solver=FakeSolver(x=x), interior=False)
+    for settings in (FLOAT_ONLY, VerificationSettings()):
+        assert verify_certificate(wrong, settings).status is CertificateStatus.UNVERIFIED
 
 
 def test_validator_rejects_truncated_solution():
     prog, result = solved_motzkin_bound()
     truncated = solve_program(prog, solver=FakeSolver(x=np.round(result.output.x, 2)), interior=False)
-    verification = verify_certificate(truncated)
+    verification = verify_certificate(truncated, FLOAT_ONLY)
     assert verification.status is CertificateStatus.UNVERIFIED
 
 

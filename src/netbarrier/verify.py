@@ -21,7 +21,7 @@ Nothing here reads the compiled conic matrices.  A solve whose status is not
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 
 import numpy as np
@@ -59,6 +59,11 @@ class VerificationSettings:
         Largest allowed violation of a scalar inequality (default ``1e-9``).
     fp_factor : float
         Multiplier of machine epsilon in floating-point allowances (default ``1e3``).
+    exact : bool
+        When the floating-point test of a condition fails, re-check it exactly in
+        rational arithmetic with facial reduction (:mod:`netbarrier.exact`); default True.
+    exact_max_order : int
+        Largest main Gram order attempted exactly (default ``40``).
     """
 
     falsifier_samples: int = 2000
@@ -66,6 +71,8 @@ class VerificationSettings:
     equality_tolerance: float = 1e-7
     inequality_tolerance: float = 1e-9
     fp_factor: float = 1e3
+    exact: bool = True
+    exact_max_order: int = 40
 
 
 @dataclass(frozen=True)
@@ -152,8 +159,75 @@ def _certificate_polynomial(con: SOSConstraint, decisions: np.ndarray) -> Polyno
 
 
 def check_identity(con: SOSConstraint, result: SOSResult, decisions: np.ndarray,
-                   settings: VerificationSettings) -> ConstraintCheck:
-    """Steps 1-4 of the module doc for one SOS condition."""
+                   settings: VerificationSettings, rng=None) -> ConstraintCheck:
+    """Steps 1-4 of the module doc, then the exact re-check when they fail."""
+    check = float_identity_check(con, result, decisions, settings)
+    if check.passed or not settings.exact:
+        return check
+    if con.blocks[0].order > settings.exact_max_order:
+        return replace(check, reason=check.reason + f"; exact re-check skipped (Gram order > "
+                                                    f"{settings.exact_max_order})")
+    ok, why = exact_identity_check(con, result, decisions, check, np.random.default_rng(rng))
+    return replace(check, passed=ok, reason=why if ok else f"{check.reason}; exact re-check: {why}")
+
+
+def exact_weights(con: SOSConstraint, space) -> list:
+    """The rescaled inequalities ``g~_k`` exactly, in the order of ``con.weights``."""
+    from . import exact
+
+    shift, scale = con.rescaling.coefficients(space) if con.rescaling else (np.zeros(len(space)), np.ones(len(space)))
+    out = []
+    for g in con.domain.inequalities:
+        out.append(exact.rescale(exact.from_arrays(g.exponents, g.coefficients), shift, scale))
+    for box in con.domain.boxes:
+        for ineq, name in zip(box.inequalities(space), box.variables):
+            h = exact.exact(scale[space.index(name)])
+            g = exact.rescale(exact.from_arrays(ineq.exponents, ineq.coefficients), shift, scale)
+            out.append({k: v / (h * h) for k, v in g.items()})
+    return out
+
+
+def exact_identity_check(con, result, decisions, check, rng) -> tuple[bool, str]:
+    """Rational re-check of one condition (see :mod:`netbarrier.exact`)."""
+    from . import exact
+
+    space = result.program.variables
+    if con.reference is not None:
+        poly = _certificate_polynomial(con, decisions)
+        target = exact.from_arrays(poly.exponents, poly.coefficients)
+    else:
+        expr = con.expression
+        lin = expr.linear.tocsr()
+        values = [exact.exact(v) for v in decisions]
+        coefs = []
+        for t in range(expr.nterms):
+            c = exact.exact(expr.constant[t])
+            for k, v in zip(lin.indices[lin.indptr[t]:lin.indptr[t + 1]], lin.data[lin.indptr[t]:lin.indptr[t + 1]]):
+                c += exact.exact(v) * values[k]
+            coefs.append(c)
+        target = exact.from_arrays(expr.exponents, coefs)
+    if con.rescaling is not None:
+        target = exact.rescale(target, *con.rescaling.coefficients(space))
+    weights = exact_weights(con, space) if con.domain is not None else []
+    for weight, block, gram_check in zip(weights, con.blocks[1:], check.grams[1:]):
+        q = result.gram(block)
+        shift = max(gram_check.shift, 1e-300)
+        for _ in range(8):
+            shifted = [[exact.exact(q[i, j]) + (exact.exact(shift) if i == j else 0) for j in range(q.shape[0])]
+                       for i in range(q.shape[0])]
+            if exact.is_psd(shifted):
+                break
+            shift *= 4
+        else:
+            return False, f"multiplier {block.name!r} could not be made exactly PSD"
+        target = exact.add(target, exact.mul(weight, exact.gram(shifted, block.basis)), sign=-1)
+    main = con.blocks[0]
+    return exact.certify_gram(target, main.basis, result.gram(main), rng)
+
+
+def float_identity_check(con: SOSConstraint, result: SOSResult, decisions: np.ndarray,
+                         settings: VerificationSettings) -> ConstraintCheck:
+    """Steps 1-4 of the module doc for one SOS condition (floating point)."""
     space = result.program.variables
     poly = _certificate_polynomial(con, decisions)
     scaled = poly.compose(con.rescaling.forward(space)) if con.rescaling is not None else poly
@@ -249,7 +323,7 @@ def verify_certificate(result: SOSResult, settings: VerificationSettings | None 
     decisions, clipped = _projected_decisions(result)
     checks: list[ConstraintCheck] = []
     for con in result.program.sos_constraints:
-        check = check_identity(con, result, decisions, settings)
+        check = check_identity(con, result, decisions, settings, rng)
         fmin, fpoint, fpassed = falsify(con, result, decisions, settings, rng)
         if check.passed and not fpassed:
             check = ConstraintCheck(con.name, "sos", False, f"falsifier found p = {fmin:.3g} < 0 at {fpoint}",
@@ -276,5 +350,8 @@ def verify_certificate(result: SOSResult, settings: VerificationSettings | None 
         reason = "; ".join(f"{c.name}: {c.reason}" for c in failed)
         return Verification(CertificateStatus.UNVERIFIED, reason, tuple(checks), decisions)
     note = f" (nonnegative scalars projected by {clipped:.1e})" if clipped else ""
+    exact_names = [c.name for c in checks if c.reason.startswith("exact")]
+    if exact_names:
+        note += f"; exactly in rational arithmetic: {', '.join(exact_names)}"
     return Verification(CertificateStatus.VERIFIED, "all identities, margins and samples passed" + note,
                         tuple(checks), decisions)

@@ -1,0 +1,282 @@
+"""Exact rational re-check of an SOS certificate (SPEC section 5, optional step).
+
+Floating-point validation cannot accept a Gram matrix that is singular, and
+every Gram matrix of a polynomial with a real zero ``z0`` is singular
+(``m(z0)`` lies in its kernel).  This module decides such cases exactly:
+
+=====================================  ===============================================
+step                                   identity / check (all in ``fractions.Fraction``)
+=====================================  ===============================================
+target                                 ``t = p~ - sum_k g~_k m_k^T Q_k m_k`` with every
+                                       float datum read as the rational it is
+multipliers                            ``Q_k`` (shifted) PSD by exact ``LDL^T``
+facial reduction                       rational zeros ``z_i`` with ``t(z_i) = 0``, found by
+                                       local minimisation and rounding, checked exactly;
+                                       ``N`` = rational basis of ``{m(z_i)}^perp``
+projection (Peyrl-Parrilo)             ``Q' <- Q' + L^T y`` with ``L L^T y = t - L(Q')``,
+                                       ``L(Q') = coefficients of (N^T m)^T Q' (N^T m)``
+decision                               ``t == L(Q')`` exactly and ``Q' >= 0`` by ``LDL^T``
+=====================================  ===============================================
+
+Then ``t = m^T (N Q' N^T) m`` with ``N Q' N^T >= 0`` holds exactly.  Only
+sizes of a few hundred unknowns are practical.
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+from math import comb
+
+import numpy as np
+
+ExactPoly = dict  # exponent tuple -> Fraction
+
+
+def exact(value) -> Fraction:
+    return Fraction(float(value))
+
+
+def from_arrays(exponents, coefficients) -> ExactPoly:
+    out: ExactPoly = {}
+    for row, c in zip(np.asarray(exponents).tolist(), coefficients):
+        if c != 0:
+            key = tuple(row)
+            out[key] = out.get(key, Fraction(0)) + (c if isinstance(c, Fraction) else exact(c))
+    return {k: v for k, v in out.items() if v != 0}
+
+
+def add(p: ExactPoly, q: ExactPoly, sign: int = 1) -> ExactPoly:
+    out = dict(p)
+    for k, v in q.items():
+        out[k] = out.get(k, Fraction(0)) + sign * v
+    return {k: v for k, v in out.items() if v != 0}
+
+
+def mul(p: ExactPoly, q: ExactPoly) -> ExactPoly:
+    out: ExactPoly = {}
+    for a, ca in p.items():
+        for b, cb in q.items():
+            key = tuple(x + y for x, y in zip(a, b))
+            out[key] = out.get(key, Fraction(0)) + ca * cb
+    return {k: v for k, v in out.items() if v != 0}
+
+
+def rescale(p: ExactPoly, shift, scale) -> ExactPoly:
+    """``p(shift + scale * t)`` exactly, by binomial expansion per coordinate."""
+    shift = [exact(s) for s in shift]
+    scale = [exact(h) for h in scale]
+    out: ExactPoly = {}
+    for row, c in p.items():
+        partial = {tuple(0 for _ in row): c}
+        for j, e in enumerate(row):
+            if e == 0:
+                continue
+            nxt: ExactPoly = {}
+            for key, val in partial.items():
+                for k in range(e + 1):
+                    factor = comb(e, k) * shift[j] ** (e - k) * scale[j] ** k
+                    if factor == 0:
+                        continue
+                    new = list(key)
+                    new[j] += k
+                    new = tuple(new)
+                    nxt[new] = nxt.get(new, Fraction(0)) + val * factor
+            partial = nxt
+        out = add(out, partial)
+    return out
+
+
+def evaluate(p: ExactPoly, point) -> Fraction:
+    total = Fraction(0)
+    for row, c in p.items():
+        term = c
+        for z, e in zip(point, row):
+            term *= z**e
+        total += term
+    return total
+
+
+def gram(q, basis) -> ExactPoly:
+    """``m^T Q m`` for a rational (or float) matrix ``Q``."""
+    out: ExactPoly = {}
+    rows = [tuple(r) for r in np.asarray(basis).tolist()]
+    for i, a in enumerate(rows):
+        for j, b in enumerate(rows):
+            v = q[i][j] if isinstance(q[i][j], Fraction) else exact(q[i][j])
+            if v:
+                key = tuple(x + y for x, y in zip(a, b))
+                out[key] = out.get(key, Fraction(0)) + v
+    return {k: v for k, v in out.items() if v != 0}
+
+
+def is_psd(q) -> bool:
+    """Exact ``LDL^T`` test: every pivot >= 0, and a zero pivot has a zero column."""
+    a = [list(row) for row in q]
+    n = len(a)
+    for k in range(n):
+        pivot = a[k][k]
+        if pivot < 0:
+            return False
+        if pivot == 0:
+            if any(a[i][k] != 0 for i in range(k + 1, n)):
+                return False
+            continue
+        for i in range(k + 1, n):
+            f = a[i][k] / pivot
+            if f:
+                for j in range(k + 1, n):
+                    a[i][j] -= f * a[k][j]
+    return True
+
+
+def nullspace(rows: list[list[Fraction]], ncols: int) -> list[list[Fraction]]:
+    """Rational basis of ``{x : rows @ x = 0}`` by reduced row echelon form."""
+    a = [list(r) for r in rows]
+    pivots, r = [], 0
+    for c in range(ncols):
+        p = next((i for i in range(r, len(a)) if a[i][c] != 0), None)
+        if p is None:
+            continue
+        a[r], a[p] = a[p], a[r]
+        inv = 1 / a[r][c]
+        a[r] = [v * inv for v in a[r]]
+        for i in range(len(a)):
+            if i != r and a[i][c] != 0:
+                f = a[i][c]
+                a[i] = [vi - f * vr for vi, vr in zip(a[i], a[r])]
+        pivots.append(c)
+        r += 1
+    free = [c for c in range(ncols) if c not in pivots]
+    basis = []
+    for f in free:
+        x = [Fraction(0)] * ncols
+        x[f] = Fraction(1)
+        for i, c in enumerate(pivots):
+            x[c] = -a[i][f]
+        basis.append(x)
+    return basis
+
+
+def solve_consistent(a: list[list[Fraction]], b: list[Fraction]) -> list[Fraction] | None:
+    """A solution of ``a y = b`` (free variables 0), or None if inconsistent."""
+    n = len(a[0]) if a else 0
+    aug = [list(row) + [rhs] for row, rhs in zip(a, b)]
+    pivots, r = [], 0
+    for c in range(n):
+        p = next((i for i in range(r, len(aug)) if aug[i][c] != 0), None)
+        if p is None:
+            continue
+        aug[r], aug[p] = aug[p], aug[r]
+        inv = 1 / aug[r][c]
+        aug[r] = [v * inv for v in aug[r]]
+        for i in range(len(aug)):
+            if i != r and aug[i][c] != 0:
+                f = aug[i][c]
+                aug[i] = [vi - f * vr for vi, vr in zip(aug[i], aug[r])]
+        pivots.append(c)
+        r += 1
+    if any(row[-1] != 0 for row in aug[r:]):
+        return None
+    y = [Fraction(0)] * n
+    for i, c in enumerate(pivots):
+        y[c] = aug[i][-1]
+    return y
+
+
+def rational_zeros(target: ExactPoly, nvars: int, rng, starts: int = 64, max_denominator: int = 1000) -> list:
+    """Rational points where the (nonnegative) polynomial ``target`` vanishes exactly."""
+    from scipy.optimize import minimize
+
+    exps = np.array(list(target.keys()), dtype=np.int64).reshape(-1, nvars)
+    coefs = np.array([float(v) for v in target.values()])
+
+    def value(z):
+        return float(np.prod(z[None, :] ** exps, axis=1) @ coefs)
+
+    found: list[tuple] = []
+    for _ in range(starts):
+        res = minimize(value, rng.normal(scale=1.5, size=nvars), method="BFGS", options={"gtol": 1e-12})
+        if res.fun > 1e-8:
+            continue
+        z = tuple(Fraction(float(v)).limit_denominator(max_denominator) for v in res.x)
+        if z not in found and evaluate(target, z) == 0:
+            found.append(z)
+    return found
+
+
+def monomial_values(point, rows) -> list[Fraction]:
+    out = []
+    for row in rows:
+        v = Fraction(1)
+        for z, e in zip(point, row):
+            v *= z**e
+        out.append(v)
+    return out
+
+
+def _pair_coefficients(face, rows, a, b) -> ExactPoly:
+    """Coefficients of ``m^T N U_ab N^T m`` with ``U_ab = E_ab + E_ba`` (``E_aa`` if a == b)."""
+    out: ExactPoly = {}
+    na, nb = face[a], face[b]
+    for i, ri in enumerate(rows):
+        for j, rj in enumerate(rows):
+            v = na[i] * nb[j] + (nb[i] * na[j] if a != b else 0)
+            if v:
+                key = tuple(x + y for x, y in zip(ri, rj))
+                out[key] = out.get(key, Fraction(0)) + v
+    return {k: v for k, v in out.items() if v != 0}
+
+
+def certify_gram(target: ExactPoly, basis: np.ndarray, q_float: np.ndarray, rng) -> tuple[bool, str]:
+    """Find an exact PSD Gram matrix for ``target`` over ``basis`` (see module doc)."""
+    rows = [tuple(r) for r in basis.tolist()]
+    n = len(rows)
+    eigen = np.linalg.eigvalsh(q_float)
+    zeros = rational_zeros(target, basis.shape[1], rng) if eigen[0] < 1e-7 * max(1.0, eigen[-1]) else []
+    if zeros:
+        face = nullspace([monomial_values(z, rows) for z in zeros], n)  # columns of N
+    else:
+        face = [[Fraction(int(i == j)) for i in range(n)] for j in range(n)]
+    k = len(face)
+    if k == 0:
+        return False, "facial reduction left an empty face"
+    nmat = np.array([[float(v) for v in col] for col in face]).T  # n x k
+    pinv = np.linalg.pinv(nmat)
+    start = pinv @ q_float @ pinv.T
+    pairs = [(a, b) for b in range(k) for a in range(b + 1)]
+    columns = [_pair_coefficients(face, rows, a, b) for a, b in pairs]
+    index: dict[tuple, int] = {}
+    for coeffs in columns:
+        for key in coeffs:
+            index.setdefault(key, len(index))
+    if any(key not in index for key in target):
+        return False, "the target has a monomial outside the span of the reduced Gram basis"
+    x = [Fraction(float(start[a, b])) for a, b in pairs]
+    current: ExactPoly = {}
+    for coeffs, xc in zip(columns, x):
+        for key, v in coeffs.items():
+            current[key] = current.get(key, Fraction(0)) + v * xc
+    residual = {key: target.get(key, Fraction(0)) - current.get(key, Fraction(0)) for key in index}
+    if all(len(c) == 1 for c in columns):  # identity face: L L^T is diagonal (Peyrl-Parrilo)
+        weight: dict[tuple, Fraction] = {}
+        for coeffs in columns:
+            (key, v), = coeffs.items()
+            weight[key] = weight.get(key, Fraction(0)) + v * v
+        for c, coeffs in enumerate(columns):
+            (key, v), = coeffs.items()
+            x[c] += v * residual[key] / weight[key]
+    else:
+        keys = list(index)
+        lmat = [[columns[c].get(key, Fraction(0)) for c in range(len(pairs))] for key in keys]
+        llt = [[sum(ri[c] * rj[c] for c in range(len(pairs)) if ri[c] and rj[c]) for rj in lmat] for ri in lmat]
+        y = solve_consistent(llt, [residual[key] for key in keys])
+        if y is None:
+            return False, "the Gram identity has no exact solution on the reduced face"
+        for c in range(len(pairs)):
+            x[c] += sum(lmat[u][c] * y[u] for u in range(len(keys)) if lmat[u][c])
+    qred = [[Fraction(0)] * k for _ in range(k)]
+    for (a, b), v in zip(pairs, x):
+        qred[a][b] = qred[b][a] = v
+    if not is_psd(qred):
+        return False, f"the exactly projected Gram matrix (face dimension {k} of {n}) is not PSD"
+    return True, f"exact rational certificate (face dimension {k} of {n}, {len(zeros)} rational zeros)"
