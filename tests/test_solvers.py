@@ -43,3 +43,22 @@ def test_unknown_solver_is_refused():
     prog, _ = bound_program()
     with pytest.raises(SolverUnavailableError):
         solve_program(prog, solver=object())
+
+
+def test_sdpa_reduction_round_trip():
+    """The SDPAP standard form reproduces the neutral problem (no SDPA needed)."""
+    from netbarrier.solvers.sdpa_backend import reduce
+
+    x, y = variables(("x", "y"))
+    prog = SOSProgram(("x", "y"))
+    gamma = prog.new_scalar("gamma", nonnegative=True)
+    prog.add_sos(x**4 + y**4 - 3 * x**2 * y + x + 5 - gamma, "lower")
+    prog.add_nonnegative_on(x**2 + 2 - gamma * 0.5, Box(("x", "y"), [-1, 0], [2, 1]), "box")
+    prog.maximize(gamma)
+    result = solve_program(prog, interior=False)
+    big_a, big_b, c, (free, nonneg, sizes), T = reduce(result.compiled.problem)
+    assert nonneg == 1 and len(sizes) == len([b for b in prog.blocks if b.kind == "gram"])
+    lifted = np.linalg.lstsq(T.toarray(), result.output.x, rcond=None)[0]
+    np.testing.assert_allclose(T @ lifted, result.output.x, atol=1e-12)
+    np.testing.assert_allclose(big_a @ lifted, big_b, atol=1e-7)
+    assert c @ lifted == pytest.approx(result.compiled.problem.q @ result.output.x)
