@@ -1,5 +1,6 @@
 """Backend adapters agree on reference problems; unknown solvers are refused."""
 
+import numpy as np
 import pytest
 
 from netbarrier import SolverUnavailableError, variables
