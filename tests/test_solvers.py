@@ -63,3 +63,17 @@ def test_sdpa_reduction_round_trip():
     np.testing.assert_allclose(T @ lifted, result.output.x, atol=1e-12)
     np.testing.assert_allclose(big_a @ lifted, big_b, atol=1e-7)
     assert c @ lifted == pytest.approx(result.compiled.problem.q @ result.output.x)
+
+
+def test_mosek_data_layout_and_refusal():
+    from netbarrier.solvers import mosek_backend
+
+    # coefficients on vec(X) (column-major) -> symmetric lower-triangle A_bar
+    i, j, v = mosek_backend.lower_triangle_entries(np.array([1.0, 2.0, 3.0, 4.0]), 2)
+    assert (i.tolist(), j.tolist(), v.tolist()) == ([0, 1, 1], [0, 0, 1], [1.0, 2.5, 4.0])
+    full = mosek_backend._symmetric_from_lower(np.array([1.0, 2.0, 3.0]), 2)
+    np.testing.assert_array_equal(full, [[1.0, 2.0], [2.0, 3.0]])
+    reason = mosek_backend.unavailable_reason()
+    if reason is not None:  # not installed or not licensed here: refused with the reason, never a traceback
+        with pytest.raises(SolverUnavailableError, match="mosek|MOSEK"):
+            get_backend("mosek")

@@ -6,6 +6,7 @@ name       module                          availability
 clarabel   ``clarabel_backend``            always (runtime dependency)
 scs        ``scs_backend``                 ``pip install netbarrier[scs]``
 sdpa       ``sdpa_backend``                ``pip install netbarrier[sdpa]``
+mosek      ``mosek_backend``               ``pip install netbarrier[mosek]`` and a licence
 =========  ==============================  =====================================
 
 Any object with a ``solve(problem, settings) -> SolverOutput`` method (such as
@@ -23,6 +24,7 @@ BACKENDS = {
     "clarabel": "clarabel_backend",
     "scs": "scs_backend",
     "sdpa": "sdpa_backend",
+    "mosek": "mosek_backend",
 }
 DEFAULT_SOLVER = "clarabel"
 
