@@ -72,8 +72,10 @@ class Box:
         space = self.variables if space is None else check_variables(space)
         out = []
         for name, lo, hi in zip(self.variables, self.lower, self.upper):
-            z = Polynomial.variable(name, space)
-            out.append((z - lo) * (hi - z))
+            exps = np.zeros((3, len(space)), dtype=np.int64)
+            exps[1:, space.index(name)] = (1, 2)
+            coefs = np.array([-lo * hi, lo + hi, -1.0])  # (z - lo)(hi - z) = -lo hi + (lo + hi) z - z^2
+            out.append(Polynomial._merged(space, exps, coefs))
         return tuple(out)
 
     def contains(self, points) -> np.ndarray:

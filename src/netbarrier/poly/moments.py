@@ -16,7 +16,6 @@ from math import comb
 from typing import Callable, Sequence
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..errors import PolynomialError
 from .parametric import ParametricPolynomial
@@ -89,9 +88,9 @@ def expectation(poly, noise_variables: Sequence[str], moments: MomentFunction):
         raise PolynomialError("moment function must return one finite value per multi-index")
     exps = poly.exponents[:, rest_cols]
     if isinstance(poly, ParametricPolynomial):
-        return ParametricPolynomial._make(
-            rest_vars, exps, poly.constant * values, sp.diags(values) @ poly.linear
-        )
+        lin = poly.linear.copy()
+        lin.data = lin.data * np.repeat(values, np.diff(lin.indptr))
+        return ParametricPolynomial._make(rest_vars, exps, poly.constant * values, lin)
     if isinstance(poly, Polynomial):
         return Polynomial._merged(rest_vars, exps, poly.coefficients * values)
     raise PolynomialError(f"expectation needs a polynomial, got {type(poly).__name__}")

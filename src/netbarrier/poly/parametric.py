@@ -29,12 +29,13 @@ def _aggregate(exponents, constant, linear):
     """Merge duplicate monomials, sort canonically, drop identically-zero terms."""
     uniq, inverse = unique_rows(exponents)
     m = exponents.shape[0]
+    linear = linear.tocsr()
     if uniq.shape[0] == m and np.all(inverse == np.arange(m)):
-        const, lin = constant, linear.tocsr()
+        const, lin = constant, linear
     else:
-        agg = sp.csr_matrix((np.ones(m), (inverse, np.arange(m))), shape=(uniq.shape[0], m))
-        const = agg @ constant
-        lin = (agg @ linear).tocsr()
+        const = np.bincount(inverse, weights=constant, minlength=uniq.shape[0])
+        entry_rows = inverse[np.repeat(np.arange(m), np.diff(linear.indptr))]
+        lin = sp.csr_matrix((linear.data, (entry_rows, linear.indices)), shape=(uniq.shape[0], linear.shape[1]))
     lin.eliminate_zeros()
     keep = (const != 0.0) | (np.diff(lin.indptr) > 0)
     if not keep.all():
@@ -92,6 +93,22 @@ class ParametricPolynomial:
         for name, value in (("variables", variables), ("exponents", exps), ("constant", const), ("linear", lin)):
             object.__setattr__(obj, name, value)
         return obj
+
+    @classmethod
+    def sum(cls, terms) -> "ParametricPolynomial":
+        """``sum(terms)`` with one aggregation (all terms over one variable tuple)."""
+        terms = list(terms)
+        if not terms:
+            raise PolynomialError("sum() needs at least one parametric polynomial")
+        for t in terms[1:]:
+            require_same_variables(terms[0].variables, t.variables)
+        width = max(t.width for t in terms)
+        return cls._make(
+            terms[0].variables,
+            np.vstack([t.exponents for t in terms]),
+            np.concatenate([t.constant for t in terms]),
+            sp.vstack([_pad(t.linear, width) for t in terms], format="csr"),
+        )
 
     @classmethod
     def from_polynomial(cls, poly: Polynomial, width: int = 0) -> "ParametricPolynomial":
@@ -194,7 +211,8 @@ class ParametricPolynomial:
         owner = np.repeat(np.arange(m1), m2)
         scale = np.tile(other.coefficients, m1)
         const = self.constant[owner] * scale
-        lin = sp.diags(scale) @ self.linear[owner]
+        lin = self.linear[owner]
+        lin.data = lin.data * np.repeat(scale, np.diff(lin.indptr))
         return ParametricPolynomial._make(self.variables, exps, const, lin)
 
     __rmul__ = __mul__

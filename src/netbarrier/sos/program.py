@@ -314,9 +314,7 @@ class SOSProgram:
         if scaled.nterms == 0 and len(weights) == 1:
             raise SOSProgramError(f"constraint {name!r}: the polynomial is identically zero")
         blocks, gram_parts = self._certificate_blocks(name, scaled, weights, multiplier_degree)
-        identity = scaled
-        for weight, part in zip(weights, gram_parts):
-            identity = identity - part * weight if part is not None else identity
+        identity = ParametricPolynomial.sum([scaled] + [-(part * weight) for weight, part in zip(weights, gram_parts)])
         self.equalities.append(EqualityConstraint(name + "/identity", identity, certificate=name))
         con = SOSConstraint(name, expr, domain, rescaling, scaled, tuple(weights), tuple(blocks), reference)
         self.sos_constraints.append(con)
