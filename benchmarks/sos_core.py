@@ -79,6 +79,45 @@ def timed_peer_solve(prob, start):
     return build, solve, float(prob.value)
 
 
+def _peer_worker(queue, name, args):
+    try:
+        if name == "acc":
+            import acc_sos
+
+            start = time.perf_counter()
+            queue.put(timed_peer_solve(acc_sos.build_peer(), start))
+        else:
+            queue.put(peer_random(*args))
+    except Exception as exc:  # noqa: BLE001 - the failure is reported in the row
+        queue.put(exc)
+
+
+def run_peer(name, args, timeout):
+    """Run a peer case in a child process; None when it exceeds ``timeout`` seconds."""
+    import multiprocessing as mp
+
+    queue = mp.get_context("fork").Queue()
+    proc = mp.get_context("fork").Process(target=_peer_worker, args=(queue, name, args))
+    proc.start()
+    proc.join(timeout)
+    if proc.is_alive():
+        proc.kill()
+        proc.join()
+        return None
+    out = queue.get()
+    if isinstance(out, Exception):
+        raise out
+    return out
+
+
+def apply_peer(row, outcome, timeout):
+    if outcome is None:
+        row.update(peer_total_s=None, peer_timeout_s=timeout, peer_objective=None)
+    else:
+        pb, ps, pobj = outcome
+        row.update(peer_total_s=pb + ps, peer_build_s=pb, peer_objective=pobj)
+
+
 def other_backends(result):
     """Solve the same conic problem with SCS and SDPA; (name -> (status, seconds))."""
     from netbarrier.solvers import SolverSettings, get_backend
@@ -104,7 +143,10 @@ def main():
     parser.add_argument("--no-peer", action="store_true", help="skip the sumofsquares peer")
     parser.add_argument("--cases", default=None, help="comma-separated n:2d list (default: all six)")
     parser.add_argument("--no-acc", action="store_true", help="skip the ACC case")
+    parser.add_argument("--peer-timeout", type=float, default=600.0,
+                        help="seconds before a peer case is stopped and reported as a lower bound (default 600)")
     args = parser.parse_args()
+    netbarrier_random(2, 1, seed=0)  # warm-up: the first solve of a process pays for loading BLAS
     cases = CASES[:1] if args.smallest else CASES
     if args.cases is not None:
         cases = [tuple(int(v) for v in item.split(":")) for item in args.cases.split(",") if item]
@@ -113,8 +155,7 @@ def main():
         build, solve, obj, result = netbarrier_random(n, two_d // 2, seed=n * 100 + two_d)
         row = {"name": f"random_n{n}_2d{two_d}", "build_s": build, "solve_s": solve, "objective": obj}
         if not args.no_peer:
-            pb, ps, pobj = peer_random(n, two_d // 2, seed=n * 100 + two_d)
-            row.update(peer_total_s=pb + ps, peer_build_s=pb, peer_objective=pobj)
+            apply_peer(row, run_peer("random", (n, two_d // 2, n * 100 + two_d), args.peer_timeout), args.peer_timeout)
         row["backends"] = other_backends(result)
         row["target"] = (n, two_d) in TARGET_CASES
         rows.append(row)
@@ -126,20 +167,20 @@ def main():
         row = {"name": "acc_approach_A_degree4", "build_s": result.build_time, "solve_s": result.solve_time,
                "objective": result.objective, "target": True}
         if not args.no_peer:
-            start = time.perf_counter()
-            prob = acc_sos.build_peer()
-            pb, ps, pobj = timed_peer_solve(prob, start)
-            row.update(peer_total_s=pb + ps, peer_build_s=pb, peer_objective=pobj)
+            apply_peer(row, run_peer("acc", (), args.peer_timeout), args.peer_timeout)
         row["backends"] = other_backends(result)
         rows.append(row)
         print_row(row)
     acc = [r for r in rows if r["name"].startswith("acc")]
-    speedup = (acc[0]["peer_total_s"] / (acc[0]["build_s"] + acc[0]["solve_s"])
-               if acc and "peer_total_s" in acc[0] else None)
+    speedup = None
+    if acc and "peer_total_s" in acc[0]:
+        peer = acc[0]["peer_total_s"] if acc[0]["peer_total_s"] is not None else acc[0]["peer_timeout_s"]
+        speedup = peer / (acc[0]["build_s"] + acc[0]["solve_s"])  # a lower bound when the peer timed out
     ratios = [r["build_s"] / r["solve_s"] for r in rows if r["target"]]
     summary = {"cases": [{k: r.get(k) for k in ("name", "build_s", "solve_s", "objective", "peer_total_s",
-                                                 "peer_objective", "backends")} for r in rows],
-               "acc_speedup_vs_peer": speedup, "max_build_over_solve": max(ratios, default=None),
+                                                 "peer_timeout_s", "peer_objective", "backends")} for r in rows],
+               "acc_speedup_vs_peer": speedup,
+               "acc_speedup_is_lower_bound": bool(acc and acc[0].get("peer_timeout_s") is not None), "max_build_over_solve": max(ratios, default=None),
                "peer_solver": None if args.no_peer else "cvxopt (picos offers no Clarabel interface)"}
     print(json.dumps(summary))
 
@@ -148,7 +189,9 @@ def print_row(row):
     total = row["build_s"] + row["solve_s"]
     line = (f"{row['name']:<26} build {row['build_s']:8.4f}s  solve {row['solve_s']:8.4f}s  total {total:8.4f}s  "
             f"obj {row['objective']:.8g}")
-    if "peer_total_s" in row:
+    if row.get("peer_timeout_s") is not None:
+        line += f" | peer did not finish in {row['peer_timeout_s']:.0f}s (ratio > {row['peer_timeout_s'] / total:.0f}x)"
+    elif "peer_total_s" in row:
         rel = abs(row["objective"] - row["peer_objective"]) / max(1e-12, abs(row["peer_objective"]))
         line += (f" | peer total {row['peer_total_s']:8.3f}s obj {row['peer_objective']:.8g} "
                  f"rel.diff {rel:.1e} ratio {row['peer_total_s'] / total:6.1f}x")
