@@ -185,3 +185,58 @@ def intersection(*domains: Box | SemialgebraicSet, space: Sequence[str] | None =
         tuple(g for p in parts for g in p.inequalities),
         tuple(b for p in parts for b in p.boxes),
     )
+
+
+def inflate(box: Box, epsilon: float, within: Box | None = None) -> Box:
+    """``X_b^eps = {z : exists x in box, ||z - x||_inf <= eps}`` (optionally intersected with ``within``).
+
+    For a box this is the box grown by ``eps`` on every side (SPEC section 2.1).
+    """
+    if not np.isfinite(epsilon) or epsilon < 0:
+        raise SOSProgramError(f"inflation radius must be a finite number >= 0, got {epsilon!r}")
+    lower, upper = box.lower - epsilon, box.upper + epsilon
+    if within is not None:
+        lower, upper = np.maximum(lower, within.lower), np.minimum(upper, within.upper)
+    return Box(box.variables, lower, upper)
+
+
+def boxes_intersect(a: Box, b: Box) -> bool:
+    """Whether two closed boxes over the same variables share a point."""
+    return bool(np.all(a.lower <= b.upper) and np.all(b.lower <= a.upper))
+
+
+def box_contains(outer: Box, inner: Box) -> bool:
+    return bool(np.all(outer.lower <= inner.lower) and np.all(inner.upper <= outer.upper))
+
+
+@dataclass(frozen=True, eq=False)
+class BoxUnion:
+    """A finite union of boxes over the same variables (an unsafe set, typically)."""
+
+    boxes: tuple[Box, ...]
+
+    def __post_init__(self):
+        boxes = tuple(self.boxes)
+        if not boxes:
+            raise SOSProgramError("a union of boxes needs at least one box")
+        for b in boxes[1:]:
+            if b.variables != boxes[0].variables:
+                raise SOSProgramError("all boxes of a union must be over the same variables")
+        object.__setattr__(self, "boxes", boxes)
+
+    @property
+    def variables(self) -> tuple[str, ...]:
+        return self.boxes[0].variables
+
+    def contains(self, points) -> np.ndarray:
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+        inside = np.zeros(pts.shape[0], dtype=bool)
+        for b in self.boxes:
+            inside |= b.contains(pts)
+        return inside
+
+    def inflate(self, epsilon: float, within: Box | None = None) -> "BoxUnion":
+        return BoxUnion(tuple(inflate(b, epsilon, within) for b in self.boxes))
+
+    def intersects(self, box: Box) -> bool:
+        return any(boxes_intersect(b, box) for b in self.boxes)

@@ -1,0 +1,177 @@
+"""Networks of subsystems (Defs. 4.1-4.2 of the paper): instances and named connections.
+
+An :class:`Edge` ``source.output -> target.input`` sets ``w_target[input] =
+y1_source[output]``; the estimators are wired the same way (``wh`` from the
+neighbours' estimates).  An internal input with no edge is 0 (the platoon
+leader).  Builders return edge lists for common topologies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import product
+
+import numpy as np
+
+from .errors import ModelError
+from .poly import Polynomial
+from .sets import Box
+from .systems import Controller, Estimator, Subsystem
+
+
+@dataclass(frozen=True, eq=False)
+class Instance:
+    """One subsystem of the network with its estimator and (optional) controller."""
+
+    name: str
+    subsystem: Subsystem
+    estimator: Estimator
+    controller: Controller | None = None
+
+
+@dataclass(frozen=True)
+class Edge:
+    """``source`` internal output ``output`` feeds ``target`` internal input ``input`` (indices)."""
+
+    source: str
+    target: str
+    output: int = 0
+    input: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class Network:
+    instances: tuple[Instance, ...]
+    edges: tuple[Edge, ...]
+
+    def __post_init__(self):
+        instances, edges = tuple(self.instances), tuple(self.edges)
+        if not instances:
+            raise ModelError("a network needs at least one instance (N >= 1)")
+        index = {}
+        for k, inst in enumerate(instances):
+            if inst.name in index:
+                raise ModelError(f"duplicate instance name {inst.name!r}")
+            index[inst.name] = k
+        fed = {}
+        for e in edges:
+            for end in (e.source, e.target):
+                if end not in index:
+                    raise ModelError(f"edge {e.source} -> {e.target}: unknown instance {end!r}")
+            src, dst = instances[index[e.source]].subsystem, instances[index[e.target]].subsystem
+            if not 0 <= e.output < len(src.internal_output):
+                raise ModelError(f"edge {e.source} -> {e.target}: output index {e.output} out of range "
+                                 f"({e.source} has {len(src.internal_output)} internal outputs)")
+            if not 0 <= e.input < len(dst.internal_inputs):
+                raise ModelError(f"edge {e.source} -> {e.target}: input index {e.input} out of range "
+                                 f"({e.target} has {len(dst.internal_inputs)} internal inputs)")
+            key = (e.target, e.input)
+            if key in fed:
+                raise ModelError(f"internal input {e.input} of {e.target!r} is fed twice ({fed[key]} and {e.source})")
+            fed[key] = e.source
+        object.__setattr__(self, "instances", instances)
+        object.__setattr__(self, "edges", edges)
+        object.__setattr__(self, "_index", index)
+
+    def __len__(self) -> int:
+        return len(self.instances)
+
+    def index(self, name: str) -> int:
+        return self._index[name]
+
+    def incoming(self) -> dict[str, list[Edge]]:
+        out: dict[str, list[Edge]] = {inst.name: [] for inst in self.instances}
+        for e in self.edges:
+            out[e.target].append(e)
+        return out
+
+
+# ---------------------------------------------------------------- topologies
+def chain_edges(names, output: int = 0, input: int = 0) -> list[Edge]:
+    """``names[k-1] -> names[k]`` (a platoon: each follows the one ahead)."""
+    return [Edge(a, b, output, input) for a, b in zip(names[:-1], names[1:])]
+
+
+def ring_edges(names, output: int = 0, input: int = 0) -> list[Edge]:
+    return chain_edges(names, output, input) + ([Edge(names[-1], names[0], output, input)] if len(names) > 1 else [])
+
+
+def star_edges(names, center: int = 0, output: int = 0, input: int = 0) -> list[Edge]:
+    """The hub ``names[center]`` feeds every other instance."""
+    return [Edge(names[center], n, output, input) for k, n in enumerate(names) if k != center]
+
+
+def grid_edges(names, rows: int, cols: int, output: int = 0) -> list[Edge]:
+    """Row-major grid: the left neighbour feeds input 0, the upper neighbour input 1."""
+    if rows * cols != len(names):
+        raise ModelError(f"a {rows}x{cols} grid needs {rows * cols} instances, got {len(names)}")
+    edges = []
+    for r, c in product(range(rows), range(cols)):
+        here = names[r * cols + c]
+        if c > 0:
+            edges.append(Edge(names[r * cols + c - 1], here, output, 0))
+        if r > 0:
+            edges.append(Edge(names[(r - 1) * cols + c], here, output, 1))
+    return edges
+
+
+# ------------------------------------------------------------ range checking
+def _term_interval(lo, hi, e):
+    if e == 0:
+        return 1.0, 1.0
+    cands = [lo**e, hi**e]
+    if e % 2 == 0 and lo < 0 < hi:
+        cands.append(0.0)
+    return min(cands), max(cands)
+
+
+def interval_range(poly: Polynomial, box_lower, box_upper) -> tuple[float, float]:
+    """A sound outer bound of ``poly`` over a box (natural interval extension, per term)."""
+    total_lo = total_hi = 0.0
+    for row, c in zip(poly.exponents.tolist(), poly.coefficients):
+        lo, hi = 1.0, 1.0
+        for j, e in enumerate(row):
+            a, b = _term_interval(box_lower[j], box_upper[j], e)
+            prods = [lo * a, lo * b, hi * a, hi * b]
+            lo, hi = min(prods), max(prods)
+        lo, hi = sorted((c * lo, c * hi))
+        total_lo, total_hi = total_lo + lo, total_hi + hi
+    return total_lo, total_hi
+
+
+def polynomial_range(poly: Polynomial, box: Box, depth: int = 6) -> tuple[float, float]:
+    """Outer bound of ``poly`` over ``box`` refined by bisecting the widest side ``depth`` times."""
+    pieces = [(box.lower.astype(float), box.upper.astype(float))]
+    for _ in range(depth):
+        nxt = []
+        for lo, hi in pieces:
+            j = int(np.argmax(hi - lo))
+            mid = (lo[j] + hi[j]) / 2
+            a_hi, b_lo = hi.copy(), lo.copy()
+            a_hi[j], b_lo[j] = mid, mid
+            nxt += [(lo, a_hi), (b_lo, hi)]
+        pieces = nxt
+    bounds = [interval_range(poly, lo, hi) for lo, hi in pieces]
+    return min(b[0] for b in bounds), max(b[1] for b in bounds)
+
+
+def check_internal_input_ranges(network: Network) -> list[str]:
+    """Edges whose source output range over its ``X`` is not provably inside the target's ``W``.
+
+    Returns one message per offending edge (empty when every ``W`` covers its feeds).
+    """
+    problems = []
+    for e in network.edges:
+        src = network.instances[network.index(e.source)].subsystem
+        dst = network.instances[network.index(e.target)].subsystem
+        h = src.internal_output[e.output].embed(src.space) if src.internal_output[e.output].variables != src.space \
+            else src.internal_output[e.output]
+        states_only = Polynomial(src.states, h.exponents[:, : src.n_states], h.coefficients)
+        lo, hi = polynomial_range(states_only, src.state_set)
+        w = dst.internal_input_set
+        wl, wu = float(w.lower[e.input]), float(w.upper[e.input])
+        if lo < wl or hi > wu:
+            problems.append(
+                f"edge {e.source} -> {e.target}: output {e.output} of {e.source} ranges over "
+                f"[{lo:.6g}, {hi:.6g}] on its state set, not inside W[{e.input}] = [{wl:.6g}, {wu:.6g}] of {e.target}")
+    return problems
