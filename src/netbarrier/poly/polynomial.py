@@ -101,6 +101,8 @@ class Polynomial:
 
     @classmethod
     def _merged(cls, variables, exponents, coefficients) -> "Polynomial":
+        if not np.all(np.isfinite(coefficients)):
+            raise PolynomialError("polynomial coefficients overflowed to inf or NaN")
         exps, coefs = merge_terms(exponents, coefficients)
         return cls._canonical(variables, exps, coefs)
 
@@ -236,7 +238,8 @@ class Polynomial:
         if self.nterms == 0 or other.nterms == 0:
             return Polynomial.zero(self.variables)
         exps = (self.exponents[:, None, :] + other.exponents[None, :, :]).reshape(-1, self.nvars)
-        coefs = np.multiply.outer(self.coefficients, other.coefficients).reshape(-1)
+        with np.errstate(over="ignore", invalid="ignore"):
+            coefs = np.multiply.outer(self.coefficients, other.coefficients).reshape(-1)
         return Polynomial._merged(self.variables, exps, coefs)
 
     __rmul__ = __mul__

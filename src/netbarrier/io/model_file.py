@@ -1,0 +1,568 @@
+"""Model files (TOML) to :class:`Model` objects; every error names file, key and expectation.
+
+The reference for every key (type and default) is the README section "Model file reference";
+``examples/acc_platoon.toml`` is a complete example.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+try:  # Python >= 3.11
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover
+    import tomli as tomllib
+
+from ..errors import ModelError
+from ..network import Edge, Instance, Network, chain_edges, check_internal_input_ranges, grid_edges, ring_edges, \
+    star_edges
+from ..noise import GaussianNoise, MomentTableNoise, UniformNoise
+from ..sets import Box, BoxUnion
+from ..systems import Subsystem, hat, kalman_gain, luenberger, make_controller, make_estimator, place_observer_gain
+from .expressions import parse_polynomial
+
+REQUIRED = object()
+TOP_KEYS = ("model", "types", "network", "certificate", "simulation")
+TYPE_KEYS = ("states", "inputs", "internal_inputs", "process_noise", "measurement_noise", "parameters", "dynamics",
+             "internal_output", "measurement", "sets", "noise", "estimator", "controllers")
+SET_KEYS = ("state", "input", "internal_input", "initial", "unsafe")
+TOPOLOGIES = ("chain", "ring", "star", "grid", "edges", "none")
+
+
+class ModelFileError(ModelError):
+    """A model file is malformed.  ``file``, ``key`` and ``expected`` say where and what."""
+
+    def __init__(self, file: str, key: str, message: str, expected: str | None = None):
+        self.file, self.key, self.expected = file, key, expected
+        text = f"{file}: {key or '<top level>'}: {message}"
+        if expected:
+            text += f"; expected {expected}"
+        super().__init__(text)
+
+
+@dataclass(frozen=True)
+class CertificateOptions:
+    """``[certificate]``: options of the local certificates (used by the certificates layer).
+
+    Defaults: approaches ``["A"]``, degree 4, multiplier_degree None (automatic), kappa 0.95,
+    rho_bound 4e-8, alpha 1e-5, domain ``"strict"``, epsilon 0.01, measurement_model
+    ``"error-bounded"``, solver ``"clarabel"``.
+    """
+
+    approaches: tuple[str, ...] = ("A",)
+    degree: int = 4
+    multiplier_degree: int | None = None
+    kappa: float = 0.95
+    rho_bound: float = 4e-8
+    alpha: float = 1e-5
+    domain: str = "strict"
+    epsilon: float = 0.01
+    measurement_model: str = "error-bounded"
+    solver: str = "clarabel"
+
+
+@dataclass(frozen=True)
+class SimulationOptions:
+    """``[simulation]``: runs (1000), seed (0), initial ("random"), memory_budget_mb (512)."""
+
+    runs: int = 1000
+    seed: int = 0
+    initial: str = "random"
+    memory_budget_mb: float = 512.0
+
+
+@dataclass(frozen=True, eq=False)
+class TypeSpec:
+    name: str
+    raw: dict
+    subsystems: dict = field(default_factory=dict)  # frozen parameter items -> (Subsystem, Estimator, controllers)
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """A loaded model: named types, instances, edges and options."""
+
+    name: str
+    path: str
+    horizon: int
+    instances: tuple[tuple[str, str, tuple], ...]  # (name, type, parameter overrides)
+    edges: tuple[Edge, ...]
+    certificate: CertificateOptions
+    simulation: SimulationOptions
+    _built: dict
+
+    def controllers(self) -> tuple[str, ...]:
+        names = set()
+        for _, _, ctrls in self._built.values():
+            names |= set(ctrls)
+        return tuple(sorted(names))
+
+    def network(self, controller: str | None = None) -> Network:
+        """The network with the named controller on every instance (None: no controllers)."""
+        instances = []
+        for name, type_name, params in self.instances:
+            sub, est, ctrls = self._built[(type_name, params)]
+            if controller is not None and controller not in ctrls:
+                raise ModelError(f"{self.path}: type {type_name!r} has no controller {controller!r} "
+                                 f"(it has {sorted(ctrls) or 'none'})")
+            instances.append(Instance(name, sub, est, ctrls.get(controller) if controller else None))
+        return Network(tuple(instances), self.edges)
+
+    def distinct_subsystems(self) -> list[tuple[str, tuple, int]]:
+        """``(type, parameters, instance count)`` of every distinct subsystem."""
+        counts: dict = {}
+        for _, type_name, params in self.instances:
+            counts[(type_name, params)] = counts.get((type_name, params), 0) + 1
+        return [(t, p, c) for (t, p), c in counts.items()]
+
+    def range_problems(self) -> list[str]:
+        return check_internal_input_ranges(self.network())
+
+    def summary(self) -> str:
+        lines = [f"model {self.name!r} ({self.path}): horizon {self.horizon}, {len(self.instances)} instances, "
+                 f"{len(self.edges)} edges"]
+        for (type_name, params), (sub, est, ctrls) in self._built.items():
+            count = sum(1 for _, t, p in self.instances if (t, p) == (type_name, params))
+            tag = f" with {dict(params)}" if params else ""
+            lines.append(f"  type {type_name}{tag}: {count} instances, states {list(sub.states)}, inputs "
+                         f"{list(sub.inputs)}, internal inputs {list(sub.internal_inputs)}, measurements "
+                         f"{len(sub.measurement)}, controllers {sorted(ctrls) or 'none'}")
+            lines.append(f"    X = {_box_text(sub.state_set)}, X_a = {_box_text(sub.initial_set)}, U = "
+                         f"{_box_text(sub.input_set)}, X_b = " + " u ".join(_box_text(b) for b in sub.unsafe_set.boxes))
+        return "\n".join(lines)
+
+
+def _box_text(box: Box) -> str:
+    return " x ".join(f"[{lo:g}, {hi:g}]" for lo, hi in zip(box.lower, box.upper))
+
+
+class _Reader:
+    def __init__(self, file: str):
+        self.file = file
+
+    def fail(self, key, message, expected=None):
+        raise ModelFileError(self.file, key, message, expected)
+
+    def table(self, data, key, allowed):
+        if not isinstance(data, dict):
+            self.fail(key, f"is a {type(data).__name__}", "a table")
+        unknown = [k for k in data if k not in allowed]
+        if unknown:
+            self.fail(f"{key}.{unknown[0]}" if key else unknown[0], "unknown key",
+                      f"one of {', '.join(allowed)}")
+        return data
+
+    def get(self, data, name, key, kind, default=REQUIRED):
+        path = f"{key}.{name}" if key else name
+        if name not in data:
+            if default is REQUIRED:
+                self.fail(path, "is missing", _KIND_TEXT.get(kind, kind))
+            return default
+        return self.check(data[name], path, kind)
+
+    def check(self, value, path, kind):
+        if kind == "str" and not isinstance(value, str):
+            self.fail(path, f"is {value!r}", "a string")
+        if kind == "int" and (isinstance(value, bool) or not isinstance(value, int)):
+            self.fail(path, f"is {value!r}", "an integer")
+        if kind == "number":
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                self.fail(path, f"is {value!r}", "a finite number")
+            value = float(value)
+        if kind == "names":
+            if not isinstance(value, list) or not all(isinstance(v, str) and v.isidentifier() for v in value):
+                self.fail(path, f"is {value!r}", "a list of identifier strings")
+            if len(set(value)) != len(value):
+                self.fail(path, f"repeats a name in {value!r}", "distinct names")
+        if kind == "strings" and (not isinstance(value, list) or not all(isinstance(v, str) for v in value)):
+            self.fail(path, f"is {value!r}", "a list of strings")
+        if kind == "numbers":
+            if not isinstance(value, list) or not all(
+                    not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) for v in value):
+                self.fail(path, f"is {value!r}", "a list of finite numbers")
+            value = [float(v) for v in value]
+        if kind == "matrix":
+            if not isinstance(value, list) or not value or not all(isinstance(r, list) for r in value):
+                self.fail(path, f"is {value!r}", "a matrix (list of rows of numbers)")
+            rows = [self.check(r, f"{path}[{i}]", "numbers") for i, r in enumerate(value)]
+            if len({len(r) for r in rows}) != 1:
+                self.fail(path, "has rows of different lengths", "a rectangular matrix")
+            value = rows
+        return value
+
+
+_KIND_TEXT = {"table-any": "a table", "str": "a string", "int": "an integer", "number": "a number", "names": "a list of names",
+              "strings": "a list of strings", "numbers": "a list of numbers", "matrix": "a matrix"}
+
+
+def load_model(path) -> Model:
+    """Load and validate a model file (raises :class:`ModelFileError`)."""
+    path = Path(path)
+    name = str(path)
+    if path.suffix != ".toml":
+        raise ModelFileError(name, "", f"unsupported file extension {path.suffix or '(none)'!r}", "a .toml file")
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ModelFileError(name, "", "file not found", "an existing model file") from None
+    except OSError as exc:
+        raise ModelFileError(name, "", f"cannot be read ({exc.strerror})", "a readable file") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ModelFileError(name, "", f"is not UTF-8 text (byte {exc.start})", "a UTF-8 TOML file") from None
+    return loads_model(text, name)
+
+
+def loads_model(text: str, file: str = "<string>") -> Model:
+    reader = _Reader(file)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        line = getattr(exc, "lineno", None)
+        where = f" (line {line}, column {getattr(exc, 'colno', '?')})" if line else ""
+        msg = getattr(exc, "msg", str(exc))
+        raise ModelFileError(file, "", f"TOML syntax error{where}: {msg}", "valid TOML") from None
+    reader.table(data, "", TOP_KEYS)
+    model = reader.table(reader.get(data, "model", "", "table-any"), "model", ("name", "horizon"))
+    name = reader.get(model, "name", "model", "str")
+    horizon = reader.get(model, "horizon", "model", "int")
+    if horizon <= 0:
+        reader.fail("model.horizon", f"is {horizon}", "an integer >= 1")
+    if "types" not in data:
+        reader.fail("types", "is missing", "at least one [types.NAME] table")
+    types = reader.table(data["types"], "types", tuple(data["types"]) if isinstance(data["types"], dict) else ())
+    if not types:
+        reader.fail("types", "is empty", "at least one [types.NAME] table")
+    if "network" not in data:
+        reader.fail("network", "is missing", "a [network] table")
+    instances, edges = _network(reader, data["network"], types)
+    built = {}
+    for _, type_name, params in instances:
+        if (type_name, params) not in built:
+            built[(type_name, params)] = _build_type(reader, type_name, types[type_name], dict(params))
+    certificate = _certificate(reader, data.get("certificate", {}))
+    simulation = _simulation(reader, data.get("simulation", {}))
+    model_obj = Model(name, file, horizon, tuple(instances), tuple(edges), certificate, simulation, built)
+    try:
+        model_obj.network()
+    except ModelError as exc:
+        reader.fail("network", str(exc))
+    return model_obj
+
+
+def _network(reader, net, types):
+    reader.table(net, "network", ("type", "count", "prefix", "instances", "topology", "connection", "grid",
+                                  "center", "edges", "overrides"))
+    overrides = reader.table(net.get("overrides", {}), "network.overrides",
+                             tuple(net.get("overrides", {})) if isinstance(net.get("overrides", {}), dict) else ())
+    if "instances" in net:
+        listed = net["instances"]
+        if not isinstance(listed, list) or not listed:
+            reader.fail("network.instances", f"is {listed!r}", "a non-empty list of {name, type, parameters} tables")
+        instances = []
+        for k, item in enumerate(listed):
+            key = f"network.instances[{k}]"
+            reader.table(item, key, ("name", "type", "parameters"))
+            type_name = reader.get(item, "type", key, "str")
+            if type_name not in types:
+                reader.fail(f"{key}.type", f"unknown type {type_name!r}", f"one of {', '.join(types)}")
+            params = _parameters(reader, item.get("parameters", {}), f"{key}.parameters")
+            instances.append((reader.get(item, "name", key, "str"), type_name, params))
+    else:
+        type_name = reader.get(net, "type", "network", "str")
+        if type_name not in types:
+            reader.fail("network.type", f"unknown type {type_name!r}", f"one of {', '.join(types)}")
+        count = reader.get(net, "count", "network", "int")
+        if count <= 0:
+            reader.fail("network.count", f"is {count}", "an integer >= 1 (N = 0 is not a network)")
+        prefix = reader.get(net, "prefix", "network", "str", "x")
+        instances = [(f"{prefix}{k}", type_name, ()) for k in range(1, count + 1)]
+    names = [n for n, _, _ in instances]
+    seen = set()
+    for n in names:
+        if n in seen:
+            reader.fail("network.instances", f"duplicate instance name {n!r}", "distinct names")
+        seen.add(n)
+    for target, spec in overrides.items():
+        if target not in seen:
+            reader.fail(f"network.overrides.{target}", "unknown instance", "the name of an instance")
+        reader.table(spec, f"network.overrides.{target}", ("parameters",))
+        params = _parameters(reader, spec.get("parameters", {}), f"network.overrides.{target}.parameters")
+        instances = [(n, t, params if n == target else p) for n, t, p in instances]
+    topology = reader.get(net, "topology", "network", "str", "chain")
+    if topology not in TOPOLOGIES:
+        reader.fail("network.topology", f"is {topology!r}", f"one of {', '.join(TOPOLOGIES)}")
+    conn = reader.table(net.get("connection", {}), "network.connection", ("output", "input"))
+    output = reader.get(conn, "output", "network.connection", "int", 0)
+    input_ = reader.get(conn, "input", "network.connection", "int", 0)
+    if topology == "chain":
+        edges = chain_edges(names, output, input_)
+    elif topology == "ring":
+        edges = ring_edges(names, output, input_)
+    elif topology == "star":
+        center = reader.get(net, "center", "network", "int", 0)
+        if not 0 <= center < len(names):
+            reader.fail("network.center", f"is {center}", f"an instance index in 0..{len(names) - 1}")
+        edges = star_edges(names, center, output, input_)
+    elif topology == "grid":
+        grid = reader.table(net.get("grid", {}), "network.grid", ("rows", "cols"))
+        rows, cols = reader.get(grid, "rows", "network.grid", "int"), reader.get(grid, "cols", "network.grid", "int")
+        if rows * cols != len(names):
+            reader.fail("network.grid", f"{rows}x{cols} does not match {len(names)} instances", "rows * cols = N")
+        edges = grid_edges(names, rows, cols, output)
+    elif topology == "edges":
+        listed = net.get("edges")
+        if not isinstance(listed, list):
+            reader.fail("network.edges", f"is {listed!r}", "a list of {source, target, output, input} tables")
+        edges = []
+        for k, item in enumerate(listed):
+            key = f"network.edges[{k}]"
+            reader.table(item, key, ("source", "target", "output", "input"))
+            src, dst = reader.get(item, "source", key, "str"), reader.get(item, "target", key, "str")
+            for end, label in ((src, "source"), (dst, "target")):
+                if end not in seen:
+                    reader.fail(f"{key}.{label}", f"unknown instance {end!r}", "the name of an instance")
+            edges.append(Edge(src, dst, reader.get(item, "output", key, "int", 0), reader.get(item, "input", key, "int", 0)))
+    else:
+        edges = []
+    return instances, edges
+
+
+def _parameters(reader, params, key) -> tuple:
+    if not isinstance(params, dict):
+        reader.fail(key, f"is {params!r}", "a table of name = number")
+    return tuple(sorted((name, reader.check(v, f"{key}.{name}", "number")) for name, v in params.items()))
+
+
+def _box(reader, spec, key, names) -> Box:
+    reader.table(spec, key, ("lower", "upper"))
+    lower = reader.get(spec, "lower", key, "numbers")
+    upper = reader.get(spec, "upper", key, "numbers")
+    for label, values in (("lower", lower), ("upper", upper)):
+        if len(values) != len(names):
+            reader.fail(f"{key}.{label}", f"has {len(values)} entries", f"{len(names)} (one per {', '.join(names)})")
+    bad = [n for n, lo, hi in zip(names, lower, upper) if lo > hi]
+    if bad:
+        reader.fail(key, f"is empty or inverted: lower > upper for {', '.join(bad)}", "lower <= upper")
+    return Box(tuple(names), lower, upper)
+
+
+def _noise(reader, spec, key, dim):
+    reader.table(spec, key, ("kind", "mean", "std", "covariance", "lower", "upper", "moments"))
+    kind = reader.get(spec, "kind", key, "str")
+    if kind == "gaussian":
+        mean = reader.get(spec, "mean", key, "numbers", [0.0] * dim)
+        if len(mean) != dim:
+            reader.fail(f"{key}.mean", f"has {len(mean)} entries", f"{dim}")
+        if "covariance" in spec:
+            cov = reader.get(spec, "covariance", key, "matrix")
+            if len(cov) != dim or len(cov[0]) != dim:
+                reader.fail(f"{key}.covariance", f"is {len(cov)}x{len(cov[0])}", f"a {dim}x{dim} matrix")
+            try:
+                return GaussianNoise(mean, cov)
+            except ModelError as exc:
+                reader.fail(f"{key}.covariance", str(exc), "a symmetric positive semidefinite matrix")
+        std = reader.get(spec, "std", key, "numbers")
+        if len(std) != dim:
+            reader.fail(f"{key}.std", f"has {len(std)} entries", f"{dim}")
+        if any(s < 0 for s in std):
+            reader.fail(f"{key}.std", f"is {std}", "standard deviations >= 0")
+        return GaussianNoise.from_std(std, mean)
+    if kind == "uniform":
+        box = _box(reader, {k: spec[k] for k in ("lower", "upper") if k in spec}, key,
+                   [f"noise{j}" for j in range(dim)])
+        return UniformNoise(box.lower, box.upper)
+    if kind == "moments":
+        table = spec.get("moments")
+        if not isinstance(table, list):
+            reader.fail(f"{key}.moments", f"is {table!r}", "a list of {index = [...], value = ...} tables")
+        entries = {}
+        for k, item in enumerate(table):
+            ikey = f"{key}.moments[{k}]"
+            reader.table(item, ikey, ("index", "value"))
+            index = reader.get(item, "index", ikey, "numbers")
+            if len(index) != dim or any(v != int(v) or v < 0 for v in index):
+                reader.fail(f"{ikey}.index", f"is {index}", f"{dim} non-negative integers")
+            entries[tuple(int(v) for v in index)] = reader.get(item, "value", ikey, "number")
+        return MomentTableNoise(entries, dim)
+    reader.fail(f"{key}.kind", f"is {kind!r}", "one of gaussian, uniform, moments")
+
+
+def _build_type(reader, type_name, spec, overrides):
+    key = f"types.{type_name}"
+    reader.table(spec, key, TYPE_KEYS)
+    states = reader.get(spec, "states", key, "names")
+    inputs = reader.get(spec, "inputs", key, "names")
+    internal = reader.get(spec, "internal_inputs", key, "names", [])
+    s1 = reader.get(spec, "process_noise", key, "names", [])
+    s2 = reader.get(spec, "measurement_noise", key, "names", [])
+    if not states:
+        reader.fail(f"{key}.states", "is empty", "at least one state")
+    all_names = states + inputs + internal + s1 + s2
+    dup = sorted({n for n in all_names if all_names.count(n) > 1})
+    if dup:
+        reader.fail(key, f"variable names are used twice: {dup}", "distinct names across states, inputs, noises")
+    params = dict(_parameters(reader, spec.get("parameters", {}), f"{key}.parameters"))
+    unknown = [p for p in overrides if p not in params]
+    if unknown:
+        reader.fail(f"{key}.parameters", f"an instance overrides undeclared parameters {unknown}",
+                    f"parameters declared in {key}.parameters")
+    params.update(overrides)
+    space = tuple(all_names)
+
+    def exprs(name, count, allowed, label):
+        texts = reader.get(spec, name, key, "strings")
+        if count is not None and len(texts) != count:
+            reader.fail(f"{key}.{name}", f"has {len(texts)} entries", f"{count} (one per {label})")
+        out = []
+        for k, text in enumerate(texts):
+            try:
+                out.append(parse_polynomial(text, allowed, params).embed(space))
+            except ModelError as exc:
+                reader.fail(f"{key}.{name}[{k}]", str(exc), f"a polynomial in {', '.join(allowed)}")
+        return tuple(out)
+
+    dynamics = exprs("dynamics", len(states), states + inputs + internal + s1, "state")
+    h1 = exprs("internal_output", None, states, "internal output")
+    h2 = exprs("measurement", None, states + s2, "measurement")
+    sets = reader.table(reader.get(spec, "sets", key, "table-any"), f"{key}.sets", SET_KEYS)
+    sk = f"{key}.sets"
+    state_set = _box(reader, reader.get(sets, "state", sk, "table-any"), f"{sk}.state", states)
+    input_set = _box(reader, reader.get(sets, "input", sk, "table-any"), f"{sk}.input", inputs)
+    internal_set = _box(reader, reader.get(sets, "internal_input", sk, "table-any"), f"{sk}.internal_input",
+                        internal) if internal else None
+    initial = _box(reader, reader.get(sets, "initial", sk, "table-any"), f"{sk}.initial", states)
+    unsafe_raw = reader.get(sets, "unsafe", sk, "table-any")
+    unsafe_list = unsafe_raw if isinstance(unsafe_raw, list) else [unsafe_raw]
+    if not unsafe_list:
+        reader.fail(f"{sk}.unsafe", "is empty", "one box or a list of boxes")
+    unsafe = BoxUnion(tuple(_box(reader, b, f"{sk}.unsafe[{k}]", states) for k, b in enumerate(unsafe_list)))
+    if not all(lo >= slo and hi <= shi for lo, hi, slo, shi in zip(initial.lower, initial.upper, state_set.lower,
+                                                                  state_set.upper)):
+        reader.fail(f"{sk}.initial", "X_a is not inside the state set X", "initial bounds within the state bounds")
+    if unsafe.intersects(initial):
+        reader.fail(f"{sk}.unsafe", "X_b intersects the initial set X_a", "unsafe boxes disjoint from X_a")
+    noise = reader.table(reader.get(spec, "noise", key, "table-any", {}), f"{key}.noise", ("process", "measurement"))
+    zero = {"kind": "gaussian", "std": []}
+    process = _noise(reader, noise.get("process", dict(zero, std=[0.0] * len(s1))), f"{key}.noise.process", len(s1))
+    measure = _noise(reader, noise.get("measurement", dict(zero, std=[0.0] * len(s2))), f"{key}.noise.measurement",
+                     len(s2))
+    try:
+        sub = Subsystem(type_name, tuple(states), tuple(inputs), tuple(internal), tuple(s1), tuple(s2), dynamics,
+                        h1, h2, state_set, input_set, internal_set, initial, unsafe, process, measure)
+    except ModelError as exc:
+        reader.fail(key, str(exc))
+    est = _estimator(reader, reader.get(spec, "estimator", key, "table-any"), f"{key}.estimator", sub, params)
+    ctrls = {}
+    raw_ctrls = reader.get(spec, "controllers", key, "table-any", {})
+    if not isinstance(raw_ctrls, dict):
+        reader.fail(f"{key}.controllers", f"is {raw_ctrls!r}", "a table of name = [law, ...]")
+    allowed = tuple(hat(s) for s in states) + tuple(hat(w) for w in internal)
+    for cname, texts in raw_ctrls.items():
+        ckey = f"{key}.controllers.{cname}"
+        texts = reader.check(texts, ckey, "strings")
+        if len(texts) != len(inputs):
+            reader.fail(ckey, f"has {len(texts)} laws", f"{len(inputs)} (one per input {', '.join(inputs)})")
+        laws = []
+        for k, text in enumerate(texts):
+            try:
+                laws.append(parse_polynomial(text, allowed, params).embed(est.space))
+            except ModelError as exc:
+                reader.fail(f"{ckey}[{k}]", str(exc), f"a polynomial in the estimates {', '.join(allowed)}")
+        ctrls[cname] = make_controller(sub, est, tuple(laws), cname)
+    return sub, est, ctrls
+
+
+def _estimator(reader, spec, key, sub, params):
+    reader.table(spec, key, ("kind", "gain", "poles", "dynamics", "measurements"))
+    kind = reader.get(spec, "kind", key, "str")
+    q = len(sub.measurement)
+    measurements = tuple(reader.get(spec, "measurements", key, "names", [f"y{k + 1}" for k in range(q)]))
+    if len(measurements) != q:
+        reader.fail(f"{key}.measurements", f"has {len(measurements)} names", f"{q} (one per measurement)")
+    try:
+        if kind == "luenberger":
+            gain = reader.get(spec, "gain", key, "matrix")
+            if len(gain) != sub.n_states or len(gain[0]) != q:
+                reader.fail(f"{key}.gain", f"is {len(gain)}x{len(gain[0])}",
+                            f"a {sub.n_states}x{q} matrix (states x measurements)")
+            return luenberger(sub, gain, measurements)
+        if kind == "kalman":
+            return luenberger(sub, kalman_gain(sub), measurements)
+        if kind == "poles":
+            poles = reader.get(spec, "poles", key, "numbers")
+            if len(poles) != sub.n_states:
+                reader.fail(f"{key}.poles", f"has {len(poles)} entries", f"{sub.n_states} (one per state)")
+            return luenberger(sub, place_observer_gain(sub, poles), measurements)
+        if kind == "polynomial":
+            texts = reader.get(spec, "dynamics", key, "strings")
+            from ..systems import estimator_space
+
+            space = estimator_space(sub, measurements)
+            if len(texts) != sub.n_states:
+                reader.fail(f"{key}.dynamics", f"has {len(texts)} entries", f"{sub.n_states} (one per state)")
+            polys = []
+            for k, text in enumerate(texts):
+                try:
+                    polys.append(parse_polynomial(text, space, params))
+                except ModelError as exc:
+                    reader.fail(f"{key}.dynamics[{k}]", str(exc), f"a polynomial in {', '.join(space)}")
+            return make_estimator(sub, tuple(polys), measurements)
+    except ModelFileError:
+        raise
+    except (ModelError, ValueError, ArithmeticError) as exc:
+        reader.fail(key, f"cannot build the estimator: {exc}")
+    reader.fail(f"{key}.kind", f"is {kind!r}", "one of luenberger, kalman, poles, polynomial")
+
+
+def _certificate(reader, spec) -> CertificateOptions:
+    key = "certificate"
+    reader.table(spec, key, tuple(CertificateOptions.__dataclass_fields__))
+    d = CertificateOptions()
+    approaches = tuple(reader.get(spec, "approaches", key, "strings", list(d.approaches)))
+    if not approaches or any(a not in ("A", "B") for a in approaches):
+        reader.fail(f"{key}.approaches", f"is {list(approaches)}", 'a non-empty list of "A" and/or "B"')
+    degree = reader.get(spec, "degree", key, "int", d.degree)
+    if degree < 2 or degree % 2:
+        reader.fail(f"{key}.degree", f"is {degree}", "an even integer >= 2")
+    mult = reader.get(spec, "multiplier_degree", key, "int", None) if "multiplier_degree" in spec else None
+    if mult is not None and (mult < 0 or mult % 2):
+        reader.fail(f"{key}.multiplier_degree", f"is {mult}", "an even integer >= 0")
+    kappa = reader.get(spec, "kappa", key, "number", d.kappa)
+    if not 0 < kappa <= 1:
+        reader.fail(f"{key}.kappa", f"is {kappa}", "a number in (0, 1]")
+    rho = reader.get(spec, "rho_bound", key, "number", d.rho_bound)
+    alpha = reader.get(spec, "alpha", key, "number", d.alpha)
+    eps = reader.get(spec, "epsilon", key, "number", d.epsilon)
+    for label, value in (("rho_bound", rho), ("alpha", alpha), ("epsilon", eps)):
+        if value < 0 or (label != "rho_bound" and value == 0):
+            reader.fail(f"{key}.{label}", f"is {value}", "a positive number" if label != "rho_bound" else ">= 0")
+    domain = reader.get(spec, "domain", key, "str", d.domain)
+    if domain not in ("strict", "assumed"):
+        reader.fail(f"{key}.domain", f"is {domain!r}", '"strict" or "assumed"')
+    mm = reader.get(spec, "measurement_model", key, "str", d.measurement_model)
+    if mm not in ("error-bounded", "paper"):
+        reader.fail(f"{key}.measurement_model", f"is {mm!r}", '"error-bounded" or "paper"')
+    solver = reader.get(spec, "solver", key, "str", d.solver)
+    return CertificateOptions(approaches, degree, mult, kappa, rho, alpha, domain, eps, mm, solver)
+
+
+def _simulation(reader, spec) -> SimulationOptions:
+    key = "simulation"
+    reader.table(spec, key, tuple(SimulationOptions.__dataclass_fields__))
+    d = SimulationOptions()
+    runs = reader.get(spec, "runs", key, "int", d.runs)
+    if runs <= 0:
+        reader.fail(f"{key}.runs", f"is {runs}", "an integer >= 1")
+    seed = reader.get(spec, "seed", key, "int", d.seed)
+    initial = reader.get(spec, "initial", key, "str", d.initial)
+    if initial not in ("random", "corners"):
+        reader.fail(f"{key}.initial", f"is {initial!r}", '"random" or "corners"')
+    budget = reader.get(spec, "memory_budget_mb", key, "number", d.memory_budget_mb)
+    if budget <= 0:
+        reader.fail(f"{key}.memory_budget_mb", f"is {budget}", "a positive number")
+    return SimulationOptions(runs, seed, initial, budget)
+
