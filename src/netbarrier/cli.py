@@ -1,9 +1,8 @@
 """Command-line entry point.
 
-Exit codes: 0 success, 1 no verified certificate, 2 bad input.  The modelling
-subcommands (check, run, synthesize, simulate, verify, bound) arrive with the
-model layer; for now the CLI reports its version, the subcommands and the
-available solvers, and runs the core SOS smoke problem.
+Exit codes: 0 success, 1 no verified certificate, 2 bad input, 3 internal error.
+``check`` validates a model file; ``smoke`` runs the core SOS smoke problem;
+run, synthesize, simulate, verify and bound arrive with the certificates layer.
 """
 
 from __future__ import annotations
@@ -14,7 +13,7 @@ import sys
 
 from . import __version__
 
-PLANNED = ("check", "run", "synthesize", "simulate", "verify", "bound")
+PLANNED = ("run", "synthesize", "simulate", "verify", "bound")
 
 
 def _smoke(args) -> int:
@@ -40,6 +39,17 @@ def _smoke(args) -> int:
     return 0 if check.verified else 1
 
 
+def _check(args) -> int:
+    """Validate a model file and print its summary (and W-coverage warnings)."""
+    from .io import load_model
+
+    model = load_model(args.model)
+    print(model.summary())
+    for problem in model.range_problems():
+        print(f"warning: {problem} (the sound composition will refuse this edge)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="netbarrier",
@@ -47,11 +57,15 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Planned subcommands (model layer, not yet available): " + ", ".join(PLANNED),
     )
     parser.add_argument("--version", action="version", version=f"netbarrier {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks for errors")
     sub = parser.add_subparsers(dest="command")
     smoke = sub.add_parser("smoke", help="solve and validate the core SOS smoke problem")
     smoke.add_argument("--solver", default="clarabel", help="backend name (default: clarabel)")
     smoke.add_argument("--json", action="store_true", help="print one JSON object")
     smoke.set_defaults(handler=_smoke)
+    check = sub.add_parser("check", help="validate a model file and print a summary")
+    check.add_argument("model", help="model file (.toml)")
+    check.set_defaults(handler=_check)
     solvers = sub.add_parser("solvers", help="list installed solver backends")
     solvers.set_defaults(handler=lambda args: _list_solvers())
     return parser
@@ -78,8 +92,15 @@ def main(argv=None) -> int:
     try:
         return args.handler(args)
     except NetbarrierError as exc:
+        if args.debug:
+            raise
         print(f"netbarrier: error: {exc}", file=sys.stderr)
         return 2
+    except Exception as exc:  # a bug: one line unless --debug, distinct exit status
+        if args.debug:
+            raise
+        print(f"netbarrier: internal error: {type(exc).__name__}: {exc} (rerun with --debug)", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

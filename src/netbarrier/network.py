@@ -175,3 +175,40 @@ def check_internal_input_ranges(network: Network) -> list[str]:
                 f"edge {e.source} -> {e.target}: output {e.output} of {e.source} ranges over "
                 f"[{lo:.6g}, {hi:.6g}] on its state set, not inside W[{e.input}] = [{wl:.6g}, {wu:.6g}] of {e.target}")
     return problems
+
+
+def network_matrices(network: Network):
+    """``(A_bar, B_bar, C_bar)`` of a network whose dynamics and outputs are linear (zero noise).
+
+    ``x+ = A_bar x + B_bar u`` and ``y2 = C_bar x`` for the stacked states, inputs and
+    measurements, the internal inputs substituted by the neighbours' ``h1`` (Def. 4.2).
+    """
+    offsets, pos, in_pos, out_pos = {}, 0, 0, 0
+    for inst in network.instances:
+        sub = inst.subsystem
+        offsets[inst.name] = (pos, in_pos, out_pos)
+        pos, in_pos, out_pos = pos + sub.n_states, in_pos + len(sub.inputs), out_pos + len(sub.measurement)
+    A, B, C = np.zeros((pos, pos)), np.zeros((pos, in_pos)), np.zeros((out_pos, pos))
+    incoming = network.incoming()
+    for inst in network.instances:
+        sub = inst.subsystem
+        if any(p.degree > 1 for p in sub.dynamics + sub.internal_output + sub.measurement):
+            raise ModelError(f"network_matrices needs linear subsystems; {inst.name!r} is not")
+        x0, u0, y0 = offsets[inst.name]
+        zero = np.zeros(len(sub.space))
+        for r, f in enumerate(sub.dynamics):
+            for c, name in enumerate(sub.states):
+                A[x0 + r, x0 + c] = f.diff(name).evaluate(zero)
+            for c, name in enumerate(sub.inputs):
+                B[x0 + r, u0 + c] = f.diff(name).evaluate(zero)
+            for e in incoming[inst.name]:
+                src = network.instances[network.index(e.source)].subsystem
+                dfdw = f.diff(sub.internal_inputs[e.input]).evaluate(zero)
+                s0 = offsets[e.source][0]
+                h = src.internal_output[e.output]
+                for c, name in enumerate(src.states):
+                    A[x0 + r, s0 + c] += dfdw * h.diff(name).evaluate(np.zeros(len(src.space)))
+        for r, h in enumerate(sub.measurement):
+            for c, name in enumerate(sub.states):
+                C[y0 + r, x0 + c] = h.diff(name).evaluate(zero)
+    return A, B, C
