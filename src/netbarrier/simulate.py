@@ -112,25 +112,34 @@ class _Terms:
             self.terms.append((float(c), [(j, e) for j, e in enumerate(row) if e]))
 
     def __call__(self, arrays, out, scratch):
-        out.fill(0.0)
+        first = True
         for c, factors in self.terms:
+            target = out if first else scratch
             if not factors:
-                out += c
+                if first:
+                    out.fill(c)
+                else:
+                    out += c
+                first = False
                 continue
             (j0, e0), rest = factors[0], factors[1:]
-            if e0 == 1 and not rest:
-                if c == 1.0:
-                    np.add(out, arrays[j0], out=out)
-                else:
-                    np.multiply(arrays[j0], c, out=scratch)
-                    np.add(out, scratch, out=out)
+            if e0 == 1 and not rest and c == 1.0 and not first:
+                np.add(out, arrays[j0], out=out)
                 continue
-            np.power(arrays[j0], e0, out=scratch) if e0 != 1 else np.copyto(scratch, arrays[j0])
+            if e0 == 1:
+                np.multiply(arrays[j0], c, out=target) if not rest else np.copyto(target, arrays[j0])
+            else:
+                np.power(arrays[j0], e0, out=target)
             for j, e in rest:
-                np.multiply(scratch, arrays[j] if e == 1 else arrays[j] ** e, out=scratch)
-            if c != 1.0:
-                np.multiply(scratch, c, out=scratch)
-            np.add(out, scratch, out=out)
+                np.multiply(target, arrays[j] if e == 1 else arrays[j] ** e, out=target)
+            if rest or e0 != 1:
+                if c != 1.0:
+                    np.multiply(target, c, out=target)
+            if not first:
+                np.add(out, scratch, out=out)
+            first = False
+        if first:
+            out.fill(0.0)
         return out
 
 
