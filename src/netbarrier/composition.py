@@ -1,0 +1,257 @@
+"""Composition of local certificates (SPEC section 4).  Pure math; no solver.
+
+==================  =========================================================================
+semantics           guarantee
+==================  =========================================================================
+``sound-union``     ``P(tau <= T) <= sum_i delta_i (+ sum_i theta_i)`` with
+                    ``delta_i = (gamma_i + T psi_i_eff) / lambda_i`` (c-martingale) and
+                    ``psi_i_eff = psi~_i + rho~_i max_{W x W} |[w; wh]|^2 / (2p)``: every local
+                    certificate holds robustly for internal inputs in ``W_i`` (default)
+``paper-max``       Thms 5.2/5.3: ``B = max_i B_i / s_i`` if every cycle gain product of the
+                    gain graph is < 1 (Karp); **not sound for noisy subsystems** and its event
+                    is the product set (all subsystems unsafe at once), see SPEC 4.1
+==================  =========================================================================
+
+Gains are linear: ``kappa_ii = kappa-bar_i`` and ``kappa_ij = rho_i / alpha_j`` for an edge
+``j -> i``.  The small-gain test is ``max cycle geometric mean < 1`` (Karp's algorithm on the
+log gains, per strongly connected component); scalings ``s_i`` come from longest-path
+potentials with every ``kappa_ij s_j / s_i < 1``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .bounds import Bound, c_martingale, theorem_3_3
+from .errors import ModelError
+
+PAPER_MAX_WARNINGS = (
+    "paper-max is NOT a sound guarantee for noisy subsystems: its proof (eq. A.2) uses "
+    "E[max_i Y_i] <= max_i E[Y_i], which is false for non-degenerate random Y_i (SPEC 4.1).",
+    "paper-max bounds the product event 'all subsystems are unsafe at the same time', not "
+    "'some subsystem becomes unsafe' (SPEC 4.1).",
+)
+
+
+@dataclass(frozen=True)
+class LocalConstants:
+    """Constants of one verified local certificate in sum form.
+
+    ``E[B+] <= decay_sum B + gain_sum |[w; wh]|^2/(2p) + offset_sum`` on the domain, ``B >= alpha |h1|^2``,
+    ``B <= initial_level`` on the initial set, ``B >= unsafe_level`` on the unsafe set (and exits
+    in strict mode).  ``input_energy`` is ``max_{W x W} |[w; wh]|^2 / (2p)``.
+    """
+
+    initial_level: float
+    unsafe_level: float
+    decay_sum: float
+    gain_sum: float
+    offset_sum: float
+    alpha: float
+    input_energy: float = 0.0
+
+    @property
+    def effective_offset(self) -> float:
+        return self.offset_sum + self.gain_sum * self.input_energy
+
+    def delta(self, horizon: int, event: str) -> Bound:
+        return c_martingale(self.initial_level, self.unsafe_level, self.effective_offset, horizon, event)
+
+
+@dataclass(frozen=True)
+class Guarantee:
+    """A composed guarantee: ``safety_probability_lower_bound = 1 - delta (- theta)`` for ``event``."""
+
+    semantics: str
+    event: str
+    status: str
+    delta: float | None
+    theta: float | None
+    safety_probability_lower_bound: float | None
+    theorem: str
+    constants: dict = field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict:
+        return {"semantics": self.semantics, "event": self.event, "status": self.status, "delta": self.delta,
+                "theta": self.theta, "safety_probability_lower_bound": self.safety_probability_lower_bound,
+                "theorem": self.theorem, "constants": dict(self.constants), "warnings": list(self.warnings)}
+
+
+# ------------------------------------------------------------------- sound union
+def compose_sound_union(locals_with_counts, horizon: int, thetas_with_counts=None,
+                        event: str = "some subsystem enters its unsafe set or leaves its domain within T") -> Guarantee:
+    """``sum_i count_i delta_i (+ sum_i count_i theta_i)``, clipped to ``[0, 1]``.
+
+    Parameters
+    ----------
+    locals_with_counts : sequence of (LocalConstants, int)
+        One entry per distinct local certificate and how many instances share it.
+    thetas_with_counts : sequence of (float, int), optional
+        Per-distinct-subsystem estimation-error bounds (approach B).
+    """
+    total_delta, parts = 0.0, []
+    for consts, count in locals_with_counts:
+        d = consts.delta(horizon, event)
+        total_delta += count * (d.raw if d.raw is not None else d.value)
+        parts.append({"delta_i": d.value, "count": count, "gamma": consts.initial_level,
+                      "lambda": consts.unsafe_level, "psi_effective": consts.effective_offset})
+    total_theta = None
+    if thetas_with_counts is not None:
+        total_theta = float(sum(count * theta for theta, count in thetas_with_counts))
+    total = total_delta + (total_theta or 0.0)
+    delta = min(1.0, total_delta)
+    theta = None if total_theta is None else min(1.0, total_theta)
+    lower = max(0.0, 1.0 - total)
+    status = "verified" if total < 1 else "no-useful-bound"
+    theorem = "union bound over local c-martingale bounds" + (" + Theorem 3.6 (theta)" if theta is not None else "")
+    return Guarantee("sound-union", event, status, delta, theta, lower, theorem,
+                     {"horizon": horizon, "per_certificate": parts})
+
+
+# ---------------------------------------------------------------- gain graphs
+@dataclass(frozen=True, eq=False)
+class GainGraph:
+    """Directed graph on ``n`` nodes; edge ``k`` is ``src[k] -> dst[k]`` with linear gain ``gain[k] > 0``."""
+
+    n: int
+    src: np.ndarray
+    dst: np.ndarray
+    gain: np.ndarray
+
+    def __post_init__(self):
+        src, dst, gain = (np.asarray(a) for a in (self.src, self.dst, self.gain))
+        if not (src.shape == dst.shape == gain.shape):
+            raise ModelError("gain graph arrays must have the same length")
+        if src.size and (src.min() < 0 or dst.min() < 0 or max(src.max(), dst.max()) >= self.n):
+            raise ModelError("gain graph edge endpoints must be node indices")
+        if np.any(gain < 0) or not np.all(np.isfinite(gain)):
+            raise ModelError("gains must be finite and >= 0")
+        object.__setattr__(self, "src", src.astype(np.int64))
+        object.__setattr__(self, "dst", dst.astype(np.int64))
+        object.__setattr__(self, "gain", gain.astype(float))
+
+
+def _karp(n, src, dst, weight):
+    """Max cycle mean of a strongly connected graph with ``n`` nodes (log weights) and one optimal cycle."""
+    D = np.full((n + 1, n), -np.inf)
+    parent = np.full((n + 1, n), -1, dtype=np.int64)
+    D[0] = 0.0
+    order = np.argsort(dst, kind="stable")
+    s, d, w = src[order], dst[order], weight[order]
+    for k in range(1, n + 1):
+        cand = D[k - 1][s] + w
+        best = np.full(n, -np.inf)
+        np.maximum.at(best, d, cand)
+        D[k] = best
+        hit = cand == best[d]
+        first = np.full(n, -1, dtype=np.int64)
+        idx = np.nonzero(hit)[0][::-1]
+        first[d[idx]] = s[idx]
+        parent[k] = first
+    finite = np.isfinite(D[n])
+    ks = np.arange(n)[:, None]
+    with np.errstate(invalid="ignore"):
+        ratios = (D[n][None, :] - D[:n]) / (n - ks)
+    ratios[~np.isfinite(D[:n])] = np.inf
+    per_node = np.where(finite, ratios.min(axis=0), -np.inf)
+    v = int(np.argmax(per_node))
+    walk = [v]
+    for k in range(n, 0, -1):
+        walk.append(int(parent[k][walk[-1]]))
+    walk = walk[::-1]  # nodes of an n-edge walk ending at v
+    best_cycle, best_mean = None, -np.inf
+    weights = {}
+    for a, b, ww in zip(src.tolist(), dst.tolist(), weight.tolist()):
+        weights[(a, b)] = max(weights.get((a, b), -np.inf), ww)
+    seen = {}
+    for pos, node in enumerate(walk):
+        if node in seen:
+            cyc = walk[seen[node]:pos + 1]
+            mean = np.mean([weights[(cyc[t], cyc[t + 1])] for t in range(len(cyc) - 1)])
+            if mean > best_mean:
+                best_cycle, best_mean = cyc[:-1], mean
+        seen[node] = pos
+    return float(per_node[v]), best_cycle
+
+
+def max_cycle_gain(graph: GainGraph) -> tuple[float, list[int] | None]:
+    """Largest cycle geometric-mean gain and a cycle achieving it (``(0.0, None)`` when acyclic)."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    positive = graph.gain > 0
+    src, dst, logw = graph.src[positive], graph.dst[positive], np.log(graph.gain[positive])
+    if src.size == 0:
+        return 0.0, None
+    adj = csr_matrix((np.ones(src.size), (src, dst)), shape=(graph.n, graph.n))
+    _, labels = connected_components(adj, directed=True, connection="strong")
+    best, cycle = -np.inf, None
+    self_loops = src == dst
+    if self_loops.any():
+        k = int(np.argmax(np.where(self_loops, logw, -np.inf)))
+        best, cycle = float(logw[k]), [int(src[k])]
+    same = labels[src] == labels[dst]
+    sizes = np.bincount(labels)
+    for comp in np.unique(labels[src[same & (src != dst)]]):
+        nodes = np.nonzero(labels == comp)[0]
+        if sizes[comp] < 2:
+            continue
+        local = -np.ones(graph.n, dtype=np.int64)
+        local[nodes] = np.arange(nodes.size)
+        mask = same & (labels[src] == comp)
+        value, cyc = _karp(nodes.size, local[src[mask]], local[dst[mask]], logw[mask])
+        if value > best:
+            best, cycle = value, [int(nodes[c]) for c in cyc]
+    return (float(np.exp(best)) if np.isfinite(best) else 0.0), cycle
+
+
+def scalings(graph: GainGraph, cycle_gain: float) -> np.ndarray:
+    """``s_i > 0`` with ``gain_ij s_j / s_i <= sqrt(cycle_gain) < 1`` on every edge (longest-path potentials)."""
+    if cycle_gain >= 1:
+        raise ModelError(f"no scalings exist: the largest cycle gain is {cycle_gain:.6g} >= 1")
+    target = np.sqrt(cycle_gain) if cycle_gain > 0 else 0.5
+    positive = graph.gain > 0
+    src, dst = graph.src[positive], graph.dst[positive]
+    w = np.log(graph.gain[positive]) - np.log(target)
+    potential = np.zeros(graph.n)
+    for _ in range(graph.n + 1):
+        cand = np.full(graph.n, -np.inf)
+        np.maximum.at(cand, dst, potential[src] + w)
+        new = np.maximum(potential, cand)
+        if np.allclose(new, potential, rtol=0, atol=1e-15):
+            break
+        potential = new
+    return np.exp(potential - potential.max())
+
+
+def compose_paper_max(initial_levels, unsafe_levels, decays, offsets, gains, alphas, edges, horizon: int) -> Guarantee:
+    """Theorems 5.2/5.3 with linear gains, as published (see module doc and the warnings).
+
+    Per instance ``i``: gamma-bar_i, lambda-bar_i, kappa-bar_i, psi-bar_i (max form), rho_i, alpha_i;
+    ``edges`` lists ``(j, i)`` pairs (j feeds i).
+    """
+    n = len(initial_levels)
+    e_src = np.array([j for j, _ in edges], dtype=np.int64)
+    e_dst = np.array([i for _, i in edges], dtype=np.int64)
+    gains, alphas = np.asarray(gains, float), np.asarray(alphas, float)
+    edge_gain = gains[e_dst] / alphas[e_src] if e_src.size else np.zeros(0)
+    graph = GainGraph(n, np.concatenate([np.arange(n), e_src]), np.concatenate([np.arange(n), e_dst]),
+                      np.concatenate([np.asarray(decays, float), edge_gain]))
+    cycle_gain, cycle = max_cycle_gain(graph)
+    event = "all subsystems are in their unsafe sets at one time within T (product set)"
+    if cycle_gain >= 1:
+        return Guarantee("paper-max", event, "small-gain-violated", None, None, None, "Assumption 5.1",
+                         {"max_cycle_gain": cycle_gain, "cycle": cycle}, PAPER_MAX_WARNINGS)
+    s = scalings(graph, cycle_gain)
+    gamma = float(np.max(np.asarray(initial_levels) / s))
+    lam = float(np.max(np.asarray(unsafe_levels) / s))
+    kappa = float(np.max(graph.gain * s[graph.src] / s[graph.dst]))
+    psi = float(np.max(np.asarray(offsets) / s))
+    bound = theorem_3_3(gamma, lam, kappa, psi, horizon, event)
+    status = "computed-unsound" if bound.useful else "no-useful-bound"
+    return Guarantee("paper-max", event, status, bound.value, None, bound.safety, "Theorems 5.2/5.3 + Theorem 3.3",
+                     {"gamma": gamma, "lambda": lam, "kappa": kappa, "psi": psi, "max_cycle_gain": cycle_gain,
+                      "branch": bound.branch, "scalings_identity": bool(np.allclose(s, 1.0))}, PAPER_MAX_WARNINGS)

@@ -1,0 +1,62 @@
+"""Sum form to max form (SPEC section 2.3).  Pure math.
+
+From ``E[B+] <= kappa~ B + rho~ s + psi~`` with ``0 < kappa~ < 1`` and any ``p1 in (0, 1)``, ``p2 > 0``:
+
+.. math::  E[B^+] \\le \\max\\{\\bar\\kappa B,\\; \\rho s,\\; \\bar\\psi\\},\\quad
+           \\bar\\kappa = 1 - (1-p_1)(1-\\tilde\\kappa),\\; m = 1 + \\frac{\\tilde\\kappa}{p_1 (1-\\tilde\\kappa)},\\;
+           \\rho = (1+p_2) m \\tilde\\rho,\\; \\bar\\psi = (1 + 1/p_2) m \\tilde\\psi
+
+(if ``rho~ s + psi~ <= p1 (1 - kappa~) B`` the first branch holds; otherwise ``B`` is small
+and the sum is at most ``m (rho~ s + psi~) <= m max{(1+p2) rho~ s, (1+1/p2) psi~}``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .bounds import Bound, theorem_3_3
+from .errors import ModelError
+
+
+@dataclass(frozen=True)
+class MaxForm:
+    decay: float      # kappa-bar
+    gain: float       # rho
+    offset: float     # psi-bar
+    p1: float
+    p2: float
+
+
+def max_form(decay_sum: float, gain_sum: float, offset_sum: float, p1: float, p2: float) -> MaxForm:
+    """The constants of the max form for given ``p1``, ``p2`` (see module doc)."""
+    if not 0 < decay_sum < 1:
+        raise ModelError(f"the sum-to-max conversion needs 0 < kappa~ < 1, got {decay_sum!r}")
+    if not 0 < p1 < 1 or p2 <= 0:
+        raise ModelError(f"need 0 < p1 < 1 and p2 > 0, got p1={p1!r}, p2={p2!r}")
+    if gain_sum < 0 or offset_sum < 0:
+        raise ModelError("rho~ and psi~ must be >= 0")
+    m = 1.0 + decay_sum / (p1 * (1.0 - decay_sum))
+    return MaxForm(1.0 - (1.0 - p1) * (1.0 - decay_sum), (1.0 + p2) * m * gain_sum,
+                   (1.0 + 1.0 / p2) * m * offset_sum, p1, p2)
+
+
+def best_max_form(decay_sum, gain_sum, offset_sum, initial_level, unsafe_level, horizon,
+                  max_gain: float | None = None, grid: int = 60) -> tuple[MaxForm, Bound] | None:
+    """``p1, p2`` minimising Theorem 3.3's bound, optionally with ``rho <= max_gain``.
+
+    Searches a log-spaced grid; returns None when no pair meets ``max_gain``.
+    """
+    best = None
+    for p1 in np.concatenate([np.logspace(-4, -1e-4, grid)]):
+        for p2 in np.logspace(-3, 4, grid):
+            form = max_form(decay_sum, gain_sum, offset_sum, float(p1), float(p2))
+            if max_gain is not None and form.gain > max_gain:
+                continue
+            if not 0 < form.decay < 1:
+                continue
+            bound = theorem_3_3(initial_level, unsafe_level, form.decay, form.offset, horizon)
+            if best is None or bound.value < best[1].value:
+                best = (form, bound)
+    return best
