@@ -63,7 +63,8 @@ class VerificationSettings:
         When the floating-point test of a condition fails, re-check it exactly in
         rational arithmetic with facial reduction (:mod:`netbarrier.exact`); default True.
     exact_max_order : int
-        Largest main Gram order attempted exactly (default ``40``).
+        Largest main Gram order attempted exactly (default ``16``; rational arithmetic
+        grows quickly with the order).
     """
 
     falsifier_samples: int = 2000
@@ -72,7 +73,7 @@ class VerificationSettings:
     inequality_tolerance: float = 1e-9
     fp_factor: float = 1e3
     exact: bool = True
-    exact_max_order: int = 40
+    exact_max_order: int = 16
 
 
 @dataclass(frozen=True)
@@ -162,7 +163,7 @@ def check_identity(con: SOSConstraint, result: SOSResult, decisions: np.ndarray,
                    settings: VerificationSettings, rng=None) -> ConstraintCheck:
     """Steps 1-4 of the module doc, then the exact re-check when they fail."""
     check = float_identity_check(con, result, decisions, settings)
-    if check.passed or not settings.exact:
+    if check.passed or not settings.exact or result.status is not SolverStatus.OPTIMAL:
         return check
     if con.blocks[0].order > settings.exact_max_order:
         return replace(check, reason=check.reason + f"; exact re-check skipped (Gram order > "

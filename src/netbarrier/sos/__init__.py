@@ -16,8 +16,8 @@ from .result import NoSolutionError, SOSResult, gram_to_polynomial
 
 
 def solve_program(program: SOSProgram, solver=None, settings: SolverSettings | None = None,
-                  interior: bool = True, interior_slack: float = 1e-7, max_interior_slack: float = 1e-4,
-                  build_started: float | None = None) -> SOSResult:
+                  interior: bool = True, interior_slack: float = 1e-7, max_interior_slack: float = 1e-3,
+                  retry_tolerances=(1e-8, 1e-7), build_started: float | None = None) -> SOSResult:
     """Compile ``program``, solve it and wrap the answer.
 
     Parameters
@@ -36,7 +36,11 @@ def solve_program(program: SOSProgram, solver=None, settings: SolverSettings | N
     interior_slack : float
         Initial relative objective slack of the interior re-solve (default ``1e-7``); it grows
         tenfold while the margin is too small to absorb the residual, up to ``max_interior_slack``
-        (default ``1e-4``).  The slack actually used is in ``result.output.extra``.
+        (default ``1e-3``).  The slack actually used is in ``result.output.extra``.
+    retry_tolerances : sequence of float
+        When the solver stops "almost optimal", re-solve with these (looser) tolerances in
+        turn (default ``(1e-8, 1e-7)``).  An "optimal" answer at a looser tolerance is
+        still only a candidate: the validator decides whether it is a certificate.
     build_started : float, optional
         ``time.perf_counter()`` at which building the program began, so that
         ``build_time`` covers everything before the solver starts.
@@ -48,6 +52,13 @@ def solve_program(program: SOSProgram, solver=None, settings: SolverSettings | N
     build_time = time.perf_counter() - start
     output = backend.solve(compiled.problem, settings)
     phases = [output]
+    for tolerance in retry_tolerances:
+        if output.status is not SolverStatus.ALMOST_OPTIMAL:
+            break
+        settings = replace(settings, tolerance_gap_abs=tolerance, tolerance_gap_rel=tolerance,
+                           tolerance_feasibility=tolerance)
+        output = backend.solve(compiled.problem, settings)
+        phases.append(output)
     margin = None
     if interior and output.status is SolverStatus.OPTIMAL and output.x is not None:
         output, margin, extra = _interior_resolve(program, compiled, backend, settings, output,
@@ -56,11 +67,14 @@ def solve_program(program: SOSProgram, solver=None, settings: SolverSettings | N
     return SOSResult(program, compiled, output, build_time, tuple(phases), margin)
 
 
+MULTIPLIER_FLOOR = 1e-8  # fixed eigenvalue floor of multiplier Gram matrices in the interior re-solve
+
+
 def _interior_resolve(program, compiled, backend, settings, first, slack, max_slack):
     """Re-solve for a Gram margin large enough to absorb the solver's residual.
 
     The slack grows tenfold (up to ``max_slack``) while the margin ``t`` stays
-    below ``4 * n_max * r`` (``n_max`` the largest main Gram order, ``r`` the
+    below ``16 * n_max * r`` (``n_max`` the largest main Gram order, ``r`` the
     largest equality residual of the candidate point), a cheap forecast of the
     validator's Löfberg test.
     """
@@ -73,12 +87,15 @@ def _interior_resolve(program, compiled, backend, settings, first, slack, max_sl
     extra = []
     while True:
         bound = optimum + slack * (1.0 + abs(optimum)) if has_objective else None
-        second = backend.solve(with_gram_margin(problem, bound, flags), settings)
+        second = backend.solve(with_gram_margin(problem, bound, flags, floor=MULTIPLIER_FLOOR), settings)
+        if second.status is not SolverStatus.OPTIMAL:  # some multiplier must be singular: no floor
+            extra.append(second)
+            second = backend.solve(with_gram_margin(problem, bound, flags), settings)
         extra.append(second)
         if second.status is SolverStatus.OPTIMAL and second.x is not None:
             x, t = second.x[:-1], float(second.x[-1])
             residual = float(np.abs(problem.b[:zero_rows] - problem.A[:zero_rows] @ x).max(initial=0.0))
-            if t > 4.0 * n_max * residual:
+            if t > 16.0 * n_max * residual:
                 total = sum(p.solve_time for p in extra) + first.solve_time
                 iterations = sum(p.iterations for p in extra) + first.iterations
                 chosen = replace(second, x=x, s=None, z=None, solve_time=total, iterations=iterations,

@@ -118,12 +118,14 @@ def compile_program(program: SOSProgram) -> CompiledProgram:
 
 
 def with_gram_margin(problem: ConicProblem, objective_bound: float | None, margin_blocks=None,
-                     margin_cap: float = 1.0) -> ConicProblem:
+                     margin_cap: float = 1.0, floor: float = 0.0) -> ConicProblem:
     """Reduction for the *interior* re-solve: maximise a common Gram margin ``t``.
 
     ``margin_blocks`` flags, per PSD cone in order, whether it gets the margin
-    (default: all).  Multiplier Gram matrices need none: the validator shifts
-    them and absorbs the shift into the residual of the main Gram matrix.
+    (default: all).  The other Gram matrices get the fixed margin ``floor``
+    (``Q - floor I >= 0``); the validator shifts multiplier Gram matrices that are
+    not PSD and absorbs the shift into the residual of the main one, so a small
+    floor keeps that residual small.
 
     .. math::  \\max_{x,t}\\; t \\quad\\text{s.t.}\\quad Q_b(x) - t I \\succeq 0\\ \\forall b,\\quad
                q^T x \\le \\text{objective\\_bound},\\quad t \\le \\text{margin\\_cap}
@@ -140,10 +142,14 @@ def with_gram_margin(problem: ConicProblem, objective_bound: float | None, margi
     t_column = np.zeros((A.shape[0], 1))
     start = zero_rows + nonneg_rows
     flags = [True] * len(psd_cones) if margin_blocks is None else list(margin_blocks)
+    b = problem.b.copy()
     for cone, flagged in zip(psd_cones, flags):
+        rows, cols = svec_indices(cone.order)
+        diagonal = start + np.nonzero(rows == cols)[0]
         if flagged:
-            rows, cols = svec_indices(cone.order)
-            t_column[start + np.nonzero(rows == cols)[0], 0] = 1.0  # s = svec(Q) - t * svec(I)
+            t_column[diagonal, 0] = 1.0  # s = svec(Q) - t * svec(I)
+        elif floor:
+            b[diagonal] -= floor  # s = svec(Q) - floor * svec(I)
         start += cone.dim
     body = sp.hstack([A, sp.csr_matrix(t_column)], format="csr")
     extra_a, extra_b = [], []
@@ -157,7 +163,6 @@ def with_gram_margin(problem: ConicProblem, objective_bound: float | None, margi
     zero_part = body[:zero_rows]
     nonneg_part = body[zero_rows:zero_rows + nonneg_rows]
     psd_part = body[zero_rows + nonneg_rows:]
-    b = problem.b
     new_A = sp.vstack([zero_part, nonneg_part] + extra_a + [psd_part], format="csc")
     new_b = np.concatenate([b[:zero_rows], b[zero_rows:zero_rows + nonneg_rows], extra_b, b[zero_rows + nonneg_rows:]])
     cones = []
