@@ -1,0 +1,166 @@
+"""Stochastic pseudo-simulation functions for the estimation error (SPEC 2.1, Thm 3.6).
+
+For a linear subsystem with a Luenberger estimator the error ``e = x - xh`` obeys
+
+.. math::  e^+ = (A - KC) e + A_w (w - \\hat w) + G s_1 - K H s_2
+
+and ``phi(e) = e^T M e`` satisfies, by Young's inequality with ``pi > 0``,
+
+.. math::  E[\\phi^+] \\le (1+\\pi) \\phi((A-KC)e) + (1 + 1/\\pi) \\phi(A_w \\delta) + \\mathrm{tr}(M \\Sigma_e)
+           \\le \\mu \\phi(e) + \\varrho \\|\\delta\\|_2^2 + c
+
+when ``mu M - (1+pi)(A-KC)^T M (A-KC) >= 0`` (an SOS condition on a quadratic form).
+With ``phi >= eps_phi |e|^2`` and the neighbours' errors in their ``epsilon``-box
+(``|delta|_2^2 <= p epsilon^2``), the probability that ``|e|_inf`` reaches
+``epsilon`` within ``T`` is at most the c-martingale bound
+``(phi0 + T (c + rho p eps^2)) / (eps_phi eps^2)``, or Theorem 3.6 after the sum-to-max
+conversion; the smaller is reported.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .bounds import Bound, c_martingale, theorem_3_6
+from .convert import max_form
+from .errors import ModelError
+from .poly import Polynomial
+from .sos import SOSProgram, solve_program
+from .systems import Estimator, Subsystem, linearize
+from .verify import verify_certificate
+
+
+@dataclass(frozen=True)
+class SPSFResult:
+    status: str
+    reason: str
+    epsilon: float
+    matrix: np.ndarray | None = None
+    eps_phi: float | None = None
+    mu: float | None = None
+    varrho: float | None = None
+    c: float | None = None
+    young: float | None = None
+    theta: Bound | None = None
+    candidates: tuple = field(default=())
+
+    def to_dict(self) -> dict:
+        return {"status": self.status, "reason": self.reason, "epsilon": self.epsilon,
+                "M": None if self.matrix is None else self.matrix.tolist(), "eps_phi": self.eps_phi, "mu": self.mu,
+                "varrho": self.varrho, "c": self.c, "pi": self.young,
+                "theta": None if self.theta is None else self.theta.to_dict()}
+
+
+def error_dynamics(sub: Subsystem, est: Estimator):
+    """``(A - KC, A_w, G, K H)`` of a linear subsystem with a Luenberger estimator."""
+    if est.gain is None:
+        raise ModelError("the quadratic SPSF needs a Luenberger estimator (a gain K)")
+    if any(p.degree > 1 for p in sub.dynamics + sub.measurement):
+        raise ModelError("the quadratic SPSF needs linear dynamics and measurements")
+    A, _, G, C, H = linearize(sub)
+    zero = np.zeros(len(sub.space))
+    Aw = np.array([[f.diff(w).evaluate(zero) for w in sub.internal_inputs] for f in sub.dynamics]).reshape(
+        sub.n_states, len(sub.internal_inputs))
+    K = est.gain
+    return A - K @ C, Aw, G, K @ H
+
+
+def _noise_covariance(sub, G, KH):
+    cov1 = getattr(sub.process_noise_model, "covariance", None)
+    cov2 = getattr(sub.measurement_noise_model, "covariance", None)
+    if cov1 is None or cov2 is None:
+        moments1 = sub.process_noise_model.moments
+        moments2 = sub.measurement_noise_model.moments
+        cov1 = _second_moments(moments1, sub.process_noise_model.dim)
+        cov2 = _second_moments(moments2, sub.measurement_noise_model.dim)
+    return G @ cov1 @ G.T + KH @ cov2 @ KH.T
+
+
+def _second_moments(moments, dim):
+    out = np.zeros((dim, dim))
+    for i, j in itertools.product(range(dim), range(dim)):
+        idx = np.zeros((1, dim), dtype=np.int64)
+        idx[0, i] += 1
+        idx[0, j] += 1
+        out[i, j] = moments(idx)[0]
+    return out
+
+
+def quadratic_spsf(sub: Subsystem, est: Estimator, epsilon: float, horizon: int, initial_error: float = 0.0,
+                   decays=(0.2, 0.4, 0.6, 0.8, 0.9), youngs=(0.25, 1.0, 4.0), solver: str = "clarabel",
+                   rng=0) -> SPSFResult:
+    """Search ``M`` for each ``(mu, pi)`` on the grid and keep the smallest validated ``theta``.
+
+    ``initial_error`` bounds ``|x(0) - xh(0)|_inf`` (default 0: the estimator starts at the state).
+    """
+    if epsilon <= 0:
+        raise ModelError(f"epsilon must be > 0, got {epsilon}")
+    closed, Aw, G, KH = error_dynamics(sub, est)
+    n = closed.shape[0]
+    names = tuple(f"e{k}" for k in range(n))
+    e = [Polynomial.variable(v, names) for v in names]
+    cov = _noise_covariance(sub, G, KH)
+    if np.any(np.asarray(getattr(sub.process_noise_model, "mean", 0.0)) != 0) or \
+            np.any(np.asarray(getattr(sub.measurement_noise_model, "mean", 0.0)) != 0):
+        raise ModelError("the quadratic SPSF assumes zero-mean noise")
+    p = max(1, len(sub.internal_inputs))
+    best, candidates = None, []
+    for mu, young in itertools.product(decays, youngs):
+        prog = SOSProgram(names)
+        phi = prog.new_sos_polynomial("M", np.eye(n, dtype=np.int64))
+        t = prog.new_scalar("eps_phi", nonnegative=True)
+        prog.add_sos(phi - t * sum((v * v for v in e), Polynomial.zero(names)), "lower")
+        mapped = [sum((closed[i, j] * e[j] for j in range(n)), Polynomial.zero(names)) for i in range(n)]
+        prog.add_sos(mu * phi - (1 + young) * phi.compose(mapped), "decrease")
+        gram_block = prog.blocks[0]  # tr(M Sigma_e) <= 1 (phi is homogeneous: only the ratios matter)
+        lin = np.zeros(prog.width)
+        from .sos.conic import svec_indices
+
+        rows, cols = svec_indices(n)
+        lin[gram_block.start:gram_block.start + rows.size] = np.where(rows == cols, cov[rows, cols],
+                                                                      np.sqrt(2.0) * cov[rows, cols])
+        trace_expr = _linear_scalar(prog, lin)
+        prog.add_inequality(1.0 - trace_expr, "trace-normalisation")
+        prog.maximize(t)
+        result = solve_program(prog, solver=solver)
+        check = verify_certificate(result, rng=rng)
+        if not check.verified:
+            candidates.append({"mu": mu, "pi": young, "status": check.status.value})
+            continue
+        M = result.gram(gram_block)
+        eps_phi = float(result.value(t))
+        c = float(np.sum(M * cov))
+        varrho = (1 + 1 / young) * float(np.linalg.eigvalsh(Aw.T @ M @ Aw)[-1]) * (1 + 1e-9) if Aw.size else 0.0
+        offset = c + varrho * p * epsilon**2
+        level = eps_phi * epsilon**2
+        corners = np.array(list(itertools.product(*[[-initial_error, initial_error]] * n)))
+        phi0 = float(np.max(np.einsum("ki,ij,kj->k", corners, M, corners)))
+        event = "the estimation error |x - xh|_inf reaches epsilon within T"
+        bounds = [c_martingale(phi0, level, offset, horizon, event)]
+        if 0 < mu < 1:  # sum form -> max form (SPEC 2.3); with no gain term p2 only scales psi-bar
+            for p1 in (0.1, 0.3, 0.5, 0.7, 0.9):
+                f = max_form(mu, 0.0, offset, p1, 1e6)
+                if f.decay < 1:
+                    bounds.append(theorem_3_6(phi0, level, f.decay, f.offset, horizon, event))
+        theta = min(bounds, key=lambda b: b.value)
+        candidates.append({"mu": mu, "pi": young, "status": "verified", "theta": theta.value})
+        if best is None or theta.value < best.theta.value:
+            best = SPSFResult("verified", "validated SOS certificate", epsilon, M, eps_phi, mu, varrho, c, young, theta)
+    if best is None:
+        return SPSFResult("unverified", "no (mu, pi) on the grid gave a validated certificate", epsilon,
+                          candidates=tuple(candidates))
+    return SPSFResult(best.status, best.reason, epsilon, best.matrix, best.eps_phi, best.mu, best.varrho, best.c,
+                      best.young, best.theta, tuple(candidates))
+
+
+def _linear_scalar(prog: SOSProgram, coefficients: np.ndarray):
+    """The scalar ``coefficients @ d`` as a constant parametric polynomial of ``prog``."""
+    import scipy.sparse as sp
+
+    from .poly import ParametricPolynomial
+
+    return ParametricPolynomial(prog.variables, np.zeros((1, len(prog.variables)), dtype=np.int64), [0.0],
+                                sp.csr_matrix(coefficients.reshape(1, -1)))
