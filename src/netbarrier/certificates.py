@@ -62,6 +62,8 @@ class BarrierOptions:
         Approach B: the estimation-error radius (default 0.01).
     measurement_model : {"error-bounded", "paper"}
         Approach B: how ``y2`` enters B4 (default "error-bounded").
+    max_psi : float or None
+        Upper bound on psi~ (default None: free).  ``0`` asks for a decrease without offset.
     solver : str
         SDP backend (default "clarabel").
     """
@@ -77,6 +79,7 @@ class BarrierOptions:
     horizon: int = 10
     epsilon: float = 0.01
     measurement_model: str = "error-bounded"
+    max_psi: float | None = None
     solver: str = "clarabel"
 
     def __post_init__(self):
@@ -193,8 +196,8 @@ def _energy(box: Box, divisor: float) -> float:
 
 
 # -------------------------------------------------------------- the program
-def _program(sub, est, ctrl, approach, opts, only=None):
-    """Build the SOS program of one approach; ``only`` keeps a single condition (diagnostics)."""
+def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
+    """Build the SOS program of one approach; ``only`` keeps one condition, ``drop`` removes one."""
     xs = sub.states
     xh = tuple(hat(s) for s in xs)
     ws = sub.internal_inputs
@@ -220,13 +223,15 @@ def _program(sub, est, ctrl, approach, opts, only=None):
         prog.add_equality(rho, "rho-zero")
     elif opts.rho == "bounded":
         prog.add_inequality(opts.rho_bound - rho, "rho-bound")
+    if opts.max_psi is not None:
+        prog.add_inequality(opts.max_psi - psi, "psi-bound")
     lam = opts.unsafe_level
     mult = opts.multiplier_degree
     X = sub.state_set
     Xh = Box(xh, X.lower, X.upper)
     W = sub.internal_input_set
     p = max(1, len(ws))
-    keep = (lambda name: only is None or only == name)
+    keep = (lambda name: (only is None or only == name) and name != drop)
     # (1) positivity with the alpha term
     h1 = [h.embed(sub.space) for h in sub.internal_output]
     to_space = {n: var.get(n, Polynomial.zero(space)) for n in sub.space}
@@ -343,8 +348,6 @@ def synthesize_local_barrier(subsystem: Subsystem, estimator: Estimator, control
     if approach not in ("A", "B"):
         raise ModelError(f"approach must be 'A' or 'B', got {approach!r}")
     opts = options or BarrierOptions()
-    if approach == "A" and not subsystem.internal_inputs and False:
-        pass
     start = time.perf_counter()
     prog, barrier, gamma, psi, rho, in_energy = _program(subsystem, estimator, controller, approach, opts)
     result = solve_program(prog, solver=opts.solver, build_started=start)
@@ -373,9 +376,15 @@ def synthesize_local_barrier(subsystem: Subsystem, estimator: Estimator, control
 
 
 def _first_infeasible(sub, est, ctrl, approach, opts, prog) -> str | None:
-    for name in _conditions(prog):
+    """The first condition infeasible on its own; else every condition whose removal restores feasibility."""
+    names = _conditions(prog)
+    for name in names:
         single, *_ = _program(sub, est, ctrl, approach, opts, only=name)
-        res = solve_program(single, solver=opts.solver, interior=False)
-        if res.status.value == "infeasible":
+        if solve_program(single, solver=opts.solver, interior=False).status.value == "infeasible":
             return name
-    return None
+    culprits = []
+    for name in names:
+        rest, *_ = _program(sub, est, ctrl, approach, opts, drop=name)
+        if solve_program(rest, solver=opts.solver, interior=False).status.value != "infeasible":
+            culprits.append(name)
+    return f"none alone; feasible without any one of {', '.join(culprits)}" if culprits else None

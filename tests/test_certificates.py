@@ -1,0 +1,229 @@
+"""Certificates and guarantees (issue 4): bounds, conversion, composition, local barriers."""
+
+import itertools
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from scipy import integrate
+from scipy.stats import norm
+
+from netbarrier.bounds import c_martingale, theorem_3_3, theorem_3_6, theorem_3_8
+from netbarrier.certificates import BarrierOptions, synthesize_local_barrier
+from netbarrier.composition import (GainGraph, LocalConstants, compose_paper_max, compose_sound_union,
+                                    max_cycle_gain, scalings)
+from netbarrier.convert import max_form
+from netbarrier.errors import ModelError
+from netbarrier.inputs import check_input_bounds
+from netbarrier.io import load_model
+from netbarrier.network import Instance, Network
+from netbarrier.poly import variables
+from netbarrier.published import check_published
+from netbarrier.simulate import simulate
+from netbarrier.spsf import quadratic_spsf
+from netbarrier.systems import luenberger, make_controller
+from netbarrier.verify import CertificateStatus
+
+ROOT = Path(__file__).resolve().parents[1]
+ACC = ROOT / "examples" / "acc_platoon.toml"
+
+
+# ------------------------------------------------------------------ bounds
+def test_theorem_3_3_both_branches_by_hand():
+    b = theorem_3_3(0.12, 1.0, 0.95, 0.001, 10)
+    assert b.value == pytest.approx(1 - 0.88 * 0.999**10, abs=1e-15) == pytest.approx(0.12876, abs=5e-6)
+    assert b.branch == "lambda >= psi/kappa"
+    b2 = theorem_3_3(0.1, 1.0, 0.1, 0.11, 2)  # lambda = 1 < psi/kappa = 1.1
+    assert b2.branch == "lambda < psi/kappa"
+    assert b2.value == pytest.approx(0.1 * 0.81 + 1.1 * (1 - 0.81))
+    assert theorem_3_3(2.0, 1.0, 0.5, 0.0, 3).value == 1.0  # gamma >= lambda: no useful bound
+    clipped = theorem_3_3(0.1, 1.0, 0.5, 0.8, 3)
+    assert clipped.raw == pytest.approx(0.1 * 0.125 + 1.6 * 0.875) and clipped.value == 1.0
+
+
+def test_theorem_3_6_and_3_8_by_hand():
+    t = theorem_3_6(0.0, 3e-5, 0.4, 1e-5, 10)
+    assert t.value == pytest.approx(1 - (2 / 3) ** 10) and t.branch == "E_eps >= c/mu"
+    t2 = theorem_3_6(1e-6, 1e-5, 0.1, 1.1e-6, 2)  # E = 1e-5 < c/mu = 1.1e-5
+    assert t2.branch == "E_eps < c/mu"
+    assert t2.value == pytest.approx(0.1 * 0.81 + 1.1 * 0.19)
+    assert theorem_3_8(theorem_3_3(0.1, 1, 0.5, 0.0, 1), theorem_3_6(0, 1, 0.5, 0.01, 1)).value == pytest.approx(
+        0.1 + 0.01)
+    assert c_martingale(0.1, 1.0, 0.01, 10).value == pytest.approx(0.2)
+    with pytest.raises(ModelError, match="0 < kappa < 1"):
+        theorem_3_3(0.1, 1.0, 1.0, 0.0, 10)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(0.01, 0.99), st.floats(0, 10), st.floats(0, 10), st.floats(0, 100), st.floats(0, 100),
+       st.floats(0.01, 0.99), st.floats(0.01, 100))
+def test_sum_to_max_implication(kappa, rho, psi, b, s, p1, p2):
+    f = max_form(kappa, rho, psi, p1, p2)
+    lhs = kappa * b + rho * s + psi
+    assert lhs <= max(f.decay * b, f.gain * s, f.offset) * (1 + 1e-12) + 1e-12
+
+
+# -------------------------------------------------------------- composition
+def brute_force_max_cycle(n, edges):
+    best = 0.0
+    weights = {}
+    for a, b, w in edges:
+        weights[(a, b)] = max(weights.get((a, b), 0.0), w)
+    for r in range(1, n + 1):
+        for cycle in itertools.permutations(range(n), r):
+            if cycle[0] != min(cycle):
+                continue
+            pairs = [(cycle[k], cycle[(k + 1) % r]) for k in range(r)]
+            if all(p in weights for p in pairs):
+                best = max(best, float(np.prod([weights[p] for p in pairs]) ** (1 / r)))
+    return best
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(2, 5).flatmap(lambda n: st.tuples(st.just(n), st.lists(
+    st.tuples(st.integers(0, n - 1), st.integers(0, n - 1), st.floats(0.05, 3.0)), max_size=10))))
+def test_karp_against_brute_force(data):
+    n, edges = data
+    graph = GainGraph(n, [a for a, _, _ in edges], [b for _, b, _ in edges], [w for _, _, w in edges])
+    value, cycle = max_cycle_gain(graph)
+    assert value == pytest.approx(brute_force_max_cycle(n, edges), rel=1e-9, abs=1e-12)
+    if value > 0:
+        pairs = {(a, b): w for a, b, w in edges}
+        cyc = cycle + [cycle[0]]
+        assert all((cyc[k], cyc[k + 1]) in pairs for k in range(len(cycle)))
+    if 0 < value < 1:
+        s = scalings(graph, value)
+        assert np.all(graph.gain * s[graph.src] / s[graph.dst] < 1)
+
+
+def test_ring_with_large_cycle_gain_is_rejected_with_the_cycle():
+    n = 4
+    edges = [(k, (k + 1) % n) for k in range(n)]
+    g = compose_paper_max([0.1] * n, [1.0] * n, [0.5] * n, [0.001] * n, [2.0] * n, [1.0] * n, edges, 10)
+    assert g.status == "small-gain-violated"
+    assert sorted(g.constants["cycle"]) == [0, 1, 2, 3] and g.constants["max_cycle_gain"] == pytest.approx(2.0)
+    ok = compose_paper_max([0.1] * n, [1.0] * n, [0.5] * n, [0.001] * n, [0.2] * n, [1.0] * n, edges, 10)
+    assert ok.status == "computed-unsound" and len(ok.warnings) == 2
+
+
+def test_published_constants():
+    r = check_published()
+    assert r["delta"]["value"] == pytest.approx(0.12876, abs=5e-6)
+    assert round(r["implied_safety_A"], 4) == 0.8712
+    assert r["theta"]["value"] == pytest.approx(0.9827, abs=5e-5)
+    assert r["printed_safety_B_equals_1_minus_delta_minus_printed_theta"]
+    assert r["ssf_lmi_min_eigenvalue"] == pytest.approx(-4e-6, abs=1e-6) and not r["ssf_lmi_holds"]
+    assert r["smallest_feasible_mu"] == pytest.approx(0.48, abs=0.01)
+    assert r["M_min_eigenvalue"] == pytest.approx(4.9e-5, abs=2e-6)
+
+
+# -------------------------------------------------------- local certificates
+def scalar_network(a=0.8, std=0.2, c=1.0, x0=0.2):
+    from netbarrier.noise import GaussianNoise
+    from netbarrier.sets import Box, BoxUnion
+    from netbarrier.systems import Subsystem
+
+    x, u, s, m = variables(("x", "u", "s", "m"))
+    sub = Subsystem("scalar", ("x",), ("u",), (), ("s",), ("m",), (a * x + 0 * u + s,), (x,), (x + m,),
+                    Box(("x",), [-3.0], [3.0]), Box(("u",), [-1.0], [1.0]), None, Box(("x",), [-x0], [x0]),
+                    BoxUnion((Box(("x",), [-3.0], [-c]), Box(("x",), [c], [3.0]))),
+                    GaussianNoise.from_std([std]), GaussianNoise.from_std([0.01]))
+    est = luenberger(sub, [[0.5]])
+    ctrl = make_controller(sub, est, (variables(est.space)[0] * 0.0,))
+    return sub, est, ctrl
+
+
+def exact_hit_probability(a, std, c, x0, horizon):
+    """P(|x_k| >= c for some k <= T) from x(0) = x0, by nested quadrature on a grid."""
+    grid = np.linspace(-c, c, 801)
+    density = norm.pdf(grid, a * x0, std)  # density of x1 restricted to the safe interval
+    hit = norm.cdf((-c - a * x0) / std) + norm.sf((c - a * x0) / std)
+    for _ in range(horizon - 1):
+        tail = norm.cdf((-c - a * grid) / std) + norm.sf((c - a * grid) / std)
+        hit += integrate.trapezoid(density * tail, grid)
+        kernel = norm.pdf(grid[:, None], a * grid[None, :], std)
+        density = integrate.trapezoid(kernel * density[None, :], grid, axis=1)
+    return hit
+
+
+def test_scalar_certificate_bounds_exact_probability():
+    a, std, c, x0, T = 0.8, 0.2, 1.0, 0.2, 3
+    sub, est, ctrl = scalar_network(a, std, c, x0)
+    exact = max(exact_hit_probability(a, std, c, s, T) for s in (-x0, 0.0, x0))
+    results = {}
+    for domain in ("assumed", "strict"):
+        r = synthesize_local_barrier(sub, est, ctrl, "A", BarrierOptions(degree=6, domain=domain, horizon=T,
+                                                                         decay=1.0, rho="zero"))
+        assert r.verified, r.reason
+        results[domain] = r.delta(T).value
+    print(f"exact {exact:.4g}, assumed {results['assumed']:.4g}, strict {results['strict']:.4g}")
+    # sound, and within a stated factor of 30 (degree 6 gives about 23; degree 4 about 38)
+    assert exact <= results["assumed"] <= 30 * exact
+    assert results["strict"] >= results["assumed"] - 1e-9  # strict also certifies the exits: never smaller
+
+
+def test_acc_approach_a_degree_4_verified():
+    model = load_model(ACC)
+    inst = model.network("A").instances[0]
+    r = synthesize_local_barrier(inst.subsystem, inst.estimator, inst.controller, "A",
+                                 BarrierOptions(degree=4, domain="assumed"))
+    assert r.verified, r.reason
+    c = r.constants
+    print(f"approach A: gamma={c.initial_level:.6g} psi={c.offset_sum:.6g} delta_i={r.delta().value:.6g}")
+    assert 0 < c.initial_level < 1 and 0 < r.delta().value < 0.2
+    assert r.to_dict()["status"] == "verified"
+
+
+def test_acc_approach_b_error_bounded():
+    model = load_model(ACC)
+    inst = model.network("B").instances[0]
+    r = synthesize_local_barrier(inst.subsystem, inst.estimator, inst.controller, "B",
+                                 BarrierOptions(degree=4, domain="assumed", epsilon=0.1))
+    assert r.verified, r.reason
+    spsf = quadratic_spsf(inst.subsystem, inst.estimator, 0.1, 10)
+    assert spsf.status == "verified" and 0 < spsf.theta.value <= 1
+    print(f"approach B: delta_i={r.delta().value:.6g}, theta_i={spsf.theta.value:.6g} ({spsf.theta.theorem})")
+
+
+def test_failed_search_refuses_numbers_and_names_the_condition():
+    sub, est, ctrl = scalar_network()
+    r = synthesize_local_barrier(sub, est, ctrl, "A", BarrierOptions(degree=2, rho="zero", max_psi=0.0,
+                                                                     domain="assumed"))
+    assert r.status is CertificateStatus.INFEASIBLE
+    # no condition is infeasible alone (B = 0 satisfies each); without A1 or without A4 the rest is feasible
+    assert r.infeasible_condition == "none alone; feasible without any one of A1, A4"
+    assert "A4" in r.reason
+    with pytest.raises(ModelError, match="no bound"):
+        r.delta()
+
+
+def test_published_controllers_leave_u_on_x():
+    model = load_model(ACC)
+    inst = model.network("A").instances[0]
+    checks = {c.side: c for c in check_input_bounds(inst.subsystem, inst.estimator, inst.controller)}
+    assert not checks["lower"].certified and checks["lower"].worst_value == pytest.approx(-2.21)
+    assert not checks["upper"].certified and checks["upper"].worst_value == pytest.approx(1.6)
+
+
+# ------------------------------------------------- the counterexample (SPEC 4.1)
+def test_max_composition_counterexample():
+    a, std, c, x0, n = 0.5, 0.3, 1.0, 0.0, 200
+    rng = np.random.default_rng(7)
+    # E[max_i B_i+] > max_i E[B_i+] for B(x) = x^2 / c^2 and independent noises
+    noise = rng.normal(0.0, std, size=(20000, n))
+    assert np.mean(np.max(noise**2, axis=1)) > 5 * np.max(np.mean(noise**2, axis=0))
+    # local sum form, exactly: E[B+] = a^2 B + std^2 / c^2
+    local = LocalConstants(x0**2 / c**2, 1.0, a**2, 0.0, std**2 / c**2, 1.0)
+    form = max_form(a**2, 0.0, std**2 / c**2, 0.5, 1e6)
+    paper = compose_paper_max([local.initial_level] * n, [1.0] * n, [form.decay] * n, [form.offset] * n,
+                              [0.0] * n, [1.0] * n, [], 5)
+    sound = compose_sound_union([(local, n)], 5)
+    sub, est, ctrl = scalar_network(a, std, c, 1e-9)
+    net = Network(tuple(Instance(f"s{k}", sub, est, ctrl) for k in range(n)), ())
+    mc = simulate(net, 2000, 5, rng=3)
+    freq = mc.events["some_unsafe"].frequency
+    lower_ci = freq - 3 * np.sqrt(freq * (1 - freq) / 2000)
+    assert lower_ci > paper.delta, (freq, paper.delta)  # the published number is exceeded ...
+    assert sound.delta >= mc.events["some_unsafe"].upper_bound or sound.delta == 1.0  # ... the sound one is not
+    assert "NOT a sound guarantee" in paper.warnings[0]
