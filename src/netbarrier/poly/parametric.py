@@ -95,19 +95,20 @@ class ParametricPolynomial:
         return obj
 
     @classmethod
-    def sum(cls, terms) -> "ParametricPolynomial":
-        """``sum(terms)`` with one aggregation (all terms over one variable tuple)."""
+    def sum(cls, terms, signs=None) -> "ParametricPolynomial":
+        """``sum_k signs[k] * terms[k]`` with one aggregation (all terms over one variable tuple)."""
         terms = list(terms)
         if not terms:
             raise PolynomialError("sum() needs at least one parametric polynomial")
+        signs = [1.0] * len(terms) if signs is None else [float(v) for v in signs]
         for t in terms[1:]:
             require_same_variables(terms[0].variables, t.variables)
         width = max(t.width for t in terms)
         return cls._make(
             terms[0].variables,
             np.vstack([t.exponents for t in terms]),
-            np.concatenate([t.constant for t in terms]),
-            sp.vstack([_pad(t.linear, width) for t in terms], format="csr"),
+            np.concatenate([sg * t.constant for sg, t in zip(signs, terms)]),
+            sp.vstack([sg * _pad(t.linear, width) for sg, t in zip(signs, terms)], format="csr"),
         )
 
     @classmethod

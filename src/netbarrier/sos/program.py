@@ -313,8 +313,8 @@ class SOSProgram:
                 scaled = rescaling.apply(expr, self.variables)
         if scaled.nterms == 0 and len(weights) == 1:
             raise SOSProgramError(f"constraint {name!r}: the polynomial is identically zero")
-        blocks, gram_parts = self._certificate_blocks(name, scaled, weights, multiplier_degree)
-        identity = ParametricPolynomial.sum([scaled] + [-(part * weight) for weight, part in zip(weights, gram_parts)])
+        blocks, weighted = self._certificate_blocks(name, scaled, weights, multiplier_degree)
+        identity = ParametricPolynomial.sum([scaled] + weighted, [1.0] + [-1.0] * len(weighted))
         self.equalities.append(EqualityConstraint(name + "/identity", identity, certificate=name))
         con = SOSConstraint(name, expr, domain, rescaling, scaled, tuple(weights), tuple(blocks), reference)
         self.sos_constraints.append(con)
@@ -341,7 +341,7 @@ class SOSProgram:
         if multiplier_degree is not None:
             target = max(target, max((multiplier_degree + g.degree for g in weights[1:]), default=0))
             target += target % 2
-        blocks, parts = [None], [None]
+        blocks, weighted = [None], [None]  # weighted[k] = g_k * m_k^T Q_k m_k (g_0 = 1)
         support_parts = [scaled.exponents]
         for k, g in enumerate(weights[1:], start=1):
             degree = multiplier_degree if multiplier_degree is not None else max(0, target - g.degree)
@@ -349,9 +349,9 @@ class SOSProgram:
             basis = self.monomials(active, degree // 2) if active else np.zeros((1, len(self.variables)), np.int64)
             block = self._add_block(f"{name}/multiplier{k}", "gram", triangle_size(basis.shape[0]), basis)
             blocks.append(block)
-            part = gram_polynomial(block, self.variables)
-            parts.append(part)
-            support_parts.append((part * g).exponents)
+            product = gram_polynomial(block, self.variables) * g
+            weighted.append(product)
+            support_parts.append(product.exponents)
         support, _ = unique_rows(np.vstack(support_parts))
         basis = gram_basis(support, self.pruning)
         if basis.shape[0] == 0:
@@ -360,8 +360,8 @@ class SOSProgram:
                 f"or its Newton polytope empty); the condition cannot hold as a sum of squares"
             )
         block = self._add_block(f"{name}/gram", "gram", triangle_size(basis.shape[0]), basis)
-        blocks[0], parts[0] = block, gram_polynomial(block, self.variables)
-        return blocks, parts
+        blocks[0], weighted[0] = block, gram_polynomial(block, self.variables)
+        return blocks, weighted
 
 
 def scaled_inequalities(domain: SemialgebraicSet, rescaling: Rescaling | None, space) -> list[Polynomial]:
