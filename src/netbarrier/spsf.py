@@ -164,3 +164,4 @@ def _linear_scalar(prog: SOSProgram, coefficients: np.ndarray):
 
     return ParametricPolynomial(prog.variables, np.zeros((1, len(prog.variables)), dtype=np.int64), [0.0],
                                 sp.csr_matrix(coefficients.reshape(1, -1)))
+
