@@ -388,3 +388,32 @@ def _first_infeasible(sub, est, ctrl, approach, opts, prog) -> str | None:
         if solve_program(rest, solver=opts.solver, interior=False).status.value != "infeasible":
             culprits.append(name)
     return f"none alone; feasible without any one of {', '.join(culprits)}" if culprits else None
+
+
+def revalidate_local_barrier(subsystem: Subsystem, estimator: Estimator, controller: Controller, approach: str,
+                             options: BarrierOptions, barrier: Polynomial, gamma: float, psi: float, rho: float,
+                             rng=0) -> LocalBarrierResult:
+    """Re-check a saved barrier: fix ``B``, ``gamma``, ``psi``, ``rho``, search multipliers, validate.
+
+    The saved constants are certified only if the fixed program is feasible and its
+    solution passes :func:`verify_certificate`.
+    """
+    start = time.perf_counter()
+    prog, b, g, p, r, in_energy = _program(subsystem, estimator, controller, approach, options)
+    if barrier.variables != b.variables:
+        try:
+            barrier = barrier.embed(b.variables)
+        except Exception as exc:  # noqa: BLE001 - a mismatch is bad input, reported as such
+            raise ModelError(f"the saved barrier's variables do not match the model: {exc}") from None
+    prog.add_equality(b - barrier, "saved-barrier")
+    for name, expr, value in (("saved-gamma", g, gamma), ("saved-psi", p, psi), ("saved-rho", r, rho)):
+        prog.add_equality(expr - value, name)
+    result = solve_program(prog, solver=options.solver, build_started=start)
+    verification = verify_certificate(result, rng=rng)
+    base = dict(approach=approach, subsystem=subsystem.name, options=options, build_s=result.build_time,
+                solve_s=result.solve_time, solver=result.output.to_dict(), verification=verification)
+    if not verification.verified:
+        return LocalBarrierResult(status=verification.status, reason=verification.reason, **base)
+    constants = LocalConstants(gamma, options.unsafe_level, options.decay, rho, psi, options.alpha, in_energy)
+    return LocalBarrierResult(status=CertificateStatus.VERIFIED, reason=verification.reason, barrier=barrier,
+                              constants=constants, **base)

@@ -1,8 +1,7 @@
 """Command-line entry point.
 
 Exit codes: 0 success, 1 no verified certificate, 2 bad input, 3 internal error.
-``check`` validates a model file; ``smoke`` runs the core SOS smoke problem;
-run, synthesize, simulate, verify and bound arrive with the certificates layer.
+The CLI only translates: every computation lives in the library modules.
 """
 
 from __future__ import annotations
@@ -13,7 +12,6 @@ import sys
 
 from . import __version__
 
-PLANNED = ("run", "synthesize", "simulate", "verify", "bound")
 
 
 def _smoke(args) -> int:
@@ -50,11 +48,199 @@ def _check(args) -> int:
     return 0
 
 
+def _approaches(model, requested):
+    return tuple(requested) if requested else model.certificate.approaches
+
+
+def _certify(model, approaches, domain, quiet):
+    from .pipeline import certify_approach
+
+    bar = _bar(len(approaches) * len(model.distinct_subsystems()), "certificates", quiet)
+    reports = [certify_approach(model, a, domain, bar) for a in approaches]
+    if bar is not None:
+        bar.close()
+    return reports
+
+
+def _bar(total, desc, quiet):
+    if quiet or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="subsystem type")
+
+
+def _run(args) -> int:
+    """validate -> local certificates -> compositions -> bounds -> Monte Carlo -> report."""
+    import time
+    from pathlib import Path
+
+    from .figures import plot_trajectories
+    from .inputs import check_input_bounds
+    from .io import load_model
+    from .published import check_published
+    from .report import html_report, markdown, summary
+    from .simulate import simulate
+
+    started = time.perf_counter()
+    model = load_model(args.model)
+    domain = args.domain or model.certificate.domain
+    timings = {"load_s": time.perf_counter() - started}
+    t = time.perf_counter()
+    reports = _certify(model, _approaches(model, args.approach), domain, args.quiet)
+    timings["certificates_s"] = time.perf_counter() - t
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    t = time.perf_counter()
+    runs = args.runs or model.simulation.runs
+    seed = model.simulation.seed if args.seed is None else args.seed
+    monte_carlo, figures, input_warnings = {}, {}, []
+    for rep in reports:
+        network = model.network(rep.controller)
+        middle = network.instances[len(network) // 2].name
+        monte_carlo[rep.approach] = simulate(network, runs, model.horizon, rng=seed, initial=model.simulation.initial,
+                                             memory_budget_mb=model.simulation.memory_budget_mb, record=middle,
+                                             progress=False if args.quiet else None)
+        if out is not None:
+            inst = network.instances[network.index(middle)]
+            figures[f"controller {rep.approach}"] = plot_trajectories(
+                monte_carlo[rep.approach], inst.subsystem, out / f"trajectories_{rep.approach}.png",
+                f"controller {rep.approach}, {middle}: 10 noise realisations")
+        inst = network.instances[0]
+        for check in check_input_bounds(inst.subsystem, inst.estimator, inst.controller):
+            if not check.certified:
+                input_warnings.append(f"controller {rep.approach}: {check.input} is not certified within its "
+                                      f"{check.side} bound {check.bound:g} on X x W; worst value "
+                                      f"{check.worst_value:.4g} at {check.worst_point}")
+    timings["monte_carlo_s"] = time.perf_counter() - t
+    timings["total_s"] = time.perf_counter() - started
+    data = summary(model, reports, monte_carlo, check_published(), timings, domain)
+    data["input_warnings"] = input_warnings
+    if out is not None:
+        text = markdown(data, figures)
+        (out / "report.md").write_text(text)
+        (out / "report.html").write_text(html_report(text, figures))
+        (out / "summary.json").write_text(json.dumps(data, indent=2, default=str))
+    if not args.quiet:
+        for g in data["guarantees"]:
+            print(f"[{g['approach']}] {g['semantics']:<11} {g['status']:<18} safety >= "
+                  f"{g['safety_probability_lower_bound']}  ({g['event']})")
+    if args.json:
+        print(json.dumps(data, default=str))
+    return 0 if any(rep.any_verified() for rep in reports) else 1
+
+
+def _bound(args) -> int:
+    from .bounds import c_martingale, theorem_3_3, theorem_3_6, theorem_3_8
+
+    if args.kappa is not None and args.kappa < 1:
+        delta = theorem_3_3(args.gamma, args.lam, args.kappa, args.psi, args.horizon)
+    else:
+        delta = c_martingale(args.gamma, args.lam, args.psi, args.horizon)
+    result = delta
+    if args.theta_from is not None:
+        phi0, level, mu, c = args.theta_from
+        result = theorem_3_8(delta, theta_3_6 := theorem_3_6(phi0, level, mu, c, args.horizon))
+        print(f"theta {theta_3_6.value!r} ({theta_3_6.theorem}, branch {theta_3_6.branch})")
+    print(f"delta {result.value!r}\nsafety {result.safety!r}\nbranch {result.branch} ({result.theorem})")
+    return 0
+
+
+def _simulate(args) -> int:
+    from .io import load_model
+    from .simulate import simulate
+
+    model = load_model(args.model)
+    controller = args.controller or model.controllers()[0] if model.controllers() else None
+    if controller is None:
+        print("netbarrier: error: the model has no controller to simulate", file=sys.stderr)
+        return 2
+    result = simulate(model.network(controller), args.runs or model.simulation.runs, model.horizon,
+                      rng=model.simulation.seed if args.seed is None else args.seed,
+                      initial=model.simulation.initial, progress=False if args.quiet else None)
+    data = result.to_dict()
+    data["controller"] = controller
+    print(json.dumps(data))
+    return 0
+
+
+def _synthesize(args) -> int:
+    from pathlib import Path
+
+    from .io import load_model
+
+    model = load_model(args.model)
+    domain = args.domain or model.certificate.domain
+    reports = _certify(model, _approaches(model, args.approach), domain, args.quiet)
+    saved = {"netbarrier_certificates": 1, "model": model.name, "model_file": model.path, "domain": domain,
+             "certificates": []}
+    for rep in reports:
+        for type_name, params, count, r in rep.locals:
+            entry = {"type": type_name, "parameters": [list(p) for p in params], "approach": rep.approach,
+                     "status": r.status.value, "reason": r.reason, "degree": r.options.degree}
+            if r.verified:
+                c = r.constants
+                entry.update(variables=list(r.barrier.variables), exponents=r.barrier.exponents.tolist(),
+                             coefficients=[float(v) for v in r.barrier.coefficients], gamma=c.initial_level,
+                             psi=c.offset_sum, rho=c.gain_sum)
+            saved["certificates"].append(entry)
+    out = Path(args.out or ".")
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "certificates.json"
+    path.write_text(json.dumps(saved, indent=1))
+    print(f"saved {len(saved['certificates'])} certificates to {path}")
+    return 0 if any(rep.any_verified() for rep in reports) else 1
+
+
+def _verify(args) -> int:
+    from pathlib import Path
+
+    from .certificates import revalidate_local_barrier
+    from .errors import ModelError
+    from .io import load_model
+    from .pipeline import barrier_options
+    from .poly import Polynomial
+
+    model = load_model(args.model)
+    path = Path(args.certificates)
+    try:
+        saved = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ModelError(f"{path}: file not found") from None
+    except (OSError, ValueError) as exc:
+        raise ModelError(f"{path}: not a readable JSON certificate file ({exc})") from None
+    if not isinstance(saved, dict) or saved.get("netbarrier_certificates") != 1:
+        raise ModelError(f"{path}: not a netbarrier certificate file (key netbarrier_certificates missing)")
+    ok_all = True
+    for k, entry in enumerate(saved.get("certificates", [])):
+        try:
+            params = tuple(tuple(p) for p in entry["parameters"])
+            built = model._built.get((entry["type"], params))
+            if built is None:
+                raise ModelError(f"{path}: certificates[{k}] is for type {entry['type']!r} with parameters "
+                                 f"{dict(params)}, which the model {model.path} does not have")
+            if entry["status"] != "verified":
+                print(f"{entry['type']} {entry['approach']}: saved as {entry['status']}, nothing to verify")
+                ok_all = False
+                continue
+            sub, est, ctrls = built
+            barrier = Polynomial(tuple(entry["variables"]), entry["exponents"], entry["coefficients"])
+            opts = barrier_options(model, saved.get("domain"), entry["degree"])
+            result = revalidate_local_barrier(sub, est, ctrls[entry["approach"]], entry["approach"], opts, barrier,
+                                              entry["gamma"], entry["psi"], entry["rho"])
+        except (KeyError, TypeError) as exc:
+            raise ModelError(f"{path}: certificates[{k}] is malformed (missing or bad {exc})") from None
+        ok_all &= result.verified
+        print(f"{entry['type']} {entry['approach']}: {result.status.value} ({result.reason})")
+    return 0 if ok_all else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="netbarrier",
         description="Compositional safety controllers with probability guarantees for networks of POMDPs.",
-        epilog="Planned subcommands (model layer, not yet available): " + ", ".join(PLANNED),
+        epilog="Exit codes: 0 success, 1 no verified certificate, 2 bad input, 3 internal error.",
     )
     parser.add_argument("--version", action="version", version=f"netbarrier {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks for errors")
@@ -63,6 +249,44 @@ def build_parser() -> argparse.ArgumentParser:
     smoke.add_argument("--solver", default="clarabel", help="backend name (default: clarabel)")
     smoke.add_argument("--json", action="store_true", help="print one JSON object")
     smoke.set_defaults(handler=_smoke)
+    run = sub.add_parser("run", help="certify, compose, simulate and report a model")
+    run.add_argument("model", help="model file (.toml)")
+    run.add_argument("--out", help="directory for report.md, report.html, summary.json and figures")
+    run.add_argument("--jobs", type=int, default=1, help="parallel local solves (default 1)")
+    run.add_argument("--seed", type=int, default=None, help="Monte Carlo seed (default: the model's)")
+    run.add_argument("--runs", type=int, default=None, help="Monte Carlo runs (default: the model's)")
+    run.add_argument("--approach", action="append", choices=("A", "B"), help="approach (default: the model's)")
+    run.add_argument("--domain", choices=("strict", "assumed"), default=None, help="domain mode (default: model's)")
+    run.add_argument("--json", action="store_true", help="print the summary JSON as the last line")
+    run.add_argument("--quiet", action="store_true", help="no progress bars, no table")
+    run.set_defaults(handler=_run)
+    syn = sub.add_parser("synthesize", help="local certificates only, saved as certificates.json")
+    syn.add_argument("model")
+    syn.add_argument("--out", help="directory for certificates.json (default: .)")
+    syn.add_argument("--approach", action="append", choices=("A", "B"))
+    syn.add_argument("--domain", choices=("strict", "assumed"), default=None)
+    syn.add_argument("--quiet", action="store_true")
+    syn.set_defaults(handler=_synthesize)
+    sim = sub.add_parser("simulate", help="closed-loop Monte Carlo only")
+    sim.add_argument("model")
+    sim.add_argument("--runs", type=int, default=None)
+    sim.add_argument("--seed", type=int, default=None)
+    sim.add_argument("--controller", default=None, help="controller name (default: the first)")
+    sim.add_argument("--quiet", action="store_true")
+    sim.set_defaults(handler=_simulate)
+    ver = sub.add_parser("verify", help="re-validate saved certificates against a model")
+    ver.add_argument("certificates", help="certificates.json written by synthesize")
+    ver.add_argument("model")
+    ver.set_defaults(handler=_verify)
+    bnd = sub.add_parser("bound", help="Theorem 3.3 / c-martingale calculator (optionally + Theorem 3.6)")
+    bnd.add_argument("--gamma", type=float, required=True, help="initial level gamma")
+    bnd.add_argument("--lambda", dest="lam", type=float, default=1.0, help="unsafe level lambda (default 1)")
+    bnd.add_argument("--kappa", type=float, default=None, help="max-form kappa < 1 (absent: c-martingale)")
+    bnd.add_argument("--psi", type=float, required=True, help="offset psi")
+    bnd.add_argument("--horizon", type=int, required=True, help="horizon T")
+    bnd.add_argument("--theta-from", type=float, nargs=4, metavar=("PHI0", "E_EPS", "MU", "C"),
+                     help="add theta from Theorem 3.6 (Theorem 3.8)")
+    bnd.set_defaults(handler=_bound)
     check = sub.add_parser("check", help="validate a model file and print a summary")
     check.add_argument("model", help="model file (.toml)")
     check.set_defaults(handler=_check)

@@ -1,0 +1,136 @@
+"""Summary JSON and the Markdown/HTML reports of ``netbarrier run`` (edge layer: formatting only)."""
+
+from __future__ import annotations
+
+import base64
+import html
+from pathlib import Path
+
+from .simulate import clopper_pearson_interval
+
+EVENT_OF = {"sound-union": {"strict": "unsafe_or_exit", "assumed": "some_unsafe"}, "paper-max": "all_unsafe"}
+
+MEANING = {
+    "sound-union": "a lower bound on the probability that no subsystem becomes unsafe (and, in strict mode, "
+                   "none leaves its state set) within the horizon; it follows from local certificates that "
+                   "passed the independent validation, combined by a union bound (SPEC 4.2)",
+    "paper-max": "the paper's own composition (Thms 5.2/5.3); NOT a guarantee for noisy subsystems and it "
+                 "bounds the event that all subsystems are unsafe at once (SPEC 4.1); shown for comparison",
+}
+
+
+def summary(model, reports, monte_carlo, published, timings, domain) -> dict:
+    guarantees, subsystems, mc = [], [], {}
+    for rep in reports:
+        for g in rep.guarantees:
+            d = g.to_dict()
+            d["approach"] = rep.approach
+            d["meaning"] = MEANING[g.semantics]
+            guarantees.append(d)
+        for type_name, params, count, r in rep.locals:
+            entry = r.to_dict()
+            entry.update(type=type_name, parameters=dict(params), instances=count)
+            subsystems.append(entry)
+        for type_name, params, spsf in rep.spsf:
+            subsystems.append({"type": type_name, "parameters": dict(params), "approach": "B",
+                               "estimation_error": spsf.to_dict()})
+    for approach, result in monte_carlo.items():
+        block = result.to_dict()
+        block["contradictions"] = _contradictions(result, [g for g in guarantees if g["approach"] == approach],
+                                                  domain)
+        mc[approach] = block
+    return {"model": model.name, "model_file": model.path, "approach": [r.approach for r in reports],
+            "domain": domain, "guarantees": guarantees, "subsystems": subsystems, "monte_carlo": mc,
+            "published": published, "timings": timings}
+
+
+def _contradictions(result, guarantees, domain) -> list:
+    out = []
+    for g in guarantees:
+        if g["status"] not in ("verified",) or g["delta"] is None:
+            continue
+        event = EVENT_OF["sound-union"][domain] if g["semantics"] == "sound-union" else EVENT_OF["paper-max"]
+        freq = result.events[event]
+        lower, _ = clopper_pearson_interval(freq.count, freq.runs, 0.999)
+        bound = g["delta"] + (g["theta"] or 0.0)
+        out.append({"semantics": g["semantics"], "event": event, "bound": bound, "frequency": freq.frequency,
+                    "clopper_pearson_lower_99_9": lower, "contradicted": lower > bound})
+    return out
+
+
+def _fmt(value, digits=6):
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.{digits}g}"
+    return str(value)
+
+
+def markdown(data: dict, figures: dict) -> str:
+    lines = [f"# netbarrier report: {data['model']}", "",
+             f"Model file `{data['model_file']}`, approaches {', '.join(data['approach'])}, domain mode "
+             f"`{data['domain']}`.", "", "## Guarantees", "",
+             "| approach | semantics | status | event | delta | theta | safety lower bound |",
+             "|---|---|---|---|---|---|---|"]
+    for g in data["guarantees"]:
+        lines.append(f"| {g['approach']} | {g['semantics']} | {g['status']} | {g['event']} | {_fmt(g['delta'])} | "
+                     f"{_fmt(g['theta'])} | {_fmt(g['safety_probability_lower_bound'])} |")
+    lines += ["", "What each semantics means:", ""]
+    lines += [f"* **{k}**: {v}." for k, v in MEANING.items()]
+    lines += ["", "## Local certificates", "",
+              "| type | approach | instances | status | degree | gamma | psi_eff | delta_i | solve s |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for s in data["subsystems"]:
+        if "status" in s:
+            lines.append(f"| {s['type']} | {s['approach']} | {s['instances']} | {s['status']} | {s['degree']} | "
+                         f"{_fmt(s.get('gamma'))} | {_fmt(s.get('psi_effective'))} | {_fmt(s.get('delta_i'))} | "
+                         f"{s['solve_s']:.2f} |")
+        else:
+            e = s["estimation_error"]
+            lines.append(f"| {s['type']} | B (SPSF) | | {e['status']} | 2 | eps_phi {_fmt(e['eps_phi'])} | "
+                         f"c {_fmt(e['c'])} | theta_i {_fmt((e['theta'] or {}).get('value'))} | |")
+    pub = data["published"]
+    lines += ["", "## The paper's printed numbers", "",
+              f"* Theorem 3.3 with the printed constants gives delta = {pub['delta']['value']:.5f}, i.e. "
+              f"{100 * pub['implied_safety_A']:.2f} % (printed {100 * pub['printed_safety_A']:.2f} %); this number "
+              f"rests on the paper-max composition.",
+              f"* Theorem 3.6 with the printed SSF constants gives theta = {pub['theta']['value']:.4f}, not the "
+              f"printed {pub['printed_theta']}; the printed {100 * pub['printed_safety_B']:.2f} % equals "
+              f"1 - delta - {pub['printed_theta']}.",
+              f"* The printed M fails its LMI: lambda_min = {pub['ssf_lmi_min_eigenvalue']:.3g}; the smallest "
+              f"feasible mu is {pub['smallest_feasible_mu']:.3f}; lambda_min(M) = {pub['M_min_eigenvalue']:.3g} "
+              f"supports eps(s) = {pub['supported_eps_coefficient']:.3g} s^2, not 0.3 s^2."]
+    lines += ["", "## Monte Carlo versus bounds", ""]
+    for approach, mc in data["monte_carlo"].items():
+        lines += [f"Controller {approach}: {mc['runs']} runs of T = {mc['horizon']}.", "",
+                  "| event | frequency | Clopper-Pearson upper (95 %) |", "|---|---|---|"]
+        for name, ev in mc["events"].items():
+            lines.append(f"| {name} | {ev['frequency']:.4g} | {ev['clopper_pearson_upper']:.4g} |")
+        for c in mc["contradictions"]:
+            verdict = "CONTRADICTED (a bug)" if c["contradicted"] else "consistent"
+            lines.append(f"\n{c['semantics']} bound {c['bound']:.4g} vs `{c['event']}` frequency "
+                         f"{c['frequency']:.4g}: {verdict}.")
+        lines.append("")
+    if figures:
+        lines += ["## Trajectories (paper Figs. 1-2)", ""]
+        lines += [f"![{name}]({Path(path).name})" for name, path in figures.items()]
+    warnings = sorted({w for g in data["guarantees"] for w in g["warnings"]})
+    for s in data["subsystems"]:
+        if s.get("status") not in (None, "verified"):
+            warnings.append(f"unverified certificate: {s['type']} approach {s['approach']}: {s['reason']}")
+    warnings += data.get("input_warnings", [])
+    if warnings:
+        lines += ["", "## Warnings", ""] + [f"* {w}" for w in warnings]
+    return "\n".join(lines) + "\n"
+
+
+def html_report(markdown_text: str, figures: dict) -> str:
+    """A self-contained HTML page: the Markdown shown as preformatted text plus the figures embedded."""
+    images = []
+    for name, path in figures.items():
+        data = base64.b64encode(Path(path).read_bytes()).decode()
+        images.append(f'<h3>{html.escape(name)}</h3><img alt="{html.escape(name)}" src="data:image/png;base64,{data}">')
+    return ("<!doctype html><html><head><meta charset='utf-8'><title>netbarrier report</title>"
+            "<style>body{font-family:sans-serif;max-width:1200px;margin:auto}pre{white-space:pre-wrap}"
+            "img{max-width:100%}</style></head><body>"
+            f"<pre>{html.escape(markdown_text)}</pre>{''.join(images)}</body></html>")
