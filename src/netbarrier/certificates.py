@@ -391,29 +391,35 @@ def _first_infeasible(sub, est, ctrl, approach, opts, prog) -> str | None:
 
 
 def revalidate_local_barrier(subsystem: Subsystem, estimator: Estimator, controller: Controller, approach: str,
-                             options: BarrierOptions, barrier: Polynomial, gamma: float, psi: float, rho: float,
-                             rng=0) -> LocalBarrierResult:
-    """Re-check a saved barrier: fix ``B``, ``gamma``, ``psi``, ``rho``, search multipliers, validate.
+                             options: BarrierOptions, decisions, claimed: dict, rng=0) -> LocalBarrierResult:
+    """Re-validate a saved certificate against the model, without solving anything.
 
-    The saved constants are certified only if the fixed program is feasible and its
-    solution passes :func:`verify_certificate`.
+    The program is rebuilt from the model; the saved decision vector (barrier, scalars and
+    every Gram matrix) is checked by :func:`verify_certificate`, and the claimed ``gamma``,
+    ``psi`` and ``rho`` must be the ones the decisions imply.
     """
-    start = time.perf_counter()
-    prog, b, g, p, r, in_energy = _program(subsystem, estimator, controller, approach, options)
-    if barrier.variables != b.variables:
-        try:
-            barrier = barrier.embed(b.variables)
-        except Exception as exc:  # noqa: BLE001 - a mismatch is bad input, reported as such
-            raise ModelError(f"the saved barrier's variables do not match the model: {exc}") from None
-    prog.add_equality(b - barrier, "saved-barrier")
-    for name, expr, value in (("saved-gamma", g, gamma), ("saved-psi", p, psi), ("saved-rho", r, rho)):
-        prog.add_equality(expr - value, name)
-    result = solve_program(prog, solver=options.solver, build_started=start)
+    from .solvers import SolverStatus
+    from .solvers.fake import FakeSolver
+
+    prog, barrier, gamma, psi, rho, in_energy = _program(subsystem, estimator, controller, approach, options)
+    decisions = np.asarray(decisions, dtype=float)
+    if decisions.shape != (prog.width,):
+        raise ModelError(f"the saved certificate has {decisions.size} decision values but the model's program "
+                         f"has {prog.width}: the certificate does not match this model")
+    result = solve_program(prog, solver=FakeSolver(x=decisions, status=SolverStatus.OPTIMAL), interior=False)
     verification = verify_certificate(result, rng=rng)
-    base = dict(approach=approach, subsystem=subsystem.name, options=options, build_s=result.build_time,
-                solve_s=result.solve_time, solver=result.output.to_dict(), verification=verification)
+    base = dict(approach=approach, subsystem=subsystem.name, options=options, verification=verification,
+                solver={"solver": "saved certificate"})
     if not verification.verified:
         return LocalBarrierResult(status=verification.status, reason=verification.reason, **base)
-    constants = LocalConstants(gamma, options.unsafe_level, options.decay, rho, psi, options.alpha, in_energy)
-    return LocalBarrierResult(status=CertificateStatus.VERIFIED, reason=verification.reason, barrier=barrier,
-                              constants=constants, **base)
+    d = verification.decisions
+    implied = {name: float(expr.with_decisions(d).constant_term()) for name, expr in
+               (("gamma", gamma), ("psi", psi), ("rho", rho))}
+    wrong = [f"{k} claimed {claimed[k]!r}, certificate gives {v!r}" for k, v in implied.items()
+             if not np.isclose(claimed[k], v, rtol=1e-12, atol=0)]
+    if wrong:
+        return LocalBarrierResult(status=CertificateStatus.UNVERIFIED, reason="; ".join(wrong), **base)
+    constants = LocalConstants(implied["gamma"], options.unsafe_level, options.decay, implied["rho"],
+                               implied["psi"], options.alpha, in_energy)
+    return LocalBarrierResult(status=CertificateStatus.VERIFIED, reason=verification.reason,
+                              barrier=barrier.with_decisions(d), constants=constants, **base)

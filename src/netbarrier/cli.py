@@ -183,7 +183,8 @@ def _synthesize(args) -> int:
                 c = r.constants
                 entry.update(variables=list(r.barrier.variables), exponents=r.barrier.exponents.tolist(),
                              coefficients=[float(v) for v in r.barrier.coefficients], gamma=c.initial_level,
-                             psi=c.offset_sum, rho=c.gain_sum)
+                             psi=c.offset_sum, rho=c.gain_sum,
+                             decisions=[float(v) for v in r.verification.decisions])
             saved["certificates"].append(entry)
     out = Path(args.out or ".")
     out.mkdir(parents=True, exist_ok=True)
@@ -225,10 +226,16 @@ def _verify(args) -> int:
                 ok_all = False
                 continue
             sub, est, ctrls = built
-            barrier = Polynomial(tuple(entry["variables"]), entry["exponents"], entry["coefficients"])
             opts = barrier_options(model, saved.get("domain"), entry["degree"])
-            result = revalidate_local_barrier(sub, est, ctrls[entry["approach"]], entry["approach"], opts, barrier,
-                                              entry["gamma"], entry["psi"], entry["rho"])
+            claimed = {k: entry[k] for k in ("gamma", "psi", "rho")}
+            result = revalidate_local_barrier(sub, est, ctrls[entry["approach"]], entry["approach"], opts,
+                                              entry["decisions"], claimed)
+            saved_barrier = Polynomial(tuple(entry["variables"]), entry["exponents"], entry["coefficients"])
+            if result.verified and not saved_barrier.equals(result.barrier):
+                ok_all = False
+                print(f"{entry['type']} {entry['approach']}: unverified (the saved barrier polynomial differs "
+                      f"from the one its decisions define)")
+                continue
         except (KeyError, TypeError) as exc:
             raise ModelError(f"{path}: certificates[{k}] is malformed (missing or bad {exc})") from None
         ok_all &= result.verified

@@ -1,0 +1,107 @@
+"""CLI end to end on a reduced platoon (N = 5): exit codes, JSON, reports, save/verify round trip."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from netbarrier.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+ACC_TEXT = (ROOT / "examples" / "acc_platoon.toml").read_text()
+
+
+@pytest.fixture(scope="module")
+def small_model(tmp_path_factory):
+    path = tmp_path_factory.mktemp("model") / "acc5.toml"
+    path.write_text(ACC_TEXT.replace("count = 1000", "count = 5").replace("runs = 1000", "runs = 200")
+                    .replace('domain = "strict"', 'domain = "assumed"'))
+    return path
+
+
+@pytest.fixture(scope="module")
+def run_output(small_model, tmp_path_factory):
+    out = tmp_path_factory.mktemp("out")
+    import io
+    from contextlib import redirect_stdout
+
+    buffer = io.StringIO()
+    with redirect_stdout(buffer):
+        code = main(["run", str(small_model), "--out", str(out), "--json", "--quiet"])
+    return code, json.loads(buffer.getvalue().strip().splitlines()[-1]), out
+
+
+def test_run_exit_code_and_summary_keys(run_output):
+    code, data, _ = run_output
+    assert code == 0
+    for key in ("model", "approach", "guarantees", "subsystems", "monte_carlo", "published", "timings"):
+        assert key in data
+    assert data["approach"] == ["A", "B"]
+    semantics = {(g["approach"], g["semantics"]) for g in data["guarantees"]}
+    assert semantics == {("A", "sound-union"), ("A", "paper-max"), ("B", "sound-union"), ("B", "paper-max")}
+    for g in data["guarantees"]:
+        assert isinstance(g["event"], str) and g["status"] and isinstance(g["warnings"], list)
+        if g["semantics"] == "paper-max":
+            assert any("NOT a sound guarantee" in w for w in g["warnings"])
+    sound_a = next(g for g in data["guarantees"] if g == g and g["approach"] == "A" and g["semantics"] == "sound-union")
+    assert sound_a["status"] == "verified" and 0 < sound_a["safety_probability_lower_bound"] < 1
+    assert sound_a["delta"] == pytest.approx(5 * data["subsystems"][0]["delta_i"], rel=1e-9)
+    assert data["published"]["implied_safety_A"] == pytest.approx(0.87124, abs=1e-5)
+    for block in data["monte_carlo"].values():
+        assert block["runs"] == 200 and "some_unsafe" in block["events"]
+        assert all(not c["contradicted"] for c in block["contradictions"])
+
+
+def test_report_files_name_each_guarantee(run_output):
+    _, _, out = run_output
+    text = (out / "report.md").read_text()
+    assert "sound-union" in text and "paper-max" in text and "87.12" in text
+    html = (out / "report.html").read_text()
+    assert "data:image/png;base64," in html and "sound-union" in html
+    assert (out / "trajectories_A.png").stat().st_size > 10_000
+
+
+def test_synthesize_verify_round_trip(small_model, tmp_path, capsys):
+    assert main(["synthesize", str(small_model), "--out", str(tmp_path), "--approach", "A", "--quiet"]) == 0
+    saved = json.loads((tmp_path / "certificates.json").read_text())
+    assert saved["certificates"][0]["status"] == "verified"
+    assert main(["verify", str(tmp_path / "certificates.json"), str(small_model)]) == 0
+    assert "verified" in capsys.readouterr().out
+    # a tampered certificate (gamma claimed too small) must not verify
+    saved["certificates"][0]["gamma"] *= 0.5
+    (tmp_path / "tampered.json").write_text(json.dumps(saved))
+    assert main(["verify", str(tmp_path / "tampered.json"), str(small_model)]) == 1
+
+
+def test_bound_calculator_hand_value(capsys):
+    assert main(["bound", "--gamma", "0.12", "--lambda", "1", "--kappa", "0.95", "--psi", "0.001",
+                 "--horizon", "10"]) == 0
+    out = capsys.readouterr().out
+    assert "delta 0.12876" in out and "Theorem 3.3" in out
+
+
+def test_bad_input_paths_exit_2_without_traceback(small_model, tmp_path, capsys):
+    (tmp_path / "bad.json").write_text("{not json")
+    (tmp_path / "other.json").write_text(json.dumps({"netbarrier_certificates": 1, "certificates": [
+        {"type": "truck", "parameters": [], "approach": "A", "status": "verified"}]}))
+    cases = [["run", str(tmp_path / "missing.toml")], ["run", str(ROOT / "README.md")],
+             ["verify", str(tmp_path / "bad.json"), str(small_model)],
+             ["verify", str(tmp_path / "other.json"), str(small_model)],
+             ["simulate", str(tmp_path / "missing.toml")], ["synthesize", str(tmp_path / "x.toml")]]
+    for argv in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.strip().count("\n") == 0 and "Traceback" not in err, err
+
+
+def test_readme_python_equivalent(small_model):
+    """The README's first command (install + run on the example), as Python, on the small model."""
+    from netbarrier.io import load_model
+    from netbarrier.pipeline import certify_approach
+    from netbarrier.simulate import simulate
+
+    model = load_model(small_model)
+    report = certify_approach(model, "A", "assumed")
+    assert report.any_verified()
+    mc = simulate(model.network("A"), 50, model.horizon, rng=0)
+    assert mc.runs == 50
