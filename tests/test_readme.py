@@ -12,7 +12,9 @@ def test_ci_runs_the_readme_test_command():
     assert command in readme and command in ci
 
 
-def test_readme_main_command_names_existing_files():
+def test_readme_main_command_runs_the_bundled_example():
     readme = (ROOT / "README.md").read_text()
-    assert "benchmarks/sos_core.py --smallest" in readme
-    assert (ROOT / "benchmarks" / "sos_core.py").exists()
+    first = "python3 -m venv .venv && .venv/bin/pip install . && .venv/bin/netbarrier run examples/acc_platoon.toml"
+    assert first in readme
+    assert readme.index(first) < readme.index("pip install -e '.[test]'")
+    assert (ROOT / "examples" / "acc_platoon.toml").exists()
