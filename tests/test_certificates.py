@@ -227,3 +227,24 @@ def test_max_composition_counterexample():
     assert lower_ci > paper.delta, (freq, paper.delta)  # the published number is exceeded ...
     assert sound.delta >= mc.events["some_unsafe"].upper_bound or sound.delta == 1.0  # ... the sound one is not
     assert "NOT a sound guarantee" in paper.warnings[0]
+
+
+def test_paper_measurement_model_is_more_conservative():
+    model = load_model(ACC)
+    inst = model.network("B").instances[0]
+    bounded = synthesize_local_barrier(inst.subsystem, inst.estimator, inst.controller, "B",
+                                       BarrierOptions(domain="assumed"))
+    paper = synthesize_local_barrier(inst.subsystem, inst.estimator, inst.controller, "B",
+                                     BarrierOptions(domain="assumed", measurement_model="paper"))
+    assert bounded.verified and paper.verified
+    assert paper.delta().value >= bounded.delta().value
+
+
+def test_decay_grid_returns_the_best_verified():
+    sub, est, ctrl = scalar_network()
+    opts = BarrierOptions(degree=4, domain="assumed", horizon=3, rho="zero")
+    grid = (0.7, 0.9, 1.0)
+    best = synthesize_local_barrier(sub, est, ctrl, "A", opts, decays=grid)
+    singles = [synthesize_local_barrier(sub, est, ctrl, "A", BarrierOptions(degree=4, domain="assumed", horizon=3,
+                                                                             rho="zero", decay=k)) for k in grid]
+    assert best.delta().value == pytest.approx(min(r.delta().value for r in singles if r.verified))

@@ -105,3 +105,21 @@ def test_readme_python_equivalent(small_model):
     assert report.any_verified()
     mc = simulate(model.network("A"), 50, model.horizon, rng=0)
     assert mc.runs == 50
+
+
+def test_heterogeneous_parallel_equals_serial(tmp_path):
+    from netbarrier.io import load_model
+    from netbarrier.pipeline import certify_approach
+
+    text = ACC_TEXT.replace("count = 1000", "count = 3").replace("kappa = 0.95", "kappa = [0.9, 1.0]")
+    text += "\n[network.overrides.car2]\nparameters = { tau = 0.02 }\n"
+    path = tmp_path / "hetero.toml"
+    path.write_text(text)
+    model = load_model(path)
+    assert len(model.distinct_subsystems()) == 2 and model.certificate.kappa == (0.9, 1.0)
+    serial = certify_approach(model, "A", "assumed", jobs=1)
+    parallel = certify_approach(model, "A", "assumed", jobs=2)
+    for (_, p1, c1, r1), (_, p2, c2, r2) in zip(serial.locals, parallel.locals):
+        assert (p1, c1) == (p2, c2) and r1.status == r2.status
+        assert r1.constants.initial_level == r2.constants.initial_level
+    assert serial.guarantees[0].delta == parallel.guarantees[0].delta

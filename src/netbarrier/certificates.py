@@ -333,7 +333,7 @@ def _conditions(prog) -> list[str]:
 
 def synthesize_local_barrier(subsystem: Subsystem, estimator: Estimator, controller: Controller,
                              approach: str = "A", options: BarrierOptions | None = None, rng=0,
-                             diagnose: bool = True) -> LocalBarrierResult:
+                             diagnose: bool = True, decays=None) -> LocalBarrierResult:
     """Search and validate a local barrier for one subsystem (see module doc).
 
     Parameters
@@ -343,11 +343,28 @@ def synthesize_local_barrier(subsystem: Subsystem, estimator: Estimator, control
     options : BarrierOptions
     rng : seed or Generator for the validator's falsifier.
     diagnose : bool
-        On infeasibility, solve each condition alone and report the first infeasible one.
+        On infeasibility, name the condition responsible (see :func:`_first_infeasible`).
+    decays : sequence of float, optional
+        A grid of kappa~ values; each is one SDP and the verified result with the smallest
+        local bound ``delta_i`` is returned (default: ``options.decay`` only).
     """
+    opts = options or BarrierOptions()
+    if not decays:
+        return _synthesize_one(subsystem, estimator, controller, approach, opts, rng, diagnose)
+    results = [_synthesize_one(subsystem, estimator, controller, approach, replace(opts, decay=float(k)), rng,
+                               diagnose and k == decays[-1]) for k in decays]
+    verified = [r for r in results if r.verified]
+    if not verified:
+        return results[-1]
+    return min(verified, key=lambda r: r.delta().value)
+
+
+def _synthesize_one(subsystem: Subsystem, estimator: Estimator, controller: Controller, approach: str,
+                    options: BarrierOptions, rng, diagnose: bool) -> LocalBarrierResult:
+    """One kappa~ value of :func:`synthesize_local_barrier`."""
     if approach not in ("A", "B"):
         raise ModelError(f"approach must be 'A' or 'B', got {approach!r}")
-    opts = options or BarrierOptions()
+    opts = options
     start = time.perf_counter()
     prog, barrier, gamma, psi, rho, in_energy = _program(subsystem, estimator, controller, approach, opts)
     result = solve_program(prog, solver=opts.solver, build_started=start)

@@ -52,11 +52,11 @@ def _approaches(model, requested):
     return tuple(requested) if requested else model.certificate.approaches
 
 
-def _certify(model, approaches, domain, quiet):
+def _certify(model, approaches, domain, quiet, jobs=1):
     from .pipeline import certify_approach
 
     bar = _bar(len(approaches) * len(model.distinct_subsystems()), "certificates", quiet)
-    reports = [certify_approach(model, a, domain, bar) for a in approaches]
+    reports = [certify_approach(model, a, domain, bar, jobs) for a in approaches]
     if bar is not None:
         bar.close()
     return reports
@@ -87,7 +87,7 @@ def _run(args) -> int:
     domain = args.domain or model.certificate.domain
     timings = {"load_s": time.perf_counter() - started}
     t = time.perf_counter()
-    reports = _certify(model, _approaches(model, args.approach), domain, args.quiet)
+    reports = _certify(model, _approaches(model, args.approach), domain, args.quiet, args.jobs)
     timings["certificates_s"] = time.perf_counter() - t
     out = Path(args.out) if args.out else None
     if out is not None:
@@ -259,7 +259,8 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="certify, compose, simulate and report a model")
     run.add_argument("model", help="model file (.toml)")
     run.add_argument("--out", help="directory for report.md, report.html, summary.json and figures")
-    run.add_argument("--jobs", type=int, default=1, help="parallel local solves (default 1)")
+    run.add_argument("--jobs", type=int, default=1,
+                     help="processes for the local solves of distinct subsystem types (default 1)")
     run.add_argument("--seed", type=int, default=None, help="Monte Carlo seed (default: the model's)")
     run.add_argument("--runs", type=int, default=None, help="Monte Carlo runs (default: the model's)")
     run.add_argument("--approach", action="append", choices=("A", "B"), help="approach (default: the model's)")

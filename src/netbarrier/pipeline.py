@@ -38,15 +38,40 @@ class ApproachReport:
         return any(r.verified for *_, r in self.locals)
 
 
+def kappa_grid(model: Model):
+    """The model's kappa~ grid, or None when it gives a single value."""
+    return model.certificate.kappa if isinstance(model.certificate.kappa, tuple) else None
+
+
 def barrier_options(model: Model, domain: str | None = None, degree: int | None = None) -> BarrierOptions:
     c = model.certificate
-    return BarrierOptions(degree=degree or c.degree, multiplier_degree=c.multiplier_degree, decay=c.kappa,
+    decay = c.kappa[0] if isinstance(c.kappa, tuple) else c.kappa
+    return BarrierOptions(degree=degree or c.degree, multiplier_degree=c.multiplier_degree, decay=decay,
                           rho_bound=c.rho_bound, alpha=c.alpha, domain=domain or c.domain, horizon=model.horizon,
                           epsilon=c.epsilon, measurement_model=c.measurement_model, solver=c.solver)
 
 
-def certify_approach(model: Model, approach: str, domain: str | None = None, progress=None) -> ApproachReport:
-    """Local certificates of every distinct subsystem, then the sound and the paper-max compositions."""
+def _local_job(inst, approach, opts, decays, horizon):
+    """One distinct subsystem's certificates (a top-level function, so process pools can run it)."""
+    result = synthesize_local_barrier(inst.subsystem, inst.estimator, inst.controller, approach, opts,
+                                      decays=decays)
+    spsf = None
+    if approach == "B":
+        try:
+            spsf = quadratic_spsf(inst.subsystem, inst.estimator, opts.epsilon, horizon)
+        except ModelError as exc:
+            spsf = SPSFResult("unavailable", str(exc), opts.epsilon)
+    return result, spsf
+
+
+def certify_approach(model: Model, approach: str, domain: str | None = None, progress=None,
+                     jobs: int = 1) -> ApproachReport:
+    """Local certificates of every distinct subsystem, then the sound and the paper-max compositions.
+
+    ``jobs > 1`` solves distinct subsystems in a process pool of that size.
+    """
+    if int(jobs) != jobs or jobs < 1:
+        raise ModelError(f"jobs must be a positive integer, got {jobs!r}")
     start = time.perf_counter()
     controller = approach
     network = model.network(controller)
@@ -55,16 +80,19 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     first = {}
     for inst_name, type_name, params in model.instances:
         first.setdefault((type_name, params), network.instances[network.index(inst_name)])
+    distinct = model.distinct_subsystems()
+    args = [(first[(t, p)], approach, opts, kappa_grid(model), model.horizon) for t, p, _ in distinct]
+    if jobs > 1 and len(args) > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=int(jobs)) as pool:
+            outcomes = list(pool.map(_local_job, *zip(*args)))
+    else:
+        outcomes = [_local_job(*a) for a in args]
     locals_, spsfs = [], []
-    for type_name, params, count in model.distinct_subsystems():
-        inst = first[(type_name, params)]
-        result = synthesize_local_barrier(inst.subsystem, inst.estimator, inst.controller, approach, opts)
+    for (type_name, params, count), (result, spsf) in zip(distinct, outcomes):
         locals_.append((type_name, params, count, result))
-        if approach == "B":
-            try:
-                spsf = quadratic_spsf(inst.subsystem, inst.estimator, opts.epsilon, model.horizon)
-            except ModelError as exc:
-                spsf = SPSFResult("unavailable", str(exc), opts.epsilon)
+        if spsf is not None:
             spsfs.append((type_name, params, spsf))
         if progress is not None:
             progress.update(1)

@@ -39,7 +39,8 @@ def summary(model, reports, monte_carlo, published, timings, domain) -> dict:
         block["contradictions"] = _contradictions(result, [g for g in guarantees if g["approach"] == approach],
                                                   domain)
         mc[approach] = block
-    return {"model": model.name, "model_file": model.path, "approach": [r.approach for r in reports],
+    return {"model": model.name, "model_file": model.path, "model_text": model.summary(),
+            "approach": [r.approach for r in reports],
             "domain": domain, "guarantees": guarantees, "subsystems": subsystems, "monte_carlo": mc,
             "published": published, "timings": timings}
 
@@ -69,7 +70,8 @@ def _fmt(value, digits=6):
 def markdown(data: dict, figures: dict) -> str:
     lines = [f"# netbarrier report: {data['model']}", "",
              f"Model file `{data['model_file']}`, approaches {', '.join(data['approach'])}, domain mode "
-             f"`{data['domain']}`.", "", "## Guarantees", "",
+             f"`{data['domain']}`.", "", "## The model", "", "```", data.get("model_text", ""), "```", "",
+             "## Guarantees", "",
              "| approach | semantics | status | event | delta | theta | safety lower bound |",
              "|---|---|---|---|---|---|---|"]
     for g in data["guarantees"]:

@@ -46,7 +46,8 @@ class ModelFileError(ModelError):
 class CertificateOptions:
     """``[certificate]``: options of the local certificates (used by the certificates layer).
 
-    Defaults: approaches ``["A"]``, degree 4, multiplier_degree None (automatic), kappa 0.95,
+    Defaults: approaches ``["A"]``, degree 4, multiplier_degree None (automatic), kappa 0.95 (or a
+    list: a grid searched for the smallest local bound),
     rho_bound 4e-8, alpha 1e-5, domain ``"strict"``, epsilon 0.01, measurement_model
     ``"error-bounded"``, solver ``"clarabel"``.
     """
@@ -54,7 +55,7 @@ class CertificateOptions:
     approaches: tuple[str, ...] = ("A",)
     degree: int = 4
     multiplier_degree: int | None = None
-    kappa: float = 0.95
+    kappa: float | tuple = 0.95
     rho_bound: float = 4e-8
     alpha: float = 1e-5
     domain: str = "strict"
@@ -531,9 +532,12 @@ def _certificate(reader, spec) -> CertificateOptions:
     mult = reader.get(spec, "multiplier_degree", key, "int", None) if "multiplier_degree" in spec else None
     if mult is not None and (mult < 0 or mult % 2):
         reader.fail(f"{key}.multiplier_degree", f"is {mult}", "an even integer >= 0")
-    kappa = reader.get(spec, "kappa", key, "number", d.kappa)
-    if not 0 < kappa <= 1:
-        reader.fail(f"{key}.kappa", f"is {kappa}", "a number in (0, 1]")
+    if isinstance(spec.get("kappa"), list):
+        kappa = tuple(reader.get(spec, "kappa", key, "numbers"))
+    else:
+        kappa = reader.get(spec, "kappa", key, "number", d.kappa)
+    if not all(0 < k <= 1 for k in (kappa if isinstance(kappa, tuple) else (kappa,))) or kappa == ():
+        reader.fail(f"{key}.kappa", f"is {kappa}", "a number in (0, 1] or a non-empty list of them (a grid)")
     rho = reader.get(spec, "rho_bound", key, "number", d.rho_bound)
     alpha = reader.get(spec, "alpha", key, "number", d.alpha)
     eps = reader.get(spec, "epsilon", key, "number", d.epsilon)
