@@ -83,9 +83,11 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     distinct = model.distinct_subsystems()
     args = [(first[(t, p)], approach, opts, kappa_grid(model), model.horizon) for t, p, _ in distinct]
     if jobs > 1 and len(args) > 1:
+        import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(max_workers=int(jobs)) as pool:
+        # "spawn": forking a process whose BLAS/solver threads are running can deadlock the children
+        with ProcessPoolExecutor(max_workers=int(jobs), mp_context=multiprocessing.get_context("spawn")) as pool:
             outcomes = list(pool.map(_local_job, *zip(*args)))
     else:
         outcomes = [_local_job(*a) for a in args]
