@@ -24,10 +24,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .bounds import Bound, c_martingale
+from .bounds import Bound
 from .composition import LocalConstants
 from .errors import ModelError
-from .poly import ParametricPolynomial, Polynomial
+from .poly import Polynomial
 from .sets import Box, SemialgebraicSet, inflate
 from .sos import SOSProgram, solve_program
 from .systems import Controller, Estimator, Subsystem, hat

@@ -129,8 +129,8 @@ def is_psd(q) -> bool:
     return True
 
 
-def nullspace(rows: list[list[Fraction]], ncols: int) -> list[list[Fraction]]:
-    """Rational basis of ``{x : rows @ x = 0}`` by reduced row echelon form."""
+def _rref(rows: list[list[Fraction]], ncols: int):
+    """Reduced row echelon form over the first ``ncols`` columns: (rows, pivot columns)."""
     a = [list(r) for r in rows]
     pivots, r = [], 0
     for c in range(ncols):
@@ -146,9 +146,14 @@ def nullspace(rows: list[list[Fraction]], ncols: int) -> list[list[Fraction]]:
                 a[i] = [vi - f * vr for vi, vr in zip(a[i], a[r])]
         pivots.append(c)
         r += 1
-    free = [c for c in range(ncols) if c not in pivots]
+    return a, pivots
+
+
+def nullspace(rows: list[list[Fraction]], ncols: int) -> list[list[Fraction]]:
+    """Rational basis of ``{x : rows @ x = 0}``."""
+    a, pivots = _rref(rows, ncols)
     basis = []
-    for f in free:
+    for f in (c for c in range(ncols) if c not in pivots):
         x = [Fraction(0)] * ncols
         x[f] = Fraction(1)
         for i, c in enumerate(pivots):
@@ -160,22 +165,8 @@ def nullspace(rows: list[list[Fraction]], ncols: int) -> list[list[Fraction]]:
 def solve_consistent(a: list[list[Fraction]], b: list[Fraction]) -> list[Fraction] | None:
     """A solution of ``a y = b`` (free variables 0), or None if inconsistent."""
     n = len(a[0]) if a else 0
-    aug = [list(row) + [rhs] for row, rhs in zip(a, b)]
-    pivots, r = [], 0
-    for c in range(n):
-        p = next((i for i in range(r, len(aug)) if aug[i][c] != 0), None)
-        if p is None:
-            continue
-        aug[r], aug[p] = aug[p], aug[r]
-        inv = 1 / aug[r][c]
-        aug[r] = [v * inv for v in aug[r]]
-        for i in range(len(aug)):
-            if i != r and aug[i][c] != 0:
-                f = aug[i][c]
-                aug[i] = [vi - f * vr for vi, vr in zip(aug[i], aug[r])]
-        pivots.append(c)
-        r += 1
-    if any(row[-1] != 0 for row in aug[r:]):
+    aug, pivots = _rref([list(row) + [rhs] for row, rhs in zip(a, b)], n)
+    if any(row[-1] != 0 for row in aug[len(pivots):]):
         return None
     y = [Fraction(0)] * n
     for i, c in enumerate(pivots):

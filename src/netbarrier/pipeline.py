@@ -7,7 +7,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-from .certificates import BarrierOptions, LocalBarrierResult, synthesize_local_barrier
+from .certificates import BarrierOptions, synthesize_local_barrier
 from .composition import Guarantee, compose_paper_max, compose_sound_union
 from .convert import best_max_form
 from .errors import ModelError

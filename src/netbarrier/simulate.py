@@ -25,7 +25,7 @@ dynamics dictate, and that is what is counted.
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
