@@ -21,7 +21,7 @@ from netbarrier.network import Instance, Network
 from netbarrier.poly import variables
 from netbarrier.published import check_published
 from netbarrier.simulate import simulate
-from netbarrier.spsf import quadratic_spsf
+from netbarrier.spsf import polynomial_spsf, quadratic_spsf
 from netbarrier.systems import luenberger, make_controller
 from netbarrier.verify import CertificateStatus
 
@@ -183,6 +183,10 @@ def test_acc_approach_b_error_bounded():
     assert r.verified, r.reason
     spsf = quadratic_spsf(inst.subsystem, inst.estimator, 0.1, 10)
     assert spsf.status == "verified" and 0 < spsf.theta.value <= 1
+    general = polynomial_spsf(inst.subsystem, inst.estimator, inst.controller, 0.1, 10, degree=2)
+    assert general.status == "verified" and general.c > 0
+    # both are valid bounds on the same event; the error-box formulation is the tighter one here
+    assert general.theta.value < spsf.theta.value
     print(f"approach B: delta_i={r.delta().value:.6g}, theta_i={spsf.theta.value:.6g} ({spsf.theta.theorem})")
 
 

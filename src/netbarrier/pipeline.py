@@ -12,7 +12,7 @@ from .composition import Guarantee, compose_paper_max, compose_sound_union
 from .convert import best_max_form
 from .errors import ModelError
 from .io.model_file import Model
-from .spsf import SPSFResult, quadratic_spsf
+from .spsf import SPSFResult, polynomial_spsf, quadratic_spsf
 
 SOUND_EVENTS = {
     ("A", "strict"): "some vehicle enters its unsafe set, or some state or estimate leaves its state set, within T",
@@ -57,10 +57,14 @@ def _local_job(inst, approach, opts, decays, horizon):
                                       decays=decays)
     spsf = None
     if approach == "B":
+        candidates = [polynomial_spsf(inst.subsystem, inst.estimator, inst.controller, opts.epsilon, horizon,
+                                      degree=2)]
         try:
-            spsf = quadratic_spsf(inst.subsystem, inst.estimator, opts.epsilon, horizon)
-        except ModelError as exc:
-            spsf = SPSFResult("unavailable", str(exc), opts.epsilon)
+            candidates.append(quadratic_spsf(inst.subsystem, inst.estimator, opts.epsilon, horizon))
+        except ModelError as exc:  # not linear, or not Luenberger: the polynomial SPSF alone
+            candidates.append(SPSFResult("unavailable", str(exc), opts.epsilon))
+        verified = [c for c in candidates if c.status == "verified"]
+        spsf = min(verified, key=lambda c: c.theta.value) if verified else candidates[0]
     return result, spsf
 
 

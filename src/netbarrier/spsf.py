@@ -165,3 +165,82 @@ def _linear_scalar(prog: SOSProgram, coefficients: np.ndarray):
     return ParametricPolynomial(prog.variables, np.zeros((1, len(prog.variables)), dtype=np.int64), [0.0],
                                 sp.csr_matrix(coefficients.reshape(1, -1)))
 
+
+
+def polynomial_spsf(sub: Subsystem, est: Estimator, ctrl, epsilon: float, horizon: int, degree: int = 4,
+                    decays=(1.0, 0.5, 0.2), solver: str = "clarabel", rng=0) -> SPSFResult:
+    """An SPSF ``phi(e)`` of even degree ``2k`` in the error ``e = x - xh``, for any polynomial subsystem.
+
+    In error coordinates (``x = xh + e``, ``w = wh + d`` with the neighbours' error ``d``):
+
+    .. math::  \\phi(e) - |e|_2^{2k}\\ \\text{SOS}, \\qquad
+               \\phi(e) + c - E[\\phi(e^+)] \\ge 0 \\ \\text{on}\\ |e|_\\infty, |d|_\\infty \\le \\epsilon,\\
+               xh \\in X,\\ wh \\in W
+
+    minimising ``phi(0) + T c``.  Stopping the error process when it leaves the
+    ``epsilon``-box, ``P(|e|_inf reaches epsilon within T) <= (phi(0) + T c) / epsilon^{2k}``
+    (c-martingale; ``phi >= |e|_2^{2k} >= epsilon^{2k}`` outside the box), for an estimator
+    started at the state and neighbours whose errors stay in their boxes.
+    """
+    from .certificates import _closed_loop, _expect
+    from .poly import monomials_up_to
+    from .sets import Box
+    from .systems import hat
+
+    if degree < 2 or degree % 2:
+        raise ModelError(f"SPSF degree must be an even integer >= 2, got {degree}")
+    n, p = sub.n_states, len(sub.internal_inputs)
+    errs = tuple(f"err_{s}" for s in sub.states)
+    devs = tuple(f"dev_{w}" for w in sub.internal_inputs)
+    xh = tuple(hat(s) for s in sub.states)
+    wh = tuple(hat(w) for w in sub.internal_inputs)
+    space = errs + devs + xh + wh
+    noise = tuple(v for v in sub.process_noise + sub.measurement_noise)
+    ext = space + noise + tuple(sub.internal_inputs)
+    V = {v: Polynomial.variable(v, ext) for v in ext}
+    state_of = {s: V[hat(s)] + V[f"err_{s}"] for s in sub.states}
+    true_next, est_next, _ = _closed_loop(sub, est, ctrl, space, ext, state_of)
+    to_dev = [V[v] if v not in sub.internal_inputs else V[hat(v)] + V[f"dev_{v}"] for v in ext]
+    err_next = [(a - b).compose(to_dev) for a, b in zip(true_next, est_next)]
+    sub_basis = monomials_up_to(n, degree)
+    basis = np.zeros((sub_basis.shape[0], len(space)), dtype=np.int64)
+    basis[:, :n] = sub_basis
+    e = [Polynomial.variable(v, space) for v in errs]
+    boxes = [Box(errs, -epsilon * np.ones(n), epsilon * np.ones(n))]
+    if p:
+        boxes.append(Box(devs, -epsilon * np.ones(p), epsilon * np.ones(p)))
+    boxes.append(Box(xh, sub.state_set.lower, sub.state_set.upper))
+    if p:
+        boxes.append(Box(wh, sub.internal_input_set.lower, sub.internal_input_set.upper))
+    domain = Box(space, np.concatenate([b.lower for b in boxes]), np.concatenate([b.upper for b in boxes]))
+    event = "the estimation error |x - xh|_inf reaches epsilon within T"
+    best = None
+    for mu in decays:
+        trial = SOSProgram(space)
+        trial_phi = trial.new_polynomial("phi", basis)
+        trial_c = trial.new_scalar("c", nonnegative=True)
+        mapping = [err_next[k] if k < n else Polynomial.variable(name, ext) for k, name in enumerate(space)]
+        trial_expected = _expect(trial_phi.compose(mapping).embed(ext[: len(space) + len(noise)]), sub).embed(space)
+        trial.add_sos(trial_phi - sum((v * v for v in e), Polynomial.zero(space)) ** (degree // 2), "lower")
+        trial.add_nonnegative_on(mu * trial_phi + trial_c - trial_expected, domain, "decrease")
+        trial_zero = trial_phi.compose([Polynomial.zero(space)] * len(space))
+        trial.minimize(trial_zero + horizon * trial_c)
+        check = verify_certificate(solve_program(trial, solver=solver), rng=rng)
+        if not check.verified:
+            continue
+        d = check.decisions
+        c_val = float(trial_c.with_decisions(d).constant_term())
+        phi0 = float(trial_zero.with_decisions(d).constant_term())
+        bounds = [c_martingale(phi0, epsilon**degree, c_val, horizon, event)]
+        if mu < 1:
+            for p1 in (0.1, 0.3, 0.5, 0.7, 0.9):
+                f = max_form(mu, 0.0, c_val, p1, 1e6)
+                bounds.append(theorem_3_6(phi0, epsilon**degree, f.decay, f.offset, horizon, event))
+        theta = min(bounds, key=lambda b: b.value)
+        if best is None or theta.value < best[0].value:
+            best = (theta, mu, c_val)
+    if best is None:
+        return SPSFResult("unverified", "no decay on the grid gave a validated certificate", epsilon)
+    theta, mu, c_val = best
+    return SPSFResult("verified", f"validated SOS certificate (degree {degree})", epsilon, None, 1.0, mu, 0.0,
+                      c_val, None, theta)
