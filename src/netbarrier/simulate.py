@@ -201,7 +201,9 @@ def simulate(network: Network, runs: int, horizon: int, rng=None, initial: str =
         raise ModelError(f"horizon must be a positive integer, got {horizon!r}")
     if initial not in ("random", "corners"):
         raise ModelError(f"initial must be 'random' or 'corners', got {initial!r}")
-    rng = np.random.default_rng(rng)
+    # the noise stream: an SFC64 generator seeded from the caller's rng (reproducible, and about
+    # 20 % faster per normal than the default PCG64, which dominates the cost of a step)
+    rng = np.random.Generator(np.random.SFC64(np.random.default_rng(rng).integers(2**63)))
     groups, width = _groups(network)
     bytes_per_run = 8 * len(network) * 16 * max(2, max(g.sub.n_states + len(g.sub.internal_inputs) for g in groups))
     # arrays of about CACHE_ELEMENTS entries stay in cache; the budget caps the chunk from above
