@@ -124,8 +124,12 @@ def _run(args) -> int:
         (out / "summary.json").write_text(json.dumps(data, indent=2, default=str))
     if not args.quiet:
         for g in data["guarantees"]:
-            print(f"[{g['approach']}] {g['semantics']:<11} {g['status']:<18} safety >= "
-                  f"{g['safety_probability_lower_bound']}  ({g['event']})")
+            value = g["safety_probability_lower_bound"]
+            if g["semantics"] == "paper-max":
+                text = f"paper's formula gives {value} (NOT a guarantee: SPEC 4.1)" if value is not None else "-"
+            else:
+                text = f"safety >= {value}" if g["status"] == "verified" else "no guarantee"
+            print(f"[{g['approach']}] {g['semantics']:<11} {g['status']:<18} {text}  ({g['event']})")
     if args.json:
         print(json.dumps(data, default=str))
     return 0 if any(rep.any_verified() for rep in reports) else 1
