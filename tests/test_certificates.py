@@ -107,6 +107,20 @@ def test_ring_with_large_cycle_gain_is_rejected_with_the_cycle():
     assert ok.status == "computed-unsound" and len(ok.warnings) == 2
 
 
+def test_ssf_max_composition_reproduces_theorem_3_6_for_identical_subsystems():
+    from netbarrier.composition import compose_paper_max_ssf
+
+    n = 50
+    edges = [(k - 1, k) for k in range(1, n)]
+    g = compose_paper_max_ssf([0.3] * n, [0.4] * n, [0.002] * n, [1e-5] * n, edges, 0.01**2, 0.0, 10)
+    # identity scalings: mu = max(0.4, 0.002/0.3) = 0.4, c = 1e-5, eps_phi = 0.3 -> the printed constants
+    assert g.constants["mu"] == pytest.approx(0.4) and g.theta == pytest.approx(theorem_3_6(0.0, 3e-5, 0.4, 1e-5,
+                                                                                             10).value)
+    ring = [(k, (k + 1) % 3) for k in range(3)]
+    bad = compose_paper_max_ssf([0.1] * 3, [0.5] * 3, [0.5] * 3, [1e-5] * 3, ring, 1e-4, 0.0, 10)
+    assert bad.status == "small-gain-violated" and sorted(bad.constants["cycle"]) == [0, 1, 2]
+
+
 def test_published_constants():
     r = check_published()
     assert r["delta"]["value"] == pytest.approx(0.12876, abs=5e-6)

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bounds import Bound, c_martingale, theorem_3_3
+from .bounds import Bound, c_martingale, theorem_3_3, theorem_3_6
 from .errors import ModelError
 
 PAPER_MAX_WARNINGS = (
@@ -255,3 +255,35 @@ def compose_paper_max(initial_levels, unsafe_levels, decays, offsets, gains, alp
     return Guarantee("paper-max", event, status, bound.value, None, bound.safety, "Theorems 5.2/5.3 + Theorem 3.3",
                      {"gamma": gamma, "lambda": lam, "kappa": kappa, "psi": psi, "max_cycle_gain": cycle_gain,
                       "branch": bound.branch, "scalings_identity": bool(np.allclose(s, 1.0))}, PAPER_MAX_WARNINGS)
+
+
+def compose_paper_max_ssf(eps_phis, decays, gains, offsets, edges, level: float, initial_value: float,
+                          horizon: int) -> Guarantee:
+    """Proposition 5.5 with linear gains: ``phi = max_i phi_i / z_i`` and Theorem 3.6, as published.
+
+    Per instance ``i`` (max form): ``eps_phi_i`` in ``phi_i >= eps_phi_i |e_i|^2``, ``mu-bar_i``,
+    ``varrho_i``, ``c-bar_i``; ``edges`` lists ``(j, i)``.  Gains ``mu_ij = varrho_i / eps_phi_j``.
+    ``level`` is ``epsilon^2``: the composed ``phi >= min_i(eps_phi_i / z_i) |e|_inf^2``.
+    Inherits the soundness caveat of the max composition (SPEC 4.1).
+    """
+    n = len(eps_phis)
+    eps_phis, gains = np.asarray(eps_phis, float), np.asarray(gains, float)
+    e_src = np.array([j for j, _ in edges], dtype=np.int64)
+    e_dst = np.array([i for _, i in edges], dtype=np.int64)
+    edge_gain = gains[e_dst] / eps_phis[e_src] if e_src.size else np.zeros(0)
+    graph = GainGraph(n, np.concatenate([np.arange(n), e_src]), np.concatenate([np.arange(n), e_dst]),
+                      np.concatenate([np.asarray(decays, float), edge_gain]))
+    cycle_gain, cycle = max_cycle_gain(graph)
+    event = "some estimation error reaches epsilon within T (max-composed SSF)"
+    if cycle_gain >= 1:
+        return Guarantee("paper-max", event, "small-gain-violated", None, None, None, "Assumption 5.4",
+                         {"max_cycle_gain": cycle_gain, "cycle": cycle}, PAPER_MAX_WARNINGS[:1])
+    z = scalings(graph, cycle_gain)
+    mu = float(np.max(graph.gain * z[graph.src] / z[graph.dst]))
+    c = float(np.max(np.asarray(offsets) / z))
+    eps_phi = float(np.min(eps_phis / z))
+    bound = theorem_3_6(initial_value, eps_phi * level, mu, c, horizon, event)
+    return Guarantee("paper-max", event, "computed-unsound", None, bound.value, None,
+                     "Proposition 5.5 + Theorem 3.6", {"mu": mu, "c": c, "eps_phi": eps_phi,
+                                                       "max_cycle_gain": cycle_gain, "branch": bound.branch},
+                     PAPER_MAX_WARNINGS[:1])

@@ -162,7 +162,30 @@ def _paper_max(model, approach, locals_, spsfs, network) -> Guarantee:
                           [f[0].gain for _, f in per_instance], [c.alpha for c, _ in per_instance], edges,
                           model.horizon)
     if approach == "B" and g.delta is not None:
-        theta = max((s.theta.value if s.status == "verified" else 1.0) for *_, s in spsfs)
+        theta = _paper_max_theta(model, spsfs, edges)
         return Guarantee(g.semantics, g.event + " (+ theta: Theorem 3.8)", g.status, g.delta, theta,
                          max(0.0, 1 - g.delta - theta), g.theorem + " + Theorem 3.8", g.constants, g.warnings)
     return g
+
+
+def _paper_max_theta(model, spsfs, edges) -> float:
+    """theta of Proposition 5.5 from quadratic SPSFs (max form, best p1, p2 on a grid); 1 when unavailable."""
+    from .composition import compose_paper_max_ssf
+    from .convert import max_form
+
+    by_type = {(t, p): s for t, p, s in spsfs}
+    per_instance = [by_type[(t, p)] for _, t, p in model.instances]
+    if not all(s.status == "verified" and s.matrix is not None for s in per_instance):
+        return 1.0
+    best = 1.0
+    for p1 in (0.1, 0.3, 0.5, 0.7, 0.9):
+        for p2 in (0.1, 1.0, 10.0):
+            forms = [max_form(s.mu, s.varrho, s.c, p1, p2) if 0 < s.mu < 1 else None for s in per_instance]
+            if any(f is None or f.decay >= 1 for f in forms):
+                continue
+            g = compose_paper_max_ssf([s.eps_phi for s in per_instance], [f.decay for f in forms],
+                                      [f.gain for f in forms], [f.offset for f in forms], edges,
+                                      model.certificate.epsilon ** 2, 0.0, model.horizon)
+            if g.theta is not None:
+                best = min(best, g.theta)
+    return best
