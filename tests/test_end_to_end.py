@@ -123,3 +123,17 @@ def test_heterogeneous_parallel_equals_serial(tmp_path):
         assert (p1, c1) == (p2, c2) and r1.status == r2.status
         assert r1.constants.initial_level == r2.constants.initial_level
     assert serial.guarantees[0].delta == parallel.guarantees[0].delta
+
+
+def test_sound_composition_refuses_an_uncovered_edge(tmp_path):
+    from netbarrier.io import load_model
+    from netbarrier.pipeline import certify_approach
+
+    text = ACC_TEXT.replace("count = 1000", "count = 3").replace(
+        "internal_input = { lower = [-2.0], upper = [3.0] }", "internal_input = { lower = [-1.0], upper = [1.0] }")
+    path = tmp_path / "narrow.toml"
+    path.write_text(text)
+    report = certify_approach(load_model(path), "A", "assumed")
+    sound = next(g for g in report.guarantees if g.semantics == "sound-union")
+    assert sound.status == "refused" and sound.safety_probability_lower_bound is None
+    assert any("edge car1 -> car2" in w for w in sound.warnings)
