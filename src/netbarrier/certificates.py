@@ -270,7 +270,7 @@ def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
         successor = true_next + est_next + [Polynomial.variable(n, ext) for n in ws + wh]
         inputs_energy = sum((var[n] ** 2 for n in ws + wh), Polynomial.zero(space)) * (1.0 / (2 * p))
         domain = _box(space, [X, Xh] + ([W, Box(wh, W.lower, W.upper)] if ws else []))
-        in_energy = _energy(domain_box(W, wh), 2 * p) * 2 if ws else 0.0
+        in_energy = _energy(Box(wh, W.lower, W.upper), p) if ws else 0.0  # (|w|^2 + |wh|^2) / (2p) at most
     else:
         state_of = {s: Polynomial.variable(hat(s), ext) + (Polynomial.variable(f"e_{s}", ext) if errors else 0.0)
                     for s in xs}
@@ -304,10 +304,6 @@ def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
         prog.add_nonnegative_on(decrease, domain, f"{label}4", mult, reference=reference)
     prog.minimize(gamma + opts.horizon * psi + (opts.horizon * in_energy) * rho)
     return prog, barrier, gamma, psi, rho, in_energy
-
-
-def domain_box(W, names):
-    return Box(tuple(names), W.lower, W.upper)
 
 
 def _measurement_box(sub: Subsystem, ys) -> Box:
