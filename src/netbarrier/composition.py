@@ -227,19 +227,24 @@ def scalings(graph: GainGraph, cycle_gain: float) -> np.ndarray:
     return np.exp(potential - potential.max())
 
 
+def small_gain_graph(decays, gains, denominators, edges) -> GainGraph:
+    """Gain graph of a max composition: self-loops ``decays[i]``, edge ``j -> i`` gain ``gains[i] / denominators[j]``."""
+    n = len(decays)
+    gains, denominators = np.asarray(gains, float), np.asarray(denominators, float)
+    e_src = np.array([j for j, _ in edges], dtype=np.int64)
+    e_dst = np.array([i for _, i in edges], dtype=np.int64)
+    edge_gain = gains[e_dst] / denominators[e_src] if e_src.size else np.zeros(0)
+    return GainGraph(n, np.concatenate([np.arange(n), e_src]), np.concatenate([np.arange(n), e_dst]),
+                     np.concatenate([np.asarray(decays, float), edge_gain]))
+
+
 def compose_paper_max(initial_levels, unsafe_levels, decays, offsets, gains, alphas, edges, horizon: int) -> Guarantee:
     """Theorems 5.2/5.3 with linear gains, as published (see module doc and the warnings).
 
     Per instance ``i``: gamma-bar_i, lambda-bar_i, kappa-bar_i, psi-bar_i (max form), rho_i, alpha_i;
     ``edges`` lists ``(j, i)`` pairs (j feeds i).
     """
-    n = len(initial_levels)
-    e_src = np.array([j for j, _ in edges], dtype=np.int64)
-    e_dst = np.array([i for _, i in edges], dtype=np.int64)
-    gains, alphas = np.asarray(gains, float), np.asarray(alphas, float)
-    edge_gain = gains[e_dst] / alphas[e_src] if e_src.size else np.zeros(0)
-    graph = GainGraph(n, np.concatenate([np.arange(n), e_src]), np.concatenate([np.arange(n), e_dst]),
-                      np.concatenate([np.asarray(decays, float), edge_gain]))
+    graph = small_gain_graph(decays, gains, alphas, edges)
     cycle_gain, cycle = max_cycle_gain(graph)
     event = "all subsystems are in their unsafe sets at one time within T (product set)"
     if cycle_gain >= 1:
@@ -266,13 +271,8 @@ def compose_paper_max_ssf(eps_phis, decays, gains, offsets, edges, level: float,
     ``level`` is ``epsilon^2``: the composed ``phi >= min_i(eps_phi_i / z_i) |e|_inf^2``.
     Inherits the soundness caveat of the max composition (SPEC 4.1).
     """
-    n = len(eps_phis)
-    eps_phis, gains = np.asarray(eps_phis, float), np.asarray(gains, float)
-    e_src = np.array([j for j, _ in edges], dtype=np.int64)
-    e_dst = np.array([i for _, i in edges], dtype=np.int64)
-    edge_gain = gains[e_dst] / eps_phis[e_src] if e_src.size else np.zeros(0)
-    graph = GainGraph(n, np.concatenate([np.arange(n), e_src]), np.concatenate([np.arange(n), e_dst]),
-                      np.concatenate([np.asarray(decays, float), edge_gain]))
+    eps_phis = np.asarray(eps_phis, float)
+    graph = small_gain_graph(decays, gains, eps_phis, edges)
     cycle_gain, cycle = max_cycle_gain(graph)
     event = "some estimation error reaches epsilon within T (max-composed SSF)"
     if cycle_gain >= 1:
