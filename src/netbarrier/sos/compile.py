@@ -38,8 +38,6 @@ class CompiledProgram:
 
     problem: ConicProblem
     blocks: tuple[DecisionBlock, ...]
-    equality_names: tuple[str, ...]
-    equality_rows: tuple[slice, ...]
     main_gram_blocks: tuple[str, ...] = ()
 
     def margin_flags(self) -> list[bool]:
@@ -70,15 +68,11 @@ def compile_program(program: SOSProgram) -> CompiledProgram:
     if width == 0:
         raise SOSProgramError("the program has no decision variables")
     a_parts, b_parts, cones = [], [], []
-    names, slices, row = [], [], 0
     zero_rows = 0
     for eq in program.equalities:
         expr = eq.expression
         a_parts.append(_pad(expr.linear, width))
         b_parts.append(-expr.constant)
-        names.append(eq.name)
-        slices.append(slice(row, row + expr.nterms))
-        row += expr.nterms
         zero_rows += expr.nterms
     if zero_rows:
         cones.append(Cone(ConeKind.ZERO, zero_rows))
@@ -114,7 +108,7 @@ def compile_program(program: SOSProgram) -> CompiledProgram:
     problem = ConicProblem(A=A, b=b, q=q, cones=tuple(cones), objective_offset=offset,
                            objective_sign=program.objective_sign)
     main = tuple(con.blocks[0].name for con in program.sos_constraints)
-    return CompiledProgram(problem, tuple(program.blocks), tuple(names), tuple(slices), main)
+    return CompiledProgram(problem, tuple(program.blocks), main)
 
 
 def with_gram_margin(problem: ConicProblem, objective_bound: float | None, margin_blocks=None,
