@@ -66,6 +66,9 @@ class BarrierOptions:
         Upper bound on psi~ (default None: free).  ``0`` asks for a decrease without offset.
     solver : str
         SDP backend (default "clarabel").
+    margin_first : float or None
+        Cap of the one-solve interior path (:func:`netbarrier.sos.solve_program`, default
+        ``1e-7``; ``None``: always solve, then re-solve for an interior point).
     """
 
     degree: int = 4
@@ -81,6 +84,7 @@ class BarrierOptions:
     measurement_model: str = "error-bounded"
     max_psi: float | None = None
     solver: str = "clarabel"
+    margin_first: float | None = 1e-7
 
     def __post_init__(self):
         if self.degree < 2 or self.degree % 2:
@@ -114,6 +118,7 @@ class LocalBarrierResult:
     solve_s: float = 0.0
     verify_s: float = 0.0
     solver: dict = field(default_factory=dict)
+    gram_margin: float = float("nan")  # smallest main Gram margin the validator found
 
     @property
     def verified(self) -> bool:
@@ -138,7 +143,7 @@ class LocalBarrierResult:
             d = self.delta()
             out.update(gamma=c.initial_level, lambda_=c.unsafe_level, psi=c.offset_sum, rho=c.gain_sum,
                        psi_effective=c.effective_offset, delta_i=d.value, useful=d.useful,
-                       min_gram_margin=self.verification.min_margin())
+                       min_gram_margin=self.gram_margin)
             out["lambda"] = out.pop("lambda_")
         return out
 
@@ -363,11 +368,18 @@ def _synthesize_one(subsystem: Subsystem, estimator: Estimator, controller: Cont
     opts = options
     start = time.perf_counter()
     prog, barrier, gamma, psi, rho, in_energy = _program(subsystem, estimator, controller, approach, opts)
-    result = solve_program(prog, solver=opts.solver, build_started=start)
-    solver_info = result.output.to_dict()
+    result = solve_program(prog, solver=opts.solver, build_started=start, margin_first=opts.margin_first)
     t_verify = time.perf_counter()
     verification = verify_certificate(result, rng=rng)
     verify_s = time.perf_counter() - t_verify
+    if not verification.verified and result.output.extra.get("interior") == "margin-first":
+        first_try = result.solve_time  # the one-solve path did not validate: the two-phase path decides
+        result = solve_program(prog, solver=opts.solver, build_started=time.perf_counter())
+        result = replace(result, output=replace(result.output, solve_time=result.solve_time + first_try))
+        t_verify = time.perf_counter()
+        verification = verify_certificate(result, rng=rng)
+        verify_s += time.perf_counter() - t_verify
+    solver_info = result.output.to_dict()
     base = dict(approach=approach, subsystem=subsystem.name, options=opts, build_s=result.build_time,
                 solve_s=result.solve_time, verify_s=verify_s, solver=solver_info, verification=verification)
     if not verification.verified:
@@ -385,7 +397,7 @@ def _synthesize_one(subsystem: Subsystem, estimator: Estimator, controller: Cont
     if constants.initial_level >= constants.unsafe_level:
         reason = "verified, but gamma >= lambda: no useful bound"
     return LocalBarrierResult(status=CertificateStatus.VERIFIED, reason=reason, barrier=barrier.with_decisions(d),
-                              constants=constants, **base)
+                              constants=constants, gram_margin=verification.min_margin(), **base)
 
 
 def _first_infeasible(sub, est, ctrl, approach, opts, prog) -> str | None:
@@ -435,4 +447,5 @@ def revalidate_local_barrier(subsystem: Subsystem, estimator: Estimator, control
     constants = LocalConstants(implied["gamma"], options.unsafe_level, options.decay, implied["rho"],
                                implied["psi"], options.alpha, in_energy)
     return LocalBarrierResult(status=CertificateStatus.VERIFIED, reason=verification.reason,
-                              barrier=barrier.with_decisions(d), constants=constants, **base)
+                              barrier=barrier.with_decisions(d), constants=constants,
+                              gram_margin=verification.min_margin(), **base)

@@ -7,6 +7,7 @@ The CLI only translates: every computation lives in the library modules.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 
@@ -52,13 +53,21 @@ def _approaches(model, requested):
     return tuple(requested) if requested else model.certificate.approaches
 
 
-def _certify(model, approaches, domain, quiet, jobs=1):
+def _certify(model, approaches, domain, args):
+    from .jobs import ResultCache, default_cache_dir
     from .pipeline import certify_approach
 
-    bar = _bar(len(approaches) * len(model.distinct_subsystems()), "certificates", quiet)
-    reports = [certify_approach(model, a, domain, bar, jobs) for a in approaches]
+    cache = None if args.no_cache else ResultCache(args.cache or default_cache_dir())
+    bar = _bar(len(approaches) * len(model.distinct_subsystems()), "certificates", args.quiet)
+    reports = [certify_approach(model, a, domain, bar, args.jobs, args.cluster, cache) for a in approaches]
     if bar is not None:
         bar.close()
+    if not args.quiet:
+        for rep in reports:
+            st = rep.stats
+            print(f"[{rep.approach}] {st.problems} local problems, {st.distinct} distinct, {st.cache_hits} from "
+                  f"the cache, {st.solved} solved in {st.seconds:.1f} s" +
+                  (f"; raised: {', '.join(st.raised)}" if st.raised else ""), file=sys.stderr)
     return reports
 
 
@@ -67,7 +76,7 @@ def _bar(total, desc, quiet):
         return None
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, unit="subsystem type")
+    return tqdm(total=total, desc=desc, unit="subsystem")
 
 
 def _run(args) -> int:
@@ -87,7 +96,7 @@ def _run(args) -> int:
     domain = args.domain or model.certificate.domain
     timings = {"load_s": time.perf_counter() - started}
     t = time.perf_counter()
-    reports = _certify(model, _approaches(model, args.approach), domain, args.quiet, args.jobs)
+    reports = _certify(model, _approaches(model, args.approach), domain, args)
     timings["certificates_s"] = time.perf_counter() - t
     out = Path(args.out) if args.out else None
     if out is not None:
@@ -117,6 +126,7 @@ def _run(args) -> int:
     timings["total_s"] = time.perf_counter() - started
     data = summary(model, reports, monte_carlo, check_published(), timings, domain)
     data["input_warnings"] = input_warnings
+    data["local_problems"] = {rep.approach: dataclasses.asdict(rep.stats) for rep in reports}
     if out is not None:
         text = markdown(data, figures)
         (out / "report.md").write_text(text)
@@ -176,7 +186,7 @@ def _synthesize(args) -> int:
 
     model = load_model(args.model)
     domain = args.domain or model.certificate.domain
-    reports = _certify(model, _approaches(model, args.approach), domain, args.quiet)
+    reports = _certify(model, _approaches(model, args.approach), domain, args)
     saved = {"netbarrier_certificates": 1, "model": model.name, "model_file": model.path, "domain": domain,
              "certificates": []}
     for rep in reports:
@@ -263,14 +273,13 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="certify, compose, simulate and report a model")
     run.add_argument("model", help="model file (.toml)")
     run.add_argument("--out", help="directory for report.md, report.html, summary.json and figures")
-    run.add_argument("--jobs", type=int, default=1,
-                     help="processes for the local solves of distinct subsystem types (default 1)")
     run.add_argument("--seed", type=int, default=None, help="Monte Carlo seed (default: the model's)")
     run.add_argument("--runs", type=int, default=None, help="Monte Carlo runs (default: the model's)")
     run.add_argument("--approach", action="append", choices=("A", "B"), help="approach (default: the model's)")
     run.add_argument("--domain", choices=("strict", "assumed"), default=None, help="domain mode (default: model's)")
     run.add_argument("--json", action="store_true", help="print the summary JSON as the last line")
     run.add_argument("--quiet", action="store_true", help="no progress bars, no table")
+    _add_solve_options(run)
     run.set_defaults(handler=_run)
     syn = sub.add_parser("synthesize", help="local certificates only, saved as certificates.json")
     syn.add_argument("model")
@@ -278,6 +287,7 @@ def build_parser() -> argparse.ArgumentParser:
     syn.add_argument("--approach", action="append", choices=("A", "B"))
     syn.add_argument("--domain", choices=("strict", "assumed"), default=None)
     syn.add_argument("--quiet", action="store_true")
+    _add_solve_options(syn)
     syn.set_defaults(handler=_synthesize)
     sim = sub.add_parser("simulate", help="closed-loop Monte Carlo only")
     sim.add_argument("model")
@@ -305,6 +315,26 @@ def build_parser() -> argparse.ArgumentParser:
     solvers = sub.add_parser("solvers", help="list installed solver backends")
     solvers.set_defaults(handler=lambda args: _list_solvers())
     return parser
+
+
+def _positive_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _add_solve_options(parser):
+    parser.add_argument("--jobs", type=_positive_int, default=1,
+                        help="worker processes for the distinct local problems (default 1: serial)")
+    parser.add_argument("--cluster", metavar="tcp://HOST:PORT", default=None,
+                        help="solve the local problems on this Dask scheduler (extra 'dask'; overrides --jobs)")
+    parser.add_argument("--cache", metavar="DIR", default=None,
+                        help="result cache directory (default: $XDG_CACHE_HOME/netbarrier or ~/.cache/netbarrier)")
+    parser.add_argument("--no-cache", action="store_true", help="neither read nor write the result cache")
 
 
 def _list_solvers() -> int:

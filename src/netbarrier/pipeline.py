@@ -7,12 +7,11 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-from .certificates import BarrierOptions, synthesize_local_barrier
+from .certificates import BarrierOptions
 from .composition import Guarantee, compose_paper_max, compose_sound_union
 from .convert import best_max_form
-from .errors import ModelError
 from .io.model_file import Model
-from .spsf import SPSFResult, polynomial_spsf, quadratic_spsf
+from .jobs import LocalProblem, ResultCache, RunStats, solve_local_problems
 
 SOUND_EVENTS = {
     ("A", "strict"): "some vehicle enters its unsafe set, or some state or estimate leaves its state set, within T",
@@ -33,6 +32,7 @@ class ApproachReport:
     guarantees: list = field(default_factory=list)  # Guarantee
     range_problems: list = field(default_factory=list)
     seconds: float = 0.0
+    stats: RunStats | None = None  # distinct problems, cache hits, solves, jobs that raised
 
     def any_verified(self) -> bool:
         return any(r.verified for *_, r in self.locals)
@@ -51,63 +51,46 @@ def barrier_options(model: Model, domain: str | None = None, degree: int | None 
                           epsilon=c.epsilon, measurement_model=c.measurement_model, solver=c.solver)
 
 
-def _local_job(inst, approach, opts, decays, horizon):
-    """One distinct subsystem's certificates (a top-level function, so process pools can run it)."""
-    result = synthesize_local_barrier(inst.subsystem, inst.estimator, inst.controller, approach, opts,
-                                      decays=decays)
-    spsf = None
-    if approach == "B":
-        candidates = [polynomial_spsf(inst.subsystem, inst.estimator, inst.controller, opts.epsilon, horizon,
-                                      degree=2)]
-        try:
-            candidates.append(quadratic_spsf(inst.subsystem, inst.estimator, opts.epsilon, horizon))
-        except ModelError as exc:  # not linear, or not Luenberger: the polynomial SPSF alone
-            candidates.append(SPSFResult("unavailable", str(exc), opts.epsilon))
-        verified = [c for c in candidates if c.status == "verified"]
-        spsf = min(verified, key=lambda c: c.theta.value) if verified else candidates[0]
-    return result, spsf
+def local_problems(model: Model, approach: str, opts: BarrierOptions) -> list[LocalProblem]:
+    """One :class:`LocalProblem` per distinct ``(type, parameters)`` of the model, with its instances."""
+    network = model.network(approach)
+    groups: dict = {}
+    for name, type_name, params in model.instances:
+        groups.setdefault((type_name, params), []).append(name)
+    out = []
+    for (type_name, params), names in groups.items():
+        inst = network.instances[network.index(names[0])]
+        out.append(LocalProblem(tuple(names), type_name, params, inst.subsystem, inst.estimator, inst.controller,
+                                approach, opts, kappa_grid(model), model.horizon))
+    return out
 
 
-def certify_approach(model: Model, approach: str, domain: str | None = None, progress=None,
-                     jobs: int = 1) -> ApproachReport:
+def certify_approach(model: Model, approach: str, domain: str | None = None, progress=None, jobs: int = 1,
+                     cluster: str | None = None, cache: ResultCache | None = None) -> ApproachReport:
     """Local certificates of every distinct subsystem, then the sound and the paper-max compositions.
 
-    ``jobs > 1`` solves distinct subsystems in a process pool of that size.
+    Distinct problems are solved once (:func:`netbarrier.jobs.solve_local_problems`): serially,
+    in a process pool of ``jobs`` workers, or on the Dask scheduler at ``cluster``, reading and
+    writing ``cache`` when given.
     """
-    if int(jobs) != jobs or jobs < 1:
-        raise ModelError(f"jobs must be a positive integer, got {jobs!r}")
     start = time.perf_counter()
-    controller = approach
-    network = model.network(controller)
+    network = model.network(approach)
     opts = barrier_options(model, domain)
-    problems = model.range_problems()
-    first = {}
-    for inst_name, type_name, params in model.instances:
-        first.setdefault((type_name, params), network.instances[network.index(inst_name)])
-    distinct = model.distinct_subsystems()
-    args = [(first[(t, p)], approach, opts, kappa_grid(model), model.horizon) for t, p, _ in distinct]
-    if jobs > 1 and len(args) > 1:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        # "spawn": forking a process whose BLAS/solver threads are running can deadlock the children
-        with ProcessPoolExecutor(max_workers=int(jobs), mp_context=multiprocessing.get_context("spawn")) as pool:
-            outcomes = list(pool.map(_local_job, *zip(*args)))
-    else:
-        outcomes = [_local_job(*a) for a in args]
+    problems = local_problems(model, approach, opts)
+    outcomes, stats = solve_local_problems(problems, jobs, cluster, cache, progress)
     locals_, spsfs = [], []
-    for (type_name, params, count), (result, spsf) in zip(distinct, outcomes):
-        locals_.append((type_name, params, count, result))
-        if spsf is not None:
-            spsfs.append((type_name, params, spsf))
-        if progress is not None:
-            progress.update(1)
-    guarantees = [_sound(model, approach, opts, locals_, spsfs, problems), _paper_max(model, approach, locals_,
-                                                                                      spsfs, network)]
-    return ApproachReport(approach, controller, locals_, spsfs, guarantees, problems, time.perf_counter() - start)
+    for problem, outcome in zip(problems, outcomes):
+        locals_.append((problem.type_name, problem.parameters, len(problem.instances), outcome.result))
+        if outcome.spsf is not None:
+            spsfs.append((problem.type_name, problem.parameters, outcome.spsf))
+    range_problems = model.range_problems()
+    guarantees = [_sound(model, approach, opts, problems, locals_, spsfs, range_problems),
+                  _paper_max(model, approach, locals_, spsfs, network)]
+    return ApproachReport(approach, approach, locals_, spsfs, guarantees, range_problems,
+                          time.perf_counter() - start, stats)
 
 
-def _sound(model, approach, opts, locals_, spsfs, problems) -> Guarantee:
+def _sound(model, approach, opts, local, locals_, spsfs, problems) -> Guarantee:
     event = SOUND_EVENTS[(approach, opts.domain)]
     warnings = []
     if opts.domain == "assumed":
@@ -117,10 +100,10 @@ def _sound(model, approach, opts, locals_, spsfs, problems) -> Guarantee:
         return Guarantee("sound-union", event, "refused", None, None, None, "union bound",
                          {"range_problems": problems},
                          tuple(warnings + [f"internal input set does not cover a neighbour: {p}" for p in problems]))
-    failed = [(t, r) for t, _, _, r in locals_ if not r.verified]
+    failed = [(p, r) for p, (*_, r) in zip(local, locals_) if not r.verified]
     if failed:
         return Guarantee("sound-union", event, "unverified", None, None, None, "union bound",
-                         {"unverified": [f"{t}: {r.status.value} ({r.reason})" for t, r in failed]},
+                         {"unverified": [f"{p.label}: {r.status.value} ({r.reason})" for p, r in failed]},
                          tuple(warnings))
     thetas = None
     if approach == "B":

@@ -16,7 +16,10 @@ undeclared names, ``/`` by a variable, non-integer powers) is an
 from __future__ import annotations
 
 import re
+from functools import lru_cache
 from typing import Mapping
+
+import numpy as np
 
 from ..errors import ModelError, PolynomialError
 from ..poly import Polynomial
@@ -141,7 +144,29 @@ def parse_polynomial(text: str, variables, parameters: Mapping[str, float] | Non
     """Parse ``text`` into a polynomial over ``variables`` (see module doc)."""
     if not isinstance(text, str):
         raise ExpressionError(f"an expression must be a string, got {type(text).__name__}")
+    params = dict(parameters or {})
+    if params:  # parse once per text with the parameters as symbols, then bind their values
+        names = tuple(sorted(params))
+        symbolic = _parse_symbolic(text, tuple(variables), names)
+        if symbolic is not None:
+            return _bind(symbolic, len(tuple(variables)), np.array([params[n] for n in names], dtype=float))
     try:
-        return _Parser(text, variables, parameters or {}).parse()
+        return _Parser(text, variables, params).parse()
     except PolynomialError as exc:
         raise ExpressionError(f"{exc} in {text!r}") from None
+
+
+@lru_cache(maxsize=4096)
+def _parse_symbolic(text: str, variables: tuple, names: tuple) -> Polynomial | None:
+    """``text`` over ``variables + names``, or None (a parameter divides, or any error: parse numerically)."""
+    try:
+        return _Parser(text, variables + names, {}).parse()
+    except (ModelError, PolynomialError):
+        return None
+
+
+def _bind(poly: Polynomial, n_variables: int, values: np.ndarray) -> Polynomial:
+    """Substitute the values of the trailing parameter columns."""
+    exps = poly.exponents
+    factors = np.prod(values[None, :] ** exps[:, n_variables:], axis=1) if values.size else 1.0
+    return Polynomial(poly.variables[:n_variables], exps[:, :n_variables], poly.coefficients * factors)

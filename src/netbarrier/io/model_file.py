@@ -10,6 +10,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 try:  # Python >= 3.11
     import tomllib
 except ModuleNotFoundError:  # pragma: no cover
@@ -256,7 +258,7 @@ def loads_model(text: str, file: str = "<string>") -> Model:
 
 def _network(reader, net, types):
     reader.table(net, "network", ("type", "count", "prefix", "instances", "topology", "connection", "grid",
-                                  "center", "edges", "overrides"))
+                                  "center", "edges", "overrides", "random_parameters"))
     overrides = reader.table(net.get("overrides", {}), "network.overrides",
                              tuple(net.get("overrides", {})) if isinstance(net.get("overrides", {}), dict) else ())
     if "instances" in net:
@@ -287,12 +289,14 @@ def _network(reader, net, types):
         if n in seen:
             reader.fail("network.instances", f"duplicate instance name {n!r}", "distinct names")
         seen.add(n)
+    instances = _random_parameters(reader, net.get("random_parameters"), instances, types)
     for target, spec in overrides.items():
         if target not in seen:
             reader.fail(f"network.overrides.{target}", "unknown instance", "the name of an instance")
         reader.table(spec, f"network.overrides.{target}", ("parameters",))
-        params = _parameters(reader, spec.get("parameters", {}), f"network.overrides.{target}.parameters")
-        instances = [(n, t, params if n == target else p) for n, t, p in instances]
+        params = dict(_parameters(reader, spec.get("parameters", {}), f"network.overrides.{target}.parameters"))
+        instances = [(n, t, tuple(sorted({**dict(p), **params}.items())) if n == target else p)
+                     for n, t, p in instances]
     topology = reader.get(net, "topology", "network", "str", "chain")
     if topology not in TOPOLOGIES:
         reader.fail("network.topology", f"is {topology!r}", f"one of {', '.join(TOPOLOGIES)}")
@@ -332,6 +336,45 @@ def _network(reader, net, types):
     return instances, edges
 
 
+DISTRIBUTIONS = {"uniform": ("lower", "upper"), "normal": ("mean", "std")}
+
+
+def _random_parameters(reader, spec, instances, types):
+    """``[network.random_parameters]``: per-instance parameter values drawn from a seeded distribution.
+
+    ``seed`` (an integer) and, per parameter, ``{distribution = "uniform", lower, upper}`` or
+    ``{distribution = "normal", mean, std}``.  Parameters are drawn in name order, one value per
+    instance in instance order, from ``numpy.random.default_rng(seed)``; overrides apply after.
+    """
+    if spec is None:
+        return instances
+    key = "network.random_parameters"
+    reader.table(spec, key, tuple(spec) if isinstance(spec, dict) else ())
+    seed = reader.get(spec, "seed", key, "int")
+    rng = np.random.default_rng(seed)
+    draws = {}
+    for name in sorted(n for n in spec if n != "seed"):
+        pkey = f"{key}.{name}"
+        item = reader.table(spec[name], pkey, ("distribution",) + tuple(v for vs in DISTRIBUTIONS.values() for v in vs))
+        kind = reader.get(item, "distribution", pkey, "str")
+        if kind not in DISTRIBUTIONS:
+            reader.fail(f"{pkey}.distribution", f"is {kind!r}", f"one of {', '.join(DISTRIBUTIONS)}")
+        a, b = (reader.get(item, f, pkey, "number") for f in DISTRIBUTIONS[kind])
+        if kind == "uniform" and a > b:
+            reader.fail(pkey, f"lower {a} > upper {b}", "lower <= upper")
+        if kind == "normal" and b < 0:
+            reader.fail(f"{pkey}.std", f"is {b}", "a standard deviation >= 0")
+        for type_name in {t for _, t, _ in instances}:
+            declared = types[type_name].get("parameters", {}) if isinstance(types[type_name], dict) else {}
+            if name not in declared:
+                reader.fail(pkey, f"type {type_name!r} does not declare the parameter {name!r}",
+                            f"a parameter declared in types.{type_name}.parameters")
+        values = rng.uniform(a, b, len(instances)) if kind == "uniform" else rng.normal(a, b, len(instances))
+        draws[name] = [float(v) for v in values]
+    return [(n, t, tuple(sorted({**dict(p), **{name: draws[name][k] for name in draws}}.items())))
+            for k, (n, t, p) in enumerate(instances)]
+
+
 def _parameters(reader, params, key) -> tuple:
     if not isinstance(params, dict):
         reader.fail(key, f"is {params!r}", "a table of name = number")
@@ -351,7 +394,23 @@ def _box(reader, spec, key, names) -> Box:
     return Box(tuple(names), lower, upper)
 
 
-def _noise(reader, spec, key, dim):
+def _numbers_or_parameters(reader, spec, name, key, params):
+    """A list of numbers, where an entry may also name a parameter of the type."""
+    values = reader.get(spec, name, key, "table-any")
+    if isinstance(values, list):
+        resolved = []
+        for k, v in enumerate(values):
+            if isinstance(v, str):
+                if v not in params:
+                    reader.fail(f"{key}.{name}[{k}]", f"unknown parameter {v!r}",
+                                f"a number or one of the parameters {', '.join(params) or '(none declared)'}")
+                v = params[v]
+            resolved.append(v)
+        values = resolved
+    return reader.check(values, f"{key}.{name}", "numbers")
+
+
+def _noise(reader, spec, key, dim, params=None):
     reader.table(spec, key, ("kind", "mean", "std", "covariance", "lower", "upper", "moments"))
     kind = reader.get(spec, "kind", key, "str")
     if kind == "gaussian":
@@ -366,7 +425,7 @@ def _noise(reader, spec, key, dim):
                 return GaussianNoise(mean, cov)
             except ModelError as exc:
                 reader.fail(f"{key}.covariance", str(exc), "a symmetric positive semidefinite matrix")
-        std = reader.get(spec, "std", key, "numbers")
+        std = _numbers_or_parameters(reader, spec, "std", key, params or {})
         if len(std) != dim:
             reader.fail(f"{key}.std", f"has {len(std)} entries", f"{dim}")
         if any(s < 0 for s in std):
@@ -448,9 +507,10 @@ def _build_type(reader, type_name, spec, overrides):
         reader.fail(f"{sk}.unsafe", "X_b intersects the initial set X_a", "unsafe boxes disjoint from X_a")
     noise = reader.table(reader.get(spec, "noise", key, "table-any", {}), f"{key}.noise", ("process", "measurement"))
     zero = {"kind": "gaussian", "std": []}
-    process = _noise(reader, noise.get("process", dict(zero, std=[0.0] * len(s1))), f"{key}.noise.process", len(s1))
+    process = _noise(reader, noise.get("process", dict(zero, std=[0.0] * len(s1))), f"{key}.noise.process", len(s1),
+                     params)
     measure = _noise(reader, noise.get("measurement", dict(zero, std=[0.0] * len(s2))), f"{key}.noise.measurement",
-                     len(s2))
+                     len(s2), params)
     try:
         sub = Subsystem(type_name, tuple(states), tuple(inputs), tuple(internal), tuple(s1), tuple(s2), dynamics,
                         h1, h2, state_set, input_set, internal_set, initial, unsafe, process, measure)

@@ -368,6 +368,9 @@ class Polynomial:
         target = subs[0].variables if subs else ()
         if not self.nvars:
             return Polynomial.constant(self.constant_term(), target)
+        renamed = _variable_map(self, subs)
+        if renamed is not None:
+            return renamed
         exps, matrix = composition_matrix(self.exponents, subs)
         return Polynomial._merged(target, exps, matrix @ self.coefficients)
 
@@ -393,6 +396,26 @@ class Polynomial:
             text = repr(float(coef)) if not mono else (mono if coef == 1 else f"{float(coef)!r}*{mono}")
             parts.append(text)
         return " + ".join(parts).replace("+ -", "- ")
+
+
+def _variable_map(poly: "Polynomial", subs) -> "Polynomial | None":
+    """``compose`` when every substitute is a single variable or zero (a renaming); else None."""
+    target = subs[0].variables
+    columns = []
+    for q in subs:
+        if q.nterms == 0:
+            columns.append(-1)
+        elif q.nterms == 1 and q.coefficients[0] == 1.0 and q.exponents[0].sum() == 1 and q.exponents[0].max() == 1:
+            columns.append(int(np.argmax(q.exponents[0])))
+        else:
+            return None
+    columns = np.array(columns)
+    zeroed = columns < 0
+    keep = ~np.any(poly.exponents[:, zeroed] > 0, axis=1) if zeroed.any() else np.ones(poly.nterms, dtype=bool)
+    exps = np.zeros((int(keep.sum()), len(target)), dtype=np.int64)
+    for j in np.nonzero(~zeroed)[0]:
+        exps[:, columns[j]] += poly.exponents[keep, j]
+    return Polynomial._merged(target, exps, poly.coefficients[keep])
 
 
 def substitution_list(variables, used, substitutes) -> list:

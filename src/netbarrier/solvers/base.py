@@ -45,7 +45,9 @@ class SolverSettings:
     verbose : bool
         Let the solver print its log (default ``False``).
     threads : int or None
-        Threads for backends that take them (default ``None``: solver default).
+        Threads for backends that take them (default ``1``: local problems run one per
+        process, and Clarabel's two-thread factorisation was slower on the 2-core
+        reference machine; ``None``: the solver's own default).
     """
 
     tolerance_gap_abs: float = 1e-9
@@ -54,7 +56,7 @@ class SolverSettings:
     max_iterations: int = 200
     time_limit: float | None = None
     verbose: bool = False
-    threads: int | None = None
+    threads: int | None = 1
 
 
 @dataclass(frozen=True, eq=False)

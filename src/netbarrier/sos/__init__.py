@@ -17,7 +17,8 @@ from .result import NoSolutionError, SOSResult, gram_to_polynomial
 
 def solve_program(program: SOSProgram, solver=None, settings: SolverSettings | None = None,
                   interior: bool = True, interior_slack: float = 1e-7, max_interior_slack: float = 1e-3,
-                  retry_tolerances=(1e-8, 1e-7), build_started: float | None = None) -> SOSResult:
+                  retry_tolerances=(1e-8, 1e-7), build_started: float | None = None,
+                  margin_first: float | None = None) -> SOSResult:
     """Compile ``program``, solve it and wrap the answer.
 
     Parameters
@@ -44,14 +45,30 @@ def solve_program(program: SOSProgram, solver=None, settings: SolverSettings | N
     build_started : float, optional
         ``time.perf_counter()`` at which building the program began, so that
         ``build_time`` covers everything before the solver starts.
+    margin_first : float, optional
+        Try one solve of the margin-priced problem first (default None: do not):
+
+        .. math::  \\min_{x,t}\\; q^T x - w\\,t \\quad\\text{s.t.}\\quad Q_b(x) - t I \\succeq 0,\\;
+                   0 \\le t \\le t_{cap}
+
+        with ``t_cap = margin_first`` and weight ``w = 1e-4 / t_cap``, so the objective is at
+        most ``1e-4`` worse than the optimum.  When its margin passes the interior
+        forecast it is the answer (one SDP instead of two or more); otherwise the
+        default optimal-then-interior path runs.
     """
     start = time.perf_counter() if build_started is None else build_started
     backend = resolve(solver)
     settings = settings or SolverSettings()
     compiled = compile_program(program)
     build_time = time.perf_counter() - start
+    phases = []
+    if interior and margin_first is not None:
+        priced = _margin_priced(program, compiled, backend, settings, margin_first)
+        phases.append(priced[0])
+        if priced[1] is not None:
+            return SOSResult(program, compiled, priced[0], build_time, tuple(phases), priced[1])
     output = backend.solve(compiled.problem, settings)
-    phases = [output]
+    phases.append(output)
     for tolerance in retry_tolerances:
         if output.status is not SolverStatus.ALMOST_OPTIMAL:
             break
@@ -64,10 +81,54 @@ def solve_program(program: SOSProgram, solver=None, settings: SolverSettings | N
         output, margin, extra = _interior_resolve(program, compiled, backend, settings, output,
                                                   interior_slack, max_interior_slack)
         phases += extra
+    if len(phases) > 1 and phases[0].extra.get("interior", "").startswith("margin-first"):
+        output = replace(output, solve_time=output.solve_time + phases[0].solve_time)  # the failed priced try
     return SOSResult(program, compiled, output, build_time, tuple(phases), margin)
 
 
 MULTIPLIER_FLOOR = 1e-8  # fixed eigenvalue floor of multiplier Gram matrices in the interior re-solve
+PRICED_OBJECTIVE_LOSS = 1e-4  # margin_first: weight * cap, the most the objective can lose
+
+
+def _forecast(compiled, x, t) -> bool:
+    """The interior forecast: margin ``t`` above ``16 n_max r`` (``r`` the equality residual)."""
+    problem = compiled.problem
+    n_max = max((b.order for b in compiled.blocks if b.name in set(compiled.main_gram_blocks)), default=1)
+    zero_rows = sum(c.dim for c in problem.cones if c.kind is ConeKind.ZERO)
+    residual = float(np.abs(problem.b[:zero_rows] - problem.A[:zero_rows] @ x).max(initial=0.0))
+    return t > 16.0 * n_max * residual
+
+
+def _project_onto_equalities(problem: ConicProblem, x: np.ndarray) -> np.ndarray:
+    """``x + dx`` with the least-norm ``dx`` that zeroes the equality residual ``b - A x``.
+
+    A floating-point polish (not a proof): it shrinks the residual the Gram margin must
+    absorb from the solver's tolerance to rounding level; the validator re-checks all.
+    """
+    from scipy.sparse.linalg import lsqr
+
+    zero_rows = sum(c.dim for c in problem.cones if c.kind is ConeKind.ZERO)
+    if not zero_rows:
+        return x
+    rows = problem.A[:zero_rows]
+    residual = problem.b[:zero_rows] - rows @ x
+    dx = lsqr(rows, residual, atol=1e-15, btol=1e-15, iter_lim=10 * rows.shape[1])[0]
+    return x + dx
+
+
+def _margin_priced(program, compiled, backend, settings, cap):
+    """One solve with the margin priced into the objective (see ``margin_first``); margin or None."""
+    problem = compiled.problem
+    priced = with_gram_margin(problem, None, compiled.margin_flags(), margin_cap=cap, floor=MULTIPLIER_FLOOR)
+    priced = replace(priced, q=np.concatenate([problem.q, [-PRICED_OBJECTIVE_LOSS / cap]]))
+    out = replace(backend.solve(priced, settings), extra={"interior": "margin-first (margin too small)"})
+    if out.status is not SolverStatus.OPTIMAL or out.x is None:
+        return out, None
+    x, t = _project_onto_equalities(problem, out.x[:-1]), float(out.x[-1])
+    if not _forecast(compiled, x, t):
+        return out, None
+    return replace(out, x=x, s=None, z=None, primal_objective=float(problem.q @ x),
+                   extra={"interior": "margin-first", "margin_cap": cap}), t
 
 
 def _interior_resolve(program, compiled, backend, settings, first, slack, max_slack):
@@ -82,8 +143,6 @@ def _interior_resolve(program, compiled, backend, settings, first, slack, max_sl
     optimum = float(problem.q @ first.x)
     has_objective = program.objective is not None and bool(np.any(problem.q))
     flags = compiled.margin_flags()
-    n_max = max((b.order for b in compiled.blocks if b.name in set(compiled.main_gram_blocks)), default=1)
-    zero_rows = sum(c.dim for c in problem.cones if c.kind is ConeKind.ZERO)
     extra = []
     while True:
         bound = optimum + slack * (1.0 + abs(optimum)) if has_objective else None
@@ -93,9 +152,8 @@ def _interior_resolve(program, compiled, backend, settings, first, slack, max_sl
             second = backend.solve(with_gram_margin(problem, bound, flags), settings)
         extra.append(second)
         if second.status is SolverStatus.OPTIMAL and second.x is not None:
-            x, t = second.x[:-1], float(second.x[-1])
-            residual = float(np.abs(problem.b[:zero_rows] - problem.A[:zero_rows] @ x).max(initial=0.0))
-            if t > 16.0 * n_max * residual:
+            x, t = _project_onto_equalities(problem, second.x[:-1]), float(second.x[-1])
+            if _forecast(compiled, x, t):
                 total = sum(p.solve_time for p in extra) + first.solve_time
                 iterations = sum(p.iterations for p in extra) + first.iterations
                 chosen = replace(second, x=x, s=None, z=None, solve_time=total, iterations=iterations,
