@@ -5,3 +5,17 @@ import pytest
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261213)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def private_result_cache(tmp_path_factory):
+    """Point the default result cache (``$XDG_CACHE_HOME/netbarrier``) at a temporary directory."""
+    import os
+
+    old = os.environ.get("XDG_CACHE_HOME")
+    os.environ["XDG_CACHE_HOME"] = str(tmp_path_factory.mktemp("xdg-cache"))
+    yield
+    if old is None:
+        os.environ.pop("XDG_CACHE_HOME", None)
+    else:
+        os.environ["XDG_CACHE_HOME"] = old

@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
@@ -164,3 +165,21 @@ def test_mutated_acc_file_raises_only_package_errors(edits):
         loads_model(text, "mutated.toml")
     except NetbarrierError:
         pass
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-3, 3, allow_nan=False), st.floats(0.1, 3, allow_nan=False),
+       st.sampled_from(["(1 - 2*a)*x + a*b*y^2", "a*(x + b)^2 - b", "x*y/2 + a^3*y", "-(a - b)*x + 4"]))
+def test_parameters_bound_after_a_symbolic_parse_match_a_numeric_parse(a, b, text):
+    from netbarrier.io.expressions import _Parser, parse_polynomial
+
+    bound = parse_polynomial(text, ("x", "y"), {"a": a, "b": b})
+    direct = _Parser(text, ("x", "y"), {"a": a, "b": b}).parse()
+    assert bound.variables == direct.variables and np.array_equal(bound.exponents, direct.exponents)
+    assert np.allclose(bound.coefficients, direct.coefficients, rtol=1e-13, atol=1e-13)
+
+
+def test_a_parameter_in_a_denominator_still_parses():
+    from netbarrier.io.expressions import parse_polynomial
+
+    assert parse_polynomial("x / tau", ("x",), {"tau": 4.0}).terms() == {(1,): 0.25}

@@ -65,6 +65,17 @@ def test_composition_matches_sympy(p, a, b, c):
 
 
 @settings(max_examples=40, deadline=None)
+@given(polys(), st.lists(st.sampled_from(("x", "y", "z", "w", None)), min_size=3, max_size=3))
+def test_renaming_composition_matches_sympy(p, images):
+    """Substitutes that are single variables or zero take the renaming fast path; sympy is the oracle."""
+    space = ("x", "y", "z", "w")
+    subs = [Polynomial.zero(space) if v is None else Polynomial.variable(v, space) for v in images]
+    composed = p.compose(subs)
+    mapping = {SYMS[k]: 0 if v is None else sympy.Symbol(v) for k, v in enumerate(images)}
+    same(composed, to_sympy(p).subs(mapping, simultaneous=True), rtol=0)
+
+
+@settings(max_examples=40, deadline=None)
 @given(polys())
 def test_derivative_matches_sympy(p):
     for name, sym in zip(NAMES, SYMS):

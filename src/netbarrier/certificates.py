@@ -46,10 +46,10 @@ class BarrierOptions:
         Degree of the Putinar multipliers (default: automatic, SPEC 2.2).
     decay : float
         kappa~ in ``(0, 1]`` (default 0.95).
-    rho : {"bounded", "free", "zero"}
-        rho~ free, bounded by ``rho_bound``, or 0 (default "bounded").
+    rho : {"bounded", "fixed", "free", "zero"}
+        rho~ bounded by ``rho_bound``, equal to it (a prescribed gain), free, or 0 (default "bounded").
     rho_bound : float
-        Upper bound of rho~ in "bounded" mode (default 4e-8).
+        Upper bound of rho~ in "bounded" mode, its value in "fixed" mode (default 4e-8).
     alpha : float
         alpha in ``B >= alpha |h1|^2`` (default 1e-5).
     unsafe_level : float
@@ -91,8 +91,8 @@ class BarrierOptions:
             raise ModelError(f"barrier degree must be an even integer >= 2, got {self.degree}")
         if not 0 < self.decay <= 1:
             raise ModelError(f"decay (kappa~) must lie in (0, 1], got {self.decay}")
-        if self.rho not in ("bounded", "free", "zero"):
-            raise ModelError(f"rho must be 'bounded', 'free' or 'zero', got {self.rho!r}")
+        if self.rho not in ("bounded", "fixed", "free", "zero"):
+            raise ModelError(f"rho must be 'bounded', 'fixed', 'free' or 'zero', got {self.rho!r}")
         if self.domain not in ("strict", "assumed"):
             raise ModelError(f"domain must be 'strict' or 'assumed', got {self.domain!r}")
         if self.measurement_model not in ("error-bounded", "paper"):
@@ -228,6 +228,8 @@ def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
         prog.add_equality(rho, "rho-zero")
     elif opts.rho == "bounded":
         prog.add_inequality(opts.rho_bound - rho, "rho-bound")
+    elif opts.rho == "fixed":
+        prog.add_equality(rho - opts.rho_bound, "rho-fixed")
     if opts.max_psi is not None:
         prog.add_inequality(opts.max_psi - psi, "psi-bound")
     lam = opts.unsafe_level

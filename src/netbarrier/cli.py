@@ -135,7 +135,11 @@ def _run(args) -> int:
     if not args.quiet:
         for g in data["guarantees"]:
             value = g["safety_probability_lower_bound"]
-            if g["semantics"] == "paper-max":
+            if g["status"] == "small-gain-violated" and g["constants"].get("cycle"):
+                cycle = g["constants"]["cycle"]
+                names = " -> ".join(cycle[:4] + (["..."] if len(cycle) > 4 else []) + cycle[:1])
+                text = f"cycle {names} ({len(cycle)} instances) has gain {g['constants']['max_cycle_gain']:.4g} >= 1"
+            elif g["semantics"] == "paper-max":
                 text = f"paper's formula gives {value} (NOT a guarantee: SPEC 4.1)" if value is not None else "-"
             else:
                 text = f"safety >= {value}" if g["status"] == "verified" else "no guarantee"

@@ -209,22 +209,91 @@ def max_cycle_gain(graph: GainGraph) -> tuple[float, list[int] | None]:
 
 
 def scalings(graph: GainGraph, cycle_gain: float) -> np.ndarray:
-    """``s_i > 0`` with ``gain_ij s_j / s_i <= sqrt(cycle_gain) < 1`` on every edge (longest-path potentials)."""
+    """``s_i > 0`` with ``gain_ij s_j / s_i <= sqrt(cycle_gain) < 1`` on every edge: ``exp(log_scalings)``.
+
+    Long paths of gains above the target make the scalings span more than the float range;
+    entries then underflow to 0, which :func:`compose_paper_max` reports as no useful bound.
+    """
+    return np.exp(log_scalings(graph, cycle_gain))
+
+
+def log_scalings(graph: GainGraph, cycle_gain: float) -> np.ndarray:
+    """``log s_i <= 0`` (max 0) with ``log gain_ij + log s_j - log s_i <= log sqrt(cycle_gain)``.
+
+    With ``w_ij = log gain_ij - log target`` no cycle has positive weight, so longest paths
+    ``phi`` exist and ``s = exp(phi)`` works.  They are computed in ``O(N + E)`` plus the
+    Bellman-Ford passes inside strongly connected components: components are visited in
+    topological order, each one's potentials fixed before its out-edges are relaxed.
+    """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
     if cycle_gain >= 1:
         raise ModelError(f"no scalings exist: the largest cycle gain is {cycle_gain:.6g} >= 1")
     target = np.sqrt(cycle_gain) if cycle_gain > 0 else 0.5
     positive = graph.gain > 0
     src, dst = graph.src[positive], graph.dst[positive]
     w = np.log(graph.gain[positive]) - np.log(target)
-    potential = np.zeros(graph.n)
-    for _ in range(graph.n + 1):
-        cand = np.full(graph.n, -np.inf)
-        np.maximum.at(cand, dst, potential[src] + w)
-        new = np.maximum(potential, cand)
-        if np.allclose(new, potential, rtol=0, atol=1e-15):
-            break
-        potential = new
-    return np.exp(potential - potential.max())
+    n = graph.n
+    adj = csr_matrix((np.ones(src.size), (src, dst)), shape=(n, n))
+    n_comp, labels = connected_components(adj, directed=True, connection="strong")
+    inner = labels[src] == labels[dst]
+    by_node = np.argsort(src, kind="stable")  # out-edges between components, per source node
+    by_node = by_node[~inner[by_node]]
+    heads = np.searchsorted(src[by_node], np.arange(n + 1)).tolist()
+    out_dst, out_w = dst[by_node].tolist(), w[by_node].tolist()
+    members = np.argsort(labels, kind="stable")
+    member_heads = np.searchsorted(labels[members], np.arange(n_comp + 1)).tolist()
+    members = members.tolist()
+    inner_edges = np.nonzero(inner & (src != dst))[0]  # self-loops have w < 0: never binding
+    inner_edges = inner_edges[np.argsort(labels[src[inner_edges]], kind="stable")]
+    inner_heads = np.searchsorted(labels[src[inner_edges]], np.arange(n_comp + 1))
+    big = {int(c): inner_edges[inner_heads[c]:inner_heads[c + 1]]
+           for c in np.nonzero(np.diff(inner_heads))[0]}
+    potential = [0.0] * n
+    for comp in _topological_order(n_comp, labels[src], labels[dst]):
+        nodes = members[member_heads[comp]:member_heads[comp + 1]]
+        if comp in big:  # Bellman-Ford inside a cycle-carrying component (at most its size passes)
+            e = big[comp]
+            local = np.array([potential[v] for v in nodes])
+            index = {node: k for k, node in enumerate(nodes)}
+            s_loc = np.array([index[v] for v in src[e].tolist()])
+            d_loc = np.array([index[v] for v in dst[e].tolist()])
+            for _ in range(len(nodes) + 1):
+                cand = local[s_loc] + w[e]
+                if np.all(cand <= local[d_loc] + 1e-15):
+                    break
+                np.maximum.at(local, d_loc, cand)
+            for node, value in zip(nodes, local.tolist()):
+                potential[node] = value
+        for node in nodes:
+            base = potential[node]
+            for k in range(heads[node], heads[node + 1]):
+                t, value = out_dst[k], base + out_w[k]
+                if value > potential[t]:
+                    potential[t] = value
+    potential = np.array(potential)
+    return potential - potential.max()
+
+
+def _topological_order(n: int, src: np.ndarray, dst: np.ndarray) -> list[int]:
+    """Kahn's algorithm on the condensation (edges between different components only)."""
+    cross = src != dst
+    s, d = src[cross], dst[cross]
+    indegree = np.bincount(d, minlength=n).tolist()
+    order_idx = np.argsort(s, kind="stable")
+    heads = np.searchsorted(s[order_idx], np.arange(n + 1)).tolist()
+    targets = d[order_idx].tolist()
+    stack = [k for k in range(n) if indegree[k] == 0]
+    out = []
+    while stack:
+        k = stack.pop()
+        out.append(k)
+        for t in targets[heads[k]:heads[k + 1]]:
+            indegree[t] -= 1
+            if indegree[t] == 0:
+                stack.append(t)
+    return out
 
 
 def small_gain_graph(decays, gains, denominators, edges) -> GainGraph:
@@ -251,6 +320,11 @@ def compose_paper_max(initial_levels, unsafe_levels, decays, offsets, gains, alp
         return Guarantee("paper-max", event, "small-gain-violated", None, None, None, "Assumption 5.1",
                          {"max_cycle_gain": cycle_gain, "cycle": cycle}, PAPER_MAX_WARNINGS)
     s = scalings(graph, cycle_gain)
+    if not np.all(s > 0):
+        return Guarantee("paper-max", event, "no-useful-bound", 1.0, None, 0.0, "Theorems 5.2/5.3",
+                         {"max_cycle_gain": cycle_gain, "reason": "the small-gain scalings span more than the "
+                          "floating-point range (long paths of gains above 1): the composed gamma is infinite"},
+                         PAPER_MAX_WARNINGS)
     gamma = float(np.max(np.asarray(initial_levels) / s))
     lam = float(np.max(np.asarray(unsafe_levels) / s))
     kappa = float(np.max(graph.gain * s[graph.src] / s[graph.dst]))
@@ -279,6 +353,10 @@ def compose_paper_max_ssf(eps_phis, decays, gains, offsets, edges, level: float,
         return Guarantee("paper-max", event, "small-gain-violated", None, None, None, "Assumption 5.4",
                          {"max_cycle_gain": cycle_gain, "cycle": cycle}, PAPER_MAX_WARNINGS[:1])
     z = scalings(graph, cycle_gain)
+    if not np.all(z > 0):
+        return Guarantee("paper-max", event, "no-useful-bound", None, 1.0, None, "Proposition 5.5",
+                         {"max_cycle_gain": cycle_gain, "reason": "the small-gain scalings span more than the "
+                          "floating-point range"}, PAPER_MAX_WARNINGS[:1])
     mu = float(np.max(graph.gain * z[graph.src] / z[graph.dst]))
     c = float(np.max(np.asarray(offsets) / z))
     eps_phi = float(np.min(eps_phis / z))

@@ -38,6 +38,7 @@ from .systems import Controller, Estimator, Subsystem
 from .verify import CertificateStatus, Verification
 
 CACHE_FORMAT = 1
+DASK_CONNECT_TIMEOUT_S = 20.0  # how long --cluster waits for the scheduler
 
 
 @dataclass(frozen=True, eq=False)
@@ -250,7 +251,7 @@ def _executor(jobs: int, cluster: str | None):
         except ImportError:
             raise ModelError("--cluster needs Dask: pip install 'netbarrier[dask]'") from None
         try:
-            client = Client(cluster, timeout=30)
+            client = Client(cluster, timeout=DASK_CONNECT_TIMEOUT_S)
         except (OSError, TimeoutError, ValueError) as exc:
             raise ModelError(f"cannot connect to the Dask scheduler at {cluster!r}: {exc}") from None
         return client.get_executor(pure=False), client.close

@@ -96,6 +96,15 @@ def ring_edges(names, output: int = 0, input: int = 0) -> list[Edge]:
     return chain_edges(names, output, input) + ([Edge(names[-1], names[0], output, input)] if len(names) > 1 else [])
 
 
+def two_way_ring_edges(names, output: int = 0) -> list[Edge]:
+    """A circular corridor: ``names[k-1]`` feeds input 0 of ``names[k]`` and ``names[k+1]`` its input 1."""
+    n = len(names)
+    if n < 3:
+        raise ModelError(f"a two-way ring needs at least 3 instances, got {n}")
+    return [Edge(names[(k - 1) % n], names[k], output, 0) for k in range(n)] + \
+        [Edge(names[(k + 1) % n], names[k], output, 1) for k in range(n)]
+
+
 def star_edges(names, center: int = 0, output: int = 0, input: int = 0) -> list[Edge]:
     """The hub ``names[center]`` feeds every other instance."""
     return [Edge(names[center], n, output, input) for k, n in enumerate(names) if k != center]

@@ -5,7 +5,7 @@ published constants.  Orchestration only: the mathematics lives in the modules i
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from .certificates import BarrierOptions
 from .composition import Guarantee, compose_paper_max, compose_sound_union
@@ -14,7 +14,7 @@ from .io.model_file import Model
 from .jobs import LocalProblem, ResultCache, RunStats, solve_local_problems
 
 SOUND_EVENTS = {
-    ("A", "strict"): "some vehicle enters its unsafe set, or some state or estimate leaves its state set, within T",
+    ("A", "strict"): "some subsystem enters its unsafe set, or some state or estimate leaves its state set, within T",
     ("A", "assumed"): "some subsystem enters its unsafe set within T, given that all states and estimates stay "
                       "in their state sets (not certified in assumed mode)",
     ("B", "strict"): "some subsystem enters its unsafe set, or some estimate leaves its state set, within T",
@@ -47,7 +47,7 @@ def barrier_options(model: Model, domain: str | None = None, degree: int | None 
     c = model.certificate
     decay = c.kappa[0] if isinstance(c.kappa, tuple) else c.kappa
     return BarrierOptions(degree=degree or c.degree, multiplier_degree=c.multiplier_degree, decay=decay,
-                          rho_bound=c.rho_bound, alpha=c.alpha, domain=domain or c.domain, horizon=model.horizon,
+                          rho=c.rho, rho_bound=c.rho_bound, alpha=c.alpha, domain=domain or c.domain, horizon=model.horizon,
                           epsilon=c.epsilon, measurement_model=c.measurement_model, solver=c.solver)
 
 
@@ -120,30 +120,43 @@ def _sound(model, approach, opts, local, locals_, spsfs, problems) -> Guarantee:
 
 
 def _paper_max(model, approach, locals_, spsfs, network) -> Guarantee:
+    """Theorems 5.2/5.3.  Max forms minimise each local bound; when that breaks the small-gain
+    condition, they are re-chosen with ``rho < alpha`` (every gain below 1) before giving up."""
     by_type = {(t, p): r for t, p, _, r in locals_}
+    event = "all subsystems unsafe at one time (product set)"
     if not all(r.verified for r in by_type.values()):
-        return Guarantee("paper-max", "all subsystems unsafe at one time (product set)", "unverified", None, None,
-                         None, "Theorems 5.2/5.3", {}, ())
-    per_instance, forms = [], {}
-    for key, r in by_type.items():
-        c = r.constants
-        if not 0 < c.decay_sum < 1:
-            return Guarantee("paper-max", "all subsystems unsafe at one time (product set)", "not-applicable",
-                             None, None, None, "Theorems 5.2/5.3", {"reason": "the max form needs kappa~ < 1"}, ())
-        best = best_max_form(c.decay_sum, c.gain_sum, c.offset_sum, c.initial_level, c.unsafe_level,
-                             model.horizon, max_gain=0.99 * c.alpha)
-        forms[key] = best
-    for name, type_name, params in model.instances:
-        per_instance.append((by_type[(type_name, params)].constants, forms[(type_name, params)]))
-    if any(f is None for _, f in per_instance):
-        return Guarantee("paper-max", "all subsystems unsafe at one time (product set)", "small-gain-violated",
-                         None, None, None, "Assumption 5.1", {"reason": "no p1, p2 keeps rho < alpha"}, ())
+        return Guarantee("paper-max", event, "unverified", None, None, None, "Theorems 5.2/5.3", {}, ())
+    if not all(0 < r.constants.decay_sum < 1 for r in by_type.values()):
+        return Guarantee("paper-max", event, "not-applicable", None, None, None, "Theorems 5.2/5.3",
+                         {"reason": "the max form needs kappa~ < 1"}, ())
     index = {inst.name: k for k, inst in enumerate(network.instances)}
     edges = [(index[e.source], index[e.target]) for e in network.edges]
-    g = compose_paper_max([c.initial_level for c, _ in per_instance], [c.unsafe_level for c, _ in per_instance],
-                          [f[0].decay for _, f in per_instance], [f[0].offset for _, f in per_instance],
-                          [f[0].gain for _, f in per_instance], [c.alpha for c, _ in per_instance], edges,
-                          model.horizon)
+    g = None
+    for capped in (False, True):
+        forms = {}
+        for key, r in by_type.items():
+            c = r.constants
+            forms[key] = best_max_form(c.decay_sum, c.gain_sum, c.offset_sum, c.initial_level, c.unsafe_level,
+                                       model.horizon, max_gain=0.99 * c.alpha if capped else None)
+        if any(f is None for f in forms.values()):
+            break
+        per_instance = [(by_type[(t, p)].constants, forms[(t, p)][0]) for _, t, p in model.instances]
+        attempt = compose_paper_max([c.initial_level for c, _ in per_instance],
+                                    [c.unsafe_level for c, _ in per_instance], [f.decay for _, f in per_instance],
+                                    [f.offset for _, f in per_instance], [f.gain for _, f in per_instance],
+                                    [c.alpha for c, _ in per_instance], edges, model.horizon)
+        if g is None or attempt.status != "small-gain-violated":
+            g = attempt
+        if g.status != "small-gain-violated":
+            break
+    if g is None:
+        return Guarantee("paper-max", event, "not-applicable", None, None, None, "Theorems 5.2/5.3",
+                         {"reason": "no p1, p2 gives a max form with kappa < 1"}, ())
+    if g.status == "small-gain-violated":
+        cycle = [network.instances[k].name for k in g.constants["cycle"]]
+        return replace(g, constants=dict(g.constants, cycle=cycle),
+                       warnings=g.warnings + (f"small-gain violated on the cycle {' -> '.join(cycle + cycle[:1])} "
+                                              f"(cycle gain {g.constants['max_cycle_gain']:.4g} >= 1)",))
     if approach == "B" and g.delta is not None:
         theta = _paper_max_theta(model, spsfs, edges)
         return Guarantee(g.semantics, g.event + " (+ theta: Theorem 3.8)", g.status, g.delta, theta,

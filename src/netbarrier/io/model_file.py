@@ -19,7 +19,7 @@ except ModuleNotFoundError:  # pragma: no cover
 
 from ..errors import ModelError
 from ..network import Edge, Instance, Network, chain_edges, check_internal_input_ranges, grid_edges, ring_edges, \
-    star_edges
+    star_edges, two_way_ring_edges
 from ..noise import GaussianNoise, MomentTableNoise, UniformNoise
 from ..sets import Box, BoxUnion
 from ..systems import Subsystem, hat, kalman_gain, luenberger, make_controller, make_estimator, place_observer_gain
@@ -30,7 +30,7 @@ TOP_KEYS = ("model", "types", "network", "certificate", "simulation")
 TYPE_KEYS = ("states", "inputs", "internal_inputs", "process_noise", "measurement_noise", "parameters", "dynamics",
              "internal_output", "measurement", "sets", "noise", "estimator", "controllers")
 SET_KEYS = ("state", "input", "internal_input", "initial", "unsafe")
-TOPOLOGIES = ("chain", "ring", "star", "grid", "edges", "none")
+TOPOLOGIES = ("chain", "ring", "two-way-ring", "star", "grid", "edges", "none")
 
 
 class ModelFileError(ModelError):
@@ -51,7 +51,8 @@ class CertificateOptions:
     Defaults: approaches ``["A"]``, degree 4, multiplier_degree None (automatic), kappa 0.95 (or a
     list: a grid searched for the smallest local bound),
     rho_bound 4e-8, alpha 1e-5, domain ``"strict"``, epsilon 0.01, measurement_model
-    ``"error-bounded"``, solver ``"clarabel"``.
+    ``"error-bounded"``, solver ``"clarabel"``, rho ``"bounded"`` (rho~ in ``[0, rho_bound]``;
+    ``"fixed"``: rho~ = rho_bound, a prescribed gain as in the paper; ``"free"``; ``"zero"``).
     """
 
     approaches: tuple[str, ...] = ("A",)
@@ -64,6 +65,7 @@ class CertificateOptions:
     epsilon: float = 0.01
     measurement_model: str = "error-bounded"
     solver: str = "clarabel"
+    rho: str = "bounded"
 
 
 @dataclass(frozen=True)
@@ -307,6 +309,10 @@ def _network(reader, net, types):
         edges = chain_edges(names, output, input_)
     elif topology == "ring":
         edges = ring_edges(names, output, input_)
+    elif topology == "two-way-ring":
+        if len(names) < 3:
+            reader.fail("network.topology", f"two-way-ring with {len(names)} instances", "at least 3 instances")
+        edges = two_way_ring_edges(names, output)
     elif topology == "star":
         center = reader.get(net, "center", "network", "int", 0)
         if not 0 <= center < len(names):
@@ -579,6 +585,9 @@ def _estimator(reader, spec, key, sub, params):
     reader.fail(f"{key}.kind", f"is {kind!r}", "one of luenberger, kalman, poles, polynomial")
 
 
+RHO_MODES = ("bounded", "fixed", "free", "zero")
+
+
 def _certificate(reader, spec) -> CertificateOptions:
     key = "certificate"
     reader.table(spec, key, tuple(CertificateOptions.__dataclass_fields__))
@@ -611,7 +620,10 @@ def _certificate(reader, spec) -> CertificateOptions:
     if mm not in ("error-bounded", "paper"):
         reader.fail(f"{key}.measurement_model", f"is {mm!r}", '"error-bounded" or "paper"')
     solver = reader.get(spec, "solver", key, "str", d.solver)
-    return CertificateOptions(approaches, degree, mult, kappa, rho, alpha, domain, eps, mm, solver)
+    rho_mode = reader.get(spec, "rho", key, "str", d.rho)
+    if rho_mode not in RHO_MODES:
+        reader.fail(f"{key}.rho", f"is {rho_mode!r}", f"one of {', '.join(RHO_MODES)}")
+    return CertificateOptions(approaches, degree, mult, kappa, rho, alpha, domain, eps, mm, solver, rho_mode)
 
 
 def _simulation(reader, spec) -> SimulationOptions:

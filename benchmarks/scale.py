@@ -1,0 +1,111 @@
+"""Scale benchmark (issue: scale).  Not a test.
+
+Heterogeneous platoon (examples/platoon_heterogeneous.toml: every vehicle a distinct
+degree-4 approach-A problem) for N in {100, 1000}: local certificates and compositions
+with ``jobs = 1`` and ``jobs = 2`` (process pool, no cache), then the cached rerun (model
+load + keys + cache reads + compositions, as ``netbarrier run`` does it), and with a local
+Dask cluster of 2 single-threaded workers on loopback.  Then the N = 10^6 chain
+composition: the sound union bound over 10^6 distinct local constants, and the paper-max
+composition (Karp's small-gain test per strongly connected component, scalings, Theorem 3.3).
+Last line: one JSON object.
+
+Usage: ``python benchmarks/scale.py [--sizes 100 1000] [--skip-dask]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+TEXT = (ROOT / "examples" / "platoon_heterogeneous.toml").read_text()
+
+
+def _model(n):
+    from netbarrier.io import loads_model
+
+    return loads_model(TEXT.replace("count = 1000 ", f"count = {n} "), f"platoon_heterogeneous (N = {n})")
+
+
+def _certify(n, jobs=1, cluster=None, cache=None):
+    from netbarrier.pipeline import certify_approach
+
+    start = time.perf_counter()
+    model = _model(n)
+    report = certify_approach(model, "A", jobs=jobs, cluster=cluster, cache=cache)
+    seconds = time.perf_counter() - start
+    verified = sum(1 for *_, r in report.locals if r.verified)
+    sound = next(g for g in report.guarantees if g.semantics == "sound-union")
+    return seconds, report, verified, sound
+
+
+def compose_million(n=10**6, seed=0):
+    from netbarrier.composition import LocalConstants, compose_paper_max, compose_sound_union
+
+    rng = np.random.default_rng(seed)
+    gamma, psi = rng.uniform(0.05, 0.1, n), rng.uniform(1e-6, 1e-5, n)
+    rho = rng.uniform(1e-9, 4e-8, n)
+    constants = [(LocalConstants(float(g), 1.0, 0.95, float(r), float(p), 1e-5, 6.0), 1)
+                 for g, r, p in zip(gamma, rho, psi)]
+    edges = list(zip(range(n - 1), range(1, n)))
+    start = time.perf_counter()
+    sound = compose_sound_union(constants, 10)
+    sound_s = time.perf_counter() - start
+    start = time.perf_counter()
+    paper = compose_paper_max(gamma, np.ones(n), rng.uniform(0.9, 0.95, n), psi, rho, np.full(n, 1e-5), edges, 10)
+    paper_s = time.perf_counter() - start
+    return sound_s, paper_s, sound, paper
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[100, 1000])
+    parser.add_argument("--skip-dask", action="store_true")
+    args = parser.parse_args()
+    from netbarrier.jobs import ResultCache
+
+    out = {}
+    for n in args.sizes:
+        t1, rep, verified, sound = _certify(n, jobs=1)
+        print(f"N={n} jobs=1: {t1:.1f} s, {rep.stats.distinct} distinct, {verified} verified, sound "
+              f"{sound.status} delta {sound.delta}", flush=True)
+        t2, rep2, _, sound2 = _certify(n, jobs=2)
+        print(f"N={n} jobs=2: {t2:.1f} s, efficiency {t1 / (2 * t2):.2f}", flush=True)
+        assert sound2.delta == sound.delta
+        with tempfile.TemporaryDirectory() as tmp:
+            cache = ResultCache(tmp)
+            _certify(n, jobs=2, cache=cache)
+            tc, rep3, _, sound3 = _certify(n, cache=cache)
+            assert rep3.stats.cache_hits == rep3.stats.distinct and sound3.delta == sound.delta
+        print(f"N={n} cached rerun: {tc:.2f} s", flush=True)
+        out.update({f"hetero_{n}_jobs1_s": t1, f"hetero_{n}_jobs2_s": t2,
+                    f"hetero_{n}_parallel_efficiency": t1 / (2 * t2), f"hetero_{n}_cached_rerun_s": tc,
+                    f"hetero_{n}_verified": verified, f"hetero_{n}_sound_delta": sound.delta})
+        if not args.skip_dask:
+            from distributed import LocalCluster
+
+            with LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None) as cl:
+                td, _, _, sound4 = _certify(n, cluster=cl.scheduler_address)
+            assert sound4.delta == sound.delta
+            out[f"dask_{n}_s"] = td
+            print(f"N={n} dask (2 local workers): {td:.1f} s", flush=True)
+    sound_s, paper_s, sound, paper = compose_million()
+    print(f"N=1e6 chain: sound union {sound_s:.2f} s (delta {sound.delta}), paper-max {paper_s:.2f} s "
+          f"({paper.status}, max cycle gain {paper.constants.get('max_cycle_gain')})", flush=True)
+    big = max(args.sizes)
+    summary = {"hetero_1000_jobs1_s": out.get(f"hetero_{big}_jobs1_s"),
+               "hetero_1000_jobs2_s": out.get(f"hetero_{big}_jobs2_s"),
+               "parallel_efficiency": out.get(f"hetero_{big}_parallel_efficiency"),
+               "cached_rerun_s": out.get(f"hetero_{big}_cached_rerun_s"), "dask_1000_s": out.get(f"dask_{big}_s"),
+               "compose_1e6_s": sound_s + paper_s, "compose_1e6_sound_s": sound_s, "compose_1e6_paper_max_s": paper_s,
+               "largest_n": big, "details": out}
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()

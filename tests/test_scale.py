@@ -1,0 +1,223 @@
+"""Issue 6: distinct-problem keys, the result cache, executors, failure isolation, examples, scale."""
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from netbarrier.cli import main
+from netbarrier.composition import GainGraph, log_scalings, max_cycle_gain, scalings
+from netbarrier.io import load_model, loads_model
+from netbarrier.io.model_file import ModelFileError
+from netbarrier.jobs import ResultCache, problem_key, result_to_json, solve_local_problems
+from netbarrier.pipeline import _sound, barrier_options, certify_approach, local_problems
+
+ROOT = Path(__file__).resolve().parents[1]
+HETERO = (ROOT / "examples" / "platoon_heterogeneous.toml").read_text()
+
+
+def hetero(count=3, extra=""):
+    return loads_model(HETERO.replace("count = 1000 ", f"count = {count} ") + extra, "hetero.toml")
+
+
+def with_random_block(block):
+    """HETERO with its ``[network.random_parameters]`` table replaced by ``block`` (None: removed)."""
+    head, rest = HETERO.split("\n[network.random_parameters]")
+    tail = rest[rest.index("\n[certificate]"):]
+    return head + ("" if block is None else "\n[network.random_parameters]\n" + block + "\n") + tail
+
+
+def comparable(result):
+    """A local result's JSON without the wall-clock fields (which legitimately differ between runs)."""
+    d = result_to_json(result)
+    for k in ("build_s", "solve_s", "verify_s"):
+        d.pop(k)
+    d["solver"] = {k: v for k, v in d["solver"].items() if k != "solve_time_s"}
+    return d
+
+
+# ------------------------------------------------------------------ keys
+def test_identical_instances_collapse_and_a_changed_tau_does_not():
+    base = loads_model(with_random_block(None).replace("count = 1000 ", "count = 3 ")
+                       + "\n[network.overrides.car2]\nparameters = { tau = 0.01 }\n"  # the default: same content
+                       + "\n[network.overrides.car3]\nparameters = { tau = 0.0100001 }\n", "dedup.toml")
+    problems = local_problems(base, "A", barrier_options(base))
+    assert len(problems) == 3  # three (type, parameters) labels...
+    keys = [problem_key(p) for p in problems]
+    assert keys[0] == keys[1] and keys[2] != keys[0]  # ...but car2 is car1's problem, car3 is not
+    moved = replace(problems[0], subsystem=problems[2].subsystem, estimator=problems[2].estimator)
+    assert problem_key(moved) == keys[2]  # the key is the content, not the instance's label
+    assert problem_key(replace(problems[0], options=replace(problems[0].options, degree=2))) != keys[0]
+    assert problem_key(replace(problems[0], horizon=11)) != keys[0]
+
+
+def test_random_parameters_are_seeded_distinct_and_feed_the_noise():
+    a, b = hetero(5), hetero(5)
+    params = [dict(p) for _, _, p in a.instances]
+    assert params == [dict(p) for _, _, p in b.instances]
+    assert len({(p["tau"], p["sigma"]) for p in params}) == 5
+    assert all(0.005 <= p["tau"] <= 0.015 and 0.008 <= p["sigma"] <= 0.012 for p in params)
+    sub = a.network("A").instances[2].subsystem
+    assert np.allclose(np.sqrt(np.diag(sub.process_noise_model.covariance)), params[2]["sigma"], rtol=0, atol=0)
+    expected = np.random.default_rng(2026).uniform(0.008, 0.012, 5)  # "sigma" is drawn first (name order)
+    assert np.array_equal([p["sigma"] for p in params], expected)
+
+
+@pytest.mark.parametrize("block, key, expected", [
+    ('seed = 1\ntau = { distribution = "beta", lower = 0, upper = 1 }', "distribution", "one of uniform, normal"),
+    ('seed = 1\nmass = { distribution = "uniform", lower = 0, upper = 1 }', "mass", "declared in types.vehicle"),
+    ('seed = 1\ntau = { distribution = "uniform", lower = 2, upper = 1 }', "tau", "lower <= upper"),
+    ('tau = { distribution = "uniform", lower = 0, upper = 1 }', "seed", "an integer"),
+])
+def test_random_parameter_errors_name_the_field(block, key, expected):
+    text = with_random_block(block)
+    with pytest.raises(ModelFileError) as err:
+        loads_model(text, "bad.toml")
+    assert "network.random_parameters" in str(err.value) and key in str(err.value) and expected in str(err.value)
+
+
+def test_noise_std_naming_an_unknown_parameter_is_an_error():
+    with pytest.raises(ModelFileError, match=r"noise\.process\.std\[0\]: unknown parameter 'sigma_x'"):
+        loads_model(HETERO.replace('std = ["sigma", "sigma"]', 'std = ["sigma_x", "sigma"]'), "bad.toml")
+
+
+# ------------------------------------------------------------------ cache and executors
+def test_cache_hit_returns_identical_json(tmp_path):
+    model = hetero(2)
+    cache = ResultCache(tmp_path / "cache")
+    first = certify_approach(model, "A", cache=cache)
+    again = certify_approach(model, "A", cache=cache)
+    assert (first.stats.cache_hits, first.stats.solved) == (0, 2)
+    assert (again.stats.cache_hits, again.stats.solved) == (2, 0)
+    for (*_, r1), (*_, r2) in zip(first.locals, again.locals):
+        assert json.dumps(r1.to_dict()) == json.dumps(r2.to_dict())
+        assert json.dumps(result_to_json(r1)) == json.dumps(result_to_json(r2))
+        assert r1.barrier.equals(r2.barrier)
+    assert [g.to_dict() for g in first.guarantees] == [g.to_dict() for g in again.guarantees]
+    changed = hetero(2, "\n[network.overrides.car2]\nparameters = { tau = 0.03 }\n")
+    partial = certify_approach(changed, "A", cache=cache)
+    assert (partial.stats.cache_hits, partial.stats.solved) == (1, 1)  # only the changed vehicle re-solves
+
+
+def test_a_corrupt_cache_entry_is_solved_again(tmp_path):
+    model = hetero(1)
+    cache = ResultCache(tmp_path)
+    certify_approach(model, "A", cache=cache)
+    for path in tmp_path.rglob("*.json"):
+        path.write_text("{not json")
+    report = certify_approach(model, "A", cache=cache)
+    assert (report.stats.cache_hits, report.stats.solved) == (0, 1) and report.any_verified()
+
+
+def test_process_pool_and_dask_equal_serial():
+    import distributed
+
+    model = hetero(3)
+    problems = local_problems(model, "A", barrier_options(model))
+    serial, _ = solve_local_problems(problems)
+    pooled, _ = solve_local_problems(problems, jobs=2)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None,
+                                  processes=True) as cluster:
+        dask, stats = solve_local_problems(problems, cluster=cluster.scheduler_address)
+    assert stats.solved == 3 and not stats.raised
+    for a, b, c in zip(serial, pooled, dask):
+        assert a.result.verified
+        assert comparable(a.result) == comparable(b.result) == comparable(c.result)
+
+
+def test_a_failed_subsystem_is_named_and_the_others_finish():
+    model = hetero(3)
+    problems = local_problems(model, "A", barrier_options(model))
+    impossible = replace(problems[1].options, max_psi=0.0, decay=0.5, rho="zero")  # E[B+] <= B/2 with noise
+    broken = replace(problems[2].options, solver="no-such-solver")                  # the job raises
+    problems = [problems[0], replace(problems[1], options=impossible), replace(problems[2], options=broken)]
+    outcomes, stats = solve_local_problems(problems)
+    assert outcomes[0].result.verified
+    assert not outcomes[1].result.verified
+    assert outcomes[2].result.status.value == "solver-failure" and "car3" in outcomes[2].result.reason
+    assert stats.raised == ("vehicle [car3]",)
+    locals_ = [(p.type_name, p.parameters, 1, o.result) for p, o in zip(problems, outcomes)]
+    sound = _sound(model, "A", problems[0].options, problems, locals_, [], [])
+    assert sound.status == "unverified" and sound.safety_probability_lower_bound is None
+    named = sound.constants["unverified"]
+    assert len(named) == 2 and named[0].startswith("vehicle [car2]") and named[1].startswith("vehicle [car3]")
+
+
+def test_cli_cache_jobs_and_cluster_errors(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "h2.toml"
+    path.write_text(HETERO.replace("count = 1000 ", "count = 2 ").replace("runs = 1000", "runs = 20"))
+    args = ["synthesize", str(path), "--out", str(tmp_path), "--cache", str(tmp_path / "c")]
+    assert main(args) == 0
+    assert main(args) == 0
+    assert "2 from the cache, 0 solved" in capsys.readouterr().err
+    assert main(["run", str(path), "--jobs", "0"]) == 2
+    assert "expected a positive integer" in capsys.readouterr().err
+    monkeypatch.setattr("netbarrier.jobs.DASK_CONNECT_TIMEOUT_S", 2.0)
+    assert main(["synthesize", str(path), "--no-cache", "--cluster", "tcp://127.0.0.1:1", "--quiet"]) == 2
+    assert "cannot connect to the Dask scheduler at 'tcp://127.0.0.1:1'" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ examples
+def test_ring_road_passes_and_strong_coupling_names_the_cycle(tmp_path, capsys):
+    ring = certify_approach(load_model(ROOT / "examples" / "ring_road.toml"), "A")
+    paper = next(g for g in ring.guarantees if g.semantics == "paper-max")
+    assert paper.status == "computed-unsound" and paper.constants["max_cycle_gain"] < 1
+    strong = load_model(ROOT / "examples" / "ring_road_strong_coupling.toml")
+    report = certify_approach(strong, "A")
+    assert report.any_verified()
+    r = report.locals[0][3]
+    assert r.constants.gain_sum == pytest.approx(1e-6, rel=1e-9)  # rho = "fixed"
+    paper = next(g for g in report.guarantees if g.semantics == "paper-max")
+    assert paper.status == "small-gain-violated" and paper.constants["max_cycle_gain"] >= 1
+    assert sorted(paper.constants["cycle"]) == sorted(f"car{k}" for k in range(1, 101))
+    assert any("car1 -> car2" in w for w in paper.warnings)
+    sound = next(g for g in report.guarantees if g.semantics == "sound-union")
+    assert sound.status in ("verified", "no-useful-bound")  # the union bound needs no small gain
+
+
+def test_room_temperature_is_polynomial_and_certifies():
+    model = load_model(ROOT / "examples" / "room_temperature.toml")
+    sub = model.network("A").instances[0].subsystem
+    assert max(int(p.exponents.sum(axis=1).max()) for p in sub.dynamics) == 2  # the bilinear heater term
+    assert len(model.edges) == 200  # two neighbours per room
+    report = certify_approach(model, "A")
+    assert report.any_verified()
+    assert 0 < report.locals[0][3].delta().value < 1
+
+
+# ------------------------------------------------------------------ composition at scale
+@settings(max_examples=40, deadline=None)
+@given(st.integers(2, 12), st.integers(0, 2**31 - 1))
+def test_scalings_satisfy_every_edge(n, seed):
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(1, 3 * n))
+    src, dst = rng.integers(0, n, m), rng.integers(0, n, m)
+    gain = rng.uniform(0.01, 3.0, m)
+    graph = GainGraph(n, src, dst, gain)
+    cycle_gain, cycle = max_cycle_gain(graph)
+    if cycle_gain >= 1:
+        assert cycle is not None
+        ring = np.exp(np.mean([np.log(max(g for s, d, g in zip(src, dst, gain) if s == a and d == b))
+                               for a, b in zip(cycle, cycle[1:] + cycle[:1])]))
+        assert ring == pytest.approx(cycle_gain, rel=1e-9)
+        return
+    s = scalings(graph, cycle_gain)
+    target = np.sqrt(cycle_gain) if cycle_gain > 0 else 0.5
+    assert np.all(s > 0) and np.all(gain * s[src] / s[dst] <= target * (1 + 1e-9))
+
+
+def test_long_chain_with_gains_above_one_scales_in_linear_time():
+    n = 200_000
+    src, dst = np.arange(n - 1), np.arange(1, n)
+    graph = GainGraph(n, np.concatenate([np.arange(n), src]), np.concatenate([np.arange(n), dst]),
+                      np.concatenate([np.full(n, 0.5), np.full(n - 1, 1.0001)]))
+    cycle_gain, _ = max_cycle_gain(graph)
+    assert cycle_gain == pytest.approx(0.5)
+    log_s = log_scalings(graph, cycle_gain)  # longest paths along the whole chain: one topological pass
+    slack = np.log(graph.gain) + log_s[graph.src] - log_s[graph.dst] - np.log(np.sqrt(0.5))
+    assert slack.max() <= 1e-9 * np.abs(log_s).max()
+    assert log_s.min() < -0.34 * (n - 1)  # the spread a chain of gains above the target forces
