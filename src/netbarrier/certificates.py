@@ -7,6 +7,7 @@ A1 / B1    ``B - alpha |[h1(x); h1(xh)]|^2``   (B1: ``B - alpha |h1(xh)|^2``)  e
 A2 / B2    ``gamma - B``                                                    ``X_a x X_a`` / ``X_a``
 A3 / B3    ``B - lambda``                                                   ``X_b,k x X`` / ``X_b,k^eps``
 exits      ``B - lambda`` (``strict`` domain mode only)                     each half-space outside ``X``
+inputs     ``B - lambda`` (``input_bounds`` only)                           ``{l_j >= hi_j}``, ``{l_j <= lo_j}`` in ``X x X x W``
 A4         ``kappa B + rho |[w; wh]|^2/(2p) + psi - E[B(f, fh)]``           ``X x X x W x W``
 B4         ``kappa B + rho |wh|^2/p + psi - E[B(fh)]``, ``y2 = h2(xh + e, s2)`` ``X x W x E_eps``
 =========  =============================================================  ======================
@@ -69,6 +70,10 @@ class BarrierOptions:
     margin_first : float or None
         Cap of the one-solve interior path (:func:`netbarrier.sos.solve_program`, default
         ``1e-7``; ``None``: always solve, then re-solve for an interior point).
+    input_bounds : bool
+        Also require ``B >= lambda`` wherever the controller leaves ``U`` (default False): then
+        ``u`` stays in ``U`` until ``B`` first reaches ``lambda``, and the bound also covers "some
+        input leaves U".
     """
 
     degree: int = 4
@@ -85,6 +90,7 @@ class BarrierOptions:
     max_psi: float | None = None
     solver: str = "clarabel"
     margin_first: float | None = 1e-7
+    input_bounds: bool = False
 
     def __post_init__(self):
         if self.degree < 2 or self.degree % 2:
@@ -270,6 +276,8 @@ def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
                     name = f"exit.{n}.{side}"
                     if keep(name):
                         prog.add_nonnegative_on(barrier - lam, SemialgebraicSet(space, (g,)), name, mult)
+    if opts.input_bounds:
+        _add_input_conditions(prog, sub, est, ctrl, space, barrier - lam, approach, mult, keep)
     # (4) decrease
     if approach == "A":
         state_of = {s: Polynomial.variable(s, ext) for s in xs}
@@ -311,6 +319,29 @@ def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
         prog.add_nonnegative_on(decrease, domain, f"{label}4", mult, reference=reference)
     prog.minimize(gamma + opts.horizon * psi + (opts.horizon * in_energy) * rho)
     return prog, barrier, gamma, psi, rho, in_energy
+
+
+def _add_input_conditions(prog, sub, est, ctrl, space, excess, approach, mult, keep):
+    """``B - lambda >= 0`` where an input leaves ``U``, restricted to the states' and estimates' ``X`` and ``W``."""
+    from .sets import intersection
+
+    zero = Polynomial.zero(space)
+    to_space = {n: Polynomial.variable(n, space) if n in space else zero for n in est.space}
+    X = sub.state_set
+    xh = tuple(hat(s) for s in sub.states)
+    boxes = [Box(xh, X.lower, X.upper)] + ([X] if approach == "A" else [])
+    if sub.internal_inputs:
+        boxes.append(Box(tuple(hat(w) for w in sub.internal_inputs), sub.internal_input_set.lower,
+                         sub.internal_input_set.upper))
+    for j, u in enumerate(sub.inputs):
+        law = ctrl.law[j].compose(to_space)
+        hi, lo = sub.input_set.upper[j], sub.input_set.lower[j]
+        for side, g in (("hi", law - hi), ("lo", lo - law)):
+            name = f"input.{u}.{side}"
+            if not keep(name) or (g.degree < 1 and g.constant_term() < 0):
+                continue  # a constant law inside U never leaves it
+            extra = (SemialgebraicSet(space, (g,)),) if g.degree >= 1 else ()
+            prog.add_nonnegative_on(excess, intersection(*boxes, *extra, space=space), name, mult)
 
 
 def _measurement_box(sub: Subsystem, ys) -> Box:

@@ -81,9 +81,15 @@ class Guarantee:
 
 
 # ------------------------------------------------------------------- sound union
+PER_CERTIFICATE_LISTED = 1000  # the report lists this many certificates, largest delta_i first
+
+
 def compose_sound_union(locals_with_counts, horizon: int, thetas_with_counts=None,
                         event: str = "some subsystem enters its unsafe set or leaves its domain within T") -> Guarantee:
     """``sum_i count_i delta_i (+ sum_i count_i theta_i)``, clipped to ``[0, 1]``.
+
+    ``delta_i = (gamma_i + T psi_eff,i) / lambda_i`` (c-martingale), vectorised over certificates;
+    the constants list the ``PER_CERTIFICATE_LISTED`` largest ``delta_i`` (``index`` into the input).
 
     Parameters
     ----------
@@ -92,12 +98,21 @@ def compose_sound_union(locals_with_counts, horizon: int, thetas_with_counts=Non
     thetas_with_counts : sequence of (float, int), optional
         Per-distinct-subsystem estimation-error bounds (approach B).
     """
-    total_delta, parts = 0.0, []
-    for consts, count in locals_with_counts:
-        d = consts.delta(horizon, event)
-        total_delta += count * (d.raw if d.raw is not None else d.value)
-        parts.append({"delta_i": d.value, "count": count, "gamma": consts.initial_level,
-                      "lambda": consts.unsafe_level, "psi_effective": consts.effective_offset})
+    consts = [c for c, _ in locals_with_counts]
+    counts = np.array([n for _, n in locals_with_counts], dtype=float)
+    gamma = np.array([c.initial_level for c in consts], dtype=float)
+    lam = np.array([c.unsafe_level for c in consts], dtype=float)
+    psi = np.array([c.effective_offset for c in consts], dtype=float)
+    bad = ~(np.isfinite(gamma) & np.isfinite(psi) & np.isfinite(lam) & (gamma >= 0) & (psi >= 0) & (lam > 0))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ModelError(f"local certificate {k}: gamma, psi must be finite and >= 0 and lambda > 0, got "
+                         f"{gamma[k]!r}, {psi[k]!r}, {lam[k]!r}")
+    raw = (gamma + psi * horizon) / lam  # the c-martingale bound of each certificate
+    total_delta = float(np.dot(counts, raw))
+    order = np.argsort(-raw, kind="stable")[:PER_CERTIFICATE_LISTED]
+    parts = [{"index": int(k), "delta_i": float(min(1.0, raw[k])), "count": int(counts[k]), "gamma": float(gamma[k]),
+              "lambda": float(lam[k]), "psi_effective": float(psi[k])} for k in order]
     total_theta = None
     if thetas_with_counts is not None:
         total_theta = float(sum(count * theta for theta, count in thetas_with_counts))
@@ -108,7 +123,7 @@ def compose_sound_union(locals_with_counts, horizon: int, thetas_with_counts=Non
     status = "verified" if total < 1 else "no-useful-bound"
     theorem = "union bound over local c-martingale bounds" + (" + Theorem 3.6 (theta)" if theta is not None else "")
     return Guarantee("sound-union", event, status, delta, theta, lower, theorem,
-                     {"horizon": horizon, "per_certificate": parts})
+                     {"horizon": horizon, "certificates": len(consts), "per_certificate": parts})
 
 
 # ---------------------------------------------------------------- gain graphs
