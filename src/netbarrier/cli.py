@@ -53,13 +53,41 @@ def _approaches(model, requested):
     return tuple(requested) if requested else model.certificate.approaches
 
 
-def _certify(model, approaches, domain, args):
+def _controllers(model, domain, args):
+    """The model and the controller name to certify: synthesized when asked or when the model has none."""
+    from .pipeline import SYNTHESIZED, synthesize_controllers
+
+    if not (args.synthesize or not model.controllers()):
+        return model, None, []
+    bar = _bar(len(model.distinct_subsystems()), "synthesis", args.quiet)
+    model, records = synthesize_controllers(model, domain, args.refine_budget, bar)
+    if bar is not None:
+        bar.close()
+    if SYNTHESIZED not in model.controllers():
+        failed = [f"{r['type']} {r['parameters']}: " + "; ".join(a["reason"] for a in r["lmi"]) for r in records
+                  if "refinement" not in r]
+        raise _NoController("no controller could be synthesized: " + " | ".join(failed))
+    if not args.quiet:
+        for r in records:
+            ref = r["refinement"]
+            print(f"synthesized for {r['type']} {r['parameters'] or ''}: {ref['law']} (certified local bound "
+                  f"{ref['best']['bound']:.4g}, from {ref['start']['bound']:.4g} at the LMI design, "
+                  f"{len(ref['history'])} evaluations)", file=sys.stderr)
+    return model, SYNTHESIZED, records
+
+
+class _NoController(Exception):
+    """No controller was given and none could be synthesized (exit status 1)."""
+
+
+def _certify(model, approaches, domain, args, controller=None):
     from .jobs import ResultCache, default_cache_dir
     from .pipeline import certify_approach
 
     cache = None if args.no_cache else ResultCache(args.cache or default_cache_dir())
     bar = _bar(len(approaches) * len(model.distinct_subsystems()), "certificates", args.quiet)
-    reports = [certify_approach(model, a, domain, bar, args.jobs, args.cluster, cache) for a in approaches]
+    reports = [certify_approach(model, a, domain, bar, args.jobs, args.cluster, cache, controller)
+               for a in approaches]
     if bar is not None:
         bar.close()
     if not args.quiet:
@@ -96,7 +124,10 @@ def _run(args) -> int:
     domain = args.domain or model.certificate.domain
     timings = {"load_s": time.perf_counter() - started}
     t = time.perf_counter()
-    reports = _certify(model, _approaches(model, args.approach), domain, args)
+    model, controller, synthesis = _controllers(model, domain, args)
+    timings["synthesis_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    reports = _certify(model, _approaches(model, args.approach), domain, args, controller)
     timings["certificates_s"] = time.perf_counter() - t
     out = Path(args.out) if args.out else None
     if out is not None:
@@ -127,6 +158,7 @@ def _run(args) -> int:
     data = summary(model, reports, monte_carlo, check_published(), timings, domain)
     data["input_warnings"] = input_warnings
     data["local_problems"] = {rep.approach: dataclasses.asdict(rep.stats) for rep in reports}
+    data["synthesis"] = synthesis
     if out is not None:
         text = markdown(data, figures)
         (out / "report.md").write_text(text)
@@ -190,13 +222,20 @@ def _synthesize(args) -> int:
 
     model = load_model(args.model)
     domain = args.domain or model.certificate.domain
-    reports = _certify(model, _approaches(model, args.approach), domain, args)
+    model, controller, _ = _controllers(model, domain, args)
+    reports = _certify(model, _approaches(model, args.approach), domain, args, controller)
     saved = {"netbarrier_certificates": 1, "model": model.name, "model_file": model.path, "domain": domain,
              "certificates": []}
     for rep in reports:
         for type_name, params, count, r in rep.locals:
             entry = {"type": type_name, "parameters": [list(p) for p in params], "approach": rep.approach,
-                     "status": r.status.value, "reason": r.reason, "degree": r.options.degree}
+                     "status": r.status.value, "reason": r.reason, "degree": r.options.degree,
+                     "input_bounds": r.options.input_bounds}
+            if controller is not None:  # a synthesized law is not in the model file: save it
+                law = model._built[(type_name, params)][2][controller].law
+                entry["controller"] = {"name": controller, "laws": [
+                    {"variables": list(p.variables), "exponents": p.exponents.tolist(),
+                     "coefficients": [float(c) for c in p.coefficients]} for p in law]}
             if r.verified:
                 c = r.constants
                 entry.update(variables=list(r.barrier.variables), exponents=r.barrier.exponents.tolist(),
@@ -215,8 +254,11 @@ def _synthesize(args) -> int:
 def _verify(args) -> int:
     from pathlib import Path
 
+    from dataclasses import replace
+
     from .certificates import revalidate_local_barrier
     from .errors import ModelError
+    from .systems import make_controller
     from .io import load_model
     from .pipeline import barrier_options
     from .poly import Polynomial
@@ -244,10 +286,16 @@ def _verify(args) -> int:
                 ok_all = False
                 continue
             sub, est, ctrls = built
-            opts = barrier_options(model, saved.get("domain"), entry["degree"])
+            opts = replace(barrier_options(model, saved.get("domain"), entry["degree"]),
+                           input_bounds=bool(entry.get("input_bounds", False)))
+            if "controller" in entry:
+                laws = tuple(Polynomial(tuple(p["variables"]), p["exponents"], p["coefficients"])
+                             for p in entry["controller"]["laws"])
+                ctrl = make_controller(sub, est, laws, entry["controller"]["name"])
+            else:
+                ctrl = ctrls[entry["approach"]]
             claimed = {k: entry[k] for k in ("gamma", "psi", "rho")}
-            result = revalidate_local_barrier(sub, est, ctrls[entry["approach"]], entry["approach"], opts,
-                                              entry["decisions"], claimed)
+            result = revalidate_local_barrier(sub, est, ctrl, entry["approach"], opts, entry["decisions"], claimed)
             saved_barrier = Polynomial(tuple(entry["variables"]), entry["exponents"], entry["coefficients"])
             if result.verified and not saved_barrier.equals(result.barrier):
                 ok_all = False
@@ -332,6 +380,11 @@ def _positive_int(text):
 
 
 def _add_solve_options(parser):
+    parser.add_argument("--synthesize", action="store_true",
+                        help="synthesize the controllers (LMIs + certified refinement) even if the model has some; "
+                             "a model without controllers is always synthesized")
+    parser.add_argument("--refine-budget", type=_positive_int, default=20,
+                        help="certified evaluations of the controller refinement (default 20)")
     parser.add_argument("--jobs", type=_positive_int, default=1,
                         help="worker processes for the distinct local problems (default 1: serial)")
     parser.add_argument("--cluster", metavar="tcp://HOST:PORT", default=None,
@@ -366,6 +419,9 @@ def main(argv=None) -> int:
             raise
         print(f"netbarrier: error: {exc}", file=sys.stderr)
         return 2
+    except _NoController as exc:
+        print(f"netbarrier: {exc}", file=sys.stderr)
+        return 1
     except Exception as exc:  # a bug: one line unless --debug, distinct exit status
         if args.debug:
             raise

@@ -47,13 +47,17 @@ def barrier_options(model: Model, domain: str | None = None, degree: int | None 
     c = model.certificate
     decay = c.kappa[0] if isinstance(c.kappa, tuple) else c.kappa
     return BarrierOptions(degree=degree or c.degree, multiplier_degree=c.multiplier_degree, decay=decay,
-                          rho=c.rho, rho_bound=c.rho_bound, alpha=c.alpha, domain=domain or c.domain, horizon=model.horizon,
+                          rho=c.rho, rho_bound=c.rho_bound, input_bounds=c.input_bounds, alpha=c.alpha, domain=domain or c.domain, horizon=model.horizon,
                           epsilon=c.epsilon, measurement_model=c.measurement_model, solver=c.solver)
 
 
-def local_problems(model: Model, approach: str, opts: BarrierOptions) -> list[LocalProblem]:
-    """One :class:`LocalProblem` per distinct ``(type, parameters)`` of the model, with its instances."""
-    network = model.network(approach)
+def local_problems(model: Model, approach: str, opts: BarrierOptions,
+                   controller: str | None = None) -> list[LocalProblem]:
+    """One :class:`LocalProblem` per distinct ``(type, parameters)`` of the model, with its instances.
+
+    ``controller`` names the controller of every instance (default: the one named like the approach).
+    """
+    network = model.network(controller or approach)
     groups: dict = {}
     for name, type_name, params in model.instances:
         groups.setdefault((type_name, params), []).append(name)
@@ -65,18 +69,63 @@ def local_problems(model: Model, approach: str, opts: BarrierOptions) -> list[Lo
     return out
 
 
+SYNTHESIZED = "synthesized"
+
+
+def synthesize_controllers(model: Model, domain: str | None = None, budget: int = 20,
+                           progress=None) -> tuple[Model, list[dict]]:
+    """An LMI design refined by certified search for every distinct subsystem (SPEC 6.2, 6.3).
+
+    The LMIs are posed in the model's domain mode and, when that is infeasible, in "assumed" mode
+    (a design only: the refinement and the final certificate use the model's mode).  Returns the
+    model with a controller named ``"synthesized"`` on every type, and one record per distinct
+    subsystem; a subsystem whose design fails keeps no controller and the model is returned as is.
+    """
+    from .refinement import refine_controller
+    from .synthesis import SynthesisOptions, synthesize_controller
+
+    opts = replace(barrier_options(model, domain), input_bounds=True)
+    grid = kappa_grid(model) or SynthesisOptions.decays
+    records, designed = [], {}
+    for type_name, params, _ in model.distinct_subsystems():
+        sub, est, _ = model._built[(type_name, params)]
+        record = {"type": type_name, "parameters": dict(params)}
+        lmi = None
+        for mode in dict.fromkeys((opts.domain, "assumed")):
+            lmi = synthesize_controller(sub, est, SynthesisOptions(decays=tuple(grid), horizon=model.horizon,
+                                                                   domain=mode, solver=opts.solver))
+            record.setdefault("lmi", []).append(dict(lmi.to_dict(), domain=mode))
+            if lmi.verified:
+                break
+        if lmi.verified:
+            refined = refine_controller(sub, est, lmi.controller, "A", opts, budget=budget)
+            record["refinement"] = refined.to_dict()
+            designed[(type_name, params)] = refined.controller
+        records.append(record)
+        if progress is not None:
+            progress.update(1)
+    if len(designed) < len(model.distinct_subsystems()):
+        return model, records
+    return model.with_controllers(SYNTHESIZED, designed), records
+
+
 def certify_approach(model: Model, approach: str, domain: str | None = None, progress=None, jobs: int = 1,
-                     cluster: str | None = None, cache: ResultCache | None = None) -> ApproachReport:
+                     cluster: str | None = None, cache: ResultCache | None = None,
+                     controller: str | None = None) -> ApproachReport:
     """Local certificates of every distinct subsystem, then the sound and the paper-max compositions.
 
     Distinct problems are solved once (:func:`netbarrier.jobs.solve_local_problems`): serially,
     in a process pool of ``jobs`` workers, or on the Dask scheduler at ``cluster``, reading and
-    writing ``cache`` when given.
+    writing ``cache`` when given.  ``controller`` names the controller (default: the approach's
+    name); the synthesized controller is certified with the input conditions on.
     """
     start = time.perf_counter()
-    network = model.network(approach)
+    controller = controller or approach
+    network = model.network(controller)
     opts = barrier_options(model, domain)
-    problems = local_problems(model, approach, opts)
+    if controller == SYNTHESIZED:
+        opts = replace(opts, input_bounds=True)
+    problems = local_problems(model, approach, opts, controller)
     outcomes, stats = solve_local_problems(problems, jobs, cluster, cache, progress)
     locals_, spsfs = [], []
     for problem, outcome in zip(problems, outcomes):
@@ -86,12 +135,12 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     range_problems = model.range_problems()
     guarantees = [_sound(model, approach, opts, problems, locals_, spsfs, range_problems),
                   _paper_max(model, approach, locals_, spsfs, network)]
-    return ApproachReport(approach, approach, locals_, spsfs, guarantees, range_problems,
+    return ApproachReport(approach, controller, locals_, spsfs, guarantees, range_problems,
                           time.perf_counter() - start, stats)
 
 
 def _sound(model, approach, opts, local, locals_, spsfs, problems) -> Guarantee:
-    event = SOUND_EVENTS[(approach, opts.domain)]
+    event = SOUND_EVENTS[(approach, opts.domain)] + (", or some input leaves U" if opts.input_bounds else "")
     warnings = []
     if opts.domain == "assumed":
         warnings.append("assumed domain mode: leaving the state set is not certified; the bound holds only on "

@@ -7,7 +7,7 @@ The reference for every key (type and default) is the README section "Model file
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -52,7 +52,8 @@ class CertificateOptions:
     list: a grid searched for the smallest local bound),
     rho_bound 4e-8, alpha 1e-5, domain ``"strict"``, epsilon 0.01, measurement_model
     ``"error-bounded"``, solver ``"clarabel"``, rho ``"bounded"`` (rho~ in ``[0, rho_bound]``;
-    ``"fixed"``: rho~ = rho_bound, a prescribed gain as in the paper; ``"free"``; ``"zero"``).
+    ``"fixed"``: rho~ = rho_bound, a prescribed gain as in the paper; ``"free"``; ``"zero"``),
+    input_bounds false (true: certify ``u in U`` until the bounded event, SPEC 6).
     """
 
     approaches: tuple[str, ...] = ("A",)
@@ -66,6 +67,7 @@ class CertificateOptions:
     measurement_model: str = "error-bounded"
     solver: str = "clarabel"
     rho: str = "bounded"
+    input_bounds: bool = False
 
 
 @dataclass(frozen=True)
@@ -114,6 +116,12 @@ class Model:
                                  f"(it has {sorted(ctrls) or 'none'})")
             instances.append(Instance(name, sub, est, ctrls.get(controller) if controller else None))
         return Network(tuple(instances), self.edges)
+
+    def with_controllers(self, name: str, controllers: dict) -> "Model":
+        """A copy with the controller ``name`` added to every ``(type, parameters)`` in ``controllers``."""
+        built = {key: (sub, est, {**ctrls, name: controllers[key]}) if key in controllers else (sub, est, ctrls)
+                 for key, (sub, est, ctrls) in self._built.items()}
+        return replace(self, _built=built)
 
     def distinct_subsystems(self) -> list[tuple[str, tuple, int]]:
         """``(type, parameters, instance count)`` of every distinct subsystem."""
@@ -623,7 +631,11 @@ def _certificate(reader, spec) -> CertificateOptions:
     rho_mode = reader.get(spec, "rho", key, "str", d.rho)
     if rho_mode not in RHO_MODES:
         reader.fail(f"{key}.rho", f"is {rho_mode!r}", f"one of {', '.join(RHO_MODES)}")
-    return CertificateOptions(approaches, degree, mult, kappa, rho, alpha, domain, eps, mm, solver, rho_mode)
+    input_bounds = spec.get("input_bounds", d.input_bounds)
+    if not isinstance(input_bounds, bool):
+        reader.fail(f"{key}.input_bounds", f"is {input_bounds!r}", "true or false")
+    return CertificateOptions(approaches, degree, mult, kappa, rho, alpha, domain, eps, mm, solver, rho_mode,
+                              input_bounds)
 
 
 def _simulation(reader, spec) -> SimulationOptions:

@@ -63,7 +63,7 @@ def solve_program(program: SOSProgram, solver=None, settings: SolverSettings | N
     build_time = time.perf_counter() - start
     phases = []
     if interior and margin_first is not None:
-        priced = _margin_priced(program, compiled, backend, settings, margin_first)
+        priced = _margin_priced(program, compiled, backend, settings, margin_first, retry_tolerances)
         phases.append(priced[0])
         if priced[1] is not None:
             return SOSResult(program, compiled, priced[0], build_time, tuple(phases), priced[1])
@@ -116,12 +116,20 @@ def _project_onto_equalities(problem: ConicProblem, x: np.ndarray) -> np.ndarray
     return x + dx
 
 
-def _margin_priced(program, compiled, backend, settings, cap):
+def _margin_priced(program, compiled, backend, settings, cap, retry_tolerances=()):
     """One solve with the margin priced into the objective (see ``margin_first``); margin or None."""
     problem = compiled.problem
     priced = with_gram_margin(problem, None, compiled.margin_flags(), margin_cap=cap, floor=MULTIPLIER_FLOOR)
     priced = replace(priced, q=np.concatenate([problem.q, [-PRICED_OBJECTIVE_LOSS / cap]]))
-    out = replace(backend.solve(priced, settings), extra={"interior": "margin-first (margin too small)"})
+    out = backend.solve(priced, settings)
+    spent = out.solve_time
+    for tolerance in retry_tolerances:  # as for the plain solve: "almost optimal" is retried, never accepted
+        if out.status is not SolverStatus.ALMOST_OPTIMAL:
+            break
+        out = backend.solve(priced, replace(settings, tolerance_gap_abs=tolerance, tolerance_gap_rel=tolerance,
+                                            tolerance_feasibility=tolerance))
+        spent += out.solve_time
+    out = replace(out, solve_time=spent, extra={"interior": "margin-first (margin too small)"})
     if out.status is not SolverStatus.OPTIMAL or out.x is None:
         return out, None
     x, t = _project_onto_equalities(problem, out.x[:-1]), float(out.x[-1])
