@@ -174,7 +174,9 @@ def test_scalar_certificate_bounds_exact_probability():
     print(f"exact {exact:.4g}, assumed {results['assumed']:.4g}, strict {results['strict']:.4g}")
     # sound, and within a stated factor of 30 (degree 6 gives about 23; degree 4 about 38)
     assert exact <= results["assumed"] <= 30 * exact
-    assert results["strict"] >= results["assumed"] - 1e-9  # strict also certifies the exits: never smaller
+    # strict also certifies the exits, so its optimum is never smaller; the validated points sit
+    # within the documented loss of their optima (1e-4 absolute margin-first, 1e-3 relative slack)
+    assert results["strict"] >= results["assumed"] - (1e-3 * (1 + results["assumed"]) + 1e-4)
 
 
 def test_acc_approach_a_degree_4_verified():
