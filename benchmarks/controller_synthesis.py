@@ -6,7 +6,8 @@ N = 1000, T = 10, degree 4 (``--degree``).  For each controller, approach (A, B)
 (SPEC 6.2) refined by ``--budget`` certified evaluations (SPEC 6.3, approach A, the row's domain);
 its certificates carry the input conditions (``u`` in ``U`` until the bounded event).  The
 published controllers are certified both without the input conditions (as in the paper) and with
-them (the same options as the synthesized ones).  Last line: JSON with ``rows``,
+them (the same options as the synthesized ones).  Each row also gives ``largest_useful_n``, the
+largest platoon for which ``N (delta_i + theta_i) < 1``.  Last line: JSON with ``rows``,
 ``published_best`` and ``synthesized_best`` (best sound platoon bound over verified rows).
 
 Usage: ``python benchmarks/controller_synthesis.py [--budget 20] [--degree 4]``
@@ -20,6 +21,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 N = 1000
 
@@ -28,9 +31,13 @@ def _row(controller, approach, domain, input_bounds, result, theta, coefficients
     verified = result.verified
     delta = result.delta().value if verified else None
     bound = max(0.0, 1.0 - N * (delta + theta)) if verified else None
+    per_vehicle = delta + theta if verified else None
+    # the largest platoon whose sound union bound is still useful: N (delta_i + theta_i) < 1
+    largest = (int(np.ceil(1.0 / per_vehicle)) - 1 if per_vehicle > 0 else None) if verified else 0
     return {"controller": controller, "approach": approach, "domain": domain, "input_bounds": input_bounds,
             "status": result.status.value, "delta_i": delta, "theta_i": theta if approach == "B" else None,
-            "platoon_bound": bound, "coefficients": [float(c) for c in coefficients], "time_s": seconds}
+            "platoon_bound": bound, "largest_useful_n": largest, "coefficients": [float(c) for c in coefficients],
+            "time_s": seconds}
 
 
 def main():
@@ -92,7 +99,8 @@ def main():
 
     def best(kind):
         verified = [r for r in rows if r["controller"] == kind and r["status"] == "verified"]
-        return max(verified, key=lambda r: (r["platoon_bound"], -r["delta_i"]), default=None)
+        return max(verified, key=lambda r: (r["platoon_bound"], -(r["delta_i"] + (r["theta_i"] or 0.0))),
+                   default=None)
 
     print(json.dumps({"rows": rows, "published_best": best("published"), "synthesized_best": best("synthesized"),
                       "N": N, "degree": args.degree, "paper_printed_safety": 0.8712,

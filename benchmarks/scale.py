@@ -2,8 +2,8 @@
 
 Heterogeneous platoon (examples/platoon_heterogeneous.toml: every vehicle a distinct
 degree-4 approach-A problem) for N in {100, 1000}: local certificates and compositions
-with ``jobs = 1`` and ``jobs = 2`` (process pool, no cache), then the cached rerun (model
-load + keys + cache reads + compositions, as ``netbarrier run`` does it), and with a local
+with ``jobs = 1`` (no cache) and ``jobs = 2`` (process pool, filling an empty cache), then the
+cached rerun (model load + keys + cache reads + compositions, as ``netbarrier run`` does it), and with a local
 Dask cluster of 2 single-threaded workers on loopback.  Then the N = 10^6 chain
 composition: the sound union bound over 10^6 distinct local constants, and the paper-max
 composition (Karp's small-gain test per strongly connected component, scalings, Theorem 3.3).
@@ -74,12 +74,11 @@ def main():
         t1, rep, verified, sound = _certify(n, jobs=1)
         print(f"N={n} jobs=1: {t1:.1f} s, {rep.stats.distinct} distinct, {verified} verified, sound "
               f"{sound.status} delta {sound.delta}", flush=True)
-        t2, rep2, _, sound2 = _certify(n, jobs=2)
-        print(f"N={n} jobs=2: {t2:.1f} s, efficiency {t1 / (2 * t2):.2f}", flush=True)
-        assert sound2.delta == sound.delta
         with tempfile.TemporaryDirectory() as tmp:
-            cache = ResultCache(tmp)
-            _certify(n, jobs=2, cache=cache)
+            cache = ResultCache(tmp)  # the jobs=2 run fills it (writing is part of its time)
+            t2, rep2, _, sound2 = _certify(n, jobs=2, cache=cache)
+            print(f"N={n} jobs=2: {t2:.1f} s, efficiency {t1 / (2 * t2):.2f}", flush=True)
+            assert sound2.delta == sound.delta
             tc, rep3, _, sound3 = _certify(n, cache=cache)
             assert rep3.stats.cache_hits == rep3.stats.distinct and sound3.delta == sound.delta
         print(f"N={n} cached rerun: {tc:.2f} s", flush=True)

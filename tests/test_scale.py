@@ -221,3 +221,37 @@ def test_long_chain_with_gains_above_one_scales_in_linear_time():
     slack = np.log(graph.gain) + log_s[graph.src] - log_s[graph.dst] - np.log(np.sqrt(0.5))
     assert slack.max() <= 1e-9 * np.abs(log_s).max()
     assert log_s.min() < -0.34 * (n - 1)  # the spread a chain of gains above the target forces
+
+
+# ------------------------------------------------------------------ the monolithic baseline
+def test_merged_platoon_substitutes_the_edges():
+    from netbarrier.monolithic import merge_network
+
+    text = (ROOT / "examples" / "acc_platoon.toml").read_text().replace("count = 1000", "count = 2")
+    sub, est, ctrl = merge_network(loads_model(text, "acc2.toml").network("A"))
+    assert sub.states == ("car1_d", "car1_v", "car2_d", "car2_v") and sub.internal_inputs == ("car1_w",)
+    rng = np.random.default_rng(3)
+    point = rng.normal(size=len(sub.space))
+    val = dict(zip(sub.space, point))
+    d2_next = val["car2_d"] - val["car2_v"] + 0.01 * val["car1_v"] + val["car2_n1"]  # w_2 = v_1
+    assert sub.dynamics[2].evaluate(point) == pytest.approx(d2_next, abs=1e-12)
+    est_point = rng.normal(size=len(est.space))
+    e = dict(zip(est.space, est_point))
+    u2 = 0.06 * e["car2_d_hat"] - 0.7 * e["car2_v_hat"] + 0.02 * e["car1_v_hat"] - 0.07  # wh_2 = vh_1
+    assert ctrl.law[1].evaluate(est_point) == pytest.approx(u2, abs=1e-12)
+    assert len(sub.unsafe_set.boxes) == 4  # two pieces per vehicle, the other vehicle anywhere in X
+    assert np.allclose(sub.process_noise_model.covariance, 1e-4 * np.eye(4))
+
+
+def test_monolithic_certificate_of_one_vehicle_is_the_local_one():
+    from netbarrier.certificates import synthesize_local_barrier
+    from netbarrier.monolithic import merge_network
+
+    text = (ROOT / "examples" / "acc_platoon.toml").read_text().replace("count = 1000", "count = 1")
+    model = loads_model(text.replace('domain = "strict"', 'domain = "assumed"'), "acc1.toml")
+    opts = barrier_options(model)
+    inst = model.network("A").instances[0]
+    local = synthesize_local_barrier(inst.subsystem, inst.estimator, inst.controller, "A", opts)
+    merged = synthesize_local_barrier(*merge_network(model.network("A")), "A", opts)
+    assert local.verified and merged.verified
+    assert merged.delta().value == pytest.approx(local.delta().value, rel=1e-6)

@@ -218,16 +218,13 @@ class ResultCache:
 # ------------------------------------------------------------------ execution
 def solve_local_problem(problem: LocalProblem) -> LocalOutcome:
     """One local problem: the barrier search and, for approach B, the best verified SPSF."""
-    opts = problem.options
-    inst = problem
-    result = synthesize_local_barrier(inst.subsystem, inst.estimator, inst.controller, problem.approach, opts,
-                                      decays=problem.decays)
+    p, opts = problem, problem.options
+    result = synthesize_local_barrier(p.subsystem, p.estimator, p.controller, p.approach, opts, decays=p.decays)
     spsf = None
-    if problem.approach == "B":
-        candidates = [polynomial_spsf(inst.subsystem, inst.estimator, inst.controller, opts.epsilon,
-                                      problem.horizon, degree=2)]
+    if p.approach == "B":
+        candidates = [polynomial_spsf(p.subsystem, p.estimator, p.controller, opts.epsilon, p.horizon, degree=2)]
         try:
-            candidates.append(quadratic_spsf(inst.subsystem, inst.estimator, opts.epsilon, problem.horizon))
+            candidates.append(quadratic_spsf(p.subsystem, p.estimator, opts.epsilon, p.horizon))
         except ModelError as exc:  # not linear, or not Luenberger: the polynomial SPSF alone
             candidates.append(SPSFResult("unavailable", str(exc), opts.epsilon))
         verified = [c for c in candidates if c.status == "verified"]
@@ -315,7 +312,7 @@ def solve_local_problems(problems, jobs: int = 1, cluster: str | None = None, ca
             hits += 1
             finish(key, found)
     todo = [key for key in members if key not in done]
-    executor, close = _executor(int(jobs), cluster) if len(todo) > 1 or cluster else (None, None)
+    executor, close = _executor(int(jobs), cluster) if todo and (len(todo) > 1 or cluster) else (None, None)
     try:
         if executor is None:
             arrivals = ((key, lambda key=key: solve_local_problem(problems[members[key][0]])) for key in todo)

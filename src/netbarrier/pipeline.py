@@ -47,8 +47,9 @@ def barrier_options(model: Model, domain: str | None = None, degree: int | None 
     c = model.certificate
     decay = c.kappa[0] if isinstance(c.kappa, tuple) else c.kappa
     return BarrierOptions(degree=degree or c.degree, multiplier_degree=c.multiplier_degree, decay=decay,
-                          rho=c.rho, rho_bound=c.rho_bound, input_bounds=c.input_bounds, alpha=c.alpha, domain=domain or c.domain, horizon=model.horizon,
-                          epsilon=c.epsilon, measurement_model=c.measurement_model, solver=c.solver)
+                          rho=c.rho, rho_bound=c.rho_bound, input_bounds=c.input_bounds, alpha=c.alpha,
+                          domain=domain or c.domain, horizon=model.horizon, epsilon=c.epsilon,
+                          measurement_model=c.measurement_model, solver=c.solver)
 
 
 def local_problems(model: Model, approach: str, opts: BarrierOptions,

@@ -48,6 +48,11 @@ class SolverSettings:
         Threads for backends that take them (default ``1``: local problems run one per
         process, and Clarabel's two-thread factorisation was slower on the 2-core
         reference machine; ``None``: the solver's own default).
+    refine_directions : bool
+        Iterative refinement of the interior-point search directions, for backends that have it
+        (default True).  The margin-priced solve turns it off: it roughly halves Clarabel's time
+        per iteration, and the least-norm projection onto the equalities then removes the larger
+        residual it leaves (the validator checks the result either way).
     """
 
     tolerance_gap_abs: float = 1e-9
@@ -57,6 +62,7 @@ class SolverSettings:
     time_limit: float | None = None
     verbose: bool = False
     threads: int | None = 1
+    refine_directions: bool = True
 
 
 @dataclass(frozen=True, eq=False)

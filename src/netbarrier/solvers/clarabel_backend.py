@@ -69,6 +69,7 @@ def solve(problem: ConicProblem, settings: SolverSettings) -> SolverOutput:
         opts.time_limit = float(settings.time_limit)
     if settings.threads is not None:
         opts.max_threads = int(settings.threads)
+    opts.iterative_refinement_enable = bool(settings.refine_directions)
     n = problem.A.shape[1]
     start = time.perf_counter()
     solver = clarabel.DefaultSolver(sp.csc_matrix((n, n)), problem.q, sp.csc_matrix(problem.A), problem.b, cones, opts)

@@ -121,6 +121,7 @@ def _margin_priced(program, compiled, backend, settings, cap, retry_tolerances=(
     problem = compiled.problem
     priced = with_gram_margin(problem, None, compiled.margin_flags(), margin_cap=cap, floor=MULTIPLIER_FLOOR)
     priced = replace(priced, q=np.concatenate([problem.q, [-PRICED_OBJECTIVE_LOSS / cap]]))
+    settings = replace(settings, refine_directions=False)  # the projection below removes the residual
     out = backend.solve(priced, settings)
     spent = out.solve_time
     for tolerance in retry_tolerances:  # as for the plain solve: "almost optimal" is retried, never accepted

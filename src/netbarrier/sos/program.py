@@ -308,9 +308,9 @@ class SOSProgram:
         scaled = expr
         if domain is not None:
             rescaling = self._rescaling(domain) if self.rescale_boxes else None
-            weights += scaled_inequalities(domain, rescaling, self.variables)
             if rescaling is not None:
                 scaled = rescaling.apply(expr, self.variables)
+            weights += _connected(scaled, scaled_inequalities(domain, rescaling, self.variables))
         if scaled.nterms == 0 and len(weights) == 1:
             raise SOSProgramError(f"constraint {name!r}: the polynomial is identically zero")
         blocks, weighted = self._certificate_blocks(name, scaled, weights, multiplier_degree)
@@ -392,3 +392,21 @@ def gram_polynomial(block: DecisionBlock, space) -> ParametricPolynomial:
         (factor, (np.arange(npairs), block.start + np.arange(npairs))), shape=(npairs, block.start + npairs)
     )
     return ParametricPolynomial._make(tuple(space), exps, np.zeros(npairs), linear)
+
+
+def _connected(expr, inequalities) -> list:
+    """The inequalities linked to ``expr``'s variables, directly or through other inequalities.
+
+    The rest constrain only variables that neither ``expr`` nor any linked inequality uses; the set
+    is a product with them, so dropping them loses nothing and keeps every multiplier small.
+    """
+    linked = set(expr.used_variables())
+    pending = [(g, set(g.used_variables())) for g in inequalities]
+    grew = True
+    while grew:
+        grew = False
+        for _, names in pending:
+            if names & linked and not names <= linked:
+                linked |= names
+                grew = True
+    return [g for g, names in pending if names & linked]
