@@ -52,10 +52,9 @@ def solve_program(program: SOSProgram, solver=None, settings: SolverSettings | N
                    0 \\le t \\le t_{cap}
 
         with ``t_cap = margin_first`` and weight ``w = 1e-4 / t_cap``, so the objective is at
-        most ``1e-4`` worse than the best point that meets the multiplier floor.  The point
-        is projected onto the equalities (least norm); when its margin passes the interior
-        forecast it is the answer (one SDP instead of two or more), otherwise the default
-        optimal-then-interior path runs.
+        most ``1e-4`` worse than the optimum.  When its margin passes the interior
+        forecast it is the answer (one SDP instead of two or more); otherwise the
+        default optimal-then-interior path runs.
     """
     start = time.perf_counter() if build_started is None else build_started
     backend = resolve(solver)
@@ -91,35 +90,30 @@ MULTIPLIER_FLOOR = 1e-8  # fixed eigenvalue floor of multiplier Gram matrices in
 PRICED_OBJECTIVE_LOSS = 1e-4  # margin_first: weight * cap, the most the objective can lose
 
 
-def _forecast(compiled, x, t, shift: float = 0.0) -> bool:
-    """The interior forecast: margin ``t`` above ``16 n_max max(r, shift)``.
-
-    ``r`` is the equality residual at ``x`` and ``shift`` the largest entry change of a
-    projection that produced ``x``; either moves ``lambda_min`` of an order-``n`` Gram
-    matrix by at most about ``n`` times itself.
-    """
+def _forecast(compiled, x, t) -> bool:
+    """The interior forecast: margin ``t`` above ``16 n_max r`` (``r`` the equality residual)."""
     problem = compiled.problem
     n_max = max((b.order for b in compiled.blocks if b.name in set(compiled.main_gram_blocks)), default=1)
     zero_rows = sum(c.dim for c in problem.cones if c.kind is ConeKind.ZERO)
     residual = float(np.abs(problem.b[:zero_rows] - problem.A[:zero_rows] @ x).max(initial=0.0))
-    return t > 16.0 * n_max * max(residual, shift)
+    return t > 16.0 * n_max * residual
 
 
-def _project_onto_equalities(problem: ConicProblem, x: np.ndarray) -> tuple[np.ndarray, float]:
-    """``(x + dx, max|dx|)`` with the least-norm ``dx`` that zeroes the equality residual ``b - A x``.
+def _project_onto_equalities(problem: ConicProblem, x: np.ndarray) -> np.ndarray:
+    """``x + dx`` with the least-norm ``dx`` that zeroes the equality residual ``b - A x``.
 
-    A floating-point polish (not a proof): it trades the residual the Gram margin must
-    absorb for a shift of the same order that the forecast charges; the validator re-checks all.
+    A floating-point polish (not a proof): it shrinks the residual the Gram margin must
+    absorb from the solver's tolerance to rounding level; the validator re-checks all.
     """
     from scipy.sparse.linalg import lsqr
 
     zero_rows = sum(c.dim for c in problem.cones if c.kind is ConeKind.ZERO)
     if not zero_rows:
-        return x, 0.0
+        return x
     rows = problem.A[:zero_rows]
     residual = problem.b[:zero_rows] - rows @ x
     dx = lsqr(rows, residual, atol=1e-15, btol=1e-15, iter_lim=10 * rows.shape[1])[0]
-    return x + dx, float(np.abs(dx).max(initial=0.0))
+    return x + dx
 
 
 def _margin_priced(program, compiled, backend, settings, cap, retry_tolerances=()):
@@ -139,8 +133,8 @@ def _margin_priced(program, compiled, backend, settings, cap, retry_tolerances=(
     out = replace(out, solve_time=spent, extra={"interior": "margin-first (margin too small)"})
     if out.status is not SolverStatus.OPTIMAL or out.x is None:
         return out, None
-    (x, shift), t = _project_onto_equalities(problem, out.x[:-1]), float(out.x[-1])
-    if not _forecast(compiled, x, t, shift):
+    x, t = _project_onto_equalities(problem, out.x[:-1]), float(out.x[-1])
+    if not _forecast(compiled, x, t):
         return out, None
     return replace(out, x=x, s=None, z=None, primal_objective=float(problem.q @ x),
                    extra={"interior": "margin-first", "margin_cap": cap}), t
@@ -167,8 +161,8 @@ def _interior_resolve(program, compiled, backend, settings, first, slack, max_sl
             second = backend.solve(with_gram_margin(problem, bound, flags), settings)
         extra.append(second)
         if second.status is SolverStatus.OPTIMAL and second.x is not None:
-            (x, shift), t = _project_onto_equalities(problem, second.x[:-1]), float(second.x[-1])
-            if _forecast(compiled, x, t, shift):
+            x, t = _project_onto_equalities(problem, second.x[:-1]), float(second.x[-1])
+            if _forecast(compiled, x, t):
                 total = sum(p.solve_time for p in extra) + first.solve_time
                 iterations = sum(p.iterations for p in extra) + first.iterations
                 chosen = replace(second, x=x, s=None, z=None, solve_time=total, iterations=iterations,
