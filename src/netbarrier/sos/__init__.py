@@ -52,9 +52,10 @@ def solve_program(program: SOSProgram, solver=None, settings: SolverSettings | N
                    0 \\le t \\le t_{cap}
 
         with ``t_cap = margin_first`` and weight ``w = 1e-4 / t_cap``, so the objective is at
-        most ``1e-4`` worse than the optimum.  When its margin passes the interior
-        forecast it is the answer (one SDP instead of two or more); otherwise the
-        default optimal-then-interior path runs.
+        most ``1e-4`` worse than the best point that meets the multiplier floor.  The point
+        is projected onto the equalities (least norm); when its margin then passes the
+        interior forecast it is the answer (one SDP instead of two or more), otherwise the
+        default optimal-then-interior path runs.  The validator decides either way.
     """
     start = time.perf_counter() if build_started is None else build_started
     backend = resolve(solver)
