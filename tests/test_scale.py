@@ -255,3 +255,26 @@ def test_monolithic_certificate_of_one_vehicle_is_the_local_one():
     merged = synthesize_local_barrier(*merge_network(model.network("A")), "A", opts)
     assert local.verified and merged.verified
     assert merged.delta().value == pytest.approx(local.delta().value, rel=1e-6)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.floats(0.5, 0.999), st.floats(-10, -6), st.floats(-6, -1), st.floats(0.0, 1.2), st.integers(1, 30),
+       st.booleans())
+def test_vectorised_max_form_search_equals_the_scalar_loop(decay, log_gain, log_offset, gamma, horizon, capped):
+    from netbarrier.bounds import theorem_3_3
+    from netbarrier.convert import best_max_form, max_form
+
+    gain, offset, cap = 10.0 ** log_gain, 10.0 ** log_offset, (1e-5 if capped else None)
+    best = None
+    for p1 in np.logspace(-4, -1e-4, 20):
+        for p2 in np.logspace(-3, 4, 20):
+            form = max_form(decay, gain, offset, float(p1), float(p2))
+            if (cap is not None and form.gain > cap) or not 0 < form.decay < 1:
+                continue
+            bound = theorem_3_3(gamma, 1.0, form.decay, form.offset, horizon)
+            if best is None or bound.value < best[1].value:
+                best = (form, bound)
+    found = best_max_form(decay, gain, offset, gamma, 1.0, horizon, max_gain=cap, grid=20)
+    assert (found is None) == (best is None)
+    if best is not None:
+        assert found[1].value == pytest.approx(best[1].value, rel=1e-12, abs=1e-15)

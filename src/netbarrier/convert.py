@@ -46,17 +46,28 @@ def best_max_form(decay_sum, gain_sum, offset_sum, initial_level, unsafe_level, 
                   max_gain: float | None = None, grid: int = 60) -> tuple[MaxForm, Bound] | None:
     """``p1, p2`` minimising Theorem 3.3's bound, optionally with ``rho <= max_gain``.
 
-    Searches a log-spaced grid; returns None when no pair meets ``max_gain``.
+    Searches a log-spaced grid (vectorised; the first minimum in ``p1``-major order wins);
+    returns None when no pair meets ``max_gain``.
     """
-    best = None
-    for p1 in np.concatenate([np.logspace(-4, -1e-4, grid)]):
-        for p2 in np.logspace(-3, 4, grid):
-            form = max_form(decay_sum, gain_sum, offset_sum, float(p1), float(p2))
-            if max_gain is not None and form.gain > max_gain:
-                continue
-            if not 0 < form.decay < 1:
-                continue
-            bound = theorem_3_3(initial_level, unsafe_level, form.decay, form.offset, horizon)
-            if best is None or bound.value < best[1].value:
-                best = (form, bound)
-    return best
+    max_form(decay_sum, gain_sum, offset_sum, 0.5, 1.0)  # validates the sum-form constants
+    p1, p2 = np.meshgrid(np.logspace(-4, -1e-4, grid), np.logspace(-3, 4, grid), indexing="ij")
+    m = 1.0 + decay_sum / (p1 * (1.0 - decay_sum))
+    decay = 1.0 - (1.0 - p1) * (1.0 - decay_sum)
+    gain, offset = (1.0 + p2) * m * gain_sum, (1.0 + 1.0 / p2) * m * offset_sum
+    ok = (decay > 0) & (decay < 1) & (True if max_gain is None else gain <= max_gain)
+    if not ok.any():
+        return None
+    values = np.where(ok, _theorem_3_3_values(initial_level, unsafe_level, decay, offset, horizon), np.inf)
+    i, j = np.unravel_index(int(np.argmin(values)), values.shape)
+    form = max_form(decay_sum, gain_sum, offset_sum, float(p1[i, j]), float(p2[i, j]))
+    return form, theorem_3_3(initial_level, unsafe_level, form.decay, form.offset, horizon)
+
+
+def _theorem_3_3_values(gamma, lam, kappa, psi, horizon) -> np.ndarray:
+    """:func:`netbarrier.bounds.theorem_3_3`'s clipped value over arrays of ``kappa`` and ``psi``."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        first = 1.0 - (1.0 - gamma / lam) * (1.0 - psi / lam) ** horizon
+        decay = (1.0 - kappa) ** horizon
+        second = gamma / lam * decay + psi / (kappa * lam) * (1.0 - decay)
+        raw = np.where(lam >= psi / kappa, first, second)
+    return np.clip(np.where(gamma >= lam, 1.0, raw), 0.0, 1.0)

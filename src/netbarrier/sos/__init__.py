@@ -101,20 +101,32 @@ def _forecast(compiled, x, t) -> bool:
 
 
 def _project_onto_equalities(problem: ConicProblem, x: np.ndarray) -> np.ndarray:
-    """``x + dx`` with the least-norm ``dx`` that zeroes the equality residual ``b - A x``.
-
-    A floating-point polish (not a proof): it shrinks the residual the Gram margin must
-    absorb from the solver's tolerance to rounding level; the validator re-checks all.
-    """
+    """The least-norm ``dx`` with ``A (x + dx) = b`` on the equality rows."""
     from scipy.sparse.linalg import lsqr
 
     zero_rows = sum(c.dim for c in problem.cones if c.kind is ConeKind.ZERO)
     if not zero_rows:
-        return x
+        return np.zeros_like(x)
     rows = problem.A[:zero_rows]
     residual = problem.b[:zero_rows] - rows @ x
-    dx = lsqr(rows, residual, atol=1e-15, btol=1e-15, iter_lim=10 * rows.shape[1])[0]
-    return x + dx
+    return lsqr(rows, residual, atol=1e-15, btol=1e-15, iter_lim=10 * rows.shape[1])[0]
+
+
+def _interior_point(compiled, x: np.ndarray, t: float) -> np.ndarray | None:
+    """The point to hand the validator, or None when the forecast fails.
+
+    The projection onto the equalities (a floating-point polish, not a proof) trades the
+    solver's residual for a Gram shift ``dQ``; by Weyl's inequality ``lambda_min`` falls by at
+    most ``||dQ||_2``, so the projected point is used when ``t - max ||dQ_b||_2`` still passes
+    the forecast, else the point as solved when ``t`` does.  The validator re-checks all.
+    """
+    dx = _project_onto_equalities(compiled.problem, x)
+    main = set(compiled.main_gram_blocks)
+    shift = max((float(np.linalg.norm(smat(dx[b.columns], b.order), 2)) for b in compiled.blocks
+                 if b.kind == "gram" and b.name in main), default=0.0)
+    if _forecast(compiled, x + dx, t - shift):
+        return x + dx
+    return x if _forecast(compiled, x, t) else None
 
 
 def _margin_priced(program, compiled, backend, settings, cap, retry_tolerances=()):
@@ -134,8 +146,9 @@ def _margin_priced(program, compiled, backend, settings, cap, retry_tolerances=(
     out = replace(out, solve_time=spent, extra={"interior": "margin-first (margin too small)"})
     if out.status is not SolverStatus.OPTIMAL or out.x is None:
         return out, None
-    x, t = _project_onto_equalities(problem, out.x[:-1]), float(out.x[-1])
-    if not _forecast(compiled, x, t):
+    t = float(out.x[-1])
+    x = _interior_point(compiled, out.x[:-1], t)
+    if x is None:
         return out, None
     return replace(out, x=x, s=None, z=None, primal_objective=float(problem.q @ x),
                    extra={"interior": "margin-first", "margin_cap": cap}), t
@@ -162,8 +175,9 @@ def _interior_resolve(program, compiled, backend, settings, first, slack, max_sl
             second = backend.solve(with_gram_margin(problem, bound, flags), settings)
         extra.append(second)
         if second.status is SolverStatus.OPTIMAL and second.x is not None:
-            x, t = _project_onto_equalities(problem, second.x[:-1]), float(second.x[-1])
-            if _forecast(compiled, x, t):
+            t = float(second.x[-1])
+            x = _interior_point(compiled, second.x[:-1], t)
+            if x is not None:
                 total = sum(p.solve_time for p in extra) + first.solve_time
                 iterations = sum(p.iterations for p in extra) + first.iterations
                 chosen = replace(second, x=x, s=None, z=None, solve_time=total, iterations=iterations,
