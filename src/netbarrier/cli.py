@@ -70,8 +70,9 @@ def _controllers(model, domain, args):
     if not args.quiet:
         for r in records:
             ref = r["refinement"]
-            print(f"synthesized for {r['type']} {r['parameters'] or ''}: {ref['law']} (certified local bound "
-                  f"{ref['best']['bound']:.4g}, from {ref['start']['bound']:.4g} at the LMI design, "
+            bound = (f"certified local bound {ref['best']['bound']:.4g}, from {ref['start']['bound']:.4g} at the "
+                     f"LMI design" if ref["best"]["status"] == "verified" else "no certificate verified")
+            print(f"synthesized for {r['type']} {r['parameters'] or ''}: {ref['law']} ({bound}, "
                   f"{len(ref['history'])} evaluations)", file=sys.stderr)
     return model, SYNTHESIZED, records
 
