@@ -76,6 +76,17 @@ def test_renaming_composition_matches_sympy(p, images):
 
 
 @settings(max_examples=40, deadline=None)
+@given(polys(), st.floats(-1e6, 1e6, allow_nan=False))
+def test_json_round_trip_is_exact(p, scale):
+    import json
+
+    q = scale * p + 1.0 / 3.0
+    back = Polynomial.from_json(json.loads(json.dumps(q.to_json())))
+    assert back.variables == q.variables and np.array_equal(back.exponents, q.exponents)
+    assert np.array_equal(back.coefficients, q.coefficients)  # bit for bit, not approximately
+
+
+@settings(max_examples=40, deadline=None)
 @given(polys())
 def test_derivative_matches_sympy(p):
     for name, sym in zip(NAMES, SYMS):

@@ -234,13 +234,10 @@ def _synthesize(args) -> int:
                      "input_bounds": r.options.input_bounds}
             if controller is not None:  # a synthesized law is not in the model file: save it
                 law = model._built[(type_name, params)][2][controller].law
-                entry["controller"] = {"name": controller, "laws": [
-                    {"variables": list(p.variables), "exponents": p.exponents.tolist(),
-                     "coefficients": [float(c) for c in p.coefficients]} for p in law]}
+                entry["controller"] = {"name": controller, "laws": [p.to_json() for p in law]}
             if r.verified:
                 c = r.constants
-                entry.update(variables=list(r.barrier.variables), exponents=r.barrier.exponents.tolist(),
-                             coefficients=[float(v) for v in r.barrier.coefficients], gamma=c.initial_level,
+                entry.update(r.barrier.to_json(), gamma=c.initial_level,
                              psi=c.offset_sum, rho=c.gain_sum,
                              decisions=[float(v) for v in r.verification.decisions])
             saved["certificates"].append(entry)
@@ -290,14 +287,13 @@ def _verify(args) -> int:
             opts = replace(barrier_options(model, saved.get("domain"), entry["degree"]),
                            input_bounds=bool(entry.get("input_bounds", False)))
             if "controller" in entry:
-                laws = tuple(Polynomial(tuple(p["variables"]), p["exponents"], p["coefficients"])
-                             for p in entry["controller"]["laws"])
+                laws = tuple(Polynomial.from_json(p) for p in entry["controller"]["laws"])
                 ctrl = make_controller(sub, est, laws, entry["controller"]["name"])
             else:
                 ctrl = ctrls[entry["approach"]]
             claimed = {k: entry[k] for k in ("gamma", "psi", "rho")}
             result = revalidate_local_barrier(sub, est, ctrl, entry["approach"], opts, entry["decisions"], claimed)
-            saved_barrier = Polynomial(tuple(entry["variables"]), entry["exponents"], entry["coefficients"])
+            saved_barrier = Polynomial.from_json(entry)
             if result.verified and not saved_barrier.equals(result.barrier):
                 ok_all = False
                 print(f"{entry['type']} {entry['approach']}: unverified (the saved barrier polynomial differs "

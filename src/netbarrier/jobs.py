@@ -122,19 +122,12 @@ def problem_key(problem: LocalProblem) -> str:
 
 
 # ------------------------------------------------------------------ serialisation
-def _polynomial_json(p: Polynomial | None):
-    if p is None:
-        return None
-    return {"variables": list(p.variables), "exponents": p.exponents.tolist(),
-            "coefficients": [float(c) for c in p.coefficients]}
-
-
 def result_to_json(r: LocalBarrierResult) -> dict:
     """Everything needed to rebuild ``r`` exactly (the verification keeps status, reason, decisions)."""
     decisions = None if r.verification is None or r.verification.decisions is None else \
         [float(v) for v in r.verification.decisions]
     return {"approach": r.approach, "subsystem": r.subsystem, "status": r.status.value, "reason": r.reason,
-            "options": asdict(r.options), "barrier": _polynomial_json(r.barrier),
+            "options": asdict(r.options), "barrier": None if r.barrier is None else r.barrier.to_json(),
             "constants": None if r.constants is None else asdict(r.constants),
             "infeasible_condition": r.infeasible_condition, "build_s": r.build_s, "solve_s": r.solve_s,
             "verify_s": r.verify_s, "solver": r.solver, "gram_margin": r.gram_margin,
@@ -151,7 +144,7 @@ def result_from_json(d: dict) -> LocalBarrierResult:
     return LocalBarrierResult(
         approach=d["approach"], subsystem=d["subsystem"], status=CertificateStatus(d["status"]), reason=d["reason"],
         options=BarrierOptions(**d["options"]),
-        barrier=None if b is None else Polynomial(tuple(b["variables"]), b["exponents"], b["coefficients"]),
+        barrier=None if b is None else Polynomial.from_json(b),
         constants=None if d["constants"] is None else LocalConstants(**d["constants"]),
         verification=verification, infeasible_condition=d["infeasible_condition"], build_s=d["build_s"],
         solve_s=d["solve_s"], verify_s=d["verify_s"], solver=d["solver"], gram_margin=d["gram_margin"])

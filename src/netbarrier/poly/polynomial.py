@@ -183,6 +183,16 @@ class Polynomial:
     def terms(self) -> dict[tuple, float]:
         return {tuple(e): float(c) for e, c in zip(self.exponents.tolist(), self.coefficients)}
 
+    def to_json(self) -> dict:
+        """``{"variables", "exponents", "coefficients"}`` with full-precision floats (JSON round-trips exactly)."""
+        return {"variables": list(self.variables), "exponents": self.exponents.tolist(),
+                "coefficients": [float(c) for c in self.coefficients]}
+
+    @classmethod
+    def from_json(cls, data) -> "Polynomial":
+        """The inverse of :meth:`to_json` (extra keys of ``data`` are ignored)."""
+        return cls(tuple(data["variables"]), data["exponents"], data["coefficients"])
+
     def _index(self, name: str) -> int:
         try:
             return self.variables.index(name)
