@@ -48,9 +48,9 @@ def main():
     from netbarrier.certificates import synthesize_local_barrier
     from netbarrier.io import load_model
     from netbarrier.pipeline import barrier_options
-    from netbarrier.refinement import affine_coefficients, affine_controller, refine_controller
+    from netbarrier.refinement import affine_coefficients, refine_controller
     from netbarrier.spsf import quadratic_spsf
-    from netbarrier.synthesis import SynthesisOptions, synthesize_controller
+    from netbarrier.synthesis import SynthesisOptions, affine_controller, synthesize_controller
 
     model = load_model(ROOT / "examples" / "acc_platoon.toml")
     inst = model.network("A").instances[0]

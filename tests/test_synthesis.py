@@ -139,3 +139,13 @@ def test_polynomial_subsystem_is_designed_from_its_linearisation():
     cert = synthesize_local_barrier(sub, est, lmi.controller, "A",
                                     replace(BarrierOptions(degree=2, domain="strict"), input_bounds=True))
     assert cert.verified  # the polynomial (bilinear) closed loop, not the linearisation
+
+
+def test_affine_controller_builds_the_law_and_refuses_a_wrong_shape():
+    from netbarrier.synthesis import affine_controller
+
+    sub, est = double_integrator()
+    ctrl = affine_controller(sub, est, [0.5, -2.0, 0.25])
+    assert affine_coefficients(sub, est, ctrl)[1].tolist() == [0.5, -2.0, 0.25]
+    with pytest.raises(ValueError, match=r"1 row\(s\) of 3 coefficients \(p_hat, v_hat, 1\), got shape \(1, 2\)"):
+        affine_controller(sub, est, [0.5, -2.0])

@@ -18,8 +18,8 @@ import numpy as np
 
 from .certificates import BarrierOptions, LocalBarrierResult, synthesize_local_barrier
 from .errors import ModelError
-from .poly import Polynomial
-from .systems import Controller, Estimator, Subsystem, hat, make_controller
+from .synthesis import affine_controller
+from .systems import Controller, Estimator, Subsystem, hat
 
 
 def affine_coefficients(sub: Subsystem, est: Estimator, ctrl: Controller) -> tuple[list[str], np.ndarray]:
@@ -38,14 +38,6 @@ def affine_coefficients(sub: Subsystem, est: Estimator, ctrl: Controller) -> tup
         values.append(terms.get(row, 0.0))
     values.append(terms.get((0,) * len(law.variables), 0.0))
     return names + ["1"], np.array(values, dtype=float)
-
-
-def affine_controller(sub: Subsystem, est: Estimator, coefficients, name: str = "refined") -> Controller:
-    names = [hat(s) for s in sub.states] + [hat(w) for w in sub.internal_inputs]
-    poly = Polynomial.constant(float(coefficients[-1]), est.space)
-    for value, v in zip(coefficients[:-1], names):
-        poly = poly + float(value) * Polynomial.variable(v, est.space)
-    return make_controller(sub, est, (poly,), name)
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,7 +78,7 @@ class RefinementResult:
 def evaluate_controller(sub: Subsystem, est: Estimator, coefficients, approach: str, options: BarrierOptions,
                         theta: float = 0.0, rng=0) -> Evaluation:
     """One certified evaluation of an affine law (the input conditions are always on)."""
-    ctrl = affine_controller(sub, est, coefficients)
+    ctrl = affine_controller(sub, est, coefficients, "refined")
     result = synthesize_local_barrier(sub, est, ctrl, approach, replace(options, input_bounds=True), rng=rng,
                                       diagnose=False)
     bound = min(1.0, result.delta().value + theta) if result.verified else 1.0

@@ -369,23 +369,28 @@ def synthesize_controller(subsystem: Subsystem, estimator: Estimator, options: S
     Q1, Q2, Y, Fw = val(d["Q1"]), val(d["Q2"]), val(d["Y"]), val(d["Fw"]).reshape(len(us), -1)
     F = np.linalg.solve(Q1.T, Y.T).T
     P = np.linalg.inv(np.block([[Q1, np.zeros_like(Q1)], [np.zeros_like(Q2), Q2]]))
-    law = affine_law(subsystem, estimator, F, Fw, xs, us)
-    controller = make_controller(subsystem, estimator, law, name)
+    constant = [us[k] - np.dot(F[k], xs) for k in range(len(us))]  # u = u* + F (xh - xh*) + F_w wh
+    controller = affine_controller(subsystem, estimator, np.column_stack([F, Fw, constant]), name)
     return SynthesisResult(CertificateStatus.VERIFIED, "LMIs verified", controller, F, Fw, xs, us, P, row["kappa"],
                            result.value(d["gamma"]), result.value(d["psi"]), result.value(d["rho"]),
                            tuple(faces), attempts)
 
 
-def affine_law(sub: Subsystem, est: Estimator, F, Fw, xs, us) -> tuple[Polynomial, ...]:
-    """``u = u* + F (xh - xh*) + F_w wh`` as polynomials over the estimator space."""
-    xh = [Polynomial.variable(hat(s), est.space) for s in sub.states]
-    wh = [Polynomial.variable(hat(w), est.space) for w in sub.internal_inputs]
+def affine_controller(sub: Subsystem, est: Estimator, coefficients, name: str = "synthesized") -> Controller:
+    """``u_k = sum_j c_kj xh_j + sum_j c_k,n+j wh_j + c_k,last`` over the estimator space.
+
+    ``coefficients`` has one row per input (a single row may be given flat), ordered like
+    the estimates ``xh``, then ``wh``, then the constant.
+    """
+    rows = np.atleast_2d(np.asarray(coefficients, dtype=float))
+    names = [hat(s) for s in sub.states] + [hat(w) for w in sub.internal_inputs]
+    if rows.shape != (len(sub.inputs), len(names) + 1):
+        raise ModelError(f"an affine law of this subsystem has {len(sub.inputs)} row(s) of {len(names) + 1} "
+                         f"coefficients ({', '.join(names)}, 1), got shape {rows.shape}")
     law = []
-    for k in range(len(sub.inputs)):
-        poly = Polynomial.constant(float(us[k] - np.dot(F[k], xs)), est.space)
-        for j, v in enumerate(xh):
-            poly = poly + float(F[k, j]) * v
-        for j, v in enumerate(wh):
-            poly = poly + float(Fw[k, j]) * v
+    for row in rows:
+        poly = Polynomial.constant(float(row[-1]), est.space)
+        for value, v in zip(row[:-1], names):
+            poly = poly + float(value) * Polynomial.variable(v, est.space)
         law.append(poly)
-    return tuple(law)
+    return make_controller(sub, est, tuple(law), name)
