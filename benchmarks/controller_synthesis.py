@@ -50,7 +50,7 @@ def main():
     from netbarrier.pipeline import barrier_options
     from netbarrier.refinement import affine_coefficients, refine_controller
     from netbarrier.spsf import quadratic_spsf
-    from netbarrier.synthesis import SynthesisOptions, affine_controller, synthesize_controller
+    from netbarrier.synthesis import SynthesisOptions, affine_controller, design_controller
 
     model = load_model(ROOT / "examples" / "acc_platoon.toml")
     inst = model.network("A").instances[0]
@@ -62,11 +62,7 @@ def main():
     for domain in ("strict", "assumed"):
         opts = replace(barrier_options(model, domain), degree=args.degree)
         start = time.perf_counter()
-        lmi = None
-        for mode in dict.fromkeys((domain, "assumed")):
-            lmi = synthesize_controller(sub, est, SynthesisOptions(horizon=model.horizon, domain=mode))
-            if lmi.verified:
-                break
+        mode, lmi = design_controller(sub, est, SynthesisOptions(horizon=model.horizon, domain=domain))[-1]
         lmi_s = time.perf_counter() - start
         print(f"[{domain}] LMI design ({mode} mode): {lmi.status.value} in {lmi_s:.1f} s: "
               f"{lmi.to_dict().get('law')}", flush=True)

@@ -149,3 +149,15 @@ def test_affine_controller_builds_the_law_and_refuses_a_wrong_shape():
     assert affine_coefficients(sub, est, ctrl)[1].tolist() == [0.5, -2.0, 0.25]
     with pytest.raises(ValueError, match=r"1 row\(s\) of 3 coefficients \(p_hat, v_hat, 1\), got shape \(1, 2\)"):
         affine_controller(sub, est, [0.5, -2.0])
+
+
+def test_design_falls_back_to_assumed_mode_only_when_the_requested_mode_fails():
+    from netbarrier.synthesis import design_controller
+
+    sub, est = double_integrator()
+    tried = design_controller(sub, est, SynthesisOptions(decays=(1.0,), domain="strict"))
+    assert [mode for mode, _ in tried] == ["strict"] and tried[-1][1].verified
+    sub, est = double_integrator(unsafe_from=INIT + 1e-6)
+    tried = design_controller(sub, est, SynthesisOptions(decays=(1.0,), domain="strict"))
+    assert [mode for mode, _ in tried] == ["strict", "assumed"]
+    assert all(r.status.value == "infeasible" for _, r in tried)

@@ -83,7 +83,7 @@ def synthesize_controllers(model: Model, domain: str | None = None, budget: int 
     subsystem; a subsystem whose design fails keeps no controller and the model is returned as is.
     """
     from .refinement import refine_controller
-    from .synthesis import SynthesisOptions, synthesize_controller
+    from .synthesis import SynthesisOptions, design_controller
 
     opts = replace(barrier_options(model, domain), input_bounds=True)
     grid = kappa_grid(model) or SynthesisOptions.decays
@@ -91,13 +91,10 @@ def synthesize_controllers(model: Model, domain: str | None = None, budget: int 
     for type_name, params, _ in model.distinct_subsystems():
         sub, est, _ = model._built[(type_name, params)]
         record = {"type": type_name, "parameters": dict(params)}
-        lmi = None
-        for mode in dict.fromkeys((opts.domain, "assumed")):
-            lmi = synthesize_controller(sub, est, SynthesisOptions(decays=tuple(grid), horizon=model.horizon,
-                                                                   domain=mode, solver=opts.solver))
-            record.setdefault("lmi", []).append(dict(lmi.to_dict(), domain=mode))
-            if lmi.verified:
-                break
+        attempts = design_controller(sub, est, SynthesisOptions(decays=tuple(grid), horizon=model.horizon,
+                                                                domain=opts.domain, solver=opts.solver))
+        record["lmi"] = [dict(result.to_dict(), domain=mode) for mode, result in attempts]
+        lmi = attempts[-1][1]
         if lmi.verified:
             refined = refine_controller(sub, est, lmi.controller, "A", opts, budget=budget)
             record["refinement"] = refined.to_dict()

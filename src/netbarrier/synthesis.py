@@ -35,7 +35,7 @@ polynomial closed loop with :func:`netbarrier.certificates.synthesize_local_barr
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -374,6 +374,22 @@ def synthesize_controller(subsystem: Subsystem, estimator: Estimator, options: S
     return SynthesisResult(CertificateStatus.VERIFIED, "LMIs verified", controller, F, Fw, xs, us, P, row["kappa"],
                            result.value(d["gamma"]), result.value(d["psi"]), result.value(d["rho"]),
                            tuple(faces), attempts)
+
+
+def design_controller(subsystem: Subsystem, estimator: Estimator, options: SynthesisOptions | None = None,
+                      name: str = "synthesized") -> list[tuple[str, SynthesisResult]]:
+    """:func:`synthesize_controller` in ``options.domain``, then, if that fails, in "assumed" mode.
+
+    An assumed-mode design is only a design: the certificates are still computed in the caller's
+    mode.  Returns every ``(domain, result)`` tried; the last one is the design to use (when verified).
+    """
+    opts = options or SynthesisOptions()
+    attempts = []
+    for mode in dict.fromkeys((opts.domain, "assumed")):
+        attempts.append((mode, synthesize_controller(subsystem, estimator, replace(opts, domain=mode), name)))
+        if attempts[-1][1].verified:
+            break
+    return attempts
 
 
 def affine_controller(sub: Subsystem, est: Estimator, coefficients, name: str = "synthesized") -> Controller:
