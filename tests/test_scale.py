@@ -93,9 +93,9 @@ def test_cache_hit_returns_identical_json(tmp_path):
     again = certify_approach(model, "A", cache=cache)
     assert (first.stats.cache_hits, first.stats.solved) == (0, 2)
     assert (again.stats.cache_hits, again.stats.solved) == (2, 0)
-    for (*_, r1), (*_, r2) in zip(first.locals, again.locals):
-        assert json.dumps(r1.to_dict()) == json.dumps(r2.to_dict())
-        assert json.dumps(result_to_json(r1)) == json.dumps(result_to_json(r2))
+    for (*_, r1), (*_, r2) in zip(first.locals, again.locals):  # verify_s: a hit's is its re-validation's
+        assert json.dumps(dict(r1.to_dict(), verify_s=0)) == json.dumps(dict(r2.to_dict(), verify_s=0))
+        assert json.dumps(comparable(r1)) == json.dumps(comparable(r2))
         assert r1.barrier.equals(r2.barrier)
     assert [g.to_dict() for g in first.guarantees] == [g.to_dict() for g in again.guarantees]
     changed = hetero(2, "\n[network.overrides.car2]\nparameters = { tau = 0.03 }\n")
@@ -156,8 +156,8 @@ def test_cli_cache_jobs_and_cluster_errors(tmp_path, capsys, monkeypatch):
     assert "2 from the cache, 0 solved" in capsys.readouterr().err
     assert main(["run", str(path), "--jobs", "0"]) == 2
     assert "expected a positive integer" in capsys.readouterr().err
-    monkeypatch.setattr("netbarrier.jobs.DASK_CONNECT_TIMEOUT_S", 2.0)
-    assert main(["synthesize", str(path), "--no-cache", "--cluster", "tcp://127.0.0.1:1", "--quiet"]) == 2
+    monkeypatch.setattr("netbarrier.jobs.DASK_CONNECT_TIMEOUT_S", 2.0)  # an environment failure: exit 4
+    assert main(["synthesize", str(path), "--no-cache", "--cluster", "tcp://127.0.0.1:1", "--quiet"]) == 4
     assert "cannot connect to the Dask scheduler at 'tcp://127.0.0.1:1'" in capsys.readouterr().err
 
 

@@ -449,36 +449,47 @@ def _first_infeasible(sub, est, ctrl, approach, opts, prog) -> str | None:
 
 
 def revalidate_local_barrier(subsystem: Subsystem, estimator: Estimator, controller: Controller, approach: str,
-                             options: BarrierOptions, decisions, claimed: dict, rng=0) -> LocalBarrierResult:
+                             options: BarrierOptions, decisions, claimed: dict | None, rng=0,
+                             settings=None) -> LocalBarrierResult:
     """Re-validate a saved certificate against the model, without solving anything.
 
-    The program is rebuilt from the model; the saved decision vector (barrier, scalars and
-    every Gram matrix) is checked by :func:`verify_certificate`, and the claimed ``gamma``,
-    ``psi`` and ``rho`` must be the ones the decisions imply.
+    The program is rebuilt from the model (``options.decay`` is the kappa~ it is rebuilt
+    with); the saved decision vector (barrier, scalars and every Gram matrix) is checked by
+    :func:`verify_certificate` (nothing is compiled: the validator reads the program and the
+    point), and the claimed ``gamma``, ``psi`` and ``rho`` must be the ones the decisions
+    imply (``claimed=None``: no claim to compare).  The constants of the result are always
+    the ones the re-validated decisions imply.  ``settings`` are the validator's
+    (:class:`~netbarrier.verify.VerificationSettings`, default: its defaults).
     """
-    from .solvers import SolverStatus
-    from .solvers.fake import FakeSolver
+    from .sos import validation_result
 
+    start = time.perf_counter()
     prog, barrier, gamma, psi, rho, in_energy = _program(subsystem, estimator, controller, approach, options)
     decisions = np.asarray(decisions, dtype=float)
     if decisions.shape != (prog.width,):
         raise ModelError(f"the saved certificate has {decisions.size} decision values but the model's program "
                          f"has {prog.width}: the certificate does not match this model")
-    result = solve_program(prog, solver=FakeSolver(x=decisions, status=SolverStatus.OPTIMAL), interior=False)
-    verification = verify_certificate(result, rng=rng)
-    base = dict(approach=approach, subsystem=subsystem.name, options=options, verification=verification,
-                solver={"solver": "saved certificate"})
+    base = dict(approach=approach, subsystem=subsystem.name, options=options, solver={"solver": "saved certificate"})
+    if not np.all(np.isfinite(decisions)):
+        return LocalBarrierResult(status=CertificateStatus.UNVERIFIED, reason="the saved decision vector has "
+                                  "non-finite values", **base)
+    verification = verify_certificate(validation_result(prog, decisions), settings, rng=rng)
+    base.update(verification=verification, build_s=0.0, verify_s=time.perf_counter() - start)
     if not verification.verified:
         return LocalBarrierResult(status=verification.status, reason=verification.reason, **base)
     d = verification.decisions
     implied = {name: float(expr.with_decisions(d).constant_term()) for name, expr in
                (("gamma", gamma), ("psi", psi), ("rho", rho))}
-    wrong = [f"{k} claimed {claimed[k]!r}, certificate gives {v!r}" for k, v in implied.items()
-             if not np.isclose(claimed[k], v, rtol=1e-12, atol=0)]
+    wrong = [] if claimed is None else [f"{k} claimed {claimed[k]!r}, certificate gives {v!r}"
+                                        for k, v in implied.items()
+                                        if not np.isclose(claimed[k], v, rtol=1e-12, atol=0)]
     if wrong:
         return LocalBarrierResult(status=CertificateStatus.UNVERIFIED, reason="; ".join(wrong), **base)
     constants = LocalConstants(implied["gamma"], options.unsafe_level, options.decay, implied["rho"],
                                implied["psi"], options.alpha, in_energy)
-    return LocalBarrierResult(status=CertificateStatus.VERIFIED, reason=verification.reason,
+    reason = verification.reason
+    if constants.initial_level >= constants.unsafe_level:
+        reason = "verified, but gamma >= lambda: no useful bound"
+    return LocalBarrierResult(status=CertificateStatus.VERIFIED, reason=reason,
                               barrier=barrier.with_decisions(d), constants=constants,
                               gram_margin=verification.min_margin(), **base)

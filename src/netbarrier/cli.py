@@ -1,6 +1,7 @@
 """Command-line entry point.
 
-Exit codes: 0 success, 1 no verified certificate, 2 bad input, 3 internal error.
+Exit codes: 0 success, 1 no verified certificate, 2 bad input, 3 internal error,
+4 environment failure (cache not writable, Dask missing or unreachable).
 The CLI only translates: every computation lives in the library modules.
 """
 
@@ -310,7 +311,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="netbarrier",
         description="Compositional safety controllers with probability guarantees for networks of POMDPs.",
-        epilog="Exit codes: 0 success, 1 no verified certificate, 2 bad input, 3 internal error.",
+        epilog="Exit codes: 0 success, 1 no verified certificate, 2 bad input, 3 internal error, "
+               "4 environment failure (cache not writable, Dask missing or unreachable).",
     )
     parser.add_argument("--version", action="version", version=f"netbarrier {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks for errors")
@@ -407,10 +409,15 @@ def main(argv=None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
-    from .errors import NetbarrierError
+    from .errors import EnvironmentFailure, NetbarrierError
 
     try:
         return args.handler(args)
+    except EnvironmentFailure as exc:  # the machine, not the input: cache not writable, Dask missing/unreachable
+        if args.debug:
+            raise
+        print(f"netbarrier: environment failure: {exc}", file=sys.stderr)
+        return 4
     except NetbarrierError as exc:
         if args.debug:
             raise

@@ -5,6 +5,10 @@ and from the built-in it refines (``ValueError`` for bad input, ``TypeError`` fo
 wrong kind of object, ``RuntimeError`` for an environment problem), so callers can
 catch either.  A failed certificate search is *not* an exception: it is a result
 whose status says so.
+
+The command line maps them to exit codes: :class:`EnvironmentFailure` to 4 (the
+machine, not the input), every other :class:`NetbarrierError` to 2 (bad input,
+including :class:`ProblemTooLarge`).
 """
 
 from __future__ import annotations
@@ -36,3 +40,16 @@ class SolverUnavailableError(NetbarrierError, RuntimeError):
 
 class ModelError(NetbarrierError, ValueError):
     """A model (subsystem, network, model file) is invalid."""
+
+
+class ProblemTooLarge(ModelError):
+    """A local problem would need more memory than this machine's budget allows.
+
+    An input/resource problem, not an internal error: the message names the size, the
+    budget, and the model options that shrink the problem.
+    """
+
+
+class EnvironmentFailure(NetbarrierError, RuntimeError):
+    """The environment failed, not the input: the cache directory is not writable, Dask is
+    missing or its scheduler unreachable, worker processes cannot start."""

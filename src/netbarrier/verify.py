@@ -27,10 +27,10 @@ from enum import Enum
 import numpy as np
 
 from .poly.monomials import locate_rows, unique_rows
-from .poly.polynomial import Polynomial
+from .poly.polynomial import Polynomial, merge_terms
 from .solvers.base import SolverStatus
 from .sos.program import SOSConstraint
-from .sos.result import SOSResult, gram_to_polynomial
+from .sos.result import SOSResult
 
 EPS = np.finfo(float).eps
 
@@ -65,6 +65,11 @@ class VerificationSettings:
     exact_max_order : int
         Largest main Gram order attempted exactly (default ``16``; rational arithmetic
         grows quickly with the order).
+    exact_conditions : tuple of str or None
+        Attempt the exact re-check only for these conditions (default None: for every one).
+        Re-validating a cached certificate passes the conditions its first validation needed
+        the exact re-check for: any other condition must pass in floating point, and when it
+        does not the certificate is rejected (and solved again), never accepted.
     """
 
     falsifier_samples: int = 2000
@@ -74,6 +79,7 @@ class VerificationSettings:
     fp_factor: float = 1e3
     exact: bool = True
     exact_max_order: int = 16
+    exact_conditions: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -128,6 +134,10 @@ class Verification:
                 return c
         raise KeyError(name)
 
+    def exact_conditions(self) -> tuple[str, ...]:
+        """The conditions that passed only by the exact rational re-check."""
+        return tuple(c.name for c in self.checks if c.passed and c.reason.startswith("exact"))
+
     def min_margin(self) -> float:
         margins = [g.margin for c in self.checks for g in c.grams if c.kind == "sos"]
         return min(margins, default=float("nan"))
@@ -160,11 +170,13 @@ def _certificate_polynomial(con: SOSConstraint, decisions: np.ndarray) -> Polyno
 
 
 def check_identity(con: SOSConstraint, result: SOSResult, decisions: np.ndarray,
-                   settings: VerificationSettings, rng=None) -> ConstraintCheck:
-    """Steps 1-4 of the module doc, then the exact re-check when they fail."""
-    check = float_identity_check(con, result, decisions, settings)
+                   settings: VerificationSettings, rng=None, poly: Polynomial | None = None) -> ConstraintCheck:
+    """Steps 1-4 of the module doc, then the exact re-check when they fail (only then)."""
+    check = float_identity_check(con, result, decisions, settings, poly)
     if check.passed or not settings.exact or result.status is not SolverStatus.OPTIMAL:
         return check
+    if settings.exact_conditions is not None and con.name not in settings.exact_conditions:
+        return replace(check, reason=check.reason + "; no exact re-check (not asked for this condition)")
     if con.blocks[0].order > settings.exact_max_order:
         return replace(check, reason=check.reason + f"; exact re-check skipped (Gram order > "
                                                     f"{settings.exact_max_order})")
@@ -226,37 +238,88 @@ def exact_identity_check(con, result, decisions, check, rng) -> tuple[bool, str]
     return exact.certify_gram(target, main.basis, result.gram(main), rng)
 
 
+def _affine_substitute(exponents: np.ndarray, coefficients: np.ndarray, shift: np.ndarray,
+                       scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Terms of ``p(shift + scale * t)``, expanded one variable at a time (merged, canonical).
+
+    An independent code path from the program's rescaling (which expands all variables at
+    once through :func:`netbarrier.poly.compose.affine_scaling_matrix`): for variable ``j``
+    every term ``c z_j^e`` becomes ``sum_k C(e, k) shift_j^(e-k) scale_j^k c t_j^k``.
+    """
+    from math import comb
+
+    exps, coefs = exponents, coefficients
+    for j in range(exps.shape[1]):
+        if shift[j] == 0.0 and scale[j] == 1.0:
+            continue
+        e = exps[:, j]
+        top = int(e.max(initial=0))
+        if top == 0:
+            continue
+        owner = np.repeat(np.arange(e.size), e + 1)                 # one row per (term, k <= e)
+        k = np.arange(owner.size) - np.repeat(np.cumsum(e + 1) - (e + 1), e + 1)
+        binom = np.array([[comb(a, b) for b in range(top + 1)] for a in range(top + 1)], dtype=float)[e[owner], k]
+        factor = binom * np.float_power(shift[j], e[owner] - k) * np.float_power(scale[j], k)
+        new = exps[owner].copy()
+        new[:, j] = k
+        exps, coefs = merge_terms(new, coefs[owner] * factor)
+    if exps is exponents:
+        exps, coefs = merge_terms(exps, coefs)
+    return exps, coefs
+
+
+def _gram_terms(gram: np.ndarray, basis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unmerged terms of ``m^T Q m`` from the upper triangle (off-diagonal entries twice)."""
+    i, j = np.triu_indices(basis.shape[0])
+    return basis[i] + basis[j], np.where(i == j, 1.0, 2.0) * gram[i, j]
+
+
 def float_identity_check(con: SOSConstraint, result: SOSResult, decisions: np.ndarray,
-                         settings: VerificationSettings) -> ConstraintCheck:
-    """Steps 1-4 of the module doc for one SOS condition (floating point)."""
+                         settings: VerificationSettings, poly: Polynomial | None = None) -> ConstraintCheck:
+    """Steps 1-4 of the module doc for one SOS condition (floating point).
+
+    Vectorised: the rescaled polynomial, every ``g~_k s_k`` and ``m_0^T Q_0 m_0`` are laid out
+    as one array of terms and merged once; ``poly`` is the certificate polynomial when the
+    caller already rebuilt it.
+    """
     space = result.program.variables
-    poly = _certificate_polynomial(con, decisions)
-    scaled = poly.compose(con.rescaling.forward(space)) if con.rescaling is not None else poly
-    grams, multiplier_sum = [], Polynomial.zero(space)
-    scale = scaled.max_abs_coefficient()
+    poly = _certificate_polynomial(con, decisions) if poly is None else poly
+    if con.rescaling is not None:
+        exps, coefs = _affine_substitute(poly.exponents, poly.coefficients, *con.rescaling.coefficients(space))
+    else:
+        exps, coefs = poly.exponents, poly.coefficients
+    if not np.all(np.isfinite(coefs)):
+        return ConstraintCheck(con.name, "sos", False, "the rescaled polynomial overflowed")
+    scale = float(np.abs(coefs).max(initial=0.0))
+    term_exps, term_coefs, grams = [exps], [coefs], []
     for weight, block in zip(con.weights[1:], con.blocks[1:]):
         q = result.gram(block)
         lam = float(np.linalg.eigvalsh(q)[0]) if q.size else 0.0
         shift = max(0.0, -lam) + _fp_allowance(q, settings)
         shifted = q + shift * np.eye(q.shape[0])
         grams.append(GramCheck(block.name, q.shape[0], lam, 0.0, shift))
-        s = gram_to_polynomial(shifted, block.basis, space)
-        multiplier_sum = multiplier_sum + s * weight
-        scale = max(scale, s.max_abs_coefficient() * np.abs(weight.coefficients).sum())
+        s_exps, s_coefs = merge_terms(*_gram_terms(shifted, block.basis))
+        w = np.abs(weight.coefficients).sum()
+        scale = max(scale, float(np.abs(s_coefs).max(initial=0.0)) * w)
+        term_exps.append((s_exps[:, None, :] + weight.exponents[None, :, :]).reshape(-1, len(space)))
+        term_coefs.append(-np.multiply.outer(s_coefs, weight.coefficients).reshape(-1))
     main = con.blocks[0]
     q0 = result.gram(main)
-    residual = scaled - multiplier_sum - gram_to_polynomial(q0, main.basis, space)
+    main_exps, main_coefs = _gram_terms(q0, main.basis)
+    term_exps.append(main_exps)
+    term_coefs.append(-main_coefs)
+    res_exps, res_coefs = merge_terms(np.vstack(term_exps), np.concatenate(term_coefs))
     scale = max(scale, float(np.abs(q0).max(initial=0.0)) * q0.shape[0])
-    r = residual.max_abs_coefficient() + settings.fp_factor * EPS * scale
+    r = float(np.abs(res_coefs).max(initial=0.0)) + settings.fp_factor * EPS * scale
     n0 = q0.shape[0]
     lam0 = float(np.linalg.eigvalsh(q0)[0])
     required = n0 * r + _fp_allowance(q0, settings)
     grams.insert(0, GramCheck(main.name, n0, lam0, required))
-    if residual.nterms:
-        sums, _ = unique_rows((main.basis[:, None, :] + main.basis[None, :, :]).reshape(-1, len(space)))
-        outside = locate_rows(sums, residual.exponents) < 0
+    if res_coefs.size:
+        sums, _ = unique_rows(main_exps)
+        outside = locate_rows(sums, res_exps) < 0
         if outside.any():
-            worst = float(np.abs(residual.coefficients[outside]).max())
+            worst = float(np.abs(res_coefs[outside]).max())
             return ConstraintCheck(con.name, "sos", False,
                                    f"residual term of size {worst:.3g} lies outside the Gram basis span",
                                    residual=r, grams=tuple(grams))
@@ -287,16 +350,36 @@ def _sample_points(con: SOSConstraint, space, count: int, rng) -> np.ndarray:
     return pts[con.domain.contains(pts)]
 
 
+def _values_and_magnitudes(poly: Polynomial, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``p(z)`` and ``|p|(|z|)`` (absolute coefficients) at every point, from one table of monomials."""
+    values = np.zeros(pts.shape[0])
+    magnitude = np.zeros(pts.shape[0])
+    if not poly.nterms:
+        return values, magnitude
+    chunk = max(1, 2_000_000 // poly.nterms)
+    abs_coefs = np.abs(poly.coefficients)
+    for start in range(0, pts.shape[0], chunk):
+        block = pts[start:start + chunk]
+        monomials = np.ones((block.shape[0], poly.nterms))
+        for j in range(poly.nvars):
+            column = poly.exponents[:, j]
+            top = int(column.max(initial=0))
+            if top:
+                monomials *= (block[:, j:j + 1] ** np.arange(top + 1))[:, column]
+        values[start:start + chunk] = monomials @ poly.coefficients
+        magnitude[start:start + chunk] = np.abs(monomials) @ abs_coefs  # |z^a| = |z|^a
+    return values, magnitude
+
+
 def falsify(con: SOSConstraint, result: SOSResult, decisions: np.ndarray, settings: VerificationSettings,
-            rng) -> tuple[float | None, tuple | None, bool]:
+            rng, poly: Polynomial | None = None) -> tuple[float | None, tuple | None, bool]:
     """Evaluate ``p`` on samples of its set; returns (min value, its point, passed)."""
     space = result.program.variables
-    poly = _certificate_polynomial(con, decisions)
+    poly = _certificate_polynomial(con, decisions) if poly is None else poly
     pts = _sample_points(con, space, settings.falsifier_samples, rng)
     if pts.shape[0] == 0:
         return None, None, True
-    values = poly.evaluate(pts)
-    magnitude = Polynomial._canonical(space, poly.exponents, np.abs(poly.coefficients)).evaluate(np.abs(pts))
+    values, magnitude = _values_and_magnitudes(poly, pts)
     slack = values + settings.falsifier_tolerance * (1.0 + magnitude)
     k = int(np.argmin(values))
     return float(values[k]), tuple(float(v) for v in pts[k]), bool(slack.min() >= 0)
@@ -324,8 +407,9 @@ def verify_certificate(result: SOSResult, settings: VerificationSettings | None 
     decisions, clipped = _projected_decisions(result)
     checks: list[ConstraintCheck] = []
     for con in result.program.sos_constraints:
-        check = check_identity(con, result, decisions, settings, rng)
-        fmin, fpoint, fpassed = falsify(con, result, decisions, settings, rng)
+        poly = _certificate_polynomial(con, decisions)  # rebuilt once, for the identity and the falsifier
+        check = check_identity(con, result, decisions, settings, rng, poly)
+        fmin, fpoint, fpassed = falsify(con, result, decisions, settings, rng, poly)
         if check.passed and not fpassed:
             check = ConstraintCheck(con.name, "sos", False, f"falsifier found p = {fmin:.3g} < 0 at {fpoint}",
                                     check.residual, check.grams, fmin, fpoint)

@@ -7,10 +7,12 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..errors import SOSProgramError
 from ..solvers import SolverSettings, SolverStatus, resolve
 from .basis import gram_basis
 from .compile import CompiledProgram, compile_program, with_gram_margin
 from .conic import Cone, ConeKind, ConicProblem, smat, svec
+from .memory import check_memory, estimate_solver_memory
 from .program import DecisionBlock, SOSConstraint, SOSProgram
 from .result import NoSolutionError, SOSResult, gram_to_polynomial
 
@@ -61,6 +63,8 @@ def solve_program(program: SOSProgram, solver=None, settings: SolverSettings | N
     backend = resolve(solver)
     settings = settings or SolverSettings()
     compiled = compile_program(program)
+    if getattr(backend, "NAME", None) == "clarabel":  # refuse what would not fit, before the solver allocates it
+        check_memory(compiled.problem)
     build_time = time.perf_counter() - start
     phases = []
     if interior and margin_first is not None:
@@ -85,6 +89,25 @@ def solve_program(program: SOSProgram, solver=None, settings: SolverSettings | N
     if len(phases) > 1 and phases[0].extra.get("interior", "").startswith("margin-first"):
         output = replace(output, solve_time=output.solve_time + phases[0].solve_time)  # the failed priced try
     return SOSResult(program, compiled, output, build_time, tuple(phases), margin)
+
+
+def validation_result(program: SOSProgram, decisions) -> SOSResult:
+    """An :class:`SOSResult` whose point is ``decisions``, reported optimal, for re-validating a saved
+    certificate: nothing is compiled or solved (the validator reads the program and the point only).
+    """
+    import scipy.sparse as sp
+
+    from ..solvers.base import SolverOutput
+
+    x = np.asarray(decisions, dtype=float)
+    width = program.width
+    if x.shape != (width,):
+        raise SOSProgramError(f"{x.size} decision values for a program with {width}")
+    shell = ConicProblem(A=sp.csc_matrix((0, width)), b=np.zeros(0), q=np.zeros(width), cones=())
+    main = tuple(con.blocks[0].name for con in program.sos_constraints)
+    output = SolverOutput(solver="saved certificate", status=SolverStatus.OPTIMAL, raw_status="saved decision vector",
+                          x=x)
+    return SOSResult(program, CompiledProgram(shell, tuple(program.blocks), main), output, 0.0, (output,))
 
 
 MULTIPLIER_FLOOR = 1e-8  # fixed eigenvalue floor of multiplier Gram matrices in the interior re-solve
@@ -193,5 +216,5 @@ def _interior_resolve(program, compiled, backend, settings, first, slack, max_sl
 __all__ = [
     "SOSProgram", "SOSConstraint", "DecisionBlock", "SOSResult", "NoSolutionError", "CompiledProgram",
     "ConicProblem", "Cone", "ConeKind", "compile_program", "solve_program", "gram_basis", "svec", "smat",
-    "gram_to_polynomial",
+    "gram_to_polynomial", "validation_result", "check_memory", "estimate_solver_memory",
 ]
