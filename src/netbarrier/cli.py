@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 
 from . import __version__
@@ -193,6 +194,12 @@ def _bound(args) -> int:
     result = delta
     if args.theta_from is not None:
         phi0, level, mu, c = args.theta_from
+        for label, value, ok, what in (("PHI0", phi0, phi0 >= 0, ">= 0"), ("E_EPS", level, level > 0, "> 0"),
+                                       ("MU", mu, 0 < mu < 1, "in (0, 1)"), ("C", c, c >= 0, ">= 0")):
+            if not ok:
+                from .errors import ModelError
+
+                raise ModelError(f"argument --theta-from: {label} is {value!r}; expected a number {what}")
         result = theorem_3_8(delta, theta_3_6 := theorem_3_6(phi0, level, mu, c, args.horizon))
         print(f"theta {theta_3_6.value!r} ({theta_3_6.theorem}, branch {theta_3_6.branch})")
     print(f"delta {result.value!r}\nsafety {result.safety!r}\nbranch {result.branch} ({result.theorem})")
@@ -307,8 +314,56 @@ def _verify(args) -> int:
     return 0 if ok_all else 1
 
 
+class _ArgumentParser(argparse.ArgumentParser):
+    """argparse with a one-line error (``netbarrier run: error: argument --runs: ...``), exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+# The command-line limits are the model file's (netbarrier.io.model_file, README "Limits"); repeated here so
+# that parsing the flags imports nothing heavy (tests/test_loader_robustness.py checks they agree).
+MAX_SEED = 2**63 - 1
+MAX_RUNS = 10_000_000
+MAX_HORIZON = 10_000
+MAX_JOBS = 1024
+MAX_REFINE_BUDGET = 10_000
+
+
+def _int_in(low, high):
+    """An argparse type: an integer ``low <= value <= high``."""
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"expected an integer in {low}..{high}, got {text!r}")
+        return value
+    return parse
+
+
+def _number(low=None, high=None, low_open=False, high_open=False):
+    """An argparse type: a finite number in the given (closed unless ``*_open``) interval."""
+    left, right = "(" if low_open or low is None else "[", ")" if high_open or high is None else "]"
+    where = "" if low is None and high is None else \
+        f" in {left}{'-inf' if low is None else f'{low:g}'}, {'inf' if high is None else f'{high:g}'}{right}"
+
+    def parse(text):
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        ok = math.isfinite(value) and (low is None or (value > low if low_open else value >= low)) and \
+            (high is None or (value < high if high_open else value <= high))
+        if not ok:
+            raise argparse.ArgumentTypeError(f"expected a finite number{where}, got {text!r}")
+        return value
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _ArgumentParser(
         prog="netbarrier",
         description="Compositional safety controllers with probability guarantees for networks of POMDPs.",
         epilog="Exit codes: 0 success, 1 no verified certificate, 2 bad input, 3 internal error, "
@@ -324,8 +379,10 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="certify, compose, simulate and report a model")
     run.add_argument("model", help="model file (.toml)")
     run.add_argument("--out", help="directory for report.md, report.html, summary.json and figures")
-    run.add_argument("--seed", type=int, default=None, help="Monte Carlo seed (default: the model's)")
-    run.add_argument("--runs", type=int, default=None, help="Monte Carlo runs (default: the model's)")
+    run.add_argument("--seed", type=_int_in(0, MAX_SEED), default=None,
+                     help="Monte Carlo seed, 0 <= seed < 2^63 (default: the model's)")
+    run.add_argument("--runs", type=_int_in(1, MAX_RUNS), default=None,
+                     help=f"Monte Carlo runs, 1..{MAX_RUNS} (default: the model's)")
     run.add_argument("--approach", action="append", choices=("A", "B"), help="approach (default: the model's)")
     run.add_argument("--domain", choices=("strict", "assumed"), default=None, help="domain mode (default: model's)")
     run.add_argument("--json", action="store_true", help="print the summary JSON as the last line")
@@ -342,8 +399,8 @@ def build_parser() -> argparse.ArgumentParser:
     syn.set_defaults(handler=_synthesize)
     sim = sub.add_parser("simulate", help="closed-loop Monte Carlo only")
     sim.add_argument("model")
-    sim.add_argument("--runs", type=int, default=None)
-    sim.add_argument("--seed", type=int, default=None)
+    sim.add_argument("--runs", type=_int_in(1, MAX_RUNS), default=None, help=f"1..{MAX_RUNS} (default: the model's)")
+    sim.add_argument("--seed", type=_int_in(0, MAX_SEED), default=None, help="0 <= seed < 2^63 (default: the model's)")
     sim.add_argument("--controller", default=None, help="controller name (default: the first)")
     sim.add_argument("--quiet", action="store_true")
     sim.set_defaults(handler=_simulate)
@@ -352,12 +409,14 @@ def build_parser() -> argparse.ArgumentParser:
     ver.add_argument("model")
     ver.set_defaults(handler=_verify)
     bnd = sub.add_parser("bound", help="Theorem 3.3 / c-martingale calculator (optionally + Theorem 3.6)")
-    bnd.add_argument("--gamma", type=float, required=True, help="initial level gamma")
-    bnd.add_argument("--lambda", dest="lam", type=float, default=1.0, help="unsafe level lambda (default 1)")
-    bnd.add_argument("--kappa", type=float, default=None, help="max-form kappa < 1 (absent: c-martingale)")
-    bnd.add_argument("--psi", type=float, required=True, help="offset psi")
-    bnd.add_argument("--horizon", type=int, required=True, help="horizon T")
-    bnd.add_argument("--theta-from", type=float, nargs=4, metavar=("PHI0", "E_EPS", "MU", "C"),
+    bnd.add_argument("--gamma", type=_number(0), required=True, help="initial level gamma >= 0")
+    bnd.add_argument("--lambda", dest="lam", type=_number(0, low_open=True), default=1.0,
+                     help="unsafe level lambda > 0 (default 1)")
+    bnd.add_argument("--kappa", type=_number(0, 1, low_open=True), default=None,
+                     help="kappa in (0, 1]: below 1 the max form (Theorem 3.3); 1 or absent: the c-martingale")
+    bnd.add_argument("--psi", type=_number(0), required=True, help="offset psi >= 0")
+    bnd.add_argument("--horizon", type=_int_in(1, MAX_HORIZON), required=True, help=f"horizon T, 1..{MAX_HORIZON}")
+    bnd.add_argument("--theta-from", type=_number(), nargs=4, metavar=("PHI0", "E_EPS", "MU", "C"),
                      help="add theta from Theorem 3.6 (Theorem 3.8)")
     bnd.set_defaults(handler=_bound)
     check = sub.add_parser("check", help="validate a model file and print a summary")
@@ -382,9 +441,9 @@ def _add_solve_options(parser):
     parser.add_argument("--synthesize", action="store_true",
                         help="synthesize the controllers (LMIs + certified refinement) even if the model has some; "
                              "a model without controllers is always synthesized")
-    parser.add_argument("--refine-budget", type=_positive_int, default=20,
+    parser.add_argument("--refine-budget", type=_int_in(1, MAX_REFINE_BUDGET), default=20,
                         help="certified evaluations of the controller refinement (default 20)")
-    parser.add_argument("--jobs", type=_positive_int, default=1,
+    parser.add_argument("--jobs", type=_int_in(1, MAX_JOBS), default=1,
                         help="worker processes for the distinct local problems (default 1: serial)")
     parser.add_argument("--cluster", metavar="tcp://HOST:PORT", default=None,
                         help="solve the local problems on this Dask scheduler (extra 'dask'; overrides --jobs)")

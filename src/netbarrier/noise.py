@@ -45,10 +45,10 @@ class GaussianNoise:
         cov = np.atleast_2d(np.asarray(self.covariance, dtype=float))
         if cov.shape != (mean.size, mean.size):
             raise ModelError(f"covariance must be {mean.size}x{mean.size} to match the mean, got {cov.shape}")
-        if not np.all(np.isfinite(cov)) or not np.allclose(cov, cov.T, rtol=0, atol=1e-12 * max(1, np.abs(cov).max())):
+        if not np.all(np.isfinite(cov)) or not np.allclose(cov, cov.T, rtol=0, atol=1e-12 * max(1, np.abs(cov).max(initial=0.0))):
             raise ModelError("covariance must be a finite symmetric matrix")
         eig = np.linalg.eigvalsh((cov + cov.T) / 2)
-        if eig[0] < -1e-12 * max(1.0, eig[-1]):
+        if eig.size and eig[0] < -1e-12 * max(1.0, eig[-1]):
             raise ModelError(f"covariance must be positive semidefinite (smallest eigenvalue {eig[0]:.3g})")
         object.__setattr__(self, "mean", mean)
         object.__setattr__(self, "covariance", (cov + cov.T) / 2)

@@ -7,6 +7,7 @@ The reference for every key (type and default) is the README section "Model file
 from __future__ import annotations
 
 import math
+import reprlib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -23,7 +24,8 @@ from ..network import Edge, Instance, Network, chain_edges, check_internal_input
 from ..noise import GaussianNoise, MomentTableNoise, UniformNoise
 from ..sets import Box, BoxUnion
 from ..systems import Subsystem, hat, kalman_gain, luenberger, make_controller, make_estimator, place_observer_gain
-from .expressions import parse_polynomial
+from ..solvers import BACKENDS
+from .expressions import MAX_MAGNITUDE, parse_polynomial
 
 REQUIRED = object()
 TOP_KEYS = ("model", "types", "network", "certificate", "simulation")
@@ -31,6 +33,36 @@ TYPE_KEYS = ("states", "inputs", "internal_inputs", "process_noise", "measuremen
              "internal_output", "measurement", "sets", "noise", "estimator", "controllers")
 SET_KEYS = ("state", "input", "internal_input", "initial", "unsafe")
 TOPOLOGIES = ("chain", "ring", "two-way-ring", "star", "grid", "edges", "none")
+SOLVERS = tuple(BACKENDS)  # certificate.solver: a known backend name (installed or not)
+
+# Limits (README "Limits"): a file beyond them is refused before any work that could exhaust
+# memory or time.  MAX_MAGNITUDE (1e12, from .expressions) bounds |x| of every number.
+MAX_FILE_BYTES = 100 * 2**20    # a model file
+MAX_HORIZON = 10_000            # model.horizon
+MAX_INSTANCES = 1_000_000       # N: network.count, network.instances
+MAX_DISTINCT = 10_000           # distinct (type, parameters) subsystems, each a local SOS problem
+MAX_EDGES = 10_000_000          # network.edges
+MAX_VARIABLES = 100             # names of one list (states, inputs, ...), and expressions of one list
+MAX_NAME_LENGTH = 100           # instance names, network.prefix
+MAX_LIST = 10_000               # any list of numbers, unsafe boxes, moment-table entries
+MAX_KAPPA_GRID = 100            # certificate.kappa as a list
+MAX_CERTIFICATE_DEGREE = 20     # certificate.degree, certificate.multiplier_degree
+MAX_RUNS = 10_000_000           # simulation.runs (and --runs)
+MAX_SEED = 2**63 - 1            # seeds: 0 <= seed <= MAX_SEED (and --seed)
+MAX_MEMORY_BUDGET_MB = 1e6      # simulation.memory_budget_mb
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxdict, _REPR.maxstring, _REPR.maxother, _REPR.maxlong = 3, 8, 4, 60, 60, 40
+
+
+def _show(value) -> str:
+    """A short one-line repr of a user's value (deep, long or huge values are abbreviated)."""
+    return _REPR.repr(value)
+
+
+def _magnitude_ok(value) -> bool:
+    """Finite and of magnitude <= MAX_MAGNITUDE (no float conversion: a huge TOML integer is fine to test)."""
+    return abs(value) <= MAX_MAGNITUDE
 
 
 class ModelFileError(ModelError):
@@ -41,7 +73,7 @@ class ModelFileError(ModelError):
         text = f"{file}: {key or '<top level>'}: {message}"
         if expected:
             text += f"; expected {expected}"
-        super().__init__(text)
+        super().__init__(text.replace("\r", "\\r").replace("\n", "\\n"))  # always one line
 
 
 @dataclass(frozen=True)
@@ -175,30 +207,42 @@ class _Reader:
             return default
         return self.check(data[name], path, kind)
 
+    def int_in(self, data, name, key, low, high, default=REQUIRED, what=None):
+        """An integer ``low <= value <= high`` (``what`` describes the range in the message)."""
+        value = self.get(data, name, key, "int", default)
+        if name in data and not low <= value <= high:
+            self.fail(f"{key}.{name}", f"is {value}", what or f"an integer in {low}..{high}")
+        return value
+
     def check(self, value, path, kind):
         if kind == "str" and not isinstance(value, str):
-            self.fail(path, f"is {value!r}", "a string")
+            self.fail(path, f"is {_show(value)}", "a string")
         if kind == "int" and (isinstance(value, bool) or not isinstance(value, int)):
-            self.fail(path, f"is {value!r}", "an integer")
+            self.fail(path, f"is {_show(value)}", "an integer")
         if kind == "number":
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                self.fail(path, f"is {value!r}", "a finite number")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not _magnitude_ok(value):
+                self.fail(path, f"is {_show(value)}", f"a finite number of magnitude <= {MAX_MAGNITUDE:g}")
             value = float(value)
+        if kind in ("names", "strings", "numbers", "matrix") and isinstance(value, list):
+            limit = MAX_VARIABLES if kind in ("names", "strings") else MAX_LIST
+            if len(value) > limit:
+                self.fail(path, f"has {len(value)} entries", f"at most {limit}")
         if kind == "names":
-            if not isinstance(value, list) or not all(isinstance(v, str) and v.isidentifier() for v in value):
-                self.fail(path, f"is {value!r}", "a list of identifier strings")
+            if not isinstance(value, list) or not all(isinstance(v, str) and v.isidentifier() and v.isascii()
+                                                      for v in value):
+                self.fail(path, f"is {_show(value)}", "a list of identifier strings (ASCII letters, digits, _)")
             if len(set(value)) != len(value):
-                self.fail(path, f"repeats a name in {value!r}", "distinct names")
+                self.fail(path, f"repeats a name in {_show(value)}", "distinct names")
         if kind == "strings" and (not isinstance(value, list) or not all(isinstance(v, str) for v in value)):
-            self.fail(path, f"is {value!r}", "a list of strings")
+            self.fail(path, f"is {_show(value)}", "a list of strings")
         if kind == "numbers":
             if not isinstance(value, list) or not all(
-                    not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) for v in value):
-                self.fail(path, f"is {value!r}", "a list of finite numbers")
+                    not isinstance(v, bool) and isinstance(v, (int, float)) and _magnitude_ok(v) for v in value):
+                self.fail(path, f"is {_show(value)}", f"a list of finite numbers of magnitude <= {MAX_MAGNITUDE:g}")
             value = [float(v) for v in value]
         if kind == "matrix":
             if not isinstance(value, list) or not value or not all(isinstance(r, list) for r in value):
-                self.fail(path, f"is {value!r}", "a matrix (list of rows of numbers)")
+                self.fail(path, f"is {_show(value)}", "a matrix (list of rows of numbers)")
             rows = [self.check(r, f"{path}[{i}]", "numbers") for i, r in enumerate(value)]
             if len({len(r) for r in rows}) != 1:
                 self.fail(path, "has rows of different lengths", "a rectangular matrix")
@@ -217,6 +261,9 @@ def load_model(path) -> Model:
     if path.suffix != ".toml":
         raise ModelFileError(name, "", f"unsupported file extension {path.suffix or '(none)'!r}", "a .toml file")
     try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ModelFileError(name, "", f"has {size} bytes", f"a model file of at most {MAX_FILE_BYTES} bytes")
         raw = path.read_bytes()
     except FileNotFoundError:
         raise ModelFileError(name, "", "file not found", "an existing model file") from None
@@ -231,8 +278,13 @@ def load_model(path) -> Model:
 
 def loads_model(text: str, file: str = "<string>") -> Model:
     reader = _Reader(file)
+    if len(text) > MAX_FILE_BYTES:
+        reader.fail("", f"has {len(text)} characters", f"a model file of at most {MAX_FILE_BYTES} bytes")
     try:
         data = tomllib.loads(text)
+    except RecursionError:  # tomllib recurses once per nested array or inline table
+        raise ModelFileError(file, "", "arrays or inline tables are nested too deeply to parse",
+                             "valid TOML nested a few levels deep") from None
     except tomllib.TOMLDecodeError as exc:
         line = getattr(exc, "lineno", None)
         where = f" (line {line}, column {getattr(exc, 'colno', '?')})" if line else ""
@@ -244,6 +296,8 @@ def loads_model(text: str, file: str = "<string>") -> Model:
     horizon = reader.get(model, "horizon", "model", "int")
     if horizon <= 0:
         reader.fail("model.horizon", f"is {horizon}", "an integer >= 1")
+    if horizon > MAX_HORIZON:
+        reader.fail("model.horizon", f"is {horizon}", f"an integer <= {MAX_HORIZON} (the limit on T)")
     if "types" not in data:
         reader.fail("types", "is missing", "at least one [types.NAME] table")
     types = reader.table(data["types"], "types", tuple(data["types"]) if isinstance(data["types"], dict) else ())
@@ -252,6 +306,10 @@ def loads_model(text: str, file: str = "<string>") -> Model:
     if "network" not in data:
         reader.fail("network", "is missing", "a [network] table")
     instances, edges = _network(reader, data["network"], types)
+    distinct = len({(type_name, params) for _, type_name, params in instances})
+    if distinct > MAX_DISTINCT:
+        reader.fail("network", f"has {distinct} distinct (type, parameters) subsystems",
+                    f"at most {MAX_DISTINCT} (each is a local SOS problem)")
     built = {}
     for _, type_name, params in instances:
         if (type_name, params) not in built:
@@ -274,7 +332,9 @@ def _network(reader, net, types):
     if "instances" in net:
         listed = net["instances"]
         if not isinstance(listed, list) or not listed:
-            reader.fail("network.instances", f"is {listed!r}", "a non-empty list of {name, type, parameters} tables")
+            reader.fail("network.instances", f"is {_show(listed)}", "a non-empty list of {name, type, parameters} tables")
+        if len(listed) > MAX_INSTANCES:
+            reader.fail("network.instances", f"has {len(listed)} entries", f"at most {MAX_INSTANCES} (the limit on N)")
         instances = []
         for k, item in enumerate(listed):
             key = f"network.instances[{k}]"
@@ -283,7 +343,10 @@ def _network(reader, net, types):
             if type_name not in types:
                 reader.fail(f"{key}.type", f"unknown type {type_name!r}", f"one of {', '.join(types)}")
             params = _parameters(reader, item.get("parameters", {}), f"{key}.parameters")
-            instances.append((reader.get(item, "name", key, "str"), type_name, params))
+            inst_name = reader.get(item, "name", key, "str")
+            if not 0 < len(inst_name) <= MAX_NAME_LENGTH or not inst_name.isprintable():
+                reader.fail(f"{key}.name", f"is {_show(inst_name)}", f"1..{MAX_NAME_LENGTH} printable characters")
+            instances.append((inst_name, type_name, params))
     else:
         type_name = reader.get(net, "type", "network", "str")
         if type_name not in types:
@@ -291,7 +354,11 @@ def _network(reader, net, types):
         count = reader.get(net, "count", "network", "int")
         if count <= 0:
             reader.fail("network.count", f"is {count}", "an integer >= 1 (N = 0 is not a network)")
+        if count > MAX_INSTANCES:
+            reader.fail("network.count", f"is {count}", f"an integer <= {MAX_INSTANCES} (the limit on N)")
         prefix = reader.get(net, "prefix", "network", "str", "x")
+        if len(prefix) > MAX_NAME_LENGTH - 7 or not prefix.isprintable():
+            reader.fail("network.prefix", f"is {_show(prefix)}", f"at most {MAX_NAME_LENGTH - 7} printable characters")
         instances = [(f"{prefix}{k}", type_name, ()) for k in range(1, count + 1)]
     names = [n for n, _, _ in instances]
     seen = set()
@@ -328,14 +395,17 @@ def _network(reader, net, types):
         edges = star_edges(names, center, output, input_)
     elif topology == "grid":
         grid = reader.table(net.get("grid", {}), "network.grid", ("rows", "cols"))
-        rows, cols = reader.get(grid, "rows", "network.grid", "int"), reader.get(grid, "cols", "network.grid", "int")
+        rows = reader.int_in(grid, "rows", "network.grid", 1, MAX_INSTANCES)
+        cols = reader.int_in(grid, "cols", "network.grid", 1, MAX_INSTANCES)
         if rows * cols != len(names):
             reader.fail("network.grid", f"{rows}x{cols} does not match {len(names)} instances", "rows * cols = N")
         edges = grid_edges(names, rows, cols, output)
     elif topology == "edges":
         listed = net.get("edges")
         if not isinstance(listed, list):
-            reader.fail("network.edges", f"is {listed!r}", "a list of {source, target, output, input} tables")
+            reader.fail("network.edges", f"is {_show(listed)}", "a list of {source, target, output, input} tables")
+        if len(listed) > MAX_EDGES:
+            reader.fail("network.edges", f"has {len(listed)} entries", f"at most {MAX_EDGES}")
         edges = []
         for k, item in enumerate(listed):
             key = f"network.edges[{k}]"
@@ -364,7 +434,7 @@ def _random_parameters(reader, spec, instances, types):
         return instances
     key = "network.random_parameters"
     reader.table(spec, key, tuple(spec) if isinstance(spec, dict) else ())
-    seed = reader.get(spec, "seed", key, "int")
+    seed = reader.int_in(spec, "seed", key, 0, MAX_SEED, what=f"an integer in 0..{MAX_SEED} (0 <= seed < 2^63)")
     rng = np.random.default_rng(seed)
     draws = {}
     for name in sorted(n for n in spec if n != "seed"):
@@ -380,6 +450,8 @@ def _random_parameters(reader, spec, instances, types):
             reader.fail(f"{pkey}.std", f"is {b}", "a standard deviation >= 0")
         for type_name in {t for _, t, _ in instances}:
             declared = types[type_name].get("parameters", {}) if isinstance(types[type_name], dict) else {}
+            if not isinstance(declared, dict):
+                reader.fail(f"types.{type_name}.parameters", f"is {_show(declared)}", "a table of name = number")
             if name not in declared:
                 reader.fail(pkey, f"type {type_name!r} does not declare the parameter {name!r}",
                             f"a parameter declared in types.{type_name}.parameters")
@@ -391,7 +463,7 @@ def _random_parameters(reader, spec, instances, types):
 
 def _parameters(reader, params, key) -> tuple:
     if not isinstance(params, dict):
-        reader.fail(key, f"is {params!r}", "a table of name = number")
+        reader.fail(key, f"is {_show(params)}", "a table of name = number")
     return tuple(sorted((name, reader.check(v, f"{key}.{name}", "number")) for name, v in params.items()))
 
 
@@ -444,15 +516,23 @@ def _noise(reader, spec, key, dim, params=None):
             reader.fail(f"{key}.std", f"has {len(std)} entries", f"{dim}")
         if any(s < 0 for s in std):
             reader.fail(f"{key}.std", f"is {std}", "standard deviations >= 0")
-        return GaussianNoise.from_std(std, mean)
+        try:
+            return GaussianNoise.from_std(std, mean)
+        except ModelError as exc:
+            reader.fail(f"{key}.std", str(exc), "standard deviations >= 0")
     if kind == "uniform":
         box = _box(reader, {k: spec[k] for k in ("lower", "upper") if k in spec}, key,
                    [f"noise{j}" for j in range(dim)])
-        return UniformNoise(box.lower, box.upper)
+        try:
+            return UniformNoise(box.lower, box.upper)
+        except ModelError as exc:
+            reader.fail(key, str(exc), "a box lower <= upper")
     if kind == "moments":
         table = spec.get("moments")
         if not isinstance(table, list):
-            reader.fail(f"{key}.moments", f"is {table!r}", "a list of {index = [...], value = ...} tables")
+            reader.fail(f"{key}.moments", f"is {_show(table)}", "a list of {index = [...], value = ...} tables")
+        if len(table) > MAX_LIST:
+            reader.fail(f"{key}.moments", f"has {len(table)} entries", f"at most {MAX_LIST}")
         entries = {}
         for k, item in enumerate(table):
             ikey = f"{key}.moments[{k}]"
@@ -461,7 +541,10 @@ def _noise(reader, spec, key, dim, params=None):
             if len(index) != dim or any(v != int(v) or v < 0 for v in index):
                 reader.fail(f"{ikey}.index", f"is {index}", f"{dim} non-negative integers")
             entries[tuple(int(v) for v in index)] = reader.get(item, "value", ikey, "number")
-        return MomentTableNoise(entries, dim)
+        try:
+            return MomentTableNoise(entries, dim)
+        except ModelError as exc:
+            reader.fail(f"{key}.moments", str(exc), "a consistent moment table")
     reader.fail(f"{key}.kind", f"is {kind!r}", "one of gaussian, uniform, moments")
 
 
@@ -476,6 +559,9 @@ def _build_type(reader, type_name, spec, overrides):
     if not states:
         reader.fail(f"{key}.states", "is empty", "at least one state")
     all_names = states + inputs + internal + s1 + s2
+    if len(all_names) > MAX_VARIABLES:
+        reader.fail(key, f"declares {len(all_names)} variables", f"at most {MAX_VARIABLES} (states, inputs, internal "
+                    "inputs and noises together)")
     dup = sorted({n for n in all_names if all_names.count(n) > 1})
     if dup:
         reader.fail(key, f"variable names are used twice: {dup}", "distinct names across states, inputs, noises")
@@ -513,6 +599,8 @@ def _build_type(reader, type_name, spec, overrides):
     unsafe_list = unsafe_raw if isinstance(unsafe_raw, list) else [unsafe_raw]
     if not unsafe_list:
         reader.fail(f"{sk}.unsafe", "is empty", "one box or a list of boxes")
+    if len(unsafe_list) > MAX_LIST:
+        reader.fail(f"{sk}.unsafe", f"has {len(unsafe_list)} boxes", f"at most {MAX_LIST}")
     unsafe = BoxUnion(tuple(_box(reader, b, f"{sk}.unsafe[{k}]", states) for k, b in enumerate(unsafe_list)))
     if not all(lo >= slo and hi <= shi for lo, hi, slo, shi in zip(initial.lower, initial.upper, state_set.lower,
                                                                   state_set.upper)):
@@ -534,7 +622,7 @@ def _build_type(reader, type_name, spec, overrides):
     ctrls = {}
     raw_ctrls = reader.get(spec, "controllers", key, "table-any", {})
     if not isinstance(raw_ctrls, dict):
-        reader.fail(f"{key}.controllers", f"is {raw_ctrls!r}", "a table of name = [law, ...]")
+        reader.fail(f"{key}.controllers", f"is {_show(raw_ctrls)}", "a table of name = [law, ...]")
     allowed = tuple(hat(s) for s in states) + tuple(hat(w) for w in internal)
     for cname, texts in raw_ctrls.items():
         ckey = f"{key}.controllers.{cname}"
@@ -547,7 +635,10 @@ def _build_type(reader, type_name, spec, overrides):
                 laws.append(parse_polynomial(text, allowed, params).embed(est.space))
             except ModelError as exc:
                 reader.fail(f"{ckey}[{k}]", str(exc), f"a polynomial in the estimates {', '.join(allowed)}")
-        ctrls[cname] = make_controller(sub, est, tuple(laws), cname)
+        try:
+            ctrls[cname] = make_controller(sub, est, tuple(laws), cname)
+        except (ValueError, ArithmeticError) as exc:
+            reader.fail(ckey, str(exc), f"a polynomial in the estimates {', '.join(allowed)} per input")
     return sub, est, ctrls
 
 
@@ -601,16 +692,20 @@ def _certificate(reader, spec) -> CertificateOptions:
     reader.table(spec, key, tuple(CertificateOptions.__dataclass_fields__))
     d = CertificateOptions()
     approaches = tuple(reader.get(spec, "approaches", key, "strings", list(d.approaches)))
-    if not approaches or any(a not in ("A", "B") for a in approaches):
-        reader.fail(f"{key}.approaches", f"is {list(approaches)}", 'a non-empty list of "A" and/or "B"')
+    if not approaches or any(a not in ("A", "B") for a in approaches) or len(set(approaches)) != len(approaches):
+        reader.fail(f"{key}.approaches", f"is {_show(list(approaches))}", 'a non-empty list of "A" and/or "B" '
+                    "(each at most once)")
     degree = reader.get(spec, "degree", key, "int", d.degree)
-    if degree < 2 or degree % 2:
-        reader.fail(f"{key}.degree", f"is {degree}", "an even integer >= 2")
+    if degree < 2 or degree % 2 or degree > MAX_CERTIFICATE_DEGREE:
+        reader.fail(f"{key}.degree", f"is {degree}", f"an even integer >= 2 and <= {MAX_CERTIFICATE_DEGREE}")
     mult = reader.get(spec, "multiplier_degree", key, "int", None) if "multiplier_degree" in spec else None
-    if mult is not None and (mult < 0 or mult % 2):
-        reader.fail(f"{key}.multiplier_degree", f"is {mult}", "an even integer >= 0")
+    if mult is not None and (mult < 0 or mult % 2 or mult > MAX_CERTIFICATE_DEGREE):
+        reader.fail(f"{key}.multiplier_degree", f"is {mult}",
+                    f"an even integer >= 0 and <= {MAX_CERTIFICATE_DEGREE}")
     if isinstance(spec.get("kappa"), list):
         kappa = tuple(reader.get(spec, "kappa", key, "numbers"))
+        if len(kappa) > MAX_KAPPA_GRID:
+            reader.fail(f"{key}.kappa", f"is a grid of {len(kappa)} values", f"at most {MAX_KAPPA_GRID} values")
     else:
         kappa = reader.get(spec, "kappa", key, "number", d.kappa)
     if not all(0 < k <= 1 for k in (kappa if isinstance(kappa, tuple) else (kappa,))) or kappa == ():
@@ -628,6 +723,8 @@ def _certificate(reader, spec) -> CertificateOptions:
     if mm not in ("error-bounded", "paper"):
         reader.fail(f"{key}.measurement_model", f"is {mm!r}", '"error-bounded" or "paper"')
     solver = reader.get(spec, "solver", key, "str", d.solver)
+    if solver not in SOLVERS:
+        reader.fail(f"{key}.solver", f"is {_show(solver)}", f"one of {', '.join(SOLVERS)}")
     rho_mode = reader.get(spec, "rho", key, "str", d.rho)
     if rho_mode not in RHO_MODES:
         reader.fail(f"{key}.rho", f"is {rho_mode!r}", f"one of {', '.join(RHO_MODES)}")
@@ -645,12 +742,14 @@ def _simulation(reader, spec) -> SimulationOptions:
     runs = reader.get(spec, "runs", key, "int", d.runs)
     if runs <= 0:
         reader.fail(f"{key}.runs", f"is {runs}", "an integer >= 1")
-    seed = reader.get(spec, "seed", key, "int", d.seed)
+    if runs > MAX_RUNS:
+        reader.fail(f"{key}.runs", f"is {runs}", f"an integer <= {MAX_RUNS}")
+    seed = reader.int_in(spec, "seed", key, 0, MAX_SEED, d.seed, f"an integer in 0..{MAX_SEED} (0 <= seed < 2^63)")
     initial = reader.get(spec, "initial", key, "str", d.initial)
     if initial not in ("random", "corners"):
         reader.fail(f"{key}.initial", f"is {initial!r}", '"random" or "corners"')
     budget = reader.get(spec, "memory_budget_mb", key, "number", d.memory_budget_mb)
-    if budget <= 0:
-        reader.fail(f"{key}.memory_budget_mb", f"is {budget}", "a positive number")
+    if not 0 < budget <= MAX_MEMORY_BUDGET_MB:
+        reader.fail(f"{key}.memory_budget_mb", f"is {budget}", f"a positive number <= {MAX_MEMORY_BUDGET_MB:g}")
     return SimulationOptions(runs, seed, initial, budget)
 
