@@ -1,5 +1,6 @@
 """Certificates and guarantees (issue 4): bounds, conversion, composition, local barriers."""
 
+import dataclasses
 import itertools
 from pathlib import Path
 
@@ -19,6 +20,7 @@ from netbarrier.inputs import check_input_bounds
 from netbarrier.io import load_model
 from netbarrier.network import Instance, Network
 from netbarrier.poly import variables
+from netbarrier.sets import Box
 from netbarrier.published import check_published
 from netbarrier.simulate import simulate
 from netbarrier.spsf import polynomial_spsf, quadratic_spsf
@@ -194,9 +196,15 @@ def test_acc_approach_a_degree_4_verified():
 def test_acc_approach_b_error_bounded():
     model = load_model(ACC)
     inst = model.network("B").instances[0]
-    r = synthesize_local_barrier(inst.subsystem, inst.estimator, inst.controller, "B",
+    # the paper's I0 (xh(0) anywhere in X_a) starts the error beyond epsilon: theta = 1, no search
+    trivial = quadratic_spsf(inst.subsystem, inst.estimator, 0.1, 10)
+    assert trivial.status == "no-useful-bound" and trivial.theta is None and "I0" in trivial.reason
+    small = Box(inst.subsystem.states, [-0.001, -0.001], [0.001, 0.001])
+    sub = dataclasses.replace(inst.subsystem, initial_error_set=small)
+    r = synthesize_local_barrier(sub, inst.estimator, inst.controller, "B",
                                  BarrierOptions(degree=4, domain="assumed", epsilon=0.1))
     assert r.verified, r.reason
+    inst = dataclasses.replace(inst, subsystem=sub)
     spsf = quadratic_spsf(inst.subsystem, inst.estimator, 0.1, 10)
     assert spsf.status == "verified" and 0 < spsf.theta.value <= 1
     general = polynomial_spsf(inst.subsystem, inst.estimator, inst.controller, 0.1, 10, degree=2)
@@ -250,7 +258,12 @@ def test_max_composition_counterexample():
 
 
 def test_paper_measurement_model_is_more_conservative():
-    model = load_model(ACC)
+    from netbarrier.io.model_file import loads_model
+
+    # the "paper" model needs bounded measurement noise (Y2 is h2 over X and the noise's support)
+    model = loads_model(ACC.read_text().replace('measurement = { kind = "gaussian", std = [0.01] }',
+                                                'measurement = { kind = "uniform", lower = [-0.02], upper = [0.02] }'),
+                        "acc_uniform.toml")
     inst = model.network("B").instances[0]
     bounded = synthesize_local_barrier(inst.subsystem, inst.estimator, inst.controller, "B",
                                        BarrierOptions(domain="assumed"))

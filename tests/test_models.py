@@ -108,21 +108,22 @@ def test_monte_carlo_matches_exact_probability_1d():
     assert lo <= exact <= hi, (lo, exact, hi)
 
 
-def test_noise_free_simulation_equals_hand_loop():
+def test_noise_free_simulation_equals_hand_loop(tmp_path):
     text = ACC.read_text().replace("std = [0.01, 0.01]", "std = [0.0, 0.0]").replace("std = [0.01]", "std = [0.0]")
     text = text.replace("count = 1000", "count = 3")
-    path = Path(__file__).with_name("_acc3_noise_free.toml")
+    path = tmp_path / "acc3_noise_free.toml"
     path.write_text(text)
-    try:
-        model = load_model(path)
-    finally:
-        path.unlink()
+    model = load_model(path)
     net = model.network("A")
-    result = simulate(net, 4, 10, rng=0, initial="corners", record="car3", record_runs=4)
-    corners = Box(("d", "v"), [1.0, -0.4], [1.5, 0.4]).corners()
-    for run in range(4):
-        x = np.tile(corners[run % 4], (3, 1))
-        xh = x.copy()
+    result = simulate(net, 20, 10, rng=0, initial="corners", record="car3", record_runs=20)
+    # the vertices of I0 = X_a x X_a (the paper's independent estimate): 4 per component, 16 pairs
+    vertices = net.instances[0].subsystem.initial_pairs.vertices()
+    assert vertices.shape == (16, 4)
+    assert {tuple(v) for v in vertices} == {(d, v, dh, vh) for d in (1.0, 1.5) for v in (-0.4, 0.4)
+                                            for dh in (1.0, 1.5) for vh in (-0.4, 0.4)}
+    for run in range(20):
+        x = np.tile(vertices[run % 16, :2], (3, 1))
+        xh = np.tile(vertices[run % 16, 2:], (3, 1))
         traj = [x[2].copy()]
         for _ in range(10):
             v_prev = np.concatenate([[0.0], x[:-1, 1]])

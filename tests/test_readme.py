@@ -18,3 +18,14 @@ def test_readme_main_command_runs_the_bundled_example():
     assert first in readme
     assert readme.index(first) < readme.index("pip install -e '.[test]'")
     assert (ROOT / "examples" / "acc_platoon.toml").exists()
+
+
+def test_readme_python_example_runs(monkeypatch, capsys):
+    """The "Use from Python" block of the README, executed as written (from the repository root)."""
+    readme = (ROOT / "README.md").read_text()
+    section = readme[readme.index("## Use from Python"):]
+    code = section[section.index("```python") + len("```python"):section.index("```", section.index("```python") + 3)]
+    monkeypatch.chdir(ROOT)
+    exec(compile(code, "README.md", "exec"), {})
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("verified ") and "unsafe_before_exit" in out[0]

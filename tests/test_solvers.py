@@ -77,3 +77,14 @@ def test_mosek_data_layout_and_refusal():
     if reason is not None:  # not installed or not licensed here: refused with the reason, never a traceback
         with pytest.raises(SolverUnavailableError, match="mosek|MOSEK"):
             get_backend("mosek")
+
+
+def test_inaccurate_infeasibility_is_not_infeasible():
+    from netbarrier.solvers.base import SolverStatus
+    from netbarrier.solvers.clarabel_backend import STATUS_MAP as CLARABEL
+    from netbarrier.solvers.scs_backend import STATUS_MAP as SCS
+
+    assert CLARABEL["AlmostPrimalInfeasible"] is SolverStatus.ALMOST_INFEASIBLE
+    assert CLARABEL["AlmostDualInfeasible"] is SolverStatus.ALMOST_UNBOUNDED
+    assert SCS[-7] is SolverStatus.ALMOST_INFEASIBLE and SCS[-6] is SolverStatus.ALMOST_UNBOUNDED
+    assert not SolverStatus.ALMOST_INFEASIBLE.has_solution

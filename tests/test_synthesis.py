@@ -104,7 +104,7 @@ NO_CONTROLLER = NO_CONTROLLER.replace("count = 1000", "count = 4").replace("runs
     .replace("degree = 4", "degree = 2")
 
 
-def test_run_without_a_controller_synthesizes_one_and_simulates_it(tmp_path):
+def test_run_without_a_controller_synthesizes_one_and_simulates_it(tmp_path, capsys):
     path = tmp_path / "acc_nocontroller.toml"
     path.write_text(NO_CONTROLLER)
     assert loads_model(NO_CONTROLLER).controllers() == ()
@@ -124,14 +124,19 @@ def test_run_without_a_controller_synthesizes_one_and_simulates_it(tmp_path):
                  "--no-cache"]) == 0
     saved = json.loads((tmp_path / "certificates.json").read_text())
     assert saved["certificates"][0]["controller"]["name"] == "synthesized"
-    assert main(["verify", str(tmp_path / "certificates.json"), str(path)]) == 0
+    assert saved["certificates"][0]["controller"]["synthesized"]
+    # the law is not in the model: verified from the file only when asked, and the output says so
+    assert main(["verify", str(tmp_path / "certificates.json"), str(path)]) == 1
+    assert "--saved-controller" in capsys.readouterr().out
+    assert main(["verify", str(tmp_path / "certificates.json"), str(path), "--saved-controller"]) == 0
+    assert "controller taken from the certificate file" in capsys.readouterr().out
 
 
 def test_polynomial_subsystem_is_designed_from_its_linearisation():
     text = (ROOT / "examples" / "room_temperature.toml").read_text()
     text = text[:text.index("[types.room.controllers]")] + text[text.index("[network]"):]
     model = loads_model(text.replace("count = 100", "count = 3"), "rooms.toml")
-    sub, est, _ = model._built[model.distinct_subsystems()[0][:2]]
+    sub, est = model.subsystem(*model.distinct_subsystems()[0][:2])
     *_, xs, us = linear_model(sub, est)
     assert abs(xs[0]) < 1e-9 and 0 < us[0] < 1  # the heater duty that holds 20 C
     lmi = synthesize_controller(sub, est, SynthesisOptions(decays=(0.95, 1.0), domain="strict"))

@@ -1,9 +1,32 @@
 """netbarrier: compositional safety controllers with formal probability guarantees
-for networks of partially-observed stochastic control systems."""
+for networks of partially-observed stochastic control systems.
+
+The library API (imported lazily, so ``import netbarrier`` stays cheap)::
+
+    import netbarrier as nb
+    model = nb.load_model("examples/acc_platoon.toml")
+    result = nb.run(model, nb.RunOptions(runs=200))
+    result.summary["guarantees"]          # every bound, its theorem and its event
+
+=====================================  ===============================================
+name                                   what it is
+=====================================  ===============================================
+``load_model``, ``loads_model``        a model file (TOML) to a :class:`Model`
+``run``, ``RunOptions``, ``RunResult``  the whole job: certificates, compositions, Monte Carlo
+``certify_approach``                   local certificates of one approach and both compositions
+``synthesize_local_barrier``,          one local barrier search (SPEC 2), validated
+``BarrierOptions``
+``simulate``                           the closed-loop Monte Carlo (SPEC 7)
+``find_witness``                       the lower side of the bracket (SPEC 7.1)
+``Event``, ``certified_event``         the one event table
+``verify_certificate``                 the independent validator of an SOS result (SPEC 5)
+=====================================  ===============================================
+"""
 
 __version__ = "0.1.0"
 
 from .errors import (  # noqa: E402
+    EnvironmentFailure,
     ModelError,
     NetbarrierError,
     PolynomialError,
@@ -13,6 +36,23 @@ from .errors import (  # noqa: E402
 )
 from .poly import ParametricPolynomial, Polynomial, expectation, gaussian_moments, variables  # noqa: E402
 
+_LAZY = {
+    "load_model": "io", "loads_model": "io.model_file", "Model": "io.model_file",
+    "run": "runner", "RunOptions": "runner", "RunResult": "runner",
+    "certify_approach": "pipeline", "synthesize_local_barrier": "certificates", "BarrierOptions": "certificates",
+    "simulate": "simulate", "find_witness": "witness", "Event": "events", "certified_event": "events",
+    "verify_certificate": "verify",
+}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module 'netbarrier' has no attribute {name!r}")
+
+
 __all__ = [
     "__version__",
     "NetbarrierError",
@@ -21,9 +61,11 @@ __all__ = [
     "SOSProgramError",
     "SolverUnavailableError",
     "ModelError",
+    "EnvironmentFailure",
     "Polynomial",
     "ParametricPolynomial",
     "variables",
     "expectation",
     "gaussian_moments",
+    *_LAZY,
 ]

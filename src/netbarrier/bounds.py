@@ -42,9 +42,11 @@ class Bound:
         return 1.0 - self.value
 
     def to_dict(self) -> dict:
-        return {"value": self.value, "safety_probability_lower_bound": self.safety, "theorem": self.theorem,
+        # a formula's value, not yet a guarantee: whether it is one depends on where it came from,
+        # so no key here says "lower bound" (the composition and the CLI add that label)
+        return {"value": self.value, "one_minus_value": self.safety, "theorem": self.theorem,
                 "branch": self.branch, "event": self.event, "constants": dict(self.constants),
-                "unclipped": self.raw, "useful": self.useful}
+                "unclipped": self.raw, "below_one": self.useful}
 
 
 def _clip(x: float) -> float:

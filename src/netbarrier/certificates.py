@@ -4,7 +4,7 @@
 cond.      polynomial identity (sum form, ``u = l(xh, wh)`` substituted)   set
 =========  =============================================================  ======================
 A1 / B1    ``B - alpha |[h1(x); h1(xh)]|^2``   (B1: ``B - alpha |h1(xh)|^2``)  everywhere (SOS)
-A2 / B2    ``gamma - B``                                                    ``X_a x X_a`` / ``X_a``
+A2 / B2    ``gamma - B``                                                    ``I0`` / its projection on ``xh``
 A3 / B3    ``B - lambda``                                                   ``X_b,k x X`` / ``X_b,k^eps``
 exits      ``B - lambda`` (``strict`` domain mode only)                     each half-space outside ``X``
 inputs     ``B - lambda`` (``input_bounds`` only)                           ``{l_j >= hi_j}``, ``{l_j <= lo_j}`` in ``X x X x W``
@@ -52,7 +52,8 @@ class BarrierOptions:
     rho_bound : float
         Upper bound of rho~ in "bounded" mode, its value in "fixed" mode (default 4e-8).
     alpha : float
-        alpha in ``B >= alpha |h1|^2`` (default 1e-5).
+        alpha in ``B >= alpha |h1|^2`` (default 1e-5).  ``0`` asks only ``B >= 0``, all that the sound
+        union needs; the paper-max composition needs ``alpha > 0``.
     unsafe_level : float
         lambda (default 1).
     domain : {"strict", "assumed"}
@@ -103,8 +104,8 @@ class BarrierOptions:
             raise ModelError(f"domain must be 'strict' or 'assumed', got {self.domain!r}")
         if self.measurement_model not in ("error-bounded", "paper"):
             raise ModelError(f"measurement_model must be 'error-bounded' or 'paper', got {self.measurement_model!r}")
-        if self.alpha <= 0 or self.unsafe_level <= 0 or self.epsilon <= 0 or self.rho_bound < 0:
-            raise ModelError("alpha, unsafe_level and epsilon must be > 0 and rho_bound >= 0")
+        if self.alpha < 0 or self.unsafe_level <= 0 or self.epsilon <= 0 or self.rho_bound < 0:
+            raise ModelError("unsafe_level and epsilon must be > 0, alpha and rho_bound >= 0")
 
 
 @dataclass(frozen=True, eq=False)
@@ -166,6 +167,11 @@ def _closed_loop(sub: Subsystem, est: Estimator, ctrl: Controller, space, ext, s
     est_sub = {}
     for name in est.space:
         est_sub[name] = var[name] if name in var else zero
+    if est.exact:  # fully observed: the law reads the true state and the true internal inputs
+        for s in sub.states:
+            est_sub[hat(s)] = state_of[s]
+        for w in sub.internal_inputs:
+            est_sub[hat(w)] = var.get(w, zero)
     law = [p.compose(est_sub) for p in ctrl.law]
     sub_map = {}
     for name in sub.space:
@@ -182,7 +188,7 @@ def _closed_loop(sub: Subsystem, est: Estimator, ctrl: Controller, space, ext, s
     for k, name in enumerate(est.measurements):
         est_map[name] = y2[k]
     true_next = [f.compose(sub_map) for f in sub.dynamics]
-    est_next = [f.compose(est_map) for f in est.dynamics]
+    est_next = list(true_next) if est.exact else [f.compose(est_map) for f in est.dynamics]
     return true_next, est_next, law
 
 
@@ -216,7 +222,15 @@ def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
     errors = tuple(f"e_{s}" for s in xs) if approach == "B" and opts.measurement_model == "error-bounded" else ()
     ys = tuple(f"ybox_{k}" for k in range(len(sub.measurement))) if approach == "B" and \
         opts.measurement_model == "paper" else ()
-    if approach == "A":
+    exact = est.exact
+    if exact and approach != "A":
+        raise ModelError(f"subsystem {sub.name!r} is fully observed (estimator kind exact): use approach A, "
+                         f"whose barrier B(x) is the classical stochastic barrier")
+    if exact:
+        xh, wh = (), ()
+        space = xs + ws
+        barrier_vars = xs
+    elif approach == "A":
         space = xs + xh + ws + wh
         barrier_vars = xs + xh
     else:
@@ -241,7 +255,7 @@ def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
     lam = opts.unsafe_level
     mult = opts.multiplier_degree
     X = sub.state_set
-    Xh = Box(xh, X.lower, X.upper)
+    Xh = Box(xh, X.lower, X.upper) if xh else None
     W = sub.internal_input_set
     p = max(1, len(ws))
     keep = (lambda name: (only is None or only == name) and name != drop)
@@ -253,24 +267,34 @@ def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
     for h in h1:
         if approach == "A":
             energy = energy + h.compose(to_space) ** 2
-        energy = energy + h.compose(to_hat) ** 2
+        if not exact:
+            energy = energy + h.compose(to_hat) ** 2
     label = "A" if approach == "A" else "B"
     if keep(f"{label}1"):
         prog.add_sos(barrier - opts.alpha * energy, f"{label}1")
     # (2) initial set, (3) unsafe set
-    Xa = sub.initial_set
+    pairs = sub.initial_pairs  # I0: A2 on the pairs, B2 on their projection on xh (SPEC 1)
     if keep(f"{label}2"):
-        init = _box(barrier_vars, [Xa, Xa] if approach == "A" else [Xa])
+        if exact:
+            init = Box(xs, pairs.state.lower, pairs.state.upper)
+        elif approach == "A":
+            init = pairs.as_set(xs, xh, xs + xh)
+        else:
+            init = Box(xh, pairs.estimate_box().lower, pairs.estimate_box().upper)
         prog.add_nonnegative_on(gamma - barrier, init, f"{label}2", mult)
     for k, piece in enumerate(sub.unsafe_set.boxes):
         name = f"{label}3.{k}"
         if keep(name):
-            region = _box(barrier_vars, [piece, X]) if approach == "A" else inflate(
-                Box(xh, piece.lower, piece.upper), opts.epsilon)
+            if exact:
+                region = piece
+            elif approach == "A":
+                region = _box(barrier_vars, [piece, X])
+            else:
+                region = inflate(Box(xh, piece.lower, piece.upper), opts.epsilon)
             prog.add_nonnegative_on(barrier - lam, region, name, mult)
     # exits of the domain (strict mode): one half-space per face
     if opts.domain == "strict":
-        for names in ((xs, xh) if approach == "A" else (xh,)):
+        for names in ((xs,) if exact else (xs, xh) if approach == "A" else (xh,)):
             for j, n in enumerate(names):
                 for side, g in (("hi", var[n] - X.upper[j]), ("lo", X.lower[j] - var[n])):
                     name = f"exit.{n}.{side}"
@@ -279,7 +303,14 @@ def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
     if opts.input_bounds:
         _add_input_conditions(prog, sub, est, ctrl, space, barrier - lam, approach, mult, keep)
     # (4) decrease
-    if approach == "A":
+    if exact:
+        state_of = {s: Polynomial.variable(s, ext) for s in xs}
+        true_next, _, _ = _closed_loop(sub, est, ctrl, space, ext, state_of)
+        successor = true_next + [Polynomial.variable(n, ext) for n in ws]
+        inputs_energy = sum((var[n] ** 2 for n in ws), Polynomial.zero(space)) * (1.0 / p)
+        domain = _box(space, [X] + ([W] if ws else []))
+        in_energy = _energy(W, p) if ws else 0.0
+    elif approach == "A":
         state_of = {s: Polynomial.variable(s, ext) for s in xs}
         true_next, est_next, _ = _closed_loop(sub, est, ctrl, space, ext, state_of)
         successor = true_next + est_next + [Polynomial.variable(n, ext) for n in ws + wh]
@@ -328,11 +359,15 @@ def _add_input_conditions(prog, sub, est, ctrl, space, excess, approach, mult, k
     zero = Polynomial.zero(space)
     to_space = {n: Polynomial.variable(n, space) if n in space else zero for n in est.space}
     X = sub.state_set
-    xh = tuple(hat(s) for s in sub.states)
-    boxes = [Box(xh, X.lower, X.upper)] + ([X] if approach == "A" else [])
-    if sub.internal_inputs:
-        boxes.append(Box(tuple(hat(w) for w in sub.internal_inputs), sub.internal_input_set.lower,
-                         sub.internal_input_set.upper))
+    if est.exact:  # the law reads x and w themselves
+        to_space.update({hat(n): Polynomial.variable(n, space) for n in sub.states + sub.internal_inputs})
+        boxes = [X] + ([sub.internal_input_set] if sub.internal_inputs else [])
+    else:
+        xh = tuple(hat(s) for s in sub.states)
+        boxes = [Box(xh, X.lower, X.upper)] + ([X] if approach == "A" else [])
+        if sub.internal_inputs:
+            boxes.append(Box(tuple(hat(w) for w in sub.internal_inputs), sub.internal_input_set.lower,
+                             sub.internal_input_set.upper))
     for j, u in enumerate(sub.inputs):
         law = ctrl.law[j].compose(to_space)
         hi, lo = sub.input_set.upper[j], sub.input_set.lower[j]
@@ -345,16 +380,21 @@ def _add_input_conditions(prog, sub, est, ctrl, space, excess, approach, mult, k
 
 
 def _measurement_box(sub: Subsystem, ys) -> Box:
-    """``Y2`` for the "paper" model: the interval range of ``h2`` over ``X`` with noise at +-4 std."""
+    """``Y2`` for the "paper" model: an interval outer bound of ``h2`` over ``X`` and the support of the
+    measurement noise.  Unbounded noise (Gaussian) has no support box: the model is refused."""
     from .network import polynomial_range
 
-    model = sub.measurement_noise_model
-    std = np.sqrt(np.diag(getattr(model, "covariance", np.zeros((model.dim, model.dim)))))
+    support = sub.measurement_noise_model.support()
+    if support is None:
+        raise ModelError(f"subsystem {sub.name!r}: the 'paper' measurement model needs bounded measurement noise "
+                         f"(Y2 must contain every measurement); this noise is unbounded or its support is unknown, "
+                         f"use certificate.measurement_model = \"error-bounded\"")
     lower, upper = [], []
     for h in sub.measurement:
         names = sub.states + sub.measurement_noise
         poly = Polynomial(names, h.exponents[:, [sub.space.index(n) for n in names]], h.coefficients)
-        box = Box(names, np.concatenate([sub.state_set.lower, -4 * std]), np.concatenate([sub.state_set.upper, 4 * std]))
+        box = Box(names, np.concatenate([sub.state_set.lower, support[0]]),
+                  np.concatenate([sub.state_set.upper, support[1]]))
         lo, hi = polynomial_range(poly, box)
         lower.append(lo)
         upper.append(hi)

@@ -8,7 +8,6 @@ The CLI only translates: every computation lives in the library modules.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import sys
@@ -45,61 +44,28 @@ def _check(args) -> int:
     from .io import load_model
 
     model = load_model(args.model)
-    print(model.summary())
-    for problem in model.range_problems():
+    print(model.summary(None if args.verbose else 5))
+    problems = model.range_problems()
+    for problem in problems if args.verbose else problems[:5]:
         print(f"warning: {problem} (the sound composition will refuse this edge)")
+    if len(problems) > 5 and not args.verbose:
+        print(f"warning: ... and {len(problems) - 5} more uncovered edges (--verbose lists all)")
     return 0
 
 
-def _approaches(model, requested):
-    return tuple(requested) if requested else model.certificate.approaches
+def _reporter(quiet: bool):
+    """The progress callback of :func:`netbarrier.run.run`: one line per phase on stderr, with the
+    seconds since the command started (the same on a terminal and off one); None when quiet."""
+    import time
 
+    started = time.perf_counter()
+    if quiet:
+        return None
 
-def _controllers(model, domain, args):
-    """The model and the controller name to certify: synthesized when asked or when the model has none."""
-    from .pipeline import SYNTHESIZED, synthesize_controllers
+    def report(phase, message):
+        print(f"[{time.perf_counter() - started:6.1f} s] {phase}: {message}", file=sys.stderr, flush=True)
 
-    if not (args.synthesize or not model.controllers()):
-        return model, None, []
-    bar = _bar(len(model.distinct_subsystems()), "synthesis", args.quiet)
-    model, records = synthesize_controllers(model, domain, args.refine_budget, bar)
-    if bar is not None:
-        bar.close()
-    if SYNTHESIZED not in model.controllers():
-        failed = [f"{r['type']} {r['parameters']}: " + "; ".join(a["reason"] for a in r["lmi"]) for r in records
-                  if "refinement" not in r]
-        raise _NoController("no controller could be synthesized: " + " | ".join(failed))
-    if not args.quiet:
-        for r in records:
-            ref = r["refinement"]
-            bound = (f"certified local bound {ref['best']['bound']:.4g}, from {ref['start']['bound']:.4g} at the "
-                     f"LMI design" if ref["best"]["status"] == "verified" else "no certificate verified")
-            print(f"synthesized for {r['type']} {r['parameters'] or ''}: {ref['law']} ({bound}, "
-                  f"{len(ref['history'])} evaluations)", file=sys.stderr)
-    return model, SYNTHESIZED, records
-
-
-class _NoController(Exception):
-    """No controller was given and none could be synthesized (exit status 1)."""
-
-
-def _certify(model, approaches, domain, args, controller=None):
-    from .jobs import ResultCache, default_cache_dir
-    from .pipeline import certify_approach
-
-    cache = None if args.no_cache else ResultCache(args.cache or default_cache_dir())
-    bar = _bar(len(approaches) * len(model.distinct_subsystems()), "certificates", args.quiet)
-    reports = [certify_approach(model, a, domain, bar, args.jobs, args.cluster, cache, controller)
-               for a in approaches]
-    if bar is not None:
-        bar.close()
-    if not args.quiet:
-        for rep in reports:
-            st = rep.stats
-            print(f"[{rep.approach}] {st.problems} local problems, {st.distinct} distinct, {st.cache_hits} from "
-                  f"the cache, {st.solved} solved in {st.seconds:.1f} s" +
-                  (f"; raised: {', '.join(st.raised)}" if st.raised else ""), file=sys.stderr)
-    return reports
+    return report
 
 
 def _bar(total, desc, quiet):
@@ -110,78 +76,49 @@ def _bar(total, desc, quiet):
     return tqdm(total=total, desc=desc, unit="subsystem")
 
 
+def _cache(args):
+    from .jobs import ResultCache, default_cache_dir
+
+    return None if args.no_cache else ResultCache(args.cache or default_cache_dir())
+
+
 def _run(args) -> int:
     """validate -> local certificates -> compositions -> bounds -> Monte Carlo -> report."""
-    import time
     from pathlib import Path
 
-    from .figures import plot_trajectories
-    from .inputs import check_input_bounds
     from .io import load_model
-    from .published import check_published
-    from .report import html_report, markdown, summary
-    from .simulate import simulate
+    from .runner import RunOptions, guarantee_text, run, write_outputs
 
-    started = time.perf_counter()
+    progress = _reporter(args.quiet)
     model = load_model(args.model)
-    domain = args.domain or model.certificate.domain
-    timings = {"load_s": time.perf_counter() - started}
-    t = time.perf_counter()
-    model, controller, synthesis = _controllers(model, domain, args)
-    timings["synthesis_s"] = time.perf_counter() - t
-    t = time.perf_counter()
-    reports = _certify(model, _approaches(model, args.approach), domain, args, controller)
-    timings["certificates_s"] = time.perf_counter() - t
-    out = Path(args.out) if args.out else None
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-    t = time.perf_counter()
-    runs = args.runs or model.simulation.runs
-    seed = model.simulation.seed if args.seed is None else args.seed
-    monte_carlo, figures, input_warnings = {}, {}, []
-    for rep in reports:
-        network = model.network(rep.controller)
-        middle = network.instances[len(network) // 2].name
-        monte_carlo[rep.approach] = simulate(network, runs, model.horizon, rng=seed, initial=model.simulation.initial,
-                                             memory_budget_mb=model.simulation.memory_budget_mb, record=middle,
-                                             progress=False if args.quiet else None)
-        if out is not None:
-            inst = network.instances[network.index(middle)]
-            figures[f"controller {rep.approach}"] = plot_trajectories(
-                monte_carlo[rep.approach], inst.subsystem, out / f"trajectories_{rep.approach}.png",
-                f"controller {rep.approach}, {middle}: 10 noise realisations")
-        inst = network.instances[0]
-        for check in check_input_bounds(inst.subsystem, inst.estimator, inst.controller):
-            if not check.certified:
-                input_warnings.append(f"controller {rep.approach}: {check.input} is not certified within its "
-                                      f"{check.side} bound {check.bound:g} on X x W; worst value "
-                                      f"{check.worst_value:.4g} at {check.worst_point}")
-    timings["monte_carlo_s"] = time.perf_counter() - t
-    timings["total_s"] = time.perf_counter() - started
-    data = summary(model, reports, monte_carlo, check_published(), timings, domain)
-    data["input_warnings"] = input_warnings
-    data["local_problems"] = {rep.approach: dataclasses.asdict(rep.stats) for rep in reports}
-    data["synthesis"] = synthesis
-    if out is not None:
-        text = markdown(data, figures)
-        (out / "report.md").write_text(text)
-        (out / "report.html").write_text(html_report(text, figures))
-        (out / "summary.json").write_text(json.dumps(data, indent=2, default=str))
+    if progress:
+        progress("model", f"{model.name}: {len(model.instances)} instances, {len(model.distinct_subsystems())} "
+                          f"distinct subsystems, horizon {model.horizon}")
+    options = RunOptions(approaches=tuple(args.approach) if args.approach else None, domain=args.domain,
+                         runs=args.runs, seed=args.seed, jobs=args.jobs, cluster=args.cluster, cache=_cache(args),
+                         synthesize=args.synthesize, refine_budget=args.refine_budget,
+                         out=Path(args.out) if args.out else None)
+    bar = _bar(len(options.approaches or model.certificate.approaches) * len(model.distinct_subsystems()),
+               "local problems", args.quiet)
+    result = run(model, options, progress, bar)
+    if bar is not None:
+        bar.close()
+    if result.failure is not None:
+        print(f"netbarrier: {result.failure}", file=sys.stderr)
+        return 1
+    paths = write_outputs(result, args.out) if args.out else None
     if not args.quiet:
-        for g in data["guarantees"]:
-            value = g["safety_probability_lower_bound"]
-            if g["status"] == "small-gain-violated" and g["constants"].get("cycle"):
-                cycle = g["constants"]["cycle"]
-                names = " -> ".join(cycle[:4] + (["..."] if len(cycle) > 4 else []) + cycle[:1])
-                text = f"cycle {names} ({len(cycle)} instances) has gain {g['constants']['max_cycle_gain']:.4g} >= 1"
-            elif g["semantics"] == "paper-max":
-                text = f"paper's formula gives {value} (NOT a guarantee: SPEC 4.1)" if value is not None else "-"
-            else:
-                text = f"safety >= {value}" if g["status"] == "verified" else "no guarantee"
-            print(f"[{g['approach']}] {g['semantics']:<11} {g['status']:<18} {text}  ({g['event']})")
+        for g in result.summary["guarantees"]:
+            print(f"[{g['approach']}] {g['semantics']:<11} {g['status']:<18} {guarantee_text(g)}  ({g['event']})")
+        if paths:
+            print(f"report: {paths[0]}\nsummary: {paths[1]}")
     if args.json:
-        print(json.dumps(data, default=str))
-    return 0 if any(rep.any_verified() for rep in reports) else 1
+        print(json.dumps(result.summary, default=str))
+    if result.contradicted:
+        approach, g = result.contradicted[0]
+        print(f"netbarrier: internal error: the Monte Carlo contradicts the verified bound of approach {approach} "
+              f"({g.warnings[-1]}); no guarantee is given (please report this model)", file=sys.stderr)
+    return result.exit_status
 
 
 def _bound(args) -> int:
@@ -220,35 +157,33 @@ def _simulate(args) -> int:
                       initial=model.simulation.initial, progress=False if args.quiet else None)
     data = result.to_dict()
     data["controller"] = controller
-    print(json.dumps(data))
+    if args.json:
+        print(json.dumps(data))
+        return 0
+    print(f"controller {controller}: {result.runs} runs of T = {result.horizon} from I0 ({model.simulation.initial})")
+    print(f"{'event':<38} {'count':>7} {'frequency':>10} {'95 % upper':>11}")
+    for name, ev in result.events.items():
+        print(f"{name:<38} {ev.count:>7} {ev.frequency:>10.4g} {ev.upper_bound:>11.4g}")
     return 0
 
 
 def _synthesize(args) -> int:
     from pathlib import Path
 
+    from .certificate_file import certificates_document
     from .io import load_model
+    from .runner import certify, prepare_controllers
 
     model = load_model(args.model)
     domain = args.domain or model.certificate.domain
-    model, controller, _ = _controllers(model, domain, args)
-    reports = _certify(model, _approaches(model, args.approach), domain, args, controller)
-    saved = {"netbarrier_certificates": 1, "model": model.name, "model_file": model.path, "domain": domain,
-             "certificates": []}
-    for rep in reports:
-        for type_name, params, count, r in rep.locals:
-            entry = {"type": type_name, "parameters": [list(p) for p in params], "approach": rep.approach,
-                     "status": r.status.value, "reason": r.reason, "degree": r.options.degree,
-                     "input_bounds": r.options.input_bounds}
-            if controller is not None:  # a synthesized law is not in the model file: save it
-                law = model._built[(type_name, params)][2][controller].law
-                entry["controller"] = {"name": controller, "laws": [p.to_json() for p in law]}
-            if r.verified:
-                c = r.constants
-                entry.update(r.barrier.to_json(), gamma=c.initial_level,
-                             psi=c.offset_sum, rho=c.gain_sum,
-                             decisions=[float(v) for v in r.verification.decisions])
-            saved["certificates"].append(entry)
+    progress = _reporter(args.quiet)
+    model, controller, _, failure = prepare_controllers(model, domain, args.synthesize, args.refine_budget, progress)
+    if failure is not None:
+        print(f"netbarrier: {failure}", file=sys.stderr)
+        return 1
+    approaches = tuple(args.approach) if args.approach else model.certificate.approaches
+    reports = certify(model, approaches, domain, controller, args.jobs, args.cluster, _cache(args), progress)
+    saved = certificates_document(model, reports)
     out = Path(args.out or ".")
     out.mkdir(parents=True, exist_ok=True)
     path = out / "certificates.json"
@@ -258,60 +193,25 @@ def _synthesize(args) -> int:
 
 
 def _verify(args) -> int:
-    from pathlib import Path
-
+    """Re-validate certificates.json against the model: its controllers, domain mode and options."""
     from dataclasses import replace
 
-    from .certificates import revalidate_local_barrier
-    from .errors import ModelError
-    from .systems import make_controller
+    from .certificate_file import read_certificates, verify_saved_certificates
     from .io import load_model
     from .pipeline import barrier_options
-    from .poly import Polynomial
 
     model = load_model(args.model)
-    path = Path(args.certificates)
-    try:
-        saved = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ModelError(f"{path}: file not found") from None
-    except (OSError, ValueError) as exc:
-        raise ModelError(f"{path}: not a readable JSON certificate file ({exc})") from None
-    if not isinstance(saved, dict) or saved.get("netbarrier_certificates") != 1:
-        raise ModelError(f"{path}: not a netbarrier certificate file (key netbarrier_certificates missing)")
-    ok_all = True
-    for k, entry in enumerate(saved.get("certificates", [])):
-        try:
-            params = tuple(tuple(p) for p in entry["parameters"])
-            built = model._built.get((entry["type"], params))
-            if built is None:
-                raise ModelError(f"{path}: certificates[{k}] is for type {entry['type']!r} with parameters "
-                                 f"{dict(params)}, which the model {model.path} does not have")
-            if entry["status"] != "verified":
-                print(f"{entry['type']} {entry['approach']}: saved as {entry['status']}, nothing to verify")
-                ok_all = False
-                continue
-            sub, est, ctrls = built
-            opts = replace(barrier_options(model, saved.get("domain"), entry["degree"]),
-                           input_bounds=bool(entry.get("input_bounds", False)))
-            if "controller" in entry:
-                laws = tuple(Polynomial.from_json(p) for p in entry["controller"]["laws"])
-                ctrl = make_controller(sub, est, laws, entry["controller"]["name"])
-            else:
-                ctrl = ctrls[entry["approach"]]
-            claimed = {k: entry[k] for k in ("gamma", "psi", "rho")}
-            result = revalidate_local_barrier(sub, est, ctrl, entry["approach"], opts, entry["decisions"], claimed)
-            saved_barrier = Polynomial.from_json(entry)
-            if result.verified and not saved_barrier.equals(result.barrier):
-                ok_all = False
-                print(f"{entry['type']} {entry['approach']}: unverified (the saved barrier polynomial differs "
-                      f"from the one its decisions define)")
-                continue
-        except (KeyError, TypeError) as exc:
-            raise ModelError(f"{path}: certificates[{k}] is malformed (missing or bad {exc})") from None
-        ok_all &= result.verified
-        print(f"{entry['type']} {entry['approach']}: {result.status.value} ({result.reason})")
-    return 0 if ok_all else 1
+    saved = read_certificates(args.certificates)
+    domain = args.domain or model.certificate.domain
+
+    def expected(approach, synthesized):
+        opts = barrier_options(model, domain)
+        return replace(opts, input_bounds=True) if synthesized else opts
+
+    checks = verify_saved_certificates(model, saved, expected, args.saved_controller, args.certificates)
+    for check in checks:
+        print(f"{check.label}: {'verified' if check.verified else 'unverified'}: {check.message}")
+    return 0 if checks and all(c.verified for c in checks) else 1
 
 
 class _ArgumentParser(argparse.ArgumentParser):
@@ -402,11 +302,17 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--runs", type=_int_in(1, MAX_RUNS), default=None, help=f"1..{MAX_RUNS} (default: the model's)")
     sim.add_argument("--seed", type=_int_in(0, MAX_SEED), default=None, help="0 <= seed < 2^63 (default: the model's)")
     sim.add_argument("--controller", default=None, help="controller name (default: the first)")
+    sim.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     sim.add_argument("--quiet", action="store_true")
     sim.set_defaults(handler=_simulate)
     ver = sub.add_parser("verify", help="re-validate saved certificates against a model")
     ver.add_argument("certificates", help="certificates.json written by synthesize")
     ver.add_argument("model")
+    ver.add_argument("--domain", choices=("strict", "assumed"), default=None,
+                     help="domain mode the certificates must have been computed in (default: the model's)")
+    ver.add_argument("--saved-controller", action="store_true",
+                     help="verify certificates of synthesized controllers with the law saved in the file "
+                          "(it is not in the model); the output says so")
     ver.set_defaults(handler=_verify)
     bnd = sub.add_parser("bound", help="Theorem 3.3 / c-martingale calculator (optionally + Theorem 3.6)")
     bnd.add_argument("--gamma", type=_number(0), required=True, help="initial level gamma >= 0")
@@ -421,6 +327,7 @@ def build_parser() -> argparse.ArgumentParser:
     bnd.set_defaults(handler=_bound)
     check = sub.add_parser("check", help="validate a model file and print a summary")
     check.add_argument("model", help="model file (.toml)")
+    check.add_argument("--verbose", action="store_true", help="list every distinct subsystem and uncovered edge")
     check.set_defaults(handler=_check)
     solvers = sub.add_parser("solvers", help="list installed solver backends")
     solvers.set_defaults(handler=lambda args: _list_solvers())
@@ -482,9 +389,6 @@ def main(argv=None) -> int:
             raise
         print(f"netbarrier: error: {exc}", file=sys.stderr)
         return 2
-    except _NoController as exc:
-        print(f"netbarrier: {exc}", file=sys.stderr)
-        return 1
     except Exception as exc:  # a bug: one line unless --debug, distinct exit status
         if args.debug:
             raise

@@ -62,7 +62,15 @@ class LocalConstants:
 
 @dataclass(frozen=True)
 class Guarantee:
-    """A composed guarantee: ``safety_probability_lower_bound = 1 - delta (- theta)`` for ``event``."""
+    """A composed bound on the probability of ``event`` within the horizon.
+
+    ``delta`` is the barrier part and ``theta`` the estimation-error part (approach B); the
+    bound on the event is ``delta + theta`` and ``safety = 1 - delta - theta``.  For
+    ``sound-union`` with status ``verified`` that is a certified lower bound on the safety
+    probability; ``paper-max`` numbers are the paper's formula only (SPEC 4.1) and are never
+    serialised under a key called a lower bound.  ``event_id`` is the
+    :class:`netbarrier.events.Event` value the Monte Carlo compares against.
+    """
 
     semantics: str
     event: str
@@ -73,11 +81,27 @@ class Guarantee:
     theorem: str
     constants: dict = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    event_id: str | None = None
+
+    @property
+    def failure_bound(self) -> float | None:
+        """``delta + theta`` (clipped to 1), the number compared with the event's frequency."""
+        if self.delta is None:
+            return None
+        return min(1.0, self.delta + (self.theta or 0.0))
 
     def to_dict(self) -> dict:
-        return {"semantics": self.semantics, "event": self.event, "status": self.status, "delta": self.delta,
-                "theta": self.theta, "safety_probability_lower_bound": self.safety_probability_lower_bound,
-                "theorem": self.theorem, "constants": dict(self.constants), "warnings": list(self.warnings)}
+        out = {"semantics": self.semantics, "event": self.event, "event_id": self.event_id, "status": self.status,
+               "delta": self.delta, "theta": self.theta, "theorem": self.theorem,
+               "constants": dict(self.constants), "warnings": list(self.warnings)}
+        if self.semantics == "sound-union":
+            certified = self.status == "verified"
+            out["failure_probability_upper_bound"] = self.failure_bound if certified else None
+            out["safety_probability_lower_bound"] = self.safety_probability_lower_bound if certified else None
+        else:  # not a guarantee: the paper's formula, labelled as such
+            out["paper_formula_failure"] = self.failure_bound
+            out["paper_formula_safety"] = self.safety_probability_lower_bound
+        return out
 
 
 # ------------------------------------------------------------------- sound union

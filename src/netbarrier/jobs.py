@@ -81,6 +81,7 @@ from .certificates import BarrierOptions, LocalBarrierResult, revalidate_local_b
 from .composition import LocalConstants
 from .errors import EnvironmentFailure, ModelError, ProblemTooLarge
 from .poly import Polynomial
+from .sets import Box
 from .spsf import SPSFResult, polynomial_spsf, quadratic_spsf
 from .systems import Controller, Estimator, Subsystem
 from .verify import CertificateStatus, Verification, VerificationSettings
@@ -103,6 +104,7 @@ class LocalProblem:
     options: BarrierOptions
     decays: tuple | None
     horizon: int
+    deviation: Box | None = None  # approach B: the neighbours' w - wh per internal input (SPEC 4.2)
 
     @property
     def label(self) -> str:
@@ -167,7 +169,7 @@ def code_fingerprint() -> str:
 def problem_key(problem: LocalProblem) -> str:
     """Content address of a local problem (instance names and parameter labels excluded)."""
     content = [CACHE_FORMAT, code_fingerprint(), problem.approach, problem.subsystem, problem.estimator,
-               problem.controller, problem.options, problem.decays, problem.horizon]
+               problem.controller, problem.options, problem.decays, problem.horizon, problem.deviation]
     text = json.dumps(_canonical(content), separators=(",", ":"), allow_nan=True)
     return hashlib.sha256(text.encode()).hexdigest()
 
@@ -355,9 +357,10 @@ def local_spsf(problem: LocalProblem) -> SPSFResult | None:
     p, opts = problem, problem.options
     if p.approach != "B":
         return None
-    candidates = [polynomial_spsf(p.subsystem, p.estimator, p.controller, opts.epsilon, p.horizon, degree=2)]
+    candidates = [polynomial_spsf(p.subsystem, p.estimator, p.controller, opts.epsilon, p.horizon, degree=2,
+                                  deviation=p.deviation)]
     try:
-        candidates.append(quadratic_spsf(p.subsystem, p.estimator, opts.epsilon, p.horizon))
+        candidates.append(quadratic_spsf(p.subsystem, p.estimator, opts.epsilon, p.horizon, p.deviation))
     except ModelError as exc:  # not linear, or not Luenberger: the polynomial SPSF alone
         candidates.append(SPSFResult("unavailable", str(exc), opts.epsilon))
     verified = [c for c in candidates if c.status == "verified"]

@@ -2,13 +2,14 @@
 
 An :class:`Edge` ``source.output -> target.input`` sets ``w_target[input] =
 y1_source[output]``; the estimators are wired the same way (``wh`` from the
-neighbours' estimates).  An internal input with no edge is 0 (the platoon
-leader).  Builders return edge lists for common topologies.
+neighbours' estimates).  An internal input with no edge takes its subsystem's
+unfed value ``w0`` (default 0; the platoon leader), which must lie in ``W``.  Builders return edge lists for common topologies.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from fractions import Fraction
 from itertools import product
 
 import numpy as np
@@ -69,6 +70,15 @@ class Network:
             if key in fed:
                 raise ModelError(f"internal input {e.input} of {e.target!r} is fed twice ({fed[key]} and {e.source})")
             fed[key] = e.source
+        for inst in instances:
+            sub = inst.subsystem
+            for j, name in enumerate(sub.internal_inputs):
+                value, W = sub.unfed_values[j], sub.internal_input_set
+                if (inst.name, j) not in fed and not W.lower[j] <= value <= W.upper[j]:
+                    raise ModelError(
+                        f"instance {inst.name!r}: internal input {name!r} has no incoming edge, so it takes its "
+                        f"unfed value {value:g} (types.{sub.name}.unfed_inputs, default 0), which is outside "
+                        f"W = [{W.lower[j]:g}, {W.upper[j]:g}]; every local certificate holds only for w in W")
         object.__setattr__(self, "instances", instances)
         object.__setattr__(self, "edges", edges)
         object.__setattr__(self, "_index", index)
@@ -127,30 +137,53 @@ def grid_edges(names, rows: int, cols: int, output: int = 0) -> list[Edge]:
 # ------------------------------------------------------------ range checking
 def _term_interval(lo, hi, e):
     if e == 0:
-        return 1.0, 1.0
+        return 1, 1
     cands = [lo**e, hi**e]
     if e % 2 == 0 and lo < 0 < hi:
-        cands.append(0.0)
+        cands.append(0)
     return min(cands), max(cands)
 
 
+def _down(q: Fraction) -> float:
+    """The largest float <= q."""
+    f = float(q)
+    return f if Fraction(f) <= q else float(np.nextafter(f, -np.inf))
+
+
+def _up(q: Fraction) -> float:
+    """The smallest float >= q."""
+    f = float(q)
+    return f if Fraction(f) >= q else float(np.nextafter(f, np.inf))
+
+
 def interval_range(poly: Polynomial, box_lower, box_upper) -> tuple[float, float]:
-    """A sound outer bound of ``poly`` over a box (natural interval extension, per term)."""
-    total_lo = total_hi = 0.0
-    for row, c in zip(poly.exponents.tolist(), poly.coefficients):
-        lo, hi = 1.0, 1.0
+    """A rigorous outer bound of ``poly`` over a box (natural interval extension, per term).
+
+    The arithmetic is exact (rationals) and the result is rounded outward, so the interval
+    contains the range in exact arithmetic, and is exact where the natural extension is.
+    """
+    lower = [Fraction(float(v)) for v in box_lower]
+    upper = [Fraction(float(v)) for v in box_upper]
+    total_lo = total_hi = Fraction(0)
+    for row, c in zip(poly.exponents.tolist(), poly.coefficients.tolist()):
+        lo = hi = Fraction(1)
         for j, e in enumerate(row):
-            a, b = _term_interval(box_lower[j], box_upper[j], e)
+            if e == 0:
+                continue
+            a, b = _term_interval(lower[j], upper[j], e)
             prods = [lo * a, lo * b, hi * a, hi * b]
             lo, hi = min(prods), max(prods)
+        c = Fraction(c)
         lo, hi = sorted((c * lo, c * hi))
         total_lo, total_hi = total_lo + lo, total_hi + hi
-    return total_lo, total_hi
+    return _down(total_lo), _up(total_hi)
 
 
 def polynomial_range(poly: Polynomial, box: Box, depth: int = 6) -> tuple[float, float]:
-    """Outer bound of ``poly`` over ``box`` refined by bisecting the widest side ``depth`` times."""
+    """Outer bound of ``poly`` over ``box`` refined by bisecting the widest side ``depth`` times
+    (rigorous: :func:`interval_range` on each piece; the pieces cover the box exactly)."""
     pieces = [(box.lower.astype(float), box.upper.astype(float))]
+    depth = depth if poly.degree > 1 else 0  # the natural extension of an affine polynomial is exact
     for _ in range(depth):
         nxt = []
         for lo, hi in pieces:

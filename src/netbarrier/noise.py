@@ -74,6 +74,12 @@ class GaussianNoise:
     def is_diagonal(self) -> bool:
         return bool(np.all(self.covariance == np.diag(np.diag(self.covariance))))
 
+    def support(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The smallest box holding every sample, or None when unbounded (any positive variance)."""
+        if np.any(np.diag(self.covariance) > 0):
+            return None
+        return self.mean.copy(), self.mean.copy()
+
     def sample(self, shape, rng) -> np.ndarray:
         rng = np.random.default_rng(rng)
         shape = (shape,) if np.isscalar(shape) else tuple(shape)
@@ -147,6 +153,10 @@ class UniformNoise:
     def expectation(self, poly, noise_variables):
         return expectation(poly, tuple(noise_variables), self.moments)
 
+    def support(self) -> tuple[np.ndarray, np.ndarray]:
+        """The box ``[lower, upper]`` itself."""
+        return np.array(self.lower, dtype=float), np.array(self.upper, dtype=float)
+
     def sample(self, shape, rng) -> np.ndarray:
         rng = np.random.default_rng(rng)
         shape = (shape,) if np.isscalar(shape) else tuple(shape)
@@ -192,6 +202,10 @@ class MomentTableNoise:
 
     def expectation(self, poly, noise_variables):
         return expectation(poly, tuple(noise_variables), self.moments)
+
+    def support(self) -> None:
+        """Unknown: a moment table does not bound the samples."""
+        return None
 
     def sample(self, shape, rng) -> np.ndarray:
         if self.samples is None:

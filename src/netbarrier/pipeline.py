@@ -7,21 +7,15 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field, replace
 
+import numpy as np
+
 from .certificates import BarrierOptions
 from .composition import Guarantee, compose_paper_max, compose_sound_union
 from .convert import best_max_form
+from .events import Event, certified_event
 from .io.model_file import Model
 from .jobs import LocalProblem, ResultCache, RunStats, solve_local_problems
-
-SOUND_EVENTS = {
-    ("A", "strict"): "some subsystem enters its unsafe set, or some state or estimate leaves its state set, within T",
-    ("A", "assumed"): "some subsystem enters its unsafe set within T, given that all states and estimates stay "
-                      "in their state sets (not certified in assumed mode)",
-    ("B", "strict"): "some subsystem enters its unsafe set, or some estimate leaves its state set, within T",
-    ("B", "assumed"): "some subsystem enters its unsafe set within T, given that all estimates stay in their "
-                      "state sets (not certified in assumed mode)",
-}
-
+from .sets import Box
 
 @dataclass(frozen=True, eq=False)
 class ApproachReport:
@@ -65,9 +59,35 @@ def local_problems(model: Model, approach: str, opts: BarrierOptions,
     out = []
     for (type_name, params), names in groups.items():
         inst = network.instances[network.index(names[0])]
+        deviation = neighbour_deviation(network, names, opts.epsilon) if approach == "B" else None
         out.append(LocalProblem(tuple(names), type_name, params, inst.subsystem, inst.estimator, inst.controller,
-                                approach, opts, kappa_grid(model), model.horizon))
+                                approach, opts, kappa_grid(model), model.horizon, deviation))
     return out
+
+
+def neighbour_deviation(network, names, epsilon: float) -> Box | None:
+    """The box of ``w - wh = h1(x_j) - h1(xh_j)`` per internal input, over every edge into ``names``.
+
+    Each neighbour's estimation error is at most ``epsilon`` (the event the SPSFs bound), so the
+    deviation lies in :func:`netbarrier.spsf.deviation_bounds` of the feeding output; an unfed
+    input has ``w = wh = w0`` and no deviation (SPEC 4.2).
+    """
+    from .spsf import deviation_bounds
+
+    sub = network.instances[network.index(names[0])].subsystem
+    if not sub.internal_inputs:
+        return None
+    lower, upper = np.zeros(len(sub.internal_inputs)), np.zeros(len(sub.internal_inputs))
+    incoming, members, seen = network.incoming(), set(names), {}
+    for name in members:
+        for e in incoming[name]:
+            source = network.instances[network.index(e.source)].subsystem
+            key = (id(source), e.output)
+            if key not in seen:
+                seen[key] = deviation_bounds(source, epsilon, e.output)
+            lo, hi = seen[key]
+            lower[e.input], upper[e.input] = min(lower[e.input], lo), max(upper[e.input], hi)
+    return Box(tuple(sub.internal_inputs), lower, upper)
 
 
 SYNTHESIZED = "synthesized"
@@ -89,7 +109,7 @@ def synthesize_controllers(model: Model, domain: str | None = None, budget: int 
     grid = kappa_grid(model) or SynthesisOptions.decays
     records, designed = [], {}
     for type_name, params, _ in model.distinct_subsystems():
-        sub, est, _ = model._built[(type_name, params)]
+        sub, est = model.subsystem(type_name, params)
         record = {"type": type_name, "parameters": dict(params)}
         attempts = design_controller(sub, est, SynthesisOptions(decays=tuple(grid), horizon=model.horizon,
                                                                 domain=opts.domain, solver=opts.solver))
@@ -98,7 +118,7 @@ def synthesize_controllers(model: Model, domain: str | None = None, budget: int 
         if lmi.verified:
             refined = refine_controller(sub, est, lmi.controller, "A", opts, budget=budget)
             record["refinement"] = refined.to_dict()
-            designed[(type_name, params)] = refined.controller
+            designed[(type_name, params)] = replace(refined.controller, synthesized=True)
         records.append(record)
         if progress is not None:
             progress.update(1)
@@ -121,8 +141,8 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     controller = controller or approach
     network = model.network(controller)
     opts = barrier_options(model, domain)
-    if controller == SYNTHESIZED:
-        opts = replace(opts, input_bounds=True)
+    if any(inst.controller.synthesized for inst in network.instances):
+        opts = replace(opts, input_bounds=True)  # a designed law is certified to stay in U
     problems = local_problems(model, approach, opts, controller)
     outcomes, stats = solve_local_problems(problems, jobs, cluster, cache, progress)
     locals_, spsfs = [], []
@@ -132,47 +152,83 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
             spsfs.append((problem.type_name, problem.parameters, outcome.spsf))
     range_problems = model.range_problems()
     guarantees = [_sound(model, approach, opts, problems, locals_, spsfs, range_problems),
-                  _paper_max(model, approach, locals_, spsfs, network)]
+                  replace(_paper_max(model, approach, locals_, spsfs, network), event_id=Event.ALL_UNSAFE.value)]
     return ApproachReport(approach, controller, locals_, spsfs, guarantees, range_problems,
                           time.perf_counter() - start, stats)
 
 
 def _sound(model, approach, opts, local, locals_, spsfs, problems) -> Guarantee:
-    event = SOUND_EVENTS[(approach, opts.domain)] + (", or some input leaves U" if opts.input_bounds else "")
+    event = certified_event(approach, opts.domain, opts.input_bounds)
     warnings = []
     if opts.domain == "assumed":
-        warnings.append("assumed domain mode: leaving the state set is not certified; the bound holds only on "
-                        "runs that stay in their domains")
+        warnings.append("assumed domain mode: leaving the state set is not certified; the bound is on the "
+                        "failure happening before any exit (not a conditional probability)")
+    base = dict(event_id=event.value)
     if problems:
-        return Guarantee("sound-union", event, "refused", None, None, None, "union bound",
+        return Guarantee("sound-union", event.description, "refused", None, None, None, "union bound",
                          {"range_problems": problems},
-                         tuple(warnings + [f"internal input set does not cover a neighbour: {p}" for p in problems]))
+                         tuple(warnings + [f"internal input set does not cover a neighbour: {p}" for p in problems]),
+                         **base)
     failed = [(p, r) for p, (*_, r) in zip(local, locals_) if not r.verified]
     if failed:
-        return Guarantee("sound-union", event, "unverified", None, None, None, "union bound",
+        return Guarantee("sound-union", event.description, "unverified", None, None, None, "union bound",
                          {"unverified": [f"{p.label}: {r.status.value} ({r.reason})" for p, r in failed]},
-                         tuple(warnings))
+                         tuple(warnings), **base)
     thetas = None
     if approach == "B":
         thetas = []
         for (_, _, count, _), (_, _, spsf) in zip(locals_, spsfs):
             thetas.append((spsf.theta.value if spsf.status == "verified" else 1.0, count))
-        if any(s.status != "verified" for *_, s in spsfs):
-            warnings.append("an estimation-error certificate is missing: theta_i = 1 is used")
-        warnings.append("theta assumes the estimator starts at the true state (|x(0) - xh(0)| = 0) and the "
-                        "neighbours' estimation errors stay in their epsilon-boxes")
-    g = compose_sound_union([(r.constants, count) for _, _, count, r in locals_], model.horizon, thetas, event)
-    return Guarantee(g.semantics, g.event, g.status, g.delta, g.theta, g.safety_probability_lower_bound, g.theorem,
-                     g.constants, tuple(warnings))
+        for _, _, spsf in spsfs:
+            if spsf.status != "verified":
+                warnings.append(f"no estimation-error bound: theta_i = 1 ({spsf.reason})")
+        warnings.append("delta is the barrier component only; the bound on the event is delta + theta "
+                        "(Theorem 3.8), theta from I0 and the neighbours' output deviations (SPEC 4.2)")
+    g = compose_sound_union([(r.constants, count) for _, _, count, r in locals_], model.horizon, thetas,
+                            event.description)
+    return replace(g, warnings=tuple(dict.fromkeys(warnings)), **base)
+
+
+def check_contradictions(guarantees, monte_carlo, confidence: float = 0.999) -> tuple[list, list[dict]]:
+    """Compare every verified sound guarantee with the Monte Carlo frequency of its own event.
+
+    A verified bound below the one-sided ``confidence`` Clopper-Pearson lower bound of the
+    observed frequency is contradicted: its status becomes ``contradicted`` and it hands out
+    no number (a bug or a violated assumption, never a guarantee).  Returns the guarantees and
+    one record per comparison.
+    """
+    from .simulate import clopper_pearson_interval
+
+    out, records = [], []
+    for g in guarantees:
+        if g.semantics != "sound-union" or g.status != "verified" or g.event_id not in monte_carlo.events:
+            out.append(g)
+            continue
+        freq = monte_carlo.events[g.event_id]
+        lower, _ = clopper_pearson_interval(freq.count, freq.runs, 1 - 2 * (1 - confidence))
+        contradicted = lower > g.failure_bound
+        records.append({"semantics": g.semantics, "event": g.event_id, "bound": g.failure_bound,
+                        "frequency": freq.frequency, "clopper_pearson_lower_99_9": lower,
+                        "contradicted": contradicted})
+        if contradicted:
+            g = replace(g, status="contradicted", safety_probability_lower_bound=None, warnings=g.warnings + (
+                f"CONTRADICTED: the Monte Carlo frequency {freq.frequency:.4g} of this event ({freq.count} of "
+                f"{freq.runs} runs, 99.9 % lower bound {lower:.4g}) exceeds the bound {g.failure_bound:.4g}",))
+        out.append(g)
+    return out, records
 
 
 def _paper_max(model, approach, locals_, spsfs, network) -> Guarantee:
     """Theorems 5.2/5.3.  Max forms minimise each local bound; when that breaks the small-gain
     condition, they are re-chosen with ``rho < alpha`` (every gain below 1) before giving up."""
     by_type = {(t, p): r for t, p, _, r in locals_}
-    event = "all subsystems unsafe at one time (product set)"
+    event = Event.ALL_UNSAFE.description + " (product set)"
     if not all(r.verified for r in by_type.values()):
         return Guarantee("paper-max", event, "unverified", None, None, None, "Theorems 5.2/5.3", {}, ())
+    if not all(r.constants.alpha > 0 for r in by_type.values()):
+        return Guarantee("paper-max", event, "not-applicable", None, None, None, "Theorems 5.2/5.3",
+                         {"reason": "the gains rho/alpha need alpha > 0 (certificate.alpha; the sound union "
+                                    "needs only B >= 0)"}, ())
     if not all(0 < r.constants.decay_sum < 1 for r in by_type.values()):
         return Guarantee("paper-max", event, "not-applicable", None, None, None, "Theorems 5.2/5.3",
                          {"reason": "the max form needs kappa~ < 1"}, ())

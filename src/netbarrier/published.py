@@ -50,7 +50,7 @@ def check_published(constants: dict | None = None) -> dict:
         "constants": {k: p[k] for k in ("gamma", "lambda", "kappa", "psi", "alpha", "rho", "horizon", "mu", "c",
                                         "epsilon", "eps_coefficient")},
         "delta": delta.to_dict(),
-        "implied_safety_A": delta.safety,
+        "implied_safety_A": delta.safety,  # the paper's formula (paper-max), not a guarantee
         "printed_safety_A": p["printed_safety_A"],
         "theta": theta.to_dict(),
         "printed_theta": p["printed_theta"],
@@ -66,3 +66,30 @@ def check_published(constants: dict | None = None) -> dict:
         "supported_eps_coefficient": m_min,
         "warnings": list(PAPER_MAX_WARNINGS),
     }
+
+
+def is_paper_case_study(network) -> bool:
+    """Whether ``network`` is the paper's platoon: a chain (each instance fed by the one before)
+    of the paper's ACC vehicle (SPEC 8: the matrices ``A``, ``B``, ``C``, the gain ``K`` and the
+    sets ``X``, ``X_a``, ``U``), so that the paper's printed numbers belong in its report."""
+    from .systems import linearize
+
+    names = [inst.name for inst in network.instances]
+    if sorted((e.source, e.target) for e in network.edges) != sorted(zip(names[:-1], names[1:])):
+        return False
+    for inst in network.instances:
+        sub, est = inst.subsystem, inst.estimator
+        if est.gain is None or sub.n_states != 2 or len(sub.inputs) != 1 or len(sub.measurement) != 1:
+            return False
+        try:
+            A, B, _, C, _ = linearize(sub)
+        except Exception:  # noqa: BLE001 - not linearisable: not the paper's model
+            return False
+        same = (np.allclose(A, PUBLISHED["A"]) and np.allclose(B, [[0.0], [1.0]]) and np.allclose(C, PUBLISHED["C"])
+                and np.allclose(est.gain, PUBLISHED["K"])
+                and np.allclose(sub.state_set.lower, [0, -2]) and np.allclose(sub.state_set.upper, [3.5, 3])
+                and np.allclose(sub.initial_set.lower, [1, -0.4]) and np.allclose(sub.initial_set.upper, [1.5, 0.4])
+                and np.allclose(sub.input_set.lower, [-1]) and np.allclose(sub.input_set.upper, [1]))
+        if not same:
+            return False
+    return True

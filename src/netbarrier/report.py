@@ -6,10 +6,6 @@ import base64
 import html
 from pathlib import Path
 
-from .simulate import clopper_pearson_interval
-
-EVENT_OF = {"sound-union": {"strict": "unsafe_or_exit", "assumed": "some_unsafe"}, "paper-max": "all_unsafe"}
-
 MEANING = {
     "sound-union": "a lower bound on the probability that no subsystem becomes unsafe (and, in strict mode, "
                    "none leaves its state set) within the horizon; it follows from local certificates that "
@@ -19,7 +15,10 @@ MEANING = {
 }
 
 
-def summary(model, reports, monte_carlo, published, timings, domain) -> dict:
+def summary(model, reports, monte_carlo, published, timings, domain, contradictions=None) -> dict:
+    """The summary JSON of a run; ``contradictions`` maps an approach to the records of
+    :func:`netbarrier.pipeline.check_contradictions` (``published`` is None for other models)."""
+    contradictions = contradictions or {}
     guarantees, subsystems, mc = [], [], {}
     for rep in reports:
         for g in rep.guarantees:
@@ -36,8 +35,7 @@ def summary(model, reports, monte_carlo, published, timings, domain) -> dict:
                                "estimation_error": spsf.to_dict()})
     for approach, result in monte_carlo.items():
         block = result.to_dict()
-        block["contradictions"] = _contradictions(result, [g for g in guarantees if g["approach"] == approach],
-                                                  domain)
+        block["contradictions"] = contradictions.get(approach, [])
         mc[approach] = block
     return {"model": model.name, "model_file": model.path, "model_text": model.summary(),
             "approach": [r.approach for r in reports],
@@ -45,18 +43,11 @@ def summary(model, reports, monte_carlo, published, timings, domain) -> dict:
             "published": published, "timings": timings}
 
 
-def _contradictions(result, guarantees, domain) -> list:
-    out = []
-    for g in guarantees:
-        if g["status"] not in ("verified",) or g["delta"] is None:
-            continue
-        event = EVENT_OF["sound-union"][domain] if g["semantics"] == "sound-union" else EVENT_OF["paper-max"]
-        freq = result.events[event]
-        lower, _ = clopper_pearson_interval(freq.count, freq.runs, 0.999)
-        bound = g["delta"] + (g["theta"] or 0.0)
-        out.append({"semantics": g["semantics"], "event": event, "bound": bound, "frequency": freq.frequency,
-                    "clopper_pearson_lower_99_9": lower, "contradicted": lower > bound})
-    return out
+def _point(witness: dict) -> str:
+    """``(x0, xh0)`` of a witness's first point, as text."""
+    p = witness["points"][0]
+    names = p["states"] + p["estimates"]
+    return "(" + ", ".join(f"{n} = {v:.4g}" for n, v in zip(names, p["x0"] + p["xh0"])) + ")"
 
 
 def _fmt(value, digits=6):
@@ -72,11 +63,20 @@ def markdown(data: dict, figures: dict) -> str:
              f"Model file `{data['model_file']}`, approaches {', '.join(data['approach'])}, domain mode "
              f"`{data['domain']}`.", "", "## The model", "", "```", data.get("model_text", ""), "```", "",
              "## Guarantees", "",
-             "| approach | semantics | status | event | delta | theta | safety lower bound |",
-             "|---|---|---|---|---|---|---|"]
+             "| approach | semantics | status | event | delta (barrier part) | theta (estimation part) | "
+             "failure bound delta + theta | safety | witnessed failure (statistical) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for g in data["guarantees"]:
+        if g["semantics"] == "sound-union":
+            failure, safety = g["failure_probability_upper_bound"], g["safety_probability_lower_bound"]
+            safety = "-" if safety is None else f">= {_fmt(safety)} (certified)"
+        else:
+            failure, safety = g["paper_formula_failure"], g["paper_formula_safety"]
+            safety = "-" if safety is None else f"{_fmt(safety)} (paper's formula, NOT a guarantee)"
+        witness = g.get("witness")
+        seen = "-" if not witness else f">= {witness['lower_bound']:.3g} from {_point(witness)}"
         lines.append(f"| {g['approach']} | {g['semantics']} | {g['status']} | {g['event']} | {_fmt(g['delta'])} | "
-                     f"{_fmt(g['theta'])} | {_fmt(g['safety_probability_lower_bound'])} |")
+                     f"{_fmt(g['theta'])} | {_fmt(failure)} | {safety} | {seen} |")
     lines += ["", "What each semantics means:", ""]
     lines += [f"* **{k}**: {v}." for k, v in MEANING.items()]
     lines += ["", "## Local certificates", "",
@@ -92,7 +92,7 @@ def markdown(data: dict, figures: dict) -> str:
             lines.append(f"| {s['type']} | B (SPSF) | | {e['status']} | 2 | eps_phi {_fmt(e['eps_phi'])} | "
                          f"c {_fmt(e['c'])} | theta_i {_fmt((e['theta'] or {}).get('value'))} | |")
     pub = data["published"]
-    lines += ["", "## The paper's printed numbers", "",
+    lines += [] if pub is None else ["", "## The paper's printed numbers", "",
               f"* Theorem 3.3 with the printed constants gives delta = {pub['delta']['value']:.5f}, i.e. "
               f"{100 * pub['implied_safety_A']:.2f} % (printed {100 * pub['printed_safety_A']:.2f} %); this number "
               f"rests on the paper-max composition.",
@@ -109,7 +109,7 @@ def markdown(data: dict, figures: dict) -> str:
         for name, ev in mc["events"].items():
             lines.append(f"| {name} | {ev['frequency']:.4g} | {ev['clopper_pearson_upper']:.4g} |")
         for c in mc["contradictions"]:
-            verdict = "CONTRADICTED (a bug)" if c["contradicted"] else "consistent"
+            verdict = "CONTRADICTED (a bug): no guarantee is given" if c["contradicted"] else "consistent"
             lines.append(f"\n{c['semantics']} bound {c['bound']:.4g} vs `{c['event']}` frequency "
                          f"{c['frequency']:.4g}: {verdict}.")
         lines.append("")
@@ -136,3 +136,20 @@ def html_report(markdown_text: str, figures: dict) -> str:
             "<style>body{font-family:sans-serif;max-width:1200px;margin:auto}pre{white-space:pre-wrap}"
             "img{max-width:100%}</style></head><body>"
             f"<pre>{html.escape(markdown_text)}</pre>{''.join(images)}</body></html>")
+
+
+def summary_card(data: dict) -> str:
+    """A small HTML card of a run (model, horizon, mode and each guarantee), for notebooks."""
+    rows = []
+    for g in data.get("guarantees", []):
+        if g["semantics"] == "sound-union":
+            value = g["safety_probability_lower_bound"]
+            text = "no guarantee" if value is None else f"safety &ge; {value:.6g} (certified)"
+        else:
+            value = g["paper_formula_safety"]
+            text = "-" if value is None else f"{value:.6g} (paper's formula, not a guarantee)"
+        rows.append(f"<tr><td>{html.escape(g['approach'])}</td><td>{html.escape(g['semantics'])}</td>"
+                    f"<td>{html.escape(g['status'])}</td><td>{text}</td><td>{html.escape(g['event'])}</td></tr>")
+    return (f"<div><b>netbarrier: {html.escape(str(data.get('model')))}</b> (domain "
+            f"{html.escape(str(data.get('domain')))})<table><tr><th>approach</th><th>semantics</th><th>status</th>"
+            f"<th>bound</th><th>event</th></tr>{''.join(rows)}</table></div>")

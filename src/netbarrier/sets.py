@@ -240,3 +240,129 @@ class BoxUnion:
 
     def intersects(self, box: Box) -> bool:
         return any(boxes_intersect(b, box) for b in self.boxes)
+
+
+@dataclass(frozen=True, eq=False)
+class InitialPairs:
+    """The initial condition of the pair ``(x(0), xh(0))`` (SPEC section 1).
+
+    .. math::  I_0 = \\{(x, \\hat x) : x \\in X_a,\\ \\hat x \\in \\hat X_a,\\ \\hat x - x \\in E_0\\}
+
+    One object, used by condition A2, by the SPSF's ``phi0`` (and B2, on the projection of
+    ``I0`` on ``xh``) and by the Monte Carlo, which draws from it.
+
+    Parameters
+    ----------
+    state : Box
+        ``X_a``, over the state names.
+    estimate : Box
+        ``X̂_a``, over the same names (default in the model: ``X_a``).
+    error : Box or None
+        ``E0``, the box of ``xh - x``, over the same names; None: unbounded (the paper's
+        setting, the estimate starts anywhere in ``X̂_a`` independently of the state).
+    """
+
+    state: Box
+    estimate: Box
+    error: Box | None = None
+
+    def __post_init__(self):
+        for label, box in (("estimate", self.estimate), ("error", self.error)):
+            if box is not None and box.variables != self.state.variables:
+                raise SOSProgramError(f"initial {label} box is over {list(box.variables)}, expected the states "
+                                      f"{list(self.state.variables)}")
+        lo, hi = self._error_bounds()
+        empty = [v for v, a, b in zip(self.state.variables, lo, hi) if a > b]
+        if empty:
+            raise SOSProgramError(f"the initial set of pairs is empty: no estimate in the initial-estimate box "
+                                  f"lies within the initial-error box of a state in X_a (components {empty})")
+
+    def _error_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = self.estimate.lower - self.state.upper, self.estimate.upper - self.state.lower
+        if self.error is not None:
+            lo, hi = np.maximum(lo, self.error.lower), np.minimum(hi, self.error.upper)
+        return lo, hi
+
+    def error_box(self) -> Box:
+        """The exact range of ``xh - x`` over ``I0`` (a box, one interval per component)."""
+        lo, hi = self._error_bounds()
+        return Box(self.state.variables, lo, hi)
+
+    def estimate_box(self) -> Box:
+        """The projection of ``I0`` on ``xh``: ``X̂_a`` intersected with ``X_a + E0``."""
+        lo, hi = self.estimate.lower, self.estimate.upper
+        if self.error is not None:
+            lo, hi = np.maximum(lo, self.state.lower + self.error.lower), \
+                np.minimum(hi, self.state.upper + self.error.upper)
+        return Box(self.state.variables, lo, hi)
+
+    def state_box(self) -> Box:
+        """The projection of ``I0`` on ``x``: ``X_a`` intersected with ``X̂_a - E0``."""
+        lo, hi = self.state.lower, self.state.upper
+        if self.error is not None:
+            lo, hi = np.maximum(lo, self.estimate.lower - self.error.upper), \
+                np.minimum(hi, self.estimate.upper - self.error.lower)
+        return Box(self.state.variables, lo, hi)
+
+    def as_set(self, state_names, estimate_names, space) -> SemialgebraicSet:
+        """``I0`` over ``space``: two boxes and one quadratic ``(d - lo)(hi - d) >= 0`` per component of
+        ``d = xh - x`` when ``E0`` is given."""
+        space = check_variables(space)
+        boxes = (Box(tuple(state_names), self.state.lower, self.state.upper),
+                 Box(tuple(estimate_names), self.estimate.lower, self.estimate.upper))
+        ineqs = []
+        if self.error is not None:
+            for x, xh, lo, hi in zip(state_names, estimate_names, self.error.lower, self.error.upper):
+                d = Polynomial.variable(xh, space) - Polynomial.variable(x, space)
+                ineqs.append((d - float(lo)) * (float(hi) - d))
+        return SemialgebraicSet(space, tuple(ineqs), boxes)
+
+    def sample(self, shape, rng) -> tuple[list, list]:
+        """Coordinate arrays ``(x, xh)`` of shape ``shape`` in ``I0``: ``x`` uniform on the projection
+        of ``I0`` on ``x``, then ``xh`` uniform on the section of ``I0`` at that ``x``."""
+        xs, xhs = self.state_box(), self.estimate
+        elo, ehi = self._raw_error()
+        x_out, xh_out = [], []
+        for j in range(len(self.state.variables)):
+            x = xs.lower[j] + (xs.upper[j] - xs.lower[j]) * rng.random(shape)
+            lo = np.maximum(xhs.lower[j], x + elo[j])
+            hi = np.minimum(xhs.upper[j], x + ehi[j])
+            x_out.append(x)
+            xh_out.append(lo + (hi - lo) * rng.random(shape))
+        return x_out, xh_out
+
+    def _raw_error(self) -> tuple[np.ndarray, np.ndarray]:
+        n = len(self.state.variables)
+        if self.error is None:
+            return np.full(n, -np.inf), np.full(n, np.inf)
+        return self.error.lower, self.error.upper
+
+    def vertices(self, limit: int = 256) -> np.ndarray:
+        """Vertices ``[x, xh]`` of ``I0`` (a product of one polygon per component), at most ``limit``."""
+        from itertools import product
+
+        elo, ehi = self._raw_error()
+        per_component = []
+        for j in range(len(self.state.variables)):
+            xl, xu = self.state.lower[j], self.state.upper[j]
+            hl, hu = self.estimate.lower[j], self.estimate.upper[j]
+            points = set()
+            lines_x, lines_h = (xl, xu), (hl, hu)
+            for x, h in product(lines_x, lines_h):
+                points.add((x, h))
+            for x, e in product(lines_x, (elo[j], ehi[j])):
+                if np.isfinite(e):
+                    points.add((x, x + e))
+            for h, e in product(lines_h, (elo[j], ehi[j])):
+                if np.isfinite(e):
+                    points.add((h - e, h))
+            tol = 1e-12 * (1 + abs(xu) + abs(hu))
+            feasible = sorted(p for p in points if xl - tol <= p[0] <= xu + tol and hl - tol <= p[1] <= hu + tol
+                              and elo[j] - tol <= p[1] - p[0] <= ehi[j] + tol)
+            per_component.append(feasible)
+        out = []
+        for combo in product(*per_component):
+            out.append([c[0] for c in combo] + [c[1] for c in combo])
+            if len(out) >= limit:
+                break
+        return np.array(out, dtype=float)

@@ -3,19 +3,12 @@
 Instances sharing the same subsystem, estimator and controller objects form a
 group and are simulated together as arrays of shape ``(runs, instances,
 variables)``; runs are processed in chunks sized to ``memory_budget_mb``.
-Per run it records
-
-===================  ==============================================================
-event                meaning (over times ``0..T``)
-===================  ==============================================================
-``some_unsafe``      some subsystem's state is in its ``X_b``
-``all_unsafe``       at some time every subsystem is in its ``X_b`` (the paper's
-                     product event of Thms 5.2/5.3)
-``domain_exit``      some state or estimate leaves its state set ``X``
-``unsafe_or_exit``   ``some_unsafe`` or ``domain_exit`` (the event of the sound
-                     union composition in ``strict`` domain mode)
-``input_violation``  some input ``u(k)``, ``k < T``, lies outside ``U``
-===================  ==============================================================
+Per run it records the first time of each elementary occurrence (some state
+unsafe, all unsafe at once, a state or an estimate outside ``X``, an input
+outside ``U``) and decides every event of :class:`netbarrier.events.Event` from
+them (the one table shared with the pipeline and the report); ``x(0), xh(0)``
+are drawn from the subsystem's set of initial pairs ``I0``, and an internal input
+that no edge feeds takes its subsystem's unfed value ``w0``.
 
 and reports each frequency with a one-sided Clopper-Pearson upper bound.
 Nothing is clipped: states leave their sets and inputs leave ``U`` as the
@@ -30,18 +23,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ModelError
+from .events import FIRST_TIMES, Event
 from .network import Network
 from .poly import Polynomial
 
 CACHE_ELEMENTS = 50_000
 
-EVENTS = {
-    "some_unsafe": "some subsystem enters its unsafe set within the horizon",
-    "all_unsafe": "all subsystems are in their unsafe sets at one time (the paper's product event)",
-    "domain_exit": "some state or estimate leaves its state set",
-    "unsafe_or_exit": "some subsystem enters its unsafe set or some state/estimate leaves its state set",
-    "input_violation": "some input leaves the input set U",
-}
+EVENTS = {event.value: event.description for event in Event}
 
 
 def clopper_pearson_upper(count: int, runs: int, confidence: float = 0.95) -> float:
@@ -159,8 +147,9 @@ class _Group:
         self.fh = [_Terms(p) for p in self.est.dynamics]
         self.law = [_Terms(p) for p in self.ctrl.law]
         incoming = network.incoming()
-        zero_column = output_offset["__zero__"]
-        gather = np.full((len(members), len(sub.internal_inputs)), zero_column, dtype=np.int64)
+        constant = output_offset["__constants__"]
+        gather = np.array([[constant[v] for v in sub.unfed_values] for _ in members],
+                          dtype=np.int64).reshape(len(members), len(sub.internal_inputs))
         for r, k in enumerate(members):
             for e in incoming[network.instances[k].name]:
                 gather[r, e.input] = output_offset[e.source] + e.output
@@ -175,7 +164,8 @@ class _Group:
 
 def simulate(network: Network, runs: int, horizon: int, rng=None, initial: str = "random",
              memory_budget_mb: float = 512.0, record: str | None = None, record_runs: int = 10,
-             confidence: float = 0.95, progress: bool | None = None) -> MonteCarloResult:
+             confidence: float = 0.95, progress: bool | None = None,
+             start: dict | None = None) -> MonteCarloResult:
     """Monte Carlo of the closed-loop network (see module doc).
 
     Parameters
@@ -184,8 +174,8 @@ def simulate(network: Network, runs: int, horizon: int, rng=None, initial: str =
         ``M`` runs of ``T`` steps (states at times ``0..T``).
     rng : numpy Generator or int seed
     initial : {"random", "corners"}
-        ``x(0)`` and ``xh(0)`` uniform in ``X_a`` independently, or both at the corners of
-        ``X_a`` (run ``r`` takes corner ``r mod 2^n``).
+        ``(x(0), xh(0))`` drawn from each subsystem's ``I0`` (:class:`netbarrier.sets.InitialPairs`),
+        or at its vertices (run ``r`` takes vertex ``r mod count``).
     memory_budget_mb : float
         Upper bound on the working arrays; runs are processed in chunks to respect it.
     record : str, optional
@@ -194,6 +184,13 @@ def simulate(network: Network, runs: int, horizon: int, rng=None, initial: str =
         Confidence of the Clopper-Pearson upper bounds (default 0.95).
     progress : bool, optional
         Show a progress bar (default: only when stderr is a terminal).
+    start : dict, optional
+        Fixed initial pairs instead of ``initial``: ``{key: [x0..., xh0...]}``, where ``key`` is an
+        instance name or a subsystem (type) name (an instance name wins). Every run starts each
+        instance it names from that pair; the other instances follow ``initial``. The pair is
+        not required to lie in ``I0`` (:mod:`netbarrier.witness` keeps its points there). The
+        random draws of ``initial`` are made all the same, so the noise stream does not depend
+        on ``start`` (common random numbers across starts).
     """
     if int(runs) != runs or runs <= 0:
         raise ModelError(f"runs must be a positive integer, got {runs!r}")
@@ -204,7 +201,8 @@ def simulate(network: Network, runs: int, horizon: int, rng=None, initial: str =
     # the noise stream: an SFC64 generator seeded from the caller's rng (reproducible, and about
     # 20 % faster per normal than the default PCG64, which dominates the cost of a step)
     rng = np.random.Generator(np.random.SFC64(np.random.default_rng(rng).integers(2**63)))
-    groups, width = _groups(network)
+    groups, width, constants = _groups(network)
+    _attach_start(network, groups, start)
     bytes_per_run = 8 * len(network) * 16 * max(2, max(g.sub.n_states + len(g.sub.internal_inputs) for g in groups))
     # arrays of about CACHE_ELEMENTS entries stay in cache; the budget caps the chunk from above
     chunk = max(1, min(runs, int(memory_budget_mb * 2**20 // bytes_per_run),
@@ -216,7 +214,7 @@ def simulate(network: Network, runs: int, horizon: int, rng=None, initial: str =
     bar = _progress(len(starts), progress)
     for start in starts:
         size = min(chunk, runs - start)
-        flags = _simulate_chunk(groups, width, size, horizon, rng, initial, start, record_index,
+        flags = _simulate_chunk(groups, width, constants, size, horizon, rng, initial, start, record_index,
                                 max(0, record_runs - start), recorded)
         for name, hit in flags.items():
             counts[name] += int(hit.sum())
@@ -251,18 +249,61 @@ def _groups(network: Network):
     for inst in network.instances:
         offsets[inst.name] = pos
         pos += len(inst.subsystem.internal_output)
-    offsets["__zero__"] = pos
-    return [_Group(network, members, offsets) for members in keys.values()], pos + 1
+    values = sorted({float(v) for inst in network.instances for v in inst.subsystem.unfed_values})
+    offsets["__constants__"] = {v: pos + k for k, v in enumerate(values)}
+    return [_Group(network, members, offsets) for members in keys.values()], pos + len(values), \
+        offsets["__constants__"]
 
 
-def _initial(box, shape, rng, initial, first_run):
-    """List of coordinate arrays of shape ``shape`` in ``box``."""
-    n = box.lower.size
+def _initial(pairs, shape, rng, initial, first_run):
+    """Coordinate arrays ``(x, xh)`` of shape ``shape`` drawn from ``I0`` (``pairs``): at random, or
+    run ``r`` at vertex ``r mod (number of vertices)`` of ``I0``."""
     if initial == "random":
-        return [box.lower[j] + (box.upper[j] - box.lower[j]) * rng.random(shape) for j in range(n)]
-    corners = box.corners()
-    idx = (first_run + np.arange(shape[0])) % corners.shape[0]
-    return [np.repeat(corners[idx, j][:, None], shape[1], axis=1) for j in range(n)]
+        return pairs.sample(shape, rng)
+    vertices = pairs.vertices()
+    n = vertices.shape[1] // 2
+    idx = (first_run + np.arange(shape[0])) % vertices.shape[0]
+    coords = [np.repeat(vertices[idx, j][:, None], shape[1], axis=1) for j in range(2 * n)]
+    return coords[:n], coords[n:]
+
+
+def _attach_start(network, groups, start):
+    """Resolve ``simulate(start=...)`` per group: ``g.start`` is None or ``(columns, vectors)``."""
+    if start is None:
+        for g in groups:
+            g.start = None
+        return
+    if not isinstance(start, dict):
+        raise ModelError(f"start must be a dict {{instance or type name: [x0..., xh0...]}}, got {type(start).__name__}")
+    names = {inst.name for inst in network.instances} | {inst.subsystem.name for inst in network.instances}
+    unknown = sorted(str(k) for k in start if k not in names)
+    if unknown:
+        raise ModelError(f"start names {unknown}, which are neither instances nor subsystem types of the network")
+    for g in groups:
+        columns, vectors = [], []
+        for col, k in enumerate(g.members.tolist()):
+            inst = network.instances[k]
+            key = inst.name if inst.name in start else inst.subsystem.name if inst.subsystem.name in start else None
+            if key is None:
+                continue
+            vector = np.asarray(start[key], dtype=float).reshape(-1)
+            if vector.size != 2 * g.sub.n_states or not np.all(np.isfinite(vector)):
+                raise ModelError(f"start[{key!r}] must be {2 * g.sub.n_states} finite numbers "
+                                 f"[{', '.join(g.sub.states)}, then their estimates], got {start[key]!r}")
+            columns.append(col)
+            vectors.append(vector)
+        g.start = (np.array(columns, dtype=np.int64), np.array(vectors)) if columns else None
+
+
+def _apply_start(g, x, xh):
+    """Overwrite the drawn ``(x(0), xh(0))`` of the instances that ``simulate(start=...)`` names."""
+    if getattr(g, "start", None) is None:
+        return
+    columns, vectors = g.start
+    n = len(x)
+    for j in range(n):
+        x[j][:, columns] = vectors[:, j]
+        xh[j][:, columns] = vectors[:, n + j]
 
 
 class _NoiseDraw:
@@ -312,14 +353,18 @@ class _Membership:
         return out
 
 
-def _simulate_chunk(groups, width, size, horizon, rng, initial, first_run, record_index, record_runs, recorded):
-    flags = {name: np.zeros(size, dtype=bool) for name in EVENTS}
+def _simulate_chunk(groups, width, constants, size, horizon, rng, initial, first_run, record_index, record_runs,
+                    recorded):
+    first = {name: np.full(size, horizon + 1, dtype=np.int64) for name in FIRST_TIMES}
+
+    def happened(name, now, k):
+        np.minimum(first[name], np.where(now, k, horizon + 1), out=first[name])
+
     states, estimates, work = {}, {}, {}
     for g in groups:
         shape = (size, g.size)
-        states[id(g)] = _initial(g.sub.initial_set, shape, rng, initial, first_run)
-        estimates[id(g)] = ([c.copy() for c in states[id(g)]] if initial == "corners"
-                            else _initial(g.sub.initial_set, shape, rng, initial, first_run))
+        states[id(g)], estimates[id(g)] = _initial(g.sub.initial_pairs, shape, rng, initial, first_run)
+        _apply_start(g, states[id(g)], estimates[id(g)])
         work[id(g)] = {"scratch": np.empty(shape), "member": _Membership(shape),
                        "hit": np.empty(shape, dtype=bool), "tmp": np.empty(shape, dtype=bool),
                        "s1": _NoiseDraw(g.sub.process_noise_model, shape),
@@ -327,6 +372,8 @@ def _simulate_chunk(groups, width, size, horizon, rng, initial, first_run, recor
     rec = None
     signal = np.zeros((size, width))
     signal_hat = np.zeros((size, width))
+    for value, column in constants.items():  # unfed internal inputs: w = wh = w0
+        signal[:, column] = signal_hat[:, column] = value
     for k in range(horizon + 1):
         all_unsafe_now = np.ones(size, dtype=bool)
         for g in groups:
@@ -335,13 +382,11 @@ def _simulate_chunk(groups, width, size, horizon, rng, initial, first_run, recor
             hit.fill(False)
             for box in g.sub.unsafe_set.boxes:
                 hit |= member.in_box(box, states[id(g)], tmp)
-            flags["some_unsafe"] |= hit.any(axis=1)
+            happened("unsafe", hit.any(axis=1), k)
             all_unsafe_now &= hit.all(axis=1)
-            member.in_box(g.sub.state_set, states[id(g)], hit)
-            member.in_box(g.sub.state_set, estimates[id(g)], tmp)
-            hit &= tmp
-            flags["domain_exit"] |= ~hit.all(axis=1)
-        flags["all_unsafe"] |= all_unsafe_now
+            happened("state_exit", ~member.in_box(g.sub.state_set, states[id(g)], hit).all(axis=1), k)
+            happened("estimate_exit", ~member.in_box(g.sub.state_set, estimates[id(g)], hit).all(axis=1), k)
+        happened("all_unsafe", all_unsafe_now, k)
         if rec is not None or (record_index is not None and record_runs > 0):
             rec = _record(rec, groups, states, estimates, None, record_index, record_runs)
         if k == horizon:
@@ -359,22 +404,22 @@ def _simulate_chunk(groups, width, size, horizon, rng, initial, first_run, recor
             law_vars = xh + [None] * len(sub.inputs) + wh_in + [None] * len(g.est.measurements)
             u = [law(law_vars, np.empty(shape), scratch) for law in g.law]
             inside = work[id(g)]["member"].in_box(sub.input_set, u, work[id(g)]["tmp"])
-            flags["input_violation"] |= ~inside.all(axis=1)
+            happened("input", ~inside.all(axis=1), k)
             s1 = work[id(g)]["s1"](rng)
             s2 = work[id(g)]["s2"](rng)
             sub_vars = x + u + w_in + s1 + s2
             y2 = [h(sub_vars, np.empty(shape), scratch) for h in g.h2]
             est_vars = xh + u + wh_in + y2
             states[id(g)] = [f(sub_vars, np.empty(shape), scratch) for f in g.f]
-            estimates[id(g)] = [f(est_vars, np.empty(shape), scratch) for f in g.fh]
+            estimates[id(g)] = states[id(g)] if g.est.exact else [f(est_vars, np.empty(shape), scratch)
+                                                                   for f in g.fh]
             inputs[id(g)] = u
         if rec is not None:
             _record_inputs(rec, groups, inputs, record_index, record_runs)
-    flags["unsafe_or_exit"] = flags["some_unsafe"] | flags["domain_exit"]
     if rec is not None:
         for key in ("x", "xh", "u"):
             recorded[key].append(np.stack(rec[key], axis=1))
-    return flags
+    return {event.value: event.occurred(first, horizon) for event in Event}
 
 
 def _write_outputs(g, coords, signal, scratch):
@@ -401,4 +446,5 @@ def _record(rec, groups, states, estimates, _, record_index, record_runs):
 
 def _record_inputs(rec, groups, inputs, record_index, record_runs):
     g, col = _locate(groups, record_index)
-    rec["u"].append(np.stack([c[:record_runs, col] for c in inputs[id(g)]], axis=-1))
+    u = [c[:record_runs, col] for c in inputs[id(g)]]
+    rec["u"].append(np.stack(u, axis=-1) if u else np.zeros((min(record_runs, len(rec["x"][0])), 0)))

@@ -15,10 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ModelError
+from .errors import ModelError, SOSProgramError
 from .noise import GaussianNoise, Noise
 from .poly import Polynomial
-from .sets import Box, BoxUnion, box_contains
+from .sets import Box, BoxUnion, InitialPairs, box_contains
 
 
 def hat(name: str) -> str:
@@ -61,6 +61,13 @@ class Subsystem:
     unsafe_set : BoxUnion
         ``X_b`` (disjoint from ``X_a``).
     process_noise_model, measurement_noise_model : noise model
+    initial_estimate_set : Box or None
+        ``X̂_a``, where the estimate starts (default None: ``X_a``).
+    initial_error_set : Box or None
+        ``E0``, a box for ``xh(0) - x(0)`` (default None: unbounded, the paper's setting).
+    unfed_inputs : tuple of float or None
+        ``w0``, the value of each internal input that no edge feeds (default None: 0); every
+        local certificate holds only for ``w in W``, so a network refuses ``w0`` outside ``W``.
     """
 
     name: str
@@ -79,6 +86,9 @@ class Subsystem:
     unsafe_set: BoxUnion
     process_noise_model: Noise
     measurement_noise_model: Noise
+    initial_estimate_set: Box | None = None
+    initial_error_set: Box | None = None
+    unfed_inputs: tuple[float, ...] | None = None
 
     def __post_init__(self):
         names = [tuple(getattr(self, f)) for f in ("states", "inputs", "internal_inputs", "process_noise",
@@ -111,10 +121,38 @@ class Subsystem:
                 raise ModelError(f"subsystem {self.name!r}: {label} must be a Box over {list(names)}")
         if self.unsafe_set.variables != self.states:
             raise ModelError(f"subsystem {self.name!r}: unsafe_set must be over the states {list(self.states)}")
+        for label, box in (("initial_estimate_set", self.initial_estimate_set),
+                           ("initial_error_set", self.initial_error_set)):
+            if box is not None and (not isinstance(box, Box) or box.variables != self.states):
+                raise ModelError(f"subsystem {self.name!r}: {label} must be a Box over {list(self.states)}")
+        if self.initial_estimate_set is not None and not box_contains(self.state_set, self.initial_estimate_set):
+            raise ModelError(f"subsystem {self.name!r}: the initial-estimate set must lie inside the state set X")
+        try:
+            self.initial_pairs
+        except SOSProgramError as exc:
+            raise ModelError(f"subsystem {self.name!r}: {exc}") from None
+        if self.unfed_inputs is not None:
+            values = tuple(float(v) for v in self.unfed_inputs)
+            if len(values) != len(self.internal_inputs) or not all(np.isfinite(values)):
+                raise ModelError(f"subsystem {self.name!r}: unfed_inputs needs {len(self.internal_inputs)} finite "
+                                 f"values (one per internal input), got {list(self.unfed_inputs)}")
+            object.__setattr__(self, "unfed_inputs", values)
         if not box_contains(self.state_set, self.initial_set):
             raise ModelError(f"subsystem {self.name!r}: the initial set X_a must lie inside the state set X")
         if self.unsafe_set.intersects(self.initial_set):
             raise ModelError(f"subsystem {self.name!r}: the initial set X_a intersects the unsafe set X_b")
+
+    @property
+    def initial_pairs(self) -> InitialPairs:
+        """``I0``, the set of initial pairs ``(x(0), xh(0))`` (SPEC section 1)."""
+        return InitialPairs(self.initial_set, self.initial_estimate_set or self.initial_set, self.initial_error_set)
+
+    @property
+    def unfed_values(self) -> np.ndarray:
+        """``w0``: the value of each internal input when no edge feeds it (default 0)."""
+        if self.unfed_inputs is None:
+            return np.zeros(len(self.internal_inputs))
+        return np.array(self.unfed_inputs, dtype=float)
 
     @property
     def space(self) -> tuple[str, ...]:
@@ -132,20 +170,30 @@ def estimator_space(sub: Subsystem, measurements: tuple[str, ...]) -> tuple[str,
 
 @dataclass(frozen=True, eq=False)
 class Estimator:
-    """``xh+ = fh(xh, u, wh, y2)`` (Assumption 1); ``gain`` is set for Luenberger estimators."""
+    """``xh+ = fh(xh, u, wh, y2)`` (Assumption 1); ``gain`` is set for Luenberger estimators.
+
+    ``exact`` marks a fully observed subsystem (SPEC 1): ``xh = x`` at all times, no measurement
+    and no estimator dynamics; its barrier is ``B(x)``, the classical stochastic barrier.
+    """
 
     measurements: tuple[str, ...]
     space: tuple[str, ...]
     dynamics: tuple[Polynomial, ...]
     gain: np.ndarray | None = None
+    exact: bool = False
 
 
 @dataclass(frozen=True, eq=False)
 class Controller:
-    """``u = l(xh, wh)``: one polynomial per input over the estimator space (no ``u``, no ``y2``)."""
+    """``u = l(xh, wh)``: one polynomial per input over the estimator space (no ``u``, no ``y2``).
+
+    ``synthesized`` marks a law designed by netbarrier (SPEC 6), not given in the model: its
+    certificates always include the input conditions (``u`` stays in ``U``).
+    """
 
     law: tuple[Polynomial, ...]
     name: str = "controller"
+    synthesized: bool = False
 
 
 def make_estimator(sub: Subsystem, dynamics, measurements=None) -> Estimator:
@@ -155,6 +203,12 @@ def make_estimator(sub: Subsystem, dynamics, measurements=None) -> Estimator:
     if len(dynamics) != sub.n_states:
         raise ModelError(f"estimator needs {sub.n_states} dynamics, got {len(dynamics)}")
     return Estimator(measurements, space, _check_polys(dynamics, space, space, "estimator dynamics"))
+
+
+def exact_estimator(sub: Subsystem) -> Estimator:
+    """A fully observed subsystem: ``xh = x`` (no measurement, no estimator dynamics)."""
+    space = estimator_space(sub, ())
+    return Estimator((), space, tuple(Polynomial.variable(hat(s), space) for s in sub.states), None, True)
 
 
 def make_controller(sub: Subsystem, estimator: Estimator, law, name: str = "controller") -> Controller:

@@ -350,24 +350,50 @@ def _sample_points(con: SOSConstraint, space, count: int, rng) -> np.ndarray:
     return pts[con.domain.contains(pts)]
 
 
+def _monomial_table(exponents: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """``z^a`` for every exponent row ``a`` (rows) at every point (columns).
+
+    Built degree by degree over the exponents' closure under "lower the first nonzero
+    exponent by one": each monomial is its parent times one coordinate, one vectorised
+    product per degree.
+    """
+    from .poly.monomials import unique_rows
+
+    closure = [exponents]
+    frontier = exponents
+    while frontier.shape[0]:
+        frontier = frontier[frontier.sum(axis=1) > 0].copy()
+        if not frontier.shape[0]:
+            break
+        first = np.argmax(frontier > 0, axis=1)
+        frontier[np.arange(frontier.shape[0]), first] -= 1
+        closure.append(frontier)
+    table_exps, _ = unique_rows(np.vstack(closure + [np.zeros((1, exponents.shape[1]), np.int64)]))
+    degree = table_exps.sum(axis=1)
+    table = np.empty((table_exps.shape[0], pts.shape[0]))
+    table[degree == 0] = 1.0
+    columns = np.ascontiguousarray(pts.T)
+    for d in range(1, int(degree.max(initial=0)) + 1):
+        rows = np.nonzero(degree == d)[0]
+        parents = table_exps[rows].copy()
+        first = np.argmax(parents > 0, axis=1)
+        parents[np.arange(rows.size), first] -= 1
+        table[rows] = table[locate_rows(table_exps, parents)] * columns[first]
+    return table[locate_rows(table_exps, exponents)]
+
+
 def _values_and_magnitudes(poly: Polynomial, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``p(z)`` and ``|p|(|z|)`` (absolute coefficients) at every point, from one table of monomials."""
     values = np.zeros(pts.shape[0])
     magnitude = np.zeros(pts.shape[0])
     if not poly.nterms:
         return values, magnitude
-    chunk = max(1, 2_000_000 // poly.nterms)
+    chunk = max(1, 4_000_000 // poly.nterms)
     abs_coefs = np.abs(poly.coefficients)
     for start in range(0, pts.shape[0], chunk):
-        block = pts[start:start + chunk]
-        monomials = np.ones((block.shape[0], poly.nterms))
-        for j in range(poly.nvars):
-            column = poly.exponents[:, j]
-            top = int(column.max(initial=0))
-            if top:
-                monomials *= (block[:, j:j + 1] ** np.arange(top + 1))[:, column]
-        values[start:start + chunk] = monomials @ poly.coefficients
-        magnitude[start:start + chunk] = np.abs(monomials) @ abs_coefs  # |z^a| = |z|^a
+        table = _monomial_table(poly.exponents, pts[start:start + chunk])
+        values[start:start + chunk] = poly.coefficients @ table
+        magnitude[start:start + chunk] = abs_coefs @ np.abs(table)  # |z^a| = |z|^a
     return values, magnitude
 
 

@@ -134,6 +134,13 @@ class Witness:
                 f"({self.count}/{self.runs} runs, {self.confidence * 100:g} % Clopper-Pearson; "
                 f"statistical, not a guarantee)")
 
+    def as_monte_carlo(self):
+        """The fresh runs as a Monte Carlo result with one event (for the contradiction check)."""
+        from .simulate import EventFrequency, MonteCarloResult
+
+        event = EventFrequency(self.event.value, self.event.description, self.count, self.runs, 0.95)
+        return MonteCarloResult(self.runs, self.horizon, {self.event.value: event})
+
     def to_dict(self) -> dict:
         return {"event": self.event.value, "description": self.event.description,
                 "kind": "witness", "guarantee": "statistical, not a guarantee",

@@ -18,20 +18,20 @@ try:  # Python >= 3.11
 except ModuleNotFoundError:  # pragma: no cover
     import tomli as tomllib
 
-from ..errors import ModelError
+from ..errors import ModelError, SOSProgramError
 from ..network import Edge, Instance, Network, chain_edges, check_internal_input_ranges, grid_edges, ring_edges, \
     star_edges, two_way_ring_edges
 from ..noise import GaussianNoise, MomentTableNoise, UniformNoise
-from ..sets import Box, BoxUnion
-from ..systems import Subsystem, hat, kalman_gain, luenberger, make_controller, make_estimator, place_observer_gain
+from ..sets import Box, BoxUnion, InitialPairs
+from ..systems import Subsystem, exact_estimator, hat, kalman_gain, luenberger, make_controller, make_estimator, place_observer_gain
 from ..solvers import BACKENDS
 from .expressions import MAX_MAGNITUDE, parse_polynomial
 
 REQUIRED = object()
 TOP_KEYS = ("model", "types", "network", "certificate", "simulation")
 TYPE_KEYS = ("states", "inputs", "internal_inputs", "process_noise", "measurement_noise", "parameters", "dynamics",
-             "internal_output", "measurement", "sets", "noise", "estimator", "controllers")
-SET_KEYS = ("state", "input", "internal_input", "initial", "unsafe")
+             "internal_output", "measurement", "sets", "noise", "estimator", "controllers", "unfed_inputs")
+SET_KEYS = ("state", "input", "internal_input", "initial", "initial_estimate", "initial_error", "unsafe")
 TOPOLOGIES = ("chain", "ring", "two-way-ring", "star", "grid", "edges", "none")
 SOLVERS = tuple(BACKENDS)  # certificate.solver: a known backend name (installed or not)
 
@@ -82,7 +82,8 @@ class CertificateOptions:
 
     Defaults: approaches ``["A"]``, degree 4, multiplier_degree None (automatic), kappa 0.95 (or a
     list: a grid searched for the smallest local bound),
-    rho_bound 4e-8, alpha 1e-5, domain ``"strict"``, epsilon 0.01, measurement_model
+    rho_bound 4e-8, alpha 0 (``B >= 0``, all the sound union needs; the paper-max composition
+    needs ``alpha > 0``), domain ``"strict"``, epsilon 0.01, measurement_model
     ``"error-bounded"``, solver ``"clarabel"``, rho ``"bounded"`` (rho~ in ``[0, rho_bound]``;
     ``"fixed"``: rho~ = rho_bound, a prescribed gain as in the paper; ``"free"``; ``"zero"``),
     input_bounds false (true: certify ``u in U`` until the bounded event, SPEC 6).
@@ -93,7 +94,7 @@ class CertificateOptions:
     multiplier_degree: int | None = None
     kappa: float | tuple = 0.95
     rho_bound: float = 4e-8
-    alpha: float = 1e-5
+    alpha: float = 0.0
     domain: str = "strict"
     epsilon: float = 0.01
     measurement_model: str = "error-bounded"
@@ -132,6 +133,28 @@ class Model:
     simulation: SimulationOptions
     _built: dict
 
+    def subsystem(self, type_name: str, parameters: tuple = ()) -> tuple:
+        """``(Subsystem, Estimator)`` of the distinct subsystem ``(type_name, parameters)``."""
+        sub, est, _ = self._built[(type_name, parameters)]
+        return sub, est
+
+    def controller_of(self, type_name: str, parameters: tuple, name: str):
+        """The controller ``name`` of the distinct subsystem ``(type_name, parameters)``."""
+        ctrls = self._built[(type_name, parameters)][2]
+        if name not in ctrls:
+            raise ModelError(f"{self.path}: type {type_name!r} has no controller {name!r} "
+                             f"(it has {sorted(ctrls) or 'none'})")
+        return ctrls[name]
+
+    def distinct_keys(self) -> tuple:
+        """``(type, parameters)`` of every distinct subsystem."""
+        return tuple(self._built)
+
+    def kappa_values(self) -> tuple[float, ...]:
+        """The kappa~ values the model allows: its grid, or its single value."""
+        kappa = self.certificate.kappa
+        return tuple(kappa) if isinstance(kappa, tuple) else (kappa,)
+
     def controllers(self) -> tuple[str, ...]:
         names = set()
         for _, _, ctrls in self._built.values():
@@ -165,11 +188,26 @@ class Model:
     def range_problems(self) -> list[str]:
         return check_internal_input_ranges(self.network())
 
-    def summary(self) -> str:
+    def summary(self, limit: int | None = 5) -> str:
+        """A readable description: counts per type, then up to ``limit`` distinct subsystems (None: all)."""
         lines = [f"model {self.name!r} ({self.path}): horizon {self.horizon}, {len(self.instances)} instances, "
                  f"{len(self.edges)} edges"]
-        for (type_name, params), (sub, est, ctrls) in self._built.items():
-            count = sum(1 for _, t, p in self.instances if (t, p) == (type_name, params))
+        counts: dict = {}
+        for _, t, p in self.instances:
+            counts[(t, p)] = counts.get((t, p), 0) + 1
+        by_type: dict = {}
+        for (t, _), n in counts.items():
+            by_type.setdefault(t, [0, 0])
+            by_type[t][0] += n
+            by_type[t][1] += 1
+        for t, (n, distinct) in by_type.items():
+            lines.append(f"  type {t}: {n} instances, {distinct} distinct parameter sets")
+        shown = list(self._built.items())
+        if limit is not None and len(shown) > limit:
+            lines.append(f"  the first {limit} of {len(shown)} distinct subsystems (--verbose lists all):")
+            shown = shown[:limit]
+        for (type_name, params), (sub, est, ctrls) in shown:
+            count = counts[(type_name, params)]
             tag = f" with {dict(params)}" if params else ""
             lines.append(f"  type {type_name}{tag}: {count} instances, states {list(sub.states)}, inputs "
                          f"{list(sub.inputs)}, internal inputs {list(sub.internal_inputs)}, measurements "
@@ -316,6 +354,16 @@ def loads_model(text: str, file: str = "<string>") -> Model:
             built[(type_name, params)] = _build_type(reader, type_name, types[type_name], dict(params))
     certificate = _certificate(reader, data.get("certificate", {}))
     simulation = _simulation(reader, data.get("simulation", {}))
+    exact_types = sorted({t for (t, _), (_, est, _) in built.items() if est.exact})
+    if "B" in certificate.approaches and exact_types:
+        reader.fail("certificate.approaches", f"approach B bounds the estimation error, but types {exact_types} "
+                    f"are fully observed (estimator kind exact)", 'approaches = ["A"]')
+    if "B" in certificate.approaches and certificate.measurement_model == "paper":
+        for (type_name, _), (sub, _, _) in built.items():
+            if sub.measurement_noise_model.support() is None:
+                reader.fail("certificate.measurement_model", f'"paper" needs bounded measurement noise, but '
+                            f"types.{type_name}.noise.measurement is unbounded (its Y2 box would not hold every "
+                            f"measurement)", '"error-bounded", or uniform measurement noise')
     model_obj = Model(name, file, horizon, tuple(instances), tuple(edges), certificate, simulation, built)
     try:
         model_obj.network()
@@ -587,7 +635,12 @@ def _build_type(reader, type_name, spec, overrides):
 
     dynamics = exprs("dynamics", len(states), states + inputs + internal + s1, "state")
     h1 = exprs("internal_output", None, states, "internal output")
-    h2 = exprs("measurement", None, states + s2, "measurement")
+    raw_estimator = spec.get("estimator")
+    exact = isinstance(raw_estimator, dict) and raw_estimator.get("kind") == "exact"
+    h2 = () if exact and "measurement" not in spec else exprs("measurement", None, states + s2, "measurement")
+    if exact and (h2 or s2):
+        reader.fail(f"{key}.measurement", "a fully observed type (estimator kind exact) has no measurement",
+                    "no measurement and no measurement_noise")
     sets = reader.table(reader.get(spec, "sets", key, "table-any"), f"{key}.sets", SET_KEYS)
     sk = f"{key}.sets"
     state_set = _box(reader, reader.get(sets, "state", sk, "table-any"), f"{sk}.state", states)
@@ -607,15 +660,41 @@ def _build_type(reader, type_name, spec, overrides):
         reader.fail(f"{sk}.initial", "X_a is not inside the state set X", "initial bounds within the state bounds")
     if unsafe.intersects(initial):
         reader.fail(f"{sk}.unsafe", "X_b intersects the initial set X_a", "unsafe boxes disjoint from X_a")
+    initial_estimate = _box(reader, sets["initial_estimate"], f"{sk}.initial_estimate", states) \
+        if "initial_estimate" in sets else None
+    if initial_estimate is not None and not all(lo >= slo and hi <= shi for lo, hi, slo, shi in zip(
+            initial_estimate.lower, initial_estimate.upper, state_set.lower, state_set.upper)):
+        reader.fail(f"{sk}.initial_estimate", "the initial-estimate box is not inside the state set X",
+                    "bounds within the state bounds")
+    initial_error = _box(reader, sets["initial_error"], f"{sk}.initial_error", states) \
+        if "initial_error" in sets else None
+    if initial_error is not None:
+        try:
+            InitialPairs(initial, initial_estimate or initial, initial_error)
+        except SOSProgramError as exc:
+            reader.fail(f"{sk}.initial_error", str(exc), "an error box that some pair of X_a x initial_estimate meets")
+    unfed = None
+    if "unfed_inputs" in spec:
+        unfed = reader.get(spec, "unfed_inputs", key, "numbers")
+        if len(unfed) != len(internal):
+            reader.fail(f"{key}.unfed_inputs", f"has {len(unfed)} entries",
+                        f"{len(internal)} (one per internal input {', '.join(internal) or '(none)'})")
     noise = reader.table(reader.get(spec, "noise", key, "table-any", {}), f"{key}.noise", ("process", "measurement"))
     zero = {"kind": "gaussian", "std": []}
     process = _noise(reader, noise.get("process", dict(zero, std=[0.0] * len(s1))), f"{key}.noise.process", len(s1),
                      params)
     measure = _noise(reader, noise.get("measurement", dict(zero, std=[0.0] * len(s2))), f"{key}.noise.measurement",
                      len(s2), params)
+    if exact:
+        for name in ("initial_estimate", "initial_error"):
+            if name in sets:
+                reader.fail(f"{sk}.{name}", "a fully observed type (estimator kind exact) starts with xh = x",
+                            "no initial_estimate or initial_error for estimator kind exact")
+        initial_error = Box(tuple(states), np.zeros(len(states)), np.zeros(len(states)))
     try:
         sub = Subsystem(type_name, tuple(states), tuple(inputs), tuple(internal), tuple(s1), tuple(s2), dynamics,
-                        h1, h2, state_set, input_set, internal_set, initial, unsafe, process, measure)
+                        h1, h2, state_set, input_set, internal_set, initial, unsafe, process, measure,
+                        initial_estimate, initial_error, None if unfed is None else tuple(unfed))
     except ModelError as exc:
         reader.fail(key, str(exc))
     est = _estimator(reader, reader.get(spec, "estimator", key, "table-any"), f"{key}.estimator", sub, params)
@@ -639,12 +718,20 @@ def _build_type(reader, type_name, spec, overrides):
             ctrls[cname] = make_controller(sub, est, tuple(laws), cname)
         except (ValueError, ArithmeticError) as exc:
             reader.fail(ckey, str(exc), f"a polynomial in the estimates {', '.join(allowed)} per input")
+    if not inputs and not ctrls:  # verification only: the empty law, under each approach's name
+        ctrls = {name: make_controller(sub, est, (), name) for name in ("A", "B")}
     return sub, est, ctrls
 
 
 def _estimator(reader, spec, key, sub, params):
     reader.table(spec, key, ("kind", "gain", "poles", "dynamics", "measurements"))
     kind = reader.get(spec, "kind", key, "str")
+    if kind == "exact":
+        extra = [k for k in spec if k != "kind"]
+        if extra:
+            reader.fail(f"{key}.{extra[0]}", "a fully observed type (estimator kind exact) has no estimator data",
+                        "only kind = \"exact\"")
+        return exact_estimator(sub)
     q = len(sub.measurement)
     measurements = tuple(reader.get(spec, "measurements", key, "names", [f"y{k + 1}" for k in range(q)]))
     if len(measurements) != q:
@@ -681,7 +768,7 @@ def _estimator(reader, spec, key, sub, params):
         raise
     except (ModelError, ValueError, ArithmeticError) as exc:
         reader.fail(key, f"cannot build the estimator: {exc}")
-    reader.fail(f"{key}.kind", f"is {kind!r}", "one of luenberger, kalman, poles, polynomial")
+    reader.fail(f"{key}.kind", f"is {kind!r}", "one of luenberger, kalman, poles, polynomial, exact")
 
 
 RHO_MODES = ("bounded", "fixed", "free", "zero")
@@ -714,8 +801,8 @@ def _certificate(reader, spec) -> CertificateOptions:
     alpha = reader.get(spec, "alpha", key, "number", d.alpha)
     eps = reader.get(spec, "epsilon", key, "number", d.epsilon)
     for label, value in (("rho_bound", rho), ("alpha", alpha), ("epsilon", eps)):
-        if value < 0 or (label != "rho_bound" and value == 0):
-            reader.fail(f"{key}.{label}", f"is {value}", "a positive number" if label != "rho_bound" else ">= 0")
+        if value < 0 or (label == "epsilon" and value == 0):
+            reader.fail(f"{key}.{label}", f"is {value}", "a positive number" if label == "epsilon" else ">= 0")
     domain = reader.get(spec, "domain", key, "str", d.domain)
     if domain not in ("strict", "assumed"):
         reader.fail(f"{key}.domain", f"is {domain!r}", '"strict" or "assumed"')

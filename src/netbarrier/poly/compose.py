@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .monomials import monomials_up_to, unique_rows
+from .monomials import locate_rows, monomials_up_to, unique_rows
 
 
 def monomial_images(exponents: np.ndarray, substitutes) -> list:
@@ -45,16 +45,114 @@ def monomial_images(exponents: np.ndarray, substitutes) -> list:
     return [image(tuple(row)) for row in exponents.tolist()]
 
 
+def _mixed_radix_keys(rows: np.ndarray) -> np.ndarray | None:
+    """One integer per row, equal exactly when the rows are equal (None when it would overflow)."""
+    if rows.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64)
+    radix = rows.max(axis=0).astype(np.int64) + 1
+    if float(np.prod(radix.astype(float))) >= 2.0**62:
+        return None
+    weights = np.ones(rows.shape[1], dtype=np.int64)
+    for j in range(rows.shape[1] - 2, -1, -1):
+        weights[j] = weights[j + 1] * radix[j + 1]
+    return rows @ weights
+
+
+def _group_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(first, inverse)``: one representative row index per distinct row, and each row's group."""
+    keys = _mixed_radix_keys(rows)
+    if keys is None:
+        _, first, inverse = np.unique(rows, axis=0, return_index=True, return_inverse=True)
+    else:
+        _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    return first, inverse.reshape(-1)
+
+
+def _closure(exponents: np.ndarray) -> np.ndarray:
+    """The rows, the zero row and every row reached by repeatedly lowering the first nonzero exponent."""
+    parts, frontier = [exponents, np.zeros((1, exponents.shape[1]), np.int64)], exponents
+    while frontier.shape[0]:
+        frontier = frontier[frontier.sum(axis=1) > 0].copy()
+        if not frontier.shape[0]:
+            break
+        frontier[np.arange(frontier.shape[0]), np.argmax(frontier > 0, axis=1)] -= 1
+        parts.append(frontier)
+    closure, _ = unique_rows(np.vstack(parts))
+    return closure
+
+
+def vectorised_images(exponents: np.ndarray, substitutes):
+    """:func:`monomial_images` without one polynomial product per monomial.
+
+    Every monomial of the closure of ``exponents`` (see :func:`_closure`) is its parent times
+    one substitute; all products of one degree are formed at once and merged per monomial.
+    Returns ``(ptr, exps, coefs)``: the image of ``exponents[t]`` has the (unmerged across
+    images, merged within) terms ``ptr[t]:ptr[t + 1]``.
+    """
+    m, n = exponents.shape
+    nz = substitutes[0].nvars if n else 0
+    closure = _closure(exponents)
+    degree = closure.sum(axis=1)
+    size = closure.shape[0]
+    # images as one list of term blocks, indexed by closure row
+    block_exps: list = [None] * size
+    block_coefs: list = [None] * size
+    for k in np.nonzero(degree == 0)[0]:
+        block_exps[k], block_coefs[k] = np.zeros((1, nz), np.int64), np.ones(1)
+    sub_exps = [s.exponents for s in substitutes]
+    sub_coefs = [s.coefficients for s in substitutes]
+    for d in range(1, int(degree.max(initial=0)) + 1):
+        rows = np.nonzero(degree == d)[0]
+        parents = closure[rows].copy()
+        var = np.argmax(parents > 0, axis=1)
+        parents[np.arange(rows.size), var] -= 1
+        parent_rows = locate_rows(closure, parents)
+        owners, exps, coefs = [], [], []
+        for local, (k, p, j) in enumerate(zip(rows, parent_rows, var)):
+            pe, pc, se, sc = block_exps[p], block_coefs[p], sub_exps[j], sub_coefs[j]
+            if pc.size == 0 or sc.size == 0:
+                block_exps[k], block_coefs[k] = np.zeros((0, nz), np.int64), np.zeros(0)
+                continue
+            exps.append((pe[:, None, :] + se[None, :, :]).reshape(-1, nz))
+            coefs.append(np.multiply.outer(pc, sc).reshape(-1))
+            owners.append(np.full(pc.size * sc.size, local, dtype=np.int64))
+        if not owners:
+            continue
+        owner = np.concatenate(owners)
+        exps = np.vstack(exps)
+        with np.errstate(over="ignore", invalid="ignore"):
+            coefs = np.concatenate(coefs)
+        first, inverse = _group_rows(np.hstack([owner[:, None], exps]))
+        summed = np.bincount(inverse, weights=coefs, minlength=first.size)
+        group_owner = owner[first]
+        keep = summed != 0.0
+        group_owner, group_exps, summed = group_owner[keep], exps[first][keep], summed[keep]
+        order = np.argsort(group_owner, kind="stable")
+        group_owner, group_exps, summed = group_owner[order], group_exps[order], summed[order]
+        bounds = np.searchsorted(group_owner, np.arange(rows.size + 1))
+        for local, k in enumerate(rows):
+            if block_coefs[k] is None:
+                block_exps[k] = group_exps[bounds[local]:bounds[local + 1]]
+                block_coefs[k] = summed[bounds[local]:bounds[local + 1]]
+    index = locate_rows(closure, exponents)
+    counts = np.array([block_coefs[k].size for k in index], dtype=np.int64)
+    ptr = np.concatenate([[0], np.cumsum(counts)])
+    if m == 0 or ptr[-1] == 0:
+        return ptr, np.zeros((0, nz), np.int64), np.zeros(0)
+    return ptr, np.vstack([block_exps[k] for k in index]), np.concatenate([block_coefs[k] for k in index])
+
+
 def composition_matrix(exponents: np.ndarray, substitutes) -> tuple[np.ndarray, sp.csr_matrix]:
     """Exponents ``U`` of the composed polynomial and the map ``M`` (see module doc)."""
-    images = monomial_images(exponents, substitutes)
     nz = substitutes[0].nvars if substitutes else 0
-    counts = np.array([img.nterms for img in images], dtype=np.int64)
-    if counts.sum() == 0:
+    ptr, stacked, values = vectorised_images(exponents, substitutes)
+    if values.size == 0:
         return np.zeros((0, nz), dtype=np.int64), sp.csr_matrix((0, exponents.shape[0]))
-    stacked = np.vstack([img.exponents for img in images])
-    values = np.concatenate([img.coefficients for img in images])
-    owner = np.repeat(np.arange(len(images)), counts)
+    if not np.all(np.isfinite(values)):
+        from ..errors import PolynomialError
+
+        raise PolynomialError("polynomial coefficients overflowed to inf or NaN")
+    owner = np.repeat(np.arange(exponents.shape[0]), np.diff(ptr))
     result_exponents, inverse = unique_rows(stacked)
     matrix = sp.csr_matrix(
         (values, (inverse, owner)), shape=(result_exponents.shape[0], exponents.shape[0])

@@ -18,7 +18,9 @@ class SolverStatus(str, Enum):
     OPTIMAL = "optimal"
     ALMOST_OPTIMAL = "almost-optimal"
     INFEASIBLE = "infeasible"
+    ALMOST_INFEASIBLE = "almost-infeasible"  # an inaccurate infeasibility certificate: not "infeasible"
     UNBOUNDED = "unbounded"
+    ALMOST_UNBOUNDED = "almost-unbounded"
     FAILURE = "failure"
 
     @property

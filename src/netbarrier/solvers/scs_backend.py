@@ -22,9 +22,9 @@ STATUS_MAP = {
     1: SolverStatus.OPTIMAL,
     2: SolverStatus.ALMOST_OPTIMAL,
     -1: SolverStatus.UNBOUNDED,
-    -6: SolverStatus.UNBOUNDED,
+    -6: SolverStatus.ALMOST_UNBOUNDED,  # "unbounded_inaccurate"
     -2: SolverStatus.INFEASIBLE,
-    -7: SolverStatus.INFEASIBLE,
+    -7: SolverStatus.ALMOST_INFEASIBLE,  # "infeasible_inaccurate"
 }
 
 

@@ -14,10 +14,17 @@ so ``p~(t) = p(center + half_width * t)`` and box inequalities become ``1 - t_k^
 the identity in ``t`` implies ``p >= 0`` on ``S`` because the map is a bijection.
 Every decision (scalar, polynomial coefficient or Gram entry) is one column of the
 conic problem; Gram blocks are the PSD cones.
+
+Structural pieces that depend only on exponents, sets and column positions (Gram bases,
+``m^T Q m`` over a block, its products with the set's inequalities, the rescaling maps)
+are memoised on the bytes of their inputs (:class:`_Memo`): many local problems of a
+network share their structure and differ only in coefficients, and re-validating cached
+certificates rebuilds each program.  The memoised objects are never modified in place.
 """
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -31,6 +38,52 @@ from ..poly.polynomial import Polynomial, check_variables
 from ..sets import Box, SemialgebraicSet, as_semialgebraic
 from .basis import PRUNING_RULES, gram_basis
 from .conic import SQRT2, svec_indices, triangle_size
+
+
+class _Memo:
+    """A bounded least-recently-used map for pure structural computations (keys: bytes of the inputs)."""
+
+    def __init__(self, size: int = 4096):
+        self.size = size
+        self.items: OrderedDict = OrderedDict()
+
+    def get(self, key, compute):
+        found = self.items.get(key)
+        if found is not None:
+            self.items.move_to_end(key)
+            return found
+        value = compute()
+        self.items[key] = value
+        if len(self.items) > self.size:
+            self.items.popitem(last=False)
+        return value
+
+
+_GRAM = _Memo()      # gram_polynomial
+_WEIGHTED = _Memo()  # gram_polynomial(block) * g
+_SCALING = _Memo()   # affine scaling maps of rescaled expressions
+_BASIS = _Memo()     # gram_basis(support)
+_INEQUALITIES = _Memo()  # scaled_inequalities
+
+
+def _read_only(value):
+    """``value`` with its NumPy arrays made read-only (memoised values are shared between programs)."""
+    for name in ("exponents", "constant"):
+        array = getattr(value, name, None)
+        if isinstance(array, np.ndarray):
+            array.setflags(write=False)
+    if isinstance(value, np.ndarray):
+        value.setflags(write=False)
+    return value
+
+
+def _array_key(a: np.ndarray) -> tuple:
+    a = np.ascontiguousarray(a)
+    return a.shape, a.dtype.str, a.tobytes()
+
+
+def _poly_key(p) -> tuple:
+    return tuple(p.variables), _array_key(p.exponents), _array_key(p.coefficients)
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,7 +127,15 @@ class Rescaling:
 
     def apply(self, poly, space):
         """``p(center + half_width * t)`` for a numeric or parametric polynomial over ``space``."""
-        return poly.rescale(*self.coefficients(tuple(space)))
+        shift, scale = self.coefficients(tuple(space))
+        if not isinstance(poly, ParametricPolynomial):
+            return poly.rescale(shift, scale)
+        from ..poly.compose import affine_scaling_matrix
+
+        exps, matrix = _SCALING.get((_array_key(poly.exponents), _array_key(shift), _array_key(scale)),
+                                    lambda: tuple(map(_read_only, affine_scaling_matrix(poly.exponents, shift,
+                                                                                         scale))))
+        return ParametricPolynomial._make(poly.variables, exps, matrix @ poly.constant, matrix @ poly.linear)
 
     def forward(self, space) -> list[Polynomial]:
         """Substitutes ``z(t)`` for every variable of ``space`` (as polynomials in ``t``)."""
@@ -310,7 +371,7 @@ class SOSProgram:
             rescaling = self._rescaling(domain) if self.rescale_boxes else None
             if rescaling is not None:
                 scaled = rescaling.apply(expr, self.variables)
-            weights += _connected(scaled, scaled_inequalities(domain, rescaling, self.variables))
+            weights += _connected(scaled, _scaled_inequalities(domain, rescaling, self.variables))
         if scaled.nterms == 0 and len(weights) == 1:
             raise SOSProgramError(f"constraint {name!r}: the polynomial is identically zero")
         blocks, weighted = self._certificate_blocks(name, scaled, weights, multiplier_degree)
@@ -349,11 +410,12 @@ class SOSProgram:
             basis = self.monomials(active, degree // 2) if active else np.zeros((1, len(self.variables)), np.int64)
             block = self._add_block(f"{name}/multiplier{k}", "gram", triangle_size(basis.shape[0]), basis)
             blocks.append(block)
-            product = gram_polynomial(block, self.variables) * g
+            product = _WEIGHTED.get((_gram_key(block, self.variables), _poly_key(g)),
+                                    lambda: _read_only(gram_polynomial(block, self.variables) * g))
             weighted.append(product)
             support_parts.append(product.exponents)
         support, _ = unique_rows(np.vstack(support_parts))
-        basis = gram_basis(support, self.pruning)
+        basis = _BASIS.get((self.pruning, _array_key(support)), lambda: _read_only(gram_basis(support, self.pruning)))
         if basis.shape[0] == 0:
             raise SOSProgramError(
                 f"constraint {name!r}: no Gram basis fits the polynomial's support (its degree may be odd "
@@ -362,6 +424,15 @@ class SOSProgram:
         block = self._add_block(f"{name}/gram", "gram", triangle_size(basis.shape[0]), basis)
         blocks[0], weighted[0] = block, gram_polynomial(block, self.variables)
         return blocks, weighted
+
+
+def _scaled_inequalities(domain: SemialgebraicSet, rescaling: Rescaling | None, space) -> list[Polynomial]:
+    """:func:`scaled_inequalities`, memoised on the set, the rescaling and the space."""
+    key = (tuple(space), tuple(_poly_key(g) for g in domain.inequalities),
+           tuple((tuple(b.variables), _array_key(b.lower), _array_key(b.upper)) for b in domain.boxes),
+           None if rescaling is None else (tuple(rescaling.variables), _array_key(rescaling.center),
+                                           _array_key(rescaling.half_width)))
+    return list(_INEQUALITIES.get(key, lambda: tuple(scaled_inequalities(domain, rescaling, space))))
 
 
 def scaled_inequalities(domain: SemialgebraicSet, rescaling: Rescaling | None, space) -> list[Polynomial]:
@@ -382,8 +453,16 @@ def scaled_inequalities(domain: SemialgebraicSet, rescaling: Rescaling | None, s
     return out
 
 
+def _gram_key(block: DecisionBlock, space) -> tuple:
+    return tuple(space), block.start, _array_key(block.basis)
+
+
 def gram_polynomial(block: DecisionBlock, space) -> ParametricPolynomial:
-    """``m^T Q m`` with ``svec(Q)`` in the block's columns (off-diagonals count twice)."""
+    """``m^T Q m`` with ``svec(Q)`` in the block's columns (off-diagonals count twice; memoised)."""
+    return _GRAM.get(_gram_key(block, space), lambda: _read_only(_gram_polynomial(block, space)))
+
+
+def _gram_polynomial(block: DecisionBlock, space) -> ParametricPolynomial:
     rows, cols = svec_indices(block.order)
     exps = block.basis[rows] + block.basis[cols]
     factor = np.where(rows == cols, 1.0, SQRT2)  # 2 * Q_ij = 2 * x_ij / sqrt(2)

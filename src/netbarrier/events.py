@@ -1,0 +1,107 @@
+"""The events a guarantee bounds and the Monte Carlo counts: one table for the pipeline, the
+simulator and the report.
+
+An event is decided per run from the first times (``0..T``) at which something happens:
+
+=================  ============================================================
+first time         of
+=================  ============================================================
+``unsafe``         some subsystem's true state in its unsafe set ``X_b``
+``all_unsafe``     every subsystem in its ``X_b`` at one time
+``state_exit``     some true state outside its state set ``X``
+``estimate_exit``  some estimate outside its state set ``X``
+``input``          some input ``u(k)``, ``k < T``, outside ``U``
+=================  ============================================================
+
+A *strict* event happens when any of its failures or exits happens within ``T``; an
+*assumed* event ("before any exit") when one of its failures happens at a time at which no
+exit has happened yet, not even at that time.  The latter is what an assumed-mode
+certificate bounds (SPEC 4.2): its conditions hold only while every subsystem stays in its
+domain, so it is not a conditional probability.
+"""
+
+from __future__ import annotations
+
+import enum
+
+import numpy as np
+
+FIRST_TIMES = ("unsafe", "all_unsafe", "state_exit", "estimate_exit", "input")
+
+_EXITS_A = ("state_exit", "estimate_exit")
+_EXITS_B = ("estimate_exit",)
+
+# event: (failures, exits that count as failures, exits that stop the run first, description)
+_TABLE = {
+    "some_unsafe": (("unsafe",), (), (), "some subsystem enters its unsafe set within T"),
+    "all_unsafe": (("all_unsafe",), (), (), "all subsystems are in their unsafe sets at one time within T "
+                                             "(the paper's product event)"),
+    "domain_exit": ((), _EXITS_A, (), "some state or estimate leaves its state set within T"),
+    "estimate_exit": ((), _EXITS_B, (), "some estimate leaves its state set within T"),
+    "input_violation": (("input",), (), (), "some input leaves the input set U within T"),
+    "unsafe_or_exit": (("unsafe",), _EXITS_A, (), "some subsystem enters its unsafe set, or some state or "
+                                                  "estimate leaves its state set, within T"),
+    "unsafe_or_estimate_exit": (("unsafe",), _EXITS_B, (), "some subsystem enters its unsafe set, or some "
+                                                           "estimate leaves its state set, within T"),
+    "unsafe_before_exit": (("unsafe",), (), _EXITS_A, "some subsystem enters its unsafe set within T before any "
+                                                      "state or estimate leaves its state set"),
+    "unsafe_before_estimate_exit": (("unsafe",), (), _EXITS_B, "some subsystem enters its unsafe set within T "
+                                                               "before any estimate leaves its state set"),
+    "unsafe_or_input_or_exit": (("unsafe", "input"), _EXITS_A, (), "some subsystem enters its unsafe set, some "
+                                "input leaves U, or some state or estimate leaves its state set, within T"),
+    "unsafe_or_input_or_estimate_exit": (("unsafe", "input"), _EXITS_B, (), "some subsystem enters its unsafe "
+                                         "set, some input leaves U, or some estimate leaves its state set, within T"),
+    "unsafe_or_input_before_exit": (("unsafe", "input"), (), _EXITS_A, "some subsystem enters its unsafe set or "
+                                    "some input leaves U, within T, before any state or estimate leaves its set"),
+    "unsafe_or_input_before_estimate_exit": (("unsafe", "input"), (), _EXITS_B, "some subsystem enters its unsafe "
+                                             "set or some input leaves U, within T, before any estimate leaves "
+                                             "its state set"),
+}
+
+
+class Event(enum.Enum):
+    """A failure event over the horizon (see the module table)."""
+
+    SOME_UNSAFE = "some_unsafe"
+    ALL_UNSAFE = "all_unsafe"
+    DOMAIN_EXIT = "domain_exit"
+    ESTIMATE_EXIT = "estimate_exit"
+    INPUT_VIOLATION = "input_violation"
+    UNSAFE_OR_EXIT = "unsafe_or_exit"
+    UNSAFE_OR_ESTIMATE_EXIT = "unsafe_or_estimate_exit"
+    UNSAFE_BEFORE_EXIT = "unsafe_before_exit"
+    UNSAFE_BEFORE_ESTIMATE_EXIT = "unsafe_before_estimate_exit"
+    UNSAFE_OR_INPUT_OR_EXIT = "unsafe_or_input_or_exit"
+    UNSAFE_OR_INPUT_OR_ESTIMATE_EXIT = "unsafe_or_input_or_estimate_exit"
+    UNSAFE_OR_INPUT_BEFORE_EXIT = "unsafe_or_input_before_exit"
+    UNSAFE_OR_INPUT_BEFORE_ESTIMATE_EXIT = "unsafe_or_input_before_estimate_exit"
+
+    @property
+    def description(self) -> str:
+        return _TABLE[self.value][3]
+
+    def occurred(self, first: dict, horizon: int) -> np.ndarray:
+        """Per run, whether the event happened, from the first times of :data:`FIRST_TIMES`
+        (integer arrays, ``horizon + 1`` where it never happened)."""
+        failures, counted_exits, stopping_exits, _ = _TABLE[self.value]
+        never = np.full_like(first["unsafe"], horizon + 1)
+        fail = np.minimum.reduce([first[k] for k in failures + counted_exits] + [never])
+        if not stopping_exits:
+            return fail <= horizon
+        stop = np.minimum.reduce([first[k] for k in stopping_exits] + [never])
+        return (fail <= horizon) & (fail < stop)
+
+
+def certified_event(approach: str, domain: str, input_bounds: bool) -> Event:
+    """The event the sound composition bounds for an approach, domain mode and input conditions.
+
+    Approach B's barrier lives on the estimate alone, so only estimate exits are certified
+    (strict) or stop the run (assumed); approach A covers states and estimates.
+    """
+    estimate_only = approach == "B"
+    prefix = "unsafe_or_input" if input_bounds else "unsafe"
+    if domain == "strict":
+        name = f"{prefix}_or_{'estimate_exit' if estimate_only else 'exit'}"
+    else:
+        name = f"{prefix}_before_{'estimate_exit' if estimate_only else 'exit'}"
+    return Event(name)
