@@ -3,13 +3,20 @@
 Heterogeneous platoon (examples/platoon_heterogeneous.toml: every vehicle a distinct
 degree-4 approach-A problem) for N in {100, 1000}: local certificates and compositions
 with ``jobs = 1`` (no cache) and ``jobs = 2`` (process pool, filling an empty cache), then the
-cached rerun (model load + keys + cache reads + compositions, as ``netbarrier run`` does it), and with a local
-Dask cluster of 2 single-threaded workers on loopback.  Then the N = 10^6 chain
+cached rerun with ``jobs = 1`` and ``jobs = 2`` (model load + keys + cache reads + the
+re-validation of every cached certificate, whose program is rebuilt from the model and whose
+stored decision vector is re-checked, + compositions, as ``netbarrier run`` does it: nothing
+from the cache is believed, issue 11 item 4), and with a local Dask cluster of 2
+single-threaded workers on loopback.  Before that, the re-validation time of one ACC
+certificate (examples/acc_platoon.toml, approach A, degree 4).  Then the N = 10^6 chain
 composition: the sound union bound over 10^6 distinct local constants, and the paper-max
 composition (Karp's small-gain test per strongly connected component, scalings, Theorem 3.3).
 Last line: one JSON object.
 
-Usage: ``python benchmarks/scale.py [--sizes 100 1000] [--skip-dask]``
+Usage: ``python benchmarks/scale.py [--sizes 100 1000] [--skip-dask] [--cache-only DIR]``
+
+``--cache-only DIR``: only the cached reruns, from a cache ``DIR`` filled by an earlier run
+of this script's ``jobs = 2`` step (or by ``netbarrier run --cache DIR``) with the same code.
 """
 
 from __future__ import annotations
@@ -44,6 +51,38 @@ def _certify(n, jobs=1, cluster=None, cache=None):
     return seconds, report, verified, sound
 
 
+def revalidation_per_acc_certificate(repeats=5):
+    """Seconds to re-validate one ACC certificate (approach A, degree 4): program rebuilt, decisions re-checked."""
+    from netbarrier.certificates import revalidate_local_barrier
+    from netbarrier.io import loads_model
+    from netbarrier.jobs import solve_local_problem
+    from netbarrier.pipeline import barrier_options, local_problems
+
+    text = (ROOT / "examples" / "acc_platoon.toml").read_text().replace("count = 1000", "count = 2")
+    model = loads_model(text, "acc_platoon (N = 2)")
+    problem = local_problems(model, "A", barrier_options(model))[0]
+    found = solve_local_problem(problem).result
+    assert found.verified
+    c = found.constants
+    claimed = {"gamma": c.initial_level, "psi": c.offset_sum, "rho": c.gain_sum}
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        again = revalidate_local_barrier(problem.subsystem, problem.estimator, problem.controller, "A",
+                                         found.options, found.verification.decisions, claimed)
+        times.append(time.perf_counter() - start)
+        assert again.verified and again.constants == c
+    return min(times), float(np.median(times))
+
+
+def cached_rerun(n, cache, jobs):
+    """The cached rerun: every distinct problem must come from the cache, re-validated (none rejected)."""
+    seconds, report, verified, sound = _certify(n, jobs=jobs, cache=cache)
+    st = report.stats
+    assert st.cache_hits == st.distinct and st.solved == 0 and not st.rejected, st
+    return seconds, verified, sound
+
+
 def compose_million(n=10**6, seed=0):
     from netbarrier.composition import LocalConstants, compose_paper_max, compose_sound_union
 
@@ -66,10 +105,23 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[100, 1000])
     parser.add_argument("--skip-dask", action="store_true")
+    parser.add_argument("--cache-only", metavar="DIR", default=None)
     args = parser.parse_args()
     from netbarrier.jobs import ResultCache
 
-    out = {}
+    best, median = revalidation_per_acc_certificate()
+    print(f"re-validation of one ACC certificate (A, degree 4): {best:.3f} s (median {median:.3f} s)", flush=True)
+    out = {"revalidation_per_acc_certificate_s": best}
+    if args.cache_only:
+        cache = ResultCache(args.cache_only)
+        for n in args.sizes:
+            for jobs in (1, 2):
+                tc, verified, sound = cached_rerun(n, cache, jobs)
+                print(f"N={n} cached rerun with re-validation, jobs={jobs}: {tc:.2f} s ({verified} verified, sound "
+                      f"{sound.status} delta {sound.delta})", flush=True)
+                out[f"hetero_{n}_cached_rerun_jobs{jobs}_s"] = tc
+        print(json.dumps(out))
+        return
     for n in args.sizes:
         t1, rep, verified, sound = _certify(n, jobs=1)
         print(f"N={n} jobs=1: {t1:.1f} s, {rep.stats.distinct} distinct, {verified} verified, sound "
@@ -79,11 +131,13 @@ def main():
             t2, rep2, _, sound2 = _certify(n, jobs=2, cache=cache)
             print(f"N={n} jobs=2: {t2:.1f} s, efficiency {t1 / (2 * t2):.2f}", flush=True)
             assert sound2.delta == sound.delta
-            tc, rep3, _, sound3 = _certify(n, cache=cache)
-            assert rep3.stats.cache_hits == rep3.stats.distinct and sound3.delta == sound.delta
-        print(f"N={n} cached rerun: {tc:.2f} s", flush=True)
+            tc, _, sound3 = cached_rerun(n, cache, 1)
+            tc2, _, sound5 = cached_rerun(n, cache, 2)
+            assert sound3.delta == sound5.delta == sound.delta
+        print(f"N={n} cached rerun with re-validation: {tc:.2f} s (jobs=1), {tc2:.2f} s (jobs=2)", flush=True)
         out.update({f"hetero_{n}_jobs1_s": t1, f"hetero_{n}_jobs2_s": t2,
                     f"hetero_{n}_parallel_efficiency": t1 / (2 * t2), f"hetero_{n}_cached_rerun_s": tc,
+                    f"hetero_{n}_cached_rerun_jobs2_s": tc2,
                     f"hetero_{n}_verified": verified, f"hetero_{n}_sound_delta": sound.delta})
         if not args.skip_dask:
             from distributed import LocalCluster
@@ -100,7 +154,9 @@ def main():
     summary = {"hetero_1000_jobs1_s": out.get(f"hetero_{big}_jobs1_s"),
                "hetero_1000_jobs2_s": out.get(f"hetero_{big}_jobs2_s"),
                "parallel_efficiency": out.get(f"hetero_{big}_parallel_efficiency"),
-               "cached_rerun_s": out.get(f"hetero_{big}_cached_rerun_s"), "dask_1000_s": out.get(f"dask_{big}_s"),
+               "cached_rerun_s": out.get(f"hetero_{big}_cached_rerun_s"),
+               "cached_rerun_jobs2_s": out.get(f"hetero_{big}_cached_rerun_jobs2_s"),
+               "revalidation_per_acc_certificate_s": best, "dask_1000_s": out.get(f"dask_{big}_s"),
                "compose_1e6_s": sound_s + paper_s, "compose_1e6_sound_s": sound_s, "compose_1e6_paper_max_s": paper_s,
                "largest_n": big, "details": out}
     print(json.dumps(summary))

@@ -331,3 +331,50 @@ def test_no_warning_when_the_cache_works(solved, fresh_cache):
         warnings.simplefilter("error", CacheWriteWarning)
         _, stats = solve_local_problems(problems, cache=fresh_cache)
     assert stats.cache_warning is None and stats.cache_hits == 2
+
+
+# ------------------------------------------------------------------ the faster re-validation computes the same
+def test_vectorised_composition_equals_one_product_per_monomial():
+    import scipy.sparse as sp
+
+    from netbarrier.poly import Polynomial
+    from netbarrier.poly.compose import composition_matrix, monomial_images
+    from netbarrier.poly.monomials import monomials_up_to, unique_rows
+
+    rng = np.random.default_rng(7)
+    for _ in range(120):
+        n, nz, degree = int(rng.integers(1, 5)), int(rng.integers(1, 7)), int(rng.integers(0, 6))
+        exps = monomials_up_to(n, degree)
+        exps = exps[rng.random(exps.shape[0]) < 0.7]
+        if not exps.shape[0]:
+            continue
+        space = tuple(f"z{i}" for i in range(nz))
+        subs = []
+        for _ in range(n):
+            f = monomials_up_to(nz, int(rng.integers(0, 3)))
+            f = f[rng.random(f.shape[0]) < 0.6]
+            subs.append(Polynomial(space, f, rng.normal(size=f.shape[0])) if f.shape[0] and rng.random() > 0.1
+                        else Polynomial.zero(space))
+        images = monomial_images(exps, subs)  # the reference: one polynomial product per monomial
+        coefs = rng.normal(size=exps.shape[0])
+        expected = sum((c * img for c, img in zip(coefs, images)), Polynomial.zero(space))
+        out_exps, matrix = composition_matrix(exps, subs)
+        got = Polynomial(space, out_exps, matrix @ coefs) if out_exps.shape[0] else Polynomial.zero(space)
+        assert got.equals(expected, atol=1e-12, rtol=1e-12)
+        assert sp.issparse(matrix) and unique_rows(out_exps)[0].shape == out_exps.shape
+
+
+def test_falsifier_table_equals_evaluation():
+    from netbarrier.poly import Polynomial
+    from netbarrier.poly.monomials import monomials_up_to
+    from netbarrier.verify import _values_and_magnitudes
+
+    rng = np.random.default_rng(3)
+    exps = monomials_up_to(6, 4)
+    exps = exps[rng.random(exps.shape[0]) < 0.4]
+    poly = Polynomial(tuple(f"x{i}" for i in range(6)), exps, rng.normal(size=exps.shape[0]))
+    pts = rng.normal(size=(300, 6)) * 3
+    values, magnitudes = _values_and_magnitudes(poly, pts)
+    absolute = Polynomial(poly.variables, poly.exponents, np.abs(poly.coefficients))
+    assert np.allclose(values, poly.evaluate(pts), rtol=1e-12, atol=1e-12 * np.abs(values).max())
+    assert np.allclose(magnitudes, absolute.evaluate(np.abs(pts)), rtol=1e-12, atol=0)

@@ -85,61 +85,70 @@ def vectorised_images(exponents: np.ndarray, substitutes):
     """:func:`monomial_images` without one polynomial product per monomial.
 
     Every monomial of the closure of ``exponents`` (see :func:`_closure`) is its parent times
-    one substitute; all products of one degree are formed at once and merged per monomial.
-    Returns ``(ptr, exps, coefs)``: the image of ``exponents[t]`` has the (unmerged across
-    images, merged within) terms ``ptr[t]:ptr[t + 1]``.
+    one substitute; all products of one degree are formed in one vectorised pass and merged
+    per monomial.  Returns ``(ptr, exps, coefs)``: the image of ``exponents[t]`` is the
+    (merged) terms ``ptr[t]:ptr[t + 1]`` of ``exps`` and ``coefs``.
     """
     m, n = exponents.shape
     nz = substitutes[0].nvars if n else 0
     closure = _closure(exponents)
     degree = closure.sum(axis=1)
     size = closure.shape[0]
-    # images as one list of term blocks, indexed by closure row
-    block_exps: list = [None] * size
-    block_coefs: list = [None] * size
-    for k in np.nonzero(degree == 0)[0]:
-        block_exps[k], block_coefs[k] = np.zeros((1, nz), np.int64), np.ones(1)
-    sub_exps = [s.exponents for s in substitutes]
-    sub_coefs = [s.coefficients for s in substitutes]
+    # the substitutes' terms, concatenated
+    sub_counts = np.array([s.nterms for s in substitutes], dtype=np.int64)
+    sub_start = np.concatenate([[0], np.cumsum(sub_counts)[:-1]]) if n else np.zeros(0, np.int64)
+    sub_exps = np.vstack([s.exponents for s in substitutes]) if n else np.zeros((0, nz), np.int64)
+    sub_coefs = np.concatenate([s.coefficients for s in substitutes]) if n else np.zeros(0)
+    # every image lives in one store: closure row k has terms start[k]:start[k] + count[k]
+    start = np.zeros(size, dtype=np.int64)
+    count = np.zeros(size, dtype=np.int64)
+    store_exps, store_coefs = [np.zeros((1, nz), np.int64)], [np.ones(1)]
+    zero = np.nonzero(degree == 0)[0]
+    start[zero], count[zero] = 0, 1
+    used = 1
     for d in range(1, int(degree.max(initial=0)) + 1):
         rows = np.nonzero(degree == d)[0]
         parents = closure[rows].copy()
         var = np.argmax(parents > 0, axis=1)
         parents[np.arange(rows.size), var] -= 1
-        parent_rows = locate_rows(closure, parents)
-        owners, exps, coefs = [], [], []
-        for local, (k, p, j) in enumerate(zip(rows, parent_rows, var)):
-            pe, pc, se, sc = block_exps[p], block_coefs[p], sub_exps[j], sub_coefs[j]
-            if pc.size == 0 or sc.size == 0:
-                block_exps[k], block_coefs[k] = np.zeros((0, nz), np.int64), np.zeros(0)
-                continue
-            exps.append((pe[:, None, :] + se[None, :, :]).reshape(-1, nz))
-            coefs.append(np.multiply.outer(pc, sc).reshape(-1))
-            owners.append(np.full(pc.size * sc.size, local, dtype=np.int64))
-        if not owners:
+        parent = locate_rows(closure, parents)
+        pc, sc = count[parent], sub_counts[var]
+        pairs = pc * sc
+        total = int(pairs.sum())
+        if total == 0:
             continue
-        owner = np.concatenate(owners)
-        exps = np.vstack(exps)
+        owner = np.repeat(np.arange(rows.size), pairs)
+        offset = np.arange(total) - np.repeat(np.cumsum(pairs) - pairs, pairs)
+        width = np.repeat(sc, pairs)
+        left = np.repeat(start[parent], pairs) + offset // width
+        right = np.repeat(sub_start[var], pairs) + offset % width
+        all_exps = np.vstack(store_exps) if len(store_exps) > 1 else store_exps[0]
+        all_coefs = np.concatenate(store_coefs) if len(store_coefs) > 1 else store_coefs[0]
+        store_exps, store_coefs = [all_exps], [all_coefs]
+        exps = all_exps[left] + sub_exps[right]
         with np.errstate(over="ignore", invalid="ignore"):
-            coefs = np.concatenate(coefs)
+            coefs = all_coefs[left] * sub_coefs[right]
         first, inverse = _group_rows(np.hstack([owner[:, None], exps]))
         summed = np.bincount(inverse, weights=coefs, minlength=first.size)
-        group_owner = owner[first]
         keep = summed != 0.0
-        group_owner, group_exps, summed = group_owner[keep], exps[first][keep], summed[keep]
+        group_owner, group_exps, summed = owner[first][keep], exps[first][keep], summed[keep]
         order = np.argsort(group_owner, kind="stable")
         group_owner, group_exps, summed = group_owner[order], group_exps[order], summed[order]
         bounds = np.searchsorted(group_owner, np.arange(rows.size + 1))
-        for local, k in enumerate(rows):
-            if block_coefs[k] is None:
-                block_exps[k] = group_exps[bounds[local]:bounds[local + 1]]
-                block_coefs[k] = summed[bounds[local]:bounds[local + 1]]
+        start[rows] = used + bounds[:-1]
+        count[rows] = np.diff(bounds)
+        store_exps.append(group_exps)
+        store_coefs.append(summed)
+        used += summed.size
+    all_exps = np.vstack(store_exps) if len(store_exps) > 1 else store_exps[0]
+    all_coefs = np.concatenate(store_coefs) if len(store_coefs) > 1 else store_coefs[0]
     index = locate_rows(closure, exponents)
-    counts = np.array([block_coefs[k].size for k in index], dtype=np.int64)
-    ptr = np.concatenate([[0], np.cumsum(counts)])
+    counts = count[index]
+    ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     if m == 0 or ptr[-1] == 0:
         return ptr, np.zeros((0, nz), np.int64), np.zeros(0)
-    return ptr, np.vstack([block_exps[k] for k in index]), np.concatenate([block_coefs[k] for k in index])
+    take = np.repeat(start[index], counts) + (np.arange(ptr[-1]) - np.repeat(ptr[:-1], counts))
+    return ptr, all_exps[take], all_coefs[take]
 
 
 def composition_matrix(exponents: np.ndarray, substitutes) -> tuple[np.ndarray, sp.csr_matrix]:
