@@ -140,6 +140,8 @@ def test_forged_decisions_never_give_their_number(solved, fresh_cache):
     (lambda r: r.update(approach="B"), "another approach"),
     (lambda r: r.update(status="solver-failure"), "solver failure is solved again"),
     (lambda r: r.pop("constants"), "unreadable"),
+    (lambda r: r["constants"].update(initial_level="low"), "could not convert"),
+    (lambda r: r["verification"].update(decisions=[[1.0, 2.0]]), "decision values"),
 ])
 def test_every_tampered_field_is_rejected(solved, fresh_cache, change, why):
     _, problems, _, _ = solved

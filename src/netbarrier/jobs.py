@@ -311,24 +311,25 @@ def revalidate_cached(problem: LocalProblem, stored: dict) -> tuple[LocalOutcome
     v, c = claim.verification, claim.constants
     if v is None or v.decisions is None or c is None or claim.barrier is None:
         return None, "a verified entry without its decision vector, constants or barrier"
-    claimed = {"gamma": c.initial_level, "psi": c.offset_sum, "rho": c.gain_sum}
-    # the exact rational re-check only for the conditions that needed it when first validated (a hint:
-    # a wrong one can only make re-validation slower, or reject the entry)
-    hint = stored["result"]["verification"].get("exact", [])
-    exact = tuple(n for n in hint if isinstance(n, str)) if isinstance(hint, list) else ()
     try:
+        claimed = {"gamma": float(c.initial_level), "psi": float(c.offset_sum), "rho": float(c.gain_sum)}
+        # the exact rational re-check only for the conditions that needed it when first validated (a hint:
+        # a wrong one can only make re-validation slower, or reject the entry)
+        hint = stored["result"]["verification"].get("exact", [])
+        exact = tuple(n for n in hint if isinstance(n, str)) if isinstance(hint, list) else ()
         checked = revalidate_local_barrier(p.subsystem, p.estimator, p.controller, p.approach, opts, v.decisions,
                                            claimed, settings=VerificationSettings(exact_conditions=exact))
-    except ModelError as exc:  # the decision vector does not fit the rebuilt program
+        if not checked.verified:
+            return None, f"re-validation failed: {checked.reason}"
+        mine, theirs = asdict(checked.constants), asdict(c)
+        wrong = [k for k in mine if not np.isclose(mine[k], float(theirs[k]), rtol=1e-12, atol=0)]
+        if wrong:
+            return None, f"its stored {', '.join(wrong)} differ from the re-validated decisions'"
+        if claim.barrier.variables != checked.barrier.variables or \
+                not checked.barrier.equals(claim.barrier, rtol=1e-12):
+            return None, "its stored barrier is not the re-validated decisions' barrier"
+    except (TypeError, ValueError) as exc:  # ModelError included: the decisions do not fit the rebuilt program
         return None, str(exc)
-    if not checked.verified:
-        return None, f"re-validation failed: {checked.reason}"
-    mine, theirs = asdict(checked.constants), asdict(c)
-    wrong = [k for k in mine if not np.isclose(mine[k], theirs[k], rtol=1e-12, atol=0)]
-    if wrong:
-        return None, f"its stored {', '.join(wrong)} differ from the re-validated decisions'"
-    if claim.barrier.variables != checked.barrier.variables or not checked.barrier.equals(claim.barrier, rtol=1e-12):
-        return None, "its stored barrier is not the re-validated decisions' barrier"
     result = replace(checked, build_s=claim.build_s, solve_s=claim.solve_s, solver=claim.solver,
                      verify_s=time.perf_counter() - start)
     return LocalOutcome(result, local_spsf(p), cached=True), ""
