@@ -35,6 +35,9 @@ from .systems import Controller, Estimator, Subsystem, hat
 from .verify import CertificateStatus, Verification, verify_certificate
 
 
+BARRIER_KINDS = ("barrier", "time-varying")
+
+
 @dataclass(frozen=True)
 class BarrierOptions:
     """Options of a local barrier search.
@@ -75,6 +78,10 @@ class BarrierOptions:
         Also require ``B >= lambda`` wherever the controller leaves ``U`` (default False): then
         ``u`` stays in ``U`` until ``B`` first reaches ``lambda``, and the bound also covers "some
         input leaves U".
+    kind : {"barrier", "time-varying"}
+        A static barrier ``B`` (c-martingale, ``delta = (gamma + T psi) / lambda``) or a
+        time-varying one ``B_0 .. B_T`` (``delta = gamma / lambda``; ``T + 1`` polynomials, about
+        ``T`` times the program) (default "barrier").
     """
 
     degree: int = 4
@@ -92,6 +99,7 @@ class BarrierOptions:
     solver: str = "clarabel"
     margin_first: float | None = 1e-7
     input_bounds: bool = False
+    kind: str = "barrier"
 
     def __post_init__(self):
         if self.degree < 2 or self.degree % 2:
@@ -100,6 +108,8 @@ class BarrierOptions:
             raise ModelError(f"decay (kappa~) must lie in (0, 1], got {self.decay}")
         if self.rho not in ("bounded", "fixed", "free", "zero"):
             raise ModelError(f"rho must be 'bounded', 'fixed', 'free' or 'zero', got {self.rho!r}")
+        if self.kind not in BARRIER_KINDS:
+            raise ModelError(f"kind must be one of {', '.join(BARRIER_KINDS)}, got {self.kind!r}")
         if self.domain not in ("strict", "assumed"):
             raise ModelError(f"domain must be 'strict' or 'assumed', got {self.domain!r}")
         if self.measurement_model not in ("error-bounded", "paper"):
@@ -142,7 +152,8 @@ class LocalBarrierResult:
 
     def to_dict(self) -> dict:
         out = {"approach": self.approach, "subsystem": self.subsystem, "status": self.status.value,
-               "reason": self.reason, "degree": self.options.degree, "domain": self.options.domain,
+               "kind": self.options.kind, "reason": self.reason, "degree": self.options.degree,
+               "domain": self.options.domain,
                "kappa": self.options.decay, "build_s": self.build_s, "solve_s": self.solve_s,
                "verify_s": self.verify_s, "solver": self.solver, "infeasible_condition": self.infeasible_condition}
         if self.verified:
@@ -213,12 +224,38 @@ def _energy(box: Box, divisor: float) -> float:
 
 
 # -------------------------------------------------------------- the program
-def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
-    """Build the SOS program of one approach; ``only`` keeps one condition, ``drop`` removes one."""
-    xs = sub.states
-    xh = tuple(hat(s) for s in xs)
-    ws = sub.internal_inputs
-    wh = tuple(hat(w) for w in ws)
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """The sets and maps on which the conditions of one approach are stated (no decisions yet).
+
+    ``initial`` is A2/B2's set, ``unsafe`` and ``exits`` the named regions where ``B >= lambda``,
+    ``domain`` the decrease condition's set, ``successor`` the closed-loop substitution over
+    ``ext`` (space and noises) and ``inputs_energy`` the polynomial rho~ multiplies.
+    """
+
+    label: str
+    space: tuple
+    ext: tuple
+    barrier_vars: tuple
+    energy: Polynomial
+    initial: object
+    unsafe: tuple
+    exits: tuple
+    domain: Box
+    successor: tuple
+    inputs_energy: Polynomial
+    in_energy: float
+
+    def expected(self, barrier, sub):
+        """``E[B(F(z, s))]`` over ``space`` for a (parametric or numeric) ``B`` over ``space``."""
+        b = barrier.embed(self.ext) if self.ext != self.space else barrier
+        return _expect(b.compose(list(self.successor)), sub).embed(self.space)
+
+
+def frame(sub, est, ctrl, approach, opts) -> Frame:
+    """The :class:`Frame` of approach A (``B(x, xh)``; ``B(x)`` for an exact estimator) or B (``B(xh)``)."""
+    xs, ws = sub.states, sub.internal_inputs
+    xh, wh = tuple(hat(s) for s in xs), tuple(hat(w) for w in ws)
     errors = tuple(f"e_{s}" for s in xs) if approach == "B" and opts.measurement_model == "error-bounded" else ()
     ys = tuple(f"ybox_{k}" for k in range(len(sub.measurement))) if approach == "B" and \
         opts.measurement_model == "paper" else ()
@@ -228,19 +265,121 @@ def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
                          f"whose barrier B(x) is the classical stochastic barrier")
     if exact:
         xh, wh = (), ()
-        space = xs + ws
-        barrier_vars = xs
+        space, barrier_vars = xs + ws, xs
     elif approach == "A":
-        space = xs + xh + ws + wh
-        barrier_vars = xs + xh
+        space, barrier_vars = xs + xh + ws + wh, xs + xh
     else:
-        space = xh + wh + errors + ys
-        barrier_vars = xh
-    noise = sub.process_noise + sub.measurement_noise
-    ext = space + tuple(n for n in noise if n not in space)
-    prog = SOSProgram(space)
+        space, barrier_vars = xh + wh + errors + ys, xh
+    ext = space + tuple(n for n in sub.process_noise + sub.measurement_noise if n not in space)
     var = {n: Polynomial.variable(n, space) for n in space}
-    barrier = prog.new_polynomial("B", prog.monomials(barrier_vars, opts.degree))
+    zero = Polynomial.zero(space)
+    X, W = sub.state_set, sub.internal_input_set
+    Xh = Box(xh, X.lower, X.upper) if xh else None
+    p = max(1, len(ws))
+    h1 = [h.embed(sub.space) for h in sub.internal_output]
+    to_space = {n: var.get(n, zero) for n in sub.space}
+    to_hat = {n: var[hat(n)] if hat(n) in var else zero for n in sub.space}
+    energy = zero
+    for h in h1:  # alpha |[h1(x); h1(xh)]|^2 (A) or alpha |h1(xh)|^2 (B)
+        if approach == "A":
+            energy = energy + h.compose(to_space) ** 2
+        if not exact:
+            energy = energy + h.compose(to_hat) ** 2
+    label = "A" if approach == "A" else "B"
+    pairs = sub.initial_pairs  # I0: A2 on the pairs, B2 on their projection on xh (SPEC 1)
+    if exact:
+        initial = Box(xs, pairs.state.lower, pairs.state.upper)
+    elif approach == "A":
+        initial = pairs.as_set(xs, xh, xs + xh)
+    else:
+        initial = Box(xh, pairs.estimate_box().lower, pairs.estimate_box().upper)
+    unsafe = []
+    for k, piece in enumerate(sub.unsafe_set.boxes):
+        if exact:
+            region = piece
+        elif approach == "A":
+            region = _box(barrier_vars, [piece, X])
+        else:
+            region = inflate(Box(xh, piece.lower, piece.upper), opts.epsilon)
+        unsafe.append((f"{label}3.{k}", region))
+    exits = []
+    if opts.domain == "strict":  # one half-space per face of X, for the states and the estimates certified
+        for names in ((xs,) if exact else (xs, xh) if approach == "A" else (xh,)):
+            for j, n in enumerate(names):
+                for side, g in (("hi", var[n] - X.upper[j]), ("lo", X.lower[j] - var[n])):
+                    exits.append((f"exit.{n}.{side}", SemialgebraicSet(space, (g,))))
+    if exact:
+        state_of = {s: Polynomial.variable(s, ext) for s in xs}
+        true_next, _, _ = _closed_loop(sub, est, ctrl, space, ext, state_of)
+        successor = true_next + [Polynomial.variable(n, ext) for n in ws]
+        inputs_energy = sum((var[n] ** 2 for n in ws), zero) * (1.0 / p)
+        domain = _box(space, [X] + ([W] if ws else []))
+        in_energy = _energy(W, p) if ws else 0.0
+    elif approach == "A":
+        state_of = {s: Polynomial.variable(s, ext) for s in xs}
+        true_next, est_next, _ = _closed_loop(sub, est, ctrl, space, ext, state_of)
+        successor = true_next + est_next + [Polynomial.variable(n, ext) for n in ws + wh]
+        inputs_energy = sum((var[n] ** 2 for n in ws + wh), zero) * (1.0 / (2 * p))
+        domain = _box(space, [X, Xh] + ([W, Box(wh, W.lower, W.upper)] if ws else []))
+        in_energy = _energy(Box(wh, W.lower, W.upper), p) if ws else 0.0  # (|w|^2 + |wh|^2) / (2p) at most
+    else:
+        state_of = {s: Polynomial.variable(hat(s), ext) + (Polynomial.variable(f"e_{s}", ext) if errors else 0.0)
+                    for s in xs}
+        measured = [Polynomial.variable(y, ext) for y in ys] if ys else None
+        _, est_next, _ = _closed_loop(sub, est, ctrl, space, ext, state_of, measured)
+        successor = est_next + [Polynomial.variable(n, ext) for n in wh + errors + ys]
+        inputs_energy = sum((var[n] ** 2 for n in wh), zero) * (1.0 / p)
+        boxes = [Xh] + ([Box(wh, W.lower, W.upper)] if ws else [])
+        if errors:
+            boxes.append(Box(errors, -opts.epsilon * np.ones(len(xs)), opts.epsilon * np.ones(len(xs))))
+        if ys:
+            boxes.append(_measurement_box(sub, ys))
+        domain = _box(space, boxes)
+        in_energy = _energy(Box(wh, W.lower, W.upper), p) if ws else 0.0
+    subs = {n: successor[k] for k, n in enumerate(barrier_vars + tuple(n for n in space if n not in barrier_vars))}
+    mapping = tuple(subs[n] if n in subs else Polynomial.variable(n, ext) for n in ext)
+    return Frame(label, space, ext, barrier_vars, energy, initial, tuple(unsafe), tuple(exits), domain, mapping,
+                 inputs_energy, in_energy)
+
+
+def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
+    """Build the SOS program of one approach and kind; ``only`` keeps one condition, ``drop`` removes one.
+
+    Returns ``(program, B, gamma, psi, rho, input energy)``; for the time-varying kind ``B`` is
+    ``B_0`` and ``psi = rho = 0``.
+    """
+    if opts.kind == "time-varying":
+        return _time_varying_program(sub, est, ctrl, approach, opts, only, drop)
+    f = frame(sub, est, ctrl, approach, opts)
+    prog = SOSProgram(f.space)
+    barrier = prog.new_polynomial("B", prog.monomials(f.barrier_vars, opts.degree))
+    gamma, psi, rho = _scalars(prog, opts)
+    lam, mult = opts.unsafe_level, opts.multiplier_degree
+    keep = (lambda name: (only is None or only == name) and name != drop)
+    if keep(f"{f.label}1"):
+        prog.add_sos(barrier - opts.alpha * f.energy, f"{f.label}1")
+    if keep(f"{f.label}2"):
+        prog.add_nonnegative_on(gamma - barrier, f.initial, f"{f.label}2", mult)
+    for name, region in f.unsafe + f.exits:
+        if keep(name):
+            prog.add_nonnegative_on(barrier - lam, region, name, mult)
+    if opts.input_bounds:
+        _add_input_conditions(prog, sub, est, ctrl, f.space, barrier - lam, approach, mult, keep)
+    decrease = opts.decay * barrier + rho * f.inputs_energy + psi - f.expected(barrier, sub)
+
+    def reference(decisions):  # the same polynomial rebuilt numerically from the model (for validation)
+        b = barrier.with_decisions(decisions)
+        values = [float(e.with_decisions(decisions).constant_term()) for e in (rho, psi)]
+        return opts.decay * b + values[0] * f.inputs_energy + values[1] - f.expected(b, sub)
+
+    if keep(f"{f.label}4"):
+        prog.add_nonnegative_on(decrease, f.domain, f"{f.label}4", mult, reference=reference)
+    prog.minimize(gamma + opts.horizon * psi + (opts.horizon * f.in_energy) * rho)
+    return prog, barrier, gamma, psi, rho, f.in_energy
+
+
+def _scalars(prog, opts):
+    """gamma, psi~ and rho~ with the options' constraints on them."""
     gamma = prog.new_scalar("gamma", nonnegative=True)
     psi = prog.new_scalar("psi", nonnegative=True)
     rho = prog.new_scalar("rho", nonnegative=True)
@@ -252,107 +391,50 @@ def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
         prog.add_equality(rho - opts.rho_bound, "rho-fixed")
     if opts.max_psi is not None:
         prog.add_inequality(opts.max_psi - psi, "psi-bound")
-    lam = opts.unsafe_level
-    mult = opts.multiplier_degree
-    X = sub.state_set
-    Xh = Box(xh, X.lower, X.upper) if xh else None
-    W = sub.internal_input_set
-    p = max(1, len(ws))
-    keep = (lambda name: (only is None or only == name) and name != drop)
-    # (1) positivity with the alpha term
-    h1 = [h.embed(sub.space) for h in sub.internal_output]
-    to_space = {n: var.get(n, Polynomial.zero(space)) for n in sub.space}
-    to_hat = {n: var[hat(n)] if hat(n) in var else Polynomial.zero(space) for n in sub.space}
-    energy = Polynomial.zero(space)
-    for h in h1:
-        if approach == "A":
-            energy = energy + h.compose(to_space) ** 2
-        if not exact:
-            energy = energy + h.compose(to_hat) ** 2
-    label = "A" if approach == "A" else "B"
-    if keep(f"{label}1"):
-        prog.add_sos(barrier - opts.alpha * energy, f"{label}1")
-    # (2) initial set, (3) unsafe set
-    pairs = sub.initial_pairs  # I0: A2 on the pairs, B2 on their projection on xh (SPEC 1)
-    if keep(f"{label}2"):
-        if exact:
-            init = Box(xs, pairs.state.lower, pairs.state.upper)
-        elif approach == "A":
-            init = pairs.as_set(xs, xh, xs + xh)
-        else:
-            init = Box(xh, pairs.estimate_box().lower, pairs.estimate_box().upper)
-        prog.add_nonnegative_on(gamma - barrier, init, f"{label}2", mult)
-    for k, piece in enumerate(sub.unsafe_set.boxes):
-        name = f"{label}3.{k}"
-        if keep(name):
-            if exact:
-                region = piece
-            elif approach == "A":
-                region = _box(barrier_vars, [piece, X])
-            else:
-                region = inflate(Box(xh, piece.lower, piece.upper), opts.epsilon)
-            prog.add_nonnegative_on(barrier - lam, region, name, mult)
-    # exits of the domain (strict mode): one half-space per face
-    if opts.domain == "strict":
-        for names in ((xs,) if exact else (xs, xh) if approach == "A" else (xh,)):
-            for j, n in enumerate(names):
-                for side, g in (("hi", var[n] - X.upper[j]), ("lo", X.lower[j] - var[n])):
-                    name = f"exit.{n}.{side}"
-                    if keep(name):
-                        prog.add_nonnegative_on(barrier - lam, SemialgebraicSet(space, (g,)), name, mult)
-    if opts.input_bounds:
-        _add_input_conditions(prog, sub, est, ctrl, space, barrier - lam, approach, mult, keep)
-    # (4) decrease
-    if exact:
-        state_of = {s: Polynomial.variable(s, ext) for s in xs}
-        true_next, _, _ = _closed_loop(sub, est, ctrl, space, ext, state_of)
-        successor = true_next + [Polynomial.variable(n, ext) for n in ws]
-        inputs_energy = sum((var[n] ** 2 for n in ws), Polynomial.zero(space)) * (1.0 / p)
-        domain = _box(space, [X] + ([W] if ws else []))
-        in_energy = _energy(W, p) if ws else 0.0
-    elif approach == "A":
-        state_of = {s: Polynomial.variable(s, ext) for s in xs}
-        true_next, est_next, _ = _closed_loop(sub, est, ctrl, space, ext, state_of)
-        successor = true_next + est_next + [Polynomial.variable(n, ext) for n in ws + wh]
-        inputs_energy = sum((var[n] ** 2 for n in ws + wh), Polynomial.zero(space)) * (1.0 / (2 * p))
-        domain = _box(space, [X, Xh] + ([W, Box(wh, W.lower, W.upper)] if ws else []))
-        in_energy = _energy(Box(wh, W.lower, W.upper), p) if ws else 0.0  # (|w|^2 + |wh|^2) / (2p) at most
-    else:
-        state_of = {s: Polynomial.variable(hat(s), ext) + (Polynomial.variable(f"e_{s}", ext) if errors else 0.0)
-                    for s in xs}
-        measured = None
-        if ys:
-            measured = [Polynomial.variable(y, ext) for y in ys]
-        _, est_next, _ = _closed_loop(sub, est, ctrl, space, ext, state_of, measured)
-        successor = est_next + [Polynomial.variable(n, ext) for n in wh + errors + ys]
-        inputs_energy = sum((var[n] ** 2 for n in wh), Polynomial.zero(space)) * (1.0 / p)
-        boxes = [Xh] + ([Box(wh, W.lower, W.upper)] if ws else [])
-        if errors:
-            boxes.append(Box(errors, -opts.epsilon * np.ones(len(xs)), opts.epsilon * np.ones(len(xs))))
-        if ys:
-            boxes.append(_measurement_box(sub, ys))
-        domain = _box(space, boxes)
-        in_energy = _energy(Box(wh, W.lower, W.upper), p) if ws else 0.0
-    barrier_ext = barrier.embed(ext) if ext != space else barrier
-    subs = {n: successor[k] for k, n in enumerate(barrier_vars + tuple(n for n in space if n not in barrier_vars))}
-    expected = _expect(barrier_ext.compose([subs[n] if n in subs else Polynomial.variable(n, ext) for n in ext]), sub)
-    decrease = opts.decay * barrier + rho * inputs_energy + psi - expected.embed(space)
-
-    def reference(decisions):
-        b = barrier.with_decisions(decisions).embed(ext) if ext != space else barrier.with_decisions(decisions)
-        e = _expect(b.compose([subs[n] if n in subs else Polynomial.variable(n, ext) for n in ext]), sub)
-        values = {name: float(expr.with_decisions(decisions).constant_term()) for name, expr in
-                  (("rho", rho), ("psi", psi))}
-        return (opts.decay * barrier.with_decisions(decisions) + values["rho"] * inputs_energy + values["psi"]
-                - e.embed(space))
-
-    if keep(f"{label}4"):
-        prog.add_nonnegative_on(decrease, domain, f"{label}4", mult, reference=reference)
-    prog.minimize(gamma + opts.horizon * psi + (opts.horizon * in_energy) * rho)
-    return prog, barrier, gamma, psi, rho, in_energy
+    return gamma, psi, rho
 
 
-def _add_input_conditions(prog, sub, est, ctrl, space, excess, approach, mult, keep):
+def _time_varying_program(sub, est, ctrl, approach, opts, only=None, drop=None):
+    r"""The time-varying barrier ``B_0 .. B_T`` (finite horizon; see the module table).
+
+    .. math::  B_k \ge 0,\quad B_0 \le \gamma \text{ on } I_0,\quad B_k \ge \lambda \text{ on the unsafe set
+               (and exits) for } k \ge 1,\quad E[B_{k+1}(z^+)] \le B_k(z) \text{ on the domain for } k < T
+
+    so ``B_{k ^ tau}(z_{k ^ tau})`` is a nonnegative supermartingale and ``P(failure within T) <=
+    gamma / lambda`` (Ville's inequality, optional stopping).  Internal inputs range over ``W``
+    at every step, so the certificate composes by the sound union like a static one.
+    """
+    f = frame(sub, est, ctrl, approach, opts)
+    prog = SOSProgram(f.space)
+    T = opts.horizon
+    barriers = [prog.new_polynomial(f"B{k}", prog.monomials(f.barrier_vars, opts.degree)) for k in range(T + 1)]
+    gamma, psi, rho = _scalars(prog, replace(opts, rho="zero", max_psi=0.0))
+    lam, mult = opts.unsafe_level, opts.multiplier_degree
+    keep = (lambda name: (only is None or only in (name, name.split("@")[0])) and drop not in (name, name.split("@")[0]))
+    for k, b in enumerate(barriers):
+        if keep(f"{f.label}1@{k}"):
+            prog.add_sos(b - opts.alpha * f.energy, f"{f.label}1@{k}")
+        if k == 0 and keep(f"{f.label}2"):
+            prog.add_nonnegative_on(gamma - b, f.initial, f"{f.label}2", mult)
+        for name, region in f.unsafe + f.exits if k > 0 else ():
+            if keep(f"{name}@{k}"):
+                prog.add_nonnegative_on(b - lam, region, f"{name}@{k}", mult)
+        if opts.input_bounds and k < T:
+            _add_input_conditions(prog, sub, est, ctrl, f.space, b - lam, approach, mult,
+                                  lambda name, k=k: keep(f"{name}@{k}"), suffix=f"@{k}")
+        if k < T and keep(f"{f.label}4@{k}"):
+            nxt = barriers[k + 1]
+
+            def reference(decisions, b=b, nxt=nxt):
+                return b.with_decisions(decisions) - f.expected(nxt.with_decisions(decisions), sub)
+
+            prog.add_nonnegative_on(b - f.expected(nxt, sub), f.domain, f"{f.label}4@{k}", mult,
+                                    reference=reference)
+    prog.minimize(gamma)
+    return prog, barriers[0], gamma, psi, rho, 0.0
+
+
+def _add_input_conditions(prog, sub, est, ctrl, space, excess, approach, mult, keep, suffix=""):
     """``B - lambda >= 0`` where an input leaves ``U``, restricted to the states' and estimates' ``X`` and ``W``."""
     from .sets import intersection
 
@@ -376,7 +458,7 @@ def _add_input_conditions(prog, sub, est, ctrl, space, excess, approach, mult, k
             if not keep(name) or (g.degree < 1 and g.constant_term() < 0):
                 continue  # a constant law inside U never leaves it
             extra = (SemialgebraicSet(space, (g,)),) if g.degree >= 1 else ()
-            prog.add_nonnegative_on(excess, intersection(*boxes, *extra, space=space), name, mult)
+            prog.add_nonnegative_on(excess, intersection(*boxes, *extra, space=space), name + suffix, mult)
 
 
 def _measurement_box(sub: Subsystem, ys) -> Box:
@@ -399,6 +481,12 @@ def _measurement_box(sub: Subsystem, ys) -> Box:
         lower.append(lo)
         upper.append(hi)
     return Box(tuple(ys), lower, upper)
+
+
+def _decay(opts) -> float:
+    """kappa~ of the certificate: the options' for a static barrier; 1 for ``B_0..B_T`` (no decay
+    of one polynomial is claimed, so no max form exists)."""
+    return 1.0 if opts.kind == "time-varying" else opts.decay
 
 
 def _conditions(prog) -> list[str]:
@@ -464,7 +552,7 @@ def _synthesize_one(subsystem: Subsystem, estimator: Estimator, controller: Cont
                                   **base)
     d = verification.decisions
     value = lambda e: float(e.with_decisions(d).constant_term())  # noqa: E731
-    constants = LocalConstants(value(gamma), opts.unsafe_level, opts.decay, value(rho), value(psi), opts.alpha,
+    constants = LocalConstants(value(gamma), opts.unsafe_level, _decay(opts), value(rho), value(psi), opts.alpha,
                                in_energy)
     reason = verification.reason
     if constants.initial_level >= constants.unsafe_level:
@@ -525,7 +613,7 @@ def revalidate_local_barrier(subsystem: Subsystem, estimator: Estimator, control
                                         if not np.isclose(claimed[k], v, rtol=1e-12, atol=0)]
     if wrong:
         return LocalBarrierResult(status=CertificateStatus.UNVERIFIED, reason="; ".join(wrong), **base)
-    constants = LocalConstants(implied["gamma"], options.unsafe_level, options.decay, implied["rho"],
+    constants = LocalConstants(implied["gamma"], options.unsafe_level, _decay(options), implied["rho"],
                                implied["psi"], options.alpha, in_energy)
     reason = verification.reason
     if constants.initial_level >= constants.unsafe_level:

@@ -334,16 +334,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _positive_int(text):
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
 def _add_solve_options(parser):
     parser.add_argument("--synthesize", action="store_true",
                         help="synthesize the controllers (LMIs + certified refinement) even if the model has some; "

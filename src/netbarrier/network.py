@@ -202,14 +202,17 @@ def check_internal_input_ranges(network: Network) -> list[str]:
 
     Returns one message per offending edge (empty when every ``W`` covers its feeds).
     """
-    problems = []
+    problems, ranges = [], {}
     for e in network.edges:
         src = network.instances[network.index(e.source)].subsystem
         dst = network.instances[network.index(e.target)].subsystem
-        h = src.internal_output[e.output].embed(src.space) if src.internal_output[e.output].variables != src.space \
-            else src.internal_output[e.output]
-        states_only = Polynomial(src.states, h.exponents[:, : src.n_states], h.coefficients)
-        lo, hi = polynomial_range(states_only, src.state_set)
+        key = (id(src), e.output)  # identical instances share one range computation
+        if key not in ranges:
+            h = src.internal_output[e.output]
+            h = h.embed(src.space) if h.variables != src.space else h
+            states_only = Polynomial(src.states, h.exponents[:, : src.n_states], h.coefficients)
+            ranges[key] = polynomial_range(states_only, src.state_set)
+        lo, hi = ranges[key]
         w = dst.internal_input_set
         wl, wu = float(w.lower[e.input]), float(w.upper[e.input])
         if lo < wl or hi > wu:

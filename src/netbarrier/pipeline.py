@@ -9,13 +9,14 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .certificates import BarrierOptions
+from .certificates import BARRIER_KINDS, BarrierOptions
 from .composition import Guarantee, compose_paper_max, compose_sound_union
 from .convert import best_max_form
 from .events import Event, certified_event
 from .io.model_file import Model
 from .jobs import LocalProblem, ResultCache, RunStats, solve_local_problems
 from .sets import Box
+
 
 @dataclass(frozen=True, eq=False)
 class ApproachReport:
@@ -27,6 +28,8 @@ class ApproachReport:
     range_problems: list = field(default_factory=list)
     seconds: float = 0.0
     stats: RunStats | None = None  # distinct problems, cache hits, solves, jobs that raised
+    alternatives: list = field(default_factory=list)  # every kind searched per subsystem, with its delta_i
+    tube: object = None  # the network's tube certificates (netbarrier.tube.NetworkTubeResult) when searched
 
     def any_verified(self) -> bool:
         return any(r.verified for *_, r in self.locals)
@@ -60,8 +63,9 @@ def local_problems(model: Model, approach: str, opts: BarrierOptions,
     for (type_name, params), names in groups.items():
         inst = network.instances[network.index(names[0])]
         deviation = neighbour_deviation(network, names, opts.epsilon) if approach == "B" else None
+        decays = kappa_grid(model) if opts.kind == "barrier" else None  # B_0..B_T need no kappa~
         out.append(LocalProblem(tuple(names), type_name, params, inst.subsystem, inst.estimator, inst.controller,
-                                approach, opts, kappa_grid(model), model.horizon, deviation))
+                                approach, opts, decays, model.horizon, deviation))
     return out
 
 
@@ -143,18 +147,59 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     opts = barrier_options(model, domain)
     if any(inst.controller.synthesized for inst in network.instances):
         opts = replace(opts, input_bounds=True)  # a designed law is certified to stay in U
-    problems = local_problems(model, approach, opts, controller)
-    outcomes, stats = solve_local_problems(problems, jobs, cluster, cache, progress)
-    locals_, spsfs = [], []
-    for problem, outcome in zip(problems, outcomes):
-        locals_.append((problem.type_name, problem.parameters, len(problem.instances), outcome.result))
-        if outcome.spsf is not None:
-            spsfs.append((problem.type_name, problem.parameters, outcome.spsf))
+    kinds = [k for k in model.certificate.kinds if k in BARRIER_KINDS] or ["barrier"]
+    by_kind = [local_problems(model, approach, replace(opts, kind=kind), controller) for kind in kinds]
+    outcomes, stats = solve_local_problems([p for ps in by_kind for p in ps], jobs, cluster, cache, progress)
+    per_kind = [outcomes[k * len(by_kind[0]):(k + 1) * len(by_kind[0])] for k in range(len(kinds))]
+    problems = by_kind[0]
+    locals_, spsfs, alternatives = [], [], []
+    for g, problem in enumerate(problems):
+        candidates = [(kind, per_kind[k][g]) for k, kind in enumerate(kinds)]
+        alternatives += [{"type": problem.type_name, "parameters": dict(problem.parameters), "kind": kind,
+                          "status": o.result.status.value,
+                          "delta_i": o.result.delta().value if o.result.verified else None}
+                         for kind, o in candidates]
+        verified = [o for _, o in candidates if o.result.verified]
+        best = min(verified, key=lambda o: o.result.delta().value) if verified else candidates[0][1]
+        locals_.append((problem.type_name, problem.parameters, len(problem.instances), best.result))
+        if best.spsf is not None:
+            spsfs.append((problem.type_name, problem.parameters, best.spsf))
     range_problems = model.range_problems()
-    guarantees = [_sound(model, approach, opts, problems, locals_, spsfs, range_problems),
-                  replace(_paper_max(model, approach, locals_, spsfs, network), event_id=Event.ALL_UNSAFE.value)]
+    sound = _sound(model, approach, opts, problems, locals_, spsfs, range_problems)
+    tube = None
+    if "tube" in model.certificate.kinds and approach == "A":
+        tube = network_tube(network, model.horizon, opts)
+        sound = _best_of(sound, tube, certified_event(approach, opts.domain, opts.input_bounds))
+    guarantees = [sound, replace(_paper_max(model, approach, locals_, spsfs, network), event_id=Event.ALL_UNSAFE.value)]
     return ApproachReport(approach, controller, locals_, spsfs, guarantees, range_problems,
-                          time.perf_counter() - start, stats)
+                          time.perf_counter() - start, stats, alternatives, tube)
+
+
+def network_tube(network, horizon: int, opts):
+    """Tube certificates of the whole network (SPEC 2.4, :mod:`netbarrier.tube`): the functional
+    truncation where the closed loops are affine with Gaussian noise, per-sample boxes otherwise."""
+    from .errors import ModelError
+    from .tube import certify_network_tubes
+
+    try:
+        return certify_network_tubes(network, horizon, opts.domain, opts.input_bounds, truncation="functional")
+    except ModelError:  # not affine (or not Gaussian): SPEC 2.4's per-sample truncation
+        return certify_network_tubes(network, horizon, opts.domain, opts.input_bounds, truncation="box")
+
+
+def _best_of(sound: Guarantee, tube, event) -> Guarantee:
+    """The sound guarantee with the smaller verified bound: the union of the local barriers, or the
+    network's tube (both bound the same event; a tube is used for every subsystem or for none,
+    because its tightened internal-input sets hold only while every neighbour stays in its tube)."""
+    if not tube.verified or tube.delta >= 1:
+        return replace(sound, warnings=sound.warnings + (f"tube: {tube.reason}",) if not tube.verified else
+                       sound.warnings)
+    if sound.status == "verified" and sound.failure_bound <= tube.delta:
+        return sound
+    constants = {"kind": "tube", "tube": tube.to_dict(), "barrier_union": sound.to_dict()}
+    return Guarantee("sound-union", event.description, "verified", tube.delta, None, 1.0 - tube.delta,
+                     f"tube certificates (SPEC 2.4, {tube.truncation} truncation): union of the noise-tail events",
+                     constants, sound.warnings, event.value)
 
 
 def _sound(model, approach, opts, local, locals_, spsfs, problems) -> Guarantee:
@@ -222,9 +267,12 @@ def _paper_max(model, approach, locals_, spsfs, network) -> Guarantee:
     """Theorems 5.2/5.3.  Max forms minimise each local bound; when that breaks the small-gain
     condition, they are re-chosen with ``rho < alpha`` (every gain below 1) before giving up."""
     by_type = {(t, p): r for t, p, _, r in locals_}
-    event = Event.ALL_UNSAFE.description + " (product set)"
+    event = Event.ALL_UNSAFE.description
     if not all(r.verified for r in by_type.values()):
         return Guarantee("paper-max", event, "unverified", None, None, None, "Theorems 5.2/5.3", {}, ())
+    if not all(r.options.kind == "barrier" for r in by_type.values()):
+        return Guarantee("paper-max", event, "not-applicable", None, None, None, "Theorems 5.2/5.3",
+                         {"reason": "the paper's composition needs a static barrier for every subsystem"}, ())
     if not all(r.constants.alpha > 0 for r in by_type.values()):
         return Guarantee("paper-max", event, "not-applicable", None, None, None, "Theorems 5.2/5.3",
                          {"reason": "the gains rho/alpha need alpha > 0 (certificate.alpha; the sound union "

@@ -138,7 +138,7 @@ def certify(model, approaches, domain, controller=None, jobs=1, cluster=None, ca
 
 def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> RunResult:
     """The whole job on ``model`` (see module doc); ``progress(phase, message)`` is called per phase."""
-    from .figures import plot_trajectories
+    from .figures import report_figures, trajectory_figures
     from .inputs import check_input_bounds
     from .published import check_published, is_paper_case_study
     from .report import summary
@@ -166,7 +166,7 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
     t = time.perf_counter()
     runs = options.runs or model.simulation.runs
     seed = model.simulation.seed if options.seed is None else options.seed
-    monte_carlo, figures, input_warnings, contradictions = {}, {}, [], {}
+    monte_carlo, trajectories, figure_errors, input_warnings, contradictions = {}, {}, [], [], {}
     for k, rep in enumerate(reports):
         network = model.network(rep.controller)
         middle = network.instances[len(network) // 2].name
@@ -177,9 +177,10 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
         reports[k] = dataclasses.replace(rep, guarantees=checked)
         if options.out is not None:
             inst = network.instances[network.index(middle)]
-            figures[f"controller {rep.approach}"] = plot_trajectories(
-                monte_carlo[rep.approach], inst.subsystem, Path(options.out) / f"trajectories_{rep.approach}.png",
-                f"controller {rep.approach}, {middle}: 10 noise realisations")
+            drawn, errors = trajectory_figures(monte_carlo[rep.approach], inst.subsystem, Path(options.out),
+                                               rep.approach)
+            trajectories.update(drawn)
+            figure_errors += errors
         input_warnings += _input_warnings(rep, network, check_input_bounds)
     timings["monte_carlo_s"] = time.perf_counter() - t
     say("Monte Carlo", f"{runs} runs x {len(reports)} controllers ({timings['monte_carlo_s']:.1f} s)")
@@ -205,6 +206,13 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
     data["input_warnings"] = input_warnings
     data["local_problems"] = {rep.approach: dataclasses.asdict(rep.stats) for rep in reports}
     data["synthesis"] = synthesis
+    figures = {}
+    if options.out is not None:  # the summary figures first, then the runs
+        figures, errors = report_figures(data, reports, model, Path(options.out))
+        figures.update(trajectories)
+        figure_errors += errors
+    if figure_errors:
+        data["figure_errors"] = figure_errors
     return RunResult(model, tuple(reports), monte_carlo, data, figures)
 
 
@@ -236,9 +244,8 @@ def write_outputs(result: RunResult, out) -> tuple[Path, Path]:
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    text = markdown(result.summary, result.figures)
-    (out / "report.md").write_text(text)
-    (out / "report.html").write_text(html_report(text, result.figures))
+    (out / "report.md").write_text(markdown(result.summary, result.figures))
+    (out / "report.html").write_text(html_report(result.summary, result.figures), encoding="utf-8")
     (out / "summary.json").write_text(json.dumps(result.summary, indent=2, default=str))
     return out / "report.html", out / "summary.json"
 

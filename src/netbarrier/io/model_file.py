@@ -86,7 +86,9 @@ class CertificateOptions:
     needs ``alpha > 0``), domain ``"strict"``, epsilon 0.01, measurement_model
     ``"error-bounded"``, solver ``"clarabel"``, rho ``"bounded"`` (rho~ in ``[0, rho_bound]``;
     ``"fixed"``: rho~ = rho_bound, a prescribed gain as in the paper; ``"free"``; ``"zero"``),
-    input_bounds false (true: certify ``u in U`` until the bounded event, SPEC 6).
+    input_bounds false (true: certify ``u in U`` until the bounded event, SPEC 6), kinds
+    ``["barrier"]`` (the certificate kinds searched per subsystem; the best verified one is used:
+    ``"barrier"``, ``"time-varying"`` (``B_0..B_T``), ``"tube"`` (SPEC 2.4)).
     """
 
     approaches: tuple[str, ...] = ("A",)
@@ -101,6 +103,10 @@ class CertificateOptions:
     solver: str = "clarabel"
     rho: str = "bounded"
     input_bounds: bool = False
+    kinds: tuple[str, ...] = ("barrier",)
+
+
+CERTIFICATE_KINDS = ("barrier", "time-varying", "tube")
 
 
 @dataclass(frozen=True)
@@ -818,8 +824,12 @@ def _certificate(reader, spec) -> CertificateOptions:
     input_bounds = spec.get("input_bounds", d.input_bounds)
     if not isinstance(input_bounds, bool):
         reader.fail(f"{key}.input_bounds", f"is {input_bounds!r}", "true or false")
+    kinds = tuple(reader.get(spec, "kinds", key, "strings", list(d.kinds)))
+    if not kinds or len(set(kinds)) != len(kinds) or any(k not in CERTIFICATE_KINDS for k in kinds):
+        reader.fail(f"{key}.kinds", f"is {_show(list(kinds))}",
+                    f"a non-empty list of distinct kinds among {', '.join(CERTIFICATE_KINDS)}")
     return CertificateOptions(approaches, degree, mult, kappa, rho, alpha, domain, eps, mm, solver, rho_mode,
-                              input_bounds)
+                              input_bounds, kinds)
 
 
 def _simulation(reader, spec) -> SimulationOptions:

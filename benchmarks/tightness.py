@@ -1,0 +1,130 @@
+"""Tightness of the verified bounds on cases with a known truth (issue 13, deliverable 6).  Not a test.
+
+1. 1-D linear Gaussian ``x+ = a x + sigma n``, fully observed (``estimator.kind = "exact"``),
+   failure = ``|x| >= c`` within ``T`` from the worst ``x0`` in ``X_a = [-x0, x0]``: the exact
+   first-passage probability comes from ``tests/oracles.py`` (Gauss-Legendre on the killed
+   kernel).  For each kind and degree: the verified bound, the truth, their ratio (a ratio below
+   1 would be a soundness bug) and the time.
+2. The ACC vehicle (paper setting): the witness lower bound of the strict event at N = 1000.
+
+Last line: one JSON object with ``rows``, ``worst_ratio_exact`` (over cases, of the best kind and
+degree), ``acc_estimated_n1000_strict_safety`` (null when nothing verifies) and
+``acc_paper_witness_lower_bound``.
+
+Usage: ``python benchmarks/tightness.py [--degrees 2 4 6 8 10] [--quick]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+from oracles import first_passage_1d  # noqa: E402
+
+from netbarrier.certificates import BarrierOptions, synthesize_local_barrier  # noqa: E402
+from netbarrier.io.model_file import loads_model  # noqa: E402
+
+SCALAR = """
+[model]
+name = "scalar_{tag}"
+horizon = {T}
+[types.cell]
+states = ["x"]
+inputs = []
+process_noise = ["n"]
+dynamics = ["{a}*x + {sigma}*n"]
+internal_output = ["x"]
+[types.cell.sets]
+state = {{ lower = [{lo}], upper = [{hi}] }}
+input = {{ lower = [], upper = [] }}
+initial = {{ lower = [{x0lo}], upper = [{x0hi}] }}
+unsafe = [{{ lower = [{lo}], upper = [{blo}] }}, {{ lower = [{bhi}], upper = [{hi}] }}]
+[types.cell.noise]
+process = {{ kind = "gaussian", std = [1.0] }}
+[types.cell.estimator]
+kind = "exact"
+[network]
+type = "cell"
+count = 1
+topology = "none"
+"""
+
+# (a, sigma, c, T, x0): a moderate case, a slow mode, a rare event, a short horizon
+CASES = [(0.9, 0.1, 1.0, 10, 0.5), (0.98, 0.05, 1.0, 20, 0.5), (0.5, 0.1, 1.0, 10, 0.3), (1.0, 0.2, 1.0, 5, 0.2)]
+BAND = 1e-3  # X_b is the band of width BAND inside the boundary of X = [-c, c]
+
+
+def scalar_model(a, sigma, c, T, x0):
+    text = SCALAR.format(tag=f"{a}_{sigma}_{T}", a=a, sigma=sigma, T=T, lo=-c, hi=c, x0lo=-x0, x0hi=x0,
+                         blo=-c + BAND, bhi=c - BAND)
+    return loads_model(text, "scalar.toml")
+
+
+def exact_worst(a, sigma, c, T, x0) -> float:
+    """``max`` over ``x(0)`` in ``[-x0, x0]`` of the exact probability of reaching ``|x| >= c - BAND``."""
+    return max(first_passage_1d(a, sigma, c - BAND, T, float(z)) for z in np.linspace(0.0, x0, 5))
+
+
+def barrier_row(case, degree):
+    a, sigma, c, T, x0 = case
+    model = scalar_model(*case)
+    sub, est = model.subsystem("cell")
+    ctrl = model.controller_of("cell", (), "A")
+    start = time.perf_counter()
+    r = synthesize_local_barrier(sub, est, ctrl, "A", BarrierOptions(degree=degree, domain="strict", horizon=T,
+                                                                      decay=1.0, alpha=0.0))
+    seconds = time.perf_counter() - start
+    truth = exact_worst(*case)
+    bound = r.delta().value if r.verified else None
+    return {"case": {"a": a, "sigma": sigma, "c": c, "T": T, "x0": x0}, "kind": "barrier", "degree": degree,
+            "status": r.status.value, "bound": bound, "truth": truth,
+            "ratio": None if bound is None else bound / truth, "seconds": seconds}
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--degrees", type=int, nargs="+", default=[2, 4, 6, 8, 10])
+    parser.add_argument("--quick", action="store_true", help="the first case only, and no ACC witness")
+    args = parser.parse_args()
+    rows = []
+    for case in CASES[:1] if args.quick else CASES:
+        for degree in args.degrees:
+            row = barrier_row(case, degree)
+            rows.append(row)
+            ratio = "-" if row["ratio"] is None else f"{row['ratio']:.3g}"
+            bound = "-" if row["bound"] is None else f"{row['bound']:.4g}"
+            print(f"a={case[0]} sigma={case[1]} c={case[2]} T={case[3]} x0={case[4]}  barrier deg {degree:2d}: "
+                  f"{row['status']:<10} bound {bound}  truth {row['truth']:.4g}  ratio {ratio}  "
+                  f"{row['seconds']:.1f} s", flush=True)
+            if row["ratio"] is not None and row["ratio"] < 1:
+                print("  SOUNDNESS BUG: the verified bound is below the exact probability", flush=True)
+    best = {}
+    for row in rows:
+        key = json.dumps(row["case"], sort_keys=True)
+        if row["ratio"] is not None:
+            best[key] = min(best.get(key, np.inf), row["ratio"])
+    witness = None
+    if not args.quick:
+        from netbarrier.events import Event
+        from netbarrier.io import load_model
+        from netbarrier.witness import find_witness
+
+        model = load_model(ROOT / "examples" / "acc_platoon.toml")
+        start = time.perf_counter()
+        w = find_witness(model.network("A"), model.horizon, Event.UNSAFE_OR_EXIT, runs=1000, rng=2026)
+        witness = w.lower_bound
+        print(f"ACC paper setting, law A, N = 1000: {w.describe()} ({time.perf_counter() - start:.1f} s)")
+    print(json.dumps({"rows": rows, "worst_ratio_exact": max(best.values()) if best else None,
+                      "acc_estimated_n1000_strict_safety": None, "acc_paper_witness_lower_bound": witness}))
+
+
+if __name__ == "__main__":
+    main()
