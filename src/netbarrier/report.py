@@ -254,7 +254,8 @@ def why_trivial(g: dict, data: dict) -> list[str]:
             out.append(f"{name}: γ = {gamma:.6g} ≥ λ = {lam:.6g}, so the barrier cannot separate X_a from X_b"
                        + (" and the exits" if strict else "") + f" at degree {entry.get('degree')}")
         elif c["delta_i"] >= 1:
-            out.append(f"{name}: δ_i = (γ + T·ψ_eff)/λ ≥ 1 (γ = {gamma:.4g}, ψ_eff = {c.get('psi_effective'):.4g})")
+            out.append(f"{name}: δ_i = (γ + T·ψ_eff)/λ ≥ 1 (γ = {gamma:.4g}, "
+                       f"ψ_eff = {c.get('psi_effective'):.4g})")
         theta = thetas.get(name, 0.0)
         local_useful = local_useful and c["delta_i"] < 1
         pair_useful = pair_useful and c["delta_i"] + theta < 1
@@ -358,7 +359,8 @@ def _verdict(g: dict, data: dict) -> str:
                          f'product event "all unsafe at once"): the paper\'s formula gives failure '
                          f'{_num(p["paper_formula_failure"])}, safety {_num(p["paper_formula_safety"])}.</div>')
         else:
-            parts.append(f'<div style="{muted}">Paper-max (not a guarantee): {_e(BADGES.get(p["status"], (p["status"],))[0])}'
+            status = BADGES.get(p["status"], (p["status"],))[0]
+            parts.append(f'<div style="{muted}">Paper-max (not a guarantee): {_e(status)}'
                          f'{_e(": " + p["constants"]["reason"]) if p.get("constants", {}).get("reason") else ""}.'
                          '</div>')
     return ('<div style="border-top:1px solid #d9dee5;padding:10px 0 4px;margin-top:8px">' + "".join(parts)
