@@ -523,7 +523,9 @@ def report_figures(data: dict, reports, model, out) -> tuple[dict, list]:
             attempt(f"Approach {rep.approach}: barrier level sets, {label}",
                     lambda r=r, sub=sub, c=c, eps=eps, path=path, label=label: plot_barrier_levels(
                         r.barrier, sub, path, c.initial_level, c.unsafe_level, eps,
-                        f"Approach {rep.approach} barrier over X: {label}"))
+                        f"Approach {rep.approach} barrier over X: {label}"
+                        + (" (B_0 of the time-varying kind)" if getattr(r.options, "kind", "") == "time-varying"
+                           else "")))
             if sum(1 for k in figures if k.startswith(f"Approach {rep.approach}: barrier")) >= 4:
                 break  # a heterogeneous network draws the first few only
     return figures, errors

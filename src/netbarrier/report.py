@@ -483,7 +483,11 @@ def _certificates_section(data: dict) -> str:
         has_params = any(s.get("parameters") for s in rows)
         table = []
         for s in rows:
-            row = [_e(s["approach"]), ("nowrap", KINDS.get(s["approach"], _e(s["approach"])))]
+            kind = KINDS.get(s["approach"], _e(s["approach"]))
+            if s.get("kind") and s["kind"] != "barrier":
+                kind += f"<br><small>{_e(s['kind'])}" + (" B<sub>0</sub>..B<sub>T</sub>" if s["kind"] == "time-varying"
+                                                         else "") + "</small>"
+            row = [_e(s["approach"]), ("nowrap", kind)]
             if has_params:
                 row.append(_e(", ".join(f"{k} = {_fmt(v, 4)}" for k, v in (s.get("parameters") or {}).items())))
             row += [("num", _num(s.get("instances"))), _badge(s["status"] if s.get("useful", True) else
@@ -608,8 +612,9 @@ CAPTIONS = {
                 "statistical 99.9 % Clopper-Pearson bound from the worst initial pair found; not a guarantee) "
                 "and at most the certified bound (1 when nothing is certified). The diamond is the Monte Carlo "
                 "frequency from random initial pairs.",
-    "bound_vs_n": "The sound union bound N·(δ_i + θ_i) against the number of instances N, for the same mix of "
-                  "subsystems. Above 1 (grey) the bound says nothing; the dotted line marks the largest N whose "
+    "bound_vs_n": "The union of the local barrier bounds, N·(δ_i + θ_i), against the number of instances N, for "
+                  "the same mix of subsystems (a network tube certificate, when it is the better one, is not "
+                  "drawn). Above 1 (grey) the bound says nothing; the dotted line marks the largest N whose "
                   "bound is below 1, the square this model's N.",
     "state_plane": "Ten recorded runs of one instance (the middle one) in its state plane: X (dashed outline), "
                    "X_a (green) and the boxes of X_b (red, hatched). Each run is solid until its first exit from X "
