@@ -155,7 +155,7 @@ def test_cli_cache_jobs_and_cluster_errors(tmp_path, capsys, monkeypatch):
     assert main(args) == 0
     assert "2 from the cache, 0 solved" in capsys.readouterr().err
     assert main(["run", str(path), "--jobs", "0"]) == 2
-    assert "expected a positive integer" in capsys.readouterr().err
+    assert "expected an integer in 1..1024" in capsys.readouterr().err
     monkeypatch.setattr("netbarrier.jobs.DASK_CONNECT_TIMEOUT_S", 2.0)  # an environment failure: exit 4
     assert main(["synthesize", str(path), "--no-cache", "--cluster", "tcp://127.0.0.1:1", "--quiet"]) == 4
     assert "cannot connect to the Dask scheduler at 'tcp://127.0.0.1:1'" in capsys.readouterr().err

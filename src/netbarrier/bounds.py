@@ -23,7 +23,25 @@ from .errors import ModelError
 
 @dataclass(frozen=True)
 class Bound:
-    """An upper bound ``value`` on the probability of ``event``, from ``theorem`` (``branch``)."""
+    """An upper bound ``value`` on the probability of ``event``, from ``theorem`` (``branch``).
+
+    Attributes
+    ----------
+    value : float
+        The bound, clipped to ``[0, 1]``.
+    theorem : str
+        The theorem or lemma it comes from (``"Theorem 3.3"``, ``"c-martingale (Kushner)"``, ...).
+    branch : str
+        Which branch of the theorem's formula gave ``value``, in words.
+    event : str
+        The event whose probability is bounded, in words (the caller's ``event``).
+    constants : dict
+        The inputs of the formula by their paper names (``gamma``, ``lambda``, ``kappa``, ``psi``,
+        ``horizon``, ...).
+    raw : float or None
+        The unclipped value of the formula (may be ``>= 1`` or, for sums, exceed 1); ``None`` if
+        the formula was not evaluated.
+    """
 
     value: float
     theorem: str
@@ -34,6 +52,7 @@ class Bound:
 
     @property
     def useful(self) -> bool:
+        """Whether the bound says something: ``value < 1``."""
         return self.value < 1.0
 
     @property
@@ -42,6 +61,11 @@ class Bound:
         return 1.0 - self.value
 
     def to_dict(self) -> dict:
+        """JSON-ready dictionary: value, ``1 - value``, theorem, branch, event, constants, unclipped value.
+
+        No key calls it a "lower bound": a formula's value is a guarantee only where it came from a
+        validated certificate, and the composition and the CLI add that label.
+        """
         # a formula's value, not yet a guarantee: whether it is one depends on where it came from,
         # so no key here says "lower bound" (the composition and the CLI add that label)
         return {"value": self.value, "one_minus_value": self.safety, "theorem": self.theorem,
@@ -97,6 +121,9 @@ def theorem_3_3(initial_level: float, unsafe_level: float, decay: float, offset:
         psi ``>= 0``.
     horizon : int
         T.
+    event : str, optional
+        The event the bound is about, carried into the returned :class:`Bound` (default: the
+        state reaches the unsafe set within the horizon).
     """
     _check(initial_level=(initial_level, 0.0, False), unsafe_level=(unsafe_level, 0.0, True),
            decay=(decay, 0.0, True), offset=(offset, 0.0, False))
@@ -108,7 +135,21 @@ def theorem_3_3(initial_level: float, unsafe_level: float, decay: float, offset:
 
 def c_martingale(initial_level: float, unsafe_level: float, offset: float, horizon: int,
                  event: str = "the state reaches the unsafe set within the horizon") -> Bound:
-    """``(gamma + psi~ T) / lambda`` for ``E[B+] <= kappa~ B + psi~`` with ``kappa~ <= 1``, ``B >= 0``."""
+    """``(gamma + psi~ T) / lambda`` for ``E[B+] <= kappa~ B + psi~`` with ``kappa~ <= 1``, ``B >= 0``.
+
+    Parameters
+    ----------
+    initial_level : float
+        γ (``gamma``), ``B <= gamma`` on the initial set (``>= 0``).
+    unsafe_level : float
+        λ (``lambda``), ``B >= lambda`` on the unsafe set (``> 0``).
+    offset : float
+        ψ̃ (``psi~``), the additive term of the sum-form condition (``>= 0``).
+    horizon : int
+        T, the number of steps (a positive integer).
+    event : str, optional
+        The event the bound is about, carried into the returned :class:`Bound`.
+    """
     _check(initial_level=(initial_level, 0.0, False), unsafe_level=(unsafe_level, 0.0, True),
            offset=(offset, 0.0, False))
     horizon = _horizon(horizon)
@@ -120,7 +161,24 @@ def c_martingale(initial_level: float, unsafe_level: float, offset: float, horiz
 
 def theorem_3_6(initial_value: float, level: float, decay: float, offset: float, horizon: int,
                 event: str = "the estimation error reaches epsilon within the horizon") -> Bound:
-    """Theorem 3.6 for an SSF: ``initial_value`` phi(a, a^), ``level`` E_eps, ``decay`` mu, ``offset`` c."""
+    """Theorem 3.6 for an SSF: ``initial_value`` phi(a, a^), ``level`` E_eps, ``decay`` mu, ``offset`` c.
+
+    Parameters
+    ----------
+    initial_value : float
+        φ(a, â) (``phi0``): the SSF's value at the initial state and estimate (``>= 0``).
+    level : float
+        E_ε (``E_eps``): the level the SSF reaches when the estimation error reaches ε (``> 0``).
+    decay : float
+        μ (``mu``) in ``(0, 1)``, the SSF's decay rate.
+    offset : float
+        c, the SSF's additive constant (``>= 0``).
+    horizon : int
+        T, the number of steps (a positive integer).
+    event : str, optional
+        The event the bound is about (default: the estimation error reaches epsilon within the
+        horizon).
+    """
     _check(initial_value=(initial_value, 0.0, False), level=(level, 0.0, True), decay=(decay, 0.0, True),
            offset=(offset, 0.0, False))
     if decay >= 1:
@@ -131,7 +189,18 @@ def theorem_3_6(initial_value: float, level: float, decay: float, offset: float,
 
 def theorem_3_8(delta: Bound, theta: Bound,
                 event: str = "the state reaches the unsafe set within the horizon") -> Bound:
-    """``P(x reaches X_b) <= delta + theta`` (the estimator's CBF bound plus the estimation-error bound)."""
+    """``P(x reaches X_b) <= delta + theta`` (the estimator's CBF bound plus the estimation-error bound).
+
+    Parameters
+    ----------
+    delta : Bound
+        δ, the bound of the estimator's control barrier certificate (Theorem 3.3 or the
+        c-martingale).
+    theta : Bound
+        θ, the bound on the estimation error reaching ε (Theorem 3.6).
+    event : str, optional
+        The event the sum bounds, carried into the returned :class:`Bound`.
+    """
     raw = delta.value + theta.value
     return Bound(_clip(raw), "Theorem 3.8", f"delta ({delta.theorem}) + theta ({theta.theorem})", event,
                  {"delta": delta.value, "theta": theta.value}, raw)

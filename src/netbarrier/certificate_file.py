@@ -23,7 +23,9 @@ FORMAT = 2
 
 @dataclass(frozen=True)
 class SavedCheck:
-    """The verdict on one saved certificate: ``verified`` and a one-line ``message``."""
+    """The verdict on one saved certificate: ``verified`` and a one-line ``message``.
+
+    ``label`` names the certificate as ``"TYPE APPROACH"`` (its subsystem type and approach)."""
 
     label: str
     verified: bool
@@ -54,7 +56,10 @@ def certificates_document(model, reports) -> dict:
 
 
 def read_certificates(path) -> dict:
-    """Load certificates.json (raises ModelError naming the file for anything unreadable)."""
+    """Load the certificate file at ``path`` (certificates.json) and check its format key.
+
+    Raises :class:`~netbarrier.errors.ModelError` naming the file for anything unreadable, for
+    another format and for a missing ``certificates`` list."""
     path = Path(path)
     try:
         saved = json.loads(path.read_text())
@@ -81,6 +86,13 @@ def verify_saved_certificates(model, saved: dict, expected_options, trust_saved_
     trust_saved_controller : bool
         Verify a certificate of a synthesized law (not in the model) with the law saved in the
         file (default False: such a certificate is refused, and the message says how to ask).
+    model : Model
+        The parsed model file the certificates must belong to (types, parameters, controllers, the
+        kappa~ grid).
+    saved : dict
+        The certificate file's content, as :func:`read_certificates` returns it.
+    path : str, optional
+        The file's name, used only in error messages (default ``"certificates.json"``).
     """
     out = []
     for k, entry in enumerate(saved["certificates"]):

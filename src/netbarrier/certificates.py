@@ -30,6 +30,7 @@ from .composition import LocalConstants
 from .errors import ModelError
 from .poly import Polynomial
 from .sets import Box, SemialgebraicSet, inflate
+from .solvers import SolverSettings
 from .sos import SOSProgram, solve_program
 from .systems import Controller, Estimator, Subsystem, hat
 from .verify import CertificateStatus, Verification, verify_certificate
@@ -78,6 +79,11 @@ class BarrierOptions:
         Also require ``B >= lambda`` wherever the controller leaves ``U`` (default False): then
         ``u`` stays in ``U`` until ``B`` first reaches ``lambda``, and the bound also covers "some
         input leaves U".
+    solver_tolerance : float
+        Gap and feasibility tolerance of the SDP solver (default ``1e-9``); an "almost optimal"
+        stop is retried at ``1e-8`` and ``1e-7`` (the validator decides either way).
+    solver_max_iterations : int
+        Iteration limit of the SDP solver (default 200).
     kind : {"barrier", "time-varying"}
         A static barrier ``B`` (c-martingale, ``delta = (gamma + T psi) / lambda``) or a
         time-varying one ``B_0 .. B_T`` (``delta = gamma / lambda``; ``T + 1`` polynomials, about
@@ -100,6 +106,15 @@ class BarrierOptions:
     margin_first: float | None = 1e-7
     input_bounds: bool = False
     kind: str = "barrier"
+    solver_tolerance: float = 1e-9
+    solver_max_iterations: int = 200
+
+    @property
+    def solver_settings(self) -> SolverSettings:
+        """The :class:`~netbarrier.solvers.SolverSettings` of these options."""
+        tol = self.solver_tolerance
+        return SolverSettings(tolerance_gap_abs=tol, tolerance_gap_rel=tol, tolerance_feasibility=tol,
+                              max_iterations=self.solver_max_iterations)
 
     def __post_init__(self):
         if self.degree < 2 or self.degree % 2:
@@ -114,13 +129,44 @@ class BarrierOptions:
             raise ModelError(f"domain must be 'strict' or 'assumed', got {self.domain!r}")
         if self.measurement_model not in ("error-bounded", "paper"):
             raise ModelError(f"measurement_model must be 'error-bounded' or 'paper', got {self.measurement_model!r}")
+        if not (0 < self.solver_tolerance < 1) or int(self.solver_max_iterations) < 1:
+            raise ModelError(f"solver_tolerance must lie in (0, 1) and solver_max_iterations be >= 1, got "
+                             f"{self.solver_tolerance!r} and {self.solver_max_iterations!r}")
         if self.alpha < 0 or self.unsafe_level <= 0 or self.epsilon <= 0 or self.rho_bound < 0:
             raise ModelError("unsafe_level and epsilon must be > 0, alpha and rho_bound >= 0")
 
 
 @dataclass(frozen=True, eq=False)
 class LocalBarrierResult:
-    """A local barrier search.  Numbers are handed out only when ``status`` is verified."""
+    """A local barrier search.  Numbers are handed out only when ``status`` is verified.
+
+    Attributes
+    ----------
+    approach : {"A", "B"}
+        The approach searched.
+    subsystem : str
+        The subsystem's name.
+    status : CertificateStatus
+        The validator's verdict (or infeasible, failed, ...).
+    reason : str
+        One line on why the status is what it is.
+    options : BarrierOptions
+        The options of the search (``options.decay`` is the kappa~ that won, for a grid).
+    barrier : Polynomial or None
+        ``B`` (verified results).
+    constants : LocalConstants or None
+        γ, λ, κ̃, ρ̃, ψ̃ and α implied by the validated decisions (verified results).
+    verification : Verification or None
+        The validator's report.
+    infeasible_condition : str or None
+        The condition named responsible for an infeasible program (``diagnose=True``).
+    build_s, solve_s, verify_s : float
+        Seconds spent building, solving and validating.
+    solver : dict
+        The solver's report (:meth:`~netbarrier.solvers.SolverOutput.to_dict`).
+    gram_margin : float
+        The smallest main Gram margin the validator found (NaN when not validated).
+    """
 
     approach: str
     subsystem: str
@@ -139,10 +185,13 @@ class LocalBarrierResult:
 
     @property
     def verified(self) -> bool:
+        """Whether the validator accepted the certificate (``status`` is verified)."""
         return self.status is CertificateStatus.VERIFIED
 
     def delta(self, horizon: int | None = None) -> Bound:
-        """The local c-martingale bound ``(gamma + T psi_eff) / lambda`` (verified results only)."""
+        """The local c-martingale bound ``(gamma + T psi_eff) / lambda`` (verified results only).
+
+        ``horizon`` is T (default: ``options.horizon``); raises ModelError for an unverified result."""
         if not self.verified:
             raise ModelError(f"no bound: the {self.approach} certificate of {self.subsystem!r} is "
                              f"{self.status.value} ({self.reason})")
@@ -151,6 +200,7 @@ class LocalBarrierResult:
         return self.constants.delta(horizon or self.options.horizon, event)
 
     def to_dict(self) -> dict:
+        """JSON-ready dictionary: status, options in brief, timings and, if verified, γ, λ, ψ̃, ρ̃, ψ_eff and δ_i."""
         out = {"approach": self.approach, "subsystem": self.subsystem, "status": self.status.value,
                "kind": self.options.kind, "reason": self.reason, "degree": self.options.degree,
                "domain": self.options.domain,
@@ -231,6 +281,33 @@ class Frame:
     ``initial`` is A2/B2's set, ``unsafe`` and ``exits`` the named regions where ``B >= lambda``,
     ``domain`` the decrease condition's set, ``successor`` the closed-loop substitution over
     ``ext`` (space and noises) and ``inputs_energy`` the polynomial rho~ multiplies.
+
+    Attributes
+    ----------
+    label : str
+        ``"A"`` or ``"B"``: the prefix of the condition names (``A1``, ``B3.0``, ...).
+    space : tuple of str
+        The variables the conditions are stated over.
+    ext : tuple of str
+        ``space`` and the noise variables the successor depends on.
+    barrier_vars : tuple of str
+        The variables ``B`` depends on (``x, xh`` for A, ``x`` for an exact estimator, ``xh`` for B).
+    energy : Polynomial
+        ``|[h1(x); h1(xh)]|^2`` (A) or ``|h1(xh)|^2`` (B): the polynomial α multiplies in A1/B1.
+    initial : Box or SemialgebraicSet
+        The initial set of A2/B2 (``I0``, or its projection on ``xh``).
+    unsafe : tuple of (str, set)
+        The named unsafe regions of A3/B3.
+    exits : tuple of (str, SemialgebraicSet)
+        The named half-spaces outside the state set (strict domain mode; empty when assumed).
+    domain : Box
+        The set of the decrease condition A4/B4.
+    successor : tuple of Polynomial
+        The closed-loop substitution of ``ext`` (:meth:`expected` composes with it).
+    inputs_energy : Polynomial
+        The internal-input energy ρ̃ multiplies in A4/B4.
+    in_energy : float
+        The maximum of ``inputs_energy`` over the internal-input set (``psi_eff = psi + rho * in_energy``).
     """
 
     label: str
@@ -247,13 +324,19 @@ class Frame:
     in_energy: float
 
     def expected(self, barrier, sub):
-        """``E[B(F(z, s))]`` over ``space`` for a (parametric or numeric) ``B`` over ``space``."""
+        """``E[B(F(z, s))]`` over ``space``, for a (parametric or numeric) ``barrier`` over ``space``.
+
+        The expectation over the noises of subsystem ``sub`` is exact (their moments)."""
         b = barrier.embed(self.ext) if self.ext != self.space else barrier
         return _expect(b.compose(list(self.successor)), sub).embed(self.space)
 
 
 def frame(sub, est, ctrl, approach, opts) -> Frame:
-    """The :class:`Frame` of approach A (``B(x, xh)``; ``B(x)`` for an exact estimator) or B (``B(xh)``)."""
+    """The :class:`Frame` of approach A (``B(x, xh)``; ``B(x)`` for an exact estimator) or B (``B(xh)``).
+
+    ``sub``, ``est`` and ``ctrl`` are the subsystem, its estimator and its controller,
+    ``approach`` is ``"A"`` or ``"B"``, and ``opts`` the :class:`BarrierOptions` (domain mode,
+    ε, measurement model)."""
     xs, ws = sub.states, sub.internal_inputs
     xh, wh = tuple(hat(s) for s in xs), tuple(hat(w) for w in ws)
     errors = tuple(f"e_{s}" for s in xs) if approach == "B" and opts.measurement_model == "error-bounded" else ()
@@ -529,13 +612,15 @@ def _synthesize_one(subsystem: Subsystem, estimator: Estimator, controller: Cont
     opts = options
     start = time.perf_counter()
     prog, barrier, gamma, psi, rho, in_energy = _program(subsystem, estimator, controller, approach, opts)
-    result = solve_program(prog, solver=opts.solver, build_started=start, margin_first=opts.margin_first)
+    result = solve_program(prog, solver=opts.solver, settings=opts.solver_settings, build_started=start,
+                           margin_first=opts.margin_first)
     t_verify = time.perf_counter()
     verification = verify_certificate(result, rng=rng)
     verify_s = time.perf_counter() - t_verify
     if not verification.verified and result.output.extra.get("interior") == "margin-first":
         first_try = result.solve_time  # the one-solve path did not validate: the two-phase path decides
-        result = solve_program(prog, solver=opts.solver, build_started=time.perf_counter())
+        result = solve_program(prog, solver=opts.solver, settings=opts.solver_settings,
+                               build_started=time.perf_counter())
         result = replace(result, output=replace(result.output, solve_time=result.solve_time + first_try))
         t_verify = time.perf_counter()
         verification = verify_certificate(result, rng=rng)
@@ -588,6 +673,23 @@ def revalidate_local_barrier(subsystem: Subsystem, estimator: Estimator, control
     imply (``claimed=None``: no claim to compare).  The constants of the result are always
     the ones the re-validated decisions imply.  ``settings`` are the validator's
     (:class:`~netbarrier.verify.VerificationSettings`, default: its defaults).
+
+    Parameters
+    ----------
+    subsystem, estimator, controller : Subsystem, Estimator, Controller
+        The model's subsystem, estimator and controller the certificate claims to be for.
+    approach : {"A", "B"}
+        The approach of the certificate.
+    options : BarrierOptions
+        The model's options, with the certificate's kappa~ as ``decay``.
+    decisions : array_like of float
+        The saved decision vector.
+    claimed : dict or None
+        The saved ``gamma``, ``psi`` and ``rho``.
+    rng : int or Generator, optional
+        Seed of the validator's falsifier (default 0).
+    settings : VerificationSettings, optional
+        The validator's settings.
     """
     from .sos import validation_result
 

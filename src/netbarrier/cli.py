@@ -82,15 +82,34 @@ def _cache(args):
     return None if args.no_cache else ResultCache(args.cache or default_cache_dir())
 
 
+def _load(args):
+    """The model file with the solver flags applied (each checked like its model key)."""
+    from dataclasses import replace
+
+    from .errors import ModelError
+    from .io import load_model
+
+    model = load_model(args.model)
+    changes = {}
+    if args.solver_tolerance is not None:
+        if not 1e-14 <= args.solver_tolerance <= 1e-3:
+            raise ModelError(f"--solver-tolerance is {args.solver_tolerance!r}; expected a number in [1e-14, 1e-3]")
+        changes["solver_tolerance"] = args.solver_tolerance
+    if args.solver_max_iterations is not None:
+        if not 1 <= args.solver_max_iterations <= 100_000:
+            raise ModelError(f"--solver-max-iterations is {args.solver_max_iterations}; expected 1..100000")
+        changes["solver_max_iterations"] = args.solver_max_iterations
+    return replace(model, certificate=replace(model.certificate, **changes)) if changes else model
+
+
 def _run(args) -> int:
     """validate -> local certificates -> compositions -> bounds -> Monte Carlo -> report."""
     from pathlib import Path
 
-    from .io import load_model
     from .runner import RunOptions, guarantee_text, run, write_outputs
 
     progress = _reporter(args.quiet)
-    model = load_model(args.model)
+    model = _load(args)
     if progress:
         progress("model", f"{model.name}: {len(model.instances)} instances, {len(model.distinct_subsystems())} "
                           f"distinct subsystems, horizon {model.horizon}")
@@ -171,10 +190,9 @@ def _synthesize(args) -> int:
     from pathlib import Path
 
     from .certificate_file import certificates_document
-    from .io import load_model
     from .runner import certify, prepare_controllers
 
-    model = load_model(args.model)
+    model = _load(args)
     domain = args.domain or model.certificate.domain
     progress = _reporter(args.quiet)
     model, controller, _, failure = prepare_controllers(model, domain, args.synthesize, args.refine_budget, progress)
@@ -347,6 +365,11 @@ def _add_solve_options(parser):
     parser.add_argument("--cache", metavar="DIR", default=None,
                         help="result cache directory (default: $XDG_CACHE_HOME/netbarrier or ~/.cache/netbarrier)")
     parser.add_argument("--no-cache", action="store_true", help="neither read nor write the result cache")
+    parser.add_argument("--solver-tolerance", type=float, default=None, metavar="TOL",
+                        help="SDP gap/feasibility tolerance, 1e-14..1e-3 (default: the model's "
+                             "certificate.solver_tolerance, 1e-9)")
+    parser.add_argument("--solver-max-iterations", type=int, default=None, metavar="N",
+                        help="SDP iteration limit, 1..100000 (default: certificate.solver_max_iterations, 200)")
 
 
 def _list_solvers() -> int:

@@ -46,7 +46,8 @@ def barrier_options(model: Model, domain: str | None = None, degree: int | None 
     return BarrierOptions(degree=degree or c.degree, multiplier_degree=c.multiplier_degree, decay=decay,
                           rho=c.rho, rho_bound=c.rho_bound, input_bounds=c.input_bounds, alpha=c.alpha,
                           domain=domain or c.domain, horizon=model.horizon, epsilon=c.epsilon,
-                          measurement_model=c.measurement_model, solver=c.solver)
+                          measurement_model=c.measurement_model, solver=c.solver,
+                          solver_tolerance=c.solver_tolerance, solver_max_iterations=c.solver_max_iterations)
 
 
 def local_problems(model: Model, approach: str, opts: BarrierOptions,

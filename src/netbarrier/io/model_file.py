@@ -88,7 +88,9 @@ class CertificateOptions:
     ``"fixed"``: rho~ = rho_bound, a prescribed gain as in the paper; ``"free"``; ``"zero"``),
     input_bounds false (true: certify ``u in U`` until the bounded event, SPEC 6), kinds
     ``["barrier"]`` (the certificate kinds searched per subsystem; the best verified one is used:
-    ``"barrier"``, ``"time-varying"`` (``B_0..B_T``), ``"tube"`` (SPEC 2.4)).
+    ``"barrier"``, ``"time-varying"`` (``B_0..B_T``), ``"tube"`` (SPEC 2.4)), solver_tolerance
+    1e-9 and solver_max_iterations 200 (the SDP solver's gap/feasibility tolerance and iteration
+    limit).
     """
 
     approaches: tuple[str, ...] = ("A",)
@@ -104,6 +106,8 @@ class CertificateOptions:
     rho: str = "bounded"
     input_bounds: bool = False
     kinds: tuple[str, ...] = ("barrier",)
+    solver_tolerance: float = 1e-9
+    solver_max_iterations: int = 200
 
 
 CERTIFICATE_KINDS = ("barrier", "time-varying", "tube")
@@ -828,8 +832,14 @@ def _certificate(reader, spec) -> CertificateOptions:
     if not kinds or len(set(kinds)) != len(kinds) or any(k not in CERTIFICATE_KINDS for k in kinds):
         reader.fail(f"{key}.kinds", f"is {_show(list(kinds))}",
                     f"a non-empty list of distinct kinds among {', '.join(CERTIFICATE_KINDS)}")
+    tolerance = reader.get(spec, "solver_tolerance", key, "number", d.solver_tolerance)
+    if not 1e-14 <= tolerance <= 1e-3:
+        reader.fail(f"{key}.solver_tolerance", f"is {tolerance!r}", "a number in [1e-14, 1e-3]")
+    iterations = reader.get(spec, "solver_max_iterations", key, "int", d.solver_max_iterations)
+    if not 1 <= iterations <= 100_000:
+        reader.fail(f"{key}.solver_max_iterations", f"is {iterations!r}", "an integer in 1..100000")
     return CertificateOptions(approaches, degree, mult, kappa, rho, alpha, domain, eps, mm, solver, rho_mode,
-                              input_bounds, kinds)
+                              input_bounds, kinds, tolerance, iterations)
 
 
 def _simulation(reader, spec) -> SimulationOptions:
