@@ -11,7 +11,10 @@ Last line: one JSON object with ``rows``, ``worst_ratio_exact`` (over cases, of 
 degree), ``acc_estimated_n1000_strict_safety`` (null when nothing verifies) and
 ``acc_paper_witness_lower_bound``.
 
-Usage: ``python benchmarks/tightness.py [--degrees 2 4 6 8 10] [--quick]``
+Kinds: the static barrier (c-martingale), the time-varying barrier ``B_0..B_T`` and the tube
+(SPEC 2.4, functional truncation).
+
+Usage: ``python benchmarks/tightness.py [--degrees 2 4 6 8 10 12] [--quick]``
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 from oracles import first_passage_1d  # noqa: E402
 
 from netbarrier.certificates import BarrierOptions, synthesize_local_barrier  # noqa: E402
+from netbarrier.io import load_model  # noqa: E402
 from netbarrier.io.model_file import loads_model  # noqa: E402
 
 SCALAR = """
@@ -58,7 +62,7 @@ topology = "none"
 """
 
 # (a, sigma, c, T, x0): a moderate case, a slow mode, a rare event, a short horizon
-CASES = [(0.9, 0.1, 1.0, 10, 0.5), (0.98, 0.05, 1.0, 20, 0.5), (0.5, 0.1, 1.0, 10, 0.3), (1.0, 0.2, 1.0, 5, 0.2)]
+CASES = [(0.9, 0.1, 1.0, 10, 0.5), (0.98, 0.05, 1.0, 20, 0.5), (0.5, 0.25, 1.0, 10, 0.3), (1.0, 0.2, 1.0, 5, 0.2)]
 BAND = 1e-3  # X_b is the band of width BAND inside the boundary of X = [-c, c]
 
 
@@ -73,35 +77,52 @@ def exact_worst(a, sigma, c, T, x0) -> float:
     return max(first_passage_1d(a, sigma, c - BAND, T, float(z)) for z in np.linspace(0.0, x0, 5))
 
 
-def barrier_row(case, degree):
+def barrier_row(case, degree, kind="barrier"):
     a, sigma, c, T, x0 = case
     model = scalar_model(*case)
     sub, est = model.subsystem("cell")
     ctrl = model.controller_of("cell", (), "A")
     start = time.perf_counter()
     r = synthesize_local_barrier(sub, est, ctrl, "A", BarrierOptions(degree=degree, domain="strict", horizon=T,
-                                                                      decay=1.0, alpha=0.0))
+                                                                      decay=1.0, alpha=0.0, kind=kind))
     seconds = time.perf_counter() - start
-    truth = exact_worst(*case)
     bound = r.delta().value if r.verified else None
-    return {"case": {"a": a, "sigma": sigma, "c": c, "T": T, "x0": x0}, "kind": "barrier", "degree": degree,
-            "status": r.status.value, "bound": bound, "truth": truth,
+    return _row(case, kind, degree, r.status.value, bound, seconds)
+
+
+def tube_row(case):
+    from netbarrier.tube import certify_network_tubes
+
+    model = scalar_model(*case)
+    start = time.perf_counter()
+    tube = certify_network_tubes(model.network("A"), case[3], "strict", truncation="functional")
+    bound = tube.delta if tube.verified else None
+    return _row(case, "tube", None, tube.status.value, bound, time.perf_counter() - start)
+
+
+def _row(case, kind, degree, status, bound, seconds):
+    a, sigma, c, T, x0 = case
+    truth = exact_worst(*case)
+    return {"case": {"a": a, "sigma": sigma, "c": c, "T": T, "x0": x0}, "kind": kind, "degree": degree,
+            "status": status, "bound": bound, "truth": truth,
             "ratio": None if bound is None else bound / truth, "seconds": seconds}
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--degrees", type=int, nargs="+", default=[2, 4, 6, 8, 10])
+    parser.add_argument("--degrees", type=int, nargs="+", default=[2, 4, 6, 8, 10, 12])
     parser.add_argument("--quick", action="store_true", help="the first case only, and no ACC witness")
     args = parser.parse_args()
     rows = []
     for case in CASES[:1] if args.quick else CASES:
-        for degree in args.degrees:
-            row = barrier_row(case, degree)
+        attempts = [(kind, d) for kind in ("barrier", "time-varying") for d in args.degrees] + [("tube", None)]
+        for kind, degree in attempts:
+            row = tube_row(case) if kind == "tube" else barrier_row(case, degree, kind)
             rows.append(row)
             ratio = "-" if row["ratio"] is None else f"{row['ratio']:.3g}"
             bound = "-" if row["bound"] is None else f"{row['bound']:.4g}"
-            print(f"a={case[0]} sigma={case[1]} c={case[2]} T={case[3]} x0={case[4]}  barrier deg {degree:2d}: "
+            label = kind if degree is None else f"{kind} deg {degree}"
+            print(f"a={case[0]} sigma={case[1]} c={case[2]} T={case[3]} x0={case[4]}  {label:<20}: "
                   f"{row['status']:<10} bound {bound}  truth {row['truth']:.4g}  ratio {ratio}  "
                   f"{row['seconds']:.1f} s", flush=True)
             if row["ratio"] is not None and row["ratio"] < 1:
@@ -111,10 +132,17 @@ def main():
         key = json.dumps(row["case"], sort_keys=True)
         if row["ratio"] is not None:
             best[key] = min(best.get(key, np.inf), row["ratio"])
-    witness = None
+    witness = safety = None
     if not args.quick:
+        from netbarrier.pipeline import certify_approach
+
+        estimated = load_model(ROOT / "examples" / "acc_platoon_estimated.toml")
+        start = time.perf_counter()
+        sound = certify_approach(estimated, "A", "strict").guarantees[0]
+        safety = sound.safety_probability_lower_bound if sound.status == "verified" else None
+        print(f"ACC estimated setting, law A, strict, N = 1000: {sound.status}, safety >= {safety} "
+              f"({sound.theorem}; {time.perf_counter() - start:.1f} s)")
         from netbarrier.events import Event
-        from netbarrier.io import load_model
         from netbarrier.witness import find_witness
 
         model = load_model(ROOT / "examples" / "acc_platoon.toml")
@@ -123,7 +151,7 @@ def main():
         witness = w.lower_bound
         print(f"ACC paper setting, law A, N = 1000: {w.describe()} ({time.perf_counter() - start:.1f} s)")
     print(json.dumps({"rows": rows, "worst_ratio_exact": max(best.values()) if best else None,
-                      "acc_estimated_n1000_strict_safety": None, "acc_paper_witness_lower_bound": witness}))
+                      "acc_estimated_n1000_strict_safety": safety, "acc_paper_witness_lower_bound": witness}))
 
 
 if __name__ == "__main__":

@@ -127,8 +127,15 @@ def _run(args) -> int:
         return 1
     paths = write_outputs(result, args.out) if args.out else None
     if not args.quiet:
+        from .report import what_to_try, why_trivial
+
         for g in result.summary["guarantees"]:
             print(f"[{g['approach']}] {g['semantics']:<11} {g['status']:<18} {guarantee_text(g)}  ({g['event']})")
+            if g["semantics"] == "sound-union":
+                for reason in why_trivial(g, result.summary)[:3]:
+                    print(f"      why: {reason}")
+                for tip in what_to_try(g, result.summary)[:2]:
+                    print(f"      try: {tip}")
         if paths:
             print(f"report: {paths[0]}\nsummary: {paths[1]}")
     if args.json:
@@ -281,6 +288,11 @@ def _number(low=None, high=None, low_open=False, high_open=False):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``netbarrier`` argument parser: one sub-command per job (``run``, ``synthesize``, ``verify``, ...).
+
+    Each sub-command's ``handler`` default is the function :func:`main` calls; usage errors
+    exit 2 (the parser's ``error`` is the project's, one line on stderr).
+    """
     parser = _ArgumentParser(
         prog="netbarrier",
         description="Compositional safety controllers with probability guarantees for networks of POMDPs.",
@@ -380,6 +392,12 @@ def _list_solvers() -> int:
 
 
 def main(argv=None) -> int:
+    """The ``netbarrier`` console script: parse ``argv``, run the sub-command, return its exit code.
+
+    ``argv`` is the argument list without the program name (default ``sys.argv[1:]``).  Exit
+    codes: 0 success, 1 no verified certificate, 2 bad input, 3 internal error (``--debug``
+    re-raises for the traceback), 4 environment failure.
+    """
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
