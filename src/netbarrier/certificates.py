@@ -583,10 +583,18 @@ def synthesize_local_barrier(subsystem: Subsystem, estimator: Estimator, control
 
     Parameters
     ----------
+    subsystem : Subsystem
+        The subsystem (dynamics, sets, noises).
+    estimator : Estimator
+        Its state estimator (``exact`` for a fully observed one: approach A only).
+    controller : Controller
+        Its feedback law ``u = l(xh, wh)``.
     approach : {"A", "B"}
         Augmented system ``B(x, xh)`` or estimator-only ``B(xh)``.
-    options : BarrierOptions
-    rng : seed or Generator for the validator's falsifier.
+    options : BarrierOptions, optional
+        The search options (default ``BarrierOptions()``).
+    rng : int or Generator, optional
+        Seed of the validator's falsifier (default 0).
     diagnose : bool
         On infeasibility, name the condition responsible (see :func:`_first_infeasible`).
     decays : sequence of float, optional

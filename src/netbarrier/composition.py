@@ -54,9 +54,11 @@ class LocalConstants:
 
     @property
     def effective_offset(self) -> float:
+        """ψ_eff = ψ̃ + ρ̃ ``input_energy``: the offset the sound composition uses (internal inputs anywhere in ``W``)."""
         return self.offset_sum + self.gain_sum * self.input_energy
 
     def delta(self, horizon: int, event: str) -> Bound:
+        """The certificate's c-martingale bound δ_i = (γ + T ψ_eff) / λ over ``horizon`` T steps, about ``event`` (in words)."""
         return c_martingale(self.initial_level, self.unsafe_level, self.effective_offset, horizon, event)
 
 
@@ -70,6 +72,28 @@ class Guarantee:
     probability; ``paper-max`` numbers are the paper's formula only (SPEC 4.1) and are never
     serialised under a key called a lower bound.  ``event_id`` is the
     :class:`netbarrier.events.Event` value the Monte Carlo compares against.
+
+    Attributes
+    ----------
+    semantics : {"sound-union", "paper-max"}
+        Which composition produced the number.
+    event : str
+        The event bounded, in words.
+    status : str
+        ``verified``, ``no-useful-bound``, ``unverified``, ``refused``, ``contradicted``,
+        ``small-gain-violated`` or ``computed-unsound`` (paper-max).
+    delta, theta : float or None
+        The barrier part δ and the estimation-error part θ of the bound.
+    safety_probability_lower_bound : float or None
+        ``1 - delta - theta`` (a certified lower bound only for a verified sound-union).
+    theorem : str
+        The theorem(s) the number comes from.
+    constants : dict
+        The composed constants (γ, λ, per-certificate δ_i, cycle gains, ...).
+    warnings : tuple of str
+        Caveats printed with the number (paper-max's unsoundness, for one).
+    event_id : str or None
+        The :class:`~netbarrier.events.Event` value of ``event``.
     """
 
     semantics: str
@@ -91,6 +115,12 @@ class Guarantee:
         return min(1.0, self.delta + (self.theta or 0.0))
 
     def to_dict(self) -> dict:
+        """JSON-ready dictionary; the bound is keyed by what it is.
+
+        A verified ``sound-union`` gives ``failure_probability_upper_bound`` and
+        ``safety_probability_lower_bound`` (``None`` unless verified); ``paper-max`` gives
+        ``paper_formula_failure`` and ``paper_formula_safety``, never a key called a lower bound.
+        """
         out = {"semantics": self.semantics, "event": self.event, "event_id": self.event_id, "status": self.status,
                "delta": self.delta, "theta": self.theta, "theorem": self.theorem,
                "constants": dict(self.constants), "warnings": list(self.warnings)}
@@ -119,8 +149,13 @@ def compose_sound_union(locals_with_counts, horizon: int, thetas_with_counts=Non
     ----------
     locals_with_counts : sequence of (LocalConstants, int)
         One entry per distinct local certificate and how many instances share it.
+    horizon : int
+        T, the number of steps.
     thetas_with_counts : sequence of (float, int), optional
         Per-distinct-subsystem estimation-error bounds (approach B).
+    event : str, optional
+        The event bounded, in words (default: some subsystem enters its unsafe set or leaves
+        its domain within T).
     """
     consts = [c for c, _ in locals_with_counts]
     counts = np.array([n for _, n in locals_with_counts], dtype=float)
@@ -217,7 +252,10 @@ def _karp(n, src, dst, weight):
 
 
 def max_cycle_gain(graph: GainGraph) -> tuple[float, list[int] | None]:
-    """Largest cycle geometric-mean gain and a cycle achieving it (``(0.0, None)`` when acyclic)."""
+    """Largest cycle geometric-mean gain and a cycle achieving it (``(0.0, None)`` when acyclic).
+
+    ``graph`` is a :class:`GainGraph` (zero gains are ignored); Karp's algorithm runs per strongly
+    connected component."""
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import connected_components
 
@@ -252,6 +290,7 @@ def scalings(graph: GainGraph, cycle_gain: float) -> np.ndarray:
 
     Long paths of gains above the target make the scalings span more than the float range;
     entries then underflow to 0, which :func:`compose_paper_max` reports as no useful bound.
+    ``graph`` is the :class:`GainGraph` and ``cycle_gain`` its :func:`max_cycle_gain` (``< 1``).
     """
     return np.exp(log_scalings(graph, cycle_gain))
 
@@ -263,6 +302,7 @@ def log_scalings(graph: GainGraph, cycle_gain: float) -> np.ndarray:
     ``phi`` exist and ``s = exp(phi)`` works.  They are computed in ``O(N + E)`` plus the
     Bellman-Ford passes inside strongly connected components: components are visited in
     topological order, each one's potentials fixed before its out-edges are relaxed.
+    ``graph`` is the :class:`GainGraph`; ``cycle_gain >= 1`` raises ModelError (no scalings exist).
     """
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import connected_components
@@ -336,7 +376,11 @@ def _topological_order(n: int, src: np.ndarray, dst: np.ndarray) -> list[int]:
 
 
 def small_gain_graph(decays, gains, denominators, edges) -> GainGraph:
-    """Gain graph of a max composition: self-loops ``decays[i]``, edge ``j -> i`` gain ``gains[i] / denominators[j]``."""
+    """Gain graph of a max composition: self-loops ``decays[i]``, edge ``j -> i`` gain ``gains[i] / denominators[j]``.
+
+    ``edges`` lists ``(j, i)`` pairs (``j`` feeds ``i``); ``denominators`` are α_j (barriers) or
+    ``eps_phi_j`` (SSFs).
+    """
     n = len(decays)
     gains, denominators = np.asarray(gains, float), np.asarray(denominators, float)
     e_src = np.array([j for j, _ in edges], dtype=np.int64)
@@ -351,6 +395,23 @@ def compose_paper_max(initial_levels, unsafe_levels, decays, offsets, gains, alp
 
     Per instance ``i``: gamma-bar_i, lambda-bar_i, kappa-bar_i, psi-bar_i (max form), rho_i, alpha_i;
     ``edges`` lists ``(j, i)`` pairs (j feeds i).
+
+    Parameters
+    ----------
+    initial_levels, unsafe_levels : array_like of float
+        γ̄_i and λ̄_i of the max-form certificates, per instance.
+    decays : array_like of float
+        κ̄_i in ``(0, 1)``, the self-loop gains.
+    offsets : array_like of float
+        ψ̄_i, the max-form offsets.
+    gains : array_like of float
+        ρ_i, the internal-input gains.
+    alphas : array_like of float
+        α_i in ``B_i >= alpha_i |h1_i|^2`` (the edge gain ``j -> i`` is ``rho_i / alpha_j``).
+    edges : sequence of (int, int)
+        ``(j, i)`` pairs: instance ``j`` feeds instance ``i``.
+    horizon : int
+        T, the number of steps.
     """
     graph = small_gain_graph(decays, gains, alphas, edges)
     cycle_gain, cycle = max_cycle_gain(graph)
@@ -383,6 +444,25 @@ def compose_paper_max_ssf(eps_phis, decays, gains, offsets, edges, level: float,
     ``varrho_i``, ``c-bar_i``; ``edges`` lists ``(j, i)``.  Gains ``mu_ij = varrho_i / eps_phi_j``.
     ``level`` is ``epsilon^2``: the composed ``phi >= min_i(eps_phi_i / z_i) |e|_inf^2``.
     Inherits the soundness caveat of the max composition (SPEC 4.1).
+
+    Parameters
+    ----------
+    eps_phis : array_like of float
+        ``eps_phi_i`` in ``phi_i >= eps_phi_i |e_i|^2``, per instance.
+    decays : array_like of float
+        μ̄_i, the max-form decay rates.
+    gains : array_like of float
+        ``varrho_i``, the internal-input gains.
+    offsets : array_like of float
+        c̄_i, the max-form offsets.
+    edges : sequence of (int, int)
+        ``(j, i)`` pairs: instance ``j`` feeds instance ``i``.
+    level : float
+        ``epsilon^2``, the squared estimation-error radius.
+    initial_value : float
+        φ at the initial states and estimates (Theorem 3.6's ``phi0``).
+    horizon : int
+        T, the number of steps.
     """
     eps_phis = np.asarray(eps_phis, float)
     graph = small_gain_graph(decays, gains, eps_phis, edges)

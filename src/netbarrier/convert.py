@@ -22,6 +22,12 @@ from .errors import ModelError
 
 @dataclass(frozen=True)
 class MaxForm:
+    """The max-form constants ``E[B+] <= max{kappa-bar B, rho s, psi-bar}`` of one sum-form certificate.
+
+    ``decay`` is κ̄, ``gain`` ρ, ``offset`` ψ̄, for the conversion parameters ``p1`` in ``(0, 1)`` and
+    ``p2 > 0`` (see the module doc).
+    """
+
     decay: float      # kappa-bar
     gain: float       # rho
     offset: float     # psi-bar
@@ -30,7 +36,11 @@ class MaxForm:
 
 
 def max_form(decay_sum: float, gain_sum: float, offset_sum: float, p1: float, p2: float) -> MaxForm:
-    """The constants of the max form for given ``p1``, ``p2`` (see module doc)."""
+    """The constants of the max form for given ``p1``, ``p2`` (see module doc).
+
+    ``decay_sum``, ``gain_sum`` and ``offset_sum`` are the sum-form κ̃ (in ``(0, 1)``), ρ̃ and ψ̃
+    (``>= 0``); ``p1`` in ``(0, 1)`` and ``p2 > 0`` are the conversion parameters.
+    """
     if not 0 < decay_sum < 1:
         raise ModelError(f"the sum-to-max conversion needs 0 < kappa~ < 1, got {decay_sum!r}")
     if not 0 < p1 < 1 or p2 <= 0:
@@ -48,6 +58,19 @@ def best_max_form(decay_sum, gain_sum, offset_sum, initial_level, unsafe_level, 
 
     Searches a log-spaced grid (vectorised; the first minimum in ``p1``-major order wins);
     returns None when no pair meets ``max_gain``.
+
+    Parameters
+    ----------
+    decay_sum, gain_sum, offset_sum : float
+        The sum-form κ̃ (in ``(0, 1)``), ρ̃ and ψ̃ (``>= 0``).
+    initial_level, unsafe_level : float
+        γ and λ of the certificate.
+    horizon : int
+        T, the number of steps of Theorem 3.3.
+    max_gain : float, optional
+        Only pairs with ``rho <= max_gain`` (default: no limit).
+    grid : int, optional
+        Points per axis of the ``p1 x p2`` grid (default 60).
     """
     max_form(decay_sum, gain_sum, offset_sum, 0.5, 1.0)  # validates the sum-form constants
     p1, p2 = np.meshgrid(np.logspace(-4, -1e-4, grid), np.logspace(-3, 4, grid), indexing="ij")

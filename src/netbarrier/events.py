@@ -78,6 +78,7 @@ class Event(enum.Enum):
 
     @property
     def description(self) -> str:
+        """The event in words, as the report and the summary print it."""
         return _TABLE[self.value][3]
 
     def occurred(self, first: dict, horizon: int) -> np.ndarray:
@@ -96,7 +97,9 @@ def certified_event(approach: str, domain: str, input_bounds: bool) -> Event:
     """The event the sound composition bounds for an approach, domain mode and input conditions.
 
     Approach B's barrier lives on the estimate alone, so only estimate exits are certified
-    (strict) or stop the run (assumed); approach A covers states and estimates.
+    (strict) or stop the run (assumed); approach A covers states and estimates.  ``approach`` is ``"A"`` or
+    ``"B"``, ``domain`` is ``"strict"`` or ``"assumed"``, and ``input_bounds`` adds "some input
+    leaves U" (the input conditions are certified).
     """
     estimate_only = approach == "B"
     prefix = "unsafe_or_input" if input_bounds else "unsafe"

@@ -33,10 +33,12 @@ ExactPoly = dict  # exponent tuple -> Fraction
 
 
 def exact(value) -> Fraction:
+    """The float ``value`` as the rational number it is exactly (no rounding: ``Fraction(float(value))``)."""
     return Fraction(float(value))
 
 
 def from_arrays(exponents, coefficients) -> ExactPoly:
+    """An exact polynomial from an ``exponents`` array (one row per term) and its ``coefficients`` (floats read exactly, or Fractions); zero terms dropped."""
     out: ExactPoly = {}
     for row, c in zip(np.asarray(exponents).tolist(), coefficients):
         if c != 0:
@@ -46,6 +48,7 @@ def from_arrays(exponents, coefficients) -> ExactPoly:
 
 
 def add(p: ExactPoly, q: ExactPoly, sign: int = 1) -> ExactPoly:
+    """``p + sign * q`` for exact polynomials ``p`` and ``q`` (``sign`` is 1 or -1); zero terms dropped."""
     out = dict(p)
     for k, v in q.items():
         out[k] = out.get(k, Fraction(0)) + sign * v
@@ -53,6 +56,7 @@ def add(p: ExactPoly, q: ExactPoly, sign: int = 1) -> ExactPoly:
 
 
 def mul(p: ExactPoly, q: ExactPoly) -> ExactPoly:
+    """The product ``p * q`` of two exact polynomials (dicts exponent tuple -> Fraction)."""
     out: ExactPoly = {}
     for a, ca in p.items():
         for b, cb in q.items():
@@ -87,6 +91,7 @@ def rescale(p: ExactPoly, shift, scale) -> ExactPoly:
 
 
 def evaluate(p: ExactPoly, point) -> Fraction:
+    """The exact value of polynomial ``p`` at a rational ``point`` (one coordinate per variable)."""
     total = Fraction(0)
     for row, c in p.items():
         term = c
@@ -97,7 +102,7 @@ def evaluate(p: ExactPoly, point) -> Fraction:
 
 
 def gram(q, basis) -> ExactPoly:
-    """``m^T Q m`` for a rational (or float) matrix ``Q``."""
+    """``m^T Q m`` for a rational (or float) matrix ``q`` over the monomial ``basis`` (rows of exponents)"""
     out: ExactPoly = {}
     rows = [tuple(r) for r in np.asarray(basis).tolist()]
     for i, a in enumerate(rows):
@@ -110,7 +115,7 @@ def gram(q, basis) -> ExactPoly:
 
 
 def is_psd(q) -> bool:
-    """Exact ``LDL^T`` test: every pivot >= 0, and a zero pivot has a zero column."""
+    """Whether the rational symmetric matrix ``q`` is PSD, by an exact ``LDL^T``: every pivot >= 0, and a zero pivot has a zero column."""
     a = [list(row) for row in q]
     n = len(a)
     for k in range(n):
@@ -150,7 +155,7 @@ def _rref(rows: list[list[Fraction]], ncols: int):
 
 
 def nullspace(rows: list[list[Fraction]], ncols: int) -> list[list[Fraction]]:
-    """Rational basis of ``{x : rows @ x = 0}``."""
+    """Rational basis of ``{x : rows @ x = 0}`` for ``x`` with ``ncols`` entries (by exact row reduction)."""
     a, pivots = _rref(rows, ncols)
     basis = []
     for f in (c for c in range(ncols) if c not in pivots):
@@ -175,7 +180,12 @@ def solve_consistent(a: list[list[Fraction]], b: list[Fraction]) -> list[Fractio
 
 
 def rational_zeros(target: ExactPoly, nvars: int, rng, starts: int = 64, max_denominator: int = 1000) -> list:
-    """Rational points where the (nonnegative) polynomial ``target`` vanishes exactly."""
+    """Rational points where the (nonnegative) polynomial ``target`` vanishes exactly.
+
+    ``nvars`` is its number of variables.  From ``starts`` random starts drawn from the Generator
+    ``rng``, BFGS finds near-zeros; each is rounded to rationals of denominator at most
+    ``max_denominator`` and kept only if ``target`` is exactly 0 there.
+    """
     from scipy.optimize import minimize
 
     exps = np.array(list(target.keys()), dtype=np.int64).reshape(-1, nvars)
@@ -196,6 +206,7 @@ def rational_zeros(target: ExactPoly, nvars: int, rng, starts: int = 64, max_den
 
 
 def monomial_values(point, rows) -> list[Fraction]:
+    """The exact values at ``point`` of the monomials ``rows`` (exponent tuples), in order."""
     out = []
     for row in rows:
         v = Fraction(1)
@@ -219,7 +230,12 @@ def _pair_coefficients(face, rows, a, b) -> ExactPoly:
 
 
 def certify_gram(target: ExactPoly, basis: np.ndarray, q_float: np.ndarray, rng) -> tuple[bool, str]:
-    """Find an exact PSD Gram matrix for ``target`` over ``basis`` (see module doc)."""
+    """Find an exact PSD Gram matrix for ``target`` over ``basis`` (see module doc).
+
+    ``q_float`` is the solver's Gram matrix, the starting point of the projection (facial
+    reduction runs only when it is nearly singular, with zeros found from the Generator ``rng``).
+    Returns ``(True, how)`` on success and ``(False, why)`` otherwise.
+    """
     rows = [tuple(r) for r in basis.tolist()]
     n = len(rows)
     eigen = np.linalg.eigvalsh(q_float)

@@ -51,7 +51,10 @@ def _save(fig, path) -> Path:
 
 def collision_bounds(subsystem: Subsystem) -> dict:
     """``{state: 0.0}`` for each state named like a gap (``d``, ``gap``, ...) whose lower bound on
-    ``X`` is 0: below it the vehicle has hit the one ahead."""
+    ``X`` is 0: below it the vehicle has hit the one ahead.
+
+    ``subsystem`` is the :class:`~netbarrier.systems.Subsystem` whose states are inspected.
+    """
     out = {}
     for j, name in enumerate(subsystem.states):
         if name.lower() in GAP_NAMES and subsystem.state_set.lower[j] == 0.0:
@@ -94,6 +97,9 @@ def plot_trajectories(result: MonteCarloResult, subsystem: Subsystem, path, titl
     inside ``X_b`` are marked instead.  Each run is solid up to its first exit from ``X`` and
     dotted after it (the certified event has happened); the exit and collisions (a gap below
     0, :func:`collision_bounds`) are marked.  The input panel greys the outside of ``U``.
+
+    ``result`` is a Monte Carlo result with recorded runs of ``subsystem``; the PNG is written to
+    ``path`` (returned) with ``title`` above the panels.
     """
     plt = _pyplot()
     _check_recorded(result)
@@ -214,6 +220,9 @@ def plot_state_plane(result: MonteCarloResult, subsystem: Subsystem, path, title
     box; each run starts at a dot, is solid up to its first exit from ``X`` (a black cross) and
     dotted after it; states in ``X_b`` are red dots and collisions (:func:`collision_bounds`)
     red triangles.
+
+    ``result`` is a Monte Carlo result with recorded runs of ``subsystem`` (two states); the PNG is
+    written to ``path`` (returned) with ``title`` above it.
     """
     from matplotlib.lines import Line2D
 
@@ -294,6 +303,8 @@ def plot_bound_vs_n(series: dict, path, title: str = "") -> Path:
     unclipped so that its growth shows; above 1 (grey) it says nothing.  The largest ``N`` whose
     bound stays below 1 (dotted) and the model's own ``N`` (square) are marked.  With ``theta``,
     the barrier part ``N delta_i`` is drawn dashed.
+
+    The PNG is written to ``path`` (returned) with ``title`` above it.
     """
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7.6, 4.6), constrained_layout=True)
@@ -350,6 +361,8 @@ def plot_brackets(rows: list, path, title: str = "") -> Path:
     lower bound, the certified upper bound (1 when nothing is certified; ``certified`` False),
     and the Monte Carlo frequency of the event from random initial pairs (or None).  The x axis
     is logarithmic when some end point is small.
+
+    The PNG is written to ``path`` (returned) with ``title`` above it.
     """
     from matplotlib.lines import Line2D
 
@@ -413,7 +426,11 @@ def plot_barrier_levels(barrier, subsystem: Subsystem, path, gamma: float, lam: 
                         epsilon: float | None = None, title: str = "") -> Path:
     """Level sets of ``barrier`` (a Polynomial of the two states, or of their two estimates)
     over ``X``, with ``X_a``, ``X_b`` (and ``X_b^eps`` when ``epsilon`` is given) and the levels
-    ``gamma`` (the initial level, green) and ``lam`` (the unsafe level, red) drawn."""
+    ``gamma`` (the initial level, green) and ``lam`` (the unsafe level, red) drawn.
+
+    ``subsystem`` gives ``X``, ``X_a`` and ``X_b``; the PNG is written to ``path`` (returned) with
+    ``title`` above it.
+    """
     plt = _pyplot()
     plane = barrier_plane(barrier, subsystem)
     if plane is None:
@@ -456,7 +473,10 @@ def _slug(text: str) -> str:
 
 
 def bracket_rows(data: dict) -> list:
-    """The rows of :func:`plot_brackets` from a run's summary: one per sound guarantee with a bracket."""
+    """The rows of :func:`plot_brackets` from a run's summary: one per sound guarantee with a bracket.
+
+    ``data`` is the run's summary (``summary.json``'s dictionary).
+    """
     rows = []
     for g in data.get("guarantees", []):
         if g["semantics"] != "sound-union" or not g.get("bracket"):
@@ -470,7 +490,10 @@ def bracket_rows(data: dict) -> list:
 
 def bound_series(reports) -> dict:
     """``{approach: (N, mean delta_i, mean theta_i)}`` of the approaches whose local certificates
-    all verified (the input of :func:`plot_bound_vs_n`)."""
+    all verified (the input of :func:`plot_bound_vs_n`).
+
+    ``reports`` are the run's approach reports (:class:`~netbarrier.pipeline.ApproachReport`).
+    """
     series = {}
     for rep in reports:
         if not rep.locals or not all(r.verified for *_, r in rep.locals):
@@ -486,7 +509,11 @@ def bound_series(reports) -> dict:
 def report_figures(data: dict, reports, model, out) -> tuple[dict, list]:
     """The summary figures of a run in ``out``: the brackets, the bound against N and the barrier
     level sets of each 2-D subsystem.  Returns ``({title: path}, errors)``: a figure that fails
-    is left out and its error is listed (a figure never costs the run its certificates)."""
+    is left out and its error is listed (a figure never costs the run its certificates).
+
+    ``data`` is the run's summary dictionary, ``reports`` its approach reports, ``model`` the
+    parsed model (for the subsystems of the level-set plots) and ``out`` the output directory.
+    """
     out = Path(out)
     figures, errors = {}, []
 
@@ -534,7 +561,11 @@ def report_figures(data: dict, reports, model, out) -> tuple[dict, list]:
 def trajectory_figures(result: MonteCarloResult, subsystem: Subsystem, out, approach: str) -> tuple[dict, list]:
     """The recorded runs of controller ``approach``: against time (``trajectories_<approach>.png``)
     and, for two states, in the state plane (``state_plane_<approach>.png``); ``({title: path},
-    errors)`` like :func:`report_figures`."""
+    errors)`` like :func:`report_figures`.
+
+    ``result`` is the Monte Carlo result of that controller with recorded runs of ``subsystem``
+    (the one whose runs were recorded); the PNGs are written in the directory ``out``.
+    """
     out = Path(out)
     runs = 0 if result.states is None else result.states.shape[0]
     who = f"controller {approach}, {result.recorded}: {runs} noise realisations"

@@ -21,6 +21,25 @@ from .verify import verify_certificate
 
 @dataclass(frozen=True)
 class InputCheck:
+    """The verdict on one side of one input's bound ``U`` (see the module doc).
+
+    Attributes
+    ----------
+    input : str
+        The input ``u_j``.
+    side : {"upper", "lower"}
+        Which side of ``U = [lo, hi]`` was checked.
+    bound : float
+        ``hi_j`` or ``lo_j``.
+    certified : bool
+        Whether the SOS program certified ``l_j <= hi_j`` (or ``l_j >= lo_j``) on ``X x W``
+        (estimates), validated.
+    worst_value : float
+        The law's value at ``worst_point``: the largest (upper) or smallest (lower) value found.
+    worst_point : dict
+        ``{estimate name: value}`` where it was found (vertices, samples, then L-BFGS-B).
+    """
+
     input: str
     side: str
     bound: float
@@ -29,6 +48,7 @@ class InputCheck:
     worst_point: dict
 
     def to_dict(self) -> dict:
+        """JSON-ready dictionary of the fields."""
         return {"input": self.input, "side": self.side, "bound": self.bound, "certified": self.certified,
                 "worst_value": self.worst_value, "worst_point": self.worst_point}
 
@@ -47,7 +67,11 @@ def _worst(poly: Polynomial, box: Box, sign: float, rng) -> tuple[float, np.ndar
 
 
 def check_input_bounds(sub: Subsystem, est: Estimator, ctrl: Controller, rng=0, solver: str = "clarabel"):
-    """One :class:`InputCheck` per input and side (see module doc)."""
+    """One :class:`InputCheck` per input and side (see module doc).
+
+    ``sub``, ``est`` and ``ctrl`` are the subsystem (its ``U``, ``X`` and ``W``), its estimator and
+    the controller whose laws are checked; ``rng`` seeds the validator and the worst-point
+    search, and ``solver`` names the SDP backend (default ``"clarabel"``)."""
     rng = np.random.default_rng(rng)
     names = tuple(hat(s) for s in sub.states) + tuple(hat(w) for w in sub.internal_inputs)
     boxes = [Box(names[: sub.n_states], sub.state_set.lower, sub.state_set.upper)]

@@ -92,7 +92,29 @@ DASK_CONNECT_TIMEOUT_S = 20.0  # how long --cluster waits for the scheduler
 
 @dataclass(frozen=True, eq=False)
 class LocalProblem:
-    """One local certificate search and the instances that share it."""
+    """One local certificate search and the instances that share it.
+
+    Attributes
+    ----------
+    instances : tuple of str
+        The names of the instances that share this problem.
+    type_name : str
+        Their subsystem type.
+    parameters : tuple
+        The parameter overrides of these instances, as the model stores them.
+    subsystem, estimator, controller : Subsystem, Estimator, Controller
+        The distinct subsystem, its estimator and the controller certified.
+    approach : {"A", "B"}
+        The approach searched.
+    options : BarrierOptions
+        The options of the search.
+    decays : tuple of float or None
+        The kappa~ grid (None: ``options.decay`` only).
+    horizon : int
+        T.
+    deviation : Box or None
+        Approach B: the neighbours' ``w - wh`` per internal input (SPEC 4.2).
+    """
 
     instances: tuple[str, ...]
     type_name: str
@@ -108,6 +130,7 @@ class LocalProblem:
 
     @property
     def label(self) -> str:
+        """``"TYPE [inst1, inst2, inst3, ... (N instances)]"``: how progress lines and messages name the problem."""
         names = ", ".join(self.instances[:3]) + (f", ... ({len(self.instances)} instances)"
                                                   if len(self.instances) > 3 else "")
         return f"{self.type_name} [{names}]"
@@ -118,6 +141,15 @@ class LocalOutcome:
     """A solved problem: the barrier result, the SPSF (approach B) and whether it came from the cache.
 
     ``cached`` outcomes were re-validated in this run (:func:`revalidate_cached`); their SPSF was recomputed.
+
+    Attributes
+    ----------
+    result : LocalBarrierResult
+        The barrier search's result.
+    spsf : SPSFResult or None
+        Approach B: the best verified SPSF (computed in this run, never cached); None for A.
+    cached : bool
+        Whether ``result`` was read from the cache (and re-validated).
     """
 
     result: LocalBarrierResult
@@ -190,6 +222,7 @@ def result_to_json(r: LocalBarrierResult) -> dict:
 
 
 def result_from_json(d: dict) -> LocalBarrierResult:
+    """Rebuild a :class:`~netbarrier.certificates.LocalBarrierResult` from the dictionary ``d`` that :func:`result_to_json` wrote (the inverse; nothing is re-validated here)."""
     v = d["verification"]
     verification = None if v is None else Verification(
         CertificateStatus(v["status"]), v["reason"], (),
@@ -257,12 +290,19 @@ class ResultCache:
 
     def get(self, key: str, problem: LocalProblem) -> LocalOutcome | None:
         """The stored outcome of ``problem``, re-validated in this process; None when absent, unreadable
-        or rejected (then it is solved again)."""
+        or rejected (then it is solved again).
+
+        ``key`` is the problem's content address (:func:`problem_key`).
+        """
         data = self.load(key)
         return None if data is None else revalidate_cached(problem, data)[0]
 
     def put(self, key: str, outcome: LocalOutcome) -> bool:
-        """Store ``outcome`` (never a solver failure); False when nothing was written."""
+        """Store ``outcome`` (never a solver failure); False when nothing was written.
+
+        ``key`` is the problem's content address (:func:`problem_key`); the file is written
+        atomically, and a write error disables further writes (``write_error``).
+        """
         if self.write_error is not None or outcome.result.status is CertificateStatus.SOLVER_FAILURE:
             return False
         path = self._path(key)
@@ -354,7 +394,12 @@ def solve_local_problem(problem: LocalProblem) -> LocalOutcome:
 
 
 def local_spsf(problem: LocalProblem) -> SPSFResult | None:
-    """Approach B: the best verified SPSF, computed in this process (never read from the cache); else None."""
+    """Approach B: the best verified SPSF, computed in this process (never read from the cache); else None.
+
+    ``problem`` gives the subsystem, estimator, controller, ε (``options.epsilon``), T and the
+    neighbours' deviation; a polynomial SPSF and, for linear Luenberger systems, a quadratic one
+    are tried.
+    """
     p, opts = problem, problem.options
     if p.approach != "B":
         return None

@@ -31,7 +31,12 @@ def _box(boxes, names) -> Box:
 
 
 def merge_network(network: Network, name: str = "network") -> tuple[Subsystem, Estimator, Controller]:
-    """One subsystem, estimator and controller equivalent to the interconnected ``network``."""
+    """One subsystem, estimator and controller equivalent to the interconnected ``network``.
+
+    Every variable is renamed ``INSTANCE_VAR`` and fed internal inputs are substituted;
+    ``name`` is the merged subsystem's name.  Needs a controller on every instance and Gaussian
+    noise models.
+    """
     insts = network.instances
     if any(inst.controller is None for inst in insts):
         raise ModelError("merge_network needs a controller on every instance")

@@ -22,7 +22,9 @@ from .systems import Controller, Estimator, Subsystem
 
 @dataclass(frozen=True, eq=False)
 class Instance:
-    """One subsystem of the network with its estimator and (optional) controller."""
+    """One subsystem of the network with its estimator and (optional) controller.
+
+    ``name`` is the instance's unique name in the network (the edges refer to it)."""
 
     name: str
     subsystem: Subsystem
@@ -42,6 +44,17 @@ class Edge:
 
 @dataclass(frozen=True, eq=False)
 class Network:
+    """Instances and the edges between them (Def. 4.2), validated on construction.
+
+    Attributes
+    ----------
+    instances : tuple of Instance
+        The subsystems, with unique names (at least one).
+    edges : tuple of Edge
+        Each internal input is fed at most once; an unfed one takes its unfed value, which must
+        lie in ``W`` (else ModelError).
+    """
+
     instances: tuple[Instance, ...]
     edges: tuple[Edge, ...]
 
@@ -87,9 +100,11 @@ class Network:
         return len(self.instances)
 
     def index(self, name: str) -> int:
+        """The position of the instance called ``name`` in ``instances``."""
         return self._index[name]
 
     def incoming(self) -> dict[str, list[Edge]]:
+        """``{instance name: edges feeding it}`` for every instance (an empty list when unfed)."""
         out: dict[str, list[Edge]] = {inst.name: [] for inst in self.instances}
         for e in self.edges:
             out[e.target].append(e)
@@ -98,16 +113,24 @@ class Network:
 
 # ---------------------------------------------------------------- topologies
 def chain_edges(names, output: int = 0, input: int = 0) -> list[Edge]:
-    """``names[k-1] -> names[k]`` (a platoon: each follows the one ahead)."""
+    """``names[k-1] -> names[k]`` (a platoon: each follows the one ahead).
+
+    Each edge takes internal output ``output`` of the source to internal input ``input`` of the
+    target.
+    """
     return [Edge(a, b, output, input) for a, b in zip(names[:-1], names[1:])]
 
 
 def ring_edges(names, output: int = 0, input: int = 0) -> list[Edge]:
+    """A ring: :func:`chain_edges` plus ``names[-1] -> names[0]`` (internal output ``output`` to internal input ``input``)."""
     return chain_edges(names, output, input) + ([Edge(names[-1], names[0], output, input)] if len(names) > 1 else [])
 
 
 def two_way_ring_edges(names, output: int = 0) -> list[Edge]:
-    """A circular corridor: ``names[k-1]`` feeds input 0 of ``names[k]`` and ``names[k+1]`` its input 1."""
+    """A circular corridor: ``names[k-1]`` feeds input 0 of ``names[k]`` and ``names[k+1]`` its input 1.
+
+    Every edge carries the source's internal output ``output``; at least 3 instances.
+    """
     n = len(names)
     if n < 3:
         raise ModelError(f"a two-way ring needs at least 3 instances, got {n}")
@@ -116,12 +139,15 @@ def two_way_ring_edges(names, output: int = 0) -> list[Edge]:
 
 
 def star_edges(names, center: int = 0, output: int = 0, input: int = 0) -> list[Edge]:
-    """The hub ``names[center]`` feeds every other instance."""
+    """The hub ``names[center]`` feeds every other instance (its internal output ``output`` to their input ``input``)."""
     return [Edge(names[center], n, output, input) for k, n in enumerate(names) if k != center]
 
 
 def grid_edges(names, rows: int, cols: int, output: int = 0) -> list[Edge]:
-    """Row-major grid: the left neighbour feeds input 0, the upper neighbour input 1."""
+    """Row-major grid: the left neighbour feeds input 0, the upper neighbour input 1.
+
+    ``names`` holds ``rows * cols`` instances row by row; every edge carries the source's internal
+    output ``output``."""
     if rows * cols != len(names):
         raise ModelError(f"a {rows}x{cols} grid needs {rows * cols} instances, got {len(names)}")
     edges = []
@@ -157,7 +183,7 @@ def _up(q: Fraction) -> float:
 
 
 def interval_range(poly: Polynomial, box_lower, box_upper) -> tuple[float, float]:
-    """A rigorous outer bound of ``poly`` over a box (natural interval extension, per term).
+    """A rigorous outer bound of ``poly`` over the box ``[box_lower, box_upper]`` (natural interval extension, per term).
 
     The arithmetic is exact (rationals) and the result is rounded outward, so the interval
     contains the range in exact arithmetic, and is exact where the natural extension is.
@@ -200,7 +226,7 @@ def polynomial_range(poly: Polynomial, box: Box, depth: int = 6) -> tuple[float,
 def check_internal_input_ranges(network: Network) -> list[str]:
     """Edges whose source output range over its ``X`` is not provably inside the target's ``W``.
 
-    Returns one message per offending edge (empty when every ``W`` covers its feeds).
+    Returns one message per offending edge of ``network`` (empty when every ``W`` covers its feeds).
     """
     problems, ranges = [], {}
     for e in network.edges:

@@ -55,6 +55,7 @@ class GaussianNoise:
 
     @classmethod
     def from_std(cls, std, mean=None) -> "GaussianNoise":
+        """Independent coordinates of standard deviations ``std`` (``>= 0``) around ``mean`` (default 0): a diagonal covariance."""
         std = _vector(std, "Gaussian std")
         if np.any(std < 0):
             raise ModelError(f"Gaussian std must be >= 0, got {std.tolist()}")
@@ -63,6 +64,7 @@ class GaussianNoise:
 
     @property
     def dim(self) -> int:
+        """The number of noise coordinates."""
         return self.mean.size
 
     @property
@@ -72,6 +74,7 @@ class GaussianNoise:
         return vec * np.sqrt(np.clip(eig, 0.0, None))
 
     def is_diagonal(self) -> bool:
+        """Whether the covariance is diagonal (independent coordinates: the moments are products)."""
         return bool(np.all(self.covariance == np.diag(np.diag(self.covariance))))
 
     def support(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -81,6 +84,7 @@ class GaussianNoise:
         return self.mean.copy(), self.mean.copy()
 
     def sample(self, shape, rng) -> np.ndarray:
+        """``shape`` draws (an int or a tuple; each a vector of ``dim``) from ``N(mean, covariance)``, with the Generator or seed ``rng``."""
         rng = np.random.default_rng(rng)
         shape = (shape,) if np.isscalar(shape) else tuple(shape)
         eta = rng.standard_normal(shape + (self.dim,))
@@ -89,6 +93,12 @@ class GaussianNoise:
         return self.mean + eta @ self.factor.T
 
     def expectation(self, poly, noise_variables):
+        """``E_s[poly]``: the exact mean of ``poly`` over the noise.
+
+        ``noise_variables`` name the noise coordinates of ``poly``, in the order of this model's
+        coordinates; the other variables of ``poly`` stay symbolic.  Returns a
+        polynomial of ``poly``'s kind (numeric or parametric) over those other variables.
+        """
         noise_variables = tuple(noise_variables)
         if self.is_diagonal():
             return expectation(poly, noise_variables, gaussian_moments(self.mean, np.sqrt(np.diag(self.covariance))))
@@ -109,6 +119,10 @@ class GaussianNoise:
         return expectation(poly.compose(subs), eta_names, gaussian_moments(np.zeros(self.dim), np.ones(self.dim)))
 
     def moments(self, multi_indices) -> np.ndarray:
+        """The moments ``E[s^beta]``, one per row ``beta`` of ``multi_indices`` (an integer array with one column per coordinate).
+
+        Exact (the Gaussian moments, through :meth:`expectation`).
+        """
         names = tuple(f"__s{k}" for k in range(self.dim))
         out = []
         for row in np.atleast_2d(np.asarray(multi_indices, dtype=np.int64)):
@@ -135,6 +149,7 @@ class UniformNoise:
 
     @property
     def dim(self) -> int:
+        """The number of noise coordinates."""
         return self.lower.size
 
     def _univariate(self, j):
@@ -148,9 +163,19 @@ class UniformNoise:
         return moment
 
     def moments(self, multi_indices) -> np.ndarray:
+        """The moments ``E[s^beta]``, one per row ``beta`` of ``multi_indices`` (an integer array with one column per coordinate).
+
+        Products of the univariate moments ``(hi^(k+1) - lo^(k+1)) / ((k+1)(hi - lo))``.
+        """
         return independent_moments([self._univariate(j) for j in range(self.dim)])(np.atleast_2d(multi_indices))
 
     def expectation(self, poly, noise_variables):
+        """``E_s[poly]``: the exact mean of ``poly`` over the noise.
+
+        ``noise_variables`` name the noise coordinates of ``poly``, in the order of this model's
+        coordinates; the other variables of ``poly`` stay symbolic.  Returns a
+        polynomial of ``poly``'s kind (numeric or parametric) over those other variables.
+        """
         return expectation(poly, tuple(noise_variables), self.moments)
 
     def support(self) -> tuple[np.ndarray, np.ndarray]:
@@ -158,6 +183,7 @@ class UniformNoise:
         return np.array(self.lower, dtype=float), np.array(self.upper, dtype=float)
 
     def sample(self, shape, rng) -> np.ndarray:
+        """``shape`` draws (an int or a tuple; each a vector of ``dim``) uniform on ``[lower, upper]``, with the Generator or seed ``rng``."""
         rng = np.random.default_rng(rng)
         shape = (shape,) if np.isscalar(shape) else tuple(shape)
         return self.lower + (self.upper - self.lower) * rng.random(shape + (self.dim,))
@@ -168,6 +194,15 @@ class MomentTableNoise:
     """User-given moments ``{multi-index: E[s^beta]}`` and, optionally, samples to draw from.
 
     ``E[s^0] = 1`` is implied.  Sampling draws rows of ``samples`` with replacement.
+
+    Attributes
+    ----------
+    table : mapping of tuple to float
+        ``{beta: E[s^beta]}``, one multi-index (a tuple of ``dim`` exponents) per moment.
+    dim : int
+        The number of noise coordinates.
+    samples : ndarray or None
+        Rows to draw from when simulating (``(n, dim)``); None: the noise cannot be sampled.
     """
 
     table: Mapping[tuple, float]
@@ -192,6 +227,10 @@ class MomentTableNoise:
             object.__setattr__(self, "samples", samples)
 
     def moments(self, multi_indices) -> np.ndarray:
+        """The moments ``E[s^beta]``, one per row ``beta`` of ``multi_indices`` (an integer array with one column per coordinate).
+
+        Read from the table; a missing multi-index is a ModelError naming it, never a guess.
+        """
         out = []
         for row in np.atleast_2d(np.asarray(multi_indices, dtype=np.int64)).tolist():
             key = tuple(row)
@@ -201,6 +240,14 @@ class MomentTableNoise:
         return np.array(out)
 
     def expectation(self, poly, noise_variables):
+        """``E_s[poly]``: the exact mean of ``poly`` over the noise.
+
+        ``noise_variables`` name the noise coordinates of ``poly``, in the order of this model's
+        coordinates; the other variables of ``poly`` stay symbolic.  Returns a
+        polynomial of ``poly``'s kind (numeric or parametric) over those other variables.
+
+        Every moment the expansion needs must be in the table.
+        """
         return expectation(poly, tuple(noise_variables), self.moments)
 
     def support(self) -> None:
@@ -208,6 +255,7 @@ class MomentTableNoise:
         return None
 
     def sample(self, shape, rng) -> np.ndarray:
+        """``shape`` draws (an int or a tuple) of rows of ``samples``, with replacement, with the Generator or seed ``rng``; ModelError without samples."""
         if self.samples is None:
             raise ModelError("this moment-table noise has no samples to simulate with")
         rng = np.random.default_rng(rng)

@@ -20,6 +20,32 @@ from .sets import Box
 
 @dataclass(frozen=True, eq=False)
 class ApproachReport:
+    """Everything certified for one approach: local results, SPSFs, guarantees and their cost.
+
+    Attributes
+    ----------
+    approach : {"A", "B"}
+        The approach.
+    controller : str
+        The name of the controller certified on every instance.
+    locals : list of (str, tuple, int, LocalBarrierResult)
+        ``(type, parameters, instance count, result)`` per distinct subsystem (the best kind).
+    spsf : list of (str, tuple, SPSFResult)
+        Approach B: the SPSF of each distinct subsystem.
+    guarantees : list of Guarantee
+        The sound-union and paper-max compositions.
+    range_problems : list of str
+        Edges whose ``W`` does not cover the neighbour's output (the sound composition is refused).
+    seconds : float
+        Wall time of the approach.
+    stats : RunStats or None
+        Distinct problems, cache hits, solves and jobs that raised.
+    alternatives : list of dict
+        Every certificate kind searched per subsystem, with its status and ``delta_i``.
+    tube : NetworkTubeResult or None
+        The network's tube certificates, when searched.
+    """
+
     approach: str
     controller: str
     locals: list = field(default_factory=list)      # (type, params, count, LocalBarrierResult)
@@ -32,6 +58,7 @@ class ApproachReport:
     tube: object = None  # the network's tube certificates (netbarrier.tube.NetworkTubeResult) when searched
 
     def any_verified(self) -> bool:
+        """Whether at least one local certificate of this approach was verified."""
         return any(r.verified for *_, r in self.locals)
 
 
@@ -41,6 +68,12 @@ def kappa_grid(model: Model):
 
 
 def barrier_options(model: Model, domain: str | None = None, degree: int | None = None) -> BarrierOptions:
+    """The :class:`~netbarrier.certificates.BarrierOptions` the model's ``[certificate]`` table prescribes.
+
+    ``domain`` (``"strict"`` or ``"assumed"``) and ``degree`` override the model's when given;
+    ``decay`` is the model's kappa~ (the first of a grid: the grid itself is searched through
+    :func:`local_problems`' ``decays``) and ``horizon`` the model's T.
+    """
     c = model.certificate
     decay = c.kappa[0] if isinstance(c.kappa, tuple) else c.kappa
     return BarrierOptions(degree=degree or c.degree, multiplier_degree=c.multiplier_degree, decay=decay,
@@ -54,7 +87,9 @@ def local_problems(model: Model, approach: str, opts: BarrierOptions,
                    controller: str | None = None) -> list[LocalProblem]:
     """One :class:`LocalProblem` per distinct ``(type, parameters)`` of the model, with its instances.
 
-    ``controller`` names the controller of every instance (default: the one named like the approach).
+    ``approach`` is ``"A"`` or ``"B"`` and ``opts`` the options of every search (approach B also
+    takes its ε for the neighbours' deviation).  ``controller`` names the controller of every
+    instance (default: the one named like the approach).
     """
     network = model.network(controller or approach)
     groups: dict = {}
@@ -71,7 +106,7 @@ def local_problems(model: Model, approach: str, opts: BarrierOptions,
 
 
 def neighbour_deviation(network, names, epsilon: float) -> Box | None:
-    """The box of ``w - wh = h1(x_j) - h1(xh_j)`` per internal input, over every edge into ``names``.
+    """The box of ``w - wh = h1(x_j) - h1(xh_j)`` per internal input, over every edge of ``network`` into ``names``.
 
     Each neighbour's estimation error is at most ``epsilon`` (the event the SPSFs bound), so the
     deviation lies in :func:`netbarrier.spsf.deviation_bounds` of the feeding output; an unfed
@@ -106,6 +141,9 @@ def synthesize_controllers(model: Model, domain: str | None = None, budget: int 
     (a design only: the refinement and the final certificate use the model's mode).  Returns the
     model with a controller named ``"synthesized"`` on every type, and one record per distinct
     subsystem; a subsystem whose design fails keeps no controller and the model is returned as is.
+    ``domain`` overrides the model's domain mode, ``budget`` is the refinement's number of
+    certified evaluations per subsystem (default 20) and ``progress`` (a tqdm-like object with
+    ``update``, or None) advances once per subsystem.
     """
     from .refinement import refine_controller
     from .synthesis import SynthesisOptions, design_controller
@@ -141,6 +179,10 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     in a process pool of ``jobs`` workers, or on the Dask scheduler at ``cluster``, reading and
     writing ``cache`` when given.  ``controller`` names the controller (default: the approach's
     name); the synthesized controller is certified with the input conditions on.
+
+    ``model`` is the parsed model, ``approach`` ``"A"`` or ``"B"``, ``domain`` overrides the
+    model's domain mode, and ``progress`` (a tqdm-like object, or None) advances once per solved
+    problem.
     """
     start = time.perf_counter()
     controller = controller or approach
@@ -178,7 +220,11 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
 
 def network_tube(network, horizon: int, opts):
     """Tube certificates of the whole network (SPEC 2.4, :mod:`netbarrier.tube`): the functional
-    truncation where the closed loops are affine with Gaussian noise, per-sample boxes otherwise."""
+    truncation where the closed loops are affine with Gaussian noise, per-sample boxes otherwise.
+
+    ``network`` carries the controllers, ``horizon`` is T and ``opts`` the
+    :class:`~netbarrier.certificates.BarrierOptions` whose domain mode and input conditions apply.
+    """
     from .errors import ModelError
     from .tube import certify_network_tubes
 
@@ -241,7 +287,8 @@ def check_contradictions(guarantees, monte_carlo, confidence: float = 0.999) -> 
     A verified bound below the one-sided ``confidence`` Clopper-Pearson lower bound of the
     observed frequency is contradicted: its status becomes ``contradicted`` and it hands out
     no number (a bug or a violated assumption, never a guarantee).  Returns the guarantees and
-    one record per comparison.
+    one record per comparison.  ``monte_carlo`` is the
+    :class:`~netbarrier.simulate.MonteCarloResult` of the same controller.
     """
     from .simulate import clopper_pearson_interval
 

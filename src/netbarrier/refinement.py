@@ -23,7 +23,11 @@ from .systems import Controller, Estimator, Subsystem, hat
 
 
 def affine_coefficients(sub: Subsystem, est: Estimator, ctrl: Controller) -> tuple[list[str], np.ndarray]:
-    """Names and values of an affine law's coefficients (one input): ``xh...``, ``wh...``, ``1``."""
+    """Names and values of an affine law's coefficients (one input): ``xh...``, ``wh...``, ``1``.
+
+    The law is ``ctrl``'s for subsystem ``sub`` (one input, degree <= 1) over the estimator
+    ``est``'s variables; anything else is a ModelError.
+    """
     if len(sub.inputs) != 1:
         raise ModelError("refinement searches one input's affine law; this subsystem has "
                          f"{len(sub.inputs)} inputs")
@@ -42,18 +46,36 @@ def affine_coefficients(sub: Subsystem, est: Estimator, ctrl: Controller) -> tup
 
 @dataclass(frozen=True, eq=False)
 class Evaluation:
+    """One certified evaluation of an affine law during the refinement.
+
+    Attributes
+    ----------
+    coefficients : ndarray
+        The law's coefficients, in the order of :func:`affine_coefficients`' names.
+    status : str
+        The local certificate's status (``"verified"``, ...).
+    bound : float
+        The objective: ``min(1, delta_i + theta)`` if verified, else 1.
+    result : LocalBarrierResult or None
+        The certificate search behind it.
+    """
+
     coefficients: np.ndarray
     status: str
     bound: float
     result: LocalBarrierResult | None = None
 
     def to_dict(self) -> dict:
+        """JSON-ready ``{coefficients, status, bound}`` (the certificate is left out)."""
         return {"coefficients": self.coefficients.tolist(), "status": self.status, "bound": self.bound}
 
 
 @dataclass(frozen=True, eq=False)
 class RefinementResult:
-    """The best evaluated controller, its certificate and the history (in evaluation order)."""
+    """The best evaluated controller, its certificate and the history (in evaluation order).
+
+    ``names`` are the coefficient names (``xh...``, ``wh...``, ``1``), ``start`` the evaluation of
+    the initial (LMI) law, ``best`` the lowest certified bound and ``controller`` its law."""
 
     names: list
     start: Evaluation
@@ -63,6 +85,7 @@ class RefinementResult:
 
     @property
     def verified(self) -> bool:
+        """Whether the best law's certificate was verified."""
         return self.best.status == "verified"
 
     def paper_form(self) -> str:
@@ -71,13 +94,30 @@ class RefinementResult:
         return "u = " + " ".join(parts) + f" {self.best.coefficients[-1]:+.6g}"
 
     def to_dict(self) -> dict:
+        """JSON-ready dictionary: the coefficient names, the start and best evaluations, the law in paper form and the history."""
         return {"names": self.names, "start": self.start.to_dict(), "best": self.best.to_dict(),
                 "law": self.paper_form(), "history": [e.to_dict() for e in self.history]}
 
 
 def evaluate_controller(sub: Subsystem, est: Estimator, coefficients, approach: str, options: BarrierOptions,
                         theta: float = 0.0, rng=0) -> Evaluation:
-    """One certified evaluation of an affine law (the input conditions are always on)."""
+    """One certified evaluation of an affine law (the input conditions are always on).
+
+    Parameters
+    ----------
+    sub, est : Subsystem, Estimator
+        The subsystem and its estimator.
+    coefficients : array_like of float
+        The affine law's coefficients (:func:`affine_coefficients` order).
+    approach : {"A", "B"}
+        The approach of the certificate.
+    options : BarrierOptions
+        The search options (``input_bounds`` is forced on).
+    theta : float, optional
+        Added to ``delta_i`` (approach B's estimation-error bound; default 0).
+    rng : int or Generator, optional
+        Seed of the validator (default 0).
+    """
     ctrl = affine_controller(sub, est, coefficients, "refined")
     result = synthesize_local_barrier(sub, est, ctrl, approach, replace(options, input_bounds=True), rng=rng,
                                       diagnose=False)
@@ -92,12 +132,22 @@ def refine_controller(sub: Subsystem, est: Estimator, controller: Controller, ap
 
     Parameters
     ----------
+    sub, est : Subsystem, Estimator
+        The subsystem and its estimator.
+    controller : Controller
+        The starting affine law (one input), typically the LMI design.
+    approach : {"A", "B"}
+        The approach of the certificates.
+    options : BarrierOptions
+        The search options of every evaluation (the input conditions are on).
     budget : int
         Certified evaluations in total, the start included (default 20).
     theta : float
         Added to ``delta_i`` (approach B's estimation-error bound; default 0).
     step : float
         Relative size of the initial simplex (default 0.1; 0.01 absolute for zero coefficients).
+    rng : int or Generator, optional
+        Seed of the validator (default 0).
     """
     from scipy.optimize import minimize
 

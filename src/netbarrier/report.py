@@ -26,7 +26,26 @@ MEANING = {
 
 def summary(model, reports, monte_carlo, published, timings, domain, contradictions=None) -> dict:
     """The summary JSON of a run; ``contradictions`` maps an approach to the records of
-    :func:`netbarrier.pipeline.check_contradictions` (``published`` is None for other models)."""
+    :func:`netbarrier.pipeline.check_contradictions` (``published`` is None for other models).
+
+    Parameters
+    ----------
+    model : Model
+        The model run.
+    reports : sequence of ApproachReport
+        One per approach.
+    monte_carlo : dict
+        ``{approach: MonteCarloResult}``.
+    published : dict or None
+        The comparison with the paper's numbers (:func:`netbarrier.published.check_published`), None
+        for other models.
+    timings : dict
+        Seconds per phase (``synthesis_s``, ``certificates_s``, ...).
+    domain : {"strict", "assumed"}
+        The domain mode certified.
+    contradictions : dict, optional
+        ``{approach: records}`` of :func:`netbarrier.pipeline.check_contradictions`.
+    """
     contradictions = contradictions or {}
     guarantees, subsystems, mc = [], [], {}
     for rep in reports:
@@ -69,7 +88,9 @@ def _fmt(value, digits=6):
 
 
 def report_warnings(data: dict) -> list[str]:
-    """Every warning of a run: the guarantees', unverified certificates, inputs, failed figures."""
+    """Every warning of a run: the guarantees', unverified certificates, inputs, failed figures.
+
+    ``data`` is the run's summary dictionary."""
     warnings = sorted({w for g in data.get("guarantees", []) for w in g["warnings"]})
     for s in data.get("subsystems", []):
         if s.get("status") not in (None, "verified"):
@@ -78,6 +99,11 @@ def report_warnings(data: dict) -> list[str]:
 
 
 def markdown(data: dict, figures: dict) -> str:
+    """``report.md``: the model, the guarantees table, the local certificates, the Monte Carlo and the warnings.
+
+    ``data`` is the run's summary dictionary and ``figures`` maps a title to a PNG path (linked
+    in the report's order, :func:`ordered_figures`).
+    """
     lines = [f"# netbarrier report: {data['model']}", "",
              f"Model file `{data['model_file']}`, approaches {', '.join(data['approach'])}, domain mode "
              f"`{data['domain']}`.", "", "## The model", "", "```", data.get("model_text", ""), "```", "",
@@ -226,7 +252,9 @@ def _label(entry: dict) -> str:
 
 
 def why_trivial(g: dict, data: dict) -> list[str]:
-    """Why a sound guarantee hands out no useful number, one plain sentence per cause (text)."""
+    """Why a sound guarantee hands out no useful number, one plain sentence per cause (text).
+
+    ``g`` is one guarantee of the summary and ``data`` the summary itself."""
     status, constants = g["status"], g.get("constants") or {}
     if status == "refused":
         return [f"refused: {p}" for p in constants.get("range_problems", [])]
@@ -277,7 +305,7 @@ def why_trivial(g: dict, data: dict) -> list[str]:
 
 
 def what_to_try(g: dict, data: dict) -> list[str]:
-    """Short suggestions for a trivial or unverified sound guarantee (text)."""
+    """Short suggestions for a trivial or unverified sound guarantee ``g`` of the summary ``data`` (text)."""
     reasons = " ".join(why_trivial(g, data))
     tips = []
     if "cannot separate" in reasons:
@@ -374,7 +402,10 @@ DOMAIN_MEANING = {"strict": "strict (leaving the state set X counts as a failure
 def summary_card(data: dict) -> str:
     """The summary card of a run (HTML with inline styles, so a notebook shows it as the report
     does): model, N, T, domain mode and, per approach, its best sound guarantee per event with
-    its bracket in words, why a bound is trivial, and the paper-max number labelled as such."""
+    its bracket in words, why a bound is trivial, and the paper-max number labelled as such.
+
+    ``data`` is the run's summary dictionary.
+    """
     box = ('font-family:system-ui,-apple-system,\'Segoe UI\',Roboto,\'DejaVu Sans\',Arial,sans-serif;'
            'border:1px solid #c9d1dc;border-radius:8px;padding:14px 18px;background:#fbfcfe;color:#1d2430;'
            'max-width:1100px;line-height:1.45')
@@ -641,7 +672,9 @@ FIGURE_ORDER = ("brackets", "bound_vs_n", "state_plane", "trajectories", "barrie
 
 
 def ordered_figures(figures: dict) -> list:
-    """``(title, path)`` in the report's order: brackets, bound against N, runs, barriers, others."""
+    """``(title, path)`` in the report's order: brackets, bound against N, runs, barriers, others.
+
+    ``figures`` maps a title to a PNG path; the order is decided by the file name."""
     def rank(item):
         stem = Path(item[1]).stem
         return next((k for k, key in enumerate(FIGURE_ORDER) if stem.startswith(key)), len(FIGURE_ORDER))

@@ -66,7 +66,23 @@ class RunOptions:
 
 @dataclass(frozen=True, eq=False)
 class RunResult:
-    """What :func:`run` found.  ``summary`` is the JSON-able summary (``summary.json``)."""
+    """What :func:`run` found.  ``summary`` is the JSON-able summary (``summary.json``).
+
+    Attributes
+    ----------
+    model : Model
+        The model as run (with the synthesized controller, if any).
+    reports : tuple of ApproachReport
+        One per approach.
+    monte_carlo : dict
+        ``{approach: MonteCarloResult}``.
+    summary : dict
+        The JSON-able summary (``summary.json``).
+    figures : dict
+        ``{title: PNG path}`` (empty without ``RunOptions.out``).
+    failure : str or None
+        Set when no controller could be synthesized (nothing else was run).
+    """
 
     model: object
     reports: tuple
@@ -101,7 +117,12 @@ class RunResult:
 
 def prepare_controllers(model, domain: str, synthesize: bool, refine_budget: int, progress=None):
     """``(model, controller name or None, synthesis records, failure or None)``: a controller is
-    synthesized (SPEC 6) when asked or when the model has none."""
+    synthesized (SPEC 6) when asked or when the model has none.
+
+    ``domain`` is the domain mode the design is posed in, ``synthesize`` forces a design for a
+    model that has controllers, ``refine_budget`` is the refinement's number of certified
+    evaluations and ``progress(phase, message)`` (or None) is told the result.
+    """
     if not (synthesize or not model.controllers()):
         return model, None, [], None
     model, records = synthesize_controllers(model, domain, refine_budget)
@@ -121,7 +142,12 @@ def prepare_controllers(model, domain: str, synthesize: bool, refine_budget: int
 
 def certify(model, approaches, domain, controller=None, jobs=1, cluster=None, cache=None, progress=None,
             bar=None) -> list[ApproachReport]:
-    """One :class:`ApproachReport` per approach (local certificates and both compositions)."""
+    """One :class:`ApproachReport` per approach (local certificates and both compositions).
+
+    ``model`` is certified for each of ``approaches`` in ``domain`` mode with the controller
+    named ``controller`` (default: the approach's name), on ``jobs`` processes or the Dask
+    ``cluster``, through ``cache`` (a ResultCache or None).  ``progress(phase, message)`` gets one
+    line per approach and ``bar`` (tqdm-like, or None) one update per solved problem."""
     reports = []
     for approach in approaches:
         start = time.perf_counter()
@@ -137,7 +163,10 @@ def certify(model, approaches, domain, controller=None, jobs=1, cluster=None, ca
 
 
 def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> RunResult:
-    """The whole job on ``model`` (see module doc); ``progress(phase, message)`` is called per phase."""
+    """The whole job on ``model`` (see module doc); ``progress(phase, message)`` is called per phase.
+
+    ``options`` are the :class:`RunOptions` (default: the model's own settings) and ``bar`` a
+    tqdm-like object updated once per solved local problem (or None)."""
     from .figures import report_figures, trajectory_figures
     from .inputs import check_input_bounds
     from .published import check_published, is_paper_case_study
@@ -239,7 +268,9 @@ def _input_warnings(rep, network, check_input_bounds) -> list[str]:
 
 
 def write_outputs(result: RunResult, out) -> tuple[Path, Path]:
-    """``report.md``, ``report.html`` and ``summary.json`` in ``out``; returns the report and summary paths."""
+    """``report.md``, ``report.html`` and ``summary.json`` in ``out``; returns the report and summary paths.
+
+    ``result`` is :func:`run`'s result; ``out`` is created if needed."""
     from .report import html_report, markdown
 
     out = Path(out)
@@ -251,7 +282,9 @@ def write_outputs(result: RunResult, out) -> tuple[Path, Path]:
 
 
 def guarantee_text(g: dict) -> str:
-    """The number of one guarantee in words: a certified bound, the paper's formula, or why there is none."""
+    """The number of one guarantee in words: a certified bound, the paper's formula, or why there is none.
+
+    ``g`` is one guarantee of the summary (:meth:`~netbarrier.composition.Guarantee.to_dict`)."""
     if g["status"] == "small-gain-violated" and g["constants"].get("cycle"):
         cycle = g["constants"]["cycle"]
         names = " -> ".join(cycle[:4] + (["..."] if len(cycle) > 4 else []) + cycle[:1])

@@ -61,10 +61,12 @@ class Box:
 
     @property
     def center(self) -> np.ndarray:
+        """The midpoint ``(lower + upper) / 2``."""
         return (self.lower + self.upper) / 2
 
     @property
     def half_width(self) -> np.ndarray:
+        """Half the side lengths, ``(upper - lower) / 2``."""
         return (self.upper - self.lower) / 2
 
     def inequalities(self, space=None) -> tuple[Polynomial, ...]:
@@ -79,10 +81,12 @@ class Box:
         return tuple(out)
 
     def contains(self, points) -> np.ndarray:
+        """Whether each of ``points`` (an ``(m, n)`` array, or one point) lies in the closed box; a boolean array of ``m``."""
         pts = np.atleast_2d(np.asarray(points, dtype=float))
         return np.all((pts >= self.lower) & (pts <= self.upper), axis=1)
 
     def sample(self, count: int, rng) -> np.ndarray:
+        """``count`` points drawn uniformly from the box (an ``(count, n)`` array), with the Generator or seed ``rng``."""
         rng = np.random.default_rng(rng)
         return self.lower + (self.upper - self.lower) * rng.random((count, len(self.variables)))
 
@@ -133,6 +137,7 @@ class SemialgebraicSet:
         object.__setattr__(self, "boxes", boxes)
 
     def all_inequalities(self) -> tuple[Polynomial, ...]:
+        """Every ``g_k`` of the set over its variables: the given inequalities and those of its boxes."""
         out = list(self.inequalities)
         for b in self.boxes:
             out.extend(b.inequalities(self.variables))
@@ -151,6 +156,7 @@ class SemialgebraicSet:
         return None
 
     def contains(self, points) -> np.ndarray:
+        """Whether each of ``points`` (an ``(m, n)`` array over the set's variables, or one point) satisfies every ``g_k >= 0``."""
         pts = np.atleast_2d(np.asarray(points, dtype=float))
         inside = np.ones(pts.shape[0], dtype=bool)
         for g in self.all_inequalities():
@@ -159,7 +165,7 @@ class SemialgebraicSet:
 
 
 def as_semialgebraic(domain, space) -> SemialgebraicSet:
-    """View a Box or SemialgebraicSet as a SemialgebraicSet over ``space``."""
+    """View ``domain``, a Box or SemialgebraicSet, as a SemialgebraicSet over ``space`` (a superset of its variables)."""
     space = check_variables(space)
     if isinstance(domain, Box):
         return SemialgebraicSet(space, (), (domain,))
@@ -171,7 +177,9 @@ def as_semialgebraic(domain, space) -> SemialgebraicSet:
 
 
 def intersection(*domains: Box | SemialgebraicSet, space: Sequence[str] | None = None) -> SemialgebraicSet:
-    """Intersection of boxes and semialgebraic sets (product sets when disjoint in variables)."""
+    """Intersection of ``domains``, boxes and semialgebraic sets (product sets when disjoint in variables).
+
+    The result lives over ``space`` (default: the union of their variables, in order of appearance)."""
     if not domains:
         raise SOSProgramError("intersection needs at least one set")
     if space is None:
@@ -190,7 +198,7 @@ def intersection(*domains: Box | SemialgebraicSet, space: Sequence[str] | None =
 def inflate(box: Box, epsilon: float, within: Box | None = None) -> Box:
     """``X_b^eps = {z : exists x in box, ||z - x||_inf <= eps}`` (optionally intersected with ``within``).
 
-    For a box this is the box grown by ``eps`` on every side (SPEC section 2.1).
+    For a box this is the box grown by ``epsilon`` (ε, finite and ``>= 0``) on every side (SPEC section 2.1).
     """
     if not np.isfinite(epsilon) or epsilon < 0:
         raise SOSProgramError(f"inflation radius must be a finite number >= 0, got {epsilon!r}")
@@ -201,11 +209,12 @@ def inflate(box: Box, epsilon: float, within: Box | None = None) -> Box:
 
 
 def boxes_intersect(a: Box, b: Box) -> bool:
-    """Whether two closed boxes over the same variables share a point."""
+    """Whether the closed boxes ``a`` and ``b`` (over the same variables) share a point."""
     return bool(np.all(a.lower <= b.upper) and np.all(b.lower <= a.upper))
 
 
 def box_contains(outer: Box, inner: Box) -> bool:
+    """Whether the box ``outer`` contains the box ``inner`` (both over the same variables, closed)."""
     return bool(np.all(outer.lower <= inner.lower) and np.all(inner.upper <= outer.upper))
 
 
@@ -226,9 +235,11 @@ class BoxUnion:
 
     @property
     def variables(self) -> tuple[str, ...]:
+        """The variables of the boxes (all share them)."""
         return self.boxes[0].variables
 
     def contains(self, points) -> np.ndarray:
+        """Whether each of ``points`` (an ``(m, n)`` array, or one point) lies in some box of the union."""
         pts = np.atleast_2d(np.asarray(points, dtype=float))
         inside = np.zeros(pts.shape[0], dtype=bool)
         for b in self.boxes:
@@ -236,9 +247,11 @@ class BoxUnion:
         return inside
 
     def inflate(self, epsilon: float, within: Box | None = None) -> "BoxUnion":
+        """Every box grown by ``epsilon`` on every side (:func:`inflate`), each clipped to ``within`` when given."""
         return BoxUnion(tuple(inflate(b, epsilon, within) for b in self.boxes))
 
     def intersects(self, box: Box) -> bool:
+        """Whether some box of the union meets the closed ``box``."""
         return any(boxes_intersect(b, box) for b in self.boxes)
 
 
@@ -306,7 +319,10 @@ class InitialPairs:
 
     def as_set(self, state_names, estimate_names, space) -> SemialgebraicSet:
         """``I0`` over ``space``: two boxes and one quadratic ``(d - lo)(hi - d) >= 0`` per component of
-        ``d = xh - x`` when ``E0`` is given."""
+        ``d = xh - x`` when ``E0`` is given.
+
+        ``state_names`` name ``x`` and ``estimate_names`` name ``xh`` (both within ``space``).
+        """
         space = check_variables(space)
         boxes = (Box(tuple(state_names), self.state.lower, self.state.upper),
                  Box(tuple(estimate_names), self.estimate.lower, self.estimate.upper))
@@ -319,7 +335,10 @@ class InitialPairs:
 
     def sample(self, shape, rng) -> tuple[list, list]:
         """Coordinate arrays ``(x, xh)`` of shape ``shape`` in ``I0``: ``x`` uniform on the projection
-        of ``I0`` on ``x``, then ``xh`` uniform on the section of ``I0`` at that ``x``."""
+        of ``I0`` on ``x``, then ``xh`` uniform on the section of ``I0`` at that ``x``.
+
+        ``rng`` is a numpy Generator.
+        """
         xs, xhs = self.state_box(), self.estimate
         elo, ehi = self._raw_error()
         x_out, xh_out = [], []

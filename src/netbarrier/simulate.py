@@ -33,7 +33,9 @@ EVENTS = {event.value: event.description for event in Event}
 
 
 def clopper_pearson_upper(count: int, runs: int, confidence: float = 0.95) -> float:
-    """One-sided upper confidence bound of a binomial proportion."""
+    """One-sided upper confidence bound of a binomial proportion: ``count`` successes in ``runs`` trials.
+
+    Exact (beta quantile) at level ``confidence`` (default 0.95); 1 when every run counted."""
     from scipy.stats import beta
 
     if runs <= 0:
@@ -44,7 +46,7 @@ def clopper_pearson_upper(count: int, runs: int, confidence: float = 0.95) -> fl
 
 
 def clopper_pearson_interval(count: int, runs: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Two-sided Clopper-Pearson interval at the given confidence."""
+    """Two-sided Clopper-Pearson interval ``(lower, upper)`` of ``count`` successes in ``runs`` trials at level ``confidence``."""
     from scipy.stats import beta
 
     alpha = 1 - confidence
@@ -55,6 +57,22 @@ def clopper_pearson_interval(count: int, runs: int, confidence: float = 0.95) ->
 
 @dataclass(frozen=True)
 class EventFrequency:
+    """How often one event happened in the Monte Carlo.
+
+    Attributes
+    ----------
+    name : str
+        The event's :class:`~netbarrier.events.Event` value.
+    description : str
+        The event in words.
+    count : int
+        The runs in which it happened.
+    runs : int
+        The runs simulated.
+    confidence : float
+        The level of :attr:`upper_bound`.
+    """
+
     name: str
     description: str
     count: int
@@ -63,13 +81,16 @@ class EventFrequency:
 
     @property
     def frequency(self) -> float:
+        """``count / runs``."""
         return self.count / self.runs
 
     @property
     def upper_bound(self) -> float:
+        """The one-sided Clopper-Pearson upper bound of the event's probability at ``confidence``."""
         return clopper_pearson_upper(self.count, self.runs, self.confidence)
 
     def to_dict(self) -> dict:
+        """JSON-ready dictionary: event, description, count, runs, frequency, Clopper-Pearson upper bound and confidence."""
         return {"event": self.name, "description": self.description, "count": self.count, "runs": self.runs,
                 "frequency": self.frequency, "clopper_pearson_upper": self.upper_bound,
                 "confidence": self.confidence}
@@ -77,6 +98,24 @@ class EventFrequency:
 
 @dataclass(frozen=True, eq=False)
 class MonteCarloResult:
+    """The closed-loop Monte Carlo of a network (:func:`simulate`).
+
+    Attributes
+    ----------
+    runs, horizon : int
+        M runs of T steps.
+    events : dict
+        ``{event value: EventFrequency}`` for every event of the table.
+    recorded : str or None
+        The instance whose first runs are kept, if any.
+    states, estimates : ndarray or None
+        ``(record_runs, T + 1, n)`` true states and estimates of the recorded instance.
+    inputs : ndarray or None
+        ``(record_runs, T, m)`` inputs of the recorded instance.
+    chunks : int
+        Into how many chunks the runs were split (the memory budget).
+    """
+
     runs: int
     horizon: int
     events: dict
@@ -87,6 +126,7 @@ class MonteCarloResult:
     chunks: int = 1
 
     def to_dict(self) -> dict:
+        """JSON-ready dictionary: runs, horizon, chunks and every event's frequency (the recorded runs are left out)."""
         return {"runs": self.runs, "horizon": self.horizon, "chunks": self.chunks,
                 "events": {k: v.to_dict() for k, v in self.events.items()}}
 
@@ -170,9 +210,12 @@ def simulate(network: Network, runs: int, horizon: int, rng=None, initial: str =
 
     Parameters
     ----------
+    network : Network
+        The closed loop: every instance needs a controller.
     runs, horizon : int
         ``M`` runs of ``T`` steps (states at times ``0..T``).
     rng : numpy Generator or int seed
+        Seeds the run's own noise stream (default None: fresh entropy).
     initial : {"random", "corners"}
         ``(x(0), xh(0))`` drawn from each subsystem's ``I0`` (:class:`netbarrier.sets.InitialPairs`),
         or at its vertices (run ``r`` takes vertex ``r mod count``).
@@ -180,6 +223,8 @@ def simulate(network: Network, runs: int, horizon: int, rng=None, initial: str =
         Upper bound on the working arrays; runs are processed in chunks to respect it.
     record : str, optional
         Instance whose first ``record_runs`` trajectories are kept (for the figures).
+    record_runs : int
+        How many runs of ``record`` are kept (default 10).
     confidence : float
         Confidence of the Clopper-Pearson upper bounds (default 0.95).
     progress : bool, optional

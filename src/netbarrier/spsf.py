@@ -40,6 +40,36 @@ from .verify import verify_certificate
 
 @dataclass(frozen=True)
 class SPSFResult:
+    """An SPSF search for one subsystem: the bound θ on its estimation error reaching ε.
+
+    Attributes
+    ----------
+    status : str
+        ``"verified"``, ``"unverified"``, ``"no-useful-bound"`` or ``"unavailable"``.
+    reason : str
+        One line on why.
+    epsilon : float
+        ε, the estimation-error radius.
+    matrix : ndarray or None
+        ``M`` of the quadratic SPSF ``phi(e) = e^T M e`` (None for a polynomial SPSF).
+    eps_phi : float or None
+        ``eps_phi`` in ``phi >= eps_phi |e|^2``.
+    mu : float or None
+        μ, the decay rate.
+    varrho : float or None
+        ϱ, the gain on the neighbours' deviation ``|w - wh|^2``.
+    c : float or None
+        c, the additive constant.
+    young : float or None
+        π of Young's inequality (quadratic SPSF).
+    theta : Bound or None
+        θ, the validated bound (c-martingale or Theorem 3.6, the smaller).
+    candidates : tuple of dict
+        Every grid point tried, with its status (and θ when verified).
+    initial_value : float or None
+        φ0, the maximum of φ over the initial errors of ``I0``.
+    """
+
     status: str
     reason: str
     epsilon: float
@@ -54,6 +84,7 @@ class SPSFResult:
     initial_value: float | None = None  # phi0: the maximum of phi over the initial errors of I0
 
     def to_dict(self) -> dict:
+        """JSON-ready dictionary with the paper's names (``M``, ``eps_phi``, ``mu``, ``varrho``, ``c``, ``pi``, ``phi0``, ``theta``)."""
         return {"status": self.status, "reason": self.reason, "epsilon": self.epsilon,
                 "M": None if self.matrix is None else self.matrix.tolist(), "eps_phi": self.eps_phi, "mu": self.mu,
                 "varrho": self.varrho, "c": self.c, "pi": self.young, "phi0": self.initial_value,
@@ -88,7 +119,11 @@ def deviation_bounds(source: Subsystem, epsilon: float, output: int) -> tuple[fl
 
 def self_deviation(sub: Subsystem, epsilon: float) -> Box | None:
     """The deviation box when every internal input is fed by output ``k`` of an identical neighbour
-    (``k`` = the input's index, clipped to the outputs): the default of the SPSF searches."""
+    (``k`` = the input's index, clipped to the outputs): the default of the SPSF searches.
+
+    ``sub`` is the subsystem and ``epsilon`` the neighbours' estimation-error radius ε; None without
+    internal inputs.
+    """
     if not sub.internal_inputs:
         return None
     bounds = [deviation_bounds(sub, epsilon, min(k, len(sub.internal_output) - 1))
@@ -111,7 +146,10 @@ def _trivial(epsilon, errors: Box) -> SPSFResult:
 
 
 def error_dynamics(sub: Subsystem, est: Estimator):
-    """``(A - KC, A_w, G, K H)`` of a linear subsystem with a Luenberger estimator."""
+    """``(A - KC, A_w, G, K H)`` of a linear subsystem ``sub`` with a Luenberger estimator ``est``.
+
+    ModelError when ``est`` has no gain or the dynamics or measurements are not linear.
+    """
     if est.gain is None:
         raise ModelError("the quadratic SPSF needs a Luenberger estimator (a gain K)")
     if any(p.degree > 1 for p in sub.dynamics + sub.measurement):
@@ -153,6 +191,25 @@ def quadratic_spsf(sub: Subsystem, est: Estimator, epsilon: float, horizon: int,
     ``phi0`` is the maximum of ``phi`` over the initial errors of the subsystem's ``I0``;
     ``deviation`` bounds the neighbours' ``w - wh`` per internal input (default: identical
     neighbours, :func:`self_deviation`).
+
+    Parameters
+    ----------
+    sub, est : Subsystem, Estimator
+        A linear subsystem and its Luenberger estimator.
+    epsilon : float
+        ε (``> 0``), the estimation-error radius.
+    horizon : int
+        T.
+    deviation : Box, optional
+        The neighbours' ``w - wh`` per internal input.
+    decays : sequence of float, optional
+        The grid of μ.
+    youngs : sequence of float, optional
+        The grid of Young's π.
+    solver : str, optional
+        SDP backend (default ``"clarabel"``).
+    rng : int or Generator, optional
+        Seed of the validator (default 0).
     """
     if epsilon <= 0:
         raise ModelError(f"epsilon must be > 0, got {epsilon}")
@@ -265,6 +322,26 @@ def polynomial_spsf(sub: Subsystem, est: Estimator, ctrl, epsilon: float, horizo
     leaves the ``epsilon``-box, ``P(|e|_inf reaches epsilon within T) <= (phi0 + T c) /
     epsilon^{2k}`` (c-martingale; ``phi >= |e|_2^{2k} >= epsilon^{2k}`` outside the box), for
     neighbours whose errors stay in their boxes.
+
+    Parameters
+    ----------
+    sub, est, ctrl : Subsystem, Estimator, Controller
+        The subsystem, its estimator and its controller (the error dynamics of a nonlinear
+        subsystem depend on the input).
+    epsilon : float
+        ε (``> 0``), the estimation-error radius.
+    horizon : int
+        T.
+    degree : int, optional
+        ``2k``, the SPSF's degree (even, ``>= 2``; default 4).
+    decays : sequence of float, optional
+        The grid of μ (one SDP each; default ``(1.0, 0.5, 0.2)``).
+    solver : str, optional
+        SDP backend (default ``"clarabel"``).
+    rng : int or Generator, optional
+        Seed of the validator (default 0).
+    deviation : Box, optional
+        The neighbours' ``w - wh`` per internal input.
     """
     from .certificates import _closed_loop, _expect
     from .poly import monomials_up_to

@@ -102,7 +102,35 @@ class SynthesisOptions:
 
 @dataclass(frozen=True, eq=False)
 class SynthesisResult:
-    """An LMI synthesis.  ``controller`` and the numbers exist only when ``status`` is verified."""
+    """An LMI synthesis.  ``controller`` and the numbers exist only when ``status`` is verified.
+
+    Attributes
+    ----------
+    status : CertificateStatus
+        The validator's verdict on the best solution (or infeasible, ...).
+    reason : str
+        One line on why.
+    controller : Controller or None
+        The affine feedback ``u = u* + F (xh - xh*) + F_w wh`` (verified results).
+    gain, feedforward : ndarray or None
+        ``F`` and ``F_w``.
+    equilibrium, equilibrium_input : ndarray or None
+        The design point ``xh*`` and ``u*``.
+    barrier_matrix : ndarray or None
+        ``P`` of the barrier ``B = z^T P z`` over ``z = (xh - xh*, e)``.
+    decay : float or None
+        κ̃ of the best solution.
+    initial_level : float or None
+        γ.
+    offset : float or None
+        ψ̃.
+    gain_sum : float or None
+        ρ̃.
+    half_spaces : tuple
+        The separating face ``(a, b)`` chosen per unsafe piece.
+    attempts : list of dict
+        Every ``(kappa~, faces)`` combination tried, with its status.
+    """
 
     status: CertificateStatus
     reason: str
@@ -121,9 +149,11 @@ class SynthesisResult:
 
     @property
     def verified(self) -> bool:
+        """Whether the best solution was validated (``controller`` and the numbers exist)."""
         return self.status is CertificateStatus.VERIFIED
 
     def to_dict(self) -> dict:
+        """JSON-ready dictionary: status, reason, the attempts and, if verified, ``F``, ``F_w``, the equilibrium, ``P``, κ̃, γ, ψ̃, ρ̃ and the half-spaces."""
         out = {"status": self.status.value, "reason": self.reason, "attempts": self.attempts}
         if self.verified:
             out.update(F=self.gain.tolist(), F_w=self.feedforward.tolist(), equilibrium=self.equilibrium.tolist(),
@@ -136,7 +166,12 @@ class SynthesisResult:
 
 # ------------------------------------------------------------------ the linear model
 def linear_model(sub: Subsystem, est: Estimator, equilibrium=None):
-    """``(A, B, A_w, G, C, H, K, c, xh*, u*)`` of the subsystem at its design point."""
+    """``(A, B, A_w, G, C, H, K, c, xh*, u*)`` of the subsystem ``sub`` at its design point.
+
+    ``est`` must be a Luenberger estimator (its gain is ``K``) and both noises zero-mean
+    Gaussian; ``equilibrium`` is the state ``xh*`` to linearise near (default: the centre of
+    ``X_a``), moved to a fixed point of the dynamics by Gauss-Newton.
+    """
     if est.gain is None:
         raise ModelError("controller synthesis needs a Luenberger estimator (a gain K)")
     for label, model in (("process", sub.process_noise_model), ("measurement", sub.measurement_noise_model)):
@@ -337,6 +372,17 @@ def synthesize_controller(subsystem: Subsystem, estimator: Estimator, options: S
     ``MAX_HALF_SPACE_COMBINATIONS``) and every ``kappa~`` is one SDP; the verified solution with
     the smallest ``gamma + T psi_eff`` is returned.  ``infeasible`` means no quadratic barrier with
     an affine feedback gives a useful bound (``gamma + T psi_eff < 1``) for this specification.
+
+    Parameters
+    ----------
+    subsystem, estimator : Subsystem, Estimator
+        The subsystem (linearised at its design point) and its Luenberger estimator.
+    options : SynthesisOptions, optional
+        The kappa~ grid, horizon, domain mode, solver, ... (default ``SynthesisOptions()``).
+    name : str, optional
+        The name of the designed controller (default ``"synthesized"``).
+    rng : int or Generator, optional
+        Seed of the validator (default 0).
     """
     opts = options or SynthesisOptions()
     model = linear_model(subsystem, estimator, opts.equilibrium)
@@ -382,6 +428,7 @@ def design_controller(subsystem: Subsystem, estimator: Estimator, options: Synth
 
     An assumed-mode design is only a design: the certificates are still computed in the caller's
     mode.  Returns every ``(domain, result)`` tried; the last one is the design to use (when verified).
+    ``subsystem``, ``estimator``, ``options`` and ``name`` are :func:`synthesize_controller`'s.
     """
     opts = options or SynthesisOptions()
     attempts = []
@@ -396,7 +443,9 @@ def affine_controller(sub: Subsystem, est: Estimator, coefficients, name: str = 
     """``u_k = sum_j c_kj xh_j + sum_j c_k,n+j wh_j + c_k,last`` over the estimator space.
 
     ``coefficients`` has one row per input (a single row may be given flat), ordered like
-    the estimates ``xh``, then ``wh``, then the constant.
+    the estimates ``xh``, then ``wh``, then the constant.  The law is a
+    :class:`~netbarrier.systems.Controller` called ``name`` over the estimator ``est``'s space of
+    subsystem ``sub``.
     """
     rows = np.atleast_2d(np.asarray(coefficients, dtype=float))
     names = [hat(s) for s in sub.states] + [hat(w) for w in sub.internal_inputs]

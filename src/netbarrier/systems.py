@@ -46,6 +46,8 @@ class Subsystem:
 
     Attributes
     ----------
+    name : str
+        The subsystem's (type's) name, used in messages.
     states, inputs, internal_inputs, process_noise, measurement_noise : tuple of str
         Variable names (``x``, ``u``, ``w``, ``s1``, ``s2``).
     dynamics : tuple of Polynomial
@@ -156,15 +158,17 @@ class Subsystem:
 
     @property
     def space(self) -> tuple[str, ...]:
+        """All variable names ``x, u, w, s1, s2``, in that order: the space of ``dynamics``."""
         return self.states + self.inputs + self.internal_inputs + self.process_noise + self.measurement_noise
 
     @property
     def n_states(self) -> int:
+        """The number of states."""
         return len(self.states)
 
 
 def estimator_space(sub: Subsystem, measurements: tuple[str, ...]) -> tuple[str, ...]:
-    """``xh + u + wh + y2`` variable names of an estimator of ``sub``."""
+    """``xh + u + wh + y2`` variable names of an estimator of ``sub`` whose measurement variables are ``measurements``."""
     return tuple(hat(s) for s in sub.states) + sub.inputs + tuple(hat(w) for w in sub.internal_inputs) + measurements
 
 
@@ -174,6 +178,8 @@ class Estimator:
 
     ``exact`` marks a fully observed subsystem (SPEC 1): ``xh = x`` at all times, no measurement
     and no estimator dynamics; its barrier is ``B(x)``, the classical stochastic barrier.
+    ``measurements`` names ``y2``, ``space`` is the estimator's space (:func:`estimator_space`) and
+    ``dynamics`` gives ``fh``, one polynomial per state over ``space``.
     """
 
     measurements: tuple[str, ...]
@@ -185,7 +191,8 @@ class Estimator:
 
 @dataclass(frozen=True, eq=False)
 class Controller:
-    """``u = l(xh, wh)``: one polynomial per input over the estimator space (no ``u``, no ``y2``).
+    """``u = l(xh, wh)``: one polynomial per input over the estimator space (no ``u``, no ``y2``);
+    ``law`` holds them and ``name`` is the controller's name in the model.
 
     ``synthesized`` marks a law designed by netbarrier (SPEC 6), not given in the model: its
     certificates always include the input conditions (``u`` stays in ``U``).
@@ -197,7 +204,9 @@ class Controller:
 
 
 def make_estimator(sub: Subsystem, dynamics, measurements=None) -> Estimator:
-    """A general polynomial estimator (``dynamics`` over :func:`estimator_space`)."""
+    """A general polynomial estimator of ``sub`` (``dynamics`` over :func:`estimator_space`).
+
+    ``measurements`` names ``y2`` (default ``y2_0, y2_1, ...``)."""
     measurements = tuple(measurements or (f"y2_{k}" for k in range(len(sub.measurement))))
     space = estimator_space(sub, measurements)
     if len(dynamics) != sub.n_states:
@@ -206,12 +215,17 @@ def make_estimator(sub: Subsystem, dynamics, measurements=None) -> Estimator:
 
 
 def exact_estimator(sub: Subsystem) -> Estimator:
-    """A fully observed subsystem: ``xh = x`` (no measurement, no estimator dynamics)."""
+    """The estimator of a fully observed ``sub``: ``xh = x`` (no measurement, no estimator dynamics)."""
     space = estimator_space(sub, ())
     return Estimator((), space, tuple(Polynomial.variable(hat(s), space) for s in sub.states), None, True)
 
 
 def make_controller(sub: Subsystem, estimator: Estimator, law, name: str = "controller") -> Controller:
+    """The controller called ``name`` with one ``law`` per input of ``sub``, validated.
+
+    Each law must be a polynomial over ``estimator``'s space that uses only the estimates ``xh``
+    and ``wh`` (ModelError otherwise).
+    """
     if len(law) != len(sub.inputs):
         raise ModelError(f"controller {name!r} needs {len(sub.inputs)} laws (one per input), got {len(law)}")
     allowed = tuple(hat(s) for s in sub.states) + tuple(hat(w) for w in sub.internal_inputs)
@@ -219,7 +233,10 @@ def make_controller(sub: Subsystem, estimator: Estimator, law, name: str = "cont
 
 
 def luenberger(sub: Subsystem, gain, measurements=None) -> Estimator:
-    """``fh = f(xh, u, wh, 0) + K (y2 - h2(xh, 0))`` with the given gain ``K`` (states x measurements)."""
+    """``fh = f(xh, u, wh, 0) + K (y2 - h2(xh, 0))`` with the given gain ``K`` (states x measurements).
+
+    ``sub`` is the subsystem and ``measurements`` names ``y2`` (default ``y2_0, y2_1, ...``).
+    """
     measurements = tuple(measurements or (f"y2_{k}" for k in range(len(sub.measurement))))
     gain = np.atleast_2d(np.asarray(gain, dtype=float))
     if gain.shape != (sub.n_states, len(sub.measurement)):
@@ -253,7 +270,8 @@ def _jacobian(polys, wrt, point) -> np.ndarray:
 def linearize(sub: Subsystem, state=None, input=None):
     """``(A, B, G, C, H)`` at ``(x*, u*)`` with ``w = 0`` and zero noise.
 
-    ``A = df/dx``, ``B = df/du``, ``G = df/ds1``, ``C = dh2/dx``, ``H = dh2/ds2``.
+    ``A = df/dx``, ``B = df/du``, ``G = df/ds1``, ``C = dh2/dx``, ``H = dh2/ds2`` of ``sub``;
+    ``state`` is ``x*`` and ``input`` ``u*`` (default 0 each).
     """
     point = np.zeros(len(sub.space))
     if state is not None:
@@ -266,7 +284,10 @@ def linearize(sub: Subsystem, state=None, input=None):
 
 
 def place_observer_gain(sub: Subsystem, poles, state=None, input=None) -> np.ndarray:
-    """Observer gain ``K`` with ``eig(A - K C) = poles`` (scipy's ``place_poles`` on the dual)."""
+    """Observer gain ``K`` with ``eig(A - K C) = poles`` (scipy's ``place_poles`` on the dual).
+
+    ``A`` and ``C`` are :func:`linearize`'s of ``sub`` at ``state`` and ``input``.
+    """
     from scipy.signal import place_poles
 
     A, _, _, C, _ = linearize(sub, state, input)
@@ -279,7 +300,8 @@ def kalman_gain(sub: Subsystem, state=None, input=None) -> np.ndarray:
 
     ``P`` solves the discrete Riccati equation with process covariance
     ``G Sigma_1 G^T`` and measurement covariance ``H Sigma_2 H^T``; both noise
-    models must be Gaussian.
+    models must be Gaussian.  The matrices are :func:`linearize`'s of ``sub`` at ``state`` and
+    ``input``.
     """
     from scipy.linalg import solve_discrete_are
 

@@ -345,7 +345,7 @@ def _noise_parts(sub: Subsystem, kind: str):
 
 
 def noise_components(sub: Subsystem) -> tuple[NoiseComponent, ...]:
-    """The independent (whitened) noise components of a subsystem, process first.
+    """The independent (whitened) noise components of the subsystem ``sub``, process first.
 
     Raises :class:`ModelError` for a noise model without a tail formula (a moment table).
     """
@@ -364,7 +364,7 @@ def tail_bound(components, radius, horizon: int) -> float:
 
     .. math::  \\delta = T \\sum_{j\\ \\mathrm{Gaussian}} \\operatorname{erfc}(r_j/\\sqrt{2})
 
-    ``radius`` is one number, a pair ``(r_process, r_measurement)`` or ``{component name: r}``, in
+    ``components`` are :func:`noise_components`' and ``horizon`` is T.  ``radius`` is one number, a pair ``(r_process, r_measurement)`` or ``{component name: r}``, in
     standard deviations.  The value is padded by ``1e-12`` relative (scipy's ``erfc`` error) and
     clipped to 1.
     """
@@ -378,6 +378,8 @@ def functional_tail_bound(events: int, radius: float) -> float:
     ``{noise part of omega z_k > c s_{omega,k}}`` has probability ``erfc(c / sqrt 2) / 2`` exactly.
 
     .. math::  \\delta = m \\cdot \\tfrac12 \\operatorname{erfc}(c/\\sqrt{2})
+
+    ``events`` is the number of one-sided events ``m`` and ``radius`` the one number ``c``.
     """
     c = _radii(float(radius), [NoiseComponent("c", "process", True, 1.0)])[0]
     return min(1.0, int(events) * 0.5 * gaussian_tail(c) * _TAIL_PAD)
@@ -434,8 +436,18 @@ class ClosedLoop:
         ``x``, ``xh``, ``w``, ``wh``, then one name per noise component.
     n, p : int
         Number of states and of internal inputs.
+    subsystem, estimator, controller : Subsystem, Estimator, Controller or None
+        What the closed loop is made of (``controller`` None only without inputs).
     components : tuple of NoiseComponent
         The noise components that enter the closed loop (the others do not matter).
+    true_next, est_next : tuple of exact polynomials
+        ``x+`` and ``xh+`` over ``names``, one per state.
+    law : tuple of exact polynomials
+        ``u = l(xh, wh)`` over ``names``, one per input.
+    outputs, est_outputs : tuple of exact polynomials
+        ``h1(x)`` and ``h1(xh)``: what the neighbours receive, true and estimated.
+    exact_estimate : bool
+        A fully observed subsystem (``xh = x``).
     """
 
     subsystem: Subsystem
@@ -454,15 +466,18 @@ class ClosedLoop:
 
     @property
     def n_disturbances(self) -> int:
+        """The number of disturbance coordinates ``v = (w, wh, xi)``: ``2 p`` plus the noise components."""
         return 2 * self.p + len(self.components)
 
     @property
     def affine(self) -> bool:
+        """Whether every map of the closed loop has degree <= 1 (then the exact affine tube applies)."""
         return all(q.degree <= 1 for q in self.true_next + self.est_next + self.law + self.outputs + self.est_outputs)
 
 
 def closed_loop(sub: Subsystem, est: Estimator, ctrl: Controller | None) -> ClosedLoop:
-    """Compose the closed loop exactly (rational coefficients) for the tube certificate."""
+    """Compose the closed loop of ``sub`` with the estimator ``est`` and the controller ``ctrl`` exactly
+    (rational coefficients) for the tube certificate; ``ctrl`` may be None only without inputs."""
     if sub.inputs and ctrl is None:
         raise ModelError(f"subsystem {sub.name!r} has inputs {list(sub.inputs)} but no controller; the tube "
                          f"certificate needs the closed loop u = l(xh, wh)")
@@ -1159,6 +1174,7 @@ class TubeResult:
 
     @property
     def verified(self) -> bool:
+        """Whether the tube passed and was validated (:func:`validate_tube`)."""
         return self.status is CertificateStatus.VERIFIED
 
     @property
@@ -1190,6 +1206,7 @@ class TubeResult:
                       "events": self.events, "gaussian_components": self.components, "margin": self.margin}, value)
 
     def to_dict(self) -> dict:
+        """JSON-ready dictionary of the result: status, radii, δ (verified only), margins, the boxes per step, the validation and the timings."""
         return {"subsystem": self.subsystem, "status": self.status.value, "reason": self.reason,
                 "kind": "tube", "theorem": "tube, SPEC 2.4", "horizon": self.horizon, "domain": self.domain,
                 "input_bounds": self.input_bounds, "method": self.method, "truncation": self.truncation,
@@ -1670,7 +1687,7 @@ def _escapes(raw, traj, T):
 
 
 def validate_tube(result: TubeResult, samples: int = 400, rng=0, validate_cells: int = 64) -> TubeResult:
-    """Independent validation of a tube from :func:`compute_tube` (SPEC 2.4); verified only if it passes.
+    """Independent validation of the tube ``result`` from :func:`compute_tube` (SPEC 2.4); verified only if it passes.
 
     1. Recompute the bounds in exact rational arithmetic (affine: a forward recurrence with
        midpoint-radius disturbances; interval: exact interval arithmetic on up to
@@ -1884,7 +1901,26 @@ def certify_tube(sub: Subsystem, est: Estimator, ctrl: Controller | None, horizo
     .. math::  \\delta = T \\sum_j \\operatorname{erfc}(r / \\sqrt 2),\\qquad
                r = \\max\\{r : R_k(r) \\cap X_b = \\emptyset,\\ R_k(r) \\subseteq X \\times X,\\ k \\le T\\}
 
-    Parameters are those of :func:`compute_tube`; ``radius=None`` searches it (``radii``:
+    Parameters
+    ----------
+    sub, est, ctrl
+        The subsystem, its estimator and controller (``ctrl`` None only without inputs).
+    horizon : int
+        ``T``.
+    internal_box : Box, optional
+        ``W'`` for ``w`` and ``wh`` (default ``W``).
+    radius : float, pair or dict, optional
+        A fixed radius (default None: searched).
+    radii : {"common", "split", "components"}
+        How the radius is searched (below).
+    domain, input_bounds, method, max_cells, truncation
+        As for :func:`compute_tube`.
+    samples : int
+        Random starts of the sampling validation (:func:`validate_tube`, default 400).
+    rng : int or Generator
+        Seed of the sampling validation (default 0).
+
+    ``radius=None`` searches it (``radii``:
     ``"common"``, ``"split"`` = one radius for process and one for measurement noise, or
     ``"components"`` = one per component; the last two bisect along rays and keep the best).  The
     internal inputs are assumed to stay in ``internal_box`` (default ``W``); in a network use
@@ -1938,6 +1974,12 @@ class NetworkTubeResult:
     status, reason
         Verified only if a ``W'`` fixed point was found and every group's tube passed and
         validated at the final radius.
+    horizon : int
+        ``T``.
+    domain : {"strict", "assumed"}
+        Whether exits from ``X`` count as failures.
+    truncation : {"box", "functional"}
+        The noise truncation of every group.
     radius : dict or None
         ``{Gaussian noise component: radius}`` (common to every group; None without Gaussian noise).
     groups : tuple of TubeResult
@@ -1952,6 +1994,8 @@ class NetworkTubeResult:
         Fixed-point iterations at the final radius.
     search : list
         ``(radii, passed)`` evaluations of the search.
+    timings : dict
+        Seconds per phase.
     """
 
     status: CertificateStatus
@@ -1970,6 +2014,7 @@ class NetworkTubeResult:
 
     @property
     def verified(self) -> bool:
+        """Whether every group's tube was validated at a ``W'`` fixed point."""
         return self.status is CertificateStatus.VERIFIED
 
     @property
@@ -1980,6 +2025,7 @@ class NetworkTubeResult:
         return min(1.0, sum(len(m) * g.delta for g, m in zip(self.groups, self.members)))
 
     def bound(self) -> Bound:
+        """The sound-union :class:`~netbarrier.bounds.Bound` ``sum_i delta_i`` of the network, with its event (exits included in strict mode)."""
         value = self.delta
         return Bound(value, "tube, SPEC 2.4 + sound union (SPEC 4.2)", "sum_i delta_i",
                      "some subsystem enters its unsafe set" + (" or a state or estimate leaves its set"
@@ -1988,6 +2034,7 @@ class NetworkTubeResult:
                       "sizes": [len(m) for m in self.members], "truncation": self.truncation}, value)
 
     def to_dict(self) -> dict:
+        """JSON-ready dictionary: status, radius, δ (verified only), the fixed point ``W'`` and what was needed, every group's result and the timings."""
         return {"status": self.status.value, "reason": self.reason, "kind": "tube", "horizon": self.horizon,
                 "domain": self.domain, "truncation": self.truncation, "radius": self.radius,
                 "delta": self.delta if self.verified else None, "iterations": self.iterations,
@@ -2153,7 +2200,9 @@ def certify_network_tubes(network, horizon: int, domain: str = "strict", input_b
     Parameters
     ----------
     network : Network
+        The closed-loop network (a controller on every instance with inputs).
     horizon : int
+        ``T``.
     domain, input_bounds, method, max_cells, truncation
         As for :func:`compute_tube`.
     initial_guess : Box or dict, optional
@@ -2165,7 +2214,11 @@ def certify_network_tubes(network, horizon: int, domain: str = "strict", input_b
     radius : float, pair or dict, optional
         Fixed radius (default: searched), shared by every group (by noise-component name).
     radii : {"common", "split", "components"}
-        The search (see :func:`certify_tube`); ``grid`` points per ray coordinate.
+        The search (see :func:`certify_tube`).
+    samples : int
+        Random starts of each group's sampling validation (default 400).
+    grid : int
+        Points per ray coordinate of the ``split``/``components`` searches (default 7).
     """
     T = _check_args(horizon, domain, max_cells)
     if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:

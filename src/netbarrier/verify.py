@@ -36,6 +36,14 @@ EPS = np.finfo(float).eps
 
 
 class CertificateStatus(str, Enum):
+    """The verdict on a certificate: only ``VERIFIED`` hands out numbers.
+
+    ``UNVERIFIED``: the solver returned a point that failed validation (or a re-validated claim
+    did not match); ``INFEASIBLE``: the solver proved the program infeasible; ``SOLVER_FAILURE``:
+    no point to validate (an inaccurate infeasibility, unboundedness, a
+    solver failure or limit, a worker that died).
+    """
+
     VERIFIED = "verified"
     UNVERIFIED = "unverified"
     INFEASIBLE = "infeasible"
@@ -84,6 +92,22 @@ class VerificationSettings:
 
 @dataclass(frozen=True)
 class GramCheck:
+    """The eigenvalue check of one Gram block.
+
+    Attributes
+    ----------
+    block : str
+        The decision block's name.
+    order : int
+        The matrix order.
+    min_eigenvalue : float
+        Its smallest eigenvalue (after ``shift``).
+    required : float
+        What step 4 requires of it (``n_0 max|r| + fp`` for the main block, 0 for multipliers).
+    shift : float
+        The ``eps_k`` the multiplier was shifted by to be PSD (absorbed in the residual).
+    """
+
     block: str
     order: int
     min_eigenvalue: float
@@ -92,11 +116,32 @@ class GramCheck:
 
     @property
     def margin(self) -> float:
+        """``min_eigenvalue - required``: positive when the block passes."""
         return self.min_eigenvalue - self.required
 
 
 @dataclass(frozen=True)
 class ConstraintCheck:
+    """The validator's verdict on one condition of the program.
+
+    Attributes
+    ----------
+    name : str
+        The condition's name.
+    kind : {"sos", "equality", "inequality"}
+        What kind of condition it is.
+    passed : bool
+        Whether it passed.
+    reason : str
+        Why it failed (or how it passed, e.g. by the exact re-check).
+    residual : float
+        The largest residual coefficient (sos, equality) or the value (inequality).
+    grams : tuple of GramCheck
+        The Gram blocks' checks (sos), the main block first.
+    falsifier_min, falsifier_point : float or None, tuple or None
+        The smallest sampled value of ``p`` and where it was found.
+    """
+
     name: str
     kind: str
     passed: bool
@@ -107,6 +152,7 @@ class ConstraintCheck:
     falsifier_point: tuple[float, ...] | None = None
 
     def to_dict(self) -> dict:
+        """JSON-ready dictionary: name, kind, passed, reason, residual, the falsifier's minimum and every Gram check."""
         return {
             "name": self.name, "kind": self.kind, "passed": self.passed, "reason": self.reason,
             "residual": self.residual, "falsifier_min": self.falsifier_min,
@@ -117,7 +163,10 @@ class ConstraintCheck:
 
 @dataclass(frozen=True)
 class Verification:
-    """Outcome of :func:`verify_certificate`: a status, the reason and every check."""
+    """Outcome of :func:`verify_certificate`: a status, the reason and every check.
+
+    ``checks`` holds one :class:`ConstraintCheck` per condition and ``decisions`` the decision
+    vector that was validated (None when there was no point)."""
 
     status: CertificateStatus
     reason: str
@@ -126,9 +175,11 @@ class Verification:
 
     @property
     def verified(self) -> bool:
+        """Whether the status is ``VERIFIED``."""
         return self.status is CertificateStatus.VERIFIED
 
     def check(self, name: str) -> ConstraintCheck:
+        """The check of the condition called ``name`` (KeyError if absent)."""
         for c in self.checks:
             if c.name == name:
                 return c
@@ -139,10 +190,12 @@ class Verification:
         return tuple(c.name for c in self.checks if c.passed and c.reason.startswith("exact"))
 
     def min_margin(self) -> float:
+        """The smallest Gram margin over the SOS conditions (NaN without any)."""
         margins = [g.margin for c in self.checks for g in c.grams if c.kind == "sos"]
         return min(margins, default=float("nan"))
 
     def to_dict(self) -> dict:
+        """JSON-ready dictionary: status, reason and every check (the decisions are left out)."""
         return {"status": self.status.value, "reason": self.reason, "checks": [c.to_dict() for c in self.checks]}
 
 
@@ -171,7 +224,11 @@ def _certificate_polynomial(con: SOSConstraint, decisions: np.ndarray) -> Polyno
 
 def check_identity(con: SOSConstraint, result: SOSResult, decisions: np.ndarray,
                    settings: VerificationSettings, rng=None, poly: Polynomial | None = None) -> ConstraintCheck:
-    """Steps 1-4 of the module doc, then the exact re-check when they fail (only then)."""
+    """Steps 1-4 of the module doc, then the exact re-check when they fail (only then).
+
+    ``con`` is the condition of ``result``'s program, ``decisions`` the point, ``settings`` the
+    :class:`VerificationSettings`, ``rng`` the seed of the exact re-check's zero search and
+    ``poly`` the certificate polynomial when the caller already rebuilt it."""
     check = float_identity_check(con, result, decisions, settings, poly)
     if check.passed or not settings.exact or result.status is not SolverStatus.OPTIMAL:
         return check
@@ -185,7 +242,7 @@ def check_identity(con: SOSConstraint, result: SOSResult, decisions: np.ndarray,
 
 
 def exact_weights(con: SOSConstraint, space) -> list:
-    """The rescaled inequalities ``g~_k`` exactly, in the order of ``con.weights``."""
+    """The rescaled inequalities ``g~_k`` exactly, in the order of ``con.weights``, over the variables ``space``."""
     from . import exact
 
     shift, scale = con.rescaling.coefficients(space) if con.rescaling else (np.zeros(len(space)), np.ones(len(space)))
@@ -201,7 +258,10 @@ def exact_weights(con: SOSConstraint, space) -> list:
 
 
 def exact_identity_check(con, result, decisions, check, rng) -> tuple[bool, str]:
-    """Rational re-check of one condition (see :mod:`netbarrier.exact`)."""
+    """Rational re-check of one condition (see :mod:`netbarrier.exact`).
+
+    ``con`` is the condition of ``result``'s program, ``decisions`` the point, ``check`` the failed
+    floating-point check and ``rng`` the seed of the zero search.  Returns ``(passed, reason)``."""
     from . import exact
 
     space = result.program.variables
@@ -276,7 +336,10 @@ def _gram_terms(gram: np.ndarray, basis: np.ndarray) -> tuple[np.ndarray, np.nda
 
 def float_identity_check(con: SOSConstraint, result: SOSResult, decisions: np.ndarray,
                          settings: VerificationSettings, poly: Polynomial | None = None) -> ConstraintCheck:
-    """Steps 1-4 of the module doc for one SOS condition (floating point).
+    """Steps 1-4 of the module doc for one SOS condition ``con`` (floating point).
+
+    ``result`` is the solved program, ``decisions`` the point and ``settings`` the
+    :class:`VerificationSettings`.
 
     Vectorised: the rescaled polynomial, every ``g~_k s_k`` and ``m_0^T Q_0 m_0`` are laid out
     as one array of terms and merged once; ``poly`` is the certificate polynomial when the
@@ -399,7 +462,11 @@ def _values_and_magnitudes(poly: Polynomial, pts: np.ndarray) -> tuple[np.ndarra
 
 def falsify(con: SOSConstraint, result: SOSResult, decisions: np.ndarray, settings: VerificationSettings,
             rng, poly: Polynomial | None = None) -> tuple[float | None, tuple | None, bool]:
-    """Evaluate ``p`` on samples of its set; returns (min value, its point, passed)."""
+    """Evaluate ``p`` on samples of its set; returns (min value, its point, passed).
+
+    ``p`` is the polynomial of ``con`` at ``decisions`` (or ``poly`` when given); ``result`` gives the
+    program's variables, ``settings`` the number of samples and the tolerance, and ``rng`` draws
+    the samples."""
     space = result.program.variables
     poly = _certificate_polynomial(con, decisions) if poly is None else poly
     pts = _sample_points(con, space, settings.falsifier_samples, rng)

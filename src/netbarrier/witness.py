@@ -71,7 +71,9 @@ def clopper_pearson_lower(count: int, runs: int, confidence: float = 0.999) -> f
 
 @dataclass(frozen=True)
 class WitnessPoint:
-    """The initial pair of one class of instances (see the module doc)."""
+    """The initial pair of one class of instances (see the module doc).
+
+    ``x0`` is the initial state and ``xh0`` the initial estimate, in the order of ``states``."""
 
     label: str                      # type name, or "type[k]" when a type has several I0
     type: str                       # Subsystem.name
@@ -86,6 +88,7 @@ class WitnessPoint:
         return list(self.x0) + list(self.xh0)
 
     def to_dict(self) -> dict:
+        """JSON-ready dictionary: label, type, the number of instances, state and estimate names, ``x0`` and ``xh0``."""
         return {"label": self.label, "type": self.type, "instances": len(self.instances),
                 "states": list(self.states), "estimates": [f"{s}_hat" for s in self.states],
                 "x0": list(self.x0), "xh0": list(self.xh0)}
@@ -93,7 +96,12 @@ class WitnessPoint:
 
 @dataclass(frozen=True)
 class Witness:
-    """A statistical lower bound on ``sup_{I0} P(event)`` (SPEC 7.1)."""
+    """A statistical lower bound on ``sup_{I0} P(event)`` (SPEC 7.1).
+
+    ``points`` are the initial pairs found (one per class of instances); ``count`` of ``runs``
+    fresh runs from them had the event, which gives ``lower_bound`` at ``confidence`` over
+    ``horizon`` T steps.  The search used ``search_runs`` runs per evaluation and took
+    ``seconds`` in all."""
 
     event: Event
     points: tuple[WitnessPoint, ...]
@@ -142,6 +150,7 @@ class Witness:
         return MonteCarloResult(self.runs, self.horizon, {self.event.value: event})
 
     def to_dict(self) -> dict:
+        """JSON-ready dictionary: the event, the points, the fresh runs' frequency and lower bound, the search's figures and the statement in words (labelled statistical, not a guarantee)."""
         return {"event": self.event.value, "description": self.event.description,
                 "kind": "witness", "guarantee": "statistical, not a guarantee",
                 "points": [p.to_dict() for p in self.points],
@@ -281,6 +290,8 @@ def find_witness(network: Network, horizon: int, event, runs: int = 1000, search
         Cap on the vertices evaluated (a random sample of them beyond it).
     max_seconds : float, optional
         Stop the search (not the final runs) once it has taken this long.
+    memory_budget_mb : float
+        The simulator's memory budget per evaluation (default 512).
     """
     t0 = time.perf_counter()
     event = Event(event) if not isinstance(event, Event) else event

@@ -222,7 +222,10 @@ class _Parser:
 
 
 def parse_polynomial(text: str, variables, parameters: Mapping[str, float] | None = None) -> Polynomial:
-    """Parse ``text`` into a polynomial over ``variables`` (see module doc)."""
+    """Parse ``text`` into a polynomial over ``variables`` (see module doc).
+
+    ``parameters`` maps names to numbers bound as constants (a type's ``[types.X.parameters]``);
+    a name that is neither a variable nor a parameter is an :class:`ExpressionError`."""
     if not isinstance(text, str):
         raise ExpressionError(f"an expression must be a string, got {type(text).__name__}")
     with np.errstate(over="ignore", invalid="ignore"):  # overflow is detected and reported, never warned

@@ -66,7 +66,10 @@ def _magnitude_ok(value) -> bool:
 
 
 class ModelFileError(ModelError):
-    """A model file is malformed.  ``file``, ``key`` and ``expected`` say where and what."""
+    """A model file is malformed.  ``file``, ``key`` and ``expected`` say where and what.
+
+    ``message`` says what is wrong; the error's text is one line
+    ``"FILE: KEY: MESSAGE; expected EXPECTED"``."""
 
     def __init__(self, file: str, key: str, message: str, expected: str | None = None):
         self.file, self.key, self.expected = file, key, expected
@@ -125,6 +128,12 @@ class SimulationOptions:
 
 @dataclass(frozen=True, eq=False)
 class TypeSpec:
+    """One ``[types.NAME]`` table: its ``name``, the ``raw`` TOML table and the ``subsystems`` built from it.
+
+    ``subsystems`` maps the frozen parameter items of each distinct parameter set to
+    ``(Subsystem, Estimator, controllers)``.
+    """
+
     name: str
     raw: dict
     subsystems: dict = field(default_factory=dict)  # frozen parameter items -> (Subsystem, Estimator, controllers)
@@ -132,7 +141,25 @@ class TypeSpec:
 
 @dataclass(frozen=True, eq=False)
 class Model:
-    """A loaded model: named types, instances, edges and options."""
+    """A loaded model: named types, instances, edges and options.
+
+    Attributes
+    ----------
+    name : str
+        The model's name (``[model] name``).
+    path : str
+        The file it was read from (``"<string>"`` for :func:`loads_model`), used in messages.
+    horizon : int
+        T, the number of steps every bound is over.
+    instances : tuple of (str, str, tuple)
+        ``(instance name, type name, parameter overrides)`` per subsystem of the network.
+    edges : tuple of Edge
+        The interconnection: which instance's output feeds which internal input.
+    certificate : CertificateOptions
+        The ``[certificate]`` table.
+    simulation : SimulationOptions
+        The ``[simulation]`` table.
+    """
 
     name: str
     path: str
@@ -166,6 +193,7 @@ class Model:
         return tuple(kappa) if isinstance(kappa, tuple) else (kappa,)
 
     def controllers(self) -> tuple[str, ...]:
+        """The names of all controllers the model's types define, sorted."""
         names = set()
         for _, _, ctrls in self._built.values():
             names |= set(ctrls)
@@ -196,6 +224,7 @@ class Model:
         return [(t, p, c) for (t, p), c in counts.items()]
 
     def range_problems(self) -> list[str]:
+        """The internal-input range problems of the network without controllers (:func:`~netbarrier.network.check_internal_input_ranges`): one message per edge whose ``W`` does not cover the neighbour's output."""
         return check_internal_input_ranges(self.network())
 
     def summary(self, limit: int | None = 5) -> str:
@@ -303,7 +332,7 @@ _KIND_TEXT = {"table-any": "a table", "str": "a string", "int": "an integer", "n
 
 
 def load_model(path) -> Model:
-    """Load and validate a model file (raises :class:`ModelFileError`)."""
+    """Load and validate the model file at ``path`` (a ``.toml`` file; raises :class:`ModelFileError`)."""
     path = Path(path)
     name = str(path)
     if path.suffix != ".toml":
@@ -325,6 +354,11 @@ def load_model(path) -> Model:
 
 
 def loads_model(text: str, file: str = "<string>") -> Model:
+    """Parse and validate a model from TOML ``text``; ``file`` names it in error messages.
+
+    The same checks as :func:`load_model` (size limit, TOML syntax, every key); raises
+    :class:`ModelFileError`.
+    """
     reader = _Reader(file)
     if len(text) > MAX_FILE_BYTES:
         reader.fail("", f"has {len(text)} characters", f"a model file of at most {MAX_FILE_BYTES} bytes")

@@ -87,7 +87,8 @@ def vectorised_images(exponents: np.ndarray, substitutes):
     Every monomial of the closure of ``exponents`` (see :func:`_closure`) is its parent times
     one substitute; all products of one degree are formed in one vectorised pass and merged
     per monomial.  Returns ``(ptr, exps, coefs)``: the image of ``exponents[t]`` is the
-    (merged) terms ``ptr[t]:ptr[t + 1]`` of ``exps`` and ``coefs``.
+    (merged) terms ``ptr[t]:ptr[t + 1]`` of ``exps`` and ``coefs``.  ``substitutes`` are the
+    numeric polynomials ``F_j``, one per column of ``exponents``, over common variables.
     """
     m, n = exponents.shape
     nz = substitutes[0].nvars if n else 0
@@ -152,7 +153,11 @@ def vectorised_images(exponents: np.ndarray, substitutes):
 
 
 def composition_matrix(exponents: np.ndarray, substitutes) -> tuple[np.ndarray, sp.csr_matrix]:
-    """Exponents ``U`` of the composed polynomial and the map ``M`` (see module doc)."""
+    """Exponents ``U`` of the composed polynomial and the map ``M`` (see module doc).
+
+    ``exponents`` is the ``(m, n)`` matrix ``E`` of the outer polynomial's monomials and
+    ``substitutes`` the ``n`` numeric polynomials ``F_j`` over common variables ``z``; a
+    non-finite coefficient of the composition raises PolynomialError."""
     nz = substitutes[0].nvars if substitutes else 0
     ptr, stacked, values = vectorised_images(exponents, substitutes)
     if values.size == 0:
@@ -174,7 +179,9 @@ def affine_scaling_matrix(exponents: np.ndarray, shift, scale) -> tuple[np.ndarr
 
     Each monomial expands binomially,
     ``prod_j (s_j + h_j t_j)^{e_j} = sum_{k <= e} prod_j C(e_j, k_j) s_j^{e_j - k_j} h_j^{k_j} t^k``,
-    so the map is built in one vectorised pass over all pairs ``k <= e``.
+    so the map is built in one vectorised pass over all pairs ``k <= e``.  ``exponents`` is the
+    outer polynomial's exponent matrix, ``shift`` (``s``) and ``scale`` (``h``) one number per
+    variable.
     """
     from math import comb
 

@@ -73,7 +73,11 @@ def gaussian_moments(mean, std) -> MomentFunction:
 
 
 def expectation(poly, noise_variables: Sequence[str], moments: MomentFunction):
-    """Expectation of ``poly`` over the named noise variables (see module doc)."""
+    """Expectation of ``poly`` over the named noise variables (see module doc).
+
+    ``noise_variables`` are variable names of ``poly`` (a single name is accepted), ``moments`` the
+    :data:`MomentFunction` of their joint law, taking multi-indices with one column per noise
+    variable in that order.  Returns a polynomial of ``poly``'s kind over its other variables."""
     if isinstance(noise_variables, str):
         noise_variables = (noise_variables,)
     noise_variables = tuple(noise_variables)

@@ -25,7 +25,10 @@ _MAX_KEY = np.iinfo(np.int64).max
 
 
 def as_exponents(exponents, nvars: int | None = None) -> np.ndarray:
-    """Validate and return an exponent matrix as a C-contiguous int64 array.
+    """Validate and return ``exponents`` as a C-contiguous int64 matrix (terms x variables).
+
+    With ``nvars`` given, it must have that many columns (a flat row of ``nvars`` entries is
+    read as one term).
 
     Raises :class:`PolynomialError` for non-integer or negative entries or a
     wrong number of columns.
@@ -60,7 +63,9 @@ def _key_base(exponents: np.ndarray) -> int | None:
 
 
 def grlex_keys(exponents: np.ndarray, base: int) -> np.ndarray:
-    """Integer keys whose ascending order is ascending graded lex order."""
+    """Integer keys of the rows of ``exponents`` whose ascending order is ascending graded lex order.
+
+    ``base`` is the radix (larger than every total degree; ``base ** (n + 1)`` must fit in int64)."""
     n = exponents.shape[1]
     weights = base ** np.arange(n, -1, -1, dtype=_INT)  # base**n for degree, then lex
     degree = exponents.sum(axis=1)
@@ -68,7 +73,7 @@ def grlex_keys(exponents: np.ndarray, base: int) -> np.ndarray:
 
 
 def grlex_order(exponents: np.ndarray) -> np.ndarray:
-    """Stable permutation that sorts rows in ascending graded lex order."""
+    """Stable permutation that sorts the rows of ``exponents`` in ascending graded lex order."""
     base = _key_base(exponents)
     if base is not None:
         return np.argsort(grlex_keys(exponents, base), kind="stable")
@@ -100,7 +105,7 @@ def unique_rows(exponents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def locate_rows(table: np.ndarray, queries: np.ndarray) -> np.ndarray:
-    """Index of each query row in a canonical (sorted, unique) table, or -1."""
+    """Index of each row of ``queries`` in the canonical (sorted, unique) exponent matrix ``table``, or -1."""
     if queries.shape[0] == 0:
         return np.zeros(0, dtype=_INT)
     if table.shape[0] == 0:

@@ -113,13 +113,16 @@ class ParametricPolynomial:
 
     @classmethod
     def from_polynomial(cls, poly: Polynomial, width: int = 0) -> "ParametricPolynomial":
+        """The numeric ``poly`` as a parametric polynomial with no decision dependence (``width`` decision columns, all zero)."""
         return cls._make(
             poly.variables, poly.exponents, poly.coefficients.copy(), sp.csr_matrix((poly.nterms, width))
         )
 
     @classmethod
     def decision_combination(cls, basis: np.ndarray, variables, first_column: int) -> "ParametricPolynomial":
-        """``sum_t d[first_column + t] * z^basis[t]``: a decision polynomial."""
+        """``sum_t d[first_column + t] * z^basis[t]``: a decision polynomial over ``variables``.
+
+        ``basis`` holds its monomials (rows of exponents), each with its own decision column."""
         basis = as_exponents(basis, len(variables))
         m = basis.shape[0]
         lin = sp.csr_matrix(
@@ -130,10 +133,12 @@ class ParametricPolynomial:
     # ---------------------------------------------------------------- properties
     @property
     def nvars(self) -> int:
+        """The number of variables ``z``."""
         return len(self.variables)
 
     @property
     def nterms(self) -> int:
+        """The number of stored monomials."""
         return self.exponents.shape[0]
 
     @property
@@ -143,6 +148,7 @@ class ParametricPolynomial:
 
     @property
     def degree(self) -> int:
+        """The total degree (-1 for the zero polynomial)."""
         return int(self.exponents.sum(axis=1).max()) if self.nterms else -1
 
     def decision_indices(self) -> np.ndarray:
@@ -150,10 +156,12 @@ class ParametricPolynomial:
         return np.unique(self.linear.indices)
 
     def used_variables(self) -> tuple[str, ...]:
+        """The variables that appear with a positive exponent, in order."""
         used = self.exponents.any(axis=0) if self.nterms else np.zeros(self.nvars, bool)
         return tuple(v for v, u in zip(self.variables, used) if u)
 
     def is_constant(self) -> bool:
+        """Whether no monomial other than ``1`` is present (the decisions may still enter the constant)."""
         return self.nterms == 0 or (self.nterms == 1 and not self.exponents.any())
 
     # ---------------------------------------------------------------- arithmetic
@@ -241,6 +249,7 @@ class ParametricPolynomial:
         return ParametricPolynomial._make(self.variables, exps, matrix @ self.constant, matrix @ self.linear)
 
     def embed(self, variables) -> "ParametricPolynomial":
+        """The same polynomial over ``variables``, a superset of the used variables, in any order (VariableMismatchError otherwise)."""
         variables = check_variables(variables)
         missing = [v for v in self.used_variables() if v not in variables]
         if missing:
@@ -253,6 +262,7 @@ class ParametricPolynomial:
         return ParametricPolynomial._make(variables, exps[order], self.constant[order], self.linear[order])
 
     def rename(self, mapping: Mapping[str, str]) -> "ParametricPolynomial":
+        """Rename variables by ``mapping`` (old name to new name); unknown names are a PolynomialError."""
         for old in mapping:
             if old not in self.variables:
                 raise PolynomialError(f"unknown variable {old!r}; expected one of {list(self.variables)}")
@@ -260,7 +270,7 @@ class ParametricPolynomial:
         return ParametricPolynomial._make(new, self.exponents, self.constant, self.linear)
 
     def with_decisions(self, values) -> Polynomial:
-        """The numeric polynomial obtained by fixing the decision variables."""
+        """The numeric polynomial obtained by fixing the decision variables to ``values`` (a vector of at least the used decision columns)."""
         values = np.asarray(values, dtype=float).reshape(-1)
         if values.shape[0] < self.width:
             used = self.decision_indices()

@@ -20,7 +20,7 @@ from .monomials import as_exponents, grlex_order, unique_rows
 
 
 def check_variables(variables) -> tuple[str, ...]:
-    """Validate a variable tuple: distinct, non-empty identifier strings."""
+    """Validate ``variables`` (a name or a sequence of names): distinct, non-empty identifier strings; returns the tuple."""
     if isinstance(variables, str):
         variables = (variables,)
     out = tuple(variables)
@@ -34,7 +34,7 @@ def check_variables(variables) -> tuple[str, ...]:
 
 
 def require_same_variables(left, right) -> None:
-    """Raise VariableMismatchError unless two variable tuples are identical."""
+    """Raise VariableMismatchError unless the variable tuples ``left`` and ``right`` are identical (same names, same order)."""
     if left != right:
         raise VariableMismatchError(
             f"polynomials over different variables {list(left)} and {list(right)}; "
@@ -43,7 +43,7 @@ def require_same_variables(left, right) -> None:
 
 
 def merge_terms(exponents: np.ndarray, coefficients: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Sum duplicate monomials, sort canonically and drop zero coefficients."""
+    """Sum duplicate rows of ``exponents`` (with their ``coefficients``), sort canonically and drop zero coefficients."""
     uniq, inverse = unique_rows(exponents)
     summed = np.bincount(inverse, weights=coefficients, minlength=uniq.shape[0])
     keep = summed != 0.0
@@ -108,11 +108,13 @@ class Polynomial:
 
     @classmethod
     def zero(cls, variables) -> "Polynomial":
+        """The zero polynomial over ``variables`` (no terms)."""
         variables = check_variables(variables)
         return cls._canonical(variables, np.zeros((0, len(variables)), np.int64), np.zeros(0))
 
     @classmethod
     def constant(cls, value: float, variables) -> "Polynomial":
+        """The constant polynomial ``value`` (finite) over ``variables``."""
         variables = check_variables(variables)
         if value == 0:
             return cls.zero(variables)
@@ -133,7 +135,7 @@ class Polynomial:
 
     @classmethod
     def from_terms(cls, variables, terms: Mapping[tuple, float]) -> "Polynomial":
-        """Build from ``{exponent tuple: coefficient}``."""
+        """Build over ``variables`` from ``terms``, a mapping ``{exponent tuple: coefficient}``."""
         variables = check_variables(variables)
         if not terms:
             return cls.zero(variables)
@@ -143,10 +145,12 @@ class Polynomial:
     # ---------------------------------------------------------------- properties
     @property
     def nvars(self) -> int:
+        """The number of variables."""
         return len(self.variables)
 
     @property
     def nterms(self) -> int:
+        """The number of (nonzero) terms."""
         return self.coefficients.shape[0]
 
     @property
@@ -155,32 +159,37 @@ class Polynomial:
         return int(self.exponents.sum(axis=1).max()) if self.nterms else -1
 
     def degree_in(self, name: str) -> int:
-        """Degree in one variable (``-1`` for the zero polynomial)."""
+        """Degree in the variable ``name`` (``-1`` for the zero polynomial)."""
         j = self._index(name)
         return int(self.exponents[:, j].max()) if self.nterms else -1
 
     def is_zero(self) -> bool:
+        """Whether the polynomial has no terms."""
         return self.nterms == 0
 
     def is_constant(self) -> bool:
+        """Whether the polynomial is a constant (zero included)."""
         return self.nterms == 0 or (self.nterms == 1 and not self.exponents.any())
 
     def constant_term(self) -> float:
+        """The coefficient of the monomial ``1`` (0.0 if absent)."""
         if self.nterms and not self.exponents[0].any():
             return float(self.coefficients[0])
         return 0.0
 
     def coefficient(self, exponent) -> float:
-        """Coefficient of one monomial (0.0 if absent)."""
+        """Coefficient of the monomial with multi-index ``exponent`` (one entry per variable; 0.0 if absent)."""
         row = as_exponents(np.asarray(exponent).reshape(1, -1), self.nvars)
         hits = np.nonzero(np.all(self.exponents == row, axis=1))[0]
         return float(self.coefficients[hits[0]]) if hits.size else 0.0
 
     def used_variables(self) -> tuple[str, ...]:
+        """The variables that appear with a positive exponent, in order."""
         used = self.exponents.any(axis=0) if self.nterms else np.zeros(self.nvars, bool)
         return tuple(v for v, u in zip(self.variables, used) if u)
 
     def terms(self) -> dict[tuple, float]:
+        """``{exponent tuple: coefficient}`` of every term (the inverse of :meth:`from_terms`)."""
         return {tuple(e): float(c) for e, c in zip(self.exponents.tolist(), self.coefficients)}
 
     def to_json(self) -> dict:
@@ -275,7 +284,10 @@ class Polynomial:
 
     # ---------------------------------------------------------------- comparison
     def equals(self, other: "Polynomial", atol: float = 0.0, rtol: float = 0.0) -> bool:
-        """Coefficient-wise comparison over the same variables."""
+        """Coefficient-wise comparison with ``other`` over the same variables.
+
+        Equal when every coefficient of the difference is at most ``atol + rtol * scale`` in
+        absolute value, ``scale`` being the largest coefficient of either (defaults 0: exact)."""
         diff = self - other
         if diff.nterms == 0:
             return True
@@ -283,6 +295,7 @@ class Polynomial:
         return bool(np.abs(diff.coefficients).max() <= atol + rtol * scale)
 
     def max_abs_coefficient(self) -> float:
+        """The largest absolute coefficient (0.0 for the zero polynomial)."""
         return float(np.abs(self.coefficients).max(initial=0.0))
 
     # --------------------------------------------------------------- evaluation
@@ -337,10 +350,11 @@ class Polynomial:
         return Polynomial._merged(self.variables, exps, coefs)
 
     def gradient(self) -> list["Polynomial"]:
+        """The partial derivatives, one per variable in order (:meth:`diff`)."""
         return [self.diff(v) for v in self.variables]
 
     def rename(self, mapping: Mapping[str, str]) -> "Polynomial":
-        """Rename variables (terms unchanged)."""
+        """Rename variables by ``mapping`` (old name to new name; terms unchanged)."""
         for old in mapping:
             self._index(old)
         new = check_variables(tuple(mapping.get(v, v) for v in self.variables))
@@ -429,7 +443,11 @@ def _variable_map(poly: "Polynomial", subs) -> "Polynomial | None":
 
 
 def substitution_list(variables, used, substitutes) -> list:
-    """Normalise substitutes into one polynomial per variable, all over one space."""
+    """Normalise substitutes into one polynomial per variable, all over one space.
+
+    ``substitutes`` is a sequence with one polynomial per name of ``variables``, or a mapping
+    that must cover at least the ``used`` variables (the others become zero); every substitute
+    must be a numeric Polynomial over one shared variable tuple."""
     if isinstance(substitutes, Mapping):
         missing = [v for v in used if v not in substitutes]
         if missing:

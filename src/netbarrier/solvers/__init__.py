@@ -40,6 +40,7 @@ def get_backend(name: str):
 
 
 def available_solvers() -> list[str]:
+    """The names of the backends usable here, in :data:`BACKENDS` order (clarabel always)."""
     out = []
     for name in BACKENDS:
         try:
@@ -51,7 +52,7 @@ def available_solvers() -> list[str]:
 
 
 def resolve(solver):
-    """A backend object from a name, a backend object, or None (the default)."""
+    """A backend object from ``solver``: a name, a backend object (anything with ``solve``), or None (the default)."""
     if solver is None:
         solver = DEFAULT_SOLVER
     if isinstance(solver, str):

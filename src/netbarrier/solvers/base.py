@@ -25,6 +25,7 @@ class SolverStatus(str, Enum):
 
     @property
     def has_solution(self) -> bool:
+        """Whether the solver returned a point (optimal or almost optimal); only optimal can be verified."""
         return self in (SolverStatus.OPTIMAL, SolverStatus.ALMOST_OPTIMAL)
 
 
@@ -69,7 +70,27 @@ class SolverSettings:
 
 @dataclass(frozen=True, eq=False)
 class SolverOutput:
-    """What a backend returns: status, primal ``x``/``s``, dual ``z`` and figures."""
+    """What a backend returns: status, primal ``x``/``s``, dual ``z`` and figures.
+
+    Attributes
+    ----------
+    solver : str
+        The backend's name.
+    status : SolverStatus
+        The mapped status.
+    raw_status : str
+        The solver's own status string.
+    x, s, z : ndarray or None
+        Primal point, primal slack (``s = b - A x``) and dual, in the neutral problem's layout.
+    primal_objective, dual_objective : float
+        As reported (NaN when unknown).
+    iterations : int
+        Iterations used.
+    solve_time : float
+        Seconds in the solver.
+    extra : dict
+        Backend- and strategy-specific details (the interior-point path, for one).
+    """
 
     solver: str
     status: SolverStatus
@@ -84,6 +105,7 @@ class SolverOutput:
     extra: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
+        """JSON-ready summary: solver, status, raw status, objectives, iterations and solve time (no vectors)."""
         return {
             "solver": self.solver,
             "status": self.status.value,

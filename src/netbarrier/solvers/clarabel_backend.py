@@ -38,6 +38,7 @@ def _module():
 
 
 def unavailable_reason() -> str | None:
+    """Why Clarabel cannot be used here (one line, with the install hint), or None when it can."""
     try:
         _module()
     except SolverUnavailableError as exc:  # pragma: no cover
@@ -46,10 +47,18 @@ def unavailable_reason() -> str | None:
 
 
 def is_available() -> bool:
+    """Whether Clarabel can be used (:func:`unavailable_reason` is None)."""
     return unavailable_reason() is None
 
 
 def solve(problem: ConicProblem, settings: SolverSettings) -> SolverOutput:
+    """Solve the neutral conic ``problem`` (``min q^T x``, ``A x + s = b``, ``s`` in the cones) with Clarabel.
+
+    ``settings`` are the shared :class:`~netbarrier.solvers.SolverSettings`.  Returns the
+    :class:`~netbarrier.solvers.SolverOutput` with ``x``, ``s``, ``z`` in the neutral problem's
+    layout and the solver's status mapped to :class:`~netbarrier.solvers.SolverStatus`; raises
+    SolverUnavailableError when Clarabel is missing.
+    """
     clarabel = _module()
     cones = []
     for cone in problem.cones:

@@ -25,6 +25,8 @@ class FakeSolver:
         Status to report (default optimal).
     answer : callable, optional
         ``problem -> x`` computed per call; overrides ``x``.
+    calls : list
+        Every problem passed to :meth:`solve`, in order (filled by the solver).
     """
 
     x: np.ndarray | None = None
@@ -33,6 +35,7 @@ class FakeSolver:
     calls: list = field(default_factory=list)
 
     def solve(self, problem: ConicProblem, settings: SolverSettings) -> SolverOutput:
+        """Record ``problem`` and return the configured ``x`` (or ``answer(problem)``) with ``status``; ``settings`` are ignored."""
         self.calls.append(problem)
         x = self.answer(problem) if self.answer is not None else self.x
         x = None if x is None else np.asarray(x, dtype=float)

@@ -25,6 +25,7 @@ NAME = "mosek"
 
 @lru_cache(maxsize=1)
 def unavailable_reason() -> str | None:
+    """Why MOSEK cannot be used here (one line, with the install hint), or None when it can."""
     try:
         import mosek
     except ImportError:
@@ -40,11 +41,16 @@ def unavailable_reason() -> str | None:
 
 
 def is_available() -> bool:
+    """Whether MOSEK can be used (:func:`unavailable_reason` is None)."""
     return unavailable_reason() is None
 
 
 def lower_triangle_entries(full_row: np.ndarray, order: int):
-    """``(i, j, value)`` with ``i >= j`` of ``A_bar`` for coefficients on ``vec(X)`` (column-major)."""
+    """``(i, j, value)`` with ``i >= j`` of ``A_bar`` for coefficients on ``vec(X)`` (column-major).
+
+    ``full_row`` holds one row's ``order * order`` coefficients on the block's full
+    vectorisation; the result is the symmetrised lower triangle's nonzero entries.
+    """
     a = np.asarray(full_row, dtype=float).reshape(order, order, order="F")
     sym = (a + a.T) / 2
     i, j = np.tril_indices(order)
@@ -65,6 +71,13 @@ def _status(mosek, task) -> tuple[SolverStatus, str]:
 
 
 def solve(problem: ConicProblem, settings: SolverSettings) -> SolverOutput:
+    """Solve the neutral conic ``problem`` (``min q^T x``, ``A x + s = b``, ``s`` in the cones) with MOSEK.
+
+    ``settings`` are the shared :class:`~netbarrier.solvers.SolverSettings` (through :func:`~netbarrier.solvers.sdpa_backend.reduce`).  Returns the
+    :class:`~netbarrier.solvers.SolverOutput` with ``x``, ``s``, ``z`` in the neutral problem's
+    layout and the solver's status mapped to :class:`~netbarrier.solvers.SolverStatus`; raises
+    SolverUnavailableError when MOSEK is missing.
+    """
     if not is_available():
         raise SolverUnavailableError(unavailable_reason())
     import mosek

@@ -29,6 +29,7 @@ STATUS_MAP = {
 
 
 def unavailable_reason() -> str | None:
+    """Why SCS cannot be used here (one line, with the install hint), or None when it can."""
     try:
         import scs  # noqa: F401
     except ImportError:
@@ -37,11 +38,13 @@ def unavailable_reason() -> str | None:
 
 
 def is_available() -> bool:
+    """Whether SCS can be used (:func:`unavailable_reason` is None)."""
     return unavailable_reason() is None
 
 
 def lower_from_upper(order: int) -> np.ndarray:
-    """``perm[p]``: upper-triangle index of the p-th lower-triangle (column-major) entry."""
+    """``perm[p]``: upper-triangle index of the p-th lower-triangle (column-major) entry
+    of an ``order x order`` block."""
     perm = []
     for col in range(order):
         for row in range(col, order):
@@ -50,6 +53,14 @@ def lower_from_upper(order: int) -> np.ndarray:
 
 
 def solve(problem: ConicProblem, settings: SolverSettings) -> SolverOutput:
+    """Solve the neutral conic ``problem`` (``min q^T x``, ``A x + s = b``, ``s`` in the cones) with SCS.
+
+    ``settings`` are the shared :class:`~netbarrier.solvers.SolverSettings` (SCS gets
+    ``100 * max_iterations``).  Returns the
+    :class:`~netbarrier.solvers.SolverOutput` with ``x``, ``s``, ``z`` in the neutral problem's
+    layout and the solver's status mapped to :class:`~netbarrier.solvers.SolverStatus`; raises
+    SolverUnavailableError when SCS is missing.
+    """
     if not is_available():
         raise SolverUnavailableError(unavailable_reason())
     import scs

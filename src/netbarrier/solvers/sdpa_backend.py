@@ -42,6 +42,7 @@ STATUS_MAP = {
 
 
 def unavailable_reason() -> str | None:
+    """Why SDPA cannot be used here (one line, with the install hint), or None when it can."""
     try:
         import sdpap  # noqa: F401
     except ImportError:
@@ -50,6 +51,7 @@ def unavailable_reason() -> str | None:
 
 
 def is_available() -> bool:
+    """Whether SDPA can be used (:func:`unavailable_reason` is None)."""
     return unavailable_reason() is None
 
 
@@ -61,7 +63,9 @@ def _is_identity_block(block: sp.csr_matrix, b: np.ndarray) -> np.ndarray | None
 
 
 def reduce(problem: ConicProblem):
-    """The SDPAP data and the column map of the reduction (see module doc)."""
+    """The SDPAP data and the column map of the reduction of the neutral ``problem`` (see module doc).
+
+    Returns ``(A, b, c, (n_free, n_l, block sizes), T)`` with ``x = T y``."""
     A = sp.csr_matrix(problem.A)
     n = A.shape[1]
     owner = np.full(n, -1)  # -1 free, 0 nonnegative, k>0 PSD block k
@@ -132,6 +136,13 @@ def reduce(problem: ConicProblem):
 
 
 def solve(problem: ConicProblem, settings: SolverSettings) -> SolverOutput:
+    """Solve the neutral conic ``problem`` (``min q^T x``, ``A x + s = b``, ``s`` in the cones) with SDPA.
+
+    ``settings`` are the shared :class:`~netbarrier.solvers.SolverSettings` (through the reduction of :func:`reduce`).  Returns the
+    :class:`~netbarrier.solvers.SolverOutput` with ``x``, ``s``, ``z`` in the neutral problem's
+    layout and the solver's status mapped to :class:`~netbarrier.solvers.SolverStatus`; raises
+    SolverUnavailableError when SDPA is missing.
+    """
     if not is_available():
         raise SolverUnavailableError(unavailable_reason())
     import sdpap

@@ -25,6 +25,8 @@ def solve_program(program: SOSProgram, solver=None, settings: SolverSettings | N
 
     Parameters
     ----------
+    program : SOSProgram
+        The program to compile (:func:`~netbarrier.sos.compile.compile_program`) and solve.
     solver : str or backend object, optional
         ``"clarabel"`` (default), ``"scs"``, ``"sdpa"``, ``"mosek"`` or an object with ``solve``.
     settings : SolverSettings, optional
@@ -40,6 +42,8 @@ def solve_program(program: SOSProgram, solver=None, settings: SolverSettings | N
         Initial relative objective slack of the interior re-solve (default ``1e-7``); it grows
         tenfold while the margin is too small to absorb the residual, up to ``max_interior_slack``
         (default ``1e-3``).  The slack actually used is in ``result.output.extra``.
+    max_interior_slack : float
+        The largest objective slack of the interior re-solve (default ``1e-3``).
     retry_tolerances : sequence of float
         When the solver stops "almost optimal", re-solve with these (looser) tolerances in
         turn (default ``(1e-8, 1e-7)``).  An "optimal" answer at a looser tolerance is

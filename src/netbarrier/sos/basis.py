@@ -71,7 +71,8 @@ def _diagonal_consistent(basis: np.ndarray, support: np.ndarray) -> np.ndarray:
 def gram_basis(support: np.ndarray, rule: str = "newton") -> np.ndarray:
     """Half-degree Gram basis for a polynomial whose support is ``support``.
 
-    ``support`` must be canonical (sorted, unique) exponent rows.
+    ``support`` must be canonical (sorted, unique) exponent rows; ``rule`` is the pruning rule
+    (``"newton"``, the default, ``"diagonal"`` or ``"none"``; see the module table).
     """
     if rule not in PRUNING_RULES:
         raise SOSProgramError(f"unknown basis pruning rule {rule!r}; expected one of {PRUNING_RULES}")

@@ -34,7 +34,11 @@ def _pad(matrix, width):
 
 @dataclass(frozen=True, eq=False)
 class CompiledProgram:
-    """A conic problem plus what is needed to map its solution back."""
+    """A conic problem plus what is needed to map its solution back.
+
+    ``problem`` is the :class:`~netbarrier.sos.conic.ConicProblem`, ``blocks`` the program's
+    decision blocks (their columns in ``x``) and ``main_gram_blocks`` the names of the main Gram
+    block of each SOS constraint (the ones the interior re-solve gives a margin)."""
 
     problem: ConicProblem
     blocks: tuple[DecisionBlock, ...]
@@ -47,17 +51,21 @@ class CompiledProgram:
 
     @property
     def width(self) -> int:
+        """The number of columns of the conic problem (the decision vector's length, plus any extra columns of a reduction)."""
         return self.problem.A.shape[1]
 
     def decisions(self, x: np.ndarray) -> np.ndarray:
+        """The program's decision vector: the first :attr:`width` entries of the solver's ``x``."""
         return np.asarray(x, dtype=float)[: self.width]
 
     def gram(self, block: DecisionBlock, x: np.ndarray) -> np.ndarray:
+        """The symmetric Gram matrix of the Gram decision ``block``, read from the solver's ``x`` (:func:`~netbarrier.sos.conic.smat`)."""
         if block.kind != "gram":
             raise SOSProgramError(f"decision block {block.name!r} is not a Gram block")
         return smat(np.asarray(x)[block.columns], block.order)
 
     def objective(self, x: np.ndarray) -> float:
+        """The user's objective at the solver's ``x`` (sign and constant offset restored)."""
         p = self.problem
         return float(p.objective_sign * (p.q @ x) + p.objective_offset)
 
@@ -115,7 +123,8 @@ def with_gram_margin(problem: ConicProblem, objective_bound: float | None, margi
                      margin_cap: float = 1.0, floor: float = 0.0) -> ConicProblem:
     """Reduction for the *interior* re-solve: maximise a common Gram margin ``t``.
 
-    ``margin_blocks`` flags, per PSD cone in order, whether it gets the margin
+    ``problem`` is the compiled problem, ``objective_bound`` the bound on ``q^T x`` (None: no
+    bound) and ``margin_cap`` the cap of ``t`` (default 1).  ``margin_blocks`` flags, per PSD cone in order, whether it gets the margin
     (default: all).  The other Gram matrices get the fixed margin ``floor``
     (``Q - floor I >= 0``); the validator shifts multiplier Gram matrices that are
     not PSD and absorbs the shift into the residual of the main one, so a small

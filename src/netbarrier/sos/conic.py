@@ -21,6 +21,8 @@ SQRT2 = np.sqrt(2.0)
 
 
 class ConeKind(str, Enum):
+    """The cone kinds of ``K``, in the order they appear: zero (equalities), nonnegative, PSD triangle."""
+
     ZERO = "zero"
     NONNEGATIVE = "nonnegative"
     PSD_TRIANGLE = "psd-triangle"
@@ -28,34 +30,41 @@ class ConeKind(str, Enum):
 
 @dataclass(frozen=True)
 class Cone:
-    """One cone of ``K``: ``dim`` is the number of rows it spans, ``order`` the matrix order (PSD only)."""
+    """One cone of ``K``: ``dim`` is the number of rows it spans, ``order`` the matrix order (PSD only).
+
+    ``kind`` is its :class:`ConeKind`; for the zero and nonnegative cones ``order`` is the number
+    of rows."""
 
     kind: ConeKind
     order: int
 
     @property
     def dim(self) -> int:
+        """The rows the cone spans: ``order (order + 1) / 2`` for a PSD triangle, ``order`` otherwise."""
         return self.order * (self.order + 1) // 2 if self.kind is ConeKind.PSD_TRIANGLE else self.order
 
 
 def triangle_size(order: int) -> int:
+    """``order (order + 1) / 2``: the entries of the upper triangle of an ``order x order`` matrix."""
     return order * (order + 1) // 2
 
 
 def svec_indices(order: int) -> tuple[np.ndarray, np.ndarray]:
-    """Row and column of each svec entry (upper triangle, column-major)."""
+    """Row and column of each svec entry of an ``order x order`` matrix (upper triangle, column-major)."""
     cols = np.repeat(np.arange(order), np.arange(1, order + 1))
     rows = np.concatenate([np.arange(j + 1) for j in range(order)]) if order else np.zeros(0, np.int64)
     return rows, cols
 
 
 def svec(matrix: np.ndarray) -> np.ndarray:
+    """The scaled upper triangle of the symmetric ``matrix``, column by column, off-diagonal entries times ``sqrt(2)`` (inner products are kept)."""
     rows, cols = svec_indices(matrix.shape[0])
     scale = np.where(rows == cols, 1.0, SQRT2)
     return matrix[rows, cols] * scale
 
 
 def smat(vector: np.ndarray, order: int) -> np.ndarray:
+    """The symmetric ``order x order`` matrix of an svec ``vector`` (the inverse of :func:`svec`)."""
     rows, cols = svec_indices(order)
     values = np.asarray(vector, dtype=float) / np.where(rows == cols, 1.0, SQRT2)
     out = np.zeros((order, order))
@@ -89,15 +98,18 @@ class ConicProblem:
 
     @property
     def shape(self) -> tuple[int, int]:
+        """``(rows, variables)`` of ``A``."""
         return self.A.shape
 
     def cone_slices(self):
+        """Yield ``(cone, slice of rows)`` for every cone, in order."""
         start = 0
         for cone in self.cones:
             yield cone, slice(start, start + cone.dim)
             start += cone.dim
 
     def describe(self) -> dict:
+        """A JSON-ready size summary: variables, rows, nonzeros, cones per kind and the largest PSD order."""
         counts: dict[str, int] = {}
         for cone in self.cones:
             counts[cone.kind.value] = counts.get(cone.kind.value, 0) + 1

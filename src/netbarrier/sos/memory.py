@@ -78,7 +78,7 @@ def memory_budget() -> tuple[float | None, str]:
 
 
 def check_memory(problem: ConicProblem) -> float:
-    """Raise :class:`ProblemTooLarge` when the estimate exceeds the budget; returns the estimate."""
+    """Raise :class:`ProblemTooLarge` when the estimate for ``problem`` exceeds the budget; returns the estimate (bytes)."""
     need = estimate_solver_memory(problem)
     budget, source = memory_budget()
     if budget is not None and need > budget:

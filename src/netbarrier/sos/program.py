@@ -91,7 +91,8 @@ class DecisionBlock:
     """A contiguous range of decision columns.
 
     ``kind`` is ``"free"``, ``"nonnegative"`` or ``"gram"``; a Gram block holds
-    ``svec(Q)`` of a PSD matrix ``Q`` indexed by ``basis`` (its monomials).
+    ``svec(Q)`` of a PSD matrix ``Q`` indexed by ``basis`` (its monomials).  ``name`` is unique in
+    the program; the block's columns are ``start .. start + size - 1``.
     """
 
     name: str
@@ -102,16 +103,22 @@ class DecisionBlock:
 
     @property
     def columns(self) -> slice:
+        """The block's decision columns, as a slice of the decision vector."""
         return slice(self.start, self.start + self.size)
 
     @property
     def order(self) -> int:
+        """The order of the Gram matrix (the size of ``basis``; 0 without a basis)."""
         return 0 if self.basis is None else self.basis.shape[0]
 
 
 @dataclass(frozen=True, eq=False)
 class Rescaling:
-    """``z_j = center_j + half_width_j * t_j`` on the listed coordinates, identity elsewhere."""
+    """``z_j = center_j + half_width_j * t_j`` on the listed coordinates, identity elsewhere.
+
+    ``variables`` are the rescaled coordinates (a box's), ``center`` and ``half_width`` one number
+    each: the box maps to ``t in [-1, 1]``.
+    """
 
     variables: tuple[str, ...]
     center: np.ndarray
@@ -126,7 +133,7 @@ class Rescaling:
         return shift, scale
 
     def apply(self, poly, space):
-        """``p(center + half_width * t)`` for a numeric or parametric polynomial over ``space``."""
+        """``p(center + half_width * t)`` for a numeric or parametric polynomial ``poly`` over ``space``."""
         shift, scale = self.coefficients(tuple(space))
         if not isinstance(poly, ParametricPolynomial):
             return poly.rescale(shift, scale)
@@ -167,6 +174,10 @@ class SOSConstraint:
     ``weights[b]`` multiplies Gram block ``blocks[b]`` (``weights[0] == 1``).
     ``reference``, when given, recomputes the constrained polynomial from the
     decision values by an independent code path (used by the validator).
+
+    ``name`` is the condition's unique name, ``expression`` the constrained polynomial,
+    ``domain`` its set (None: global SOS), ``rescaling`` the box rescaling of the Putinar
+    certificate (None: none) and ``scaled_expression`` the expression in rescaled coordinates.
     """
 
     name: str
@@ -194,6 +205,8 @@ class EqualityConstraint:
 
 @dataclass(frozen=True, eq=False)
 class InequalityConstraint:
+    """``expression >= 0`` for a scalar (degree 0) affine ``expression`` of the decisions; ``name`` is unique in the program."""
+
     name: str
     expression: ParametricPolynomial
 
@@ -210,6 +223,21 @@ class SOSProgram:
         Gram basis pruning rule (default ``"newton"``), see :mod:`netbarrier.sos.basis`.
     rescale_boxes : bool
         Rescale box coordinates to ``[-1, 1]`` in Putinar conditions (default True).
+
+    Attributes
+    ----------
+    blocks : list of DecisionBlock
+        The decision blocks in column order (filled by ``new_*`` and the constraints).
+    sos_constraints : list of SOSConstraint
+        The SOS and Putinar conditions.
+    equalities : list of EqualityConstraint
+        The coefficient identities (the certificates' and the user's).
+    inequalities : list of InequalityConstraint
+        The scalar inequalities.
+    objective : ParametricPolynomial or None
+        The objective (a scalar), set by :meth:`minimize` or :meth:`maximize`.
+    objective_sign : float
+        ``+1`` to minimise, ``-1`` to maximise.
     """
 
     variables: tuple[str, ...]
@@ -231,6 +259,7 @@ class SOSProgram:
     # ------------------------------------------------------------- decisions
     @property
     def width(self) -> int:
+        """The number of decision columns allocated so far."""
         return self.blocks[-1].start + self.blocks[-1].size if self.blocks else 0
 
     def _claim(self, name: str) -> str:
@@ -247,7 +276,8 @@ class SOSProgram:
         return block
 
     def monomials(self, variables, max_degree: int, min_degree: int = 0) -> np.ndarray:
-        """Exponent rows (over the program's variables) of all monomials in ``variables``."""
+        """Exponent rows (over the program's variables) of all monomials in ``variables``
+        of total degree ``min_degree`` (default 0) to ``max_degree``, in canonical order."""
         variables = check_variables(variables)
         unknown = [v for v in variables if v not in self.variables]
         if unknown:
@@ -258,20 +288,20 @@ class SOSProgram:
         return out
 
     def new_scalar(self, name: str, nonnegative: bool = False) -> ParametricPolynomial:
-        """A decision scalar, as a constant parametric polynomial."""
+        """A decision scalar called ``name``, as a constant parametric polynomial (``nonnegative``: ``>= 0``)."""
         block = self._add_block(name, "nonnegative" if nonnegative else "free", 1)
         return ParametricPolynomial.decision_combination(
             np.zeros((1, len(self.variables)), np.int64), self.variables, block.start
         )
 
     def new_polynomial(self, name: str, monomials) -> ParametricPolynomial:
-        """``sum_t d_t z^monomials[t]`` with fresh free coefficients ``d``."""
+        """``sum_t d_t z^monomials[t]`` with fresh free coefficients ``d`` (one block called ``name``)."""
         basis = self._check_basis(monomials)
         block = self._add_block(name, "free", basis.shape[0], basis)
         return ParametricPolynomial.decision_combination(basis, self.variables, block.start)
 
     def new_sos_polynomial(self, name: str, half_basis) -> ParametricPolynomial:
-        """``m(z)^T Q m(z)`` with a fresh PSD Gram matrix ``Q`` over ``half_basis``."""
+        """``m(z)^T Q m(z)`` with a fresh PSD Gram matrix ``Q`` (a block called ``name``) over ``half_basis``."""
         basis = self._check_basis(half_basis)
         block = self._add_block(name, "gram", triangle_size(basis.shape[0]), basis)
         return gram_polynomial(block, self.variables)
@@ -303,7 +333,11 @@ class SOSProgram:
         return expr
 
     def add_sos(self, expr, name: str, reference=None) -> SOSConstraint:
-        """Require ``expr`` to be a sum of squares (so ``expr >= 0`` everywhere)."""
+        """Require ``expr`` to be a sum of squares (so ``expr >= 0`` everywhere).
+
+        ``name`` names the condition (unique in the program).  ``reference``, optional, is
+        ``decisions -> Polynomial``: the same polynomial by an independent code path, which the
+        validator uses instead of ``expr``."""
         return self._add_certificate(expr, None, name, None, reference)
 
     def add_nonnegative_on(self, expr, domain, name: str, multiplier_degree: int | None = None,
@@ -312,9 +346,18 @@ class SOSProgram:
 
         Parameters
         ----------
+        expr : ParametricPolynomial or Polynomial
+            The polynomial required nonnegative.
+        domain : Box or SemialgebraicSet
+            The set ``{g_k >= 0}`` (required; use :meth:`add_sos` for a global condition).
+        name : str
+            The condition's name (unique in the program).
         multiplier_degree : int, optional
             Degree of every SOS multiplier ``s_k`` (even).  Default: the largest even
             number with ``deg s_k + deg g_k <= 2 * ceil(deg expr / 2)``.
+        reference : callable, optional
+        ``decisions -> Polynomial``: the constrained polynomial recomputed by an independent code
+        path, which the validator uses instead of ``expr`` (default None: ``expr``).
         """
         if domain is None:
             raise SOSProgramError(f"constraint {name!r}: a set is required; use add_sos for a global condition")
@@ -333,13 +376,13 @@ class SOSProgram:
         return self._add_certificate(expr, domain, name, multiplier_degree, reference)
 
     def add_equality(self, expr, name: str) -> EqualityConstraint:
-        """Require every coefficient of ``expr`` to vanish."""
+        """Require every coefficient of ``expr`` to vanish (a condition called ``name``)."""
         con = EqualityConstraint(self._claim(name), self._as_parametric(expr, f"equality {name!r}"))
         self.equalities.append(con)
         return con
 
     def add_inequality(self, expr, name: str) -> InequalityConstraint:
-        """Require the affine scalar ``expr`` (degree 0) to be ``>= 0``."""
+        """Require the affine scalar ``expr`` (degree 0) to be ``>= 0`` (a condition called ``name``)."""
         expr = self._as_parametric(expr, f"inequality {name!r}")
         if not expr.is_constant():
             raise SOSProgramError(
@@ -350,9 +393,11 @@ class SOSProgram:
         return con
 
     def minimize(self, expr) -> None:
+        """Minimise the scalar ``expr`` (a degree-0 expression of the decisions)."""
         self._set_objective(expr, 1.0)
 
     def maximize(self, expr) -> None:
+        """Maximise the scalar ``expr`` (a degree-0 expression of the decisions)."""
         self._set_objective(expr, -1.0)
 
     def _set_objective(self, expr, sign):
@@ -436,7 +481,7 @@ def _scaled_inequalities(domain: SemialgebraicSet, rescaling: Rescaling | None, 
 
 
 def scaled_inequalities(domain: SemialgebraicSet, rescaling: Rescaling | None, space) -> list[Polynomial]:
-    """The set's inequalities in rescaled coordinates; box ones as ``(t - lo')(hi' - t)``."""
+    """The inequalities of ``domain`` in the coordinates of ``rescaling`` (None: unscaled), over ``space``; box ones as ``(t - lo')(hi' - t)``."""
     out = []
     forward = rescaling.forward(space) if rescaling is not None else None
     for g in domain.inequalities:
@@ -458,7 +503,7 @@ def _gram_key(block: DecisionBlock, space) -> tuple:
 
 
 def gram_polynomial(block: DecisionBlock, space) -> ParametricPolynomial:
-    """``m^T Q m`` with ``svec(Q)`` in the block's columns (off-diagonals count twice; memoised)."""
+    """``m^T Q m`` with ``svec(Q)`` in the block's columns (off-diagonals count twice; memoised), over ``space``."""
     return _GRAM.get(_gram_key(block, space), lambda: _read_only(_gram_polynomial(block, space)))
 
 
