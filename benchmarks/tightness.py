@@ -14,7 +14,7 @@ degree), ``acc_estimated_n1000_strict_safety`` (null when nothing verifies) and
 Kinds: the static barrier (c-martingale), the time-varying barrier ``B_0..B_T`` and the tube
 (SPEC 2.4, functional truncation).
 
-Usage: ``python benchmarks/tightness.py [--degrees 2 4 6 8 10 12] [--quick]``
+Usage: ``python benchmarks/tightness.py [--degrees 2 4 6 8 10 12 16 20] [--quick]``
 """
 
 from __future__ import annotations
@@ -30,36 +30,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from oracles import first_passage_1d  # noqa: E402
+from oracles import first_passage_1d, scalar_exact_text  # noqa: E402
 
 from netbarrier.certificates import BarrierOptions, synthesize_local_barrier  # noqa: E402
 from netbarrier.io import load_model  # noqa: E402
 from netbarrier.io.model_file import loads_model  # noqa: E402
-
-SCALAR = """
-[model]
-name = "scalar_{tag}"
-horizon = {T}
-[types.cell]
-states = ["x"]
-inputs = []
-process_noise = ["n"]
-dynamics = ["{a}*x + {sigma}*n"]
-internal_output = ["x"]
-[types.cell.sets]
-state = {{ lower = [{lo}], upper = [{hi}] }}
-input = {{ lower = [], upper = [] }}
-initial = {{ lower = [{x0lo}], upper = [{x0hi}] }}
-unsafe = [{{ lower = [{lo}], upper = [{blo}] }}, {{ lower = [{bhi}], upper = [{hi}] }}]
-[types.cell.noise]
-process = {{ kind = "gaussian", std = [1.0] }}
-[types.cell.estimator]
-kind = "exact"
-[network]
-type = "cell"
-count = 1
-topology = "none"
-"""
 
 # (a, sigma, c, T, x0): a moderate case, a slow mode, a rare event, a short horizon
 CASES = [(0.9, 0.1, 1.0, 10, 0.5), (0.98, 0.05, 1.0, 20, 0.5), (0.5, 0.25, 1.0, 10, 0.3), (1.0, 0.2, 1.0, 5, 0.2)]
@@ -67,9 +42,7 @@ BAND = 1e-3  # X_b is the band of width BAND inside the boundary of X = [-c, c]
 
 
 def scalar_model(a, sigma, c, T, x0):
-    text = SCALAR.format(tag=f"{a}_{sigma}_{T}", a=a, sigma=sigma, T=T, lo=-c, hi=c, x0lo=-x0, x0hi=x0,
-                         blo=-c + BAND, bhi=c - BAND)
-    return loads_model(text, "scalar.toml")
+    return loads_model(scalar_exact_text(a, sigma, c, T, x0, BAND), "scalar.toml")
 
 
 def exact_worst(a, sigma, c, T, x0) -> float:
@@ -110,7 +83,7 @@ def _row(case, kind, degree, status, bound, seconds):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--degrees", type=int, nargs="+", default=[2, 4, 6, 8, 10, 12])
+    parser.add_argument("--degrees", type=int, nargs="+", default=[2, 4, 6, 8, 10, 12, 16, 20])
     parser.add_argument("--quick", action="store_true", help="the first case only, and no ACC witness")
     args = parser.parse_args()
     rows = []

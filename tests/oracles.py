@@ -23,3 +23,39 @@ def first_passage_1d(a: float, sigma: float, c: float, horizon: int, x0: float, 
     for _ in range(horizon - 1):
         q = kernel @ q
     return float(1.0 - np.dot(w, q))
+
+
+# A fully observed scalar cell x+ = a x + sigma n on X = [-c, c], X_b the band of width ``band``
+# inside the boundary: netbarrier's form of the case first_passage_1d computes exactly.
+SCALAR_EXACT = """
+[model]
+name = "scalar"
+horizon = {T}
+[types.cell]
+states = ["x"]
+inputs = []
+process_noise = ["n"]
+dynamics = ["{a}*x + {sigma}*n"]
+internal_output = ["x"]
+[types.cell.sets]
+state = {{ lower = [{lo}], upper = [{hi}] }}
+input = {{ lower = [], upper = [] }}
+initial = {{ lower = [-{x0}], upper = [{x0}] }}
+unsafe = [{{ lower = [{lo}], upper = [{blo}] }}, {{ lower = [{bhi}], upper = [{hi}] }}]
+[types.cell.noise]
+process = {{ kind = "gaussian", std = [1.0] }}
+[types.cell.estimator]
+kind = "exact"
+[network]
+type = "cell"
+count = 1
+topology = "none"
+[certificate]
+kinds = {kinds}
+"""
+
+
+def scalar_exact_text(a, sigma, c, horizon, x0, band=1e-3, kinds='["barrier"]') -> str:
+    """The TOML of the fully observed scalar cell (see :data:`SCALAR_EXACT`)."""
+    return SCALAR_EXACT.format(a=a, sigma=sigma, T=horizon, lo=-c, hi=c, x0=x0, blo=-c + band, bhi=c - band,
+                               kinds=kinds)

@@ -13,45 +13,17 @@ from netbarrier.simulate import simulate
 
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
-from oracles import first_passage_1d  # noqa: E402
-
-SCALAR = """
-[model]
-name = "scalar"
-horizon = {T}
-[types.cell]
-states = ["x"]
-inputs = []
-process_noise = ["n"]
-dynamics = ["{a}*x + {sigma}*n"]
-internal_output = ["x"]
-[types.cell.sets]
-state = {{ lower = [-1.0], upper = [1.0] }}
-input = {{ lower = [], upper = [] }}
-initial = {{ lower = [-{x0}], upper = [{x0}] }}
-unsafe = [{{ lower = [-1.0], upper = [-0.999] }}, {{ lower = [0.999], upper = [1.0] }}]
-[types.cell.noise]
-process = {{ kind = "gaussian", std = [1.0] }}
-[types.cell.estimator]
-kind = "exact"
-[network]
-type = "cell"
-count = 1
-topology = "none"
-[certificate]
-kinds = {kinds}
-"""
-
+from oracles import first_passage_1d, scalar_exact_text  # noqa: E402
 
 def scalar(a=0.9, sigma=0.1, T=10, x0=0.5, kinds='["barrier"]'):
-    return loads_model(SCALAR.format(a=a, sigma=sigma, T=T, x0=x0, kinds=kinds), "scalar.toml")
+    return loads_model(scalar_exact_text(a, sigma, 1.0, T, x0, kinds=kinds), "scalar.toml")
 
 
 def exact_worst(a, sigma, T, x0):
     return max(first_passage_1d(a, sigma, 0.999, T, z) for z in np.linspace(0, x0, 5))
 
 
-@pytest.mark.parametrize("kind", ["barrier", "time-varying"])
+@pytest.mark.parametrize("kind", ["barrier", pytest.param("time-varying", marks=pytest.mark.slow)])
 def test_fully_observed_bound_is_above_the_exact_probability(kind):
     model = scalar()
     sub, est = model.subsystem("cell")
@@ -95,7 +67,7 @@ def test_fully_observed_simulation_keeps_estimate_equal_to_state():
 
 
 def test_exact_kind_refuses_approach_b_and_estimator_data():
-    text = SCALAR.format(a=0.9, sigma=0.1, T=10, x0=0.5, kinds='["barrier"]')
+    text = scalar_exact_text(0.9, 0.1, 1.0, 10, 0.5)
     with pytest.raises(ValueError, match="approach B"):
         loads_model(text.replace('kinds = ["barrier"]', 'kinds = ["barrier"]\napproaches = ["A", "B"]'), "s.toml")
     with pytest.raises(ValueError, match="estimator.gain"):
@@ -104,6 +76,7 @@ def test_exact_kind_refuses_approach_b_and_estimator_data():
         loads_model(text.replace('kinds = ["barrier"]', 'kinds = ["barrier", "sometimes"]'), "s.toml")
 
 
+@pytest.mark.slow
 def test_tube_kind_certifies_the_estimated_platoon(tmp_path):
     """SPEC 8's realistic initial estimate: the network tube certifies the strict event."""
     from netbarrier.pipeline import certify_approach
@@ -121,7 +94,7 @@ def test_tube_kind_certifies_the_estimated_platoon(tmp_path):
 
 def test_cli_run_prints_progress_and_paths(tmp_path, capsys):
     path = tmp_path / "scalar.toml"
-    path.write_text(SCALAR.format(a=0.9, sigma=0.1, T=5, x0=0.5, kinds='["barrier"]'))
+    path.write_text(scalar_exact_text(0.9, 0.1, 1.0, 5, 0.5))
     assert main(["run", str(path), "--out", str(tmp_path / "out"), "--runs", "200"]) == 0
     captured = capsys.readouterr()
     phases = [line.split("] ", 1)[1].split(":")[0] for line in captured.err.splitlines() if line.startswith("[")]
@@ -140,12 +113,13 @@ def test_library_run_result():
     assert "nb-card" in card and "0.949802" in card  # the certified safety of the sound union
 
 
+@pytest.mark.slow
 def test_check_and_simulate_summaries(tmp_path, capsys):
     hetero = ROOT.parent / "examples" / "platoon_heterogeneous.toml"
     assert main(["check", str(hetero)]) == 0
     assert len(capsys.readouterr().out.splitlines()) < 20
     path = tmp_path / "scalar.toml"
-    path.write_text(SCALAR.format(a=0.9, sigma=0.1, T=5, x0=0.5, kinds='["barrier"]'))
+    path.write_text(scalar_exact_text(0.9, 0.1, 1.0, 5, 0.5))
     assert main(["simulate", str(path), "--runs", "20", "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "unsafe_or_exit" in out and "frequency" in out
