@@ -163,6 +163,7 @@ def exact_hit_probability(a, std, c, x0, horizon):
     return hit
 
 
+@pytest.mark.slow
 def test_scalar_certificate_bounds_exact_probability():
     a, std, c, x0, T = 0.8, 0.2, 1.0, 0.2, 3
     sub, est, ctrl = scalar_network(a, std, c, x0)

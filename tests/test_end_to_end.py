@@ -31,6 +31,7 @@ def run_output(small_model, tmp_path_factory):
     return code, json.loads(buffer.getvalue().strip().splitlines()[-1]), out
 
 
+@pytest.mark.slow
 def test_run_exit_code_and_summary_keys(run_output):
     code, data, _ = run_output
     assert code == 0
@@ -52,6 +53,7 @@ def test_run_exit_code_and_summary_keys(run_output):
         assert all(not c["contradicted"] for c in block["contradictions"])
 
 
+@pytest.mark.slow
 def test_report_files_name_each_guarantee(run_output):
     _, _, out = run_output
     text = (out / "report.md").read_text()
@@ -107,6 +109,7 @@ def test_readme_python_equivalent(small_model):
     assert mc.runs == 50
 
 
+@pytest.mark.slow
 def test_heterogeneous_parallel_equals_serial(tmp_path):
     from netbarrier.io import load_model
     from netbarrier.pipeline import certify_approach

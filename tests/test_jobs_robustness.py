@@ -220,6 +220,7 @@ def test_revalidation_runs_in_the_pool_too(solved, fresh_cache):
 
 
 # ------------------------------------------------------------------ item 12a: a dying worker
+@pytest.mark.slow
 def test_a_dying_worker_fails_only_its_own_problem(monkeypatch):
     import _crashing_worker
 
@@ -299,6 +300,7 @@ def test_a_cache_that_stops_accepting_writes_warns_and_the_run_goes_on(tmp_path)
     assert not list(cache.directory.rglob("*.json"))  # after the failure the cache stops writing
 
 
+@pytest.mark.slow
 def test_dask_missing_or_unreachable_is_an_environment_failure(tmp_path, monkeypatch, capsys):
     import netbarrier.jobs as jobs
 

@@ -41,6 +41,7 @@ def polys(draw):
     return Polynomial.from_terms(NAMES, {k: float(v) for k, v in draw(terms).items()})
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(polys(), polys())
 def test_add_mul_match_sympy(p, q):
@@ -56,6 +57,7 @@ def test_power_matches_sympy(p, k):
     same(p**k, to_sympy(p) ** k)
 
 
+@pytest.mark.slow
 @settings(max_examples=30, deadline=None)
 @given(polys(), polys(), polys(), polys())
 def test_composition_matches_sympy(p, a, b, c):

@@ -118,6 +118,7 @@ def _chromium(*args, tmp):
     return subprocess.run(cmd, capture_output=True, text=True, timeout=180)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("chromium") is None,
                     reason="Debian's chromium is not installed (.ci/run installs it); the browser check is skipped")
 def test_page_renders_in_headless_chromium(report, tmp_path):

@@ -86,6 +86,7 @@ def test_noise_std_naming_an_unknown_parameter_is_an_error():
 
 
 # ------------------------------------------------------------------ cache and executors
+@pytest.mark.slow
 def test_cache_hit_returns_identical_json(tmp_path):
     model = hetero(2)
     cache = ResultCache(tmp_path / "cache")
@@ -103,6 +104,7 @@ def test_cache_hit_returns_identical_json(tmp_path):
     assert (partial.stats.cache_hits, partial.stats.solved) == (1, 1)  # only the changed vehicle re-solves
 
 
+@pytest.mark.slow
 def test_a_corrupt_cache_entry_is_solved_again(tmp_path):
     model = hetero(1)
     cache = ResultCache(tmp_path)
@@ -113,6 +115,7 @@ def test_a_corrupt_cache_entry_is_solved_again(tmp_path):
     assert (report.stats.cache_hits, report.stats.solved) == (0, 1) and report.any_verified()
 
 
+@pytest.mark.slow
 def test_process_pool_and_dask_equal_serial():
     import distributed
 
@@ -129,6 +132,7 @@ def test_process_pool_and_dask_equal_serial():
         assert comparable(a.result) == comparable(b.result) == comparable(c.result)
 
 
+@pytest.mark.slow
 def test_a_failed_subsystem_is_named_and_the_others_finish():
     model = hetero(3)
     problems = local_problems(model, "A", barrier_options(model))
@@ -147,6 +151,7 @@ def test_a_failed_subsystem_is_named_and_the_others_finish():
     assert len(named) == 2 and named[0].startswith("vehicle [car2]") and named[1].startswith("vehicle [car3]")
 
 
+@pytest.mark.slow
 def test_cli_cache_jobs_and_cluster_errors(tmp_path, capsys, monkeypatch):
     path = tmp_path / "h2.toml"
     path.write_text(HETERO.replace("count = 1000 ", "count = 2 ").replace("runs = 1000", "runs = 20"))
@@ -162,6 +167,7 @@ def test_cli_cache_jobs_and_cluster_errors(tmp_path, capsys, monkeypatch):
 
 
 # ------------------------------------------------------------------ examples
+@pytest.mark.slow
 def test_ring_road_passes_and_strong_coupling_names_the_cycle(tmp_path, capsys):
     ring = certify_approach(load_model(ROOT / "examples" / "ring_road.toml"), "A")
     paper = next(g for g in ring.guarantees if g.semantics == "paper-max")
@@ -243,6 +249,7 @@ def test_merged_platoon_substitutes_the_edges():
     assert np.allclose(sub.process_noise_model.covariance, 1e-4 * np.eye(4))
 
 
+@pytest.mark.slow
 def test_monolithic_certificate_of_one_vehicle_is_the_local_one():
     from netbarrier.certificates import synthesize_local_barrier
     from netbarrier.monolithic import merge_network

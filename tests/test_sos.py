@@ -111,6 +111,7 @@ def random_program(rng):
     return prog, a, q
 
 
+@pytest.mark.slow
 def test_round_trip_with_fake_backend(rng):
     prog, a, q = random_program(rng)
     compiled = compile_program(prog)

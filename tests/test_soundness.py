@@ -110,6 +110,7 @@ def test_polynomial_output_deviation_is_an_outer_bound():
     assert hi <= 2 * diff.max()  # and not absurdly loose
 
 
+@pytest.mark.slow
 def test_a_steep_neighbour_output_inflates_theta():
     model = loads_model(ACC_TEXT, "acc.toml")
     sub, est = model.subsystem("vehicle")
@@ -123,6 +124,7 @@ def test_a_steep_neighbour_output_inflates_theta():
 
 
 # ---------------------------------------------------------------- 3. theta and A2 from I0
+@pytest.mark.slow
 def test_spsf_phi0_is_the_maximum_over_the_initial_errors():
     model = loads_model(ACC_TEXT, "acc.toml")
     sub, est = model.subsystem("vehicle")
@@ -323,6 +325,7 @@ def test_paper_max_never_under_a_lower_bound_key():
     assert '"useful"' not in json.dumps(check_published())
 
 
+@pytest.mark.slow
 def test_paper_numbers_only_for_the_paper_model():
     from netbarrier.published import is_paper_case_study
 

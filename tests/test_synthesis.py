@@ -37,6 +37,7 @@ def double_integrator(unsafe_from=1.5):
     return sub, luenberger(sub, [[0.8], [1.0]])
 
 
+@pytest.mark.slow
 def test_lmi_synthesis_succeeds_and_its_claims_hold_numerically():
     sub, est = double_integrator()
     opts = SynthesisOptions(decays=(0.95, 1.0), domain="strict", initial_error="box")  # approach A's X_a x X_a
@@ -68,6 +69,7 @@ def test_lmi_synthesis_succeeds_and_its_claims_hold_numerically():
     assert any(c.name.startswith("input.u") for c in cert.verification.checks)
 
 
+@pytest.mark.slow
 def test_refinement_never_returns_a_worse_bound_than_its_start():
     sub, est = double_integrator()
     lmi = synthesize_controller(sub, est, SynthesisOptions(decays=(1.0,), domain="strict"))
@@ -104,6 +106,7 @@ NO_CONTROLLER = NO_CONTROLLER.replace("count = 1000", "count = 4").replace("runs
     .replace("degree = 4", "degree = 2")
 
 
+@pytest.mark.slow
 def test_run_without_a_controller_synthesizes_one_and_simulates_it(tmp_path, capsys):
     path = tmp_path / "acc_nocontroller.toml"
     path.write_text(NO_CONTROLLER)
@@ -132,6 +135,7 @@ def test_run_without_a_controller_synthesizes_one_and_simulates_it(tmp_path, cap
     assert "controller taken from the certificate file" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_polynomial_subsystem_is_designed_from_its_linearisation():
     text = (ROOT / "examples" / "room_temperature.toml").read_text()
     text = text[:text.index("[types.room.controllers]")] + text[text.index("[network]"):]
@@ -156,6 +160,7 @@ def test_affine_controller_builds_the_law_and_refuses_a_wrong_shape():
         affine_controller(sub, est, [0.5, -2.0])
 
 
+@pytest.mark.slow
 def test_design_falls_back_to_assumed_mode_only_when_the_requested_mode_fails():
     from netbarrier.synthesis import design_controller
 

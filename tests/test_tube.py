@@ -233,7 +233,7 @@ def test_three_vehicle_chain_fixed_point_and_soundness():
     r = g.radius
     assert 2.0 < r < 2.2 and g.delta == pytest.approx(min(1.0, 30 * 2 * norm.sf(r)), rel=1e-10)
     # soundness: the chain, with truncated noise (half of it at +-r sigma), stays in the tube
-    sub = g._raw[0].subsystem
+    sub = net.instances[net.index(res.members[0][0])].subsystem
     rng = np.random.default_rng(5)
     M = 2000
     pairs = sub.initial_pairs
@@ -276,7 +276,7 @@ def test_functional_truncation_reaches_the_moonshot():
     assert g.delta <= 1e-5 and res.delta == pytest.approx(1000 * g.delta) and res.delta <= 0.01
     assert g.delta == pytest.approx(80 * norm.sf(g.radius), rel=1e-10)
     # Monte Carlo with the real (untruncated) Gaussian noise never leaves the functional tube
-    sub = g._raw[0].subsystem
+    sub = net.instances[net.index(res.members[0][0])].subsystem
     rng = np.random.default_rng(3)
     x0, xh0 = sub.initial_pairs.sample((3, 4000), rng)
     x, xh = np.stack(x0, -1), np.stack(xh0, -1)
