@@ -26,6 +26,7 @@ import numpy as np
 
 from .bounds import Bound, c_martingale, theorem_3_3, theorem_3_6
 from .errors import ModelError
+from .events import Event
 
 PAPER_MAX_WARNINGS = (
     "paper-max is NOT a sound guarantee for noisy subsystems: its proof (eq. A.2) uses "
@@ -415,7 +416,7 @@ def compose_paper_max(initial_levels, unsafe_levels, decays, offsets, gains, alp
     """
     graph = small_gain_graph(decays, gains, alphas, edges)
     cycle_gain, cycle = max_cycle_gain(graph)
-    event = "all subsystems are in their unsafe sets at one time within T (product set)"
+    event = Event.ALL_UNSAFE.description
     if cycle_gain >= 1:
         return Guarantee("paper-max", event, "small-gain-violated", None, None, None, "Assumption 5.1",
                          {"max_cycle_gain": cycle_gain, "cycle": cycle}, PAPER_MAX_WARNINGS)

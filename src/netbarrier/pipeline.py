@@ -344,9 +344,10 @@ def _paper_max(model, approach, locals_, spsfs, network) -> Guarantee:
                                     [c.unsafe_level for c, _ in per_instance], [f.decay for _, f in per_instance],
                                     [f.offset for _, f in per_instance], [f.gain for _, f in per_instance],
                                     [c.alpha for c, _ in per_instance], edges, model.horizon)
-        if g is None or attempt.status != "small-gain-violated":
-            g = attempt
-        if g.status != "small-gain-violated":
+        if g is None or (attempt.status != "small-gain-violated" and (
+                g.delta is None or (attempt.delta is not None and attempt.delta < g.delta))):
+            g = attempt  # the capped forms (every gain below 1) can also keep the scalings in range
+        if g.status == "computed-unsound":
             break
     if g is None:
         return Guarantee("paper-max", event, "not-applicable", None, None, None, "Theorems 5.2/5.3",
