@@ -194,6 +194,7 @@ def test_acc_approach_a_degree_4_verified():
     assert r.to_dict()["status"] == "verified"
 
 
+@pytest.mark.slow
 def test_acc_approach_b_error_bounded():
     model = load_model(ACC)
     inst = model.network("B").instances[0]
@@ -258,6 +259,7 @@ def test_max_composition_counterexample():
     assert "NOT a sound guarantee" in paper.warnings[0]
 
 
+@pytest.mark.slow
 def test_paper_measurement_model_is_more_conservative():
     from netbarrier.io.model_file import loads_model
 

@@ -99,6 +99,8 @@ def _full_cases():
 
 if FULL:
     CASES = CASES + _full_cases()
+# the degree-4 approach-A certificates take seconds to search: those cases are in the slow tier
+PARAMS = [pytest.param(c, marks=pytest.mark.slow) if c.degree == 4 and c.approach == "A" else c for c in CASES]
 
 
 def _library_text(example: str) -> str:
@@ -174,7 +176,7 @@ def _expected_names(case: Case, model: ModelType) -> set:
 
 
 # ------------------------------------------------------------------ the certificates hold
-@pytest.mark.parametrize("case", CASES, ids=lambda c: c.id)
+@pytest.mark.parametrize("case", PARAMS, ids=lambda c: c.id)
 def test_verified_certificate_satisfies_every_condition(case):
     model, cert = independent(case)
     checker = Checker(model, cert, samples=40000, decrease_samples=20000)
@@ -189,7 +191,7 @@ def test_verified_certificate_satisfies_every_condition(case):
 
 
 # ------------------------------------------------------------------ the checker can fail
-@pytest.mark.parametrize("case", CASES, ids=lambda c: c.id)
+@pytest.mark.parametrize("case", PARAMS, ids=lambda c: c.id)
 def test_checker_finds_violations_of_a_perturbed_certificate(case):
     model, cert = independent(case)
     label = case.approach
@@ -203,7 +205,7 @@ def test_checker_finds_violations_of_a_perturbed_certificate(case):
     assert not Checker(model, dataclasses.replace(cert, psi=0.0)).decrease().ok
 
 
-@pytest.mark.parametrize("case", CASES, ids=lambda c: c.id)
+@pytest.mark.parametrize("case", PARAMS, ids=lambda c: c.id)
 def test_checker_finds_violations_against_a_wrong_model(case):
     old, new = case.wrong_model
     text = (EXAMPLES / f"{case.example}.toml").read_text()
@@ -214,7 +216,7 @@ def test_checker_finds_violations_against_a_wrong_model(case):
 
 
 # ------------------------------------------------------------------ the checker itself
-@pytest.mark.parametrize("case", [c for c in CASES if c.example == "acc_platoon" and c.degree == 4],
+@pytest.mark.parametrize("case", [p for p, c in zip(PARAMS, CASES) if c.example == "acc_platoon" and c.degree == 4],
                          ids=lambda c: c.id)
 def test_quadrature_is_exact_and_agrees_with_monte_carlo(case):
     model, cert = independent(case)

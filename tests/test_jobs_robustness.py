@@ -210,6 +210,7 @@ def test_an_old_format_entry_is_ignored(solved, fresh_cache):
     assert fresh_cache.load(problem_key(problems[0])) is None
 
 
+@pytest.mark.slow
 def test_revalidation_runs_in_the_pool_too(solved, fresh_cache):
     _, problems, _, honest = solved
     edit_entry(entry_path(fresh_cache, problems[1]), lambda r: r["constants"].update(initial_level=0.001))

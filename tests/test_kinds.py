@@ -23,7 +23,8 @@ def exact_worst(a, sigma, T, x0):
     return max(first_passage_1d(a, sigma, 0.999, T, z) for z in np.linspace(0, x0, 5))
 
 
-@pytest.mark.parametrize("kind", ["barrier", pytest.param("time-varying", marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["barrier", "time-varying"])
 def test_fully_observed_bound_is_above_the_exact_probability(kind):
     model = scalar()
     sub, est = model.subsystem("cell")
@@ -36,6 +37,7 @@ def test_fully_observed_bound_is_above_the_exact_probability(kind):
     assert truth <= r.delta().value < 1  # a ratio below 1 would be a soundness bug
 
 
+@pytest.mark.slow
 def test_time_varying_is_tighter_than_static_on_the_horizon():
     model = scalar()
     sub, est = model.subsystem("cell")
@@ -92,6 +94,7 @@ def test_tube_kind_certifies_the_estimated_platoon(tmp_path):
     assert mc.events["unsafe_or_exit"].count == 0
 
 
+@pytest.mark.slow
 def test_cli_run_prints_progress_and_paths(tmp_path, capsys):
     path = tmp_path / "scalar.toml"
     path.write_text(scalar_exact_text(0.9, 0.1, 1.0, 5, 0.5))

@@ -29,6 +29,7 @@ Contracts (issue 12, item 9):
 from __future__ import annotations
 
 import ast
+from functools import lru_cache
 from pathlib import Path
 
 SRC = Path(__file__).resolve().parent.parent / "src"
@@ -81,7 +82,8 @@ def _type_checking_nodes(tree) -> set[int]:
     return skip
 
 
-def _imports(name: str) -> list[tuple[str, int, bool]]:
+@lru_cache(maxsize=None)
+def _imports(name: str) -> tuple[tuple[str, int, bool], ...]:
     """``(imported module, line, at module level)`` for every import statement of ``name``."""
     path = MODULES[name]
     tree = ast.parse(path.read_text(), str(path))
@@ -108,9 +110,10 @@ def _imports(name: str) -> list[tuple[str, int, bool]]:
             for alias in node.names:
                 sub = f"{target}.{alias.name}"
                 out.append((sub if sub in MODULES else target, node.lineno, id(node) in top))
-    return out
+    return tuple(out)
 
 
+@lru_cache(maxsize=None)
 def _graph(module_level_only: bool = False) -> dict[str, set[str]]:
     graph: dict[str, set[str]] = {m: set() for m in MODULES}
     for m in MODULES:
@@ -201,9 +204,9 @@ def _violations(sources, forbidden, graph) -> list[str]:
         for target, line, _ in _imports(m):
             if forbidden(target):
                 out.append(f"{m} (line {line}) imports {target}")
-        reach = _reachable(graph, m)
+        reach, direct = _reachable(graph, m), {x for x, _, _ in _imports(m)}
         for t in sorted(reach):
-            if t != m and forbidden(t) and t not in {x for x, _, _ in _imports(m)}:
+            if t != m and forbidden(t) and t not in direct:
                 out.append(f"{m} imports {t} at import time through {_path(reach, t)}")
     return out
 

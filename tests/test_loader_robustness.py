@@ -396,6 +396,7 @@ def _mutate(data, document):
     return document
 
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(st.data())
 def test_fuzz_mutated_models_load_or_raise_a_model_error(data):

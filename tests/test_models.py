@@ -179,6 +179,7 @@ def test_network_errors():
         Network((), ())
 
 
+@pytest.mark.slow
 def test_figure_is_written(tmp_path):
     from netbarrier.figures import plot_trajectories
 

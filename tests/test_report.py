@@ -15,6 +15,7 @@ from netbarrier.runner import RunOptions, run, write_outputs
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG = b"\x89PNG\r\n\x1a\n"
+pytestmark = pytest.mark.slow  # every test shares one run of the pipeline (the module fixture)
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +119,6 @@ def _chromium(*args, tmp):
     return subprocess.run(cmd, capture_output=True, text=True, timeout=180)
 
 
-@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("chromium") is None,
                     reason="Debian's chromium is not installed (.ci/run installs it); the browser check is skipped")
 def test_page_renders_in_headless_chromium(report, tmp_path):

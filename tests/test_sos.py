@@ -29,6 +29,7 @@ def test_motzkin_is_not_sos():
         result.decisions
 
 
+@pytest.mark.slow
 def test_motzkin_times_sum_of_squares_is_verified_exactly():
     x, y = variables(("x", "y"))
     prog = SOSProgram(("x", "y"))
@@ -175,6 +176,7 @@ def test_validator_rejects_corrupted_gram():
     assert "Gram" in verification.reason or "residual" in verification.reason
 
 
+@pytest.mark.slow
 def test_validator_rejects_a_bound_above_the_minimum_even_exactly():
     prog, result = solved_motzkin_bound()
     x = result.output.x.copy()

@@ -265,6 +265,7 @@ def test_three_vehicle_chain_fixed_point_and_soundness():
         x, xh = np.stack([d_next, v_next], -1), np.stack([dh_next, vh_next], -1)
 
 
+@pytest.mark.slow
 def test_functional_truncation_reaches_the_moonshot():
     """Issue 13 target: N = 1000, law A, strict, T = 10: delta_i <= 1e-5 (N delta_i <= 0.01).  The box
     truncation of SPEC 2.4 cannot reach it (delta_i ~ 1); the functional one does."""
