@@ -591,7 +591,6 @@ class Checker:
 
     # ---- inputs (input_bounds): B >= lambda where the law leaves U, on X^ (x X) x W^
     def input_conditions(self):
-        names = self.barrier_names()
         X, W = self.m.X, self.m.W
         if self.c.approach == "A":
             all_names = self.xs + self.xh + self.wh

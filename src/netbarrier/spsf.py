@@ -227,7 +227,6 @@ def quadratic_spsf(sub: Subsystem, est: Estimator, epsilon: float, horizon: int,
     if np.any(np.asarray(getattr(sub.process_noise_model, "mean", 0.0)) != 0) or \
             np.any(np.asarray(getattr(sub.measurement_noise_model, "mean", 0.0)) != 0):
         raise ModelError("the quadratic SPSF assumes zero-mean noise")
-    p = max(1, len(sub.internal_inputs))
     best, candidates = None, []
     for mu, young in itertools.product(decays, youngs):
         prog = SOSProgram(names)

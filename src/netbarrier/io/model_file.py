@@ -6,7 +6,6 @@ The reference for every key (type and default) is the README section "Model file
 
 from __future__ import annotations
 
-import math
 import reprlib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -92,7 +91,7 @@ class CertificateOptions:
     input_bounds false (true: certify ``u in U`` until the bounded event, SPEC 6), kinds
     ``["barrier"]`` (the certificate kinds searched per subsystem; the best verified one is used:
     ``"barrier"``, ``"time-varying"`` (``B_0..B_T``), ``"tube"`` (SPEC 2.4)), solver_tolerance
-    1e-9 and solver_max_iterations 200 (the SDP solver's gap/feasibility tolerance and iteration
+    1e-8 and solver_max_iterations 200 (the SDP solver's gap/feasibility tolerance and iteration
     limit).
     """
 
@@ -109,7 +108,7 @@ class CertificateOptions:
     rho: str = "bounded"
     input_bounds: bool = False
     kinds: tuple[str, ...] = ("barrier",)
-    solver_tolerance: float = 1e-9
+    solver_tolerance: float = 1e-8
     solver_max_iterations: int = 200
 
 
