@@ -333,3 +333,13 @@ def test_paper_numbers_only_for_the_paper_model():
     ring = loads_model((ROOT / "examples" / "ring_road.toml").read_text(), "ring.toml")
     assert not is_paper_case_study(ring.network())
     assert not is_paper_case_study(cells(unfed="unfed_inputs = [9.5]").network())
+
+
+def test_verify_ignores_how_a_certificate_was_searched(saved_certificates, tmp_path, capsys):
+    base, model = saved_certificates
+    saved = json.loads((base / "certificates.json").read_text())
+    saved["certificates"][0]["options"]["solver_tolerance"] = 1e-7  # searched with looser solver settings
+    path = tmp_path / "loose.json"
+    path.write_text(json.dumps(saved))
+    capsys.readouterr()
+    assert main(["verify", str(path), str(model)]) == 0

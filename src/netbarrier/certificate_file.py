@@ -19,6 +19,9 @@ from .poly import Polynomial
 from .systems import make_controller
 
 FORMAT = 2
+# options that say how a certificate was searched, not what it certifies: never a mismatch (kappa~
+# is checked against the model's grid instead)
+HOW_IT_WAS_FOUND = ("decay", "solver", "margin_first", "solver_tolerance", "solver_max_iterations")
 
 
 @dataclass(frozen=True)
@@ -133,7 +136,7 @@ def _verify_entry(model, entry, expected_options, trust_saved_controller) -> Sav
     expected = expected_options(approach, synthesized)
     grid = model.kappa_values()
     mismatches = [f"{f.name}: certificate {getattr(saved_options, f.name)!r}, model {getattr(expected, f.name)!r}"
-                  for f in fields(BarrierOptions) if f.name != "decay"
+                  for f in fields(BarrierOptions) if f.name not in HOW_IT_WAS_FOUND
                   and getattr(saved_options, f.name) != getattr(expected, f.name)]
     if saved_options.decay not in grid:
         mismatches.append(f"kappa: certificate {saved_options.decay!r}, model grid {list(grid)}")
