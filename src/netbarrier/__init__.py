@@ -37,7 +37,7 @@ from .errors import (  # noqa: E402
 from .poly import ParametricPolynomial, Polynomial, expectation, gaussian_moments, variables  # noqa: E402
 
 _LAZY = {
-    "load_model": "io", "loads_model": "io.model_file", "Model": "io.model_file",
+    "load_model": "io", "loads_model": "io.model_file", "Model": "model",
     "run": "runner", "RunOptions": "runner", "RunResult": "runner",
     "certify_approach": "pipeline", "synthesize_local_barrier": "certificates", "BarrierOptions": "certificates",
     "simulate": "simulate", "find_witness": "witness", "Event": "events", "certified_event": "events",

@@ -13,7 +13,7 @@ from .certificates import BARRIER_KINDS, BarrierOptions
 from .composition import Guarantee, compose_paper_max, compose_sound_union
 from .convert import best_max_form
 from .events import Event, certified_event
-from .io.model_file import Model
+from .model import Model
 from .jobs import LocalProblem, ResultCache, RunStats, solve_local_problems
 from .sets import Box
 
@@ -263,8 +263,11 @@ def _sound(model, approach, opts, local, locals_, spsfs, problems) -> Guarantee:
                          **base)
     failed = [(p, r) for p, (*_, r) in zip(local, locals_) if not r.verified]
     if failed:
-        return Guarantee("sound-union", event.description, "unverified", None, None, None, "union bound",
-                         {"unverified": [f"{p.label}: {r.status.value} ({r.reason})" for p, r in failed]},
+        useless = all(r.status.value == "no-useful-bound" for _, r in failed)  # a local delta_i >= 1: so is the sum
+        return Guarantee("sound-union", event.description, "no-useful-bound" if useless else "unverified", None,
+                         None, None, "union bound",
+                         {"no_useful_bound" if useless else "unverified":
+                          [f"{p.label}: {r.status.value} ({r.reason})" for p, r in failed]},
                          tuple(warnings), **base)
     thetas = None
     if approach == "B":
@@ -317,7 +320,9 @@ def _paper_max(model, approach, locals_, spsfs, network) -> Guarantee:
     by_type = {(t, p): r for t, p, _, r in locals_}
     event = Event.ALL_UNSAFE.description
     if not all(r.verified for r in by_type.values()):
-        return Guarantee("paper-max", event, "unverified", None, None, None, "Theorems 5.2/5.3", {}, ())
+        useless = all(r.verified or r.status.value == "no-useful-bound" for r in by_type.values())
+        return Guarantee("paper-max", event, "no-useful-bound" if useless else "unverified", None, None, None,
+                         "Theorems 5.2/5.3", {}, ())
     if not all(r.options.kind == "barrier" for r in by_type.values()):
         return Guarantee("paper-max", event, "not-applicable", None, None, None, "Theorems 5.2/5.3",
                          {"reason": "the paper's composition needs a static barrier for every subsystem"}, ())
