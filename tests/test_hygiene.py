@@ -1,6 +1,6 @@
 """The tests use the public API and write only into temporary directories (issue 12, item 9).
 
-An AST scan of every ``tests/*.py``:
+An AST scan of every ``tests/**/*.py`` (files are named by their base name):
 
 * **private API**: ``from netbarrier... import _name``, ``netbarrier_module._name``,
   ``obj._name`` (any attribute with one leading underscore, except on ``self``/``cls`` and the
@@ -39,7 +39,7 @@ KNOWN_PRIVATE: dict[tuple[str, str], str] = {
 
 
 def _files():
-    return sorted(p for p in TESTS.glob("*.py") if p.name != Path(__file__).name)
+    return sorted(p for p in TESTS.rglob("*.py") if p.name != Path(__file__).name and "__pycache__" not in p.parts)
 
 
 def _private(name: str) -> bool:
