@@ -11,7 +11,10 @@ For every SOS condition ``p~ = sigma_0 + sum_k g~_k s_k`` the validator
    every residual monomial to lie in the span of ``m_0 m_0^T``;
 4. requires ``lambda_min(Q_0) >= n_0 * max|r| + fp`` (Löfberg 2009): then
    ``Q_0 + R`` with ``m_0^T R m_0 = r``, ``|R_ij| <= max|r|``, is PSD and the
-   identity holds exactly with a PSD Gram matrix;
+   identity holds exactly with a PSD Gram matrix.  Monomials whose row of a Gram matrix is
+   exactly zero are left out first (:func:`on_face`: ``m^T Q m`` is unchanged, and a
+   certificate solved on a face of the PSD cone, :mod:`netbarrier.sos.face`, has its margin
+   there);
 5. runs a sampling falsifier that evaluates ``p`` on random and corner points of
    its set and fails on any value below ``-tolerance``.
 
@@ -41,13 +44,16 @@ class CertificateStatus(str, Enum):
     ``UNVERIFIED``: the solver returned a point that failed validation (or a re-validated claim
     did not match); ``INFEASIBLE``: the solver proved the program infeasible; ``SOLVER_FAILURE``:
     no point to validate (an inaccurate infeasibility, unboundedness, a
-    solver failure or limit, a worker that died).
+    solver failure or limit, a worker that died); ``NO_USEFUL_BOUND``: the search stopped because
+    no certificate of the program can give a bound below 1 (its objective's lower bound is already
+    ``>= lambda``; nothing was validated and no number is handed out).
     """
 
     VERIFIED = "verified"
     UNVERIFIED = "unverified"
     INFEASIBLE = "infeasible"
     SOLVER_FAILURE = "solver-failure"
+    NO_USEFUL_BOUND = "no-useful-bound"
 
 
 @dataclass(frozen=True)
@@ -203,6 +209,18 @@ def _fp_allowance(matrix: np.ndarray, settings: VerificationSettings) -> float:
     return settings.fp_factor * EPS * matrix.shape[0] * float(np.abs(matrix).max(initial=0.0))
 
 
+def on_face(gram: np.ndarray, basis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(Q_KK, m_K)``: the Gram matrix and basis without the monomials whose row of ``Q`` is exactly 0.
+
+    ``m^T Q m = m_K^T Q_KK m_K`` exactly and ``Q >= 0`` iff ``Q_KK >= 0``, so the margin tests
+    run on the face (:mod:`netbarrier.sos.face`), where a certificate solved on it has its margin.
+    A matrix with no nonzero row is returned whole."""
+    active = np.any(gram != 0.0, axis=1)
+    if active.all() or not active.any():
+        return gram, basis
+    return gram[np.ix_(active, active)], basis[active]
+
+
 def _projected_decisions(result: SOSResult) -> tuple[np.ndarray, float]:
     """Decision values with nonnegative scalars' tiny negative values set to 0 (recorded)."""
     d = result.decisions.copy()
@@ -283,7 +301,7 @@ def exact_identity_check(con, result, decisions, check, rng) -> tuple[bool, str]
         target = exact.rescale(target, *con.rescaling.coefficients(space))
     weights = exact_weights(con, space) if con.domain is not None else []
     for weight, block, gram_check in zip(weights, con.blocks[1:], check.grams[1:]):
-        q = result.gram(block)
+        q, basis = on_face(result.gram(block), block.basis)
         shift = max(gram_check.shift, 1e-300)
         for _ in range(8):
             shifted = [[exact.exact(q[i, j]) + (exact.exact(shift) if i == j else 0) for j in range(q.shape[0])]
@@ -293,9 +311,9 @@ def exact_identity_check(con, result, decisions, check, rng) -> tuple[bool, str]
             shift *= 4
         else:
             return False, f"multiplier {block.name!r} could not be made exactly PSD"
-        target = exact.add(target, exact.mul(weight, exact.gram(shifted, block.basis)), sign=-1)
-    main = con.blocks[0]
-    return exact.certify_gram(target, main.basis, result.gram(main), rng)
+        target = exact.add(target, exact.mul(weight, exact.gram(shifted, basis)), sign=-1)
+    q0, main_basis = on_face(result.gram(con.blocks[0]), con.blocks[0].basis)
+    return exact.certify_gram(target, main_basis, q0, rng)
 
 
 def _affine_substitute(exponents: np.ndarray, coefficients: np.ndarray, shift: np.ndarray,
@@ -356,19 +374,19 @@ def float_identity_check(con: SOSConstraint, result: SOSResult, decisions: np.nd
     scale = float(np.abs(coefs).max(initial=0.0))
     term_exps, term_coefs, grams = [exps], [coefs], []
     for weight, block in zip(con.weights[1:], con.blocks[1:]):
-        q = result.gram(block)
+        q, basis = on_face(result.gram(block), block.basis)
         lam = float(np.linalg.eigvalsh(q)[0]) if q.size else 0.0
         shift = max(0.0, -lam) + _fp_allowance(q, settings)
         shifted = q + shift * np.eye(q.shape[0])
         grams.append(GramCheck(block.name, q.shape[0], lam, 0.0, shift))
-        s_exps, s_coefs = merge_terms(*_gram_terms(shifted, block.basis))
+        s_exps, s_coefs = merge_terms(*_gram_terms(shifted, basis))
         w = np.abs(weight.coefficients).sum()
         scale = max(scale, float(np.abs(s_coefs).max(initial=0.0)) * w)
         term_exps.append((s_exps[:, None, :] + weight.exponents[None, :, :]).reshape(-1, len(space)))
         term_coefs.append(-np.multiply.outer(s_coefs, weight.coefficients).reshape(-1))
     main = con.blocks[0]
-    q0 = result.gram(main)
-    main_exps, main_coefs = _gram_terms(q0, main.basis)
+    q0, main_basis = on_face(result.gram(main), main.basis)
+    main_exps, main_coefs = _gram_terms(q0, main_basis)
     term_exps.append(main_exps)
     term_coefs.append(-main_coefs)
     res_exps, res_coefs = merge_terms(np.vstack(term_exps), np.concatenate(term_coefs))
@@ -410,7 +428,19 @@ def _sample_points(con: SOSConstraint, space, count: int, rng) -> np.ndarray:
         pts = box.sample(count, rng)
         corners = np.vstack([box.corners(), box.center[None, :]])
     pts = np.vstack([corners, pts])
-    return pts[con.domain.contains(pts)]
+    return pts[_inside(con.domain, space, pts)]
+
+
+def _inside(domain, space, pts: np.ndarray) -> np.ndarray:
+    """``domain.contains(pts)``: box bounds compared directly, the other inequalities evaluated at once."""
+    inside = np.ones(pts.shape[0], dtype=bool)
+    for box in domain.boxes:
+        idx = [space.index(v) for v in box.variables]
+        inside &= np.all((pts[:, idx] >= box.lower) & (pts[:, idx] <= box.upper), axis=1)
+    for g in domain.inequalities:
+        if inside.any():
+            inside[inside] = _values_and_magnitudes(g, pts[inside])[0] >= 0
+    return inside
 
 
 def _monomial_table(exponents: np.ndarray, pts: np.ndarray) -> np.ndarray:
