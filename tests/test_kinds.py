@@ -102,6 +102,7 @@ def test_cli_run_prints_progress_and_paths(tmp_path, capsys):
     captured = capsys.readouterr()
     phases = [line.split("] ", 1)[1].split(":")[0] for line in captured.err.splitlines() if line.startswith("[")]
     assert phases[:2] == ["model", "local problems"] and "Monte Carlo" in phases and "witnesses" in phases
+    assert phases[-1] == "report"
     assert f"report: {tmp_path / 'out' / 'report.html'}" in captured.out
     assert main(["run", str(path), "--runs", "50", "--quiet"]) == 0
     assert capsys.readouterr().err == ""

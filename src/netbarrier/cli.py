@@ -126,6 +126,8 @@ def _run(args) -> int:
         print(f"netbarrier: {result.failure}", file=sys.stderr)
         return 1
     paths = write_outputs(result, args.out) if args.out else None
+    if progress and paths:
+        progress("report", f"{paths[0]} and {paths[1]} written")
     if not args.quiet:
         from .report import what_to_try, why_trivial
 
