@@ -77,7 +77,7 @@ def check_input_bounds(sub: Subsystem, est: Estimator, ctrl: Controller, rng=0, 
     boxes = [Box(names[: sub.n_states], sub.state_set.lower, sub.state_set.upper)]
     if sub.internal_inputs:
         boxes.append(Box(names[sub.n_states:], sub.internal_input_set.lower, sub.internal_input_set.upper))
-    domain = Box(names, np.concatenate([b.lower for b in boxes]), np.concatenate([b.upper for b in boxes]))
+    domain = Box.product(names, boxes)
     out = []
     for j, u in enumerate(sub.inputs):
         law = ctrl.law[j]

@@ -26,10 +26,6 @@ def _renamed(poly: Polynomial, mapping: dict, space: tuple) -> Polynomial:
     return poly.compose({n: mapping.get(n, zero) for n in poly.variables})
 
 
-def _box(boxes, names) -> Box:
-    return Box(tuple(names), np.concatenate([b.lower for b in boxes]), np.concatenate([b.upper for b in boxes]))
-
-
 def merge_network(network: Network, name: str = "network") -> tuple[Subsystem, Estimator, Controller]:
     """One subsystem, estimator and controller equivalent to the interconnected ``network``.
 
@@ -81,11 +77,11 @@ def merge_network(network: Network, name: str = "network") -> tuple[Subsystem, E
         estimator += [_renamed(f, est_map, est_space) for f in est.dynamics]
         law += [_renamed(p, est_map, est_space) for p in inst.controller.law]
     subs = [inst.subsystem for inst in insts]
-    state_set = _box([s.state_set for s in subs], x)
+    state_set = Box.product(x, [s.state_set for s in subs])
     unsafe = []
     for k, sub in enumerate(subs):
         for piece in sub.unsafe_set.boxes:
-            unsafe.append(_box([piece if j == k else s.state_set for j, s in enumerate(subs)], x))
+            unsafe.append(Box.product(x, [piece if j == k else s.state_set for j, s in enumerate(subs)]))
     free_w = [(inst, k) for inst in insts for k, _ in enumerate(inst.subsystem.internal_inputs)
               if (inst.name, k) not in fed]
     w_set = None
@@ -98,8 +94,8 @@ def merge_network(network: Network, name: str = "network") -> tuple[Subsystem, E
         return GaussianNoise(np.concatenate([m.mean for m in models]), block_diag(*[m.covariance for m in models]))
 
     merged = Subsystem(name, tuple(x), tuple(u), tuple(w), tuple(s1), tuple(s2), tuple(dynamics), tuple(h1),
-                       tuple(h2), state_set, _box([s.input_set for s in subs], u), w_set,
-                       _box([s.initial_set for s in subs], x), BoxUnion(tuple(unsafe)),
+                       tuple(h2), state_set, Box.product(u, [s.input_set for s in subs]), w_set,
+                       Box.product(x, [s.initial_set for s in subs]), BoxUnion(tuple(unsafe)),
                        gaussian([s.process_noise_model for s in subs]),
                        gaussian([s.measurement_noise_model for s in subs]))
     gains = [inst.estimator.gain for inst in insts]

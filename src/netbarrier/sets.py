@@ -90,6 +90,24 @@ class Box:
         rng = np.random.default_rng(rng)
         return self.lower + (self.upper - self.lower) * rng.random((count, len(self.variables)))
 
+    @staticmethod
+    def product(variables, boxes) -> "Box":
+        """The product of ``boxes`` (in order) over ``variables``, which names their coordinates in turn.
+
+        Parameters
+        ----------
+        variables : sequence of str
+            One name per coordinate of the product (the boxes' own names are not used).
+        boxes : sequence of Box
+        """
+        lower = np.concatenate([b.lower for b in boxes])
+        upper = np.concatenate([b.upper for b in boxes])
+        return Box(tuple(variables), lower, upper)
+
+    def renamed(self, variables) -> "Box":
+        """The same bounds over other ``variables`` (one name per coordinate)."""
+        return Box(tuple(variables), self.lower, self.upper)
+
     def corners(self, limit: int = 256) -> np.ndarray:
         """Vertices of the box (at most ``limit``, the first ones in binary order)."""
         n = len(self.variables)

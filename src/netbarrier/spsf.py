@@ -374,7 +374,7 @@ def polynomial_spsf(sub: Subsystem, est: Estimator, ctrl, epsilon: float, horizo
     boxes.append(Box(xh, sub.state_set.lower, sub.state_set.upper))
     if p:
         boxes.append(Box(wh, sub.internal_input_set.lower, sub.internal_input_set.upper))
-    domain = Box(space, np.concatenate([b.lower for b in boxes]), np.concatenate([b.upper for b in boxes]))
+    domain = Box.product(space, boxes)
     event = "the estimation error |x - xh|_inf reaches epsilon within T"
     best = None
     for mu in decays:
