@@ -210,7 +210,7 @@ def _fp_allowance(matrix: np.ndarray, settings: VerificationSettings) -> float:
 
 
 def on_face(gram: np.ndarray, basis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(Q_KK, m_K)``: the Gram matrix and basis without the monomials whose row of ``Q`` is exactly 0.
+    """``(Q_KK, m_K)``: the Gram matrix ``gram`` and its ``basis`` without the monomials whose row of ``Q`` is exactly 0.
 
     ``m^T Q m = m_K^T Q_KK m_K`` exactly and ``Q >= 0`` iff ``Q_KK >= 0``, so the margin tests
     run on the face (:mod:`netbarrier.sos.face`), where a certificate solved on it has its margin.
