@@ -272,8 +272,11 @@ def test_paper_measurement_model_is_more_conservative():
                                        BarrierOptions(domain="assumed"))
     paper = synthesize_local_barrier(inst.subsystem, inst.estimator, inst.controller, "B",
                                      BarrierOptions(domain="assumed", measurement_model="paper"))
-    assert bounded.verified and paper.verified
-    assert paper.delta().value >= bounded.delta().value
+    assert bounded.verified
+    # no certificate of the paper model does better: its search stops with no useful bound (its objective's
+    # lower bound is already >= lambda), or its verified bound is the larger one
+    assert paper.status is CertificateStatus.NO_USEFUL_BOUND or (
+        paper.verified and paper.delta().value >= bounded.delta().value), paper.reason
 
 
 def test_decay_grid_returns_the_best_verified():

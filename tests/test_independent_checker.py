@@ -31,6 +31,7 @@ Cases use degree 2 in strict mode and 4 in assumed mode to stay fast (about 15 s
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import replace
 import os
 import re
 import sys
@@ -118,7 +119,8 @@ def certified(case: Case):
     from netbarrier.pipeline import barrier_options, local_problems
 
     model = loads_model(_library_text(case.example), str(EXAMPLES / f"{case.example}.toml"))
-    opts = barrier_options(model, domain=case.domain, degree=case.degree)
+    # a certificate with gamma >= lambda is still one whose conditions can be checked: no early exit
+    opts = replace(barrier_options(model, domain=case.domain, degree=case.degree), stop_without_bound=False)
     problem = local_problems(model, case.approach, opts)[0]
     result = synthesize_local_barrier(problem.subsystem, problem.estimator, problem.controller, case.approach, opts)
     return result, dict(problem.parameters), problem.type_name

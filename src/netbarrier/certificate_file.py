@@ -21,7 +21,8 @@ from .systems import make_controller
 FORMAT = 2
 # options that say how a certificate was searched, not what it certifies: never a mismatch (kappa~
 # is checked against the model's grid instead)
-HOW_IT_WAS_FOUND = ("decay", "solver", "margin_first", "solver_tolerance", "solver_max_iterations")
+HOW_IT_WAS_FOUND = ("decay", "solver", "margin_first", "solver_tolerance", "solver_max_iterations",
+                    "stop_without_bound")
 
 
 @dataclass(frozen=True)

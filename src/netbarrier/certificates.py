@@ -32,8 +32,9 @@ from .poly import Polynomial
 from .sets import Box, SemialgebraicSet, inflate
 from .solvers import SolverSettings
 from .sos import SOSProgram, solve_program
+from .sos.interior import Path
 from .systems import Controller, Estimator, Subsystem, hat
-from .verify import CertificateStatus, Verification, verify_certificate
+from .verify import CertificateStatus, Verification, VerificationSettings, verify_certificate
 
 
 BARRIER_KINDS = ("barrier", "time-varying")
@@ -80,10 +81,15 @@ class BarrierOptions:
         ``u`` stays in ``U`` until ``B`` first reaches ``lambda``, and the bound also covers "some
         input leaves U".
     solver_tolerance : float
-        Gap and feasibility tolerance of the SDP solver (default ``1e-9``); an "almost optimal"
-        stop is retried at ``1e-8`` and ``1e-7`` (the validator decides either way).
+        Gap and feasibility tolerance of the SDP solver (default ``1e-8``); an "almost optimal" stop is
+        retried once at ``1e-7`` when its final iterate meets it (the validator decides either way).
     solver_max_iterations : int
         Iteration limit of the SDP solver (default 200).
+    stop_without_bound : bool
+        Stop the search with status ``no-useful-bound`` as soon as a solve's dual shows that the
+        objective ``gamma + T psi_eff`` cannot go below ``lambda`` at this degree (default True):
+        no number is handed out.  False: search on and validate a certificate anyway (its bound
+        is then 1), e.g. to check its conditions.
     kind : {"barrier", "time-varying"}
         A static barrier ``B`` (c-martingale, ``delta = (gamma + T psi) / lambda``) or a
         time-varying one ``B_0 .. B_T`` (``delta = gamma / lambda``; ``T + 1`` polynomials, about
@@ -106,8 +112,9 @@ class BarrierOptions:
     margin_first: float | None = 1e-7
     input_bounds: bool = False
     kind: str = "barrier"
-    solver_tolerance: float = 1e-9
+    solver_tolerance: float = 1e-8
     solver_max_iterations: int = 200
+    stop_without_bound: bool = True
 
     @property
     def solver_settings(self) -> SolverSettings:
@@ -620,22 +627,29 @@ def _synthesize_one(subsystem: Subsystem, estimator: Estimator, controller: Cont
     opts = options
     start = time.perf_counter()
     prog, barrier, gamma, psi, rho, in_energy = _program(subsystem, estimator, controller, approach, opts)
+    face, pilot_s = (_pilot_face(subsystem, estimator, controller, approach, opts, prog)
+                     if opts.degree >= FACE_FROM_DEGREE and opts.margin_first is not None else (None, 0.0))
     result = solve_program(prog, solver=opts.solver, settings=opts.solver_settings, build_started=start,
-                           margin_first=opts.margin_first)
-    t_verify = time.perf_counter()
-    verification = verify_certificate(result, rng=rng)
-    verify_s = time.perf_counter() - t_verify
-    if not verification.verified and result.output.extra.get("interior") == "margin-first":
-        first_try = result.solve_time  # the one-solve path did not validate: the two-phase path decides
-        result = solve_program(prog, solver=opts.solver, settings=opts.solver_settings,
-                               build_started=time.perf_counter())
-        result = replace(result, output=replace(result.output, solve_time=result.solve_time + first_try))
+                           margin_first=opts.margin_first, face=face,
+                           useful_below=opts.unsafe_level if opts.stop_without_bound else None,
+                           validate=lambda candidate: verify_certificate(candidate, FLOAT_ONLY, rng=rng),
+                           rescue=lambda candidate: verify_certificate(candidate, rng=rng))
+    outcome = result.outcome
+    verify_s = outcome.validate_s
+    if outcome.path is Path.NO_USEFUL_BOUND:
+        return LocalBarrierResult(
+            approach=approach, subsystem=subsystem.name, options=opts, status=CertificateStatus.NO_USEFUL_BOUND,
+            reason=f"no useful bound at this degree: {outcome.reason} (lambda = {opts.unsafe_level:g}), so no "
+                   f"certificate of degree {opts.degree} gives a bound below 1", build_s=result.build_time,
+            solve_s=result.solve_time + pilot_s, verify_s=verify_s, solver=_solver_info(result, pilot_s))
+    verification = outcome.verification
+    if verification is None:  # no candidate reached the validator: it judges the point handed out
         t_verify = time.perf_counter()
         verification = verify_certificate(result, rng=rng)
         verify_s += time.perf_counter() - t_verify
-    solver_info = result.output.to_dict()
     base = dict(approach=approach, subsystem=subsystem.name, options=opts, build_s=result.build_time,
-                solve_s=result.solve_time, verify_s=verify_s, solver=solver_info, verification=verification)
+                solve_s=result.solve_time + pilot_s, verify_s=verify_s, solver=_solver_info(result, pilot_s),
+                verification=verification)
     if not verification.verified:
         condition = None
         if verification.status is CertificateStatus.INFEASIBLE and diagnose:
@@ -652,6 +666,63 @@ def _synthesize_one(subsystem: Subsystem, estimator: Estimator, controller: Cont
         reason = "verified, but gamma >= lambda: no useful bound"
     return LocalBarrierResult(status=CertificateStatus.VERIFIED, reason=reason, barrier=barrier.with_decisions(d),
                               constants=constants, gram_margin=verification.min_margin(), **base)
+
+
+FLOAT_ONLY = VerificationSettings(exact=False)  # the ladder's judge; the exact re-check only rescues (below)
+FACE_FROM_DEGREE = 6  # from this degree on, a pilot solve two degrees lower proposes a face (see _pilot_face)
+PILOT_THRESHOLD = 1e-4  # a pilot monomial is weak when its Gram diagonal is <= this * the block's largest
+
+
+def _solver_info(result, pilot_s: float) -> dict:
+    """The solver's report of ``result``: the point's solve, every solve of the strategy, the pilot."""
+    from .sos.memory import estimate_solver_memory
+
+    info = result.output.to_dict()
+    info["problem"] = dict(result.compiled.problem.describe(),
+                           memory_estimate_bytes=estimate_solver_memory(result.compiled.problem))
+    if result.outcome is not None:
+        info["strategy"] = result.outcome.to_dict()
+        info["solves"] = len(result.outcome.phases) + (1 if pilot_s else 0)
+    if pilot_s:
+        info["pilot_solve_s"] = pilot_s
+    return info
+
+
+def _pilot_face(sub, est, ctrl, approach, opts, full) -> tuple[dict | None, float]:
+    """A face to try first at degree ``d >= FACE_FROM_DEGREE``: ``({block: kept indices}, pilot seconds)``.
+
+    One solve at degree ``d - 2`` (no interior re-solve) finds the monomials whose Gram
+    diagonal is negligible at its optimum (``<= PILOT_THRESHOLD`` of the block's largest: on the
+    ACC vehicle those of degree 2 in the internal inputs ``w, wh``, whose coefficients carry
+    ``tau^2``).  At degree ``d`` every basis monomial that is a multiple of a weak pilot
+    monomial of degree >= 2 is dropped (:func:`netbarrier.sos.face.lift_face`) from the main Gram
+    block of the same condition (dropping them from the multipliers too cost 3.5x in the ACC
+    objective: their small entries matter).  Sound whatever it proposes: a face is a
+    smaller basis, and the full basis is solved when no point of the face is accepted.  ``full``
+    is the degree-``d`` program.
+    """
+    from .sos.face import lift_face, weak_monomials
+
+    pilot_opts = replace(opts, degree=opts.degree - 2)
+    pilot, *_ = _program(sub, est, ctrl, approach, pilot_opts)
+    solved = solve_program(pilot, solver=opts.solver, settings=opts.solver_settings, interior=False)
+    if solved.outcome.output.x is None or not solved.status.has_solution:
+        return None, solved.solve_time
+    weak_by_condition = {}
+    for con in pilot.sos_constraints:
+        main = con.blocks[0]
+        weak = weak_monomials(solved.gram(main), PILOT_THRESHOLD)
+        if weak.size:
+            weak_by_condition[con.name] = main.basis[weak]
+    face = {}
+    for con in full.sos_constraints:
+        if con.name not in weak_by_condition:
+            continue
+        block = con.blocks[0]  # the main block only: the multipliers' small entries still matter
+        drop = lift_face(weak_by_condition[con.name], block.basis)
+        if drop.size and drop.size < block.order:
+            face[block.name] = np.setdiff1d(np.arange(block.order), drop)
+    return face or None, solved.solve_time
 
 
 def _first_infeasible(sub, est, ctrl, approach, opts, prog) -> str | None:

@@ -381,7 +381,7 @@ def _add_solve_options(parser):
     parser.add_argument("--no-cache", action="store_true", help="neither read nor write the result cache")
     parser.add_argument("--solver-tolerance", type=float, default=None, metavar="TOL",
                         help="SDP gap/feasibility tolerance, 1e-14..1e-3 (default: the model's "
-                             "certificate.solver_tolerance, 1e-9)")
+                             "certificate.solver_tolerance, 1e-8)")
     parser.add_argument("--solver-max-iterations", type=int, default=None, metavar="N",
                         help="SDP iteration limit, 1..100000 (default: certificate.solver_max_iterations, 200)")
 

@@ -230,23 +230,38 @@ def _pair_coefficients(face, rows, a, b) -> ExactPoly:
 
 
 def certify_gram(target: ExactPoly, basis: np.ndarray, q_float: np.ndarray, rng) -> tuple[bool, str]:
-    """Find an exact PSD Gram matrix for ``target`` over ``basis`` (see module doc).
+    """Find an exact PSD Gram matrix for ``target`` over ``basis`` near ``q_float`` (see module doc).
 
-    ``q_float`` is the solver's Gram matrix, the starting point of the projection (facial
-    reduction runs only when it is nearly singular, with zeros found from the Generator ``rng``).
-    Returns ``(True, how)`` on success and ``(False, why)`` otherwise.
+    The plain exact projection (the whole basis, no facial reduction) is tried first; only when
+    it fails and ``q_float`` is numerically singular are rational zeros searched (the 64-start
+    BFGS search of :func:`rational_zeros`, the expensive part, drawing its starts from the
+    Generator ``rng``) and the projection repeated on the face they define.
     """
     rows = [tuple(r) for r in basis.tolist()]
     n = len(rows)
+    identity = [[Fraction(int(i == j)) for i in range(n)] for j in range(n)]
+    ok, why = _project_on_face(target, rows, identity, q_float)
+    if ok:
+        return True, f"exact rational certificate (face dimension {n} of {n}, 0 rational zeros)"
     eigen = np.linalg.eigvalsh(q_float)
-    zeros = rational_zeros(target, basis.shape[1], rng) if eigen[0] < 1e-7 * max(1.0, eigen[-1]) else []
-    if zeros:
-        face = nullspace([monomial_values(z, rows) for z in zeros], n)  # columns of N
-    else:
-        face = [[Fraction(int(i == j)) for i in range(n)] for j in range(n)]
-    k = len(face)
-    if k == 0:
+    if not eigen[0] < 1e-7 * max(1.0, eigen[-1]):
+        return False, why
+    zeros = rational_zeros(target, basis.shape[1], rng)
+    if not zeros:
+        return False, why
+    face = nullspace([monomial_values(z, rows) for z in zeros], n)  # columns of N
+    if len(face) == 0:
         return False, "facial reduction left an empty face"
+    ok, why = _project_on_face(target, rows, face, q_float)
+    if not ok:
+        return False, why
+    return True, f"exact rational certificate (face dimension {len(face)} of {n}, {len(zeros)} rational zeros)"
+
+
+def _project_on_face(target: ExactPoly, rows: list, face: list, q_float: np.ndarray) -> tuple[bool, str]:
+    """The exact projection (Peyrl-Parrilo) of ``q_float`` onto the identity on the face ``N`` (columns
+    ``face``) and the exact PSD test of the result; ``(passed, why not)``."""
+    k, n = len(face), len(rows)
     nmat = np.array([[float(v) for v in col] for col in face]).T  # n x k
     pinv = np.linalg.pinv(nmat)
     start = pinv @ q_float @ pinv.T
@@ -286,4 +301,4 @@ def certify_gram(target: ExactPoly, basis: np.ndarray, q_float: np.ndarray, rng)
         qred[a][b] = qred[b][a] = v
     if not is_psd(qred):
         return False, f"the exactly projected Gram matrix (face dimension {k} of {n}) is not PSD"
-    return True, f"exact rational certificate (face dimension {k} of {n}, {len(zeros)} rational zeros)"
+    return True, ""

@@ -459,6 +459,9 @@ class _Serial:
         pass
 
 
+BLAS_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 class _Pool:
     """A spawn process pool that survives the death of a worker (see module doc)."""
 
@@ -472,7 +475,12 @@ class _Pool:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        # "spawn": forking a process whose BLAS/solver threads are running can deadlock the children
+        # "spawn": forking a process whose BLAS/solver threads are running can deadlock the children.
+        # One BLAS thread per worker, as Dask's nanny sets for its workers: N workers with a BLAS pool
+        # each would oversubscribe the cores.  A spawned child reads these when it loads NumPy; the
+        # parent's BLAS is loaded already, and a value the user set is kept.
+        for name in BLAS_THREAD_VARIABLES:
+            os.environ.setdefault(name, "1")
         return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
 
     def _started(self, tag: str) -> bool:

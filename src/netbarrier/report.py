@@ -93,7 +93,9 @@ def report_warnings(data: dict) -> list[str]:
     ``data`` is the run's summary dictionary."""
     warnings = sorted({w for g in data.get("guarantees", []) for w in g["warnings"]})
     for s in data.get("subsystems", []):
-        if s.get("status") not in (None, "verified"):
+        if s.get("status") == "no-useful-bound":
+            warnings.append(f"no certificate: {s['type']} approach {s['approach']}: {s['reason']}")
+        elif s.get("status") not in (None, "verified"):
             warnings.append(f"unverified certificate: {s['type']} approach {s['approach']}: {s['reason']}")
     return warnings + list(data.get("input_warnings", [])) + list(data.get("figure_errors", []))
 
@@ -264,7 +266,7 @@ def why_trivial(g: dict, data: dict) -> list[str]:
         return [w for w in g["warnings"] if w.startswith("CONTRADICTED")]
     if status != "no-useful-bound":
         return []
-    out, strict = [], data.get("domain") == "strict"
+    out, strict = [f"local search {u}" for u in constants.get("no_useful_bound", [])], data.get("domain") == "strict"
     locs = _locals_of(data, g["approach"])
     thetas = {}
     for s in _spsf_of(data, g["approach"]):

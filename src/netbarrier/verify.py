@@ -6,7 +6,8 @@ For every SOS condition ``p~ = sigma_0 + sum_k g~_k s_k`` the validator
    ``reference`` callable, an independent code path such as recomputing an
    expectation from the model) and rescales it with the polynomial layer;
 2. rebuilds ``s_k = m_k^T Q_k m_k`` from the Gram matrices by polynomial
-   multiplication, first shifting ``Q_k`` by ``eps_k I`` so it is PSD with margin;
+   multiplication, first shifting ``Q_k`` by ``eps_k I`` so it is PSD with margin (no shift
+   when ``lambda_min(Q_k)`` is at least the bound on its floating-point error);
 3. forms the residual ``r = p~ - sum_k g~_k s_k - m_0^T Q_0 m_0`` and requires
    every residual monomial to lie in the span of ``m_0 m_0^T``;
 4. requires ``lambda_min(Q_0) >= n_0 * max|r| + fp`` (Löfberg 2009): then
@@ -24,6 +25,7 @@ Nothing here reads the compiled conic matrices.  A solve whose status is not
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field, replace
 from enum import Enum
 
@@ -146,6 +148,8 @@ class ConstraintCheck:
         The Gram blocks' checks (sos), the main block first.
     falsifier_min, falsifier_point : float or None, tuple or None
         The smallest sampled value of ``p`` and where it was found.
+    exact_s : float
+        Seconds spent in the exact rational re-check (0 when it did not run).
     """
 
     name: str
@@ -156,6 +160,7 @@ class ConstraintCheck:
     grams: tuple[GramCheck, ...] = ()
     falsifier_min: float | None = None
     falsifier_point: tuple[float, ...] | None = None
+    exact_s: float = 0.0
 
     def to_dict(self) -> dict:
         """JSON-ready dictionary: name, kind, passed, reason, residual, the falsifier's minimum and every Gram check."""
@@ -199,6 +204,10 @@ class Verification:
         """The smallest Gram margin over the SOS conditions (NaN without any)."""
         margins = [g.margin for c in self.checks for g in c.grams if c.kind == "sos"]
         return min(margins, default=float("nan"))
+
+    def exact_seconds(self) -> float:
+        """Seconds spent in the exact rational re-checks, over every condition."""
+        return sum(c.exact_s for c in self.checks)
 
     def to_dict(self) -> dict:
         """JSON-ready dictionary: status, reason and every check (the decisions are left out)."""
@@ -255,8 +264,10 @@ def check_identity(con: SOSConstraint, result: SOSResult, decisions: np.ndarray,
     if con.blocks[0].order > settings.exact_max_order:
         return replace(check, reason=check.reason + f"; exact re-check skipped (Gram order > "
                                                     f"{settings.exact_max_order})")
+    started = time.perf_counter()
     ok, why = exact_identity_check(con, result, decisions, check, np.random.default_rng(rng))
-    return replace(check, passed=ok, reason=why if ok else f"{check.reason}; exact re-check: {why}")
+    return replace(check, passed=ok, reason=why if ok else f"{check.reason}; exact re-check: {why}",
+                   exact_s=time.perf_counter() - started)
 
 
 def exact_weights(con: SOSConstraint, space) -> list:
@@ -376,7 +387,10 @@ def float_identity_check(con: SOSConstraint, result: SOSResult, decisions: np.nd
     for weight, block in zip(con.weights[1:], con.blocks[1:]):
         q, basis = on_face(result.gram(block), block.basis)
         lam = float(np.linalg.eigvalsh(q)[0]) if q.size else 0.0
-        shift = max(0.0, -lam) + _fp_allowance(q, settings)
+        allowance = _fp_allowance(q, settings)  # bounds the error of the computed lambda_min
+        # PSD for sure when lambda_min >= its error bound: no shift (a shift would add terms
+        # g_k * shift * |m_k|^2 to the residual, which may lie outside a face's span)
+        shift = 0.0 if lam >= allowance else max(0.0, -lam) + allowance
         shifted = q + shift * np.eye(q.shape[0])
         grams.append(GramCheck(block.name, q.shape[0], lam, 0.0, shift))
         s_exps, s_coefs = merge_terms(*_gram_terms(shifted, basis))
@@ -535,10 +549,10 @@ def verify_certificate(result: SOSResult, settings: VerificationSettings | None 
         fmin, fpoint, fpassed = falsify(con, result, decisions, settings, rng, poly)
         if check.passed and not fpassed:
             check = ConstraintCheck(con.name, "sos", False, f"falsifier found p = {fmin:.3g} < 0 at {fpoint}",
-                                    check.residual, check.grams, fmin, fpoint)
+                                    check.residual, check.grams, fmin, fpoint, check.exact_s)
         else:
             check = ConstraintCheck(check.name, check.kind, check.passed, check.reason, check.residual,
-                                    check.grams, fmin, fpoint)
+                                    check.grams, fmin, fpoint, check.exact_s)
         checks.append(check)
     for eq in result.program.equalities:
         if eq.certificate is not None:

@@ -97,4 +97,5 @@ def solve(problem: ConicProblem, settings: SolverSettings) -> SolverOutput:
         dual_objective=float(getattr(sol, "obj_val_dual", np.nan)),
         iterations=int(sol.iterations),
         solve_time=elapsed,
+        extra={"r_prim": float(getattr(sol, "r_prim", np.nan)), "r_dual": float(getattr(sol, "r_dual", np.nan))},
     )

@@ -125,8 +125,9 @@ def with_gram_margin(problem: ConicProblem, objective_bound: float | None, margi
 
     ``problem`` is the compiled problem, ``objective_bound`` the bound on ``q^T x`` (None: no
     bound) and ``margin_cap`` the cap of ``t`` (default 1).  ``margin_blocks`` flags, per PSD cone in order, whether it gets the margin
-    (default: all).  The other Gram matrices get the fixed margin ``floor``
-    (``Q - floor I >= 0``); the validator shifts multiplier Gram matrices that are
+    (default: all); a number instead of a flag is that cone's margin coefficient ``c_b``
+    (``Q_b - c_b t I >= 0``).  The other Gram matrices get the fixed margin ``floor``
+    (``Q - floor I >= 0``; a sequence: one floor per PSD cone); the validator shifts multiplier Gram matrices that are
     not PSD and absorbs the shift into the residual of the main one, so a small
     floor keeps that residual small.
 
@@ -146,13 +147,14 @@ def with_gram_margin(problem: ConicProblem, objective_bound: float | None, margi
     start = zero_rows + nonneg_rows
     flags = [True] * len(psd_cones) if margin_blocks is None else list(margin_blocks)
     b = problem.b.copy()
-    for cone, flagged in zip(psd_cones, flags):
+    floors = [floor] * len(psd_cones) if np.ndim(floor) == 0 else list(floor)
+    for cone, flagged, cone_floor in zip(psd_cones, flags, floors):
         rows, cols = svec_indices(cone.order)
         diagonal = start + np.nonzero(rows == cols)[0]
         if flagged:
-            t_column[diagonal, 0] = 1.0  # s = svec(Q) - t * svec(I)
-        elif floor:
-            b[diagonal] -= floor  # s = svec(Q) - floor * svec(I)
+            t_column[diagonal, 0] = float(flagged)  # s = svec(Q) - c t * svec(I)  (c = 1 for a flag)
+        elif cone_floor:
+            b[diagonal] -= cone_floor  # s = svec(Q) - floor * svec(I)
         start += cone.dim
     body = sp.hstack([A, sp.csr_matrix(t_column)], format="csr")
     extra_a, extra_b = [], []

@@ -59,6 +59,7 @@ class SOSResult:
     build_time: float
     phases: tuple[SolverOutput, ...] = ()
     gram_margin: float | None = None
+    outcome: object = None  # the interior-point strategy's InteriorOutcome (netbarrier.sos.interior), if it ran
 
     @property
     def status(self) -> SolverStatus:
@@ -128,6 +129,8 @@ class SOSResult:
         out = {"status": self.status.value, "build_time_s": self.build_time, "solve_time_s": self.solve_time,
                "solver": self.output.to_dict(), "phases": [p.to_dict() for p in self.phases],
                "gram_margin": self.gram_margin, "problem": self.compiled.problem.describe()}
+        if self.outcome is not None:
+            out["strategy"] = self.outcome.to_dict()
         if self.status.has_solution and self.output.x is not None:
             out["objective"] = self.objective
         return out
