@@ -877,6 +877,8 @@ def run(compiled: CompiledProgram, backend, settings: SolverSettings, *, interio
             weak = weak_monomials(smat(attempt.optimum[blk.columns], blk.order), FACE_THRESHOLD)
             if weak.size and weak.size < blk.order:
                 kept[blk.name] = np.setdiff1d(np.arange(blk.order), weak)
+    if kept and face and set(kept) == set(face) and all(np.array_equal(np.unique(face[k]), kept[k]) for k in kept):
+        kept = {}  # the face of the optimum is the face already tried
     if kept:
         reduced = _attempt(state, restrict(compiled, kept), margin_first, interior, interior_slack,
                            max_interior_slack)
