@@ -32,12 +32,15 @@ def with_random_block(block):
 
 
 def comparable(result):
-    """A local result's JSON without the wall-clock fields (which legitimately differ between runs)."""
-    d = result_to_json(result)
-    for k in ("build_s", "solve_s", "verify_s"):
-        d.pop(k)
-    d["solver"] = {k: v for k, v in d["solver"].items() if k != "solve_time_s"}
-    return d
+    """A local result's JSON without the wall-clock fields (keys ending in ``_s``, at any depth),
+    which legitimately differ between runs."""
+    def strip(value):
+        if isinstance(value, dict):
+            return {k: strip(v) for k, v in value.items() if not k.endswith("_s")}
+        if isinstance(value, list):
+            return [strip(v) for v in value]
+        return value
+    return strip(result_to_json(result))
 
 
 # ------------------------------------------------------------------ keys
