@@ -369,6 +369,28 @@ def test_vectorised_composition_equals_one_product_per_monomial():
         assert sp.issparse(matrix) and unique_rows(out_exps)[0].shape == out_exps.shape
 
 
+def test_memoised_composition_plan_is_reused_only_for_equal_exponents():
+    from netbarrier.poly import Polynomial
+    from netbarrier.poly.compose import composition_matrix, image_plan
+
+    space = ("s", "t")
+    outer = np.array([[0, 0], [1, 0], [0, 1], [2, 0], [1, 1]])
+    one = [Polynomial(space, [[1, 0], [0, 1]], [1.0, 1.0]), Polynomial(space, [[1, 0], [0, 1]], [1.0, -1.0])]
+    two = [Polynomial(space, [[1, 0], [0, 1]], [2.0, 3.0]), Polynomial(space, [[1, 0], [0, 1]], [0.5, -1.0])]
+    assert image_plan(outer, one) is image_plan(outer, two)  # same exponents: one plan
+    assert image_plan(outer[:4], one) is not image_plan(outer, one)
+    # x = s + t, y = s - t: x*y = s^2 - t^2 (the s*t terms cancel exactly and are not in U)
+    exps, matrix = composition_matrix(outer, one)
+    xy = Polynomial(space, exps, matrix @ np.array([0, 0, 0, 0, 1.0]))
+    assert xy.equals(Polynomial(space, [[2, 0], [0, 2]], [1.0, -1.0]), atol=0, rtol=0)
+    exps2, matrix2 = composition_matrix(outer, two)  # (2s + 3t)^2 from the same plan, other numbers
+    square = Polynomial(space, exps2, matrix2 @ np.array([0, 0, 0, 1.0, 0]))
+    assert square.equals(Polynomial(space, [[2, 0], [1, 1], [0, 2]], [4.0, 12.0, 9.0]), atol=0, rtol=0)
+    only_cancelled = composition_matrix(np.array([[1, 1]]), [Polynomial(space, [[1, 0]], [1.0]),
+                                                            Polynomial(space, [[0, 0]], [0.0])])
+    assert only_cancelled[0].shape == (0, 2) and only_cancelled[1].shape == (0, 1)
+
+
 def test_falsifier_table_equals_evaluation():
     from netbarrier.poly import Polynomial
     from netbarrier.poly.monomials import monomials_up_to

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from enum import Enum
 
 import numpy as np
@@ -457,15 +458,15 @@ def _inside(domain, space, pts: np.ndarray) -> np.ndarray:
     return inside
 
 
-def _monomial_table(exponents: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """``z^a`` for every exponent row ``a`` (rows) at every point (columns).
+@lru_cache(maxsize=512)
+def _table_plan(shape: tuple, exponent_bytes: bytes) -> tuple:
+    """The integer part of :func:`_monomial_table` for one exponent matrix (memoised on its bytes).
 
-    Built degree by degree over the exponents' closure under "lower the first nonzero
-    exponent by one": each monomial is its parent times one coordinate, one vectorised
-    product per degree.
-    """
-    from .poly.monomials import unique_rows
-
+    Returns ``(size, constant_rows, levels, take)``: the table's number of rows, its rows of
+    degree 0, one ``(rows, parents, coordinate)`` per degree ``d >= 1`` (the table rows of
+    degree ``d``, their parents' rows and the coordinate each multiplies by) and the rows of
+    the requested exponents."""
+    exponents = np.frombuffer(exponent_bytes, dtype=np.int64).reshape(shape)
     closure = [exponents]
     frontier = exponents
     while frontier.shape[0]:
@@ -477,16 +478,31 @@ def _monomial_table(exponents: np.ndarray, pts: np.ndarray) -> np.ndarray:
         closure.append(frontier)
     table_exps, _ = unique_rows(np.vstack(closure + [np.zeros((1, exponents.shape[1]), np.int64)]))
     degree = table_exps.sum(axis=1)
-    table = np.empty((table_exps.shape[0], pts.shape[0]))
-    table[degree == 0] = 1.0
-    columns = np.ascontiguousarray(pts.T)
+    levels = []
     for d in range(1, int(degree.max(initial=0)) + 1):
         rows = np.nonzero(degree == d)[0]
         parents = table_exps[rows].copy()
         first = np.argmax(parents > 0, axis=1)
         parents[np.arange(rows.size), first] -= 1
-        table[rows] = table[locate_rows(table_exps, parents)] * columns[first]
-    return table[locate_rows(table_exps, exponents)]
+        levels.append((rows, locate_rows(table_exps, parents), first))
+    return table_exps.shape[0], np.nonzero(degree == 0)[0], tuple(levels), locate_rows(table_exps, exponents)
+
+
+def _monomial_table(exponents: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """``z^a`` for every exponent row ``a`` (rows) at every point (columns).
+
+    Built degree by degree over the exponents' closure under "lower the first nonzero
+    exponent by one": each monomial is its parent times one coordinate, one vectorised
+    product per degree (the plan of products depends only on ``exponents`` and is memoised).
+    """
+    exponents = np.ascontiguousarray(exponents, dtype=np.int64)
+    size, constant_rows, levels, take = _table_plan(exponents.shape, exponents.tobytes())
+    table = np.empty((size, pts.shape[0]))
+    table[constant_rows] = 1.0
+    columns = np.ascontiguousarray(pts.T)
+    for rows, parents, coordinate in levels:
+        table[rows] = table[parents] * columns[coordinate]
+    return table[take]
 
 
 def _values_and_magnitudes(poly: Polynomial, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -12,6 +12,9 @@ how ``E[B(f(x, u, w, noise))]`` is built without symbolic algebra.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from functools import lru_cache
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -81,32 +84,55 @@ def _closure(exponents: np.ndarray) -> np.ndarray:
     return closure
 
 
-def vectorised_images(exponents: np.ndarray, substitutes):
-    """:func:`monomial_images` without one polynomial product per monomial.
+@dataclass(frozen=True, eq=False)
+class ImagePlan:
+    """The integer part of :func:`vectorised_images`, which depends only on exponents.
 
-    Every monomial of the closure of ``exponents`` (see :func:`_closure`) is its parent times
-    one substitute; all products of one degree are formed in one vectorised pass and merged
-    per monomial.  Returns ``(ptr, exps, coefs)``: the image of ``exponents[t]`` is the
-    (merged) terms ``ptr[t]:ptr[t + 1]`` of ``exps`` and ``coefs``.  ``substitutes`` are the
-    numeric polynomials ``F_j``, one per column of ``exponents``, over common variables.
+    Every monomial of the closure of the outer exponents (see :func:`_closure`) is its parent
+    times one substitute.  Level ``d`` (one per degree) forms the products
+    ``store[left] * substitute_coefficients[right]`` and sums them into ``groups`` new store
+    entries by ``inverse``; the store starts with the constant 1.  The image terms of the
+    outer monomials are then ``store[take]``, with exponents ``exponents`` and owners
+    ``owner`` (the outer monomial each term belongs to).  ``result_exponents`` and
+    ``result_rows`` are the canonical distinct rows of ``exponents`` and each term's row.
+
+    Attributes
+    ----------
+    levels : tuple of (ndarray, ndarray, ndarray, int)
+        ``(left, right, inverse, groups)`` per degree, in increasing degree.
+    store_size : int
+        The number of store entries the levels fill (the constant 1 included).
+    take, owner : ndarray of int
+        Store index and outer monomial of each image term.
+    result_exponents : ndarray of int
+        The distinct exponents of the image terms, in canonical order.
+    result_rows : ndarray of int
+        Each image term's row in ``result_exponents``.
     """
+
+    levels: tuple
+    store_size: int
+    take: np.ndarray
+    owner: np.ndarray
+    result_exponents: np.ndarray
+    result_rows: np.ndarray
+
+
+def _build_plan(exponents: np.ndarray, substitute_exponents: tuple) -> ImagePlan:
     m, n = exponents.shape
-    nz = substitutes[0].nvars if n else 0
+    nz = substitute_exponents[0].shape[1] if n else 0
     closure = _closure(exponents)
     degree = closure.sum(axis=1)
     size = closure.shape[0]
-    # the substitutes' terms, concatenated
-    sub_counts = np.array([s.nterms for s in substitutes], dtype=np.int64)
+    sub_counts = np.array([e.shape[0] for e in substitute_exponents], dtype=np.int64)
     sub_start = np.concatenate([[0], np.cumsum(sub_counts)[:-1]]) if n else np.zeros(0, np.int64)
-    sub_exps = np.vstack([s.exponents for s in substitutes]) if n else np.zeros((0, nz), np.int64)
-    sub_coefs = np.concatenate([s.coefficients for s in substitutes]) if n else np.zeros(0)
-    # every image lives in one store: closure row k has terms start[k]:start[k] + count[k]
+    sub_exps = np.vstack(substitute_exponents) if n else np.zeros((0, nz), np.int64)
+    # closure row k has its image in store[start[k]:start[k] + count[k]]
     start = np.zeros(size, dtype=np.int64)
     count = np.zeros(size, dtype=np.int64)
-    store_exps, store_coefs = [np.zeros((1, nz), np.int64)], [np.ones(1)]
-    zero = np.nonzero(degree == 0)[0]
-    start[zero], count[zero] = 0, 1
-    used = 1
+    count[degree == 0] = 1
+    store_exps = [np.zeros((1, nz), np.int64)]
+    used, levels = 1, []
     for d in range(1, int(degree.max(initial=0)) + 1):
         rows = np.nonzero(degree == d)[0]
         parents = closure[rows].copy()
@@ -123,33 +149,67 @@ def vectorised_images(exponents: np.ndarray, substitutes):
         width = np.repeat(sc, pairs)
         left = np.repeat(start[parent], pairs) + offset // width
         right = np.repeat(sub_start[var], pairs) + offset % width
-        all_exps = np.vstack(store_exps) if len(store_exps) > 1 else store_exps[0]
-        all_coefs = np.concatenate(store_coefs) if len(store_coefs) > 1 else store_coefs[0]
-        store_exps, store_coefs = [all_exps], [all_coefs]
+        all_exps = np.vstack(store_exps)
+        store_exps = [all_exps]
         exps = all_exps[left] + sub_exps[right]
-        with np.errstate(over="ignore", invalid="ignore"):
-            coefs = all_coefs[left] * sub_coefs[right]
         first, inverse = _group_rows(np.hstack([owner[:, None], exps]))
-        summed = np.bincount(inverse, weights=coefs, minlength=first.size)
-        keep = summed != 0.0
-        group_owner, group_exps, summed = owner[first][keep], exps[first][keep], summed[keep]
-        order = np.argsort(group_owner, kind="stable")
-        group_owner, group_exps, summed = group_owner[order], group_exps[order], summed[order]
-        bounds = np.searchsorted(group_owner, np.arange(rows.size + 1))
+        order = np.argsort(owner[first], kind="stable")  # the groups of one owner are contiguous
+        rank = np.empty(first.size, dtype=np.int64)
+        rank[order] = np.arange(first.size)
+        bounds = np.searchsorted(owner[first][order], np.arange(rows.size + 1))
         start[rows] = used + bounds[:-1]
         count[rows] = np.diff(bounds)
-        store_exps.append(group_exps)
-        store_coefs.append(summed)
-        used += summed.size
-    all_exps = np.vstack(store_exps) if len(store_exps) > 1 else store_exps[0]
-    all_coefs = np.concatenate(store_coefs) if len(store_coefs) > 1 else store_coefs[0]
+        store_exps.append(exps[first][order])
+        levels.append((left, right, rank[inverse], int(first.size)))
+        used += first.size
+    all_exps = np.vstack(store_exps)
     index = locate_rows(closure, exponents)
     counts = count[index]
     ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    if m == 0 or ptr[-1] == 0:
-        return ptr, np.zeros((0, nz), np.int64), np.zeros(0)
     take = np.repeat(start[index], counts) + (np.arange(ptr[-1]) - np.repeat(ptr[:-1], counts))
-    return ptr, all_exps[take], all_coefs[take]
+    owner = np.repeat(np.arange(m), counts)
+    result_exponents, result_rows = unique_rows(all_exps[take]) if take.size else (np.zeros((0, nz), np.int64),
+                                                                                    np.zeros(0, np.int64))
+    for array in (take, owner, result_exponents, result_rows, *(a for level in levels for a in level[:3])):
+        array.setflags(write=False)
+    return ImagePlan(tuple(levels), used, take, owner, result_exponents, result_rows)
+
+
+@lru_cache(maxsize=512)
+def _cached_plan(key: tuple) -> ImagePlan:
+    (m, n, outer), substitutes = key
+    exponents = np.frombuffer(outer, dtype=np.int64).reshape(m, n)
+    return _build_plan(exponents, tuple(np.frombuffer(b, dtype=np.int64).reshape(k, c) for k, c, b in substitutes))
+
+
+def image_plan(exponents: np.ndarray, substitutes) -> ImagePlan:
+    """The :class:`ImagePlan` of ``exponents`` and the substitutes' exponents, memoised.
+
+    The plan is a pure function of integer arrays, so same-shaped problems (every vehicle of
+    a heterogeneous platoon, a program and its validation) share one; the memo is keyed on the
+    arrays' bytes and holds at most 512 plans per process."""
+    outer = np.ascontiguousarray(exponents, dtype=np.int64)
+    parts = tuple((s.exponents.shape[0], s.exponents.shape[1],
+                   np.ascontiguousarray(s.exponents, dtype=np.int64).tobytes()) for s in substitutes)
+    return _cached_plan(((outer.shape[0], outer.shape[1], outer.tobytes()), parts))
+
+
+def vectorised_images(plan: ImagePlan, substitutes) -> np.ndarray:
+    """The coefficients of the image terms of ``plan`` (see :class:`ImagePlan`) for numeric ``substitutes``.
+
+    Equal, bit for bit, to forming each monomial's image as its parent's image times one
+    substitute and merging equal monomials (an exactly cancelled term contributes 0.0 to
+    every later sum, which leaves it unchanged)."""
+    sub_coefs = np.concatenate([s.coefficients for s in substitutes]) if substitutes else np.zeros(0)
+    store = np.empty(plan.store_size)
+    store[0] = 1.0
+    used = 1
+    with np.errstate(over="ignore", invalid="ignore"):
+        for left, right, inverse, groups in plan.levels:
+            store[used:used + groups] = np.bincount(inverse, weights=store[left] * sub_coefs[right],
+                                                    minlength=groups)
+            used += groups
+    return store[plan.take]
 
 
 def composition_matrix(exponents: np.ndarray, substitutes) -> tuple[np.ndarray, sp.csr_matrix]:
@@ -157,21 +217,24 @@ def composition_matrix(exponents: np.ndarray, substitutes) -> tuple[np.ndarray, 
 
     ``exponents`` is the ``(m, n)`` matrix ``E`` of the outer polynomial's monomials and
     ``substitutes`` the ``n`` numeric polynomials ``F_j`` over common variables ``z``; a
-    non-finite coefficient of the composition raises PolynomialError."""
+    non-finite coefficient of the composition raises PolynomialError.  ``U`` holds only the
+    monomials with a nonzero entry in ``M``."""
     nz = substitutes[0].nvars if substitutes else 0
-    ptr, stacked, values = vectorised_images(exponents, substitutes)
-    if values.size == 0:
-        return np.zeros((0, nz), dtype=np.int64), sp.csr_matrix((0, exponents.shape[0]))
+    plan = image_plan(exponents, substitutes)
+    values = vectorised_images(plan, substitutes)
     if not np.all(np.isfinite(values)):
         from ..errors import PolynomialError
 
         raise PolynomialError("polynomial coefficients overflowed to inf or NaN")
-    owner = np.repeat(np.arange(exponents.shape[0]), np.diff(ptr))
-    result_exponents, inverse = unique_rows(stacked)
-    matrix = sp.csr_matrix(
-        (values, (inverse, owner)), shape=(result_exponents.shape[0], exponents.shape[0])
-    )
-    return result_exponents, matrix
+    nonzero = values != 0.0
+    rows = plan.result_rows[nonzero]
+    alive = np.bincount(rows, minlength=plan.result_exponents.shape[0]) > 0
+    if not alive.any():
+        return np.zeros((0, nz), dtype=np.int64), sp.csr_matrix((0, exponents.shape[0]))
+    renumber = np.cumsum(alive) - 1
+    matrix = sp.csr_matrix((values[nonzero], (renumber[rows], plan.owner[nonzero])),
+                           shape=(int(alive.sum()), exponents.shape[0]))
+    return plan.result_exponents[alive], matrix
 
 
 def affine_scaling_matrix(exponents: np.ndarray, shift, scale) -> tuple[np.ndarray, sp.csr_matrix]:
