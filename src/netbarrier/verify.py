@@ -463,8 +463,8 @@ def _table_plan(shape: tuple, exponent_bytes: bytes) -> tuple:
     """The integer part of :func:`_monomial_table` for one exponent matrix (memoised on its bytes).
 
     Returns ``(size, constant_rows, levels, take)``: the table's number of rows, its rows of
-    degree 0, one ``(rows, parents, coordinate)`` per degree ``d >= 1`` (the table rows of
-    degree ``d``, their parents' rows and the coordinate each multiplies by) and the rows of
+    degree 0, one ``(rows, parents, coordinate)`` per degree ``d >= 1`` (the slice of the
+    table rows of degree ``d``, their parents' rows and the coordinate each multiplies by) and the rows of
     the requested exponents."""
     exponents = np.frombuffer(exponent_bytes, dtype=np.int64).reshape(shape)
     closure = [exponents]
@@ -480,11 +480,11 @@ def _table_plan(shape: tuple, exponent_bytes: bytes) -> tuple:
     degree = table_exps.sum(axis=1)
     levels = []
     for d in range(1, int(degree.max(initial=0)) + 1):
-        rows = np.nonzero(degree == d)[0]
+        rows = np.nonzero(degree == d)[0]  # contiguous: the canonical order is graded
         parents = table_exps[rows].copy()
         first = np.argmax(parents > 0, axis=1)
         parents[np.arange(rows.size), first] -= 1
-        levels.append((rows, locate_rows(table_exps, parents), first))
+        levels.append((slice(int(rows[0]), int(rows[-1]) + 1), locate_rows(table_exps, parents), first))
     return table_exps.shape[0], np.nonzero(degree == 0)[0], tuple(levels), locate_rows(table_exps, exponents)
 
 

@@ -43,12 +43,6 @@ def _aggregate(exponents, constant, linear):
     return uniq, np.asarray(const, dtype=float), lin
 
 
-def _pad(matrix: sp.csr_matrix, width: int) -> sp.csr_matrix:
-    if matrix.shape[1] == width:
-        return matrix
-    return sp.csr_matrix((matrix.data, matrix.indices, matrix.indptr), shape=(matrix.shape[0], width))
-
-
 @dataclass(frozen=True, eq=False, repr=False)
 class ParametricPolynomial:
     """``sum_t (constant[t] + linear[t, :] @ d) z^exponents[t]``.
@@ -96,7 +90,10 @@ class ParametricPolynomial:
 
     @classmethod
     def sum(cls, terms, signs=None) -> "ParametricPolynomial":
-        """``sum_k signs[k] * terms[k]`` with one aggregation (all terms over one variable tuple)."""
+        """``sum_k signs[k] * terms[k]`` with one aggregation (all terms over one variable tuple).
+
+        The terms' coefficient matrices are concatenated as triplets and built once, with
+        equal monomials merged in the same pass."""
         terms = list(terms)
         if not terms:
             raise PolynomialError("sum() needs at least one parametric polynomial")
@@ -104,12 +101,30 @@ class ParametricPolynomial:
         for t in terms[1:]:
             require_same_variables(terms[0].variables, t.variables)
         width = max(t.width for t in terms)
-        return cls._make(
-            terms[0].variables,
-            np.vstack([t.exponents for t in terms]),
-            np.concatenate([sg * t.constant for sg, t in zip(signs, terms)]),
-            sp.vstack([sg * _pad(t.linear, width) for sg, t in zip(signs, terms)], format="csr"),
-        )
+        exponents = np.vstack([t.exponents for t in terms])
+        constant = np.concatenate([sg * t.constant for sg, t in zip(signs, terms)])
+        offsets = np.cumsum([0] + [t.nterms for t in terms])
+        rows = np.concatenate([off + np.repeat(np.arange(t.nterms), np.diff(t.linear.indptr))
+                               for off, t in zip(offsets, terms)])
+        columns = np.concatenate([t.linear.indices for t in terms])
+        data = np.concatenate([sg * t.linear.data for sg, t in zip(signs, terms)])
+        uniq, inverse = unique_rows(exponents)
+        const = np.bincount(inverse, weights=constant, minlength=uniq.shape[0])
+        lin = sp.csr_matrix((data, (inverse[rows], columns)), shape=(uniq.shape[0], width))
+        return cls._from_canonical(terms[0].variables, uniq, const, lin)
+
+    @classmethod
+    def _from_canonical(cls, variables, exponents, constant, linear) -> "ParametricPolynomial":
+        """From distinct canonically ordered monomials: only identically-zero terms are dropped."""
+        linear.eliminate_zeros()
+        keep = (constant != 0.0) | (np.diff(linear.indptr) > 0)
+        if not keep.all():
+            exponents, constant, linear = exponents[keep], constant[keep], linear[keep]
+        obj = object.__new__(cls)
+        for name, value in (("variables", variables), ("exponents", exponents),
+                            ("constant", np.asarray(constant, dtype=float)), ("linear", linear)):
+            object.__setattr__(obj, name, value)
+        return obj
 
     @classmethod
     def from_polynomial(cls, poly: Polynomial, width: int = 0) -> "ParametricPolynomial":
@@ -177,14 +192,7 @@ class ParametricPolynomial:
         raise PolynomialTypeError(f"cannot combine a ParametricPolynomial with {type(other).__name__}")
 
     def __add__(self, other):
-        other = self._coerce(other)
-        width = max(self.width, other.width)
-        return ParametricPolynomial._make(
-            self.variables,
-            np.vstack([self.exponents, other.exponents]),
-            np.concatenate([self.constant, other.constant]),
-            sp.vstack([_pad(self.linear, width), _pad(other.linear, width)], format="csr"),
-        )
+        return ParametricPolynomial.sum([self, self._coerce(other)])
 
     __radd__ = __add__
 
@@ -192,7 +200,7 @@ class ParametricPolynomial:
         return ParametricPolynomial._make(self.variables, self.exponents, -self.constant, -self.linear)
 
     def __sub__(self, other):
-        return self + (-self._coerce(other))
+        return ParametricPolynomial.sum([self, self._coerce(other)], [1.0, -1.0])
 
     def __rsub__(self, other):
         return self._coerce(other) - self
