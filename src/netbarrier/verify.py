@@ -32,7 +32,7 @@ from enum import Enum
 
 import numpy as np
 
-from .poly.monomials import locate_rows, unique_rows
+from .poly.monomials import locate_rows, parent_closure, unique_rows
 from .poly.polynomial import Polynomial, merge_terms
 from .solvers.base import SolverStatus
 from .sos.program import SOSConstraint
@@ -464,19 +464,10 @@ def _table_plan(shape: tuple, exponent_bytes: bytes) -> tuple:
 
     Returns ``(size, constant_rows, levels, take)``: the table's number of rows, its rows of
     degree 0, one ``(rows, parents, coordinate)`` per degree ``d >= 1`` (the slice of the
-    table rows of degree ``d``, their parents' rows and the coordinate each multiplies by) and the rows of
-    the requested exponents."""
+    table rows of degree ``d``, their parents' rows and the coordinate each multiplies by)
+    and the rows of the requested exponents."""
     exponents = np.frombuffer(exponent_bytes, dtype=np.int64).reshape(shape)
-    closure = [exponents]
-    frontier = exponents
-    while frontier.shape[0]:
-        frontier = frontier[frontier.sum(axis=1) > 0].copy()
-        if not frontier.shape[0]:
-            break
-        first = np.argmax(frontier > 0, axis=1)
-        frontier[np.arange(frontier.shape[0]), first] -= 1
-        closure.append(frontier)
-    table_exps, _ = unique_rows(np.vstack(closure + [np.zeros((1, exponents.shape[1]), np.int64)]))
+    table_exps = parent_closure(exponents)
     degree = table_exps.sum(axis=1)
     levels = []
     for d in range(1, int(degree.max(initial=0)) + 1):

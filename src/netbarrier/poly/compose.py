@@ -18,7 +18,7 @@ from functools import lru_cache
 import numpy as np
 import scipy.sparse as sp
 
-from .monomials import locate_rows, monomials_up_to, unique_rows
+from .monomials import locate_rows, monomials_up_to, parent_closure, unique_rows
 
 
 def monomial_images(exponents: np.ndarray, substitutes) -> list:
@@ -71,24 +71,11 @@ def _group_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return first, inverse.reshape(-1)
 
 
-def _closure(exponents: np.ndarray) -> np.ndarray:
-    """The rows, the zero row and every row reached by repeatedly lowering the first nonzero exponent."""
-    parts, frontier = [exponents, np.zeros((1, exponents.shape[1]), np.int64)], exponents
-    while frontier.shape[0]:
-        frontier = frontier[frontier.sum(axis=1) > 0].copy()
-        if not frontier.shape[0]:
-            break
-        frontier[np.arange(frontier.shape[0]), np.argmax(frontier > 0, axis=1)] -= 1
-        parts.append(frontier)
-    closure, _ = unique_rows(np.vstack(parts))
-    return closure
-
-
 @dataclass(frozen=True, eq=False)
 class ImagePlan:
     """The integer part of :func:`vectorised_images`, which depends only on exponents.
 
-    Every monomial of the closure of the outer exponents (see :func:`_closure`) is its parent
+    Every monomial of the closure of the outer exponents (see :func:`~netbarrier.poly.monomials.parent_closure`) is its parent
     times one substitute.  Level ``d`` (one per degree) forms the products
     ``store[left] * substitute_coefficients[right]`` and sums them into ``groups`` new store
     entries by ``inverse``; the store starts with the constant 1.  The image terms of the
@@ -121,7 +108,7 @@ class ImagePlan:
 def _build_plan(exponents: np.ndarray, substitute_exponents: tuple) -> ImagePlan:
     m, n = exponents.shape
     nz = substitute_exponents[0].shape[1] if n else 0
-    closure = _closure(exponents)
+    closure = parent_closure(exponents)
     degree = closure.sum(axis=1)
     size = closure.shape[0]
     sub_counts = np.array([e.shape[0] for e in substitute_exponents], dtype=np.int64)

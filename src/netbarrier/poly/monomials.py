@@ -125,6 +125,24 @@ def locate_rows(table: np.ndarray, queries: np.ndarray) -> np.ndarray:
     return np.array([lookup.get(tuple(row), -1) for row in queries.tolist()], dtype=_INT)
 
 
+def parent_closure(exponents: np.ndarray) -> np.ndarray:
+    """The rows of ``exponents``, the zero row and every row reached by repeatedly lowering
+    the first nonzero exponent by one, distinct and in canonical order.
+
+    Every nonzero row of the closure has its parent (itself with the first nonzero exponent
+    lowered by one) in the closure, so monomials can be built degree by degree, each as its
+    parent times one variable."""
+    parts, frontier = [exponents, np.zeros((1, exponents.shape[1]), _INT)], exponents
+    while frontier.shape[0]:
+        frontier = frontier[frontier.sum(axis=1) > 0].copy()
+        if not frontier.shape[0]:
+            break
+        frontier[np.arange(frontier.shape[0]), np.argmax(frontier > 0, axis=1)] -= 1
+        parts.append(frontier)
+    closure, _ = unique_rows(np.vstack(parts))
+    return closure
+
+
 @lru_cache(maxsize=256)
 def _monomials_cached(nvars: int, max_degree: int, min_degree: int) -> np.ndarray:
     rows = []
