@@ -8,7 +8,8 @@ re-validation of every cached certificate, whose program is rebuilt from the mod
 stored decision vector is re-checked, + compositions, as ``netbarrier run`` does it: nothing
 from the cache is believed, issue 11 item 4), and with a local Dask cluster of 2
 single-threaded workers on loopback.  Before that, the re-validation time of one ACC
-certificate (examples/acc_platoon.toml, approach A, degree 4).  Then the N = 10^6 chain
+certificate (examples/acc_platoon.toml, approach A, degree 4, assumed mode: in strict mode degree 4
+gives no useful bound and the search stops after one solve).  Then the N = 10^6 chain
 composition: the sound union bound over 10^6 distinct local constants, and the paper-max
 composition (Karp's small-gain test per strongly connected component, scalings, Theorem 3.3).
 Last line: one JSON object.
@@ -52,7 +53,7 @@ def _certify(n, jobs=1, cluster=None, cache=None):
 
 
 def revalidation_per_acc_certificate(repeats=5):
-    """Seconds to re-validate one ACC certificate (approach A, degree 4): program rebuilt, decisions re-checked."""
+    """Seconds to re-validate one ACC certificate (approach A, degree 4, assumed): program rebuilt, decisions re-checked."""
     from netbarrier.certificates import revalidate_local_barrier
     from netbarrier.io import loads_model
     from netbarrier.jobs import solve_local_problem
@@ -60,7 +61,7 @@ def revalidation_per_acc_certificate(repeats=5):
 
     text = (ROOT / "examples" / "acc_platoon.toml").read_text().replace("count = 1000", "count = 2")
     model = loads_model(text, "acc_platoon (N = 2)")
-    problem = local_problems(model, "A", barrier_options(model))[0]
+    problem = local_problems(model, "A", barrier_options(model, "assumed"))[0]  # strict: no useful bound at degree 4
     found = solve_local_problem(problem).result
     assert found.verified
     c = found.constants

@@ -216,6 +216,27 @@ def test_falsifier_catches_a_wrong_reference():
     assert verification.status is CertificateStatus.UNVERIFIED
 
 
+def test_falsifier_tolerance_is_relative_to_the_absolute_polynomial():
+    from netbarrier.verify import VerificationSettings, falsify
+
+    prog = SOSProgram(("x",))
+    (x,) = variables(("x",))
+    gamma = prog.new_scalar("gamma")
+    prog.add_nonnegative_on(gamma - x, Box(("x",), [-1.0], [1.0]), "upper")  # the box centre 0 is a sample
+    prog.minimize(gamma)
+    result = solve_program(prog)
+    con, decisions = prog.sos_constraints[0], result.output.x
+    # p = x^2 - s is most negative at x = 0, where |p|(|z|) = s: the default tol = 1e-9 fails the
+    # sample exactly when -s < -1e-9 (1 + s)
+    for shift, passes in ((5e-10, True), (2e-9, False)):
+        low, at, ok = falsify(con, result, decisions, VerificationSettings(), 0, poly=x**2 - shift)
+        assert low == -shift and at == (0.0,) and ok is passes
+    # a negative tolerance is stricter than exact: nonnegative samples can fail too, so every one is checked
+    strict = VerificationSettings(falsifier_tolerance=-0.5)
+    assert falsify(con, result, decisions, strict, 0, poly=x**2 + 0.25)[2] is False  # 0.25 < 0.5 (1 + 0.25)
+    assert falsify(con, result, decisions, strict, 0, poly=x**2 + 2.0)[2] is True
+
+
 def test_bad_program_input():
     x, y = variables(("x", "y"))
     (w,) = variables(("w",))

@@ -454,7 +454,7 @@ def _inside(domain, space, pts: np.ndarray) -> np.ndarray:
         inside &= np.all((pts[:, idx] >= box.lower) & (pts[:, idx] <= box.upper), axis=1)
     for g in domain.inequalities:
         if inside.any():
-            inside[inside] = _values_and_magnitudes(g, pts[inside])[0] >= 0
+            inside[inside] = _values_and_magnitudes(g, pts[inside], magnitudes=False)[0] >= 0
     return inside
 
 
@@ -496,10 +496,12 @@ def _monomial_table(exponents: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return table[take]
 
 
-def _values_and_magnitudes(poly: Polynomial, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``p(z)`` and ``|p|(|z|)`` (absolute coefficients) at every point, from one table of monomials."""
+def _values_and_magnitudes(poly: Polynomial, pts: np.ndarray, magnitudes: bool = True):
+    """``p(z)`` and ``|p|(|z|)`` (absolute coefficients) at every point, from one table of monomials.
+
+    With ``magnitudes=False`` the second array is None (one table pass less)."""
     values = np.zeros(pts.shape[0])
-    magnitude = np.zeros(pts.shape[0])
+    magnitude = np.zeros(pts.shape[0]) if magnitudes else None
     if not poly.nterms:
         return values, magnitude
     chunk = max(1, 4_000_000 // poly.nterms)
@@ -507,7 +509,8 @@ def _values_and_magnitudes(poly: Polynomial, pts: np.ndarray) -> tuple[np.ndarra
     for start in range(0, pts.shape[0], chunk):
         table = _monomial_table(poly.exponents, pts[start:start + chunk])
         values[start:start + chunk] = poly.coefficients @ table
-        magnitude[start:start + chunk] = abs_coefs @ np.abs(table)  # |z^a| = |z|^a
+        if magnitudes:
+            magnitude[start:start + chunk] = abs_coefs @ np.abs(table)  # |z^a| = |z|^a
     return values, magnitude
 
 
@@ -517,16 +520,26 @@ def falsify(con: SOSConstraint, result: SOSResult, decisions: np.ndarray, settin
 
     ``p`` is the polynomial of ``con`` at ``decisions`` (or ``poly`` when given); ``result`` gives the
     program's variables, ``settings`` the number of samples and the tolerance, and ``rng`` draws
-    the samples."""
+    the samples.  A sample fails when
+
+    .. math::  p(z) < -\\mathrm{tol}\\,(1 + |p|(|z|)),
+
+    so with ``tol >= 0`` only the samples where ``p(z) < 0`` can fail, and ``|p|(|z|)`` is
+    evaluated there only."""
     space = result.program.variables
     poly = _certificate_polynomial(con, decisions) if poly is None else poly
     pts = _sample_points(con, space, settings.falsifier_samples, rng)
     if pts.shape[0] == 0:
         return None, None, True
-    values, magnitude = _values_and_magnitudes(poly, pts)
-    slack = values + settings.falsifier_tolerance * (1.0 + magnitude)
+    tol = settings.falsifier_tolerance
+    values, _ = _values_and_magnitudes(poly, pts, magnitudes=False)
+    suspects = values < 0 if tol >= 0 else np.ones(values.shape, dtype=bool)
+    passed = True
+    if suspects.any():
+        _, magnitude = _values_and_magnitudes(poly, pts[suspects])
+        passed = bool((values[suspects] + tol * (1.0 + magnitude)).min() >= 0)
     k = int(np.argmin(values))
-    return float(values[k]), tuple(float(v) for v in pts[k]), bool(slack.min() >= 0)
+    return float(values[k]), tuple(float(v) for v in pts[k]), passed
 
 
 def verify_certificate(result: SOSResult, settings: VerificationSettings | None = None,
