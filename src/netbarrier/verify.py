@@ -476,7 +476,10 @@ def _table_plan(shape: tuple, exponent_bytes: bytes) -> tuple:
         first = np.argmax(parents > 0, axis=1)
         parents[np.arange(rows.size), first] -= 1
         levels.append((slice(int(rows[0]), int(rows[-1]) + 1), locate_rows(table_exps, parents), first))
-    return table_exps.shape[0], np.nonzero(degree == 0)[0], tuple(levels), locate_rows(table_exps, exponents)
+    constant_rows, take = np.nonzero(degree == 0)[0], locate_rows(table_exps, exponents)
+    for array in (constant_rows, take, *(a for level in levels for a in level[1:])):
+        array.setflags(write=False)  # shared by every caller of the memo
+    return table_exps.shape[0], constant_rows, tuple(levels), take
 
 
 def _monomial_table(exponents: np.ndarray, pts: np.ndarray) -> np.ndarray:
