@@ -75,13 +75,12 @@ def _group_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class ImagePlan:
     """The integer part of :func:`vectorised_images`, which depends only on exponents.
 
-    Every monomial of the closure of the outer exponents (see :func:`~netbarrier.poly.monomials.parent_closure`) is its parent
-    times one substitute.  Level ``d`` (one per degree) forms the products
-    ``store[left] * substitute_coefficients[right]`` and sums them into ``groups`` new store
-    entries by ``inverse``; the store starts with the constant 1.  The image terms of the
-    outer monomials are then ``store[take]``, with exponents ``exponents`` and owners
-    ``owner`` (the outer monomial each term belongs to).  ``result_exponents`` and
-    ``result_rows`` are the canonical distinct rows of ``exponents`` and each term's row.
+    Every monomial of the closure of the outer exponents (see
+    :func:`~netbarrier.poly.monomials.parent_closure`) is its parent times one substitute.
+    Level ``d`` (one per degree) forms the products ``store[left] * substitute_coefficients[right]``
+    and sums them by ``inverse`` into ``groups`` new store entries; the store starts with the
+    constant 1.  The image terms of the outer monomials are ``store[take]``; ``owner`` says
+    which outer monomial each term belongs to.
 
     Attributes
     ----------

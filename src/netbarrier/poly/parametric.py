@@ -31,16 +31,20 @@ def _aggregate(exponents, constant, linear):
     m = exponents.shape[0]
     linear = linear.tocsr()
     if uniq.shape[0] == m and np.all(inverse == np.arange(m)):
-        const, lin = constant, linear
-    else:
-        const = np.bincount(inverse, weights=constant, minlength=uniq.shape[0])
-        entry_rows = inverse[np.repeat(np.arange(m), np.diff(linear.indptr))]
-        lin = sp.csr_matrix((linear.data, (entry_rows, linear.indices)), shape=(uniq.shape[0], linear.shape[1]))
-    lin.eliminate_zeros()
-    keep = (const != 0.0) | (np.diff(lin.indptr) > 0)
+        return _drop_zero_terms(uniq, constant, linear)
+    const = np.bincount(inverse, weights=constant, minlength=uniq.shape[0])
+    entry_rows = inverse[np.repeat(np.arange(m), np.diff(linear.indptr))]
+    lin = sp.csr_matrix((linear.data, (entry_rows, linear.indices)), shape=(uniq.shape[0], linear.shape[1]))
+    return _drop_zero_terms(uniq, const, lin)
+
+
+def _drop_zero_terms(exponents, constant, linear):
+    """Drop the terms whose constant and decision coefficients are all zero (rows already distinct and canonical)."""
+    linear.eliminate_zeros()
+    keep = (constant != 0.0) | (np.diff(linear.indptr) > 0)
     if not keep.all():
-        uniq, const, lin = uniq[keep], const[keep], lin[keep]
-    return uniq, np.asarray(const, dtype=float), lin
+        exponents, constant, linear = exponents[keep], constant[keep], linear[keep]
+    return exponents, np.asarray(constant, dtype=float), linear
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -82,9 +86,14 @@ class ParametricPolynomial:
 
     @classmethod
     def _make(cls, variables, exponents, constant, linear) -> "ParametricPolynomial":
-        exps, const, lin = _aggregate(exponents, constant, linear)
+        return cls._assemble(variables, *_aggregate(exponents, constant, linear))
+
+    @classmethod
+    def _assemble(cls, variables, exponents, constant, linear) -> "ParametricPolynomial":
+        """From distinct, canonically ordered terms with no zero term (no checks)."""
         obj = object.__new__(cls)
-        for name, value in (("variables", variables), ("exponents", exps), ("constant", const), ("linear", lin)):
+        for name, value in (("variables", variables), ("exponents", exponents), ("constant", constant),
+                            ("linear", linear)):
             object.__setattr__(obj, name, value)
         return obj
 
@@ -111,20 +120,7 @@ class ParametricPolynomial:
         uniq, inverse = unique_rows(exponents)
         const = np.bincount(inverse, weights=constant, minlength=uniq.shape[0])
         lin = sp.csr_matrix((data, (inverse[rows], columns)), shape=(uniq.shape[0], width))
-        return cls._from_canonical(terms[0].variables, uniq, const, lin)
-
-    @classmethod
-    def _from_canonical(cls, variables, exponents, constant, linear) -> "ParametricPolynomial":
-        """From distinct canonically ordered monomials: only identically-zero terms are dropped."""
-        linear.eliminate_zeros()
-        keep = (constant != 0.0) | (np.diff(linear.indptr) > 0)
-        if not keep.all():
-            exponents, constant, linear = exponents[keep], constant[keep], linear[keep]
-        obj = object.__new__(cls)
-        for name, value in (("variables", variables), ("exponents", exponents),
-                            ("constant", np.asarray(constant, dtype=float)), ("linear", linear)):
-            object.__setattr__(obj, name, value)
-        return obj
+        return cls._assemble(terms[0].variables, *_drop_zero_terms(uniq, const, lin))
 
     @classmethod
     def from_polynomial(cls, poly: Polynomial, width: int = 0) -> "ParametricPolynomial":
