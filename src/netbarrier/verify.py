@@ -27,8 +27,8 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
 from enum import Enum
+from functools import lru_cache
 
 import numpy as np
 
@@ -527,8 +527,8 @@ def falsify(con: SOSConstraint, result: SOSResult, decisions: np.ndarray, settin
 
     .. math::  p(z) < -\\mathrm{tol}\\,(1 + |p|(|z|)),
 
-    so with ``tol >= 0`` only the samples where ``p(z) < 0`` can fail, and ``|p|(|z|)`` is
-    evaluated there only."""
+    so with ``tol >= 0`` only the samples where ``p(z) < 0`` (or is NaN) can fail, and
+    ``|p|(|z|)`` is evaluated there only."""
     space = result.program.variables
     poly = _certificate_polynomial(con, decisions) if poly is None else poly
     pts = _sample_points(con, space, settings.falsifier_samples, rng)
@@ -536,7 +536,7 @@ def falsify(con: SOSConstraint, result: SOSResult, decisions: np.ndarray, settin
         return None, None, True
     tol = settings.falsifier_tolerance
     values, _ = _values_and_magnitudes(poly, pts, magnitudes=False)
-    suspects = values < 0 if tol >= 0 else np.ones(values.shape, dtype=bool)
+    suspects = ~(values >= 0) if tol >= 0 else np.ones(values.shape, dtype=bool)  # NaN is a suspect
     passed = True
     if suspects.any():
         _, magnitude = _values_and_magnitudes(poly, pts[suspects])
