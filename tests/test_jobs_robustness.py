@@ -391,6 +391,29 @@ def test_memoised_composition_plan_is_reused_only_for_equal_exponents():
     assert only_cancelled[0].shape == (0, 2) and only_cancelled[1].shape == (0, 1)
 
 
+def test_plan_memo_is_bounded_by_bytes_and_evicts_the_least_recently_used():
+    from netbarrier.poly.memo import BoundedMemo, nbytes
+
+    memo = BoundedMemo(4000)  # values of 800 bytes (100 float64) fit four at a time; keys are 1 byte
+    built = []
+
+    def value(name):
+        built.append(name)
+        return (np.zeros(100), name)
+
+    for name in "abcd":
+        memo.get(name.encode(), lambda n=name: value(n))
+    assert len(memo) == 4 and memo.held_bytes == 4 * 801
+    memo.get(b"a", lambda: value("a"))          # a hit: a becomes the most recently used
+    memo.get(b"e", lambda: value("e"))          # 5 * 801 > 4000: b, the least recently used, goes
+    assert built == list("abcde") and len(memo) == 4 and memo.held_bytes <= 4000
+    memo.get(b"b", lambda: value("b"))          # b was evicted: built again
+    assert built[-1] == "b"
+    large = memo.get(b"big", lambda: np.zeros(200))  # 1603 bytes > a quarter of the budget: never held
+    assert large.shape == (200,) and len(memo) == 4
+    assert nbytes((np.zeros(3), [np.zeros(2, np.int64)], b"xy", 7)) == 24 + 16 + 2
+
+
 def test_falsifier_table_equals_evaluation():
     from netbarrier.poly import Polynomial
     from netbarrier.poly.monomials import monomials_up_to

@@ -28,10 +28,10 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field, replace
 from enum import Enum
-from functools import lru_cache
 
 import numpy as np
 
+from .poly.memo import BoundedMemo
 from .poly.monomials import locate_rows, parent_closure, unique_rows
 from .poly.polynomial import Polynomial, merge_terms
 from .solvers.base import SolverStatus
@@ -458,15 +458,16 @@ def _inside(domain, space, pts: np.ndarray) -> np.ndarray:
     return inside
 
 
-@lru_cache(maxsize=512)
-def _table_plan(shape: tuple, exponent_bytes: bytes) -> tuple:
-    """The integer part of :func:`_monomial_table` for one exponent matrix (memoised on its bytes).
+_TABLE_PLANS = BoundedMemo(64 * 2**20)  # per process: 64 MB of falsifier table plans
+
+
+def _table_plan(exponents: np.ndarray) -> tuple:
+    """The integer part of :func:`_monomial_table` for one exponent matrix.
 
     Returns ``(size, constant_rows, levels, take)``: the table's number of rows, its rows of
     degree 0, one ``(rows, parents, coordinate)`` per degree ``d >= 1`` (the slice of the
     table rows of degree ``d``, their parents' rows and the coordinate each multiplies by)
     and the rows of the requested exponents."""
-    exponents = np.frombuffer(exponent_bytes, dtype=np.int64).reshape(shape)
     table_exps = parent_closure(exponents)
     degree = table_exps.sum(axis=1)
     levels = []
@@ -487,10 +488,12 @@ def _monomial_table(exponents: np.ndarray, pts: np.ndarray) -> np.ndarray:
 
     Built degree by degree over the exponents' closure under "lower the first nonzero
     exponent by one": each monomial is its parent times one coordinate, one vectorised
-    product per degree (the plan of products depends only on ``exponents`` and is memoised).
+    product per degree (the plan of products depends only on ``exponents`` and is memoised,
+    at most 64 MB per process).
     """
     exponents = np.ascontiguousarray(exponents, dtype=np.int64)
-    size, constant_rows, levels, take = _table_plan(exponents.shape, exponents.tobytes())
+    plan = _TABLE_PLANS.get((exponents.shape, exponents.tobytes()), lambda: _table_plan(exponents))
+    size, constant_rows, levels, take = plan
     table = np.empty((size, pts.shape[0]))
     table[constant_rows] = 1.0
     columns = np.ascontiguousarray(pts.T)

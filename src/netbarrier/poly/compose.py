@@ -13,11 +13,11 @@ how ``E[B(f(x, u, w, noise))]`` is built without symbolic algebra.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 import scipy.sparse as sp
 
+from .memo import BoundedMemo
 from .monomials import locate_rows, monomials_up_to, parent_closure, unique_rows
 
 
@@ -161,23 +161,19 @@ def _build_plan(exponents: np.ndarray, substitute_exponents: tuple) -> ImagePlan
     return ImagePlan(tuple(levels), used, take, owner, result_exponents, result_rows)
 
 
-@lru_cache(maxsize=512)
-def _cached_plan(key: tuple) -> ImagePlan:
-    (m, n, outer), substitutes = key
-    exponents = np.frombuffer(outer, dtype=np.int64).reshape(m, n)
-    return _build_plan(exponents, tuple(np.frombuffer(b, dtype=np.int64).reshape(k, c) for k, c, b in substitutes))
+PLANS = BoundedMemo(256 * 2**20)  # per process: 256 MB of composition plans
 
 
 def image_plan(exponents: np.ndarray, substitutes) -> ImagePlan:
     """The :class:`ImagePlan` of ``exponents`` and the substitutes' exponents, memoised.
 
     The plan is a pure function of integer arrays, so same-shaped problems (every vehicle of
-    a heterogeneous platoon, a program and its validation) share one; the memo is keyed on the
-    arrays' bytes and holds at most 512 plans per process."""
+    a heterogeneous platoon, a program and its validation) share one; the memo
+    (:data:`PLANS`) is keyed on the arrays' bytes and holds at most 256 MB per process."""
     outer = np.ascontiguousarray(exponents, dtype=np.int64)
-    parts = tuple((s.exponents.shape[0], s.exponents.shape[1],
-                   np.ascontiguousarray(s.exponents, dtype=np.int64).tobytes()) for s in substitutes)
-    return _cached_plan(((outer.shape[0], outer.shape[1], outer.tobytes()), parts))
+    subs = tuple(np.ascontiguousarray(s.exponents, dtype=np.int64) for s in substitutes)
+    key = (outer.shape, outer.tobytes(), tuple((e.shape, e.tobytes()) for e in subs))
+    return PLANS.get(key, lambda: _build_plan(outer, subs))
 
 
 def vectorised_images(plan: ImagePlan, substitutes) -> np.ndarray:
