@@ -448,6 +448,14 @@ class _Attempt:
     def accepted(self) -> bool:
         return self.output is not None and (self.verdict is None or bool(getattr(self.verdict, "verified", False)))
 
+    def take(self, run: _Run, candidate: SolverOutput, margin: float, path: Path) -> bool:
+        """Make ``candidate`` this attempt's point (remembered by ``run`` for the rescue), judge it,
+        and say whether it is accepted."""
+        self.output, self.margin, self.path = candidate, margin, path
+        run.candidates.append((candidate, margin, path))
+        self.verdict = run.judge(candidate)
+        return self.accepted
+
 
 def _full(restricted: Restricted | None, x: np.ndarray) -> np.ndarray:
     return x if restricted is None else restricted.expand(x)
@@ -507,10 +515,7 @@ def _attempt(run: _Run, restricted: Restricted | None, margin_first: float | Non
                 if x is not None:
                     cand = _candidate(run, restricted, out, x, {"interior": "margin-first", "margin_cap": margin_first,
                                                                  "face": face})
-                    attempt.output, attempt.margin, attempt.path = cand, t, Path.MARGIN_FIRST
-                    run.candidates.append((cand, t, Path.MARGIN_FIRST))
-                    attempt.verdict = run.judge(cand)
-                    if attempt.accepted:
+                    if attempt.take(run, cand, t, Path.MARGIN_FIRST):
                         return attempt
             if feasible(out):  # a point of the plain problem: no plain solve
                 f = value - problem.objective_offset if value is not None else float(problem.q @ out.x[:-1])
@@ -567,10 +572,7 @@ def _attempt(run: _Run, restricted: Restricted | None, margin_first: float | Non
             if x is not None:
                 cand = _candidate(run, restricted, second, x, {"interior_slack": slack, "face": face,
                                                                 "multiplier_floor": used})
-                attempt.output, attempt.margin, attempt.path = cand, t_used, Path.INTERIOR
-                run.candidates.append((cand, t_used, Path.INTERIOR))
-                attempt.verdict = run.judge(cand)
-                if attempt.accepted:
+                if attempt.take(run, cand, t_used, Path.INTERIOR):
                     return attempt
                 if floor > used * (1 + 1e-9) and not refloored:  # the margin was there, the floor was too low:
                     refloored = True                              # the same slack once more with the raised floor
