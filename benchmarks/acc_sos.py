@@ -36,7 +36,7 @@ def closed_loop(d, v, dh, vh, w, wh, n1, n2, n3):
 def build_netbarrier():
     """Returns (program, gamma, psi) built with netbarrier."""
     from netbarrier import expectation, gaussian_moments, variables
-    from netbarrier.sets import Box
+    from netbarrier.math.sets import Box
     from netbarrier.sos import SOSProgram
 
     ext = SPACE + NOISE

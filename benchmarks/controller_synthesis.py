@@ -45,12 +45,12 @@ def main():
     parser.add_argument("--budget", type=int, default=20)
     parser.add_argument("--degree", type=int, default=4)
     args = parser.parse_args()
-    from netbarrier.certificates import synthesize_local_barrier
-    from netbarrier.io import load_model
-    from netbarrier.pipeline import barrier_options
-    from netbarrier.refinement import affine_coefficients, refine_controller
-    from netbarrier.spsf import quadratic_spsf
-    from netbarrier.synthesis import SynthesisOptions, affine_controller, design_controller
+    from netbarrier.certificates.barrier import synthesize_local_barrier
+    from netbarrier.interfaces.model_file import load_model
+    from netbarrier.orchestration.pipeline import barrier_options
+    from netbarrier.analysis.refinement import affine_coefficients, refine_controller
+    from netbarrier.certificates.spsf import quadratic_spsf
+    from netbarrier.analysis.synthesis import SynthesisOptions, affine_controller, design_controller
 
     model = load_model(ROOT / "examples" / "acc_platoon.toml")
     inst = model.network("A").instances[0]

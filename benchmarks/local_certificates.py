@@ -4,7 +4,7 @@ One row per (approach, kind, degree 4/6/8, mode): variables, the largest Gram bl
 its full order when the search solved on a face of the PSD cone), solves, build / solve /
 validation / exact-re-check seconds, status and delta_i.  Rows beyond ``--max-degree`` (default 6;
 ``--tv-max-degree``, default 4, for the time-varying kind, whose program is ``T + 1`` barriers) are
-not solved: they report the memory estimate of the solve (``netbarrier.sos.memory``) and say so,
+not solved: they report the memory estimate of the solve (``netbarrier.conic.memory``) and say so,
 as do rows whose estimate exceeds the budget.  Timings depend on the machine's load; the
 reference machine has 2 shared cores.
 
@@ -22,12 +22,12 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from netbarrier.certificates import _program, synthesize_local_barrier
+from netbarrier.certificates.barrier import _program, synthesize_local_barrier
 from netbarrier.errors import ProblemTooLarge
-from netbarrier.io import load_model
-from netbarrier.pipeline import barrier_options
+from netbarrier.interfaces.model_file import load_model
+from netbarrier.orchestration.pipeline import barrier_options
 from netbarrier.sos import compile_program
-from netbarrier.sos.memory import estimate_solver_memory, memory_budget
+from netbarrier.conic.memory import estimate_solver_memory, memory_budget
 
 ROOT = Path(__file__).resolve().parents[1]
 ORDER = [("A", "barrier", 4, "assumed"), ("A", "barrier", 4, "strict"), ("B", "barrier", 4, "assumed"),

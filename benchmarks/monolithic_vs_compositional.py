@@ -1,7 +1,7 @@
 """Monolithic vs compositional certification of the ACC platoon (issue: scale).  Not a test.
 
 Monolithic: the interconnected platoon of N vehicles as one subsystem
-(:func:`netbarrier.monolithic.merge_network`) and one approach-A barrier over all
+(:func:`netbarrier.models.monolithic.merge_network`) and one approach-A barrier over all
 ``4N`` state and estimate variables, for N = 1, 2, 3 (``--max-monolithic 4`` tries 4).
 Compositional: the local certificates (one distinct problem: the vehicles are identical)
 plus the sound union composition, for N up to 10 000.  Both use degree 4, kappa 0.95 and
@@ -26,7 +26,7 @@ TEXT = (ROOT / "examples" / "acc_platoon.toml").read_text().replace('domain = "s
 
 
 def _model(n):
-    from netbarrier.io import loads_model
+    from netbarrier.interfaces.model_file import loads_model
 
     return loads_model(TEXT.replace("count = 1000", f"count = {n}"), f"acc_platoon (N = {n})")
 
@@ -36,9 +36,9 @@ def _peak_mb():
 
 
 def _monolithic(n, queue):
-    from netbarrier.certificates import synthesize_local_barrier
-    from netbarrier.monolithic import merge_network
-    from netbarrier.pipeline import barrier_options
+    from netbarrier.certificates.barrier import synthesize_local_barrier
+    from netbarrier.models.monolithic import merge_network
+    from netbarrier.orchestration.pipeline import barrier_options
 
     model = _model(n)
     start = time.perf_counter()
@@ -50,7 +50,7 @@ def _monolithic(n, queue):
 
 
 def _compositional(n, queue):
-    from netbarrier.pipeline import certify_approach
+    from netbarrier.orchestration.pipeline import certify_approach
 
     model = _model(n)
     start = time.perf_counter()
@@ -61,7 +61,7 @@ def _compositional(n, queue):
 
 
 def _baseline(queue):
-    import netbarrier.pipeline  # noqa: F401
+    import netbarrier.orchestration.pipeline  # noqa: F401
 
     queue.put({"baseline_rss_mb": _peak_mb()})
 

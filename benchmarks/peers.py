@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-CHILD = ("import resource, sys, json; from netbarrier.cli import main; code = main(sys.argv[1:]); "
+CHILD = ("import resource, sys, json; from netbarrier.interfaces.cli import main; code = main(sys.argv[1:]); "
          "print(json.dumps({'maxrss_kb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, 'code': code}))")
 
 

@@ -35,13 +35,13 @@ TEXT = (ROOT / "examples" / "platoon_heterogeneous.toml").read_text()
 
 
 def _model(n):
-    from netbarrier.io import loads_model
+    from netbarrier.interfaces.model_file import loads_model
 
     return loads_model(TEXT.replace("count = 1000 ", f"count = {n} "), f"platoon_heterogeneous (N = {n})")
 
 
 def _certify(n, jobs=1, cluster=None, cache=None):
-    from netbarrier.pipeline import certify_approach
+    from netbarrier.orchestration.pipeline import certify_approach
 
     start = time.perf_counter()
     model = _model(n)
@@ -54,10 +54,10 @@ def _certify(n, jobs=1, cluster=None, cache=None):
 
 def revalidation_per_acc_certificate(repeats=5):
     """Seconds to re-validate one ACC certificate (approach A, degree 4, assumed): program rebuilt, decisions re-checked."""
-    from netbarrier.certificates import revalidate_local_barrier
-    from netbarrier.io import loads_model
-    from netbarrier.jobs import solve_local_problem
-    from netbarrier.pipeline import barrier_options, local_problems
+    from netbarrier.certificates.barrier import revalidate_local_barrier
+    from netbarrier.interfaces.model_file import loads_model
+    from netbarrier.orchestration.jobs import solve_local_problem
+    from netbarrier.orchestration.pipeline import barrier_options, local_problems
 
     text = (ROOT / "examples" / "acc_platoon.toml").read_text().replace("count = 1000", "count = 2")
     model = loads_model(text, "acc_platoon (N = 2)")
@@ -85,7 +85,7 @@ def cached_rerun(n, cache, jobs):
 
 
 def compose_million(n=10**6, seed=0):
-    from netbarrier.composition import LocalConstants, compose_paper_max, compose_sound_union
+    from netbarrier.theory.composition import LocalConstants, compose_paper_max, compose_sound_union
 
     rng = np.random.default_rng(seed)
     gamma, psi = rng.uniform(0.05, 0.1, n), rng.uniform(1e-6, 1e-5, n)
@@ -108,7 +108,7 @@ def main():
     parser.add_argument("--skip-dask", action="store_true")
     parser.add_argument("--cache-only", metavar="DIR", default=None)
     args = parser.parse_args()
-    from netbarrier.jobs import ResultCache
+    from netbarrier.orchestration.jobs import ResultCache
 
     best, median = revalidation_per_acc_certificate()
     print(f"re-validation of one ACC certificate (A, degree 4): {best:.3f} s (median {median:.3f} s)", flush=True)

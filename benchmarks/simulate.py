@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from netbarrier.io import load_model
-from netbarrier.network import Network, chain_edges
-from netbarrier.simulate import simulate
+from netbarrier.interfaces.model_file import load_model
+from netbarrier.models.network import Network, chain_edges
+from netbarrier.analysis.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def platoon(model, n):
     base = model.network("A").instances[0]
     names = [f"car{k}" for k in range(1, n + 1)]
-    from netbarrier.network import Instance
+    from netbarrier.models.network import Instance
 
     return Network(tuple(Instance(nm, base.subsystem, base.estimator, base.controller) for nm in names),
                    tuple(chain_edges(names)))

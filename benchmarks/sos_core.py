@@ -31,7 +31,7 @@ TARGET_CASES = {(6, 4), (8, 4), (6, 6)}
 
 
 def random_gram(n, d, seed):
-    from netbarrier.poly import monomials_up_to
+    from netbarrier.math import monomials_up_to
 
     rng = np.random.default_rng(seed)
     basis = monomials_up_to(n, d)

@@ -32,9 +32,9 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from oracles import first_passage_1d, scalar_exact_text  # noqa: E402
 
-from netbarrier.certificates import BarrierOptions, synthesize_local_barrier  # noqa: E402
-from netbarrier.io import load_model  # noqa: E402
-from netbarrier.io.model_file import loads_model  # noqa: E402
+from netbarrier.certificates.barrier import BarrierOptions, synthesize_local_barrier  # noqa: E402
+from netbarrier.interfaces.model_file import load_model  # noqa: E402
+from netbarrier.interfaces.model_file import loads_model  # noqa: E402
 
 # (a, sigma, c, T, x0): a moderate case, a slow mode, a rare event, a short horizon
 CASES = [(0.9, 0.1, 1.0, 10, 0.5), (0.98, 0.05, 1.0, 20, 0.5), (0.5, 0.25, 1.0, 10, 0.3), (1.0, 0.2, 1.0, 5, 0.2)]
@@ -64,7 +64,7 @@ def barrier_row(case, degree, kind="barrier"):
 
 
 def tube_row(case):
-    from netbarrier.tube import certify_network_tubes
+    from netbarrier.certificates.tube import certify_network_tubes
 
     model = scalar_model(*case)
     start = time.perf_counter()
@@ -107,7 +107,7 @@ def main():
             best[key] = min(best.get(key, np.inf), row["ratio"])
     witness = safety = None
     if not args.quick:
-        from netbarrier.pipeline import certify_approach
+        from netbarrier.orchestration.pipeline import certify_approach
 
         estimated = load_model(ROOT / "examples" / "acc_platoon_estimated.toml")
         start = time.perf_counter()
@@ -115,8 +115,8 @@ def main():
         safety = sound.safety_probability_lower_bound if sound.status == "verified" else None
         print(f"ACC estimated setting, law A, strict, N = 1000: {sound.status}, safety >= {safety} "
               f"({sound.theorem}; {time.perf_counter() - start:.1f} s)")
-        from netbarrier.events import Event
-        from netbarrier.witness import find_witness
+        from netbarrier.theory.events import Event
+        from netbarrier.analysis.witness import find_witness
 
         model = load_model(ROOT / "examples" / "acc_platoon.toml")
         start = time.perf_counter()

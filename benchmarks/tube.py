@@ -27,9 +27,9 @@ from pathlib import Path
 
 from scipy.special import erfcinv
 
-from netbarrier import tube
-from netbarrier.io import load_model
-from netbarrier.sets import Box
+from netbarrier.certificates import tube
+from netbarrier.interfaces.model_file import load_model
+from netbarrier.math.sets import Box
 
 ROOT = Path(__file__).resolve().parents[1]
 N = 1000

@@ -2,12 +2,12 @@
 
 It is importable by the spawn workers of the process pool (pytest puts ``tests/`` on
 ``sys.path``, and spawned children inherit the parent's ``sys.path``), so a test can
-monkeypatch ``netbarrier.jobs.solve_local_problem`` with :func:`crashing_solve`.
+monkeypatch ``netbarrier.orchestration.jobs.solve_local_problem`` with :func:`crashing_solve`.
 """
 
 import os
 
-from netbarrier.jobs import solve_local_problem as real_solve
+from netbarrier.orchestration.jobs import solve_local_problem as real_solve
 
 CRASHING_INSTANCE = "car2"
 

@@ -10,22 +10,22 @@ from hypothesis import given, settings, strategies as st
 from scipy import integrate
 from scipy.stats import norm
 
-from netbarrier.bounds import c_martingale, theorem_3_3, theorem_3_6, theorem_3_8
-from netbarrier.certificates import BarrierOptions, synthesize_local_barrier
-from netbarrier.composition import (GainGraph, LocalConstants, compose_paper_max, compose_sound_union,
-                                    max_cycle_gain, scalings)
-from netbarrier.convert import max_form
+from netbarrier.theory.bounds import c_martingale, theorem_3_3, theorem_3_6, theorem_3_8
+from netbarrier.certificates.barrier import BarrierOptions, synthesize_local_barrier
+from netbarrier.theory.composition import (GainGraph, LocalConstants, compose_paper_max, compose_sound_union,
+    max_cycle_gain, scalings)
+from netbarrier.theory.convert import max_form
 from netbarrier.errors import ModelError
-from netbarrier.inputs import check_input_bounds
-from netbarrier.io import load_model
-from netbarrier.network import Instance, Network
-from netbarrier.poly import variables
-from netbarrier.sets import Box
-from netbarrier.published import check_published
-from netbarrier.simulate import simulate
-from netbarrier.spsf import polynomial_spsf, quadratic_spsf
-from netbarrier.systems import luenberger, make_controller
-from netbarrier.verify import CertificateStatus
+from netbarrier.certificates.input_bounds import check_input_bounds
+from netbarrier.interfaces.model_file import load_model
+from netbarrier.models.network import Instance, Network
+from netbarrier.math import variables
+from netbarrier.math.sets import Box
+from netbarrier.analysis.published import check_published
+from netbarrier.analysis.simulate import simulate
+from netbarrier.certificates.spsf import polynomial_spsf, quadratic_spsf
+from netbarrier.models.systems import luenberger, make_controller
+from netbarrier.validate.verify import CertificateStatus
 
 ROOT = Path(__file__).resolve().parents[1]
 ACC = ROOT / "examples" / "acc_platoon.toml"
@@ -110,7 +110,7 @@ def test_ring_with_large_cycle_gain_is_rejected_with_the_cycle():
 
 
 def test_ssf_max_composition_reproduces_theorem_3_6_for_identical_subsystems():
-    from netbarrier.composition import compose_paper_max_ssf
+    from netbarrier.theory.composition import compose_paper_max_ssf
 
     n = 50
     edges = [(k - 1, k) for k in range(1, n)]
@@ -136,9 +136,9 @@ def test_published_constants():
 
 # -------------------------------------------------------- local certificates
 def scalar_network(a=0.8, std=0.2, c=1.0, x0=0.2):
-    from netbarrier.noise import GaussianNoise
-    from netbarrier.sets import Box, BoxUnion
-    from netbarrier.systems import Subsystem
+    from netbarrier.models.noise import GaussianNoise
+    from netbarrier.math.sets import Box, BoxUnion
+    from netbarrier.models.systems import Subsystem
 
     x, u, s, m = variables(("x", "u", "s", "m"))
     sub = Subsystem("scalar", ("x",), ("u",), (), ("s",), ("m",), (a * x + 0 * u + s,), (x,), (x + m,),
@@ -261,7 +261,7 @@ def test_max_composition_counterexample():
 
 @pytest.mark.slow
 def test_paper_measurement_model_is_more_conservative():
-    from netbarrier.io.model_file import loads_model
+    from netbarrier.interfaces.model_file import loads_model
 
     # the "paper" model needs bounded measurement noise (Y2 is h2 over X and the noise's support)
     model = loads_model(ACC.read_text().replace('measurement = { kind = "gaussian", std = [0.01] }',

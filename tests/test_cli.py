@@ -3,7 +3,7 @@
 import json
 
 from netbarrier import __version__
-from netbarrier.cli import main
+from netbarrier.interfaces.cli import main
 
 
 def test_version_and_help(capsys):

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from netbarrier.cli import main
+from netbarrier.interfaces.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 ACC_TEXT = (ROOT / "examples" / "acc_platoon.toml").read_text()
@@ -98,9 +98,9 @@ def test_bad_input_paths_exit_2_without_traceback(small_model, tmp_path, capsys)
 
 def test_readme_python_equivalent(small_model):
     """The README's first command (install + run on the example), as Python, on the small model."""
-    from netbarrier.io import load_model
-    from netbarrier.pipeline import certify_approach
-    from netbarrier.simulate import simulate
+    from netbarrier.interfaces.model_file import load_model
+    from netbarrier.orchestration.pipeline import certify_approach
+    from netbarrier.analysis.simulate import simulate
 
     model = load_model(small_model)
     report = certify_approach(model, "A", "assumed")
@@ -111,8 +111,8 @@ def test_readme_python_equivalent(small_model):
 
 @pytest.mark.slow
 def test_heterogeneous_parallel_equals_serial(tmp_path):
-    from netbarrier.io import load_model
-    from netbarrier.pipeline import certify_approach
+    from netbarrier.interfaces.model_file import load_model
+    from netbarrier.orchestration.pipeline import certify_approach
 
     text = ACC_TEXT.replace("count = 1000", "count = 3").replace("kappa = 0.95", "kappa = [0.9, 1.0]")
     text += "\n[network.overrides.car2]\nparameters = { tau = 0.02 }\n"
@@ -129,8 +129,8 @@ def test_heterogeneous_parallel_equals_serial(tmp_path):
 
 
 def test_sound_composition_refuses_an_uncovered_edge(tmp_path):
-    from netbarrier.io import load_model
-    from netbarrier.pipeline import certify_approach
+    from netbarrier.interfaces.model_file import load_model
+    from netbarrier.orchestration.pipeline import certify_approach
 
     text = ACC_TEXT.replace("count = 1000", "count = 3").replace(
         "internal_input = { lower = [-2.0], upper = [3.0] }", "internal_input = { lower = [-1.0], upper = [1.0] }")

@@ -128,8 +128,8 @@ def test_no_test_writes_into_the_tests_directory():
 
 def test_the_scans_see_what_they_look_for(tmp_path):
     sample = tmp_path / "sample.py"
-    sample.write_text("from netbarrier.tube import _ldl, certify_tube\n"
-                      "import netbarrier.tube as t\n"
+    sample.write_text("from netbarrier.certificates.tube import _ldl, certify_tube\n"
+                      "import netbarrier.certificates.tube as t\n"
                       "HERE = Path(__file__).parent\nOUT = HERE / 'out'\nTEXT = (HERE / 'a').read_text()\n"
                       "def test(monkeypatch, tmp_path):\n"
                       "    t._raw; self._x; monkeypatch.setattr(t, '_sound', 1)\n"

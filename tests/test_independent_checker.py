@@ -114,9 +114,9 @@ def _library_text(example: str) -> str:
 @lru_cache(maxsize=None)
 def certified(case: Case):
     """``(library result, parameters, type name)`` of the case's first distinct subsystem."""
-    from netbarrier.certificates import synthesize_local_barrier
-    from netbarrier.io import loads_model
-    from netbarrier.pipeline import barrier_options, local_problems
+    from netbarrier.certificates.barrier import synthesize_local_barrier
+    from netbarrier.interfaces.model_file import loads_model
+    from netbarrier.orchestration.pipeline import barrier_options, local_problems
 
     model = loads_model(_library_text(case.example), str(EXAMPLES / f"{case.example}.toml"))
     # a certificate with gamma >= lambda is still one whose conditions can be checked: no early exit

@@ -8,14 +8,15 @@ import pytest
 import scipy.sparse as sp
 
 from netbarrier import variables
-from netbarrier.sets import Box
+from netbarrier.math.sets import Box
 from netbarrier.solvers import SolverSettings, SolverStatus, resolve
-from netbarrier.solvers.base import SolverOutput
-from netbarrier.sos import SOSProgram, compile_program, smat, solve_program
-from netbarrier.sos.conic import ConeKind, ConicProblem
+from netbarrier.conic.contract import SolverOutput
+from netbarrier.sos import SOSProgram, compile_program, solve_program
+from netbarrier.conic import smat
+from netbarrier.conic.problem import ConeKind, ConicProblem
 from netbarrier.sos.face import lift_face, restrict, weak_monomials
 from netbarrier.sos.interior import Path, dual_lower_bound, project_onto_equalities, run
-from netbarrier.verify import CertificateStatus, VerificationSettings, on_face, verify_certificate
+from netbarrier.validate.verify import CertificateStatus, VerificationSettings, on_face, verify_certificate
 
 
 def _square_program():
@@ -77,7 +78,7 @@ def test_a_wrong_zero_row_is_still_rejected():
     q = smat(x[block.columns], block.order)
     i = _index(block.basis, (0, 1))  # y: y^2 needs it
     q[i, :] = q[:, i] = 0.0
-    from netbarrier.sos.conic import svec
+    from netbarrier.conic.problem import svec
     x[block.columns] = svec(q)
     forged = replace(result, output=replace(result.output, x=x))
     verification = verify_certificate(forged, VerificationSettings(exact=False))
@@ -121,7 +122,7 @@ def test_projection_is_the_least_norm_correction():
 
 
 def _cone(kind, order):
-    from netbarrier.sos.conic import Cone
+    from netbarrier.conic.problem import Cone
 
     return Cone(kind, order)
 
@@ -200,7 +201,7 @@ def test_clarabel_reports_its_residuals():
 
 
 def test_exact_recheck_skips_the_zero_search_when_the_plain_projection_passes(monkeypatch):
-    from netbarrier import exact
+    from netbarrier.validate import exact
 
     def no_search(*args, **kwargs):
         raise AssertionError("the zero search ran although the plain projection passes")
@@ -213,7 +214,7 @@ def test_exact_recheck_skips_the_zero_search_when_the_plain_projection_passes(mo
 
 
 def test_no_useful_bound_is_a_status_and_hands_out_no_number():
-    from netbarrier.certificates import LocalBarrierResult, BarrierOptions
+    from netbarrier.certificates.barrier import LocalBarrierResult, BarrierOptions
     from netbarrier.errors import ModelError
 
     r = LocalBarrierResult("A", "s", CertificateStatus.NO_USEFUL_BOUND, "no useful bound at this degree: ...",
@@ -227,9 +228,9 @@ def test_acc_strict_degree_2_stops_with_no_useful_bound_and_can_search_on():
     import dataclasses
     from pathlib import Path
 
-    from netbarrier.certificates import synthesize_local_barrier
-    from netbarrier.io import load_model
-    from netbarrier.pipeline import barrier_options
+    from netbarrier.certificates.barrier import synthesize_local_barrier
+    from netbarrier.interfaces.model_file import load_model
+    from netbarrier.orchestration.pipeline import barrier_options
 
     model = load_model(Path(__file__).resolve().parents[1] / "examples" / "acc_platoon.toml")
     sub, est = model.subsystem("vehicle")

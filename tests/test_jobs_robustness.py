@@ -13,12 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from netbarrier.cli import main
+from netbarrier.interfaces.cli import main
 from netbarrier.errors import EnvironmentFailure, ModelError, NetbarrierError, ProblemTooLarge
-from netbarrier.io import loads_model
-from netbarrier.jobs import (CACHE_FORMAT, CacheWriteWarning, ResultCache, problem_key, revalidate_cached,
-                             solve_local_problem, solve_local_problems)
-from netbarrier.pipeline import barrier_options, certify_approach, local_problems
+from netbarrier.interfaces.model_file import loads_model
+from netbarrier.orchestration.jobs import (CACHE_FORMAT, CacheWriteWarning, ResultCache, problem_key,
+    revalidate_cached, solve_local_problem, solve_local_problems)
+from netbarrier.orchestration.pipeline import barrier_options, certify_approach, local_problems
 
 ROOT = Path(__file__).resolve().parents[1]
 HETERO = (ROOT / "examples" / "platoon_heterogeneous.toml").read_text()
@@ -73,8 +73,8 @@ def sound(report):
 # ------------------------------------------------------------------ item 4: the cache is re-validated
 def test_a_cache_hit_is_revalidated_without_solving(solved, fresh_cache, monkeypatch):
     model, problems, _, honest = solved
-    import netbarrier.certificates as certificates
-    import netbarrier.jobs as jobs
+    import netbarrier.certificates.barrier as certificates
+    import netbarrier.orchestration.jobs as jobs
 
     calls = []
     real = jobs.revalidate_local_barrier
@@ -107,7 +107,7 @@ def test_a_tampered_gamma_is_rejected_and_solved_again(solved, fresh_cache):
 def test_forged_decisions_never_give_their_number(solved, fresh_cache):
     """gamma lowered in the decision vector *and* in the stored constants, consistently: A2 fails."""
     model, problems, _, honest = solved
-    from netbarrier.certificates import _program
+    from netbarrier.certificates.barrier import _program
 
     p = problems[0]
     prog, *_ = _program(p.subsystem, p.estimator, p.controller, "A", p.options)
@@ -184,7 +184,7 @@ def test_the_cached_kappa_is_the_grid_winner_and_rebuilds_the_program(tmp_path):
 
 
 def test_approach_b_recomputes_its_spsf_on_a_hit(tmp_path, monkeypatch):
-    import netbarrier.jobs as jobs
+    import netbarrier.orchestration.jobs as jobs
 
     model = small_model(count=1, approaches='["B"]')
     cache = ResultCache(tmp_path)
@@ -225,7 +225,7 @@ def test_revalidation_runs_in_the_pool_too(solved, fresh_cache):
 def test_a_dying_worker_fails_only_its_own_problem(monkeypatch):
     import _crashing_worker
 
-    import netbarrier.jobs as jobs
+    import netbarrier.orchestration.jobs as jobs
 
     model = small_model(count=3)
     problems = local_problems(model, "A", barrier_options(model))
@@ -262,8 +262,9 @@ def test_a_problem_over_the_memory_budget_is_refused_naming_the_options(monkeypa
 
 
 def test_memory_estimate_grows_with_the_gram_blocks():
-    from netbarrier.certificates import _program
-    from netbarrier.sos import compile_program, estimate_solver_memory
+    from netbarrier.certificates.barrier import _program
+    from netbarrier.sos import compile_program
+    from netbarrier.conic.memory import estimate_solver_memory
 
     model = small_model(count=1)
     p = local_problems(model, "A", barrier_options(model))[0]
@@ -303,7 +304,7 @@ def test_a_cache_that_stops_accepting_writes_warns_and_the_run_goes_on(tmp_path)
 
 @pytest.mark.slow
 def test_dask_missing_or_unreachable_is_an_environment_failure(tmp_path, monkeypatch, capsys):
-    import netbarrier.jobs as jobs
+    import netbarrier.orchestration.jobs as jobs
 
     model = small_model(count=2)
     problems = local_problems(model, "A", barrier_options(model))
@@ -323,7 +324,7 @@ def test_dask_missing_or_unreachable_is_an_environment_failure(tmp_path, monkeyp
 
 
 def test_exit_code_4_is_documented():
-    from netbarrier.cli import build_parser
+    from netbarrier.interfaces.cli import build_parser
 
     assert "4 environment failure (cache not writable, Dask missing or unreachable)" in build_parser().epilog
     readme = " ".join((ROOT / "README.md").read_text().split())
@@ -342,9 +343,9 @@ def test_no_warning_when_the_cache_works(solved, fresh_cache):
 def test_vectorised_composition_equals_one_product_per_monomial():
     import scipy.sparse as sp
 
-    from netbarrier.poly import Polynomial
-    from netbarrier.poly.compose import composition_matrix, monomial_images
-    from netbarrier.poly.monomials import monomials_up_to, unique_rows
+    from netbarrier.math import Polynomial
+    from netbarrier.math.compose import composition_matrix, monomial_images
+    from netbarrier.math.monomials import monomials_up_to, unique_rows
 
     rng = np.random.default_rng(7)
     for _ in range(120):
@@ -370,8 +371,8 @@ def test_vectorised_composition_equals_one_product_per_monomial():
 
 
 def test_memoised_composition_plan_is_reused_only_for_equal_exponents():
-    from netbarrier.poly import Polynomial
-    from netbarrier.poly.compose import composition_matrix, image_plan
+    from netbarrier.math import Polynomial
+    from netbarrier.math.compose import composition_matrix, image_plan
 
     space = ("s", "t")
     outer = np.array([[0, 0], [1, 0], [0, 1], [2, 0], [1, 1]])
@@ -392,7 +393,7 @@ def test_memoised_composition_plan_is_reused_only_for_equal_exponents():
 
 
 def test_plan_memo_is_bounded_by_bytes_and_evicts_the_least_recently_used():
-    from netbarrier.poly.memo import BoundedMemo, nbytes
+    from netbarrier.math.memo import BoundedMemo, nbytes
 
     memo = BoundedMemo(4000)  # values of 800 bytes (100 float64) fit four at a time; keys are 1 byte
     built = []
@@ -415,9 +416,9 @@ def test_plan_memo_is_bounded_by_bytes_and_evicts_the_least_recently_used():
 
 
 def test_falsifier_table_equals_evaluation():
-    from netbarrier.poly import Polynomial
-    from netbarrier.poly.monomials import monomials_up_to
-    from netbarrier.verify import _values_and_magnitudes
+    from netbarrier.math import Polynomial
+    from netbarrier.math.monomials import monomials_up_to
+    from netbarrier.validate.verify import _values_and_magnitudes
 
     rng = np.random.default_rng(3)
     exps = monomials_up_to(6, 4)

@@ -6,10 +6,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from netbarrier.certificates import BarrierOptions, synthesize_local_barrier
-from netbarrier.cli import main
-from netbarrier.io.model_file import loads_model
-from netbarrier.simulate import simulate
+from netbarrier.certificates.barrier import BarrierOptions, synthesize_local_barrier
+from netbarrier.interfaces.cli import main
+from netbarrier.interfaces.model_file import loads_model
+from netbarrier.analysis.simulate import simulate
 
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
@@ -50,7 +50,7 @@ def test_time_varying_is_tighter_than_static_on_the_horizon():
 
 
 def test_the_best_verified_kind_is_used_and_alternatives_are_listed():
-    from netbarrier.pipeline import certify_approach
+    from netbarrier.orchestration.pipeline import certify_approach
 
     model = scalar(kinds='["barrier", "time-varying"]')
     report = certify_approach(model, "A")
@@ -81,7 +81,7 @@ def test_exact_kind_refuses_approach_b_and_estimator_data():
 @pytest.mark.slow
 def test_tube_kind_certifies_the_estimated_platoon(tmp_path):
     """SPEC 8's realistic initial estimate: the network tube certifies the strict event."""
-    from netbarrier.pipeline import certify_approach
+    from netbarrier.orchestration.pipeline import certify_approach
 
     text = (ROOT.parent / "examples" / "acc_platoon_estimated.toml").read_text()
     model = loads_model(text.replace("count = 1000", "count = 3").replace('kinds = ["barrier", "tube"]',

@@ -14,11 +14,11 @@ Contracts (issue 12, item 9):
   nothing of ``netbarrier.sos``, directly or through the modules they import at import time;
 * ``netbarrier.sos`` imports no solver adapter module (``netbarrier.solvers.<name>_backend``,
   the fake solver, or a solver package): it may use the solver-neutral contract
-  (``netbarrier.solvers.base``) and the registry (``netbarrier.solvers``), which loads
+  (``netbarrier.conic.contract``) and the registry (``netbarrier.solvers``), which loads
   adapters by name at run time;
-* only ``netbarrier.cli`` (and modules inside a ``netbarrier.cli`` package) imports the CLI
-  helpers (``netbarrier.cli.*``, ``netbarrier.cli_*``, ``netbarrier._cli*``);
-* nothing imports ``netbarrier.cli`` except ``netbarrier.__main__``;
+* only ``netbarrier.interfaces.cli`` (and modules inside a ``netbarrier.interfaces.cli`` package) imports the CLI
+  helpers (``netbarrier.interfaces.cli.*``, ``netbarrier.cli_*``, ``netbarrier._cli*``);
+* nothing imports ``netbarrier.interfaces.cli`` except ``netbarrier.__main__``;
 * no import cycles among the modules (strongly connected components of the graph with every
   edge above), nor among the subpackages (``netbarrier.sos.*`` counted as ``netbarrier.sos``).
   The cycles that exist today are listed in :data:`KNOWN_CYCLES` and
@@ -41,14 +41,14 @@ SOLVER_PACKAGES = ("clarabel", "scs", "mosek", "sdpap", "sdpa")
 # Cycles present when this test was written, each with the issue-12 item that removes it.  Entries
 # are the sets of modules of one strongly connected component.
 KNOWN_CYCLES: dict[frozenset, str] = {
-    frozenset({"netbarrier.poly.compose", "netbarrier.poly.parametric", "netbarrier.poly.polynomial"}):
+    frozenset({"netbarrier.math.compose", "netbarrier.math.parametric", "netbarrier.math.polynomial"}):
         "item 7: Polynomial operators return NotImplemented (lazy imports polynomial <-> parametric, "
         "polynomial <-> compose)",
 }
 # The same at the level of the subpackages (``netbarrier.sos.*`` counts as ``netbarrier.sos``).
 KNOWN_PACKAGE_CYCLES: dict[frozenset, str] = {
     frozenset({"netbarrier.solvers", "netbarrier.sos"}):
-        "item 6: the conic contract moves out of sos/ (every adapter imports netbarrier.sos.conic, "
+        "item 6: the conic contract moves out of sos/ (every adapter imports netbarrier.conic.problem, "
         "and netbarrier.sos imports the registry netbarrier.solvers)",
 }
 

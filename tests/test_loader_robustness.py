@@ -16,11 +16,11 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from netbarrier import cli
-from netbarrier.cli import main
+from netbarrier.interfaces import cli
+from netbarrier.interfaces.cli import main
 from netbarrier.errors import ModelError
-from netbarrier.io import model_file
-from netbarrier.io.model_file import Model, ModelFileError, loads_model
+from netbarrier.interfaces import model_file
+from netbarrier.interfaces.model_file import Model, ModelFileError, loads_model
 
 ROOT = Path(__file__).resolve().parents[1]
 ACC = (ROOT / "examples" / "acc_platoon.toml").read_text().replace("count = 1000 ", "count = 3 ")

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from netbarrier.cli import main
+from netbarrier.interfaces.cli import main
 from netbarrier.errors import NetbarrierError
-from netbarrier.io import ModelFileError, load_model, loads_model
+from netbarrier.interfaces.model_file import ModelFileError, load_model, loads_model
 
 ROOT = Path(__file__).resolve().parents[1]
 ACC_TEXT = (ROOT / "examples" / "acc_platoon.toml").read_text()
@@ -171,7 +171,7 @@ def test_mutated_acc_file_raises_only_package_errors(edits):
 @given(st.floats(-3, 3, allow_nan=False), st.floats(0.1, 3, allow_nan=False),
        st.sampled_from(["(1 - 2*a)*x + a*b*y^2", "a*(x + b)^2 - b", "x*y/2 + a^3*y", "-(a - b)*x + 4"]))
 def test_parameters_bound_after_a_symbolic_parse_match_a_numeric_parse(a, b, text):
-    from netbarrier.io.expressions import _Parser, parse_polynomial
+    from netbarrier.interfaces.expressions import _Parser, parse_polynomial
 
     bound = parse_polynomial(text, ("x", "y"), {"a": a, "b": b})
     direct = _Parser(text, ("x", "y"), {"a": a, "b": b}).parse()
@@ -180,6 +180,6 @@ def test_parameters_bound_after_a_symbolic_parse_match_a_numeric_parse(a, b, tex
 
 
 def test_a_parameter_in_a_denominator_still_parses():
-    from netbarrier.io.expressions import parse_polynomial
+    from netbarrier.interfaces.expressions import parse_polynomial
 
     assert parse_polynomial("x / tau", ("x",), {"tau": 4.0}).terms() == {(1,): 0.25}

@@ -8,13 +8,15 @@ from scipy import integrate
 from scipy.stats import norm
 
 from netbarrier.errors import ModelError
-from netbarrier.io import load_model
-from netbarrier.network import Edge, Instance, Network, check_internal_input_ranges, network_matrices, ring_edges
-from netbarrier.noise import GaussianNoise, MomentTableNoise, UniformNoise
-from netbarrier.poly import variables
-from netbarrier.sets import Box, BoxUnion, inflate
-from netbarrier.simulate import clopper_pearson_interval, simulate
-from netbarrier.systems import Subsystem, kalman_gain, linearize, luenberger, make_controller, place_observer_gain
+from netbarrier.interfaces.model_file import load_model
+from netbarrier.models.network import (Edge, Instance, Network, check_internal_input_ranges, network_matrices,
+    ring_edges)
+from netbarrier.models.noise import GaussianNoise, MomentTableNoise, UniformNoise
+from netbarrier.math import variables
+from netbarrier.math.sets import Box, BoxUnion, inflate
+from netbarrier.analysis.simulate import clopper_pearson_interval, simulate
+from netbarrier.models.systems import (Subsystem, kalman_gain, linearize, luenberger, make_controller,
+    place_observer_gain)
 
 ROOT = Path(__file__).resolve().parents[1]
 ACC = ROOT / "examples" / "acc_platoon.toml"
@@ -181,7 +183,7 @@ def test_network_errors():
 
 @pytest.mark.slow
 def test_figure_is_written(tmp_path):
-    from netbarrier.figures import plot_trajectories
+    from netbarrier.interfaces.figures import plot_trajectories
 
     model = load_model(ACC)
     net = Network(model.network("B").instances[:5], model.edges[:4])

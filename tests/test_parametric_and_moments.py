@@ -7,7 +7,7 @@ import pytest
 
 from netbarrier import ParametricPolynomial, expectation, gaussian_moments, variables
 from netbarrier.errors import PolynomialTypeError
-from netbarrier.poly import monomials_up_to
+from netbarrier.math import monomials_up_to
 
 
 def double_factorial(n):

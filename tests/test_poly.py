@@ -7,7 +7,7 @@ from hypothesis import given, settings, strategies as st
 
 from netbarrier import Polynomial, PolynomialError, VariableMismatchError, variables
 from netbarrier.errors import PolynomialTypeError
-from netbarrier.poly import monomials_up_to
+from netbarrier.math import monomials_up_to
 
 NAMES = ("x", "y", "z")
 SYMS = sympy.symbols(NAMES)

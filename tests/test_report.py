@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from netbarrier.io.model_file import loads_model
-from netbarrier.report import html_report, summary_card
-from netbarrier.runner import RunOptions, run, write_outputs
+from netbarrier.interfaces.model_file import loads_model
+from netbarrier.interfaces.report import html_report, summary_card
+from netbarrier.orchestration.runner import RunOptions, run, write_outputs
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -9,12 +9,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from netbarrier.cli import main
-from netbarrier.composition import GainGraph, log_scalings, max_cycle_gain, scalings
-from netbarrier.io import load_model, loads_model
-from netbarrier.io.model_file import ModelFileError
-from netbarrier.jobs import ResultCache, problem_key, result_to_json, solve_local_problems
-from netbarrier.pipeline import _sound, barrier_options, certify_approach, local_problems
+from netbarrier.interfaces.cli import main
+from netbarrier.theory.composition import GainGraph, log_scalings, max_cycle_gain, scalings
+from netbarrier.interfaces.model_file import load_model, loads_model
+from netbarrier.interfaces.model_file import ModelFileError
+from netbarrier.orchestration.jobs import ResultCache, problem_key, result_to_json, solve_local_problems
+from netbarrier.orchestration.pipeline import _sound, barrier_options, certify_approach, local_problems
 
 ROOT = Path(__file__).resolve().parents[1]
 HETERO = (ROOT / "examples" / "platoon_heterogeneous.toml").read_text()
@@ -164,7 +164,7 @@ def test_cli_cache_jobs_and_cluster_errors(tmp_path, capsys, monkeypatch):
     assert "2 from the cache, 0 solved" in capsys.readouterr().err
     assert main(["run", str(path), "--jobs", "0"]) == 2
     assert "expected an integer in 1..1024" in capsys.readouterr().err
-    monkeypatch.setattr("netbarrier.jobs.DASK_CONNECT_TIMEOUT_S", 2.0)  # an environment failure: exit 4
+    monkeypatch.setattr("netbarrier.orchestration.jobs.DASK_CONNECT_TIMEOUT_S", 2.0)  # an environment failure: exit 4
     assert main(["synthesize", str(path), "--no-cache", "--cluster", "tcp://127.0.0.1:1", "--quiet"]) == 4
     assert "cannot connect to the Dask scheduler at 'tcp://127.0.0.1:1'" in capsys.readouterr().err
 
@@ -234,7 +234,7 @@ def test_long_chain_with_gains_above_one_scales_in_linear_time():
 
 # ------------------------------------------------------------------ the monolithic baseline
 def test_merged_platoon_substitutes_the_edges():
-    from netbarrier.monolithic import merge_network
+    from netbarrier.models.monolithic import merge_network
 
     text = (ROOT / "examples" / "acc_platoon.toml").read_text().replace("count = 1000", "count = 2")
     sub, est, ctrl = merge_network(loads_model(text, "acc2.toml").network("A"))
@@ -254,8 +254,8 @@ def test_merged_platoon_substitutes_the_edges():
 
 @pytest.mark.slow
 def test_monolithic_certificate_of_one_vehicle_is_the_local_one():
-    from netbarrier.certificates import synthesize_local_barrier
-    from netbarrier.monolithic import merge_network
+    from netbarrier.certificates.barrier import synthesize_local_barrier
+    from netbarrier.models.monolithic import merge_network
 
     text = (ROOT / "examples" / "acc_platoon.toml").read_text().replace("count = 1000", "count = 1")
     model = loads_model(text.replace('domain = "strict"', 'domain = "assumed"'), "acc1.toml")
@@ -271,8 +271,8 @@ def test_monolithic_certificate_of_one_vehicle_is_the_local_one():
 @given(st.floats(0.5, 0.999), st.floats(-10, -6), st.floats(-6, -1), st.floats(0.0, 1.2), st.integers(1, 30),
        st.booleans())
 def test_vectorised_max_form_search_equals_the_scalar_loop(decay, log_gain, log_offset, gamma, horizon, capped):
-    from netbarrier.bounds import theorem_3_3
-    from netbarrier.convert import best_max_form, max_form
+    from netbarrier.theory.bounds import theorem_3_3
+    from netbarrier.theory.convert import best_max_form, max_form
 
     gain, offset, cap = 10.0 ** log_gain, 10.0 ** log_offset, (1e-5 if capped else None)
     best = None

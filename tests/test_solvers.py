@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from netbarrier import SolverUnavailableError, variables
-from netbarrier.sets import Box
+from netbarrier.math.sets import Box
 from netbarrier.solvers import available_solvers, get_backend
 from netbarrier.solvers.scs_backend import lower_from_upper
 from netbarrier.sos import SOSProgram, solve_program
-from netbarrier.verify import verify_certificate
+from netbarrier.validate.verify import verify_certificate
 
 
 def bound_program():
@@ -80,7 +80,7 @@ def test_mosek_data_layout_and_refusal():
 
 
 def test_inaccurate_infeasibility_is_not_infeasible():
-    from netbarrier.solvers.base import SolverStatus
+    from netbarrier.conic.contract import SolverStatus
     from netbarrier.solvers.clarabel_backend import STATUS_MAP as CLARABEL
     from netbarrier.solvers.scs_backend import STATUS_MAP as SCS
 

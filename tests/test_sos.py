@@ -5,13 +5,14 @@ import numpy as np
 import pytest
 
 from netbarrier import Polynomial, SOSProgramError, variables
-from netbarrier.sets import Box, SemialgebraicSet
+from netbarrier.math.sets import Box, SemialgebraicSet
 from netbarrier.solvers import SolverStatus
 from netbarrier.solvers.fake import FakeSolver
-from netbarrier.sos import SOSProgram, compile_program, smat, solve_program
-from netbarrier.sos.conic import ConeKind
+from netbarrier.sos import SOSProgram, compile_program, solve_program
+from netbarrier.conic import smat
+from netbarrier.conic.problem import ConeKind
 from netbarrier.sos.result import NoSolutionError
-from netbarrier.verify import CertificateStatus, VerificationSettings, verify_certificate
+from netbarrier.validate.verify import CertificateStatus, VerificationSettings, verify_certificate
 
 
 def motzkin():
@@ -217,7 +218,7 @@ def test_falsifier_catches_a_wrong_reference():
 
 
 def test_falsifier_tolerance_is_relative_to_the_absolute_polynomial():
-    from netbarrier.verify import VerificationSettings, falsify
+    from netbarrier.validate.verify import VerificationSettings, falsify
 
     prog = SOSProgram(("x",))
     (x,) = variables(("x",))

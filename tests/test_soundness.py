@@ -7,14 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from netbarrier.cli import main
-from netbarrier.composition import Guarantee
-from netbarrier.events import FIRST_TIMES, Event, certified_event
-from netbarrier.io.model_file import loads_model
-from netbarrier.pipeline import check_contradictions, neighbour_deviation
-from netbarrier.sets import Box, InitialPairs
-from netbarrier.simulate import simulate
-from netbarrier.spsf import deviation_bounds, quadratic_spsf
+from netbarrier.interfaces.cli import main
+from netbarrier.theory.composition import Guarantee
+from netbarrier.theory.events import FIRST_TIMES, Event, certified_event
+from netbarrier.interfaces.model_file import loads_model
+from netbarrier.orchestration.pipeline import check_contradictions, neighbour_deviation
+from netbarrier.math.sets import Box, InitialPairs
+from netbarrier.analysis.simulate import simulate
+from netbarrier.certificates.spsf import deviation_bounds, quadratic_spsf
 
 ROOT = Path(__file__).resolve().parents[1]
 ACC_TEXT = (ROOT / "examples" / "acc_platoon.toml").read_text()
@@ -157,7 +157,7 @@ def test_initial_pairs_geometry():
 
 
 def test_initial_error_key_shrinks_the_initial_level():
-    from netbarrier.certificates import BarrierOptions, synthesize_local_barrier
+    from netbarrier.certificates.barrier import BarrierOptions, synthesize_local_barrier
 
     model = loads_model(ACC_TEXT, "acc.toml")
     estimated = loads_model((ROOT / "examples" / "acc_platoon_estimated.toml").read_text(), "est.toml")
@@ -230,7 +230,7 @@ def test_verify_refuses_a_synthesized_law_unless_asked(saved_certificates, tmp_p
 # ---------------------------------------------------------------- 6. a contradiction withdraws the guarantee
 class _FakeMonteCarlo:
     def __init__(self, count, runs, event):
-        from netbarrier.simulate import EventFrequency
+        from netbarrier.analysis.simulate import EventFrequency
 
         self.events = {event: EventFrequency(event, "", count, runs, 0.95)}
 
@@ -246,7 +246,7 @@ def test_contradicted_guarantee_hands_out_no_number():
 
 
 def test_cli_exits_3_on_a_contradiction(tmp_path, monkeypatch, capsys):
-    import netbarrier.pipeline as pipeline
+    import netbarrier.orchestration.pipeline as pipeline
 
     def wrong(*args, **kwargs):  # a deliberately false bound: the Monte Carlo must catch it
         return Guarantee("sound-union", Event.UNSAFE_OR_EXIT.description, "verified", 1e-6, None, 1 - 1e-6,
@@ -271,7 +271,7 @@ def test_paper_measurement_model_refuses_gaussian_noise():
 
 
 def test_paper_measurement_box_is_the_noise_support():
-    from netbarrier.certificates import _measurement_box
+    from netbarrier.certificates.barrier import _measurement_box
 
     text = ACC_TEXT.replace('measurement = { kind = "gaussian", std = [0.01] }',
                             'measurement = { kind = "uniform", lower = [-0.02], upper = [0.03] }')
@@ -319,7 +319,7 @@ def test_paper_max_never_under_a_lower_bound_key():
     g = Guarantee("paper-max", "all unsafe", "computed-unsound", 0.1288, None, 0.8712, "Theorems 5.2/5.3")
     d = g.to_dict()
     assert "safety_probability_lower_bound" not in d and d["paper_formula_safety"] == 0.8712
-    from netbarrier.published import check_published
+    from netbarrier.analysis.published import check_published
 
     assert "safety_probability_lower_bound" not in json.dumps(check_published())
     assert '"useful"' not in json.dumps(check_published())
@@ -327,7 +327,7 @@ def test_paper_max_never_under_a_lower_bound_key():
 
 @pytest.mark.slow
 def test_paper_numbers_only_for_the_paper_model():
-    from netbarrier.published import is_paper_case_study
+    from netbarrier.analysis.published import is_paper_case_study
 
     assert is_paper_case_study(loads_model(ACC_TEXT, "acc.toml").network())
     ring = loads_model((ROOT / "examples" / "ring_road.toml").read_text(), "ring.toml")

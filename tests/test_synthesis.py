@@ -9,15 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from netbarrier.certificates import BarrierOptions, synthesize_local_barrier
-from netbarrier.cli import main
-from netbarrier.io import loads_model
-from netbarrier.noise import GaussianNoise
-from netbarrier.poly import Polynomial
-from netbarrier.refinement import affine_coefficients, refine_controller
-from netbarrier.sets import Box, BoxUnion
-from netbarrier.synthesis import SynthesisOptions, linear_model, synthesize_controller
-from netbarrier.systems import Subsystem, luenberger
+from netbarrier.certificates.barrier import BarrierOptions, synthesize_local_barrier
+from netbarrier.interfaces.cli import main
+from netbarrier.interfaces.model_file import loads_model
+from netbarrier.models.noise import GaussianNoise
+from netbarrier.math import Polynomial
+from netbarrier.analysis.refinement import affine_coefficients, refine_controller
+from netbarrier.math.sets import Box, BoxUnion
+from netbarrier.analysis.synthesis import SynthesisOptions, linear_model, synthesize_controller
+from netbarrier.models.systems import Subsystem, luenberger
 
 ROOT = Path(__file__).resolve().parents[1]
 DT, STD, INIT = 0.1, 0.02, 0.05
@@ -151,7 +151,7 @@ def test_polynomial_subsystem_is_designed_from_its_linearisation():
 
 
 def test_affine_controller_builds_the_law_and_refuses_a_wrong_shape():
-    from netbarrier.synthesis import affine_controller
+    from netbarrier.analysis.synthesis import affine_controller
 
     sub, est = double_integrator()
     ctrl = affine_controller(sub, est, [0.5, -2.0, 0.25])
@@ -162,7 +162,7 @@ def test_affine_controller_builds_the_law_and_refuses_a_wrong_shape():
 
 @pytest.mark.slow
 def test_design_falls_back_to_assumed_mode_only_when_the_requested_mode_fails():
-    from netbarrier.synthesis import design_controller
+    from netbarrier.analysis.synthesis import design_controller
 
     sub, est = double_integrator()
     tried = design_controller(sub, est, SynthesisOptions(decays=(1.0,), domain="strict"))

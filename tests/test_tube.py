@@ -1,4 +1,4 @@
-"""Tube certificates (SPEC 2.4, issue 13 deliverable 3): netbarrier.tube."""
+"""Tube certificates (SPEC 2.4, issue 13 deliverable 3): netbarrier.certificates.tube."""
 
 from __future__ import annotations
 
@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 from scipy.stats import norm
 
-from netbarrier import tube
+from netbarrier.certificates import tube
 from netbarrier.errors import ModelError
-from netbarrier.io import load_model
-from netbarrier.network import Instance, Network, chain_edges
-from netbarrier.noise import GaussianNoise, MomentTableNoise, UniformNoise
-from netbarrier.poly import variables
-from netbarrier.sets import Box, BoxUnion
-from netbarrier.systems import Subsystem, hat, luenberger, make_controller
-from netbarrier.verify import CertificateStatus
+from netbarrier.interfaces.model_file import load_model
+from netbarrier.models.network import Instance, Network, chain_edges
+from netbarrier.models.noise import GaussianNoise, MomentTableNoise, UniformNoise
+from netbarrier.math import variables
+from netbarrier.math.sets import Box, BoxUnion
+from netbarrier.models.systems import Subsystem, hat, luenberger, make_controller
+from netbarrier.validate.verify import CertificateStatus
 
 ROOT = Path(__file__).resolve().parents[1]
 ESTIMATED = ROOT / "examples" / "acc_platoon_estimated.toml"
@@ -425,7 +425,7 @@ def test_correlated_gaussian_noise_is_whitened():
 
 
 def test_exact_estimator_if_available():
-    from netbarrier import systems
+    from netbarrier.models import systems
 
     exact_estimator = getattr(systems, "exact_estimator", None)
     if exact_estimator is None:

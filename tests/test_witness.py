@@ -7,10 +7,10 @@ import pytest
 from scipy.stats import beta, norm
 
 from netbarrier.errors import ModelError
-from netbarrier.events import Event
-from netbarrier.io.model_file import loads_model
-from netbarrier.simulate import simulate
-from netbarrier.witness import Witness, _classes, _floor_sig, clopper_pearson_lower, find_witness
+from netbarrier.theory.events import Event
+from netbarrier.interfaces.model_file import loads_model
+from netbarrier.analysis.simulate import simulate
+from netbarrier.analysis.witness import Witness, _classes, _floor_sig, clopper_pearson_lower, find_witness
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 

@@ -34,14 +34,14 @@ from .errors import (  # noqa: E402
     SolverUnavailableError,
     VariableMismatchError,
 )
-from .poly import ParametricPolynomial, Polynomial, expectation, gaussian_moments, variables  # noqa: E402
+from .math import ParametricPolynomial, Polynomial, expectation, gaussian_moments, variables  # noqa: E402
 
 _LAZY = {
-    "load_model": "io", "loads_model": "io.model_file", "Model": "model",
-    "run": "runner", "RunOptions": "runner", "RunResult": "runner",
-    "certify_approach": "pipeline", "synthesize_local_barrier": "certificates", "BarrierOptions": "certificates",
-    "simulate": "simulate", "find_witness": "witness", "Event": "events", "certified_event": "events",
-    "verify_certificate": "verify",
+    "load_model": "interfaces.model_file", "loads_model": "interfaces.model_file", "Model": "models.model",
+    "run": "orchestration.runner", "RunOptions": "orchestration.runner", "RunResult": "orchestration.runner",
+    "certify_approach": "orchestration.pipeline", "synthesize_local_barrier": "certificates.barrier",
+    "BarrierOptions": "certificates.barrier", "simulate": "analysis.simulate", "find_witness": "analysis.witness",
+    "Event": "theory.events", "certified_event": "theory.events", "verify_certificate": "validate.verify",
 }
 
 

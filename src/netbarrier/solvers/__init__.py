@@ -18,7 +18,7 @@ from __future__ import annotations
 from importlib import import_module
 
 from ..errors import SolverUnavailableError
-from .base import SolverOutput, SolverSettings, SolverStatus
+from ..conic.contract import SolverOutput, SolverSettings, SolverStatus
 
 BACKENDS = {
     "clarabel": "clarabel_backend",

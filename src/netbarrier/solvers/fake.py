@@ -7,8 +7,8 @@ from typing import Callable
 
 import numpy as np
 
-from ..sos.conic import ConicProblem
-from .base import SolverOutput, SolverSettings, SolverStatus
+from ..conic.problem import ConicProblem
+from ..conic.contract import SolverOutput, SolverSettings, SolverStatus
 
 NAME = "fake"
 

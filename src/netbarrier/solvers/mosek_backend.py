@@ -16,8 +16,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import SolverUnavailableError
-from ..sos.conic import ConicProblem
-from .base import SolverOutput, SolverSettings, SolverStatus
+from ..conic.problem import ConicProblem
+from ..conic.contract import SolverOutput, SolverSettings, SolverStatus
 from .sdpa_backend import reduce
 
 NAME = "mosek"

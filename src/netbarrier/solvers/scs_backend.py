@@ -13,8 +13,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import SolverUnavailableError
-from ..sos.conic import ConeKind, ConicProblem
-from .base import SolverOutput, SolverSettings, SolverStatus
+from ..conic.problem import ConeKind, ConicProblem
+from ..conic.contract import SolverOutput, SolverSettings, SolverStatus
 
 NAME = "scs"
 

@@ -25,8 +25,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import SolverUnavailableError
-from ..sos.conic import SQRT2, ConeKind, ConicProblem, svec_indices
-from .base import SolverOutput, SolverSettings, SolverStatus
+from ..conic.problem import SQRT2, ConeKind, ConicProblem, svec_indices
+from ..conic.contract import SolverOutput, SolverSettings, SolverStatus
 
 NAME = "sdpa"
 MIN_TOLERANCE = 1e-8  # SDPA in double precision stalls ("noINFO") when asked for less

@@ -11,9 +11,9 @@ from ..solvers import SolverSettings, SolverStatus, resolve
 from . import interior as interior_strategy
 from .basis import gram_basis
 from .compile import CompiledProgram, compile_program
-from .conic import Cone, ConeKind, ConicProblem, smat, svec
+from ..conic.problem import Cone, ConeKind, ConicProblem, smat, svec
 from .interior import InteriorOutcome
-from .memory import check_memory, estimate_solver_memory
+from ..conic.memory import check_memory, estimate_solver_memory
 from .program import DecisionBlock, SOSConstraint, SOSProgram
 from .result import NoSolutionError, SOSResult, gram_to_polynomial
 
@@ -111,7 +111,7 @@ def validation_result(program: SOSProgram, decisions) -> SOSResult:
     """
     import scipy.sparse as sp
 
-    from ..solvers.base import SolverOutput
+    from ..conic.contract import SolverOutput
 
     x = np.asarray(decisions, dtype=float)
     width = program.width

@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import SOSProgramError
-from ..poly.monomials import locate_rows, monomials_up_to, unique_rows
+from ..math.monomials import locate_rows, monomials_up_to, unique_rows
 
 PRUNING_RULES = ("newton", "diagonal", "none")
 

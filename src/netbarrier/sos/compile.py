@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import SOSProgramError
-from .conic import Cone, ConeKind, ConicProblem, smat, svec_indices
+from ..conic.problem import Cone, ConeKind, ConicProblem, smat, svec_indices
 from .program import DecisionBlock, SOSProgram
 
 
@@ -36,7 +36,7 @@ def _pad(matrix, width):
 class CompiledProgram:
     """A conic problem plus what is needed to map its solution back.
 
-    ``problem`` is the :class:`~netbarrier.sos.conic.ConicProblem`, ``blocks`` the program's
+    ``problem`` is the :class:`~netbarrier.conic.problem.ConicProblem`, ``blocks`` the program's
     decision blocks (their columns in ``x``) and ``main_gram_blocks`` the names of the main Gram
     block of each SOS constraint (the ones the interior re-solve gives a margin)."""
 
@@ -59,7 +59,7 @@ class CompiledProgram:
         return np.asarray(x, dtype=float)[: self.width]
 
     def gram(self, block: DecisionBlock, x: np.ndarray) -> np.ndarray:
-        """The symmetric Gram matrix of the Gram decision ``block``, read from the solver's ``x`` (:func:`~netbarrier.sos.conic.smat`)."""
+        """The symmetric Gram matrix of the Gram decision ``block``, read from the solver's ``x`` (:func:`~netbarrier.conic.problem.smat`)."""
         if block.kind != "gram":
             raise SOSProgramError(f"decision block {block.name!r} is not a Gram block")
         return smat(np.asarray(x)[block.columns], block.order)
@@ -136,7 +136,7 @@ def with_gram_margin(problem: ConicProblem, objective_bound: float | None, margi
 
     plus every original constraint.  The extra column ``t`` is the last one; its
     inverse is to drop it.  A certificate with ``lambda_min(Q_b) >= t > 0`` can
-    absorb the solver's residual (see :mod:`netbarrier.verify`).
+    absorb the solver's residual (see :mod:`netbarrier.validate.verify`).
     """
     n = problem.A.shape[1]
     A = sp.csr_matrix(problem.A)

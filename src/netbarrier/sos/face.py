@@ -7,7 +7,7 @@ rows and columns of the other monomials are fixed to exactly ``0``, so
 
 Any point of the restricted problem is therefore a point of the full one (same decision
 vector, same identities): restricting to a face is always sound, only optimality can be lost.
-The validator (:mod:`netbarrier.verify`) recognises rows that are exactly zero and applies the
+The validator (:mod:`netbarrier.validate.verify`) recognises rows that are exactly zero and applies the
 Löfberg margin test to ``Q_KK`` on ``m_K``, where a margin can exist.
 
 :func:`restrict` builds the reduced conic problem (the dropped Gram entries are removed as
@@ -28,7 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .compile import CompiledProgram
-from .conic import Cone, ConeKind, ConicProblem, svec_indices
+from ..conic.problem import Cone, ConeKind, ConicProblem, svec_indices
 from .program import DecisionBlock
 
 

@@ -1,7 +1,7 @@
 r"""The interior-point strategy of :func:`netbarrier.sos.solve_program`, with its fallbacks.
 
 An SOS optimum lies on the boundary of the PSD cone, where no floating-point point can be
-validated: the validator (:mod:`netbarrier.verify`) needs every main Gram matrix to have a
+validated: the validator (:mod:`netbarrier.validate.verify`) needs every main Gram matrix to have a
 margin ``lambda_min(Q) >= n max|r|``.  :func:`run` climbs a ladder of solves until a point
 passes, and returns an :class:`InteriorOutcome` that says which rung did it:
 
@@ -63,7 +63,7 @@ multiplier blocks ``1e4`` times less (a multiplier pushed below PSD would be shi
 validator, adding terms to the residual that a face's span may not hold) and the nonnegative
 scalars not at all; it is skipped when the margin is not positive.
 
-**Memory.**  Each solve's memory is estimated before it starts (:func:`~netbarrier.sos.memory.check_memory`,
+**Memory.**  Each solve's memory is estimated before it starts (:func:`~netbarrier.conic.memory.check_memory`,
 for the Clarabel backend), and a solve that would not fit raises :class:`~netbarrier.errors.ProblemTooLarge`.
 """
 
@@ -77,11 +77,11 @@ from typing import Callable
 import numpy as np
 import scipy.sparse as sp
 
-from ..solvers.base import SolverOutput, SolverSettings, SolverStatus
+from ..conic.contract import SolverOutput, SolverSettings, SolverStatus
 from .compile import CompiledProgram, with_gram_margin
-from .conic import ConeKind, ConicProblem, smat
+from ..conic.problem import ConeKind, ConicProblem, smat
 from .face import Restricted, restrict, weak_monomials
-from .memory import check_memory
+from ..conic.memory import check_memory
 
 MULTIPLIER_FLOOR = 1e-8  # fixed eigenvalue floor of multiplier Gram matrices in the interior re-solve
 PRICED_OBJECTIVE_LOSS = 1e-4  # margin_first: weight * cap, the most the objective can lose
@@ -790,7 +790,7 @@ def run(compiled: CompiledProgram, backend, settings: SolverSettings, *, interio
         A second, more expensive judge (e.g. the validator with its exact re-check), applied in
         order to the points ``validate`` rejected, once the ladder has found none it accepts.
     check_memory_first : bool
-        Estimate each solve's memory first (:func:`~netbarrier.sos.memory.check_memory`).
+        Estimate each solve's memory first (:func:`~netbarrier.conic.memory.check_memory`).
     """
     state = _Run(compiled, backend, settings, tuple(retry_tolerances), useful_below, validate, wrap,
                  check=check_memory_first, rescue=rescue)

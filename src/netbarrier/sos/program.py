@@ -32,12 +32,12 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import SOSProgramError
-from ..poly.monomials import as_exponents, monomials_up_to, unique_rows
-from ..poly.parametric import ParametricPolynomial
-from ..poly.polynomial import Polynomial, check_variables
-from ..sets import Box, SemialgebraicSet, as_semialgebraic
+from ..math.monomials import as_exponents, monomials_up_to, unique_rows
+from ..math.parametric import ParametricPolynomial
+from ..math.polynomial import Polynomial, check_variables
+from ..math.sets import Box, SemialgebraicSet, as_semialgebraic
 from .basis import PRUNING_RULES, gram_basis
-from .conic import SQRT2, svec_indices, triangle_size
+from ..conic.problem import SQRT2, svec_indices, triangle_size
 
 
 class _Memo:
@@ -137,7 +137,7 @@ class Rescaling:
         shift, scale = self.coefficients(tuple(space))
         if not isinstance(poly, ParametricPolynomial):
             return poly.rescale(shift, scale)
-        from ..poly.compose import affine_scaling_matrix
+        from ..math.compose import affine_scaling_matrix
 
         exps, matrix = _SCALING.get((_array_key(poly.exponents), _array_key(shift), _array_key(scale)),
                                     lambda: tuple(map(_read_only, affine_scaling_matrix(poly.exponents, shift,

@@ -7,9 +7,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import NetbarrierError, SOSProgramError
-from ..poly.parametric import ParametricPolynomial
-from ..poly.polynomial import Polynomial
-from ..solvers.base import SolverOutput, SolverStatus
+from ..math.parametric import ParametricPolynomial
+from ..math.polynomial import Polynomial
+from ..conic.contract import SolverOutput, SolverStatus
 from .compile import CompiledProgram
 from .program import DecisionBlock, SOSConstraint, SOSProgram
 
@@ -35,7 +35,7 @@ class SOSResult:
     Numbers are only handed out when the solver returned a point
     (``optimal`` or ``almost-optimal``); otherwise accessors raise
     :class:`NoSolutionError`.  Whether the point is a *certificate* is decided
-    by :func:`netbarrier.verify.verify_certificate`, not here.
+    by :func:`netbarrier.validate.verify.verify_certificate`, not here.
 
     Attributes
     ----------

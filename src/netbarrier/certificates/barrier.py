@@ -1,0 +1,804 @@
+"""Local control barrier functions by SOS (SPEC sections 2.1-2.2), validated before use.
+
+=========  =============================================================  ======================
+cond.      polynomial identity (sum form, ``u = l(xh, wh)`` substituted)   set
+=========  =============================================================  ======================
+A1 / B1    ``B - alpha |[h1(x); h1(xh)]|^2``   (B1: ``B - alpha |h1(xh)|^2``)  everywhere (SOS)
+A2 / B2    ``gamma - B``                                                    ``I0`` / its projection on ``xh``
+A3 / B3    ``B - lambda``                                                   ``X_b,k x X`` / ``X_b,k^eps``
+exits      ``B - lambda`` (``strict`` domain mode only)                     each half-space outside ``X``
+inputs     ``B - lambda`` (``input_bounds`` only)                           ``{l_j >= hi_j}``, ``{l_j <= lo_j}`` in ``X x X x W``
+A4         ``kappa B + rho |[w; wh]|^2/(2p) + psi - E[B(f, fh)]``           ``X x X x W x W``
+B4         ``kappa B + rho |wh|^2/p + psi - E[B(fh)]``, ``y2 = h2(xh + e, s2)`` ``X x W x E_eps``
+=========  =============================================================  ======================
+
+``lambda = 1``; the objective is ``gamma + T * psi_eff`` with ``psi_eff = psi + rho max|.|^2``
+(the offset the sound composition must use).  The expectation is exact (noise
+moments); the A4/B4 polynomial is rebuilt for validation from the model by
+numeric composition, independently of the parametric path the program used.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..theory.bounds import Bound
+from ..theory.composition import LocalConstants
+from ..errors import ModelError
+from ..math import Polynomial
+from ..math.sets import Box, SemialgebraicSet, inflate
+from ..solvers import SolverSettings
+from ..sos import SOSProgram, solve_program
+from ..sos.interior import Path
+from ..models.systems import Controller, Estimator, Subsystem, hat
+from ..validate.verify import CertificateStatus, Verification, VerificationSettings, verify_certificate
+
+
+BARRIER_KINDS = ("barrier", "time-varying")
+
+
+@dataclass(frozen=True)
+class BarrierOptions:
+    """Options of a local barrier search.
+
+    Attributes
+    ----------
+    degree : int
+        Total degree of ``B`` (default 4).
+    multiplier_degree : int or None
+        Degree of the Putinar multipliers (default: automatic, SPEC 2.2).
+    decay : float
+        kappa~ in ``(0, 1]`` (default 0.95).
+    rho : {"bounded", "fixed", "free", "zero"}
+        rho~ bounded by ``rho_bound``, equal to it (a prescribed gain), free, or 0 (default "bounded").
+    rho_bound : float
+        Upper bound of rho~ in "bounded" mode, its value in "fixed" mode (default 4e-8).
+    alpha : float
+        alpha in ``B >= alpha |h1|^2`` (default 1e-5).  ``0`` asks only ``B >= 0``, all that the sound
+        union needs; the paper-max composition needs ``alpha > 0``.
+    unsafe_level : float
+        lambda (default 1).
+    domain : {"strict", "assumed"}
+        Certify ``B >= lambda`` also outside the state set (default "strict").
+    horizon : int
+        T in the objective ``gamma + T psi_eff`` (default 10).
+    epsilon : float
+        Approach B: the estimation-error radius (default 0.01).
+    measurement_model : {"error-bounded", "paper"}
+        Approach B: how ``y2`` enters B4 (default "error-bounded").
+    max_psi : float or None
+        Upper bound on psi~ (default None: free).  ``0`` asks for a decrease without offset.
+    solver : str
+        SDP backend (default "clarabel").
+    margin_first : float or None
+        Cap of the one-solve interior path (:func:`netbarrier.sos.solve_program`, default
+        ``1e-7``; ``None``: always solve, then re-solve for an interior point).
+    input_bounds : bool
+        Also require ``B >= lambda`` wherever the controller leaves ``U`` (default False): then
+        ``u`` stays in ``U`` until ``B`` first reaches ``lambda``, and the bound also covers "some
+        input leaves U".
+    solver_tolerance : float
+        Gap and feasibility tolerance of the SDP solver (default ``1e-8``); an "almost optimal" stop is
+        retried once at ``1e-7`` when its final iterate meets it (the validator decides either way).
+    solver_max_iterations : int
+        Iteration limit of the SDP solver (default 200).
+    stop_without_bound : bool
+        Stop the search with status ``no-useful-bound`` as soon as a solve's dual shows that the
+        objective ``gamma + T psi_eff`` cannot go below ``lambda`` at this degree (default True):
+        no number is handed out.  False: search on and validate a certificate anyway (its bound
+        is then 1), e.g. to check its conditions.
+    kind : {"barrier", "time-varying"}
+        A static barrier ``B`` (c-martingale, ``delta = (gamma + T psi) / lambda``) or a
+        time-varying one ``B_0 .. B_T`` (``delta = gamma / lambda``; ``T + 1`` polynomials, about
+        ``T`` times the program) (default "barrier").
+    """
+
+    degree: int = 4
+    multiplier_degree: int | None = None
+    decay: float = 0.95
+    rho: str = "bounded"
+    rho_bound: float = 4e-8
+    alpha: float = 1e-5
+    unsafe_level: float = 1.0
+    domain: str = "strict"
+    horizon: int = 10
+    epsilon: float = 0.01
+    measurement_model: str = "error-bounded"
+    max_psi: float | None = None
+    solver: str = "clarabel"
+    margin_first: float | None = 1e-7
+    input_bounds: bool = False
+    kind: str = "barrier"
+    solver_tolerance: float = 1e-8
+    solver_max_iterations: int = 200
+    stop_without_bound: bool = True
+
+    @property
+    def solver_settings(self) -> SolverSettings:
+        """The :class:`~netbarrier.solvers.SolverSettings` of these options."""
+        tol = self.solver_tolerance
+        return SolverSettings(tolerance_gap_abs=tol, tolerance_gap_rel=tol, tolerance_feasibility=tol,
+                              max_iterations=self.solver_max_iterations)
+
+    def __post_init__(self):
+        if self.degree < 2 or self.degree % 2:
+            raise ModelError(f"barrier degree must be an even integer >= 2, got {self.degree}")
+        if not 0 < self.decay <= 1:
+            raise ModelError(f"decay (kappa~) must lie in (0, 1], got {self.decay}")
+        if self.rho not in ("bounded", "fixed", "free", "zero"):
+            raise ModelError(f"rho must be 'bounded', 'fixed', 'free' or 'zero', got {self.rho!r}")
+        if self.kind not in BARRIER_KINDS:
+            raise ModelError(f"kind must be one of {', '.join(BARRIER_KINDS)}, got {self.kind!r}")
+        if self.domain not in ("strict", "assumed"):
+            raise ModelError(f"domain must be 'strict' or 'assumed', got {self.domain!r}")
+        if self.measurement_model not in ("error-bounded", "paper"):
+            raise ModelError(f"measurement_model must be 'error-bounded' or 'paper', got {self.measurement_model!r}")
+        if not (0 < self.solver_tolerance < 1) or int(self.solver_max_iterations) < 1:
+            raise ModelError(f"solver_tolerance must lie in (0, 1) and solver_max_iterations be >= 1, got "
+                             f"{self.solver_tolerance!r} and {self.solver_max_iterations!r}")
+        if self.alpha < 0 or self.unsafe_level <= 0 or self.epsilon <= 0 or self.rho_bound < 0:
+            raise ModelError("unsafe_level and epsilon must be > 0, alpha and rho_bound >= 0")
+
+
+@dataclass(frozen=True, eq=False)
+class LocalBarrierResult:
+    """A local barrier search.  Numbers are handed out only when ``status`` is verified.
+
+    Attributes
+    ----------
+    approach : {"A", "B"}
+        The approach searched.
+    subsystem : str
+        The subsystem's name.
+    status : CertificateStatus
+        The validator's verdict (or infeasible, failed, ...).
+    reason : str
+        One line on why the status is what it is.
+    options : BarrierOptions
+        The options of the search (``options.decay`` is the kappa~ that won, for a grid).
+    barrier : Polynomial or None
+        ``B`` (verified results).
+    constants : LocalConstants or None
+        γ, λ, κ̃, ρ̃, ψ̃ and α implied by the validated decisions (verified results).
+    verification : Verification or None
+        The validator's report.
+    infeasible_condition : str or None
+        The condition named responsible for an infeasible program (``diagnose=True``).
+    build_s, solve_s, verify_s : float
+        Seconds spent building, solving and validating.
+    solver : dict
+        The solver's report (:meth:`~netbarrier.solvers.SolverOutput.to_dict`).
+    gram_margin : float
+        The smallest main Gram margin the validator found (NaN when not validated).
+    """
+
+    approach: str
+    subsystem: str
+    status: CertificateStatus
+    reason: str
+    options: BarrierOptions
+    barrier: Polynomial | None = None
+    constants: LocalConstants | None = None
+    verification: Verification | None = None
+    infeasible_condition: str | None = None
+    build_s: float = 0.0
+    solve_s: float = 0.0
+    verify_s: float = 0.0
+    solver: dict = field(default_factory=dict)
+    gram_margin: float = float("nan")  # smallest main Gram margin the validator found
+
+    @property
+    def verified(self) -> bool:
+        """Whether the validator accepted the certificate (``status`` is verified)."""
+        return self.status is CertificateStatus.VERIFIED
+
+    def delta(self, horizon: int | None = None) -> Bound:
+        """The local c-martingale bound ``(gamma + T psi_eff) / lambda`` (verified results only).
+
+        ``horizon`` is T (default: ``options.horizon``); raises ModelError for an unverified result."""
+        if not self.verified:
+            raise ModelError(f"no bound: the {self.approach} certificate of {self.subsystem!r} is "
+                             f"{self.status.value} ({self.reason})")
+        event = ("this subsystem's state enters X_b or (strict) leaves X" if self.approach == "A"
+                 else "this subsystem's estimate enters X_b^eps or (strict) leaves X")
+        return self.constants.delta(horizon or self.options.horizon, event)
+
+    def to_dict(self) -> dict:
+        """JSON-ready dictionary: status, options in brief, timings and, if verified, γ, λ, ψ̃, ρ̃, ψ_eff and δ_i."""
+        out = {"approach": self.approach, "subsystem": self.subsystem, "status": self.status.value,
+               "kind": self.options.kind, "reason": self.reason, "degree": self.options.degree,
+               "domain": self.options.domain,
+               "kappa": self.options.decay, "build_s": self.build_s, "solve_s": self.solve_s,
+               "verify_s": self.verify_s, "solver": self.solver, "infeasible_condition": self.infeasible_condition}
+        if self.verified:
+            c = self.constants
+            d = self.delta()
+            out.update(gamma=c.initial_level, lambda_=c.unsafe_level, psi=c.offset_sum, rho=c.gain_sum,
+                       psi_effective=c.effective_offset, delta_i=d.value, useful=d.useful,
+                       min_gram_margin=self.gram_margin)
+            out["lambda"] = out.pop("lambda_")
+        return out
+
+
+# -------------------------------------------------------------- closed loop
+def _closed_loop(sub: Subsystem, est: Estimator, ctrl: Controller, space, ext, state_of, measured=None):
+    """Successor polynomials over ``ext`` of the true state and the estimate.
+
+    ``state_of`` maps the true-state names of ``sub`` to polynomials over ``ext`` (the true
+    state, or ``xh + e`` in approach B); ``measured`` overrides ``y2`` (the "paper" model).
+    """
+    var = {n: Polynomial.variable(n, ext) for n in ext}
+    zero = Polynomial.zero(ext)
+    est_sub = {}
+    for name in est.space:
+        est_sub[name] = var[name] if name in var else zero
+    if est.exact:  # fully observed: the law reads the true state and the true internal inputs
+        for s in sub.states:
+            est_sub[hat(s)] = state_of[s]
+        for w in sub.internal_inputs:
+            est_sub[hat(w)] = var.get(w, zero)
+    law = [p.compose(est_sub) for p in ctrl.law]
+    sub_map = {}
+    for name in sub.space:
+        if name in sub.states:
+            sub_map[name] = state_of[name]
+        elif name in sub.inputs:
+            sub_map[name] = law[sub.inputs.index(name)]
+        else:
+            sub_map[name] = var.get(name, zero)
+    y2 = measured if measured is not None else [h.compose(sub_map) for h in sub.measurement]
+    est_map = dict(est_sub)
+    for k, name in enumerate(sub.inputs):
+        est_map[name] = law[k]
+    for k, name in enumerate(est.measurements):
+        est_map[name] = y2[k]
+    true_next = [f.compose(sub_map) for f in sub.dynamics]
+    est_next = list(true_next) if est.exact else [f.compose(est_map) for f in est.dynamics]
+    return true_next, est_next, law
+
+
+def _expect(poly, sub: Subsystem):
+    """Expectation over the process and measurement noise present in ``poly``'s variables."""
+    for names, model in ((sub.process_noise, sub.process_noise_model),
+                         (sub.measurement_noise, sub.measurement_noise_model)):
+        if names and all(n in poly.variables for n in names):
+            poly = model.expectation(poly, names)
+    return poly
+
+
+def _box(names, boxes):
+    lower = np.concatenate([b.lower for b in boxes])
+    upper = np.concatenate([b.upper for b in boxes])
+    return Box(tuple(names), lower, upper)
+
+
+def _energy(box: Box, divisor: float) -> float:
+    """``max_{box} |z|_2^2 / divisor``."""
+    return float(np.sum(np.maximum(box.lower**2, box.upper**2)) / divisor)
+
+
+# -------------------------------------------------------------- the program
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """The sets and maps on which the conditions of one approach are stated (no decisions yet).
+
+    ``initial`` is A2/B2's set, ``unsafe`` and ``exits`` the named regions where ``B >= lambda``,
+    ``domain`` the decrease condition's set, ``successor`` the closed-loop substitution over
+    ``ext`` (space and noises) and ``inputs_energy`` the polynomial rho~ multiplies.
+
+    Attributes
+    ----------
+    label : str
+        ``"A"`` or ``"B"``: the prefix of the condition names (``A1``, ``B3.0``, ...).
+    space : tuple of str
+        The variables the conditions are stated over.
+    ext : tuple of str
+        ``space`` and the noise variables the successor depends on.
+    barrier_vars : tuple of str
+        The variables ``B`` depends on (``x, xh`` for A, ``x`` for an exact estimator, ``xh`` for B).
+    energy : Polynomial
+        ``|[h1(x); h1(xh)]|^2`` (A) or ``|h1(xh)|^2`` (B): the polynomial α multiplies in A1/B1.
+    initial : Box or SemialgebraicSet
+        The initial set of A2/B2 (``I0``, or its projection on ``xh``).
+    unsafe : tuple of (str, set)
+        The named unsafe regions of A3/B3.
+    exits : tuple of (str, SemialgebraicSet)
+        The named half-spaces outside the state set (strict domain mode; empty when assumed).
+    domain : Box
+        The set of the decrease condition A4/B4.
+    successor : tuple of Polynomial
+        The closed-loop substitution of ``ext`` (:meth:`expected` composes with it).
+    inputs_energy : Polynomial
+        The internal-input energy ρ̃ multiplies in A4/B4.
+    in_energy : float
+        The maximum of ``inputs_energy`` over the internal-input set (``psi_eff = psi + rho * in_energy``).
+    """
+
+    label: str
+    space: tuple
+    ext: tuple
+    barrier_vars: tuple
+    energy: Polynomial
+    initial: object
+    unsafe: tuple
+    exits: tuple
+    domain: Box
+    successor: tuple
+    inputs_energy: Polynomial
+    in_energy: float
+
+    def expected(self, barrier, sub):
+        """``E[B(F(z, s))]`` over ``space``, for a (parametric or numeric) ``barrier`` over ``space``.
+
+        The expectation over the noises of subsystem ``sub`` is exact (their moments)."""
+        b = barrier.embed(self.ext) if self.ext != self.space else barrier
+        return _expect(b.compose(list(self.successor)), sub).embed(self.space)
+
+
+def frame(sub, est, ctrl, approach, opts) -> Frame:
+    """The :class:`Frame` of approach A (``B(x, xh)``; ``B(x)`` for an exact estimator) or B (``B(xh)``).
+
+    ``sub``, ``est`` and ``ctrl`` are the subsystem, its estimator and its controller,
+    ``approach`` is ``"A"`` or ``"B"``, and ``opts`` the :class:`BarrierOptions` (domain mode,
+    ε, measurement model)."""
+    xs, ws = sub.states, sub.internal_inputs
+    xh, wh = tuple(hat(s) for s in xs), tuple(hat(w) for w in ws)
+    errors = tuple(f"e_{s}" for s in xs) if approach == "B" and opts.measurement_model == "error-bounded" else ()
+    ys = tuple(f"ybox_{k}" for k in range(len(sub.measurement))) if approach == "B" and \
+        opts.measurement_model == "paper" else ()
+    exact = est.exact
+    if exact and approach != "A":
+        raise ModelError(f"subsystem {sub.name!r} is fully observed (estimator kind exact): use approach A, "
+                         f"whose barrier B(x) is the classical stochastic barrier")
+    if exact:
+        xh, wh = (), ()
+        space, barrier_vars = xs + ws, xs
+    elif approach == "A":
+        space, barrier_vars = xs + xh + ws + wh, xs + xh
+    else:
+        space, barrier_vars = xh + wh + errors + ys, xh
+    ext = space + tuple(n for n in sub.process_noise + sub.measurement_noise if n not in space)
+    var = {n: Polynomial.variable(n, space) for n in space}
+    zero = Polynomial.zero(space)
+    X, W = sub.state_set, sub.internal_input_set
+    Xh = Box(xh, X.lower, X.upper) if xh else None
+    p = max(1, len(ws))
+    h1 = [h.embed(sub.space) for h in sub.internal_output]
+    to_space = {n: var.get(n, zero) for n in sub.space}
+    to_hat = {n: var[hat(n)] if hat(n) in var else zero for n in sub.space}
+    energy = zero
+    for h in h1:  # alpha |[h1(x); h1(xh)]|^2 (A) or alpha |h1(xh)|^2 (B)
+        if approach == "A":
+            energy = energy + h.compose(to_space) ** 2
+        if not exact:
+            energy = energy + h.compose(to_hat) ** 2
+    label = "A" if approach == "A" else "B"
+    pairs = sub.initial_pairs  # I0: A2 on the pairs, B2 on their projection on xh (SPEC 1)
+    if exact:
+        initial = Box(xs, pairs.state.lower, pairs.state.upper)
+    elif approach == "A":
+        initial = pairs.as_set(xs, xh, xs + xh)
+    else:
+        initial = Box(xh, pairs.estimate_box().lower, pairs.estimate_box().upper)
+    unsafe = []
+    for k, piece in enumerate(sub.unsafe_set.boxes):
+        if exact:
+            region = piece
+        elif approach == "A":
+            region = _box(barrier_vars, [piece, X])
+        else:
+            region = inflate(Box(xh, piece.lower, piece.upper), opts.epsilon)
+        unsafe.append((f"{label}3.{k}", region))
+    exits = []
+    if opts.domain == "strict":  # one half-space per face of X, for the states and the estimates certified
+        for names in ((xs,) if exact else (xs, xh) if approach == "A" else (xh,)):
+            for j, n in enumerate(names):
+                for side, g in (("hi", var[n] - X.upper[j]), ("lo", X.lower[j] - var[n])):
+                    exits.append((f"exit.{n}.{side}", SemialgebraicSet(space, (g,))))
+    if exact:
+        state_of = {s: Polynomial.variable(s, ext) for s in xs}
+        true_next, _, _ = _closed_loop(sub, est, ctrl, space, ext, state_of)
+        successor = true_next + [Polynomial.variable(n, ext) for n in ws]
+        inputs_energy = sum((var[n] ** 2 for n in ws), zero) * (1.0 / p)
+        domain = _box(space, [X] + ([W] if ws else []))
+        in_energy = _energy(W, p) if ws else 0.0
+    elif approach == "A":
+        state_of = {s: Polynomial.variable(s, ext) for s in xs}
+        true_next, est_next, _ = _closed_loop(sub, est, ctrl, space, ext, state_of)
+        successor = true_next + est_next + [Polynomial.variable(n, ext) for n in ws + wh]
+        inputs_energy = sum((var[n] ** 2 for n in ws + wh), zero) * (1.0 / (2 * p))
+        domain = _box(space, [X, Xh] + ([W, Box(wh, W.lower, W.upper)] if ws else []))
+        in_energy = _energy(Box(wh, W.lower, W.upper), p) if ws else 0.0  # (|w|^2 + |wh|^2) / (2p) at most
+    else:
+        state_of = {s: Polynomial.variable(hat(s), ext) + (Polynomial.variable(f"e_{s}", ext) if errors else 0.0)
+                    for s in xs}
+        measured = [Polynomial.variable(y, ext) for y in ys] if ys else None
+        _, est_next, _ = _closed_loop(sub, est, ctrl, space, ext, state_of, measured)
+        successor = est_next + [Polynomial.variable(n, ext) for n in wh + errors + ys]
+        inputs_energy = sum((var[n] ** 2 for n in wh), zero) * (1.0 / p)
+        boxes = [Xh] + ([Box(wh, W.lower, W.upper)] if ws else [])
+        if errors:
+            boxes.append(Box(errors, -opts.epsilon * np.ones(len(xs)), opts.epsilon * np.ones(len(xs))))
+        if ys:
+            boxes.append(_measurement_box(sub, ys))
+        domain = _box(space, boxes)
+        in_energy = _energy(Box(wh, W.lower, W.upper), p) if ws else 0.0
+    subs = {n: successor[k] for k, n in enumerate(barrier_vars + tuple(n for n in space if n not in barrier_vars))}
+    mapping = tuple(subs[n] if n in subs else Polynomial.variable(n, ext) for n in ext)
+    return Frame(label, space, ext, barrier_vars, energy, initial, tuple(unsafe), tuple(exits), domain, mapping,
+                 inputs_energy, in_energy)
+
+
+def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
+    """Build the SOS program of one approach and kind; ``only`` keeps one condition, ``drop`` removes one.
+
+    Returns ``(program, B, gamma, psi, rho, input energy)``; for the time-varying kind ``B`` is
+    ``B_0`` and ``psi = rho = 0``.
+    """
+    if opts.kind == "time-varying":
+        return _time_varying_program(sub, est, ctrl, approach, opts, only, drop)
+    f = frame(sub, est, ctrl, approach, opts)
+    prog = SOSProgram(f.space)
+    barrier = prog.new_polynomial("B", prog.monomials(f.barrier_vars, opts.degree))
+    gamma, psi, rho = _scalars(prog, opts)
+    lam, mult = opts.unsafe_level, opts.multiplier_degree
+    keep = (lambda name: (only is None or only == name) and name != drop)
+    if keep(f"{f.label}1"):
+        prog.add_sos(barrier - opts.alpha * f.energy, f"{f.label}1")
+    if keep(f"{f.label}2"):
+        prog.add_nonnegative_on(gamma - barrier, f.initial, f"{f.label}2", mult)
+    for name, region in f.unsafe + f.exits:
+        if keep(name):
+            prog.add_nonnegative_on(barrier - lam, region, name, mult)
+    if opts.input_bounds:
+        _add_input_conditions(prog, sub, est, ctrl, f.space, barrier - lam, approach, mult, keep)
+    decrease = opts.decay * barrier + rho * f.inputs_energy + psi - f.expected(barrier, sub)
+
+    def reference(decisions):  # the same polynomial rebuilt numerically from the model (for validation)
+        b = barrier.with_decisions(decisions)
+        values = [float(e.with_decisions(decisions).constant_term()) for e in (rho, psi)]
+        return opts.decay * b + values[0] * f.inputs_energy + values[1] - f.expected(b, sub)
+
+    if keep(f"{f.label}4"):
+        prog.add_nonnegative_on(decrease, f.domain, f"{f.label}4", mult, reference=reference)
+    prog.minimize(gamma + opts.horizon * psi + (opts.horizon * f.in_energy) * rho)
+    return prog, barrier, gamma, psi, rho, f.in_energy
+
+
+def _scalars(prog, opts):
+    """gamma, psi~ and rho~ with the options' constraints on them."""
+    gamma = prog.new_scalar("gamma", nonnegative=True)
+    psi = prog.new_scalar("psi", nonnegative=True)
+    rho = prog.new_scalar("rho", nonnegative=True)
+    if opts.rho == "zero":
+        prog.add_equality(rho, "rho-zero")
+    elif opts.rho == "bounded":
+        prog.add_inequality(opts.rho_bound - rho, "rho-bound")
+    elif opts.rho == "fixed":
+        prog.add_equality(rho - opts.rho_bound, "rho-fixed")
+    if opts.max_psi is not None:
+        prog.add_inequality(opts.max_psi - psi, "psi-bound")
+    return gamma, psi, rho
+
+
+def _time_varying_program(sub, est, ctrl, approach, opts, only=None, drop=None):
+    r"""The time-varying barrier ``B_0 .. B_T`` (finite horizon; see the module table).
+
+    .. math::  B_k \ge 0,\quad B_0 \le \gamma \text{ on } I_0,\quad B_k \ge \lambda \text{ on the unsafe set
+               (and exits) for } k \ge 1,\quad E[B_{k+1}(z^+)] \le B_k(z) \text{ on the domain for } k < T
+
+    so ``B_{k ^ tau}(z_{k ^ tau})`` is a nonnegative supermartingale and ``P(failure within T) <=
+    gamma / lambda`` (Ville's inequality, optional stopping).  Internal inputs range over ``W``
+    at every step, so the certificate composes by the sound union like a static one.
+    """
+    f = frame(sub, est, ctrl, approach, opts)
+    prog = SOSProgram(f.space)
+    T = opts.horizon
+    barriers = [prog.new_polynomial(f"B{k}", prog.monomials(f.barrier_vars, opts.degree)) for k in range(T + 1)]
+    gamma, psi, rho = _scalars(prog, replace(opts, rho="zero", max_psi=0.0))
+    lam, mult = opts.unsafe_level, opts.multiplier_degree
+    keep = (lambda name: (only is None or only in (name, name.split("@")[0])) and drop not in (name, name.split("@")[0]))
+    for k, b in enumerate(barriers):
+        if keep(f"{f.label}1@{k}"):
+            prog.add_sos(b - opts.alpha * f.energy, f"{f.label}1@{k}")
+        if k == 0 and keep(f"{f.label}2"):
+            prog.add_nonnegative_on(gamma - b, f.initial, f"{f.label}2", mult)
+        for name, region in f.unsafe + f.exits if k > 0 else ():
+            if keep(f"{name}@{k}"):
+                prog.add_nonnegative_on(b - lam, region, f"{name}@{k}", mult)
+        if opts.input_bounds and k < T:
+            _add_input_conditions(prog, sub, est, ctrl, f.space, b - lam, approach, mult,
+                                  lambda name, k=k: keep(f"{name}@{k}"), suffix=f"@{k}")
+        if k < T and keep(f"{f.label}4@{k}"):
+            nxt = barriers[k + 1]
+
+            def reference(decisions, b=b, nxt=nxt):
+                return b.with_decisions(decisions) - f.expected(nxt.with_decisions(decisions), sub)
+
+            prog.add_nonnegative_on(b - f.expected(nxt, sub), f.domain, f"{f.label}4@{k}", mult,
+                                    reference=reference)
+    prog.minimize(gamma)
+    return prog, barriers[0], gamma, psi, rho, 0.0
+
+
+def _add_input_conditions(prog, sub, est, ctrl, space, excess, approach, mult, keep, suffix=""):
+    """``B - lambda >= 0`` where an input leaves ``U``, restricted to the states' and estimates' ``X`` and ``W``."""
+    from ..math.sets import intersection
+
+    zero = Polynomial.zero(space)
+    to_space = {n: Polynomial.variable(n, space) if n in space else zero for n in est.space}
+    X = sub.state_set
+    if est.exact:  # the law reads x and w themselves
+        to_space.update({hat(n): Polynomial.variable(n, space) for n in sub.states + sub.internal_inputs})
+        boxes = [X] + ([sub.internal_input_set] if sub.internal_inputs else [])
+    else:
+        xh = tuple(hat(s) for s in sub.states)
+        boxes = [Box(xh, X.lower, X.upper)] + ([X] if approach == "A" else [])
+        if sub.internal_inputs:
+            boxes.append(Box(tuple(hat(w) for w in sub.internal_inputs), sub.internal_input_set.lower,
+                             sub.internal_input_set.upper))
+    for j, u in enumerate(sub.inputs):
+        law = ctrl.law[j].compose(to_space)
+        hi, lo = sub.input_set.upper[j], sub.input_set.lower[j]
+        for side, g in (("hi", law - hi), ("lo", lo - law)):
+            name = f"input.{u}.{side}"
+            if not keep(name) or (g.degree < 1 and g.constant_term() < 0):
+                continue  # a constant law inside U never leaves it
+            extra = (SemialgebraicSet(space, (g,)),) if g.degree >= 1 else ()
+            prog.add_nonnegative_on(excess, intersection(*boxes, *extra, space=space), name + suffix, mult)
+
+
+def _measurement_box(sub: Subsystem, ys) -> Box:
+    """``Y2`` for the "paper" model: an interval outer bound of ``h2`` over ``X`` and the support of the
+    measurement noise.  Unbounded noise (Gaussian) has no support box: the model is refused."""
+    from ..models.network import polynomial_range
+
+    support = sub.measurement_noise_model.support()
+    if support is None:
+        raise ModelError(f"subsystem {sub.name!r}: the 'paper' measurement model needs bounded measurement noise "
+                         f"(Y2 must contain every measurement); this noise is unbounded or its support is unknown, "
+                         f"use certificate.measurement_model = \"error-bounded\"")
+    lower, upper = [], []
+    for h in sub.measurement:
+        names = sub.states + sub.measurement_noise
+        poly = Polynomial(names, h.exponents[:, [sub.space.index(n) for n in names]], h.coefficients)
+        box = Box(names, np.concatenate([sub.state_set.lower, support[0]]),
+                  np.concatenate([sub.state_set.upper, support[1]]))
+        lo, hi = polynomial_range(poly, box)
+        lower.append(lo)
+        upper.append(hi)
+    return Box(tuple(ys), lower, upper)
+
+
+def _decay(opts) -> float:
+    """kappa~ of the certificate: the options' for a static barrier; 1 for ``B_0..B_T`` (no decay
+    of one polynomial is claimed, so no max form exists)."""
+    return 1.0 if opts.kind == "time-varying" else opts.decay
+
+
+def _conditions(prog) -> list[str]:
+    return [c.name for c in prog.sos_constraints]
+
+
+def synthesize_local_barrier(subsystem: Subsystem, estimator: Estimator, controller: Controller,
+                             approach: str = "A", options: BarrierOptions | None = None, rng=0,
+                             diagnose: bool = True, decays=None) -> LocalBarrierResult:
+    """Search and validate a local barrier for one subsystem (see module doc).
+
+    Parameters
+    ----------
+    subsystem : Subsystem
+        The subsystem (dynamics, sets, noises).
+    estimator : Estimator
+        Its state estimator (``exact`` for a fully observed one: approach A only).
+    controller : Controller
+        Its feedback law ``u = l(xh, wh)``.
+    approach : {"A", "B"}
+        Augmented system ``B(x, xh)`` or estimator-only ``B(xh)``.
+    options : BarrierOptions, optional
+        The search options (default ``BarrierOptions()``).
+    rng : int or Generator, optional
+        Seed of the validator's falsifier (default 0).
+    diagnose : bool
+        On infeasibility, name the condition responsible (see :func:`_first_infeasible`).
+    decays : sequence of float, optional
+        A grid of kappa~ values; each is one SDP and the verified result with the smallest
+        local bound ``delta_i`` is returned (default: ``options.decay`` only).
+    """
+    opts = options or BarrierOptions()
+    if not decays:
+        return _synthesize_one(subsystem, estimator, controller, approach, opts, rng, diagnose)
+    results = [_synthesize_one(subsystem, estimator, controller, approach, replace(opts, decay=float(k)), rng,
+                               diagnose and k == decays[-1]) for k in decays]
+    verified = [r for r in results if r.verified]
+    if not verified:
+        return results[-1]
+    return min(verified, key=lambda r: r.delta().value)
+
+
+def _synthesize_one(subsystem: Subsystem, estimator: Estimator, controller: Controller, approach: str,
+                    options: BarrierOptions, rng, diagnose: bool) -> LocalBarrierResult:
+    """One kappa~ value of :func:`synthesize_local_barrier`."""
+    if approach not in ("A", "B"):
+        raise ModelError(f"approach must be 'A' or 'B', got {approach!r}")
+    opts = options
+    start = time.perf_counter()
+    prog, barrier, gamma, psi, rho, in_energy = _program(subsystem, estimator, controller, approach, opts)
+    face, pilot_s = (_pilot_face(subsystem, estimator, controller, approach, opts, prog)
+                     if opts.degree >= FACE_FROM_DEGREE and opts.margin_first is not None else (None, 0.0))
+    result = solve_program(prog, solver=opts.solver, settings=opts.solver_settings, build_started=start,
+                           margin_first=opts.margin_first, face=face,
+                           useful_below=opts.unsafe_level if opts.stop_without_bound else None,
+                           validate=lambda candidate: verify_certificate(candidate, FLOAT_ONLY, rng=rng),
+                           rescue=lambda candidate: verify_certificate(candidate, rng=rng))
+    outcome = result.outcome
+    verify_s = outcome.validate_s
+    if outcome.path is Path.NO_USEFUL_BOUND:
+        return LocalBarrierResult(
+            approach=approach, subsystem=subsystem.name, options=opts, status=CertificateStatus.NO_USEFUL_BOUND,
+            reason=f"no useful bound at this degree: {outcome.reason} (lambda = {opts.unsafe_level:g}), so no "
+                   f"certificate of degree {opts.degree} gives a bound below 1", build_s=result.build_time,
+            solve_s=result.solve_time + pilot_s, verify_s=verify_s, solver=_solver_info(result, pilot_s))
+    verification = outcome.verification
+    if verification is None:  # no candidate reached the validator: it judges the point handed out
+        t_verify = time.perf_counter()
+        verification = verify_certificate(result, rng=rng)
+        verify_s += time.perf_counter() - t_verify
+    base = dict(approach=approach, subsystem=subsystem.name, options=opts, build_s=result.build_time,
+                solve_s=result.solve_time + pilot_s, verify_s=verify_s, solver=_solver_info(result, pilot_s),
+                verification=verification)
+    if not verification.verified:
+        condition = None
+        if verification.status is CertificateStatus.INFEASIBLE and diagnose:
+            condition = _first_infeasible(subsystem, estimator, controller, approach, opts, prog)
+        reason = verification.reason + (f"; infeasible on its own: {condition}" if condition else "")
+        return LocalBarrierResult(status=verification.status, reason=reason, infeasible_condition=condition,
+                                  **base)
+    d = verification.decisions
+    value = lambda e: float(e.with_decisions(d).constant_term())  # noqa: E731
+    constants = LocalConstants(value(gamma), opts.unsafe_level, _decay(opts), value(rho), value(psi), opts.alpha,
+                               in_energy)
+    reason = verification.reason
+    if constants.initial_level >= constants.unsafe_level:
+        reason = "verified, but gamma >= lambda: no useful bound"
+    return LocalBarrierResult(status=CertificateStatus.VERIFIED, reason=reason, barrier=barrier.with_decisions(d),
+                              constants=constants, gram_margin=verification.min_margin(), **base)
+
+
+FLOAT_ONLY = VerificationSettings(exact=False)  # the ladder's judge; the exact re-check only rescues (below)
+FACE_FROM_DEGREE = 6  # from this degree on, a pilot solve two degrees lower proposes a face (see _pilot_face)
+PILOT_THRESHOLD = 1e-4  # a pilot monomial is weak when its Gram diagonal is <= this * the block's largest
+
+
+def _solver_info(result, pilot_s: float) -> dict:
+    """The solver's report of ``result``: the point's solve, every solve of the strategy, the pilot."""
+    from ..conic.memory import estimate_solver_memory
+
+    info = result.output.to_dict()
+    info["problem"] = dict(result.compiled.problem.describe(),
+                           memory_estimate_bytes=estimate_solver_memory(result.compiled.problem))
+    if result.outcome is not None:
+        info["strategy"] = result.outcome.to_dict()
+        info["solves"] = len(result.outcome.phases) + (1 if pilot_s else 0)
+    if pilot_s:
+        info["pilot_solve_s"] = pilot_s
+    return info
+
+
+def _pilot_face(sub, est, ctrl, approach, opts, full) -> tuple[dict | None, float]:
+    """A face to try first at degree ``d >= FACE_FROM_DEGREE``: ``({block: kept indices}, pilot seconds)``.
+
+    One solve at degree ``d - 2`` (no interior re-solve) finds the monomials whose Gram
+    diagonal is negligible at its optimum (``<= PILOT_THRESHOLD`` of the block's largest: on the
+    ACC vehicle those of degree 2 in the internal inputs ``w, wh``, whose coefficients carry
+    ``tau^2``).  At degree ``d`` every basis monomial that is a multiple of a weak pilot
+    monomial of degree >= 2 is dropped (:func:`netbarrier.sos.face.lift_face`) from the main Gram
+    block of the same condition (dropping them from the multipliers too cost 3.5x in the ACC
+    objective: their small entries matter).  Sound whatever it proposes: a face is a
+    smaller basis, and the full basis is solved when no point of the face is accepted.  ``full``
+    is the degree-``d`` program.
+    """
+    from ..sos.face import lift_face, weak_monomials
+
+    pilot_opts = replace(opts, degree=opts.degree - 2)
+    pilot, *_ = _program(sub, est, ctrl, approach, pilot_opts)
+    solved = solve_program(pilot, solver=opts.solver, settings=opts.solver_settings, interior=False)
+    if solved.outcome.output.x is None or not solved.status.has_solution:
+        return None, solved.solve_time
+    weak_by_condition = {}
+    for con in pilot.sos_constraints:
+        main = con.blocks[0]
+        weak = weak_monomials(solved.gram(main), PILOT_THRESHOLD)
+        if weak.size:
+            weak_by_condition[con.name] = main.basis[weak]
+    face = {}
+    for con in full.sos_constraints:
+        if con.name not in weak_by_condition:
+            continue
+        block = con.blocks[0]  # the main block only: the multipliers' small entries still matter
+        drop = lift_face(weak_by_condition[con.name], block.basis)
+        if drop.size and drop.size < block.order:
+            face[block.name] = np.setdiff1d(np.arange(block.order), drop)
+    return face or None, solved.solve_time
+
+
+def _first_infeasible(sub, est, ctrl, approach, opts, prog) -> str | None:
+    """The first condition infeasible on its own; else every condition whose removal restores feasibility."""
+    names = _conditions(prog)
+    for name in names:
+        single, *_ = _program(sub, est, ctrl, approach, opts, only=name)
+        if solve_program(single, solver=opts.solver, interior=False).status.value == "infeasible":
+            return name
+    culprits = []
+    for name in names:
+        rest, *_ = _program(sub, est, ctrl, approach, opts, drop=name)
+        if solve_program(rest, solver=opts.solver, interior=False).status.value != "infeasible":
+            culprits.append(name)
+    return f"none alone; feasible without any one of {', '.join(culprits)}" if culprits else None
+
+
+def revalidate_local_barrier(subsystem: Subsystem, estimator: Estimator, controller: Controller, approach: str,
+                             options: BarrierOptions, decisions, claimed: dict | None, rng=0,
+                             settings=None) -> LocalBarrierResult:
+    """Re-validate a saved certificate against the model, without solving anything.
+
+    The program is rebuilt from the model (``options.decay`` is the kappa~ it is rebuilt
+    with); the saved decision vector (barrier, scalars and every Gram matrix) is checked by
+    :func:`verify_certificate` (nothing is compiled: the validator reads the program and the
+    point), and the claimed ``gamma``, ``psi`` and ``rho`` must be the ones the decisions
+    imply (``claimed=None``: no claim to compare).  The constants of the result are always
+    the ones the re-validated decisions imply.  ``settings`` are the validator's
+    (:class:`~netbarrier.validate.verify.VerificationSettings`, default: its defaults).
+
+    Parameters
+    ----------
+    subsystem, estimator, controller : Subsystem, Estimator, Controller
+        The model's subsystem, estimator and controller the certificate claims to be for.
+    approach : {"A", "B"}
+        The approach of the certificate.
+    options : BarrierOptions
+        The model's options, with the certificate's kappa~ as ``decay``.
+    decisions : array_like of float
+        The saved decision vector.
+    claimed : dict or None
+        The saved ``gamma``, ``psi`` and ``rho``.
+    rng : int or Generator, optional
+        Seed of the validator's falsifier (default 0).
+    settings : VerificationSettings, optional
+        The validator's settings.
+    """
+    from ..sos import validation_result
+
+    start = time.perf_counter()
+    prog, barrier, gamma, psi, rho, in_energy = _program(subsystem, estimator, controller, approach, options)
+    decisions = np.asarray(decisions, dtype=float)
+    if decisions.shape != (prog.width,):
+        raise ModelError(f"the saved certificate has {decisions.size} decision values but the model's program "
+                         f"has {prog.width}: the certificate does not match this model")
+    base = dict(approach=approach, subsystem=subsystem.name, options=options, solver={"solver": "saved certificate"})
+    if not np.all(np.isfinite(decisions)):
+        return LocalBarrierResult(status=CertificateStatus.UNVERIFIED, reason="the saved decision vector has "
+                                  "non-finite values", **base)
+    verification = verify_certificate(validation_result(prog, decisions), settings, rng=rng)
+    base.update(verification=verification, build_s=0.0, verify_s=time.perf_counter() - start)
+    if not verification.verified:
+        return LocalBarrierResult(status=verification.status, reason=verification.reason, **base)
+    d = verification.decisions
+    implied = {name: float(expr.with_decisions(d).constant_term()) for name, expr in
+               (("gamma", gamma), ("psi", psi), ("rho", rho))}
+    wrong = [] if claimed is None else [f"{k} claimed {claimed[k]!r}, certificate gives {v!r}"
+                                        for k, v in implied.items()
+                                        if not np.isclose(claimed[k], v, rtol=1e-12, atol=0)]
+    if wrong:
+        return LocalBarrierResult(status=CertificateStatus.UNVERIFIED, reason="; ".join(wrong), **base)
+    constants = LocalConstants(implied["gamma"], options.unsafe_level, _decay(options), implied["rho"],
+                               implied["psi"], options.alpha, in_energy)
+    reason = verification.reason
+    if constants.initial_level >= constants.unsafe_level:
+        reason = "verified, but gamma >= lambda: no useful bound"
+    return LocalBarrierResult(status=CertificateStatus.VERIFIED, reason=reason,
+                              barrier=barrier.with_decisions(d), constants=constants,
+                              gram_margin=verification.min_margin(), **base)

@@ -1,0 +1,75 @@
+"""Finite-horizon tube certificates (SPEC 2.4): rigorous reachable tubes under truncated noise.
+
+Truncate every noise component to ``|xi_j| <= r_j sigma_j`` (``N_r``), enclose the reachable sets
+``R_0 ⊇ I0``, ``R_{k+1} ⊇ F(R_k, W', N_r)`` of the closed loop ``z = (x, xh)`` in rigorous
+arithmetic and check them.  If every check holds, no failure happens on the event that all
+noise samples up to ``T`` lie in ``N_r``, so ``P(failure within T) <= T * sum_j P(|xi_j| > r_j)``.
+
+==============================  ===========================================================================
+condition / number              what proves it
+==============================  ===========================================================================
+closed loop ``F``               exact rational composition of ``f, fh, l, h2`` (:class:`ClosedLoop`,
+                                ``fractions.Fraction``): no rounding in the coefficients
+noise truncation ``N_r``        exact ``Sigma = L D L^T``: ``s = mu + L xi``, ``xi_j ~ N(0, D_j)`` independent,
+                                ``|xi_j| <= r sqrt(D_j)`` (rounded up); uniform noise: its support, tail 0;
+                                a moment table: refused (no tail formula)
+``R_k`` (affine ``F``)          support functions of ``I0`` (exact polygon vertices per state component) and
+                                of each step's disturbance box, by the row recurrence ``omega A^k`` in
+                                outward-rounded interval arithmetic (``np.nextafter`` after every operation);
+                                exact for affine maps (no wrapping)
+``R_k`` (polynomial ``F``)      natural interval extension in ``(x, e = xh - x)``, outward rounded; ``I0``
+                                subdivided into at most ``max_cells`` cells (default 4096), else unverified
+strict: ``R_k ⊆ X x X``         the bounds of ``x`` and ``xh`` against each face of ``X``, ``k <= T``
+``R_k ∩ X_b = ∅``               the box hull of ``x`` is separated from each unsafe box along a coordinate
+                                (sound; conservative for tubes not aligned with the axes)
+inputs ``l(xh, wh) ∈ U``        the input rows over ``R_k x W'``, ``k < T`` (``input_bounds`` only)
+tail ``P(|xi_j| > r_j)``        ``erfc(r_j / sqrt 2)`` (scipy) times ``1 + 1e-12``; ``T`` samples of each
+                                component that enters ``F``
+network ``W'``                  fixed point: ``W'_i`` contains every source's ``h1`` over its tube (true and
+                                estimated, ``k < T``) and every unfed ``w0``; induction over time (SPEC 2.4)
+functional truncation           (opt-in, affine ``F``; an extension of SPEC 2.4) each bound's Gaussian noise
+                                part ``omega sum_i A^i G xi ~ N(0, s^2)`` within ``c s``: on that event the
+                                same induction holds, ``P <= (#one-sided events) erfc(c / sqrt 2) / 2``
+==============================  ===========================================================================
+
+Independent validation (:func:`validate_tube`, required for ``verified``): the bounds are
+recomputed in exact rationals (affine: a forward column recurrence over integers with a common
+denominator; polynomial: rational interval arithmetic rounded outward to ``2^-400``) and must lie
+inside the float ones; closed-loop trajectories simulated with the model's own polynomials (from
+the vertices of ``I0`` and random pairs, with ``w, wh`` in ``W'`` and truncated noise, half of the
+draws at the extremes, and, for affine loops, the worst-case trajectory of every bound) must stay
+inside, and the worst-case ones attain the bounds (reported).
+
+A tube that fails is ``unverified`` with the step and the face (a result, not an exception);
+its numbers other than the margin are not a probability.  A noise model with no tail formula
+and bad arguments raise :class:`~netbarrier.errors.ModelError`.
+
+The radius is one common number ``r`` in units of each whitened component's standard
+deviation (or one per process/measurement kind, or per component), chosen by bisection as the
+largest radius whose tube passes (the tube grows monotonically with ``r`` and with ``W'``).
+"""
+
+from __future__ import annotations
+
+# ``Fraction``, ``_affine_witness`` and ``_ldl`` are not public: they stay importable from here (as
+# from the former single module) for the unit tests.
+from fractions import Fraction  # noqa: F401
+
+from .affine import _affine_witness  # noqa: F401
+from .compute import compute_tube
+from .interval import MAX_CELLS
+from .loop import ClosedLoop, closed_loop
+from .network import certify_network_tubes
+from .results import NetworkTubeResult, TubeResult
+from .search import certify_tube
+from .truncation import (MAX_RADIUS, NoiseComponent, functional_tail_bound, gaussian_tail, noise_components,
+    tail_bound)
+from .truncation import _ldl  # noqa: F401
+from .validate import validate_tube
+
+__all__ = [
+    "MAX_CELLS", "MAX_RADIUS", "TubeResult", "NetworkTubeResult", "ClosedLoop", "NoiseComponent",
+    "closed_loop", "noise_components", "gaussian_tail", "tail_bound", "functional_tail_bound", "compute_tube",
+    "validate_tube",
+    "certify_tube", "certify_network_tubes",
+]

@@ -1,0 +1,113 @@
+"""The checks of a tube against the conditions of SPEC 2.4: margins and failure descriptions.
+
+Per step: the exits of ``x`` and ``xh`` from ``X`` (strict), the separation of the box hull of
+``x`` from each unsafe box, and the inputs against ``U`` (``input_bounds`` only).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...math.sets import Box
+from ...models.systems import Subsystem, hat
+
+_EXIT, _UNSAFE, _INPUT = "exit", "unsafe", "input"
+
+
+def _condition_margins(sub: Subsystem, lo, hi, domain, input_bounds):
+    """Margins per step (leading axes kept): exits of x and xh, unsafe separation, inputs (k < T)."""
+    X = sub.state_set
+    xl, xh_ = lo["x"], hi["x"]
+    el, eh = lo["xh"], hi["xh"]
+    exit_m = np.minimum.reduce([np.min(xl - X.lower, axis=-1), np.min(X.upper - xh_, axis=-1),
+                                np.min(el - X.lower, axis=-1), np.min(X.upper - eh, axis=-1)])
+    seps = []
+    for b in sub.unsafe_set.boxes:
+        seps.append(np.max(np.maximum(b.lower - xh_, xl - b.upper), axis=-1))
+    unsafe_m = np.min(np.stack(seps, axis=-1), axis=-1)
+    if lo["u"].shape[-1]:
+        U = sub.input_set
+        input_m = np.minimum(np.min(lo["u"] - U.lower, axis=-1), np.min(U.upper - hi["u"], axis=-1))
+        input_m[..., -1] = np.inf  # u(T) is never applied
+    else:
+        input_m = np.full(exit_m.shape, np.inf)
+    fail = unsafe_m <= 0
+    if domain == "strict":
+        fail |= exit_m < 0
+    if input_bounds:
+        fail |= input_m < 0
+    return {_EXIT: exit_m, _UNSAFE: unsafe_m, _INPUT: input_m}, fail
+
+
+def _enforced_margin(margins, domain, input_bounds):
+    parts = [margins[_UNSAFE]]
+    if domain == "strict":
+        parts.append(margins[_EXIT])
+    if input_bounds:
+        parts.append(margins[_INPUT])
+    return np.minimum.reduce(parts)
+
+
+def _fmt(v) -> str:
+    return f"{float(v):.6g}"
+
+
+def _describe_failure(sub: Subsystem, lo, hi, k, domain, input_bounds) -> str:
+    """Text for the worst failing condition at step ``k`` (arrays of shape (T+1, .))."""
+    X = sub.state_set
+    worst = None  # (violation, text)
+
+    def consider(amount, text):
+        nonlocal worst
+        if worst is None or amount > worst[0]:
+            worst = (amount, text)
+
+    if domain == "strict":
+        for group, label in (("x", ""), ("xh", "estimate ")):
+            names = sub.states if group == "x" else tuple(hat(s) for s in sub.states)
+            for i, name in enumerate(names):
+                below = X.lower[i] - lo[group][k, i]
+                above = hi[group][k, i] - X.upper[i]
+                if below > 0:
+                    consider(below, f"step {k}: {label}{name} leaves X below {_fmt(X.lower[i])} by {_fmt(below)}")
+                if above > 0:
+                    consider(above, f"step {k}: {label}{name} leaves X above {_fmt(X.upper[i])} by {_fmt(above)}")
+    for bi, b in enumerate(sub.unsafe_set.boxes):
+        sep = np.max(np.maximum(b.lower - hi["x"][k], lo["x"][k] - b.upper))
+        if sep <= 0:
+            box = " x ".join(f"[{_fmt(a)}, {_fmt(c)}]" for a, c in zip(b.lower, b.upper))
+            consider(-sep + 1e-300, f"step {k}: the state's tube (box hull) meets unsafe box {bi} {box} "
+                                    f"(overlap {_fmt(-sep)} along every coordinate)")
+    if input_bounds and k < lo["x"].shape[0] - 1:
+        U = sub.input_set
+        for j, name in enumerate(sub.inputs):
+            below = U.lower[j] - lo["u"][k, j]
+            above = hi["u"][k, j] - U.upper[j]
+            if below > 0:
+                consider(below, f"step {k}: input {name} leaves U below {_fmt(U.lower[j])} by {_fmt(below)}")
+            if above > 0:
+                consider(above, f"step {k}: input {name} leaves U above {_fmt(U.upper[j])} by {_fmt(above)}")
+    return worst[1] if worst else f"step {k}: a condition fails"
+
+
+def _failing_side(sub, lo, hi, k, domain, input_bounds):
+    """(group, index, upper?) of the worst failing exit/input row at step k, or None (unsafe)."""
+    X = sub.state_set
+    best = None
+    if domain == "strict":
+        for group in ("x", "xh"):
+            for i in range(sub.n_states):
+                for upper, amount in ((False, X.lower[i] - lo[group][k, i]), (True, hi[group][k, i] - X.upper[i])):
+                    if amount > 0 and (best is None or amount > best[0]):
+                        best = (amount, group, i, upper)
+    if input_bounds and k < lo["x"].shape[0] - 1:
+        U = sub.input_set
+        for j in range(len(sub.inputs)):
+            for upper, amount in ((False, U.lower[j] - lo["u"][k, j]), (True, hi["u"][k, j] - U.upper[j])):
+                if amount > 0 and (best is None or amount > best[0]):
+                    best = (amount, "u", j, upper)
+    return None if best is None else best[1:]
+
+
+def _boxes(names, lo, hi) -> tuple:
+    return tuple(Box(tuple(names), lo[k], np.maximum(lo[k], hi[k])) for k in range(lo.shape[0]))

@@ -1,0 +1,198 @@
+"""Noise truncation ``N_r`` of the tube (SPEC 2.4): whitened noise components and their tails.
+
+The exact ``Sigma = L D L^T`` of each Gaussian noise gives independent components
+``xi_j ~ N(0, D_j)`` (:class:`NoiseComponent`, :func:`noise_components`); uniform noise is its
+own support (tail 0); a moment table is refused.  :func:`tail_bound` and
+:func:`functional_tail_bound` bound the probability that a truncation is left.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from fractions import Fraction
+
+import numpy as np
+
+from ...errors import ModelError
+from ...models.noise import GaussianNoise, MomentTableNoise, UniformNoise
+from ...models.systems import Subsystem
+
+__all__ = ["MAX_RADIUS", "NoiseComponent", "noise_components", "gaussian_tail", "tail_bound", "functional_tail_bound"]
+
+
+MAX_RADIUS = 37.0
+"""Largest truncation radius tried (in standard deviations); ``erfc(37/sqrt 2)`` is still a normal float."""
+
+_TAIL_PAD = 1.0 + 1e-12  # relative error of scipy's erfc, rounded up generously
+
+
+@dataclass(frozen=True)
+class NoiseComponent:
+    """One independent noise component after whitening.
+
+    Attributes
+    ----------
+    name : str
+        The noise variable it is named after (for a correlated Gaussian, the ``k``-th component of
+        ``xi`` in ``s = mu + L xi``, ``L`` unit lower triangular).
+    kind : {"process", "measurement"}
+    gaussian : bool
+        True: ``xi ~ N(0, D)`` with ``std <= scale``, truncated to ``|xi| <= r * scale``.
+        False: bounded (uniform), ``xi`` in ``[lower, upper]`` exactly, no tail.
+    scale : float
+        Upper bound of the standard deviation (Gaussian), else 0.
+    lower, upper : float
+        The support (bounded components).
+    """
+
+    name: str
+    kind: str
+    gaussian: bool
+    scale: float = 0.0
+    lower: float = 0.0
+    upper: float = 0.0
+
+
+def _ldl(cov) -> tuple[list, list]:
+    """Exact ``Sigma = L D L^T`` (``L`` unit lower triangular, ``D >= 0``) of a float covariance."""
+    n = len(cov)
+    S = [[Fraction(float(cov[i][j])) for j in range(n)] for i in range(n)]
+    L = [[Fraction(int(i == j)) for j in range(n)] for i in range(n)]
+    D = []
+    for k in range(n):
+        d = S[k][k] - sum(L[k][j] ** 2 * D[j] for j in range(k))
+        if d < 0:
+            raise ModelError(f"the noise covariance is not positive semidefinite in exact arithmetic (pivot {k} "
+                             f"is {float(d):.3g}); the tube certificate needs an exact factor Sigma = L D L^T")
+        for i in range(k + 1, n):
+            off = S[i][k] - sum(L[i][j] * L[k][j] * D[j] for j in range(k))
+            if d == 0:
+                if off != 0:
+                    raise ModelError(f"the noise covariance is not positive semidefinite in exact arithmetic "
+                                     f"(zero pivot {k} with a nonzero column)")
+            else:
+                L[i][k] = off / d
+        D.append(d)
+    return L, D
+
+
+def _sqrt_up(q: Fraction) -> float:
+    s = math.sqrt(float(q))
+    while Fraction(s) ** 2 < q:
+        s = float(np.nextafter(s, np.inf))
+    return s
+
+
+def _noise_parts(sub: Subsystem, kind: str):
+    """``(components, substitutions)``: each noise variable as ``mu + sum_k L_jk xi_k``."""
+    names = sub.process_noise if kind == "process" else sub.measurement_noise
+    model = sub.process_noise_model if kind == "process" else sub.measurement_noise_model
+    key = f"types.{sub.name}.noise.{kind}"
+    if not names:
+        return [], []
+    if isinstance(model, MomentTableNoise):
+        raise ModelError(f"{key}: a moment-table noise model gives no tail formula, which the tube certificate "
+                         f"(SPEC 2.4) needs for P(|noise| > r); use a Gaussian or uniform model for this subsystem, "
+                         f"or only the barrier certificate")
+    if isinstance(model, UniformNoise):
+        comps, subs = [], []
+        for j, name in enumerate(names):
+            lo, hi = float(model.lower[j]), float(model.upper[j])
+            if lo == hi:
+                subs.append((Fraction(lo), {}))
+            else:
+                subs.append((Fraction(0), {len(comps): Fraction(1)}))
+                comps.append(NoiseComponent(name, kind, False, 0.0, lo, hi))
+        return comps, subs
+    if isinstance(model, GaussianNoise):
+        L, D = _ldl(model.covariance.tolist())
+        index = {}
+        comps = []
+        for k, name in enumerate(names):
+            if D[k] > 0:
+                index[k] = len(comps)
+                comps.append(NoiseComponent(name, kind, True, _sqrt_up(D[k])))
+        subs = []
+        for j in range(len(names)):
+            terms = {index[k]: L[j][k] for k in range(len(names)) if k in index and L[j][k] != 0}
+            subs.append((Fraction(float(model.mean[j])), terms))
+        return comps, subs
+    raise ModelError(f"{key}: the tube certificate does not know the noise model {type(model).__name__}")
+
+
+def noise_components(sub: Subsystem) -> tuple[NoiseComponent, ...]:
+    """The independent (whitened) noise components of the subsystem ``sub``, process first.
+
+    Raises :class:`ModelError` for a noise model without a tail formula (a moment table).
+    """
+    return tuple(_noise_parts(sub, "process")[0] + _noise_parts(sub, "measurement")[0])
+
+
+def gaussian_tail(radius: float) -> float:
+    """``P(|eta| > radius)`` for ``eta ~ N(0, 1)``: ``erfc(radius / sqrt 2)``."""
+    from scipy.special import erfc
+
+    return float(erfc(float(radius) / math.sqrt(2.0)))
+
+
+def tail_bound(components, radius, horizon: int) -> float:
+    """``T * sum_j P(|xi_j| > r_j)`` over the Gaussian components (bounded ones contribute 0).
+
+    .. math::  \\delta = T \\sum_{j\\ \\mathrm{Gaussian}} \\operatorname{erfc}(r_j/\\sqrt{2})
+
+    ``components`` are :func:`noise_components`' and ``horizon`` is T.  ``radius`` is one number, a pair ``(r_process, r_measurement)`` or ``{component name: r}``, in
+    standard deviations.  The value is padded by ``1e-12`` relative (scipy's ``erfc`` error) and
+    clipped to 1.
+    """
+    radii = _radii(radius, components)
+    total = sum(gaussian_tail(r) for c, r in zip(components, radii) if c.gaussian)
+    return min(1.0, _horizon(horizon) * total * _TAIL_PAD)
+
+
+def functional_tail_bound(events: int, radius: float) -> float:
+    """``events * P(eta > c)`` for the functional truncation: each one-sided event
+    ``{noise part of omega z_k > c s_{omega,k}}`` has probability ``erfc(c / sqrt 2) / 2`` exactly.
+
+    .. math::  \\delta = m \\cdot \\tfrac12 \\operatorname{erfc}(c/\\sqrt{2})
+
+    ``events`` is the number of one-sided events ``m`` and ``radius`` the one number ``c``.
+    """
+    c = _radii(float(radius), [NoiseComponent("c", "process", True, 1.0)])[0]
+    return min(1.0, int(events) * 0.5 * gaussian_tail(c) * _TAIL_PAD)
+
+
+def _radii(radius, components) -> list:
+    """Per-component radii from a number, a pair ``(process, measurement)`` or ``{name: r}``."""
+    names = [c.name for c in components]
+    if radius is None:
+        radius = 0.0
+    if isinstance(radius, dict):
+        unknown = sorted(set(radius) - set(names))
+        if unknown:
+            raise ModelError(f"radius names unknown noise components {unknown}; the components are {names}")
+        out = [radius.get(name, 0.0) for name in names]
+    elif np.isscalar(radius):
+        out = [radius] * len(components)
+    else:
+        pair = tuple(radius)
+        if len(pair) != 2:
+            raise ModelError(f"radius must be a number, a pair (process, measurement) or a dict "
+                             f"{{component: r}}, got {radius!r}")
+        out = [pair[0] if c.kind == "process" else pair[1] for c in components]
+    result = []
+    for r in out:
+        try:
+            r = float(r)
+        except (TypeError, ValueError):
+            raise ModelError(f"truncation radius must be a number, got {r!r}") from None
+        if not (np.isfinite(r) and 0 <= r <= MAX_RADIUS):
+            raise ModelError(f"truncation radius must lie in [0, {MAX_RADIUS}] standard deviations, got {r!r}")
+        result.append(r)
+    return result
+
+
+def _horizon(horizon) -> int:
+    if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
+        raise ModelError(f"the tube horizon T must be a positive integer, got {horizon!r}")
+    return int(horizon)

@@ -1,0 +1,285 @@
+"""Networks of subsystems (Defs. 4.1-4.2 of the paper): instances and named connections.
+
+An :class:`Edge` ``source.output -> target.input`` sets ``w_target[input] =
+y1_source[output]``; the estimators are wired the same way (``wh`` from the
+neighbours' estimates).  An internal input with no edge takes its subsystem's
+unfed value ``w0`` (default 0; the platoon leader), which must lie in ``W``.  Builders return edge lists for common topologies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from fractions import Fraction
+from itertools import product
+
+import numpy as np
+
+from ..errors import ModelError
+from ..math import Polynomial
+from ..math.sets import Box
+from .systems import Controller, Estimator, Subsystem
+
+
+@dataclass(frozen=True, eq=False)
+class Instance:
+    """One subsystem of the network with its estimator and (optional) controller.
+
+    ``name`` is the instance's unique name in the network (the edges refer to it)."""
+
+    name: str
+    subsystem: Subsystem
+    estimator: Estimator
+    controller: Controller | None = None
+
+
+@dataclass(frozen=True)
+class Edge:
+    """``source`` internal output ``output`` feeds ``target`` internal input ``input`` (indices)."""
+
+    source: str
+    target: str
+    output: int = 0
+    input: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class Network:
+    """Instances and the edges between them (Def. 4.2), validated on construction.
+
+    Attributes
+    ----------
+    instances : tuple of Instance
+        The subsystems, with unique names (at least one).
+    edges : tuple of Edge
+        Each internal input is fed at most once; an unfed one takes its unfed value, which must
+        lie in ``W`` (else ModelError).
+    """
+
+    instances: tuple[Instance, ...]
+    edges: tuple[Edge, ...]
+
+    def __post_init__(self):
+        instances, edges = tuple(self.instances), tuple(self.edges)
+        if not instances:
+            raise ModelError("a network needs at least one instance (N >= 1)")
+        index = {}
+        for k, inst in enumerate(instances):
+            if inst.name in index:
+                raise ModelError(f"duplicate instance name {inst.name!r}")
+            index[inst.name] = k
+        fed = {}
+        for e in edges:
+            for end in (e.source, e.target):
+                if end not in index:
+                    raise ModelError(f"edge {e.source} -> {e.target}: unknown instance {end!r}")
+            src, dst = instances[index[e.source]].subsystem, instances[index[e.target]].subsystem
+            if not 0 <= e.output < len(src.internal_output):
+                raise ModelError(f"edge {e.source} -> {e.target}: output index {e.output} out of range "
+                                 f"({e.source} has {len(src.internal_output)} internal outputs)")
+            if not 0 <= e.input < len(dst.internal_inputs):
+                raise ModelError(f"edge {e.source} -> {e.target}: input index {e.input} out of range "
+                                 f"({e.target} has {len(dst.internal_inputs)} internal inputs)")
+            key = (e.target, e.input)
+            if key in fed:
+                raise ModelError(f"internal input {e.input} of {e.target!r} is fed twice ({fed[key]} and {e.source})")
+            fed[key] = e.source
+        for inst in instances:
+            sub = inst.subsystem
+            for j, name in enumerate(sub.internal_inputs):
+                value, W = sub.unfed_values[j], sub.internal_input_set
+                if (inst.name, j) not in fed and not W.lower[j] <= value <= W.upper[j]:
+                    raise ModelError(
+                        f"instance {inst.name!r}: internal input {name!r} has no incoming edge, so it takes its "
+                        f"unfed value {value:g} (types.{sub.name}.unfed_inputs, default 0), which is outside "
+                        f"W = [{W.lower[j]:g}, {W.upper[j]:g}]; every local certificate holds only for w in W")
+        object.__setattr__(self, "instances", instances)
+        object.__setattr__(self, "edges", edges)
+        object.__setattr__(self, "_index", index)
+
+    def __len__(self) -> int:
+        return len(self.instances)
+
+    def index(self, name: str) -> int:
+        """The position of the instance called ``name`` in ``instances``."""
+        return self._index[name]
+
+    def incoming(self) -> dict[str, list[Edge]]:
+        """``{instance name: edges feeding it}`` for every instance (an empty list when unfed)."""
+        out: dict[str, list[Edge]] = {inst.name: [] for inst in self.instances}
+        for e in self.edges:
+            out[e.target].append(e)
+        return out
+
+
+# ---------------------------------------------------------------- topologies
+def chain_edges(names, output: int = 0, input: int = 0) -> list[Edge]:
+    """``names[k-1] -> names[k]`` (a platoon: each follows the one ahead).
+
+    Each edge takes internal output ``output`` of the source to internal input ``input`` of the
+    target.
+    """
+    return [Edge(a, b, output, input) for a, b in zip(names[:-1], names[1:])]
+
+
+def ring_edges(names, output: int = 0, input: int = 0) -> list[Edge]:
+    """A ring: :func:`chain_edges` plus ``names[-1] -> names[0]`` (internal output ``output`` to internal input ``input``)."""
+    return chain_edges(names, output, input) + ([Edge(names[-1], names[0], output, input)] if len(names) > 1 else [])
+
+
+def two_way_ring_edges(names, output: int = 0) -> list[Edge]:
+    """A circular corridor: ``names[k-1]`` feeds input 0 of ``names[k]`` and ``names[k+1]`` its input 1.
+
+    Every edge carries the source's internal output ``output``; at least 3 instances.
+    """
+    n = len(names)
+    if n < 3:
+        raise ModelError(f"a two-way ring needs at least 3 instances, got {n}")
+    return [Edge(names[(k - 1) % n], names[k], output, 0) for k in range(n)] + \
+        [Edge(names[(k + 1) % n], names[k], output, 1) for k in range(n)]
+
+
+def star_edges(names, center: int = 0, output: int = 0, input: int = 0) -> list[Edge]:
+    """The hub ``names[center]`` feeds every other instance (its internal output ``output`` to their input ``input``)."""
+    return [Edge(names[center], n, output, input) for k, n in enumerate(names) if k != center]
+
+
+def grid_edges(names, rows: int, cols: int, output: int = 0) -> list[Edge]:
+    """Row-major grid: the left neighbour feeds input 0, the upper neighbour input 1.
+
+    ``names`` holds ``rows * cols`` instances row by row; every edge carries the source's internal
+    output ``output``."""
+    if rows * cols != len(names):
+        raise ModelError(f"a {rows}x{cols} grid needs {rows * cols} instances, got {len(names)}")
+    edges = []
+    for r, c in product(range(rows), range(cols)):
+        here = names[r * cols + c]
+        if c > 0:
+            edges.append(Edge(names[r * cols + c - 1], here, output, 0))
+        if r > 0:
+            edges.append(Edge(names[(r - 1) * cols + c], here, output, 1))
+    return edges
+
+
+# ------------------------------------------------------------ range checking
+def _term_interval(lo, hi, e):
+    if e == 0:
+        return 1, 1
+    cands = [lo**e, hi**e]
+    if e % 2 == 0 and lo < 0 < hi:
+        cands.append(0)
+    return min(cands), max(cands)
+
+
+def _down(q: Fraction) -> float:
+    """The largest float <= q."""
+    f = float(q)
+    return f if Fraction(f) <= q else float(np.nextafter(f, -np.inf))
+
+
+def _up(q: Fraction) -> float:
+    """The smallest float >= q."""
+    f = float(q)
+    return f if Fraction(f) >= q else float(np.nextafter(f, np.inf))
+
+
+def interval_range(poly: Polynomial, box_lower, box_upper) -> tuple[float, float]:
+    """A rigorous outer bound of ``poly`` over the box ``[box_lower, box_upper]`` (natural interval extension, per term).
+
+    The arithmetic is exact (rationals) and the result is rounded outward, so the interval
+    contains the range in exact arithmetic, and is exact where the natural extension is.
+    """
+    lower = [Fraction(float(v)) for v in box_lower]
+    upper = [Fraction(float(v)) for v in box_upper]
+    total_lo = total_hi = Fraction(0)
+    for row, c in zip(poly.exponents.tolist(), poly.coefficients.tolist()):
+        lo = hi = Fraction(1)
+        for j, e in enumerate(row):
+            if e == 0:
+                continue
+            a, b = _term_interval(lower[j], upper[j], e)
+            prods = [lo * a, lo * b, hi * a, hi * b]
+            lo, hi = min(prods), max(prods)
+        c = Fraction(c)
+        lo, hi = sorted((c * lo, c * hi))
+        total_lo, total_hi = total_lo + lo, total_hi + hi
+    return _down(total_lo), _up(total_hi)
+
+
+def polynomial_range(poly: Polynomial, box: Box, depth: int = 6) -> tuple[float, float]:
+    """Outer bound of ``poly`` over ``box`` refined by bisecting the widest side ``depth`` times
+    (rigorous: :func:`interval_range` on each piece; the pieces cover the box exactly)."""
+    pieces = [(box.lower.astype(float), box.upper.astype(float))]
+    depth = depth if poly.degree > 1 else 0  # the natural extension of an affine polynomial is exact
+    for _ in range(depth):
+        nxt = []
+        for lo, hi in pieces:
+            j = int(np.argmax(hi - lo))
+            mid = (lo[j] + hi[j]) / 2
+            a_hi, b_lo = hi.copy(), lo.copy()
+            a_hi[j], b_lo[j] = mid, mid
+            nxt += [(lo, a_hi), (b_lo, hi)]
+        pieces = nxt
+    bounds = [interval_range(poly, lo, hi) for lo, hi in pieces]
+    return min(b[0] for b in bounds), max(b[1] for b in bounds)
+
+
+def check_internal_input_ranges(network: Network) -> list[str]:
+    """Edges whose source output range over its ``X`` is not provably inside the target's ``W``.
+
+    Returns one message per offending edge of ``network`` (empty when every ``W`` covers its feeds).
+    """
+    problems, ranges = [], {}
+    for e in network.edges:
+        src = network.instances[network.index(e.source)].subsystem
+        dst = network.instances[network.index(e.target)].subsystem
+        key = (id(src), e.output)  # identical instances share one range computation
+        if key not in ranges:
+            h = src.internal_output[e.output]
+            h = h.embed(src.space) if h.variables != src.space else h
+            states_only = Polynomial(src.states, h.exponents[:, : src.n_states], h.coefficients)
+            ranges[key] = polynomial_range(states_only, src.state_set)
+        lo, hi = ranges[key]
+        w = dst.internal_input_set
+        wl, wu = float(w.lower[e.input]), float(w.upper[e.input])
+        if lo < wl or hi > wu:
+            problems.append(
+                f"edge {e.source} -> {e.target}: output {e.output} of {e.source} ranges over "
+                f"[{lo:.6g}, {hi:.6g}] on its state set, not inside W[{e.input}] = [{wl:.6g}, {wu:.6g}] of {e.target}")
+    return problems
+
+
+def network_matrices(network: Network):
+    """``(A_bar, B_bar, C_bar)`` of a network whose dynamics and outputs are linear (zero noise).
+
+    ``x+ = A_bar x + B_bar u`` and ``y2 = C_bar x`` for the stacked states, inputs and
+    measurements, the internal inputs substituted by the neighbours' ``h1`` (Def. 4.2).
+    """
+    offsets, pos, in_pos, out_pos = {}, 0, 0, 0
+    for inst in network.instances:
+        sub = inst.subsystem
+        offsets[inst.name] = (pos, in_pos, out_pos)
+        pos, in_pos, out_pos = pos + sub.n_states, in_pos + len(sub.inputs), out_pos + len(sub.measurement)
+    A, B, C = np.zeros((pos, pos)), np.zeros((pos, in_pos)), np.zeros((out_pos, pos))
+    incoming = network.incoming()
+    for inst in network.instances:
+        sub = inst.subsystem
+        if any(p.degree > 1 for p in sub.dynamics + sub.internal_output + sub.measurement):
+            raise ModelError(f"network_matrices needs linear subsystems; {inst.name!r} is not")
+        x0, u0, y0 = offsets[inst.name]
+        zero = np.zeros(len(sub.space))
+        for r, f in enumerate(sub.dynamics):
+            for c, name in enumerate(sub.states):
+                A[x0 + r, x0 + c] = f.diff(name).evaluate(zero)
+            for c, name in enumerate(sub.inputs):
+                B[x0 + r, u0 + c] = f.diff(name).evaluate(zero)
+            for e in incoming[inst.name]:
+                src = network.instances[network.index(e.source)].subsystem
+                dfdw = f.diff(sub.internal_inputs[e.input]).evaluate(zero)
+                s0 = offsets[e.source][0]
+                h = src.internal_output[e.output]
+                for c, name in enumerate(src.states):
+                    A[x0 + r, s0 + c] += dfdw * h.diff(name).evaluate(np.zeros(len(src.space)))
+        for r, h in enumerate(sub.measurement):
+            for c, name in enumerate(sub.states):
+                C[y0 + r, x0 + c] = h.diff(name).evaluate(zero)
+    return A, B, C

@@ -1,0 +1,392 @@
+"""End-to-end certification of a model: local certificates per distinct subsystem, compositions,
+published constants.  Orchestration only: the mathematics lives in the modules it calls.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..certificates.barrier import BARRIER_KINDS, BarrierOptions
+from ..theory.composition import Guarantee, compose_paper_max, compose_sound_union
+from ..theory.convert import best_max_form
+from ..theory.events import Event, certified_event
+from ..models.model import Model
+from .jobs import LocalProblem, ResultCache, RunStats, solve_local_problems
+from ..math.sets import Box
+
+
+@dataclass(frozen=True, eq=False)
+class ApproachReport:
+    """Everything certified for one approach: local results, SPSFs, guarantees and their cost.
+
+    Attributes
+    ----------
+    approach : {"A", "B"}
+        The approach.
+    controller : str
+        The name of the controller certified on every instance.
+    locals : list of (str, tuple, int, LocalBarrierResult)
+        ``(type, parameters, instance count, result)`` per distinct subsystem (the best kind).
+    spsf : list of (str, tuple, SPSFResult)
+        Approach B: the SPSF of each distinct subsystem.
+    guarantees : list of Guarantee
+        The sound-union and paper-max compositions.
+    range_problems : list of str
+        Edges whose ``W`` does not cover the neighbour's output (the sound composition is refused).
+    seconds : float
+        Wall time of the approach.
+    stats : RunStats or None
+        Distinct problems, cache hits, solves and jobs that raised.
+    alternatives : list of dict
+        Every certificate kind searched per subsystem, with its status and ``delta_i``.
+    tube : NetworkTubeResult or None
+        The network's tube certificates, when searched.
+    """
+
+    approach: str
+    controller: str
+    locals: list = field(default_factory=list)      # (type, params, count, LocalBarrierResult)
+    spsf: list = field(default_factory=list)        # (type, params, SPSFResult) for approach B
+    guarantees: list = field(default_factory=list)  # Guarantee
+    range_problems: list = field(default_factory=list)
+    seconds: float = 0.0
+    stats: RunStats | None = None  # distinct problems, cache hits, solves, jobs that raised
+    alternatives: list = field(default_factory=list)  # every kind searched per subsystem, with its delta_i
+    tube: object = None  # the network's tube certificates (netbarrier.certificates.tube.NetworkTubeResult) when searched
+
+    def any_verified(self) -> bool:
+        """Whether at least one local certificate of this approach was verified."""
+        return any(r.verified for *_, r in self.locals)
+
+
+def kappa_grid(model: Model):
+    """The model's kappa~ grid, or None when it gives a single value."""
+    return model.certificate.kappa if isinstance(model.certificate.kappa, tuple) else None
+
+
+def barrier_options(model: Model, domain: str | None = None, degree: int | None = None) -> BarrierOptions:
+    """The :class:`~netbarrier.certificates.barrier.BarrierOptions` the model's ``[certificate]`` table prescribes.
+
+    ``domain`` (``"strict"`` or ``"assumed"``) and ``degree`` override the model's when given;
+    ``decay`` is the model's kappa~ (the first of a grid: the grid itself is searched through
+    :func:`local_problems`' ``decays``) and ``horizon`` the model's T.
+    """
+    c = model.certificate
+    decay = c.kappa[0] if isinstance(c.kappa, tuple) else c.kappa
+    return BarrierOptions(degree=degree or c.degree, multiplier_degree=c.multiplier_degree, decay=decay,
+                          rho=c.rho, rho_bound=c.rho_bound, input_bounds=c.input_bounds, alpha=c.alpha,
+                          domain=domain or c.domain, horizon=model.horizon, epsilon=c.epsilon,
+                          measurement_model=c.measurement_model, solver=c.solver,
+                          solver_tolerance=c.solver_tolerance, solver_max_iterations=c.solver_max_iterations)
+
+
+def local_problems(model: Model, approach: str, opts: BarrierOptions,
+                   controller: str | None = None) -> list[LocalProblem]:
+    """One :class:`LocalProblem` per distinct ``(type, parameters)`` of the model, with its instances.
+
+    ``approach`` is ``"A"`` or ``"B"`` and ``opts`` the options of every search (approach B also
+    takes its ε for the neighbours' deviation).  ``controller`` names the controller of every
+    instance (default: the one named like the approach).
+    """
+    network = model.network(controller or approach)
+    groups: dict = {}
+    for name, type_name, params in model.instances:
+        groups.setdefault((type_name, params), []).append(name)
+    out = []
+    for (type_name, params), names in groups.items():
+        inst = network.instances[network.index(names[0])]
+        deviation = neighbour_deviation(network, names, opts.epsilon) if approach == "B" else None
+        decays = kappa_grid(model) if opts.kind == "barrier" else None  # B_0..B_T need no kappa~
+        out.append(LocalProblem(tuple(names), type_name, params, inst.subsystem, inst.estimator, inst.controller,
+                                approach, opts, decays, model.horizon, deviation))
+    return out
+
+
+def neighbour_deviation(network, names, epsilon: float) -> Box | None:
+    """The box of ``w - wh = h1(x_j) - h1(xh_j)`` per internal input, over every edge of ``network`` into ``names``.
+
+    Each neighbour's estimation error is at most ``epsilon`` (the event the SPSFs bound), so the
+    deviation lies in :func:`netbarrier.certificates.spsf.deviation_bounds` of the feeding output; an unfed
+    input has ``w = wh = w0`` and no deviation (SPEC 4.2).
+    """
+    from ..certificates.spsf import deviation_bounds
+
+    sub = network.instances[network.index(names[0])].subsystem
+    if not sub.internal_inputs:
+        return None
+    lower, upper = np.zeros(len(sub.internal_inputs)), np.zeros(len(sub.internal_inputs))
+    incoming, members, seen = network.incoming(), set(names), {}
+    for name in members:
+        for e in incoming[name]:
+            source = network.instances[network.index(e.source)].subsystem
+            key = (id(source), e.output)
+            if key not in seen:
+                seen[key] = deviation_bounds(source, epsilon, e.output)
+            lo, hi = seen[key]
+            lower[e.input], upper[e.input] = min(lower[e.input], lo), max(upper[e.input], hi)
+    return Box(tuple(sub.internal_inputs), lower, upper)
+
+
+SYNTHESIZED = "synthesized"
+
+
+def synthesize_controllers(model: Model, domain: str | None = None, budget: int = 20,
+                           progress=None) -> tuple[Model, list[dict]]:
+    """An LMI design refined by certified search for every distinct subsystem (SPEC 6.2, 6.3).
+
+    The LMIs are posed in the model's domain mode and, when that is infeasible, in "assumed" mode
+    (a design only: the refinement and the final certificate use the model's mode).  Returns the
+    model with a controller named ``"synthesized"`` on every type, and one record per distinct
+    subsystem; a subsystem whose design fails keeps no controller and the model is returned as is.
+    ``domain`` overrides the model's domain mode, ``budget`` is the refinement's number of
+    certified evaluations per subsystem (default 20) and ``progress`` (a tqdm-like object with
+    ``update``, or None) advances once per subsystem.
+    """
+    from ..analysis.refinement import refine_controller
+    from ..analysis.synthesis import SynthesisOptions, design_controller
+
+    opts = replace(barrier_options(model, domain), input_bounds=True)
+    grid = kappa_grid(model) or SynthesisOptions.decays
+    records, designed = [], {}
+    for type_name, params, _ in model.distinct_subsystems():
+        sub, est = model.subsystem(type_name, params)
+        record = {"type": type_name, "parameters": dict(params)}
+        attempts = design_controller(sub, est, SynthesisOptions(decays=tuple(grid), horizon=model.horizon,
+                                                                domain=opts.domain, solver=opts.solver))
+        record["lmi"] = [dict(result.to_dict(), domain=mode) for mode, result in attempts]
+        lmi = attempts[-1][1]
+        if lmi.verified:
+            refined = refine_controller(sub, est, lmi.controller, "A", opts, budget=budget)
+            record["refinement"] = refined.to_dict()
+            designed[(type_name, params)] = replace(refined.controller, synthesized=True)
+        records.append(record)
+        if progress is not None:
+            progress.update(1)
+    if len(designed) < len(model.distinct_subsystems()):
+        return model, records
+    return model.with_controllers(SYNTHESIZED, designed), records
+
+
+def certify_approach(model: Model, approach: str, domain: str | None = None, progress=None, jobs: int = 1,
+                     cluster: str | None = None, cache: ResultCache | None = None,
+                     controller: str | None = None) -> ApproachReport:
+    """Local certificates of every distinct subsystem, then the sound and the paper-max compositions.
+
+    Distinct problems are solved once (:func:`netbarrier.orchestration.jobs.solve_local_problems`): serially,
+    in a process pool of ``jobs`` workers, or on the Dask scheduler at ``cluster``, reading and
+    writing ``cache`` when given.  ``controller`` names the controller (default: the approach's
+    name); the synthesized controller is certified with the input conditions on.
+
+    ``model`` is the parsed model, ``approach`` ``"A"`` or ``"B"``, ``domain`` overrides the
+    model's domain mode, and ``progress`` (a tqdm-like object, or None) advances once per solved
+    problem.
+    """
+    start = time.perf_counter()
+    controller = controller or approach
+    network = model.network(controller)
+    opts = barrier_options(model, domain)
+    if any(inst.controller.synthesized for inst in network.instances):
+        opts = replace(opts, input_bounds=True)  # a designed law is certified to stay in U
+    kinds = [k for k in model.certificate.kinds if k in BARRIER_KINDS] or ["barrier"]
+    by_kind = [local_problems(model, approach, replace(opts, kind=kind), controller) for kind in kinds]
+    outcomes, stats = solve_local_problems([p for ps in by_kind for p in ps], jobs, cluster, cache, progress)
+    per_kind = [outcomes[k * len(by_kind[0]):(k + 1) * len(by_kind[0])] for k in range(len(kinds))]
+    problems = by_kind[0]
+    locals_, spsfs, alternatives = [], [], []
+    for g, problem in enumerate(problems):
+        candidates = [(kind, per_kind[k][g]) for k, kind in enumerate(kinds)]
+        alternatives += [{"type": problem.type_name, "parameters": dict(problem.parameters), "kind": kind,
+                          "status": o.result.status.value,
+                          "delta_i": o.result.delta().value if o.result.verified else None}
+                         for kind, o in candidates]
+        verified = [o for _, o in candidates if o.result.verified]
+        best = min(verified, key=lambda o: o.result.delta().value) if verified else candidates[0][1]
+        locals_.append((problem.type_name, problem.parameters, len(problem.instances), best.result))
+        if best.spsf is not None:
+            spsfs.append((problem.type_name, problem.parameters, best.spsf))
+    range_problems = model.range_problems()
+    sound = _sound(model, approach, opts, problems, locals_, spsfs, range_problems)
+    tube = None
+    if "tube" in model.certificate.kinds and approach == "A":
+        tube = network_tube(network, model.horizon, opts)
+        sound = _best_of(sound, tube, certified_event(approach, opts.domain, opts.input_bounds))
+    guarantees = [sound, replace(_paper_max(model, approach, locals_, spsfs, network), event_id=Event.ALL_UNSAFE.value)]
+    return ApproachReport(approach, controller, locals_, spsfs, guarantees, range_problems,
+                          time.perf_counter() - start, stats, alternatives, tube)
+
+
+def network_tube(network, horizon: int, opts):
+    """Tube certificates of the whole network (SPEC 2.4, :mod:`netbarrier.certificates.tube`): the functional
+    truncation where the closed loops are affine with Gaussian noise, per-sample boxes otherwise.
+
+    ``network`` carries the controllers, ``horizon`` is T and ``opts`` the
+    :class:`~netbarrier.certificates.barrier.BarrierOptions` whose domain mode and input conditions apply.
+    """
+    from ..errors import ModelError
+    from ..certificates.tube import certify_network_tubes
+
+    try:
+        return certify_network_tubes(network, horizon, opts.domain, opts.input_bounds, truncation="functional")
+    except ModelError:  # not affine (or not Gaussian): SPEC 2.4's per-sample truncation
+        return certify_network_tubes(network, horizon, opts.domain, opts.input_bounds, truncation="box")
+
+
+def _best_of(sound: Guarantee, tube, event) -> Guarantee:
+    """The sound guarantee with the smaller verified bound: the union of the local barriers, or the
+    network's tube (both bound the same event; a tube is used for every subsystem or for none,
+    because its tightened internal-input sets hold only while every neighbour stays in its tube)."""
+    if not tube.verified or tube.delta >= 1:
+        return replace(sound, warnings=sound.warnings + (f"tube: {tube.reason}",) if not tube.verified else
+                       sound.warnings)
+    if sound.status == "verified" and sound.failure_bound <= tube.delta:
+        return sound
+    constants = {"kind": "tube", "tube": tube.to_dict(), "barrier_union": sound.to_dict()}
+    return Guarantee("sound-union", event.description, "verified", tube.delta, None, 1.0 - tube.delta,
+                     f"tube certificates (SPEC 2.4, {tube.truncation} truncation): union of the noise-tail events",
+                     constants, sound.warnings, event.value)
+
+
+def _sound(model, approach, opts, local, locals_, spsfs, problems) -> Guarantee:
+    event = certified_event(approach, opts.domain, opts.input_bounds)
+    warnings = []
+    if opts.domain == "assumed":
+        warnings.append("assumed domain mode: leaving the state set is not certified; the bound is on the "
+                        "failure happening before any exit (not a conditional probability)")
+    base = dict(event_id=event.value)
+    if problems:
+        return Guarantee("sound-union", event.description, "refused", None, None, None, "union bound",
+                         {"range_problems": problems},
+                         tuple(warnings + [f"internal input set does not cover a neighbour: {p}" for p in problems]),
+                         **base)
+    failed = [(p, r) for p, (*_, r) in zip(local, locals_) if not r.verified]
+    if failed:
+        useless = all(r.status.value == "no-useful-bound" for _, r in failed)  # a local delta_i >= 1: so is the sum
+        return Guarantee("sound-union", event.description, "no-useful-bound" if useless else "unverified", None,
+                         None, None, "union bound",
+                         {"no_useful_bound" if useless else "unverified":
+                          [f"{p.label}: {r.status.value} ({r.reason})" for p, r in failed]},
+                         tuple(warnings), **base)
+    thetas = None
+    if approach == "B":
+        thetas = []
+        for (_, _, count, _), (_, _, spsf) in zip(locals_, spsfs):
+            thetas.append((spsf.theta.value if spsf.status == "verified" else 1.0, count))
+        for _, _, spsf in spsfs:
+            if spsf.status != "verified":
+                warnings.append(f"no estimation-error bound: theta_i = 1 ({spsf.reason})")
+        warnings.append("delta is the barrier component only; the bound on the event is delta + theta "
+                        "(Theorem 3.8), theta from I0 and the neighbours' output deviations (SPEC 4.2)")
+    g = compose_sound_union([(r.constants, count) for _, _, count, r in locals_], model.horizon, thetas,
+                            event.description)
+    return replace(g, warnings=tuple(dict.fromkeys(warnings)), **base)
+
+
+def check_contradictions(guarantees, monte_carlo, confidence: float = 0.999) -> tuple[list, list[dict]]:
+    """Compare every verified sound guarantee with the Monte Carlo frequency of its own event.
+
+    A verified bound below the one-sided ``confidence`` Clopper-Pearson lower bound of the
+    observed frequency is contradicted: its status becomes ``contradicted`` and it hands out
+    no number (a bug or a violated assumption, never a guarantee).  Returns the guarantees and
+    one record per comparison.  ``monte_carlo`` is the
+    :class:`~netbarrier.analysis.simulate.MonteCarloResult` of the same controller.
+    """
+    from ..analysis.simulate import clopper_pearson_interval
+
+    out, records = [], []
+    for g in guarantees:
+        if g.semantics != "sound-union" or g.status != "verified" or g.event_id not in monte_carlo.events:
+            out.append(g)
+            continue
+        freq = monte_carlo.events[g.event_id]
+        lower, _ = clopper_pearson_interval(freq.count, freq.runs, 1 - 2 * (1 - confidence))
+        contradicted = lower > g.failure_bound
+        records.append({"semantics": g.semantics, "event": g.event_id, "bound": g.failure_bound,
+                        "frequency": freq.frequency, "clopper_pearson_lower_99_9": lower,
+                        "contradicted": contradicted})
+        if contradicted:
+            g = replace(g, status="contradicted", safety_probability_lower_bound=None, warnings=g.warnings + (
+                f"CONTRADICTED: the Monte Carlo frequency {freq.frequency:.4g} of this event ({freq.count} of "
+                f"{freq.runs} runs, 99.9 % lower bound {lower:.4g}) exceeds the bound {g.failure_bound:.4g}",))
+        out.append(g)
+    return out, records
+
+
+def _paper_max(model, approach, locals_, spsfs, network) -> Guarantee:
+    """Theorems 5.2/5.3.  Max forms minimise each local bound; when that breaks the small-gain
+    condition, they are re-chosen with ``rho < alpha`` (every gain below 1) before giving up."""
+    by_type = {(t, p): r for t, p, _, r in locals_}
+    event = Event.ALL_UNSAFE.description
+    if not all(r.verified for r in by_type.values()):
+        useless = all(r.verified or r.status.value == "no-useful-bound" for r in by_type.values())
+        return Guarantee("paper-max", event, "no-useful-bound" if useless else "unverified", None, None, None,
+                         "Theorems 5.2/5.3", {}, ())
+    if not all(r.options.kind == "barrier" for r in by_type.values()):
+        return Guarantee("paper-max", event, "not-applicable", None, None, None, "Theorems 5.2/5.3",
+                         {"reason": "the paper's composition needs a static barrier for every subsystem"}, ())
+    if not all(r.constants.alpha > 0 for r in by_type.values()):
+        return Guarantee("paper-max", event, "not-applicable", None, None, None, "Theorems 5.2/5.3",
+                         {"reason": "the gains rho/alpha need alpha > 0 (certificate.alpha; the sound union "
+                                    "needs only B >= 0)"}, ())
+    if not all(0 < r.constants.decay_sum < 1 for r in by_type.values()):
+        return Guarantee("paper-max", event, "not-applicable", None, None, None, "Theorems 5.2/5.3",
+                         {"reason": "the max form needs kappa~ < 1"}, ())
+    index = {inst.name: k for k, inst in enumerate(network.instances)}
+    edges = [(index[e.source], index[e.target]) for e in network.edges]
+    g = None
+    for capped in (False, True):
+        forms = {}
+        for key, r in by_type.items():
+            c = r.constants
+            forms[key] = best_max_form(c.decay_sum, c.gain_sum, c.offset_sum, c.initial_level, c.unsafe_level,
+                                       model.horizon, max_gain=0.99 * c.alpha if capped else None)
+        if any(f is None for f in forms.values()):
+            break
+        per_instance = [(by_type[(t, p)].constants, forms[(t, p)][0]) for _, t, p in model.instances]
+        attempt = compose_paper_max([c.initial_level for c, _ in per_instance],
+                                    [c.unsafe_level for c, _ in per_instance], [f.decay for _, f in per_instance],
+                                    [f.offset for _, f in per_instance], [f.gain for _, f in per_instance],
+                                    [c.alpha for c, _ in per_instance], edges, model.horizon)
+        if g is None or (attempt.status != "small-gain-violated" and (
+                g.delta is None or (attempt.delta is not None and attempt.delta < g.delta))):
+            g = attempt  # the capped forms (every gain below 1) can also keep the scalings in range
+        if g.status == "computed-unsound":
+            break
+    if g is None:
+        return Guarantee("paper-max", event, "not-applicable", None, None, None, "Theorems 5.2/5.3",
+                         {"reason": "no p1, p2 gives a max form with kappa < 1"}, ())
+    if g.status == "small-gain-violated":
+        cycle = [network.instances[k].name for k in g.constants["cycle"]]
+        return replace(g, constants=dict(g.constants, cycle=cycle),
+                       warnings=g.warnings + (f"small-gain violated on the cycle {' -> '.join(cycle + cycle[:1])} "
+                                              f"(cycle gain {g.constants['max_cycle_gain']:.4g} >= 1)",))
+    if approach == "B" and g.delta is not None:
+        theta = _paper_max_theta(model, spsfs, edges)
+        return Guarantee(g.semantics, g.event + " (+ theta: Theorem 3.8)", g.status, g.delta, theta,
+                         max(0.0, 1 - g.delta - theta), g.theorem + " + Theorem 3.8", g.constants, g.warnings)
+    return g
+
+
+def _paper_max_theta(model, spsfs, edges) -> float:
+    """theta of Proposition 5.5 from quadratic SPSFs (max form, best p1, p2 on a grid); 1 when unavailable."""
+    from ..theory.composition import compose_paper_max_ssf
+    from ..theory.convert import max_form
+
+    by_type = {(t, p): s for t, p, s in spsfs}
+    per_instance = [by_type[(t, p)] for _, t, p in model.instances]
+    if not all(s.status == "verified" and s.matrix is not None for s in per_instance):
+        return 1.0
+    best = 1.0
+    for p1 in (0.1, 0.3, 0.5, 0.7, 0.9):
+        for p2 in (0.1, 1.0, 10.0):
+            forms = [max_form(s.mu, s.varrho, s.c, p1, p2) if 0 < s.mu < 1 else None for s in per_instance]
+            if any(f is None or f.decay >= 1 for f in forms):
+                continue
+            g = compose_paper_max_ssf([s.eps_phi for s in per_instance], [f.decay for f in forms],
+                                      [f.gain for f in forms], [f.offset for f in forms], edges,
+                                      model.certificate.epsilon ** 2, 0.0, model.horizon)
+            if g.theta is not None:
+                best = min(best, g.theta)
+    return best
