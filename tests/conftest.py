@@ -1,3 +1,12 @@
+"""Shared fixtures; ``tests/`` itself is put on ``sys.path`` so that the helper modules
+(``oracles``, ``independent_model``, ``_crashing_worker``) import from every test folder
+(spawned worker processes inherit the path)."""
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
 import numpy as np
 import pytest
 

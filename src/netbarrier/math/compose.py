@@ -21,32 +21,6 @@ from .memo import BoundedMemo
 from .monomials import locate_rows, monomials_up_to, parent_closure, unique_rows
 
 
-def monomial_images(exponents: np.ndarray, substitutes) -> list:
-    """``prod_j substitutes[j] ** exponents[t, j]`` for every row ``t``.
-
-    Memoised on exponent tuples: each image costs one vectorised product of
-    a previously computed image with one substitute.
-    """
-    from .polynomial import Polynomial
-
-    n = exponents.shape[1]
-    target_vars = substitutes[0].variables if n else ()
-    one = Polynomial.constant(1.0, target_vars)
-    cache: dict[tuple, Polynomial] = {(0,) * n: one}
-
-    def image(row: tuple) -> Polynomial:
-        found = cache.get(row)
-        if found is not None:
-            return found
-        j = next(k for k, e in enumerate(row) if e)
-        parent = list(row)
-        parent[j] -= 1
-        result = image(tuple(parent)) * substitutes[j]
-        cache[row] = result
-        return result
-
-    return [image(tuple(row)) for row in exponents.tolist()]
-
 
 def _mixed_radix_keys(rows: np.ndarray) -> np.ndarray | None:
     """One integer per row, equal exactly when the rows are equal (None when it would overflow)."""

@@ -222,8 +222,8 @@ class Polynomial:
         raise PolynomialTypeError(f"cannot combine a Polynomial with {type(other).__name__}")
 
     def __add__(self, other):
-        if _is_parametric(other):
-            return other + self
+        if not isinstance(other, (Polynomial, Real, np.ndarray)):
+            return NotImplemented  # e.g. a ParametricPolynomial: its reflected operator combines the two
         other = self._coerce(other)
         return Polynomial._merged(
             self.variables,
@@ -237,16 +237,16 @@ class Polynomial:
         return Polynomial._canonical(self.variables, self.exponents, -self.coefficients)
 
     def __sub__(self, other):
-        if _is_parametric(other):
-            return (-other) + self
+        if not isinstance(other, (Polynomial, Real, np.ndarray)):
+            return NotImplemented
         return self + (-self._coerce(other))
 
     def __rsub__(self, other):
         return self._coerce(other) - self
 
     def __mul__(self, other):
-        if _is_parametric(other):
-            return other * self
+        if not isinstance(other, (Polynomial, Real, np.ndarray)):
+            return NotImplemented
         if isinstance(other, Real) and not isinstance(other, bool):
             if other == 0:
                 return Polynomial.zero(self.variables)
@@ -480,14 +480,32 @@ def substitution_list(variables, used, substitutes) -> list:
     return subs
 
 
-def _is_parametric(obj) -> bool:
-    from .parametric import ParametricPolynomial
-
-    return isinstance(obj, ParametricPolynomial)
-
-
 def variables(names, space=None) -> tuple[Polynomial, ...]:
     """The coordinate polynomials of ``space`` (default: ``names`` itself)."""
     names = check_variables(names)
     space = names if space is None else check_variables(space)
     return tuple(Polynomial.variable(n, space) for n in names)
+
+def monomial_images(exponents: np.ndarray, substitutes) -> list:
+    """``prod_j substitutes[j] ** exponents[t, j]`` for every row ``t``.
+
+    Memoised on exponent tuples: each image costs one vectorised product of
+    a previously computed image with one substitute.
+    """
+    n = exponents.shape[1]
+    target_vars = substitutes[0].variables if n else ()
+    one = Polynomial.constant(1.0, target_vars)
+    cache: dict[tuple, Polynomial] = {(0,) * n: one}
+
+    def image(row: tuple) -> Polynomial:
+        found = cache.get(row)
+        if found is not None:
+            return found
+        j = next(k for k, e in enumerate(row) if e)
+        parent = list(row)
+        parent[j] -= 1
+        result = image(tuple(parent)) * substitutes[j]
+        cache[row] = result
+        return result
+
+    return [image(tuple(row)) for row in exponents.tolist()]

@@ -20,7 +20,7 @@ from netbarrier.orchestration.jobs import (CACHE_FORMAT, CacheWriteWarning, Resu
     revalidate_cached, solve_local_problem, solve_local_problems)
 from netbarrier.orchestration.pipeline import barrier_options, certify_approach, local_problems
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 HETERO = (ROOT / "examples" / "platoon_heterogeneous.toml").read_text()
 
 
@@ -344,7 +344,8 @@ def test_vectorised_composition_equals_one_product_per_monomial():
     import scipy.sparse as sp
 
     from netbarrier.math import Polynomial
-    from netbarrier.math.compose import composition_matrix, monomial_images
+    from netbarrier.math.compose import composition_matrix
+    from netbarrier.math.polynomial import monomial_images
     from netbarrier.math.monomials import monomials_up_to, unique_rows
 
     rng = np.random.default_rng(7)

@@ -27,7 +27,7 @@ from netbarrier.certificates.spsf import polynomial_spsf, quadratic_spsf
 from netbarrier.models.systems import luenberger, make_controller
 from netbarrier.validate.verify import CertificateStatus
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 ACC = ROOT / "examples" / "acc_platoon.toml"
 
 

@@ -16,7 +16,7 @@ from netbarrier.interfaces.model_file import ModelFileError
 from netbarrier.orchestration.jobs import ResultCache, problem_key, result_to_json, solve_local_problems
 from netbarrier.orchestration.pipeline import _sound, barrier_options, certify_approach, local_problems
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 HETERO = (ROOT / "examples" / "platoon_heterogeneous.toml").read_text()
 
 

@@ -12,7 +12,7 @@ from netbarrier.interfaces.model_file import loads_model
 from netbarrier.analysis.simulate import simulate
 from netbarrier.analysis.witness import Witness, _classes, _floor_sig, clopper_pearson_lower, find_witness
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = Path(__file__).resolve().parents[3] / "examples"
 
 
 def _acc(count=3, file="acc_platoon.toml"):

@@ -10,7 +10,7 @@ from netbarrier.interfaces.cli import main
 from netbarrier.errors import NetbarrierError
 from netbarrier.interfaces.model_file import ModelFileError, load_model, loads_model
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 ACC_TEXT = (ROOT / "examples" / "acc_platoon.toml").read_text()
 SMALL = ACC_TEXT.replace("count = 1000", "count = 3")
 

@@ -11,7 +11,7 @@ from netbarrier.interfaces.cli import main
 from netbarrier.interfaces.model_file import loads_model
 from netbarrier.analysis.simulate import simulate
 
-ROOT = Path(__file__).resolve().parent
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 from oracles import first_passage_1d, scalar_exact_text  # noqa: E402
 

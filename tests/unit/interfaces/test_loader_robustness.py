@@ -22,7 +22,7 @@ from netbarrier.errors import ModelError
 from netbarrier.interfaces import model_file
 from netbarrier.interfaces.model_file import Model, ModelFileError, loads_model
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 ACC = (ROOT / "examples" / "acc_platoon.toml").read_text().replace("count = 1000 ", "count = 3 ")
 HETERO = (ROOT / "examples" / "platoon_heterogeneous.toml").read_text().replace("count = 1000 ", "count = 3 ")
 ROOMS = (ROOT / "examples" / "room_temperature.toml").read_text().replace("count = 100\n", "count = 3\n")

@@ -16,7 +16,7 @@ from netbarrier.math.sets import Box, InitialPairs
 from netbarrier.analysis.simulate import simulate
 from netbarrier.certificates.spsf import deviation_bounds, quadratic_spsf
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ACC_TEXT = (ROOT / "examples" / "acc_platoon.toml").read_text()
 
 # a chain of scalar cells whose internal input lives in W = [9, 10] (the neighbour's x + 9.5)

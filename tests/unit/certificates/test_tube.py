@@ -19,7 +19,7 @@ from netbarrier.math.sets import Box, BoxUnion
 from netbarrier.models.systems import Subsystem, hat, luenberger, make_controller
 from netbarrier.validate.verify import CertificateStatus
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 ESTIMATED = ROOT / "examples" / "acc_platoon_estimated.toml"
 PAPER = ROOT / "examples" / "acc_platoon.toml"
 

@@ -13,7 +13,7 @@ from netbarrier.interfaces.model_file import loads_model
 from netbarrier.interfaces.report import html_report, summary_card
 from netbarrier.orchestration.runner import RunOptions, run, write_outputs
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 PNG = b"\x89PNG\r\n\x1a\n"
 pytestmark = pytest.mark.slow  # every test shares one run of the pipeline (the module fixture)
 

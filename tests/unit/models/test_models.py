@@ -18,7 +18,7 @@ from netbarrier.analysis.simulate import clopper_pearson_interval, simulate
 from netbarrier.models.systems import (Subsystem, kalman_gain, linearize, luenberger, make_controller,
     place_observer_gain)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 ACC = ROOT / "examples" / "acc_platoon.toml"
 
 

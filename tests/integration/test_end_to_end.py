@@ -7,7 +7,7 @@ import pytest
 
 from netbarrier.interfaces.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ACC_TEXT = (ROOT / "examples" / "acc_platoon.toml").read_text()
 
 

@@ -232,7 +232,7 @@ def test_acc_strict_degree_2_stops_with_no_useful_bound_and_can_search_on():
     from netbarrier.interfaces.model_file import load_model
     from netbarrier.orchestration.pipeline import barrier_options
 
-    model = load_model(Path(__file__).resolve().parents[1] / "examples" / "acc_platoon.toml")
+    model = load_model(Path(__file__).resolve().parents[3] / "examples" / "acc_platoon.toml")
     sub, est = model.subsystem("vehicle")
     ctrl = model.controller_of("vehicle", (), "A")
     opts = dataclasses.replace(barrier_options(model, "strict"), degree=2)

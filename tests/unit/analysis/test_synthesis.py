@@ -19,7 +19,7 @@ from netbarrier.math.sets import Box, BoxUnion
 from netbarrier.analysis.synthesis import SynthesisOptions, linear_model, synthesize_controller
 from netbarrier.models.systems import Subsystem, luenberger
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 DT, STD, INIT = 0.1, 0.02, 0.05
 
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-TESTS = Path(__file__).resolve().parent
+TESTS = Path(__file__).resolve().parents[1]
 PUBLIC_UNDERSCORE = {"_repr_html_", "_fields", "_asdict", "_replace", "_make", "_exit"}
 
 # (test file, private name): why it is still used / what replaces it.

@@ -6,24 +6,17 @@ inside functions (a lazy import is still a dependency), except those under
 module, else to ``pkg``.  Imports built at run time (``importlib.import_module``: the solver
 registry, the lazy ``netbarrier.__init__``) are not edges.
 
-Contracts (issue 12, item 9):
+The contract (issue 18) is the table :data:`ALLOWED`, the one place it is written: each layer
+(a subpackage of ``netbarrier``) and the layers it may import besides itself and the flat base
+modules (:data:`BASE`).  Imports only point down; on top of the table:
 
-* the math modules (``poly``, ``sets``, ``noise``, ``systems``, ``network``, ``bounds``,
-  ``convert``, ``composition``, ``events``, ``published``) import no solver backend
-  (``netbarrier.solvers`` and its modules, ``clarabel``, ``scs``, ``mosek``, ``sdpap``) and
-  nothing of ``netbarrier.sos``, directly or through the modules they import at import time;
-* ``netbarrier.sos`` imports no solver adapter module (``netbarrier.solvers.<name>_backend``,
-  the fake solver, or a solver package): it may use the solver-neutral contract
-  (``netbarrier.conic.contract``) and the registry (``netbarrier.solvers``), which loads
-  adapters by name at run time;
-* only ``netbarrier.interfaces.cli`` (and modules inside a ``netbarrier.interfaces.cli`` package) imports the CLI
-  helpers (``netbarrier.interfaces.cli.*``, ``netbarrier.cli_*``, ``netbarrier._cli*``);
-* nothing imports ``netbarrier.interfaces.cli`` except ``netbarrier.__main__``;
-* no import cycles among the modules (strongly connected components of the graph with every
-  edge above), nor among the subpackages (``netbarrier.sos.*`` counted as ``netbarrier.sos``).
-  The cycles that exist today are listed in :data:`KNOWN_CYCLES` and
-  :data:`KNOWN_PACKAGE_CYCLES` with the issue item that removes them; the test fails on a new
-  cycle *and* on a listed cycle that has gone (so that the lists only shrink).
+* only the solver adapters (``netbarrier.solvers.*``) import a solver package (``clarabel``,
+  ``scs``, ``mosek``, ``sdpap``);
+* nothing imports the CLI except ``netbarrier.__main__``; only the interfaces import the root
+  package (for ``__version__``);
+* at most four flat modules at the top besides ``__init__``, ``__main__``, ``errors`` and
+  ``options``;
+* no import cycle among the modules, nor among the layers.
 """
 
 from __future__ import annotations
@@ -32,25 +25,28 @@ import ast
 from functools import lru_cache
 from pathlib import Path
 
-SRC = Path(__file__).resolve().parent.parent / "src"
+SRC = Path(__file__).resolve().parents[2] / "src"
 PACKAGE = "netbarrier"
 
-MATH = ("poly", "sets", "noise", "systems", "network", "bounds", "convert", "composition", "events", "published")
 SOLVER_PACKAGES = ("clarabel", "scs", "mosek", "sdpap", "sdpa")
-
-# Cycles present when this test was written, each with the issue-12 item that removes it.  Entries
-# are the sets of modules of one strongly connected component.
-KNOWN_CYCLES: dict[frozenset, str] = {
-    frozenset({"netbarrier.math.compose", "netbarrier.math.parametric", "netbarrier.math.polynomial"}):
-        "item 7: Polynomial operators return NotImplemented (lazy imports polynomial <-> parametric, "
-        "polynomial <-> compose)",
+BASE = ("errors", "options")  # flat modules every layer may import; they import only each other
+_BELOW_CERTIFICATES = {"math", "theory", "conic", "solvers", "sos", "validate", "models"}
+# layer -> the layers it may import (besides itself and BASE), bottom to top
+ALLOWED: dict[str, set[str]] = {
+    "math": set(),
+    "theory": {"math"},
+    "conic": {"math"},
+    "solvers": {"conic"},
+    "sos": {"math", "conic", "solvers"},
+    "validate": {"math", "conic", "sos"},
+    "models": {"math", "theory"},
+    "certificates": _BELOW_CERTIFICATES,
+    "analysis": _BELOW_CERTIFICATES | {"certificates"},
+    "orchestration": _BELOW_CERTIFICATES | {"certificates", "analysis"},
+    "interfaces": _BELOW_CERTIFICATES | {"certificates", "analysis", "orchestration", "root"},
 }
-# The same at the level of the subpackages (``netbarrier.sos.*`` counts as ``netbarrier.sos``).
-KNOWN_PACKAGE_CYCLES: dict[frozenset, str] = {
-    frozenset({"netbarrier.solvers", "netbarrier.sos"}):
-        "item 6: the conic contract moves out of sos/ (every adapter imports netbarrier.conic.problem, "
-        "and netbarrier.sos imports the registry netbarrier.solvers)",
-}
+FLAT_ALLOWED = {"__init__", "__main__", "errors", "options"}
+MAX_OTHER_FLAT = 4
 
 
 def _module_names() -> dict[str, Path]:
@@ -129,25 +125,6 @@ def _within(name: str, prefix: str) -> bool:
     return name == prefix or name.startswith(prefix + ".")
 
 
-def _reachable(graph, start) -> dict[str, str]:
-    """Modules reachable from ``start``, each with the module that first imports it."""
-    seen, stack = {start: ""}, [start]
-    while stack:
-        m = stack.pop()
-        for t in sorted(graph[m]):
-            if t not in seen:
-                seen[t] = m
-                stack.append(t)
-    return seen
-
-
-def _path(parents, target) -> str:
-    chain = [target]
-    while parents[chain[-1]]:
-        chain.append(parents[chain[-1]])
-    return " -> ".join(reversed(chain))
-
-
 def _sccs(graph) -> list[list[str]]:
     index, low, on, stack, out, counter = {}, {}, set(), [], [], [0]
 
@@ -196,62 +173,63 @@ def _a_cycle(graph, comp) -> list[str]:
     return comp
 
 
-def _violations(sources, forbidden, graph) -> list[str]:
-    out = []
+def _layer(name: str) -> str:
+    """The layer of module ``name``: its first component below ``netbarrier``, or ``root``/a flat name."""
+    parts = name.split(".")
+    if len(parts) == 1:
+        return "root"
+    return parts[1]
+
+
+def _edges():
     for m in sorted(MODULES):
-        if not any(_within(m, f"{PACKAGE}.{s}") for s in sources):
-            continue
         for target, line, _ in _imports(m):
-            if forbidden(target):
-                out.append(f"{m} (line {line}) imports {target}")
-        reach, direct = _reachable(graph, m), {x for x, _, _ in _imports(m)}
-        for t in sorted(reach):
-            if t != m and forbidden(t) and t not in direct:
-                out.append(f"{m} imports {t} at import time through {_path(reach, t)}")
-    return out
+            yield m, target, line
 
 
-def _solver_backend(target: str) -> bool:
-    return _within(target, f"{PACKAGE}.solvers") or target.split(".")[0] in SOLVER_PACKAGES
+def test_every_module_belongs_to_a_layer_and_few_modules_are_flat():
+    flat = sorted(n.split(".")[1] for n in MODULES if n.count(".") == 1 and not _is_package(n))
+    other = [f for f in flat if f not in FLAT_ALLOWED]
+    assert len(other) <= MAX_OTHER_FLAT, f"flat modules besides {sorted(FLAT_ALLOWED)}: {other}"
+    packages = sorted({_layer(n) for n in MODULES if n.count(".") >= 1 and _layer(n) not in flat})
+    assert packages == sorted(ALLOWED), f"layers on disk {packages} != the table {sorted(ALLOWED)}"
 
 
-def test_the_math_modules_import_no_solver_and_no_sos():
-    graph = _graph(module_level_only=True)
-
-    def forbidden(t):
-        return _solver_backend(t) or _within(t, f"{PACKAGE}.sos")
-
-    problems = _violations(MATH, forbidden, graph)
+def test_imports_only_point_down():
+    problems = []
+    for m, target, line in _edges():
+        if not _within(target, PACKAGE):
+            continue
+        src, dst = _layer(m), _layer(target)
+        if src == dst or dst in BASE:
+            continue
+        if src in BASE:
+            problems.append(f"{m} (line {line}) imports {target}: the base modules import only each other")
+        elif src == "root":
+            if dst not in ("math",):
+                problems.append(f"{m} (line {line}) imports {target} eagerly: the root re-exports lazily")
+        elif src == "__main__":
+            if target != f"{PACKAGE}.interfaces.cli":
+                problems.append(f"{m} (line {line}) imports {target}")
+        elif dst not in ALLOWED[src] and dst not in ("other",):
+            problems.append(f"{m} (line {line}) imports {target}: layer {src} may import "
+                            f"{sorted(ALLOWED[src]) or 'no layer'} only")
     assert not problems, "\n".join(problems)
 
 
-def test_sos_imports_no_solver_adapter():
-    allowed = {f"{PACKAGE}.solvers", f"{PACKAGE}.solvers.base"}
-
-    def forbidden(t):
-        return (_within(t, f"{PACKAGE}.solvers") and t not in allowed) or t.split(".")[0] in SOLVER_PACKAGES
-
-    problems = []
-    for m in sorted(MODULES):
-        if _within(m, f"{PACKAGE}.sos"):
-            problems += [f"{m} (line {line}) imports {t}" for t, line, _ in _imports(m) if forbidden(t)]
+def test_only_the_solver_adapters_import_a_solver_package():
+    problems = [f"{m} (line {line}) imports {target}" for m, target, line in _edges()
+                if target.split(".")[0] in SOLVER_PACKAGES and not _within(m, f"{PACKAGE}.solvers")]
     assert not problems, "\n".join(problems)
 
 
-def _cli_helper(t: str) -> bool:
-    leaf = t[len(PACKAGE) + 1:] if t.startswith(PACKAGE + ".") else ""
-    return t.startswith(f"{PACKAGE}.cli.") or leaf.startswith(("cli_", "_cli"))
-
-
-def test_only_the_cli_imports_the_cli_helpers_and_nothing_imports_the_cli():
+def test_nothing_imports_the_cli_and_only_the_interfaces_import_the_root():
     problems = []
-    for m in sorted(MODULES):
-        in_cli = _within(m, f"{PACKAGE}.cli")
-        for t, line, _ in _imports(m):
-            if _cli_helper(t) and not in_cli and not _cli_helper(m):
-                problems.append(f"{m} (line {line}) imports the CLI helper {t}")
-            if t == f"{PACKAGE}.cli" and m not in (f"{PACKAGE}.__main__",) and not _within(m, f"{PACKAGE}.cli"):
-                problems.append(f"{m} (line {line}) imports {PACKAGE}.cli")
+    for m, target, line in _edges():
+        if target == f"{PACKAGE}.interfaces.cli" and m != f"{PACKAGE}.__main__":
+            problems.append(f"{m} (line {line}) imports the CLI")
+        if target == PACKAGE and _layer(m) != "interfaces":
+            problems.append(f"{m} (line {line}) imports the root package")
     assert not problems, "\n".join(problems)
 
 
@@ -276,12 +254,12 @@ def _cycle_report(graph, known, label) -> list[str]:
 
 
 def test_no_import_cycles():
-    problems = _cycle_report(_graph(), KNOWN_CYCLES, "module")
+    problems = _cycle_report(_graph(), {}, "module")
     assert not problems, "\n".join(problems)
 
 
 def test_no_import_cycles_between_subpackages():
-    problems = _cycle_report(_package_graph(_graph()), KNOWN_PACKAGE_CYCLES, "package")
+    problems = _cycle_report(_package_graph(_graph()), {}, "package")
     assert not problems, "\n".join(problems)
 
 
@@ -294,6 +272,7 @@ def test_every_import_of_the_package_resolves_to_one_of_its_modules():
 
 def test_the_scan_sees_lazy_third_party_imports_and_finds_cycles():
     assert "clarabel" in {t for t, _, top in _imports(f"{PACKAGE}.solvers.clarabel_backend") if not top}
+    assert _layer(f"{PACKAGE}.certificates.tube.compute") == "certificates" and _layer(PACKAGE) == "root"
     graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
     assert _sccs(graph) == [["a", "b", "c"]]
     assert _a_cycle(graph, ["a", "b", "c"]) == ["a", "b", "c", "a"]
