@@ -29,7 +29,7 @@ SRC = Path(__file__).resolve().parents[2] / "src"
 PACKAGE = "netbarrier"
 
 SOLVER_PACKAGES = ("clarabel", "scs", "mosek", "sdpap", "sdpa")
-BASE = ("errors", "options")  # flat modules every layer may import; they import only each other
+BASE = ("errors", "enums", "options")  # flat modules every layer may import; they import only each other
 _BELOW_CERTIFICATES = {"math", "theory", "conic", "solvers", "sos", "validate", "models"}
 # layer -> the layers it may import (besides itself and BASE), bottom to top
 ALLOWED: dict[str, set[str]] = {
@@ -45,7 +45,7 @@ ALLOWED: dict[str, set[str]] = {
     "orchestration": _BELOW_CERTIFICATES | {"certificates", "analysis"},
     "interfaces": _BELOW_CERTIFICATES | {"certificates", "analysis", "orchestration", "root"},
 }
-FLAT_ALLOWED = {"__init__", "__main__", "errors", "options"}
+FLAT_ALLOWED = {"__init__", "__main__", "errors", "options"}  # enums is one of the four others
 MAX_OTHER_FLAT = 4
 
 

@@ -27,10 +27,10 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
-from enum import Enum
 
 import numpy as np
 
+from ..enums import CertificateStatus
 from ..math.memo import BoundedMemo
 from ..math.monomials import locate_rows, parent_closure, unique_rows
 from ..math.polynomial import Polynomial, merge_terms
@@ -39,24 +39,6 @@ from ..sos.program import SOSConstraint
 from ..sos.result import SOSResult
 
 EPS = np.finfo(float).eps
-
-
-class CertificateStatus(str, Enum):
-    """The verdict on a certificate: only ``VERIFIED`` hands out numbers.
-
-    ``UNVERIFIED``: the solver returned a point that failed validation (or a re-validated claim
-    did not match); ``INFEASIBLE``: the solver proved the program infeasible; ``SOLVER_FAILURE``:
-    no point to validate (an inaccurate infeasibility, unboundedness, a
-    solver failure or limit, a worker that died); ``NO_USEFUL_BOUND``: the search stopped because
-    no certificate of the program can give a bound below 1 (its objective's lower bound is already
-    ``>= lambda``; nothing was validated and no number is handed out).
-    """
-
-    VERIFIED = "verified"
-    UNVERIFIED = "unverified"
-    INFEASIBLE = "infeasible"
-    SOLVER_FAILURE = "solver-failure"
-    NO_USEFUL_BOUND = "no-useful-bound"
 
 
 @dataclass(frozen=True)
