@@ -50,7 +50,8 @@ def main():
     from netbarrier.orchestration.pipeline import barrier_options
     from netbarrier.analysis.refinement import affine_coefficients, refine_controller
     from netbarrier.certificates.spsf import quadratic_spsf
-    from netbarrier.analysis.synthesis import SynthesisOptions, affine_controller, design_controller
+    from netbarrier.analysis.synthesis import affine_controller, design_controller
+    from netbarrier.options import CertificationOptions
 
     model = load_model(ROOT / "examples" / "acc_platoon.toml")
     inst = model.network("A").instances[0]
@@ -62,7 +63,7 @@ def main():
     for domain in ("strict", "assumed"):
         opts = replace(barrier_options(model, domain), degree=args.degree)
         start = time.perf_counter()
-        mode, lmi = design_controller(sub, est, SynthesisOptions(horizon=model.horizon, domain=domain))[-1]
+        mode, lmi = design_controller(sub, est, CertificationOptions(horizon=model.horizon, domain=domain))[-1]
         lmi_s = time.perf_counter() - start
         print(f"[{domain}] LMI design ({mode} mode): {lmi.status.value} in {lmi_s:.1f} s: "
               f"{lmi.to_dict().get('law')}", flush=True)

@@ -32,7 +32,8 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from oracles import first_passage_1d, scalar_exact_text  # noqa: E402
 
-from netbarrier.certificates.barrier import BarrierOptions, synthesize_local_barrier  # noqa: E402
+from netbarrier.certificates.barrier import synthesize_local_barrier  # noqa: E402
+from netbarrier.options import CertificationOptions
 from netbarrier.interfaces.model_file import load_model  # noqa: E402
 from netbarrier.interfaces.model_file import loads_model  # noqa: E402
 
@@ -56,8 +57,8 @@ def barrier_row(case, degree, kind="barrier"):
     sub, est = model.subsystem("cell")
     ctrl = model.controller_of("cell", (), "A")
     start = time.perf_counter()
-    r = synthesize_local_barrier(sub, est, ctrl, "A", BarrierOptions(degree=degree, domain="strict", horizon=T,
-                                                                      decay=1.0, alpha=0.0, kind=kind))
+    r = synthesize_local_barrier(sub, est, ctrl, "A", CertificationOptions(degree=degree, domain="strict", horizon=T,
+                                                                      kappa=1.0, alpha=0.0, kind=kind))
     seconds = time.perf_counter() - start
     bound = r.delta().value if r.verified else None
     return _row(case, kind, degree, r.status.value, bound, seconds)

@@ -14,8 +14,8 @@ name                                   what it is
 ``load_model``, ``loads_model``        a model file (TOML) to a :class:`Model`
 ``run``, ``RunOptions``, ``RunResult``  the whole job: certificates, compositions, Monte Carlo
 ``certify_approach``                   local certificates of one approach and both compositions
-``synthesize_local_barrier``,          one local barrier search (SPEC 2), validated
-``BarrierOptions``
+``synthesize_local_barrier``           one local barrier search (SPEC 2), validated
+``CertificationOptions``                 the one options type, validated once
 ``simulate``                           the closed-loop Monte Carlo (SPEC 7)
 ``find_witness``                       the lower side of the bracket (SPEC 7.1)
 ``Event``, ``certified_event``         the one event table
@@ -40,7 +40,7 @@ _LAZY = {
     "load_model": "interfaces.model_file", "loads_model": "interfaces.model_file", "Model": "models.model",
     "run": "orchestration.runner", "RunOptions": "orchestration.runner", "RunResult": "orchestration.runner",
     "certify_approach": "orchestration.pipeline", "synthesize_local_barrier": "certificates.barrier",
-    "BarrierOptions": "certificates.barrier", "simulate": "analysis.simulate", "find_witness": "analysis.witness",
+    "CertificationOptions": "options", "simulate": "analysis.simulate", "find_witness": "analysis.witness",
     "Event": "theory.events", "certified_event": "theory.events", "verify_certificate": "validate.verify",
 }
 

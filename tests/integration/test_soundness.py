@@ -157,11 +157,12 @@ def test_initial_pairs_geometry():
 
 
 def test_initial_error_key_shrinks_the_initial_level():
-    from netbarrier.certificates.barrier import BarrierOptions, synthesize_local_barrier
+    from netbarrier.certificates.barrier import synthesize_local_barrier
+    from netbarrier.options import CertificationOptions
 
     model = loads_model(ACC_TEXT, "acc.toml")
     estimated = loads_model((ROOT / "examples" / "acc_platoon_estimated.toml").read_text(), "est.toml")
-    opts = BarrierOptions(degree=2, domain="assumed")
+    opts = CertificationOptions(degree=2, domain="assumed")
     wide = synthesize_local_barrier(*model.subsystem("vehicle"), model.controller_of("vehicle", (), "A"), "A", opts)
     tight = synthesize_local_barrier(*estimated.subsystem("vehicle"), estimated.controller_of("vehicle", (), "A"),
                                      "A", opts)
@@ -192,7 +193,7 @@ def saved_certificates(tmp_path_factory):
 def test_kappa_grid_certificate_verifies(saved_certificates, capsys):
     base, model = saved_certificates
     saved = json.loads((base / "certificates.json").read_text())
-    assert saved["certificates"][0]["options"]["decay"] in (0.9, 1.0)
+    assert saved["certificates"][0]["options"]["kappa"] in (0.9, 1.0)
     capsys.readouterr()
     assert main(["verify", str(base / "certificates.json"), str(model)]) == 0
     assert "vehicle A: verified" in capsys.readouterr().out

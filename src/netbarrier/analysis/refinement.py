@@ -16,7 +16,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..certificates.barrier import BarrierOptions, LocalBarrierResult, synthesize_local_barrier
+from ..enums import CertificateStatus
+from ..options import CertificationOptions
+from ..certificates.barrier import LocalBarrierResult, synthesize_local_barrier
 from ..errors import ModelError
 from .synthesis import affine_controller
 from ..models.systems import Controller, Estimator, Subsystem, hat
@@ -86,7 +88,7 @@ class RefinementResult:
     @property
     def verified(self) -> bool:
         """Whether the best law's certificate was verified."""
-        return self.best.status == "verified"
+        return self.best.status == CertificateStatus.VERIFIED
 
     def paper_form(self) -> str:
         """``u = a d_hat + b v_hat + c w_hat + e`` (the coefficient names of this subsystem)."""
@@ -99,7 +101,7 @@ class RefinementResult:
                 "law": self.paper_form(), "history": [e.to_dict() for e in self.history]}
 
 
-def evaluate_controller(sub: Subsystem, est: Estimator, coefficients, approach: str, options: BarrierOptions,
+def evaluate_controller(sub: Subsystem, est: Estimator, coefficients, approach: str, options: CertificationOptions,
                         theta: float = 0.0, rng=0) -> Evaluation:
     """One certified evaluation of an affine law (the input conditions are always on).
 
@@ -111,7 +113,7 @@ def evaluate_controller(sub: Subsystem, est: Estimator, coefficients, approach: 
         The affine law's coefficients (:func:`affine_coefficients` order).
     approach : {"A", "B"}
         The approach of the certificate.
-    options : BarrierOptions
+    options : CertificationOptions
         The search options (``input_bounds`` is forced on).
     theta : float, optional
         Added to ``delta_i`` (approach B's estimation-error bound; default 0).
@@ -126,7 +128,7 @@ def evaluate_controller(sub: Subsystem, est: Estimator, coefficients, approach: 
 
 
 def refine_controller(sub: Subsystem, est: Estimator, controller: Controller, approach: str,
-                      options: BarrierOptions, budget: int = 20, theta: float = 0.0, step: float = 0.1,
+                      options: CertificationOptions, budget: int = 20, theta: float = 0.0, step: float = 0.1,
                       rng=0) -> RefinementResult:
     """Nelder-Mead over the affine law's coefficients with the certified bound as objective.
 
@@ -138,7 +140,7 @@ def refine_controller(sub: Subsystem, est: Estimator, controller: Controller, ap
         The starting affine law (one input), typically the LMI design.
     approach : {"A", "B"}
         The approach of the certificates.
-    options : BarrierOptions
+    options : CertificationOptions
         The search options of every evaluation (the input conditions are on).
     budget : int
         Certified evaluations in total, the start included (default 20).
@@ -163,7 +165,7 @@ def refine_controller(sub: Subsystem, est: Estimator, controller: Controller, ap
         return history[-1].bound
 
     objective(start)
-    if budget > 1 and history[0].status == "verified":
+    if budget > 1 and history[0].status == CertificateStatus.VERIFIED:
         simplex = [start] + [start + np.eye(len(start))[k] * (step * abs(start[k]) if start[k] else 0.01)
                              for k in range(len(start))]
         minimize(objective, start, method="Nelder-Mead",

@@ -39,7 +39,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..enums import CertificateStatus, DomainMode
 from ..errors import ModelError
+from ..options import CertificationOptions
 from ..math import Polynomial
 from ..math.parametric import ParametricPolynomial
 from ..sos import SOSProgram, solve_program
@@ -51,53 +53,10 @@ MAX_HALF_SPACE_COMBINATIONS = 16
 FLOAT_ONLY = VerificationSettings(exact=False)
 
 
-@dataclass(frozen=True)
-class SynthesisOptions:
-    """Options of :func:`synthesize_controller`.
-
-    Attributes
-    ----------
-    decays : tuple of float
-        kappa~ values; one SDP each, the best verified one is kept (default ``(0.9, 0.95, 0.99, 1.0)``).
-    horizon : int
-        T in the objective ``gamma + T psi_eff`` (default 10).
-    domain : {"strict", "assumed"}
-        "strict" also keeps ``{B <= 1}`` inside ``X`` for ``x`` and ``xh`` (default "strict").
-    input_share : float
-        eta: the share of each input's margin given to the ``wh`` feedforward (default 0.2).
-    feedforward : bool
-        Synthesize ``F_w`` (default True); False fixes ``F_w = 0``.
-    equilibrium : sequence of float or None
-        The design point ``xh*`` (default: the point closest to the centre of ``X_a`` at which some
-        input holds the linearised model at rest).
-    initial_error : {"zero", "box"}
-        The initial states of the design: ``xh(0) = x(0)`` at the vertices of ``X_a`` ("zero",
-        default), or every pair of vertices of ``X_a x X_a`` ("box", the approach-A assumption).  A
-        barrier separable in ``(xh, e)`` pays for "box" with ``gamma`` up to ``(|dxh| + |de|)^2`` on
-        the unsafe direction (1.69 for the ACC vehicle), so the default designs for a matched
-        start and leaves the full assumption to the re-certification, which has cross terms.
-    solver : str
-        SDP backend (default "clarabel").
-    """
-
-    decays: tuple = (0.9, 0.95, 0.99, 1.0)
-    horizon: int = 10
-    domain: str = "strict"
-    input_share: float = 0.2
-    feedforward: bool = True
-    equilibrium: tuple | None = None
-    initial_error: str = "zero"
-    solver: str = "clarabel"
-
-    def __post_init__(self):
-        if not self.decays or not all(0 < k <= 1 for k in self.decays):
-            raise ModelError(f"decays must be values in (0, 1], got {self.decays!r}")
-        if not 0 <= self.input_share < 1:
-            raise ModelError(f"input_share (eta) must lie in [0, 1), got {self.input_share}")
-        if self.domain not in ("strict", "assumed"):
-            raise ModelError(f"domain must be 'strict' or 'assumed', got {self.domain!r}")
-        if self.initial_error not in ("zero", "box"):
-            raise ModelError(f"initial_error must be 'zero' or 'box', got {self.initial_error!r}")
+def design_kappa_grid(options: CertificationOptions) -> tuple[float, ...]:
+    """The κ̃ values the LMI design tries: the ``options.kappa`` grid, or ``options.synthesis_kappa``
+    when ``kappa`` is one value (one SDP each; the best verified one is kept)."""
+    return options.kappa if isinstance(options.kappa, tuple) else options.synthesis_kappa
 
 
 @dataclass(frozen=True, eq=False)
@@ -303,7 +262,7 @@ def _program(model, sub, opts, decay, half_spaces):
     lmi = _LMIs(max(4 * n + 2 * p, r + 2 * n, 1 + 2 * n, 1 + n))
     Q1, Q2 = lmi.symmetric("Q1", n), lmi.symmetric("Q2", n)
     Y = lmi.matrix("Y", m, n)
-    Fw = lmi.matrix("F_w", m, p) if opts.feedforward and p else np.full((m, p), 0.0, dtype=object)
+    Fw = lmi.matrix("F_w", m, p) if opts.synthesis_feedforward and p else np.full((m, p), 0.0, dtype=object)
     gamma, psi, rho = lmi.scalar("gamma", True), lmi.scalar("psi", True), lmi.scalar("rho", True)
     Z = lmi.symmetric("Z", r) if r else None
     zeros = lambda a, b: np.full((a, b), 0.0, dtype=object)  # noqa: E731
@@ -324,7 +283,7 @@ def _program(model, sub, opts, decay, half_spaces):
         lmi.prog.add_inequality(psi - sum((Z[k, k] for k in range(r)), start=0.0), "psi>=trZ")
     Xa = sub.initial_set
     corners = Xa.corners()
-    pairs = itertools.product(corners, corners) if opts.initial_error == "box" else ((c, c) for c in corners)
+    pairs = itertools.product(corners, corners) if opts.synthesis_initial_error == "box" else ((c, c) for c in corners)
     for k, (xh0, x0) in enumerate(pairs):
         zv = np.concatenate([xh0 - xs, x0 - xh0])
         lmi.psd([[np.array([[gamma]], dtype=object), _objects(zv)[None, :]], [_objects(zv)[:, None], Q]],
@@ -332,7 +291,7 @@ def _program(model, sub, opts, decay, half_spaces):
     both = np.hstack([np.eye(n), np.eye(n)])  # x - xh* = (xh - xh*) + e
     for k, (a, b) in enumerate(half_spaces):
         lmi.prog.add_inequality((b - np.dot(a, xs)) ** 2 - _quadratic(both.T @ np.asarray(a), Q), f"unsafe[{k}]")
-    if opts.domain == "strict":
+    if opts.domain == DomainMode.STRICT:
         for k, (a, b) in enumerate(_state_faces(sub.state_set, xs)):
             margin = (b - np.dot(a, xs)) ** 2
             lmi.prog.add_inequality(margin - _quadratic(both.T @ np.asarray(a), Q), f"exit.x[{k}]")
@@ -344,14 +303,14 @@ def _program(model, sub, opts, decay, half_spaces):
         room = min(U.upper[k] - us[k], us[k] - U.lower[k])
         if room <= 0:
             raise ModelError(f"the equilibrium input {us[k]:.6g} is not inside U: no input margin is left")
-        lmi.psd([[np.array([[((1 - opts.input_share) * room) ** 2]], dtype=object), Y[k][None, :]],
+        lmi.psd([[np.array([[((1 - opts.synthesis_input_share) * room) ** 2]], dtype=object), Y[k][None, :]],
                  [Y[k][:, None], Q1]], f"input[{k}]")
-        if opts.feedforward and p:
+        if opts.synthesis_feedforward and p:
             bounds = [lmi.scalar(f"|F_w[{k},{j}]|", True) for j in range(p)]
             for j in range(p):
                 lmi.prog.add_inequality(bounds[j] - Fw[k, j], f"|F_w[{k},{j}]|+")
                 lmi.prog.add_inequality(bounds[j] + Fw[k, j], f"|F_w[{k},{j}]|-")
-            lmi.prog.add_inequality(opts.input_share * room - sum((bounds[j] * wmax[j] for j in range(p)), start=0.0),
+            lmi.prog.add_inequality(opts.synthesis_input_share * room - sum((bounds[j] * wmax[j] for j in range(p)), start=0.0),
                                     f"feedforward[{k}]")
     energy = float(np.sum(wmax ** 2) * 2 / (2 * p)) if p else 0.0  # max |(w, wh)|^2 / (2p)
     objective = gamma + opts.horizon * (psi + energy * rho)
@@ -364,7 +323,7 @@ def _value(result, entry) -> float:
     return float(entry) if isinstance(entry, (int, float)) else result.value(entry)
 
 
-def synthesize_controller(subsystem: Subsystem, estimator: Estimator, options: SynthesisOptions | None = None,
+def synthesize_controller(subsystem: Subsystem, estimator: Estimator, options: CertificationOptions | None = None,
                           name: str = "synthesized", rng=0) -> SynthesisResult:
     """Joint quadratic barrier and affine feedback by LMIs (see module doc).
 
@@ -377,15 +336,16 @@ def synthesize_controller(subsystem: Subsystem, estimator: Estimator, options: S
     ----------
     subsystem, estimator : Subsystem, Estimator
         The subsystem (linearised at its design point) and its Luenberger estimator.
-    options : SynthesisOptions, optional
-        The kappa~ grid, horizon, domain mode, solver, ... (default ``SynthesisOptions()``).
+    options : CertificationOptions, optional
+        The κ̃ grid (:func:`design_kappa_grid`), horizon, domain mode, solver and the ``synthesis_*``
+        settings (default ``CertificationOptions()``).
     name : str, optional
         The name of the designed controller (default ``"synthesized"``).
     rng : int or Generator, optional
         Seed of the validator (default 0).
     """
-    opts = options or SynthesisOptions()
-    model = linear_model(subsystem, estimator, opts.equilibrium)
+    opts = options or CertificationOptions()
+    model = linear_model(subsystem, estimator, opts.synthesis_equilibrium)
     xs, us = model[7], model[8]
     pieces = [_faces(b.lower, b.upper, xs) for b in subsystem.unsafe_set.boxes]
     if any(not faces for faces in pieces):
@@ -393,7 +353,7 @@ def synthesize_controller(subsystem: Subsystem, estimator: Estimator, options: S
                                "no face of that piece separates it")
     combos = list(itertools.islice(itertools.product(*pieces), MAX_HALF_SPACE_COMBINATIONS))
     attempts, best = [], None
-    for decay in opts.decays:
+    for decay in design_kappa_grid(opts):
         for faces in combos:
             lmi, d = _program(model, subsystem, opts, float(decay), faces)
             result = solve_program(lmi.prog, solver=opts.solver, margin_first=1e-7)
@@ -406,8 +366,8 @@ def synthesize_controller(subsystem: Subsystem, estimator: Estimator, options: S
                 best = (row, result, d, faces)
     if best is None:
         statuses = {a["status"] for a in attempts}
-        status = CertificateStatus.INFEASIBLE if statuses == {"infeasible"} else (
-            CertificateStatus.UNVERIFIED if "unverified" in statuses else CertificateStatus.SOLVER_FAILURE)
+        status = CertificateStatus.INFEASIBLE if statuses == {CertificateStatus.INFEASIBLE} else (
+            CertificateStatus.UNVERIFIED if CertificateStatus.UNVERIFIED in statuses else CertificateStatus.SOLVER_FAILURE)
         return SynthesisResult(status, f"no LMI solution verified ({', '.join(sorted(statuses))} over "
                                f"{len(attempts)} SDPs)", attempts=attempts)
     row, result, d, faces = best
@@ -422,7 +382,7 @@ def synthesize_controller(subsystem: Subsystem, estimator: Estimator, options: S
                            tuple(faces), attempts)
 
 
-def design_controller(subsystem: Subsystem, estimator: Estimator, options: SynthesisOptions | None = None,
+def design_controller(subsystem: Subsystem, estimator: Estimator, options: CertificationOptions | None = None,
                       name: str = "synthesized") -> list[tuple[str, SynthesisResult]]:
     """:func:`synthesize_controller` in ``options.domain``, then, if that fails, in "assumed" mode.
 
@@ -430,9 +390,9 @@ def design_controller(subsystem: Subsystem, estimator: Estimator, options: Synth
     mode.  Returns every ``(domain, result)`` tried; the last one is the design to use (when verified).
     ``subsystem``, ``estimator``, ``options`` and ``name`` are :func:`synthesize_controller`'s.
     """
-    opts = options or SynthesisOptions()
+    opts = options or CertificationOptions()
     attempts = []
-    for mode in dict.fromkeys((opts.domain, "assumed")):
+    for mode in dict.fromkeys((opts.domain, DomainMode.ASSUMED)):
         attempts.append((mode, synthesize_controller(subsystem, estimator, replace(opts, domain=mode), name)))
         if attempts[-1][1].verified:
             break

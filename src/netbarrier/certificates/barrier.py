@@ -27,120 +27,23 @@ import numpy as np
 
 from ..theory.bounds import Bound
 from ..theory.composition import LocalConstants
+from ..enums import Approach, CertificateKind, DomainMode, MeasurementModel, RhoMode
 from ..errors import ModelError
+from ..options import CertificationOptions
 from ..math import Polynomial
 from ..math.sets import Box, SemialgebraicSet, inflate
-from ..solvers import SolverSettings
+from ..solvers import SolverSettings, SolverStatus
 from ..sos import SOSProgram, solve_program
 from ..sos.interior import Path
 from ..models.systems import Controller, Estimator, Subsystem, hat
 from ..validate.verify import CertificateStatus, Verification, VerificationSettings, verify_certificate
 
 
-BARRIER_KINDS = ("barrier", "time-varying")
-
-
-@dataclass(frozen=True)
-class BarrierOptions:
-    """Options of a local barrier search.
-
-    Attributes
-    ----------
-    degree : int
-        Total degree of ``B`` (default 4).
-    multiplier_degree : int or None
-        Degree of the Putinar multipliers (default: automatic, SPEC 2.2).
-    decay : float
-        kappa~ in ``(0, 1]`` (default 0.95).
-    rho : {"bounded", "fixed", "free", "zero"}
-        rho~ bounded by ``rho_bound``, equal to it (a prescribed gain), free, or 0 (default "bounded").
-    rho_bound : float
-        Upper bound of rho~ in "bounded" mode, its value in "fixed" mode (default 4e-8).
-    alpha : float
-        alpha in ``B >= alpha |h1|^2`` (default 1e-5).  ``0`` asks only ``B >= 0``, all that the sound
-        union needs; the paper-max composition needs ``alpha > 0``.
-    unsafe_level : float
-        lambda (default 1).
-    domain : {"strict", "assumed"}
-        Certify ``B >= lambda`` also outside the state set (default "strict").
-    horizon : int
-        T in the objective ``gamma + T psi_eff`` (default 10).
-    epsilon : float
-        Approach B: the estimation-error radius (default 0.01).
-    measurement_model : {"error-bounded", "paper"}
-        Approach B: how ``y2`` enters B4 (default "error-bounded").
-    max_psi : float or None
-        Upper bound on psi~ (default None: free).  ``0`` asks for a decrease without offset.
-    solver : str
-        SDP backend (default "clarabel").
-    margin_first : float or None
-        Cap of the one-solve interior path (:func:`netbarrier.sos.solve_program`, default
-        ``1e-7``; ``None``: always solve, then re-solve for an interior point).
-    input_bounds : bool
-        Also require ``B >= lambda`` wherever the controller leaves ``U`` (default False): then
-        ``u`` stays in ``U`` until ``B`` first reaches ``lambda``, and the bound also covers "some
-        input leaves U".
-    solver_tolerance : float
-        Gap and feasibility tolerance of the SDP solver (default ``1e-8``); an "almost optimal" stop is
-        retried once at ``1e-7`` when its final iterate meets it (the validator decides either way).
-    solver_max_iterations : int
-        Iteration limit of the SDP solver (default 200).
-    stop_without_bound : bool
-        Stop the search with status ``no-useful-bound`` as soon as a solve's dual shows that the
-        objective ``gamma + T psi_eff`` cannot go below ``lambda`` at this degree (default True):
-        no number is handed out.  False: search on and validate a certificate anyway (its bound
-        is then 1), e.g. to check its conditions.
-    kind : {"barrier", "time-varying"}
-        A static barrier ``B`` (c-martingale, ``delta = (gamma + T psi) / lambda``) or a
-        time-varying one ``B_0 .. B_T`` (``delta = gamma / lambda``; ``T + 1`` polynomials, about
-        ``T`` times the program) (default "barrier").
-    """
-
-    degree: int = 4
-    multiplier_degree: int | None = None
-    decay: float = 0.95
-    rho: str = "bounded"
-    rho_bound: float = 4e-8
-    alpha: float = 1e-5
-    unsafe_level: float = 1.0
-    domain: str = "strict"
-    horizon: int = 10
-    epsilon: float = 0.01
-    measurement_model: str = "error-bounded"
-    max_psi: float | None = None
-    solver: str = "clarabel"
-    margin_first: float | None = 1e-7
-    input_bounds: bool = False
-    kind: str = "barrier"
-    solver_tolerance: float = 1e-8
-    solver_max_iterations: int = 200
-    stop_without_bound: bool = True
-
-    @property
-    def solver_settings(self) -> SolverSettings:
-        """The :class:`~netbarrier.solvers.SolverSettings` of these options."""
-        tol = self.solver_tolerance
-        return SolverSettings(tolerance_gap_abs=tol, tolerance_gap_rel=tol, tolerance_feasibility=tol,
-                              max_iterations=self.solver_max_iterations)
-
-    def __post_init__(self):
-        if self.degree < 2 or self.degree % 2:
-            raise ModelError(f"barrier degree must be an even integer >= 2, got {self.degree}")
-        if not 0 < self.decay <= 1:
-            raise ModelError(f"decay (kappa~) must lie in (0, 1], got {self.decay}")
-        if self.rho not in ("bounded", "fixed", "free", "zero"):
-            raise ModelError(f"rho must be 'bounded', 'fixed', 'free' or 'zero', got {self.rho!r}")
-        if self.kind not in BARRIER_KINDS:
-            raise ModelError(f"kind must be one of {', '.join(BARRIER_KINDS)}, got {self.kind!r}")
-        if self.domain not in ("strict", "assumed"):
-            raise ModelError(f"domain must be 'strict' or 'assumed', got {self.domain!r}")
-        if self.measurement_model not in ("error-bounded", "paper"):
-            raise ModelError(f"measurement_model must be 'error-bounded' or 'paper', got {self.measurement_model!r}")
-        if not (0 < self.solver_tolerance < 1) or int(self.solver_max_iterations) < 1:
-            raise ModelError(f"solver_tolerance must lie in (0, 1) and solver_max_iterations be >= 1, got "
-                             f"{self.solver_tolerance!r} and {self.solver_max_iterations!r}")
-        if self.alpha < 0 or self.unsafe_level <= 0 or self.epsilon <= 0 or self.rho_bound < 0:
-            raise ModelError("unsafe_level and epsilon must be > 0, alpha and rho_bound >= 0")
+def solver_settings(options: CertificationOptions) -> SolverSettings:
+    """The :class:`~netbarrier.conic.SolverSettings` of ``options`` (its tolerance and iteration limit)."""
+    tol = options.solver_tolerance
+    return SolverSettings(tolerance_gap_abs=tol, tolerance_gap_rel=tol, tolerance_feasibility=tol,
+                          max_iterations=options.solver_max_iterations)
 
 
 @dataclass(frozen=True, eq=False)
@@ -157,7 +60,7 @@ class LocalBarrierResult:
         The validator's verdict (or infeasible, failed, ...).
     reason : str
         One line on why the status is what it is.
-    options : BarrierOptions
+    options : CertificationOptions
         The options of the search (``options.decay`` is the kappa~ that won, for a grid).
     barrier : Polynomial or None
         ``B`` (verified results).
@@ -179,7 +82,7 @@ class LocalBarrierResult:
     subsystem: str
     status: CertificateStatus
     reason: str
-    options: BarrierOptions
+    options: CertificationOptions
     barrier: Polynomial | None = None
     constants: LocalConstants | None = None
     verification: Verification | None = None
@@ -202,7 +105,7 @@ class LocalBarrierResult:
         if not self.verified:
             raise ModelError(f"no bound: the {self.approach} certificate of {self.subsystem!r} is "
                              f"{self.status.value} ({self.reason})")
-        event = ("this subsystem's state enters X_b or (strict) leaves X" if self.approach == "A"
+        event = ("this subsystem's state enters X_b or (strict) leaves X" if self.approach == Approach.A
                  else "this subsystem's estimate enters X_b^eps or (strict) leaves X")
         return self.constants.delta(horizon or self.options.horizon, event)
 
@@ -342,21 +245,21 @@ def frame(sub, est, ctrl, approach, opts) -> Frame:
     """The :class:`Frame` of approach A (``B(x, xh)``; ``B(x)`` for an exact estimator) or B (``B(xh)``).
 
     ``sub``, ``est`` and ``ctrl`` are the subsystem, its estimator and its controller,
-    ``approach`` is ``"A"`` or ``"B"``, and ``opts`` the :class:`BarrierOptions` (domain mode,
+    ``approach`` is ``"A"`` or ``"B"``, and ``opts`` the :class:`~netbarrier.options.CertificationOptions` (domain mode,
     ε, measurement model)."""
     xs, ws = sub.states, sub.internal_inputs
     xh, wh = tuple(hat(s) for s in xs), tuple(hat(w) for w in ws)
-    errors = tuple(f"e_{s}" for s in xs) if approach == "B" and opts.measurement_model == "error-bounded" else ()
-    ys = tuple(f"ybox_{k}" for k in range(len(sub.measurement))) if approach == "B" and \
-        opts.measurement_model == "paper" else ()
+    errors = tuple(f"e_{s}" for s in xs) if approach == Approach.B and opts.measurement_model == MeasurementModel.ERROR_BOUNDED else ()
+    ys = tuple(f"ybox_{k}" for k in range(len(sub.measurement))) if approach == Approach.B and \
+        opts.measurement_model == MeasurementModel.PAPER else ()
     exact = est.exact
-    if exact and approach != "A":
+    if exact and approach != Approach.A:
         raise ModelError(f"subsystem {sub.name!r} is fully observed (estimator kind exact): use approach A, "
                          f"whose barrier B(x) is the classical stochastic barrier")
     if exact:
         xh, wh = (), ()
         space, barrier_vars = xs + ws, xs
-    elif approach == "A":
+    elif approach == Approach.A:
         space, barrier_vars = xs + xh + ws + wh, xs + xh
     else:
         space, barrier_vars = xh + wh + errors + ys, xh
@@ -371,15 +274,15 @@ def frame(sub, est, ctrl, approach, opts) -> Frame:
     to_hat = {n: var[hat(n)] if hat(n) in var else zero for n in sub.space}
     energy = zero
     for h in h1:  # alpha |[h1(x); h1(xh)]|^2 (A) or alpha |h1(xh)|^2 (B)
-        if approach == "A":
+        if approach == Approach.A:
             energy = energy + h.compose(to_space) ** 2
         if not exact:
             energy = energy + h.compose(to_hat) ** 2
-    label = "A" if approach == "A" else "B"
+    label = "A" if approach == Approach.A else "B"
     pairs = sub.initial_pairs  # I0: A2 on the pairs, B2 on their projection on xh (SPEC 1)
     if exact:
         initial = Box(xs, pairs.state.lower, pairs.state.upper)
-    elif approach == "A":
+    elif approach == Approach.A:
         initial = pairs.as_set(xs, xh, xs + xh)
     else:
         initial = Box(xh, pairs.estimate_box().lower, pairs.estimate_box().upper)
@@ -387,14 +290,14 @@ def frame(sub, est, ctrl, approach, opts) -> Frame:
     for k, piece in enumerate(sub.unsafe_set.boxes):
         if exact:
             region = piece
-        elif approach == "A":
+        elif approach == Approach.A:
             region = _box(barrier_vars, [piece, X])
         else:
             region = inflate(Box(xh, piece.lower, piece.upper), opts.epsilon)
         unsafe.append((f"{label}3.{k}", region))
     exits = []
-    if opts.domain == "strict":  # one half-space per face of X, for the states and the estimates certified
-        for names in ((xs,) if exact else (xs, xh) if approach == "A" else (xh,)):
+    if opts.domain == DomainMode.STRICT:  # one half-space per face of X, for the states and the estimates certified
+        for names in ((xs,) if exact else (xs, xh) if approach == Approach.A else (xh,)):
             for j, n in enumerate(names):
                 for side, g in (("hi", var[n] - X.upper[j]), ("lo", X.lower[j] - var[n])):
                     exits.append((f"exit.{n}.{side}", SemialgebraicSet(space, (g,))))
@@ -405,7 +308,7 @@ def frame(sub, est, ctrl, approach, opts) -> Frame:
         inputs_energy = sum((var[n] ** 2 for n in ws), zero) * (1.0 / p)
         domain = _box(space, [X] + ([W] if ws else []))
         in_energy = _energy(W, p) if ws else 0.0
-    elif approach == "A":
+    elif approach == Approach.A:
         state_of = {s: Polynomial.variable(s, ext) for s in xs}
         true_next, est_next, _ = _closed_loop(sub, est, ctrl, space, ext, state_of)
         successor = true_next + est_next + [Polynomial.variable(n, ext) for n in ws + wh]
@@ -438,7 +341,7 @@ def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
     Returns ``(program, B, gamma, psi, rho, input energy)``; for the time-varying kind ``B`` is
     ``B_0`` and ``psi = rho = 0``.
     """
-    if opts.kind == "time-varying":
+    if opts.kind == CertificateKind.TIME_VARYING:
         return _time_varying_program(sub, est, ctrl, approach, opts, only, drop)
     f = frame(sub, est, ctrl, approach, opts)
     prog = SOSProgram(f.space)
@@ -473,11 +376,11 @@ def _scalars(prog, opts):
     gamma = prog.new_scalar("gamma", nonnegative=True)
     psi = prog.new_scalar("psi", nonnegative=True)
     rho = prog.new_scalar("rho", nonnegative=True)
-    if opts.rho == "zero":
+    if opts.rho == RhoMode.ZERO:
         prog.add_equality(rho, "rho-zero")
-    elif opts.rho == "bounded":
+    elif opts.rho == RhoMode.BOUNDED:
         prog.add_inequality(opts.rho_bound - rho, "rho-bound")
-    elif opts.rho == "fixed":
+    elif opts.rho == RhoMode.FIXED:
         prog.add_equality(rho - opts.rho_bound, "rho-fixed")
     if opts.max_psi is not None:
         prog.add_inequality(opts.max_psi - psi, "psi-bound")
@@ -536,7 +439,7 @@ def _add_input_conditions(prog, sub, est, ctrl, space, excess, approach, mult, k
         boxes = [X] + ([sub.internal_input_set] if sub.internal_inputs else [])
     else:
         xh = tuple(hat(s) for s in sub.states)
-        boxes = [Box(xh, X.lower, X.upper)] + ([X] if approach == "A" else [])
+        boxes = [Box(xh, X.lower, X.upper)] + ([X] if approach == Approach.A else [])
         if sub.internal_inputs:
             boxes.append(Box(tuple(hat(w) for w in sub.internal_inputs), sub.internal_input_set.lower,
                              sub.internal_input_set.upper))
@@ -576,7 +479,7 @@ def _measurement_box(sub: Subsystem, ys) -> Box:
 def _decay(opts) -> float:
     """kappa~ of the certificate: the options' for a static barrier; 1 for ``B_0..B_T`` (no decay
     of one polynomial is claimed, so no max form exists)."""
-    return 1.0 if opts.kind == "time-varying" else opts.decay
+    return 1.0 if opts.kind == CertificateKind.TIME_VARYING else opts.decay
 
 
 def _conditions(prog) -> list[str]:
@@ -584,7 +487,7 @@ def _conditions(prog) -> list[str]:
 
 
 def synthesize_local_barrier(subsystem: Subsystem, estimator: Estimator, controller: Controller,
-                             approach: str = "A", options: BarrierOptions | None = None, rng=0,
+                             approach: str = "A", options: CertificationOptions | None = None, rng=0,
                              diagnose: bool = True, decays=None) -> LocalBarrierResult:
     """Search and validate a local barrier for one subsystem (see module doc).
 
@@ -598,8 +501,8 @@ def synthesize_local_barrier(subsystem: Subsystem, estimator: Estimator, control
         Its feedback law ``u = l(xh, wh)``.
     approach : {"A", "B"}
         Augmented system ``B(x, xh)`` or estimator-only ``B(xh)``.
-    options : BarrierOptions, optional
-        The search options (default ``BarrierOptions()``).
+    options : CertificationOptions, optional
+        The search options, narrowed to one kind (default ``CertificationOptions()``).
     rng : int or Generator, optional
         Seed of the validator's falsifier (default 0).
     diagnose : bool
@@ -608,10 +511,10 @@ def synthesize_local_barrier(subsystem: Subsystem, estimator: Estimator, control
         A grid of kappa~ values; each is one SDP and the verified result with the smallest
         local bound ``delta_i`` is returned (default: ``options.decay`` only).
     """
-    opts = options or BarrierOptions()
+    opts = options or CertificationOptions()
     if not decays:
         return _synthesize_one(subsystem, estimator, controller, approach, opts, rng, diagnose)
-    results = [_synthesize_one(subsystem, estimator, controller, approach, replace(opts, decay=float(k)), rng,
+    results = [_synthesize_one(subsystem, estimator, controller, approach, replace(opts, kappa=float(k)), rng,
                                diagnose and k == decays[-1]) for k in decays]
     verified = [r for r in results if r.verified]
     if not verified:
@@ -620,16 +523,16 @@ def synthesize_local_barrier(subsystem: Subsystem, estimator: Estimator, control
 
 
 def _synthesize_one(subsystem: Subsystem, estimator: Estimator, controller: Controller, approach: str,
-                    options: BarrierOptions, rng, diagnose: bool) -> LocalBarrierResult:
+                    options: CertificationOptions, rng, diagnose: bool) -> LocalBarrierResult:
     """One kappa~ value of :func:`synthesize_local_barrier`."""
-    if approach not in ("A", "B"):
+    if approach not in (Approach.A, Approach.B):
         raise ModelError(f"approach must be 'A' or 'B', got {approach!r}")
     opts = options
     start = time.perf_counter()
     prog, barrier, gamma, psi, rho, in_energy = _program(subsystem, estimator, controller, approach, opts)
     face, pilot_s = (_pilot_face(subsystem, estimator, controller, approach, opts, prog)
                      if opts.degree >= FACE_FROM_DEGREE and opts.margin_first is not None else (None, 0.0))
-    result = solve_program(prog, solver=opts.solver, settings=opts.solver_settings, build_started=start,
+    result = solve_program(prog, solver=opts.solver, settings=solver_settings(opts), build_started=start,
                            margin_first=opts.margin_first, face=face,
                            useful_below=opts.unsafe_level if opts.stop_without_bound else None,
                            validate=lambda candidate: verify_certificate(candidate, FLOAT_ONLY, rng=rng),
@@ -705,7 +608,7 @@ def _pilot_face(sub, est, ctrl, approach, opts, full) -> tuple[dict | None, floa
 
     pilot_opts = replace(opts, degree=opts.degree - 2)
     pilot, *_ = _program(sub, est, ctrl, approach, pilot_opts)
-    solved = solve_program(pilot, solver=opts.solver, settings=opts.solver_settings, interior=False)
+    solved = solve_program(pilot, solver=opts.solver, settings=solver_settings(opts), interior=False)
     if solved.outcome.output.x is None or not solved.status.has_solution:
         return None, solved.solve_time
     weak_by_condition = {}
@@ -730,18 +633,18 @@ def _first_infeasible(sub, est, ctrl, approach, opts, prog) -> str | None:
     names = _conditions(prog)
     for name in names:
         single, *_ = _program(sub, est, ctrl, approach, opts, only=name)
-        if solve_program(single, solver=opts.solver, interior=False).status.value == "infeasible":
+        if solve_program(single, solver=opts.solver, interior=False).status == SolverStatus.INFEASIBLE:
             return name
     culprits = []
     for name in names:
         rest, *_ = _program(sub, est, ctrl, approach, opts, drop=name)
-        if solve_program(rest, solver=opts.solver, interior=False).status.value != "infeasible":
+        if solve_program(rest, solver=opts.solver, interior=False).status != SolverStatus.INFEASIBLE:
             culprits.append(name)
     return f"none alone; feasible without any one of {', '.join(culprits)}" if culprits else None
 
 
 def revalidate_local_barrier(subsystem: Subsystem, estimator: Estimator, controller: Controller, approach: str,
-                             options: BarrierOptions, decisions, claimed: dict | None, rng=0,
+                             options: CertificationOptions, decisions, claimed: dict | None, rng=0,
                              settings=None) -> LocalBarrierResult:
     """Re-validate a saved certificate against the model, without solving anything.
 
@@ -759,7 +662,7 @@ def revalidate_local_barrier(subsystem: Subsystem, estimator: Estimator, control
         The model's subsystem, estimator and controller the certificate claims to be for.
     approach : {"A", "B"}
         The approach of the certificate.
-    options : BarrierOptions
+    options : CertificationOptions
         The model's options, with the certificate's kappa~ as ``decay``.
     decisions : array_like of float
         The saved decision vector.

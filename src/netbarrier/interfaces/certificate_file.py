@@ -13,15 +13,17 @@ import json
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
-from ..certificates.barrier import BarrierOptions, revalidate_local_barrier
+from ..enums import CertificateStatus
+from ..options import CertificationOptions
+from ..certificates.barrier import revalidate_local_barrier
 from ..errors import ModelError
 from ..math import Polynomial
 from ..models.systems import make_controller
 
-FORMAT = 2
+FORMAT = 3  # 3: the options are CertificationOptions (kappa and kinds narrowed to the search)
 # options that say how a certificate was searched, not what it certifies: never a mismatch (kappa~
 # is checked against the model's grid instead)
-HOW_IT_WAS_FOUND = ("decay", "solver", "margin_first", "solver_tolerance", "solver_max_iterations",
+HOW_IT_WAS_FOUND = ("kappa", "solver", "margin_first", "solver_tolerance", "solver_max_iterations",
                     "stop_without_bound")
 
 
@@ -85,7 +87,7 @@ def verify_saved_certificates(model, saved: dict, expected_options, trust_saved_
 
     Parameters
     ----------
-    expected_options : callable ``(approach, synthesized) -> BarrierOptions``
+    expected_options : callable ``(approach, synthesized) -> CertificationOptions``
         The options the model prescribes (its domain mode, degree, kappa~ grid's first value...).
     trust_saved_controller : bool
         Verify a certificate of a synthesized law (not in the model) with the law saved in the
@@ -115,7 +117,7 @@ def _verify_entry(model, entry, expected_options, trust_saved_controller) -> Sav
     if (entry["type"], params) not in model.distinct_keys():
         raise ModelError(f"certificate {label} is for type {entry['type']!r} with parameters {dict(params)}, "
                          f"which the model {model.path} does not have")
-    if entry["status"] != "verified":
+    if entry["status"] != CertificateStatus.VERIFIED:
         return SavedCheck(label, False, f"saved as {entry['status']}, nothing to verify")
     sub, est = model.subsystem(entry["type"], params)
     saved_law = tuple(Polynomial.from_json(p) for p in entry["controller"]["laws"])
@@ -133,19 +135,27 @@ def _verify_entry(model, entry, expected_options, trust_saved_controller) -> Sav
         if len(ctrl.law) != len(saved_law) or not all(a.equals(b) for a, b in zip(ctrl.law, saved_law)):
             return SavedCheck(label, False, f"the saved controller {entry['controller']['name']!r} differs from the "
                                             f"model's law of that name: the certificate is for another law")
-    saved_options = BarrierOptions(**entry["options"])
+    saved_options = CertificationOptions(**entry["options"])
     expected = expected_options(approach, synthesized)
     grid = model.kappa_values()
-    mismatches = [f"{f.name}: certificate {getattr(saved_options, f.name)!r}, model {getattr(expected, f.name)!r}"
-                  for f in fields(BarrierOptions) if f.name not in HOW_IT_WAS_FOUND
+    mismatches = [f"{f.name}: certificate {_plain(getattr(saved_options, f.name))!r}, model "
+                  f"{_plain(getattr(expected, f.name))!r}"
+                  for f in fields(CertificationOptions) if f.name not in HOW_IT_WAS_FOUND
                   and getattr(saved_options, f.name) != getattr(expected, f.name)]
     if saved_options.decay not in grid:
         mismatches.append(f"kappa: certificate {saved_options.decay!r}, model grid {list(grid)}")
     if mismatches:
         return SavedCheck(label, False, "the certificate does not match the model's options: " + "; ".join(mismatches))
-    opts = replace(expected, decay=saved_options.decay)
+    opts = replace(expected, kappa=saved_options.decay)
     claimed = {key: entry[key] for key in ("gamma", "psi", "rho")}
     result = revalidate_local_barrier(sub, est, ctrl, approach, opts, entry["decisions"], claimed)
     if result.verified and not Polynomial.from_json(entry).equals(result.barrier):
         return SavedCheck(label, False, "the saved barrier polynomial differs from the one its decisions define")
     return SavedCheck(label, result.verified, f"{result.status.value} ({result.reason}){note}")
+
+
+def _plain(value):
+    """An option's value as the file writes it (an enum as its string, a tuple of enums as a tuple of strings)."""
+    if isinstance(value, tuple):
+        return tuple(_plain(v) for v in value)
+    return getattr(value, "value", value)

@@ -87,19 +87,17 @@ def _load(args):
     from dataclasses import replace
 
     from ..errors import ModelError
+    from ..options import OptionError
     from .model_file import load_model
 
     model = load_model(args.model)
-    changes = {}
-    if args.solver_tolerance is not None:
-        if not 1e-14 <= args.solver_tolerance <= 1e-3:
-            raise ModelError(f"--solver-tolerance is {args.solver_tolerance!r}; expected a number in [1e-14, 1e-3]")
-        changes["solver_tolerance"] = args.solver_tolerance
-    if args.solver_max_iterations is not None:
-        if not 1 <= args.solver_max_iterations <= 100_000:
-            raise ModelError(f"--solver-max-iterations is {args.solver_max_iterations}; expected 1..100000")
-        changes["solver_max_iterations"] = args.solver_max_iterations
-    return replace(model, certificate=replace(model.certificate, **changes)) if changes else model
+    changes = {name: getattr(args, name) for name in ("solver_tolerance", "solver_max_iterations")
+               if getattr(args, name) is not None}
+    try:
+        certificate = replace(model.certificate, **changes)
+    except OptionError as exc:  # validated by the options themselves; the message names the flag
+        raise ModelError(f"--{exc.field.replace('_', '-')} {exc.shown}; expected {exc.expected}") from None
+    return replace(model, certificate=certificate) if changes else model
 
 
 def _run(args) -> int:

@@ -17,7 +17,9 @@ except ModuleNotFoundError:  # pragma: no cover
     import tomli as tomllib
 
 from ..errors import ModelError, SOSProgramError
-from ..models.model import CERTIFICATE_KINDS, CertificateOptions, Model, SimulationOptions
+from ..enums import Approach, MeasurementModel
+from ..models.model import Model, SimulationOptions
+from ..options import CertificationOptions, OptionError
 from ..models.network import Edge, chain_edges, grid_edges, ring_edges, star_edges, two_way_ring_edges
 from ..models.noise import GaussianNoise, MomentTableNoise, UniformNoise
 from ..math.sets import Box, BoxUnion, InitialPairs
@@ -44,8 +46,6 @@ MAX_EDGES = 10_000_000          # network.edges
 MAX_VARIABLES = 100             # names of one list (states, inputs, ...), and expressions of one list
 MAX_NAME_LENGTH = 100           # instance names, network.prefix
 MAX_LIST = 10_000               # any list of numbers, unsafe boxes, moment-table entries
-MAX_KAPPA_GRID = 100            # certificate.kappa as a list
-MAX_CERTIFICATE_DEGREE = 20     # certificate.degree, certificate.multiplier_degree
 MAX_RUNS = 10_000_000           # simulation.runs (and --runs)
 MAX_SEED = 2**63 - 1            # seeds: 0 <= seed <= MAX_SEED (and --seed)
 MAX_MEMORY_BUDGET_MB = 1e6      # simulation.memory_budget_mb
@@ -214,13 +214,13 @@ def loads_model(text: str, file: str = "<string>") -> Model:
     for _, type_name, params in instances:
         if (type_name, params) not in built:
             built[(type_name, params)] = _build_type(reader, type_name, types[type_name], dict(params))
-    certificate = _certificate(reader, data.get("certificate", {}))
+    certificate = _certificate(reader, data.get("certificate", {}), horizon)
     simulation = _simulation(reader, data.get("simulation", {}))
     exact_types = sorted({t for (t, _), (_, est, _) in built.items() if est.exact})
-    if "B" in certificate.approaches and exact_types:
+    if Approach.B in certificate.approaches and exact_types:
         reader.fail("certificate.approaches", f"approach B bounds the estimation error, but types {exact_types} "
                     f"are fully observed (estimator kind exact)", 'approaches = ["A"]')
-    if "B" in certificate.approaches and certificate.measurement_model == "paper":
+    if Approach.B in certificate.approaches and certificate.measurement_model is MeasurementModel.PAPER:
         for (type_name, _), (sub, _, _) in built.items():
             if sub.measurement_noise_model.support() is None:
                 reader.fail("certificate.measurement_model", f'"paper" needs bounded measurement noise, but '
@@ -633,65 +633,33 @@ def _estimator(reader, spec, key, sub, params):
     reader.fail(f"{key}.kind", f"is {kind!r}", "one of luenberger, kalman, poles, polynomial, exact")
 
 
-RHO_MODES = ("bounded", "fixed", "free", "zero")
+# the keys of [certificate] (the other options have no model-file key)
+CERTIFICATE_KEYS = ("approaches", "degree", "multiplier_degree", "kappa", "rho_bound", "alpha", "domain", "epsilon",
+                    "measurement_model", "solver", "rho", "input_bounds", "kinds", "solver_tolerance",
+                    "solver_max_iterations")
+# the TOML type of each key (the values are validated by CertificationOptions)
+_CERTIFICATE_TYPES = {"approaches": "strings", "degree": "int", "multiplier_degree": "int", "rho_bound": "number",
+                      "alpha": "number", "domain": "str", "epsilon": "number", "measurement_model": "str",
+                      "solver": "str", "rho": "str", "kinds": "strings", "solver_tolerance": "number",
+                      "solver_max_iterations": "int"}
 
 
-def _certificate(reader, spec) -> CertificateOptions:
+def _certificate(reader, spec, horizon: int) -> CertificationOptions:
     key = "certificate"
-    reader.table(spec, key, tuple(CertificateOptions.__dataclass_fields__))
-    d = CertificateOptions()
-    approaches = tuple(reader.get(spec, "approaches", key, "strings", list(d.approaches)))
-    if not approaches or any(a not in ("A", "B") for a in approaches) or len(set(approaches)) != len(approaches):
-        reader.fail(f"{key}.approaches", f"is {_show(list(approaches))}", 'a non-empty list of "A" and/or "B" '
-                    "(each at most once)")
-    degree = reader.get(spec, "degree", key, "int", d.degree)
-    if degree < 2 or degree % 2 or degree > MAX_CERTIFICATE_DEGREE:
-        reader.fail(f"{key}.degree", f"is {degree}", f"an even integer >= 2 and <= {MAX_CERTIFICATE_DEGREE}")
-    mult = reader.get(spec, "multiplier_degree", key, "int", None) if "multiplier_degree" in spec else None
-    if mult is not None and (mult < 0 or mult % 2 or mult > MAX_CERTIFICATE_DEGREE):
-        reader.fail(f"{key}.multiplier_degree", f"is {mult}",
-                    f"an even integer >= 0 and <= {MAX_CERTIFICATE_DEGREE}")
-    if isinstance(spec.get("kappa"), list):
-        kappa = tuple(reader.get(spec, "kappa", key, "numbers"))
-        if len(kappa) > MAX_KAPPA_GRID:
-            reader.fail(f"{key}.kappa", f"is a grid of {len(kappa)} values", f"at most {MAX_KAPPA_GRID} values")
-    else:
-        kappa = reader.get(spec, "kappa", key, "number", d.kappa)
-    if not all(0 < k <= 1 for k in (kappa if isinstance(kappa, tuple) else (kappa,))) or kappa == ():
-        reader.fail(f"{key}.kappa", f"is {kappa}", "a number in (0, 1] or a non-empty list of them (a grid)")
-    rho = reader.get(spec, "rho_bound", key, "number", d.rho_bound)
-    alpha = reader.get(spec, "alpha", key, "number", d.alpha)
-    eps = reader.get(spec, "epsilon", key, "number", d.epsilon)
-    for label, value in (("rho_bound", rho), ("alpha", alpha), ("epsilon", eps)):
-        if value < 0 or (label == "epsilon" and value == 0):
-            reader.fail(f"{key}.{label}", f"is {value}", "a positive number" if label == "epsilon" else ">= 0")
-    domain = reader.get(spec, "domain", key, "str", d.domain)
-    if domain not in ("strict", "assumed"):
-        reader.fail(f"{key}.domain", f"is {domain!r}", '"strict" or "assumed"')
-    mm = reader.get(spec, "measurement_model", key, "str", d.measurement_model)
-    if mm not in ("error-bounded", "paper"):
-        reader.fail(f"{key}.measurement_model", f"is {mm!r}", '"error-bounded" or "paper"')
-    solver = reader.get(spec, "solver", key, "str", d.solver)
-    if solver not in SOLVERS:
+    reader.table(spec, key, CERTIFICATE_KEYS)
+    values = {name: reader.get(spec, name, key, kind) for name, kind in _CERTIFICATE_TYPES.items() if name in spec}
+    if "kappa" in spec:
+        values["kappa"] = tuple(reader.get(spec, "kappa", key, "numbers")) if isinstance(spec["kappa"], list) \
+            else reader.get(spec, "kappa", key, "number")
+    if "input_bounds" in spec:
+        values["input_bounds"] = spec["input_bounds"]
+    solver = values.get("solver")
+    if solver is not None and solver not in SOLVERS:
         reader.fail(f"{key}.solver", f"is {_show(solver)}", f"one of {', '.join(SOLVERS)}")
-    rho_mode = reader.get(spec, "rho", key, "str", d.rho)
-    if rho_mode not in RHO_MODES:
-        reader.fail(f"{key}.rho", f"is {rho_mode!r}", f"one of {', '.join(RHO_MODES)}")
-    input_bounds = spec.get("input_bounds", d.input_bounds)
-    if not isinstance(input_bounds, bool):
-        reader.fail(f"{key}.input_bounds", f"is {input_bounds!r}", "true or false")
-    kinds = tuple(reader.get(spec, "kinds", key, "strings", list(d.kinds)))
-    if not kinds or len(set(kinds)) != len(kinds) or any(k not in CERTIFICATE_KINDS for k in kinds):
-        reader.fail(f"{key}.kinds", f"is {_show(list(kinds))}",
-                    f"a non-empty list of distinct kinds among {', '.join(CERTIFICATE_KINDS)}")
-    tolerance = reader.get(spec, "solver_tolerance", key, "number", d.solver_tolerance)
-    if not 1e-14 <= tolerance <= 1e-3:
-        reader.fail(f"{key}.solver_tolerance", f"is {tolerance!r}", "a number in [1e-14, 1e-3]")
-    iterations = reader.get(spec, "solver_max_iterations", key, "int", d.solver_max_iterations)
-    if not 1 <= iterations <= 100_000:
-        reader.fail(f"{key}.solver_max_iterations", f"is {iterations!r}", "an integer in 1..100000")
-    return CertificateOptions(approaches, degree, mult, kappa, rho, alpha, domain, eps, mm, solver, rho_mode,
-                              input_bounds, kinds, tolerance, iterations)
+    try:
+        return CertificationOptions(horizon=horizon, **values)
+    except OptionError as exc:
+        reader.fail(f"{key}.{exc.field}", exc.shown, exc.expected)
 
 
 def _simulation(reader, spec) -> SimulationOptions:

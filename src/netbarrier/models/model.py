@@ -9,45 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from ..errors import ModelError
+from ..options import CertificationOptions
 from .network import Edge, Instance, Network, check_internal_input_ranges
 from ..math.sets import Box
-
-
-@dataclass(frozen=True)
-class CertificateOptions:
-    """``[certificate]``: options of the local certificates (used by the certificates layer).
-
-    Defaults: approaches ``["A"]``, degree 4, multiplier_degree None (automatic), kappa 0.95 (or a
-    list: a grid searched for the smallest local bound),
-    rho_bound 4e-8, alpha 0 (``B >= 0``, all the sound union needs; the paper-max composition
-    needs ``alpha > 0``), domain ``"strict"``, epsilon 0.01, measurement_model
-    ``"error-bounded"``, solver ``"clarabel"``, rho ``"bounded"`` (rho~ in ``[0, rho_bound]``;
-    ``"fixed"``: rho~ = rho_bound, a prescribed gain as in the paper; ``"free"``; ``"zero"``),
-    input_bounds false (true: certify ``u in U`` until the bounded event, SPEC 6), kinds
-    ``["barrier"]`` (the certificate kinds searched per subsystem; the best verified one is used:
-    ``"barrier"``, ``"time-varying"`` (``B_0..B_T``), ``"tube"`` (SPEC 2.4)), solver_tolerance
-    1e-8 and solver_max_iterations 200 (the SDP solver's gap/feasibility tolerance and iteration
-    limit).
-    """
-
-    approaches: tuple[str, ...] = ("A",)
-    degree: int = 4
-    multiplier_degree: int | None = None
-    kappa: float | tuple = 0.95
-    rho_bound: float = 4e-8
-    alpha: float = 0.0
-    domain: str = "strict"
-    epsilon: float = 0.01
-    measurement_model: str = "error-bounded"
-    solver: str = "clarabel"
-    rho: str = "bounded"
-    input_bounds: bool = False
-    kinds: tuple[str, ...] = ("barrier",)
-    solver_tolerance: float = 1e-8
-    solver_max_iterations: int = 200
-
-
-CERTIFICATE_KINDS = ("barrier", "time-varying", "tube")
 
 
 @dataclass(frozen=True)
@@ -76,8 +40,8 @@ class Model:
         ``(instance name, type name, parameter overrides)`` per subsystem of the network.
     edges : tuple of Edge
         The interconnection: which instance's output feeds which internal input.
-    certificate : CertificateOptions
-        The ``[certificate]`` table.
+    certificate : CertificationOptions
+        The ``[certificate]`` table (its ``horizon`` is the model's T).
     simulation : SimulationOptions
         The ``[simulation]`` table.
     """
@@ -87,7 +51,7 @@ class Model:
     horizon: int
     instances: tuple[tuple[str, str, tuple], ...]  # (name, type, parameter overrides)
     edges: tuple[Edge, ...]
-    certificate: CertificateOptions
+    certificate: CertificationOptions
     simulation: SimulationOptions
     _built: dict
 
@@ -110,8 +74,7 @@ class Model:
 
     def kappa_values(self) -> tuple[float, ...]:
         """The kappa~ values the model allows: its grid, or its single value."""
-        kappa = self.certificate.kappa
-        return tuple(kappa) if isinstance(kappa, tuple) else (kappa,)
+        return self.certificate.kappa_values
 
     def controllers(self) -> tuple[str, ...]:
         """The names of all controllers the model's types define, sorted."""

@@ -77,7 +77,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..certificates.barrier import (BarrierOptions, LocalBarrierResult, revalidate_local_barrier,
+from ..enums import Approach, CertificateStatus
+from ..options import CertificationOptions
+from ..certificates.barrier import (LocalBarrierResult, revalidate_local_barrier,
     synthesize_local_barrier)
 from ..theory.composition import LocalConstants
 from ..errors import EnvironmentFailure, ModelError, ProblemTooLarge
@@ -107,7 +109,7 @@ class LocalProblem:
         The distinct subsystem, its estimator and the controller certified.
     approach : {"A", "B"}
         The approach searched.
-    options : BarrierOptions
+    options : CertificationOptions
         The options of the search.
     decays : tuple of float or None
         The kappa~ grid (None: ``options.decay`` only).
@@ -124,7 +126,7 @@ class LocalProblem:
     estimator: Estimator
     controller: Controller
     approach: str
-    options: BarrierOptions
+    options: CertificationOptions
     decays: tuple | None
     horizon: int
     deviation: Box | None = None  # approach B: the neighbours' w - wh per internal input (SPEC 4.2)
@@ -231,7 +233,7 @@ def result_from_json(d: dict) -> LocalBarrierResult:
     b = d["barrier"]
     return LocalBarrierResult(
         approach=d["approach"], subsystem=d["subsystem"], status=CertificateStatus(d["status"]), reason=d["reason"],
-        options=BarrierOptions(**d["options"]),
+        options=CertificationOptions(**d["options"]),
         barrier=None if b is None else Polynomial.from_json(b),
         constants=None if d["constants"] is None else LocalConstants(**d["constants"]),
         verification=verification, infeasible_condition=d["infeasible_condition"], build_s=d["build_s"],
@@ -339,9 +341,9 @@ def revalidate_cached(problem: LocalProblem, stored: dict) -> tuple[LocalOutcome
         return None, "the entry is for another approach or subsystem"
     if claim.options.decay not in grid:
         return None, f"its kappa~ {claim.options.decay!r} is not on the problem's kappa~ grid {list(grid)}"
-    if replace(claim.options, decay=p.options.decay) != p.options:
+    if replace(claim.options, kappa=p.options.decay) != p.options:
         return None, "its options are not the problem's"
-    opts = replace(p.options, decay=claim.options.decay)
+    opts = replace(p.options, kappa=claim.options.decay)
     if claim.status is CertificateStatus.SOLVER_FAILURE:
         return None, "a stored solver failure is solved again"
     if not claim.verified:  # kept as not verified: no barrier, no constants, no number
@@ -402,7 +404,7 @@ def local_spsf(problem: LocalProblem) -> SPSFResult | None:
     are tried.
     """
     p, opts = problem, problem.options
-    if p.approach != "B":
+    if p.approach != Approach.B:
         return None
     candidates = [polynomial_spsf(p.subsystem, p.estimator, p.controller, opts.epsilon, p.horizon, degree=2,
                                   deviation=p.deviation)]
@@ -410,7 +412,7 @@ def local_spsf(problem: LocalProblem) -> SPSFResult | None:
         candidates.append(quadratic_spsf(p.subsystem, p.estimator, opts.epsilon, p.horizon, p.deviation))
     except ModelError as exc:  # not linear, or not Luenberger: the polynomial SPSF alone
         candidates.append(SPSFResult("unavailable", str(exc), opts.epsilon))
-    verified = [c for c in candidates if c.status == "verified"]
+    verified = [c for c in candidates if c.status == CertificateStatus.VERIFIED]
     return min(verified, key=lambda c: c.theta.value) if verified else candidates[0]
 
 
@@ -426,7 +428,7 @@ def _failed(problem: LocalProblem, exc: BaseException) -> LocalOutcome:
     result = LocalBarrierResult(problem.approach, problem.subsystem.name, CertificateStatus.SOLVER_FAILURE, reason,
                                 problem.options)
     return LocalOutcome(result, SPSFResult("unavailable", reason, problem.options.epsilon)
-                        if problem.approach == "B" else None)
+                        if problem.approach == Approach.B else None)
 
 
 def _tracked(marker_dir: str, tag: str, fn, *args):

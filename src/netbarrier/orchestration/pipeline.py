@@ -9,7 +9,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..certificates.barrier import BARRIER_KINDS, BarrierOptions
+from ..options import BARRIER_KINDS, CertificationOptions
+from ..enums import Approach, CertificateKind, CertificateStatus, CompositionSemantics, DomainMode, GuaranteeStatus
 from ..theory.composition import Guarantee, compose_paper_max, compose_sound_union
 from ..theory.convert import best_max_form
 from ..theory.events import Event, certified_event
@@ -67,23 +68,19 @@ def kappa_grid(model: Model):
     return model.certificate.kappa if isinstance(model.certificate.kappa, tuple) else None
 
 
-def barrier_options(model: Model, domain: str | None = None, degree: int | None = None) -> BarrierOptions:
-    """The :class:`~netbarrier.certificates.barrier.BarrierOptions` the model's ``[certificate]`` table prescribes.
+def barrier_options(model: Model, domain: DomainMode | None = None, degree: int | None = None,
+                    kind: CertificateKind = CertificateKind.BARRIER) -> CertificationOptions:
+    """The options of one barrier search that the model's ``[certificate]`` table prescribes.
 
-    ``domain`` (``"strict"`` or ``"assumed"``) and ``degree`` override the model's when given;
-    ``decay`` is the model's kappa~ (the first of a grid: the grid itself is searched through
-    :func:`local_problems`' ``decays``) and ``horizon`` the model's T.
+    ``domain`` and ``degree`` override the model's when given; the options are narrowed to
+    ``kind`` and to the first κ̃ of the model's grid (the grid itself is searched through
+    :func:`local_problems`' ``decays``); ``horizon`` is the model's T.
     """
-    c = model.certificate
-    decay = c.kappa[0] if isinstance(c.kappa, tuple) else c.kappa
-    return BarrierOptions(degree=degree or c.degree, multiplier_degree=c.multiplier_degree, decay=decay,
-                          rho=c.rho, rho_bound=c.rho_bound, input_bounds=c.input_bounds, alpha=c.alpha,
-                          domain=domain or c.domain, horizon=model.horizon, epsilon=c.epsilon,
-                          measurement_model=c.measurement_model, solver=c.solver,
-                          solver_tolerance=c.solver_tolerance, solver_max_iterations=c.solver_max_iterations)
+    changes = {name: value for name, value in (("domain", domain), ("degree", degree)) if value}
+    return replace(model.certificate, **changes).for_search(kind=kind)
 
 
-def local_problems(model: Model, approach: str, opts: BarrierOptions,
+def local_problems(model: Model, approach: str, opts: CertificationOptions,
                    controller: str | None = None) -> list[LocalProblem]:
     """One :class:`LocalProblem` per distinct ``(type, parameters)`` of the model, with its instances.
 
@@ -98,8 +95,8 @@ def local_problems(model: Model, approach: str, opts: BarrierOptions,
     out = []
     for (type_name, params), names in groups.items():
         inst = network.instances[network.index(names[0])]
-        deviation = neighbour_deviation(network, names, opts.epsilon) if approach == "B" else None
-        decays = kappa_grid(model) if opts.kind == "barrier" else None  # B_0..B_T need no kappa~
+        deviation = neighbour_deviation(network, names, opts.epsilon) if approach == Approach.B else None
+        decays = kappa_grid(model) if opts.kind == CertificateKind.BARRIER else None  # B_0..B_T need no kappa~
         out.append(LocalProblem(tuple(names), type_name, params, inst.subsystem, inst.estimator, inst.controller,
                                 approach, opts, decays, model.horizon, deviation))
     return out
@@ -146,16 +143,15 @@ def synthesize_controllers(model: Model, domain: str | None = None, budget: int 
     ``update``, or None) advances once per subsystem.
     """
     from ..analysis.refinement import refine_controller
-    from ..analysis.synthesis import SynthesisOptions, design_controller
+    from ..analysis.synthesis import design_controller
 
     opts = replace(barrier_options(model, domain), input_bounds=True)
-    grid = kappa_grid(model) or SynthesisOptions.decays
+    design = replace(model.certificate, domain=opts.domain)  # its kappa grid, or synthesis_kappa
     records, designed = [], {}
     for type_name, params, _ in model.distinct_subsystems():
         sub, est = model.subsystem(type_name, params)
         record = {"type": type_name, "parameters": dict(params)}
-        attempts = design_controller(sub, est, SynthesisOptions(decays=tuple(grid), horizon=model.horizon,
-                                                                domain=opts.domain, solver=opts.solver))
+        attempts = design_controller(sub, est, design)
         record["lmi"] = [dict(result.to_dict(), domain=mode) for mode, result in attempts]
         lmi = attempts[-1][1]
         if lmi.verified:
@@ -190,8 +186,8 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     opts = barrier_options(model, domain)
     if any(inst.controller.synthesized for inst in network.instances):
         opts = replace(opts, input_bounds=True)  # a designed law is certified to stay in U
-    kinds = [k for k in model.certificate.kinds if k in BARRIER_KINDS] or ["barrier"]
-    by_kind = [local_problems(model, approach, replace(opts, kind=kind), controller) for kind in kinds]
+    kinds = [k for k in model.certificate.kinds if k in BARRIER_KINDS] or [CertificateKind.BARRIER]
+    by_kind = [local_problems(model, approach, opts.for_search(kind=kind), controller) for kind in kinds]
     outcomes, stats = solve_local_problems([p for ps in by_kind for p in ps], jobs, cluster, cache, progress)
     per_kind = [outcomes[k * len(by_kind[0]):(k + 1) * len(by_kind[0])] for k in range(len(kinds))]
     problems = by_kind[0]
@@ -210,7 +206,7 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     range_problems = model.range_problems()
     sound = _sound(model, approach, opts, problems, locals_, spsfs, range_problems)
     tube = None
-    if "tube" in model.certificate.kinds and approach == "A":
+    if CertificateKind.TUBE in model.certificate.kinds and approach == Approach.A:
         tube = network_tube(network, model.horizon, opts)
         sound = _best_of(sound, tube, certified_event(approach, opts.domain, opts.input_bounds))
     guarantees = [sound, replace(_paper_max(model, approach, locals_, spsfs, network), event_id=Event.ALL_UNSAFE.value)]
@@ -223,7 +219,7 @@ def network_tube(network, horizon: int, opts):
     truncation where the closed loops are affine with Gaussian noise, per-sample boxes otherwise.
 
     ``network`` carries the controllers, ``horizon`` is T and ``opts`` the
-    :class:`~netbarrier.certificates.barrier.BarrierOptions` whose domain mode and input conditions apply.
+    :class:`~netbarrier.options.CertificationOptions` whose domain mode and input conditions apply.
     """
     from ..errors import ModelError
     from ..certificates.tube import certify_network_tubes
@@ -241,7 +237,7 @@ def _best_of(sound: Guarantee, tube, event) -> Guarantee:
     if not tube.verified or tube.delta >= 1:
         return replace(sound, warnings=sound.warnings + (f"tube: {tube.reason}",) if not tube.verified else
                        sound.warnings)
-    if sound.status == "verified" and sound.failure_bound <= tube.delta:
+    if sound.status == GuaranteeStatus.VERIFIED and sound.failure_bound <= tube.delta:
         return sound
     constants = {"kind": "tube", "tube": tube.to_dict(), "barrier_union": sound.to_dict()}
     return Guarantee("sound-union", event.description, "verified", tube.delta, None, 1.0 - tube.delta,
@@ -252,7 +248,7 @@ def _best_of(sound: Guarantee, tube, event) -> Guarantee:
 def _sound(model, approach, opts, local, locals_, spsfs, problems) -> Guarantee:
     event = certified_event(approach, opts.domain, opts.input_bounds)
     warnings = []
-    if opts.domain == "assumed":
+    if opts.domain == DomainMode.ASSUMED:
         warnings.append("assumed domain mode: leaving the state set is not certified; the bound is on the "
                         "failure happening before any exit (not a conditional probability)")
     base = dict(event_id=event.value)
@@ -263,19 +259,19 @@ def _sound(model, approach, opts, local, locals_, spsfs, problems) -> Guarantee:
                          **base)
     failed = [(p, r) for p, (*_, r) in zip(local, locals_) if not r.verified]
     if failed:
-        useless = all(r.status.value == "no-useful-bound" for _, r in failed)  # a local delta_i >= 1: so is the sum
+        useless = all(r.status == CertificateStatus.NO_USEFUL_BOUND for _, r in failed)  # a local delta_i >= 1: so is the sum
         return Guarantee("sound-union", event.description, "no-useful-bound" if useless else "unverified", None,
                          None, None, "union bound",
                          {"no_useful_bound" if useless else "unverified":
                           [f"{p.label}: {r.status.value} ({r.reason})" for p, r in failed]},
                          tuple(warnings), **base)
     thetas = None
-    if approach == "B":
+    if approach == Approach.B:
         thetas = []
         for (_, _, count, _), (_, _, spsf) in zip(locals_, spsfs):
-            thetas.append((spsf.theta.value if spsf.status == "verified" else 1.0, count))
+            thetas.append((spsf.theta.value if spsf.status == CertificateStatus.VERIFIED else 1.0, count))
         for _, _, spsf in spsfs:
-            if spsf.status != "verified":
+            if spsf.status != CertificateStatus.VERIFIED:
                 warnings.append(f"no estimation-error bound: theta_i = 1 ({spsf.reason})")
         warnings.append("delta is the barrier component only; the bound on the event is delta + theta "
                         "(Theorem 3.8), theta from I0 and the neighbours' output deviations (SPEC 4.2)")
@@ -297,7 +293,7 @@ def check_contradictions(guarantees, monte_carlo, confidence: float = 0.999) -> 
 
     out, records = [], []
     for g in guarantees:
-        if g.semantics != "sound-union" or g.status != "verified" or g.event_id not in monte_carlo.events:
+        if g.semantics != CompositionSemantics.SOUND_UNION or g.status != GuaranteeStatus.VERIFIED or g.event_id not in monte_carlo.events:
             out.append(g)
             continue
         freq = monte_carlo.events[g.event_id]
@@ -320,10 +316,10 @@ def _paper_max(model, approach, locals_, spsfs, network) -> Guarantee:
     by_type = {(t, p): r for t, p, _, r in locals_}
     event = Event.ALL_UNSAFE.description
     if not all(r.verified for r in by_type.values()):
-        useless = all(r.verified or r.status.value == "no-useful-bound" for r in by_type.values())
+        useless = all(r.verified or r.status == CertificateStatus.NO_USEFUL_BOUND for r in by_type.values())
         return Guarantee("paper-max", event, "no-useful-bound" if useless else "unverified", None, None, None,
                          "Theorems 5.2/5.3", {}, ())
-    if not all(r.options.kind == "barrier" for r in by_type.values()):
+    if not all(r.options.kind == CertificateKind.BARRIER for r in by_type.values()):
         return Guarantee("paper-max", event, "not-applicable", None, None, None, "Theorems 5.2/5.3",
                          {"reason": "the paper's composition needs a static barrier for every subsystem"}, ())
     if not all(r.constants.alpha > 0 for r in by_type.values()):
@@ -349,20 +345,20 @@ def _paper_max(model, approach, locals_, spsfs, network) -> Guarantee:
                                     [c.unsafe_level for c, _ in per_instance], [f.decay for _, f in per_instance],
                                     [f.offset for _, f in per_instance], [f.gain for _, f in per_instance],
                                     [c.alpha for c, _ in per_instance], edges, model.horizon)
-        if g is None or (attempt.status != "small-gain-violated" and (
+        if g is None or (attempt.status != GuaranteeStatus.SMALL_GAIN_VIOLATED and (
                 g.delta is None or (attempt.delta is not None and attempt.delta < g.delta))):
             g = attempt  # the capped forms (every gain below 1) can also keep the scalings in range
-        if g.status == "computed-unsound":
+        if g.status == GuaranteeStatus.COMPUTED_UNSOUND:
             break
     if g is None:
         return Guarantee("paper-max", event, "not-applicable", None, None, None, "Theorems 5.2/5.3",
                          {"reason": "no p1, p2 gives a max form with kappa < 1"}, ())
-    if g.status == "small-gain-violated":
+    if g.status == GuaranteeStatus.SMALL_GAIN_VIOLATED:
         cycle = [network.instances[k].name for k in g.constants["cycle"]]
         return replace(g, constants=dict(g.constants, cycle=cycle),
                        warnings=g.warnings + (f"small-gain violated on the cycle {' -> '.join(cycle + cycle[:1])} "
                                               f"(cycle gain {g.constants['max_cycle_gain']:.4g} >= 1)",))
-    if approach == "B" and g.delta is not None:
+    if approach == Approach.B and g.delta is not None:
         theta = _paper_max_theta(model, spsfs, edges)
         return Guarantee(g.semantics, g.event + " (+ theta: Theorem 3.8)", g.status, g.delta, theta,
                          max(0.0, 1 - g.delta - theta), g.theorem + " + Theorem 3.8", g.constants, g.warnings)
@@ -376,7 +372,7 @@ def _paper_max_theta(model, spsfs, edges) -> float:
 
     by_type = {(t, p): s for t, p, s in spsfs}
     per_instance = [by_type[(t, p)] for _, t, p in model.instances]
-    if not all(s.status == "verified" and s.matrix is not None for s in per_instance):
+    if not all(s.status == CertificateStatus.VERIFIED and s.matrix is not None for s in per_instance):
         return 1.0
     best = 1.0
     for p1 in (0.1, 0.3, 0.5, 0.7, 0.9):

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..enums import CompositionSemantics, GuaranteeStatus
 from .bounds import Bound, c_martingale, theorem_3_3, theorem_3_6
 from ..errors import ModelError
 from .events import Event
@@ -125,8 +126,8 @@ class Guarantee:
         out = {"semantics": self.semantics, "event": self.event, "event_id": self.event_id, "status": self.status,
                "delta": self.delta, "theta": self.theta, "theorem": self.theorem,
                "constants": dict(self.constants), "warnings": list(self.warnings)}
-        if self.semantics == "sound-union":
-            certified = self.status == "verified"
+        if self.semantics == CompositionSemantics.SOUND_UNION:
+            certified = self.status == GuaranteeStatus.VERIFIED
             out["failure_probability_upper_bound"] = self.failure_bound if certified else None
             out["safety_probability_lower_bound"] = self.safety_probability_lower_bound if certified else None
         else:  # not a guarantee: the paper's formula, labelled as such

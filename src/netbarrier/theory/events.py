@@ -25,6 +25,7 @@ from __future__ import annotations
 import enum
 
 import numpy as np
+from ..enums import Approach, DomainMode
 
 FIRST_TIMES = ("unsafe", "all_unsafe", "state_exit", "estimate_exit", "input")
 
@@ -101,9 +102,9 @@ def certified_event(approach: str, domain: str, input_bounds: bool) -> Event:
     ``"B"``, ``domain`` is ``"strict"`` or ``"assumed"``, and ``input_bounds`` adds "some input
     leaves U" (the input conditions are certified).
     """
-    estimate_only = approach == "B"
+    estimate_only = approach == Approach.B
     prefix = "unsafe_or_input" if input_bounds else "unsafe"
-    if domain == "strict":
+    if domain == DomainMode.STRICT:
         name = f"{prefix}_or_{'estimate_exit' if estimate_only else 'exit'}"
     else:
         name = f"{prefix}_before_{'estimate_exit' if estimate_only else 'exit'}"

@@ -9,14 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from netbarrier.certificates.barrier import BarrierOptions, synthesize_local_barrier
+from netbarrier.certificates.barrier import synthesize_local_barrier
+from netbarrier.options import CertificationOptions
 from netbarrier.interfaces.cli import main
 from netbarrier.interfaces.model_file import loads_model
 from netbarrier.models.noise import GaussianNoise
 from netbarrier.math import Polynomial
 from netbarrier.analysis.refinement import affine_coefficients, refine_controller
 from netbarrier.math.sets import Box, BoxUnion
-from netbarrier.analysis.synthesis import SynthesisOptions, linear_model, synthesize_controller
+from netbarrier.analysis.synthesis import linear_model, synthesize_controller
 from netbarrier.models.systems import Subsystem, luenberger
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -40,7 +41,7 @@ def double_integrator(unsafe_from=1.5):
 @pytest.mark.slow
 def test_lmi_synthesis_succeeds_and_its_claims_hold_numerically():
     sub, est = double_integrator()
-    opts = SynthesisOptions(decays=(0.95, 1.0), domain="strict", initial_error="box")  # approach A's X_a x X_a
+    opts = CertificationOptions(kappa=(0.95, 1.0), domain="strict", synthesis_initial_error="box")  # approach A's X_a x X_a
     r = synthesize_controller(sub, est, opts)
     assert r.verified, r.reason
     A, B, A_w, G, C, H, K, xs, us = linear_model(sub, est)
@@ -60,7 +61,7 @@ def test_lmi_synthesis_succeeds_and_its_claims_hold_numerically():
     f = np.concatenate([F[0], np.zeros(2)])
     assert np.sqrt(f @ Qinv @ f) <= 1.0 + 1e-6
     # and the synthesized controller's certificate verifies on the polynomial model, inputs included
-    cert = synthesize_local_barrier(sub, est, r.controller, "A", BarrierOptions(degree=2, domain="strict",
+    cert = synthesize_local_barrier(sub, est, r.controller, "A", CertificationOptions(degree=2, domain="strict",
                                                                                  input_bounds=True))
     assert cert.verified and cert.delta().value < 1
     # the LMI barrier is one feasible point of this degree-2 program: the SOS bound is no worse
@@ -72,8 +73,8 @@ def test_lmi_synthesis_succeeds_and_its_claims_hold_numerically():
 @pytest.mark.slow
 def test_refinement_never_returns_a_worse_bound_than_its_start():
     sub, est = double_integrator()
-    lmi = synthesize_controller(sub, est, SynthesisOptions(decays=(1.0,), domain="strict"))
-    opts = BarrierOptions(degree=2, domain="strict")
+    lmi = synthesize_controller(sub, est, CertificationOptions(kappa=(1.0,), domain="strict"))
+    opts = CertificationOptions(degree=2, domain="strict")
     r = refine_controller(sub, est, lmi.controller, "A", opts, budget=6)
     assert len(r.history) <= 6 and r.history[0] is r.start
     names, start = affine_coefficients(sub, est, lmi.controller)
@@ -85,17 +86,17 @@ def test_refinement_never_returns_a_worse_bound_than_its_start():
 
 def test_an_unsafe_set_hugging_the_initial_set_is_infeasible():
     sub, est = double_integrator(unsafe_from=INIT + 1e-6)
-    r = synthesize_controller(sub, est, SynthesisOptions(decays=(1.0,), domain="assumed"))
+    r = synthesize_controller(sub, est, CertificationOptions(kappa=(1.0,), domain="assumed"))
     assert r.status.value == "infeasible" and r.controller is None
     assert all(a["status"] == "infeasible" for a in r.attempts)
     assert "F" not in r.to_dict() and r.gain is None  # a failed synthesis hands out no numbers
 
 
 def test_synthesis_options_are_validated():
-    with pytest.raises(ValueError, match="decays"):
-        SynthesisOptions(decays=(1.5,))
-    with pytest.raises(ValueError, match="initial_error"):
-        SynthesisOptions(initial_error="sometimes")
+    with pytest.raises(ValueError, match="kappa"):
+        CertificationOptions(kappa=(1.5,))
+    with pytest.raises(ValueError, match="synthesis_initial_error"):
+        CertificationOptions(synthesis_initial_error="sometimes")
 
 
 NO_CONTROLLER = (ROOT / "examples" / "acc_platoon.toml").read_text()
@@ -143,10 +144,10 @@ def test_polynomial_subsystem_is_designed_from_its_linearisation():
     sub, est = model.subsystem(*model.distinct_subsystems()[0][:2])
     *_, xs, us = linear_model(sub, est)
     assert abs(xs[0]) < 1e-9 and 0 < us[0] < 1  # the heater duty that holds 20 C
-    lmi = synthesize_controller(sub, est, SynthesisOptions(decays=(0.95, 1.0), domain="strict"))
+    lmi = synthesize_controller(sub, est, CertificationOptions(kappa=(0.95, 1.0), domain="strict"))
     assert lmi.verified, lmi.reason
     cert = synthesize_local_barrier(sub, est, lmi.controller, "A",
-                                    replace(BarrierOptions(degree=2, domain="strict"), input_bounds=True))
+                                    replace(CertificationOptions(degree=2, domain="strict"), input_bounds=True))
     assert cert.verified  # the polynomial (bilinear) closed loop, not the linearisation
 
 
@@ -165,9 +166,9 @@ def test_design_falls_back_to_assumed_mode_only_when_the_requested_mode_fails():
     from netbarrier.analysis.synthesis import design_controller
 
     sub, est = double_integrator()
-    tried = design_controller(sub, est, SynthesisOptions(decays=(1.0,), domain="strict"))
+    tried = design_controller(sub, est, CertificationOptions(kappa=(1.0,), domain="strict"))
     assert [mode for mode, _ in tried] == ["strict"] and tried[-1][1].verified
     sub, est = double_integrator(unsafe_from=INIT + 1e-6)
-    tried = design_controller(sub, est, SynthesisOptions(decays=(1.0,), domain="strict"))
+    tried = design_controller(sub, est, CertificationOptions(kappa=(1.0,), domain="strict"))
     assert [mode for mode, _ in tried] == ["strict", "assumed"]
     assert all(r.status.value == "infeasible" for _, r in tried)

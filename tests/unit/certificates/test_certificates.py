@@ -11,7 +11,8 @@ from scipy import integrate
 from scipy.stats import norm
 
 from netbarrier.theory.bounds import c_martingale, theorem_3_3, theorem_3_6, theorem_3_8
-from netbarrier.certificates.barrier import BarrierOptions, synthesize_local_barrier
+from netbarrier.certificates.barrier import synthesize_local_barrier
+from netbarrier.options import CertificationOptions
 from netbarrier.theory.composition import (GainGraph, LocalConstants, compose_paper_max, compose_sound_union,
     max_cycle_gain, scalings)
 from netbarrier.theory.convert import max_form
@@ -170,8 +171,8 @@ def test_scalar_certificate_bounds_exact_probability():
     exact = max(exact_hit_probability(a, std, c, s, T) for s in (-x0, 0.0, x0))
     results = {}
     for domain in ("assumed", "strict"):
-        r = synthesize_local_barrier(sub, est, ctrl, "A", BarrierOptions(degree=6, domain=domain, horizon=T,
-                                                                         decay=1.0, rho="zero"))
+        r = synthesize_local_barrier(sub, est, ctrl, "A", CertificationOptions(degree=6, domain=domain, horizon=T,
+                                                                         kappa=1.0, rho="zero"))
         assert r.verified, r.reason
         results[domain] = r.delta(T).value
     print(f"exact {exact:.4g}, assumed {results['assumed']:.4g}, strict {results['strict']:.4g}")
@@ -186,7 +187,7 @@ def test_acc_approach_a_degree_4_verified():
     model = load_model(ACC)
     inst = model.network("A").instances[0]
     r = synthesize_local_barrier(inst.subsystem, inst.estimator, inst.controller, "A",
-                                 BarrierOptions(degree=4, domain="assumed"))
+                                 CertificationOptions(degree=4, domain="assumed"))
     assert r.verified, r.reason
     c = r.constants
     print(f"approach A: gamma={c.initial_level:.6g} psi={c.offset_sum:.6g} delta_i={r.delta().value:.6g}")
@@ -204,7 +205,7 @@ def test_acc_approach_b_error_bounded():
     small = Box(inst.subsystem.states, [-0.001, -0.001], [0.001, 0.001])
     sub = dataclasses.replace(inst.subsystem, initial_error_set=small)
     r = synthesize_local_barrier(sub, inst.estimator, inst.controller, "B",
-                                 BarrierOptions(degree=4, domain="assumed", epsilon=0.1))
+                                 CertificationOptions(degree=4, domain="assumed", epsilon=0.1))
     assert r.verified, r.reason
     inst = dataclasses.replace(inst, subsystem=sub)
     spsf = quadratic_spsf(inst.subsystem, inst.estimator, 0.1, 10)
@@ -218,7 +219,7 @@ def test_acc_approach_b_error_bounded():
 
 def test_failed_search_refuses_numbers_and_names_the_condition():
     sub, est, ctrl = scalar_network()
-    r = synthesize_local_barrier(sub, est, ctrl, "A", BarrierOptions(degree=2, rho="zero", max_psi=0.0,
+    r = synthesize_local_barrier(sub, est, ctrl, "A", CertificationOptions(degree=2, rho="zero", max_psi=0.0,
                                                                      domain="assumed"))
     assert r.status is CertificateStatus.INFEASIBLE
     # no condition is infeasible alone (B = 0 satisfies each); without A1 or without A4 the rest is feasible
@@ -269,9 +270,9 @@ def test_paper_measurement_model_is_more_conservative():
                         "acc_uniform.toml")
     inst = model.network("B").instances[0]
     bounded = synthesize_local_barrier(inst.subsystem, inst.estimator, inst.controller, "B",
-                                       BarrierOptions(domain="assumed"))
+                                       CertificationOptions(domain="assumed"))
     paper = synthesize_local_barrier(inst.subsystem, inst.estimator, inst.controller, "B",
-                                     BarrierOptions(domain="assumed", measurement_model="paper"))
+                                     CertificationOptions(domain="assumed", measurement_model="paper"))
     assert bounded.verified
     # no certificate of the paper model does better: its search stops with no useful bound (its objective's
     # lower bound is already >= lambda), or its verified bound is the larger one
@@ -281,9 +282,9 @@ def test_paper_measurement_model_is_more_conservative():
 
 def test_decay_grid_returns_the_best_verified():
     sub, est, ctrl = scalar_network()
-    opts = BarrierOptions(degree=4, domain="assumed", horizon=3, rho="zero")
+    opts = CertificationOptions(degree=4, domain="assumed", horizon=3, rho="zero")
     grid = (0.7, 0.9, 1.0)
     best = synthesize_local_barrier(sub, est, ctrl, "A", opts, decays=grid)
-    singles = [synthesize_local_barrier(sub, est, ctrl, "A", BarrierOptions(degree=4, domain="assumed", horizon=3,
-                                                                             rho="zero", decay=k)) for k in grid]
+    singles = [synthesize_local_barrier(sub, est, ctrl, "A", CertificationOptions(degree=4, domain="assumed", horizon=3,
+                                                                             rho="zero", kappa=k)) for k in grid]
     assert best.delta().value == pytest.approx(min(r.delta().value for r in singles if r.verified))

@@ -6,7 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from netbarrier.certificates.barrier import BarrierOptions, synthesize_local_barrier
+from netbarrier.certificates.barrier import synthesize_local_barrier
+from netbarrier.options import CertificationOptions
 from netbarrier.interfaces.cli import main
 from netbarrier.interfaces.model_file import loads_model
 from netbarrier.analysis.simulate import simulate
@@ -30,7 +31,7 @@ def test_fully_observed_bound_is_above_the_exact_probability(kind):
     sub, est = model.subsystem("cell")
     assert est.exact and sub.measurement == ()
     r = synthesize_local_barrier(sub, est, model.controller_of("cell", (), "A"), "A",
-                                 BarrierOptions(degree=6, domain="strict", horizon=10, decay=1.0, alpha=0.0,
+                                 CertificationOptions(degree=6, domain="strict", horizon=10, kappa=1.0, alpha=0.0,
                                                 kind=kind))
     assert r.verified, r.reason
     truth = exact_worst(0.9, 0.1, 10, 0.5)
@@ -42,9 +43,9 @@ def test_time_varying_is_tighter_than_static_on_the_horizon():
     model = scalar()
     sub, est = model.subsystem("cell")
     ctrl = model.controller_of("cell", (), "A")
-    opts = BarrierOptions(degree=8, domain="strict", horizon=10, decay=1.0, alpha=0.0)
+    opts = CertificationOptions(degree=8, domain="strict", horizon=10, kappa=1.0, alpha=0.0)
     static = synthesize_local_barrier(sub, est, ctrl, "A", opts)
-    varying = synthesize_local_barrier(sub, est, ctrl, "A", BarrierOptions(**{**opts.__dict__, "kind": "time-varying"}))
+    varying = synthesize_local_barrier(sub, est, ctrl, "A", opts.for_search(kind="time-varying"))
     assert varying.delta().value < static.delta().value
     assert varying.constants.decay_sum == 1.0  # no decay of one polynomial is claimed: no max form
 

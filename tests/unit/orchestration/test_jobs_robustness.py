@@ -135,7 +135,7 @@ def test_forged_decisions_never_give_their_number(solved, fresh_cache):
     (lambda r: r["constants"].update(gain_sum=0.0), "rho claimed"),
     (lambda r: r["constants"].update(decay_sum=0.5), "decay_sum"),
     (lambda r: r["barrier"]["coefficients"].__setitem__(0, 5.0), "barrier"),
-    (lambda r: r["options"].update(decay=0.5), "not on the problem's kappa~ grid"),
+    (lambda r: r["options"].update(kappa=0.5), "not on the problem's kappa~ grid"),
     (lambda r: r["options"].update(alpha=1.0), "options are not the problem's"),
     (lambda r: r.update(approach="B"), "another approach"),
     (lambda r: r.update(status="solver-failure"), "solver failure is solved again"),
@@ -178,7 +178,7 @@ def test_the_cached_kappa_is_the_grid_winner_and_rebuilds_the_program(tmp_path):
     assert r.constants.decay_sum == winner.options.decay and r.constants == winner.constants
     other = 0.99 if winner.options.decay == 0.9 else 0.9  # on the grid, but not what the decisions were solved for
     p = local_problems(model, "A", barrier_options(model))[0]
-    edit_entry(entry_path(cache, p), lambda d: d["options"].update(decay=other))
+    edit_entry(entry_path(cache, p), lambda d: d["options"].update(kappa=other))
     outcome, why = revalidate_cached(p, cache.load(problem_key(p)))
     assert outcome is None and "re-validation failed" in why and "A4" in why
 

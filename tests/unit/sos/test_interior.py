@@ -214,11 +214,12 @@ def test_exact_recheck_skips_the_zero_search_when_the_plain_projection_passes(mo
 
 
 def test_no_useful_bound_is_a_status_and_hands_out_no_number():
-    from netbarrier.certificates.barrier import LocalBarrierResult, BarrierOptions
+    from netbarrier.certificates.barrier import LocalBarrierResult
+    from netbarrier.options import CertificationOptions
     from netbarrier.errors import ModelError
 
     r = LocalBarrierResult("A", "s", CertificateStatus.NO_USEFUL_BOUND, "no useful bound at this degree: ...",
-                           BarrierOptions())
+                           CertificationOptions())
     assert not r.verified and r.to_dict()["status"] == "no-useful-bound" and "delta_i" not in r.to_dict()
     with pytest.raises(ModelError):
         r.delta()

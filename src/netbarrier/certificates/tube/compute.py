@@ -11,6 +11,7 @@ from fractions import Fraction
 
 import numpy as np
 
+from ...enums import DomainMode
 from ...errors import ModelError
 from ...math.sets import Box
 from ...models.systems import Controller, Estimator, Subsystem, hat
@@ -96,7 +97,7 @@ def _setup(cl: ClosedLoop, internal_box, radius, truncation="box", input_bounds=
 
 def _check_args(horizon, domain, max_cells):
     T = _horizon(horizon)
-    if domain not in ("strict", "assumed"):
+    if domain not in (DomainMode.STRICT, DomainMode.ASSUMED):
         raise ModelError(f"domain must be 'strict' or 'assumed', got {domain!r}")
     if isinstance(max_cells, bool) or not isinstance(max_cells, (int, np.integer)) or max_cells < 1:
         raise ModelError(f"max_cells (the subdivision budget) must be a positive integer, got {max_cells!r}")

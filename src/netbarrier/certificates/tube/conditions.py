@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...enums import DomainMode
 from ...math.sets import Box
 from ...models.systems import Subsystem, hat
 
@@ -32,7 +33,7 @@ def _condition_margins(sub: Subsystem, lo, hi, domain, input_bounds):
     else:
         input_m = np.full(exit_m.shape, np.inf)
     fail = unsafe_m <= 0
-    if domain == "strict":
+    if domain == DomainMode.STRICT:
         fail |= exit_m < 0
     if input_bounds:
         fail |= input_m < 0
@@ -41,7 +42,7 @@ def _condition_margins(sub: Subsystem, lo, hi, domain, input_bounds):
 
 def _enforced_margin(margins, domain, input_bounds):
     parts = [margins[_UNSAFE]]
-    if domain == "strict":
+    if domain == DomainMode.STRICT:
         parts.append(margins[_EXIT])
     if input_bounds:
         parts.append(margins[_INPUT])
@@ -62,7 +63,7 @@ def _describe_failure(sub: Subsystem, lo, hi, k, domain, input_bounds) -> str:
         if worst is None or amount > worst[0]:
             worst = (amount, text)
 
-    if domain == "strict":
+    if domain == DomainMode.STRICT:
         for group, label in (("x", ""), ("xh", "estimate ")):
             names = sub.states if group == "x" else tuple(hat(s) for s in sub.states)
             for i, name in enumerate(names):
@@ -94,7 +95,7 @@ def _failing_side(sub, lo, hi, k, domain, input_bounds):
     """(group, index, upper?) of the worst failing exit/input row at step k, or None (unsafe)."""
     X = sub.state_set
     best = None
-    if domain == "strict":
+    if domain == DomainMode.STRICT:
         for group in ("x", "xh"):
             for i in range(sub.n_states):
                 for upper, amount in ((False, X.lower[i] - lo[group][k, i]), (True, hi[group][k, i] - X.upper[i])):

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ...enums import DomainMode
 from ...theory.bounds import Bound
 from ...errors import ModelError
 from ...math.sets import Box
@@ -149,7 +150,7 @@ class TubeResult:
         """The verified tail bound as a labelled :class:`~netbarrier.theory.bounds.Bound` ("tube, SPEC 2.4")."""
         value = self.delta
         event = "this subsystem's state enters X_b"
-        if self.domain == "strict":
+        if self.domain == DomainMode.STRICT:
             event += " or its state or estimate leaves X"
         if self.input_bounds:
             event += " or an input leaves U"
@@ -260,7 +261,7 @@ class NetworkTubeResult:
         value = self.delta
         return Bound(value, "tube, SPEC 2.4 + sound union (SPEC 4.2)", "sum_i delta_i",
                      "some subsystem enters its unsafe set" + (" or a state or estimate leaves its set"
-                                                              if self.domain == "strict" else "") + " within T",
+                                                              if self.domain == DomainMode.STRICT else "") + " within T",
                      {"horizon": self.horizon, "per_group": [g.delta for g in self.groups],
                       "sizes": [len(m) for m in self.members], "truncation": self.truncation}, value)
 
