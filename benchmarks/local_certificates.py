@@ -48,7 +48,7 @@ def _estimate(sub, est, ctrl, approach, opts) -> tuple[dict, float]:
 def _row(model, approach, kind, degree, mode, solve: bool) -> dict:
     sub, est = model.subsystem("vehicle")
     ctrl = model.controller_of("vehicle", (), approach)
-    opts = replace(barrier_options(model, mode), degree=degree, kind=kind)
+    opts = barrier_options(model, mode, degree=degree, kind=kind)
     row = {"approach": approach, "kind": kind, "degree": degree, "mode": mode, "variables": None,
            "largest_block": None, "full_block": None, "solves": 0, "build_s": None, "solve_s": None,
            "verify_s": None, "exact_s": None, "total_s": None, "status": None, "delta_i": None, "reason": "",

@@ -108,7 +108,8 @@ class CertificateStatus(StrEnum):
     no point to validate (an inaccurate infeasibility, unboundedness, a
     solver failure or limit, a worker that died); ``NO_USEFUL_BOUND``: the search stopped because
     no certificate of the program can give a bound below 1 (its objective's lower bound is already
-    ``>= lambda``; nothing was validated and no number is handed out).
+    ``>= lambda``; nothing was validated and no number is handed out); ``UNAVAILABLE``: no certificate
+    of this kind exists for the subsystem (an SPSF of a fully observed or non-polynomial one).
     """
 
     VERIFIED = "verified"
@@ -116,6 +117,7 @@ class CertificateStatus(StrEnum):
     INFEASIBLE = "infeasible"
     SOLVER_FAILURE = "solver-failure"
     NO_USEFUL_BOUND = "no-useful-bound"
+    UNAVAILABLE = "unavailable"
 
 
 class GuaranteeStatus(StrEnum):
@@ -124,8 +126,8 @@ class GuaranteeStatus(StrEnum):
     ``VERIFIED``: every certificate behind it was validated and the bound is below 1;
     ``NO_USEFUL_BOUND``: validated, but the bound is 1 or more; ``UNVERIFIED``: some certificate
     was not validated; ``REFUSED``: the composition does not apply; ``CONTRADICTED``: the Monte
-    Carlo or a witness exceeded a verified bound (a bug, exit 3); ``SMALL_GAIN_VIOLATED`` and
-    ``COMPUTED_UNSOUND``: the paper-max formula's statuses.
+    Carlo or a witness exceeded a verified bound (a bug, exit 3); ``SMALL_GAIN_VIOLATED``,
+    ``COMPUTED_UNSOUND`` and ``NOT_APPLICABLE``: the paper-max formula's statuses.
     """
 
     VERIFIED = "verified"
@@ -135,3 +137,4 @@ class GuaranteeStatus(StrEnum):
     CONTRADICTED = "contradicted"
     SMALL_GAIN_VIOLATED = "small-gain-violated"
     COMPUTED_UNSOUND = "computed-unsound"
+    NOT_APPLICABLE = "not-applicable"

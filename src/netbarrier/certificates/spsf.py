@@ -30,6 +30,7 @@ import numpy as np
 
 from ..theory.bounds import Bound, c_martingale, theorem_3_6
 from ..theory.convert import max_form
+from ..enums import CertificateStatus
 from ..errors import ModelError
 from ..math import Polynomial
 from ..sos import SOSProgram, solve_program
@@ -44,7 +45,7 @@ class SPSFResult:
 
     Attributes
     ----------
-    status : str
+    status : CertificateStatus
         ``"verified"``, ``"unverified"``, ``"no-useful-bound"`` or ``"unavailable"``.
     reason : str
         One line on why.
@@ -83,9 +84,12 @@ class SPSFResult:
     candidates: tuple = field(default=())
     initial_value: float | None = None  # phi0: the maximum of phi over the initial errors of I0
 
+    def __post_init__(self):
+        object.__setattr__(self, "status", CertificateStatus.parse(self.status, "status"))
+
     def to_dict(self) -> dict:
         """JSON-ready dictionary with the paper's names (``M``, ``eps_phi``, ``mu``, ``varrho``, ``c``, ``pi``, ``phi0``, ``theta``)."""
-        return {"status": self.status, "reason": self.reason, "epsilon": self.epsilon,
+        return {"status": self.status.value, "reason": self.reason, "epsilon": self.epsilon,
                 "M": None if self.matrix is None else self.matrix.tolist(), "eps_phi": self.eps_phi, "mu": self.mu,
                 "varrho": self.varrho, "c": self.c, "pi": self.young, "phi0": self.initial_value,
                 "theta": None if self.theta is None else self.theta.to_dict()}
@@ -140,7 +144,7 @@ def _initial_error_reach(sub: Subsystem, epsilon: float) -> tuple[Box, bool]:
 
 def _trivial(epsilon, errors: Box) -> SPSFResult:
     worst = float(np.max(np.maximum(np.abs(errors.lower), np.abs(errors.upper))))
-    return SPSFResult("no-useful-bound", f"some initial pair of I0 has |x(0) - xh(0)|_inf = {worst:.4g} >= epsilon = "
+    return SPSFResult(CertificateStatus.NO_USEFUL_BOUND, f"some initial pair of I0 has |x(0) - xh(0)|_inf = {worst:.4g} >= epsilon = "
                       f"{epsilon:g}: the estimation error starts at the threshold, theta = 1 (bound the initial "
                       f"error with sets.initial_error)", epsilon)
 
@@ -266,12 +270,12 @@ def quadratic_spsf(sub: Subsystem, est: Estimator, epsilon: float, horizon: int,
                 if f.decay < 1:
                     bounds.append(theorem_3_6(phi0, level, f.decay, f.offset, horizon, event))
         theta = min(bounds, key=lambda b: b.value)
-        candidates.append({"mu": mu, "pi": young, "status": "verified", "theta": theta.value})
+        candidates.append({"mu": mu, "pi": young, "status": CertificateStatus.VERIFIED.value, "theta": theta.value})
         if best is None or theta.value < best.theta.value:
-            best = SPSFResult("verified", "validated SOS certificate", epsilon, M, eps_phi, mu, varrho, c, young, theta,
+            best = SPSFResult(CertificateStatus.VERIFIED, "validated SOS certificate", epsilon, M, eps_phi, mu, varrho, c, young, theta,
                               initial_value=phi0)
     if best is None:
-        return SPSFResult("unverified", "no (mu, pi) on the grid gave a validated certificate", epsilon,
+        return SPSFResult(CertificateStatus.UNVERIFIED, "no (mu, pi) on the grid gave a validated certificate", epsilon,
                           candidates=tuple(candidates))
     return SPSFResult(best.status, best.reason, epsilon, best.matrix, best.eps_phi, best.mu, best.varrho, best.c,
                       best.young, best.theta, tuple(candidates), best.initial_value)
@@ -405,7 +409,7 @@ def polynomial_spsf(sub: Subsystem, est: Estimator, ctrl, epsilon: float, horizo
         if best is None or theta.value < best[0].value:
             best = (theta, mu, c_val, phi0)
     if best is None:
-        return SPSFResult("unverified", "no decay on the grid gave a validated certificate", epsilon)
+        return SPSFResult(CertificateStatus.UNVERIFIED, "no decay on the grid gave a validated certificate", epsilon)
     theta, mu, c_val, phi0 = best
-    return SPSFResult("verified", f"validated SOS certificate (degree {degree})", epsilon, None, 1.0, mu, 0.0,
+    return SPSFResult(CertificateStatus.VERIFIED, f"validated SOS certificate (degree {degree})", epsilon, None, 1.0, mu, 0.0,
                       c_val, None, theta, initial_value=phi0)

@@ -411,7 +411,7 @@ def local_spsf(problem: LocalProblem) -> SPSFResult | None:
     try:
         candidates.append(quadratic_spsf(p.subsystem, p.estimator, opts.epsilon, p.horizon, p.deviation))
     except ModelError as exc:  # not linear, or not Luenberger: the polynomial SPSF alone
-        candidates.append(SPSFResult("unavailable", str(exc), opts.epsilon))
+        candidates.append(SPSFResult(CertificateStatus.UNAVAILABLE, str(exc), opts.epsilon))
     verified = [c for c in candidates if c.status == CertificateStatus.VERIFIED]
     return min(verified, key=lambda c: c.theta.value) if verified else candidates[0]
 
@@ -427,7 +427,7 @@ def _failed(problem: LocalProblem, exc: BaseException) -> LocalOutcome:
         reason = f"the local search raised {type(exc).__name__}: {exc} (instances {problem.label})"
     result = LocalBarrierResult(problem.approach, problem.subsystem.name, CertificateStatus.SOLVER_FAILURE, reason,
                                 problem.options)
-    return LocalOutcome(result, SPSFResult("unavailable", reason, problem.options.epsilon)
+    return LocalOutcome(result, SPSFResult(CertificateStatus.UNAVAILABLE, reason, problem.options.epsilon)
                         if problem.approach == Approach.B else None)
 
 

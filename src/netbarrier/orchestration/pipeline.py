@@ -155,7 +155,7 @@ def synthesize_controllers(model: Model, domain: str | None = None, budget: int 
         record["lmi"] = [dict(result.to_dict(), domain=mode) for mode, result in attempts]
         lmi = attempts[-1][1]
         if lmi.verified:
-            refined = refine_controller(sub, est, lmi.controller, "A", opts, budget=budget)
+            refined = refine_controller(sub, est, lmi.controller, Approach.A, opts, budget=budget)
             record["refinement"] = refined.to_dict()
             designed[(type_name, params)] = replace(refined.controller, synthesized=True)
         records.append(record)
@@ -240,7 +240,7 @@ def _best_of(sound: Guarantee, tube, event) -> Guarantee:
     if sound.status == GuaranteeStatus.VERIFIED and sound.failure_bound <= tube.delta:
         return sound
     constants = {"kind": "tube", "tube": tube.to_dict(), "barrier_union": sound.to_dict()}
-    return Guarantee("sound-union", event.description, "verified", tube.delta, None, 1.0 - tube.delta,
+    return Guarantee(CompositionSemantics.SOUND_UNION, event.description, GuaranteeStatus.VERIFIED, tube.delta, None, 1.0 - tube.delta,
                      f"tube certificates (SPEC 2.4, {tube.truncation} truncation): union of the noise-tail events",
                      constants, sound.warnings, event.value)
 
@@ -253,14 +253,14 @@ def _sound(model, approach, opts, local, locals_, spsfs, problems) -> Guarantee:
                         "failure happening before any exit (not a conditional probability)")
     base = dict(event_id=event.value)
     if problems:
-        return Guarantee("sound-union", event.description, "refused", None, None, None, "union bound",
+        return Guarantee(CompositionSemantics.SOUND_UNION, event.description, GuaranteeStatus.REFUSED, None, None, None, "union bound",
                          {"range_problems": problems},
                          tuple(warnings + [f"internal input set does not cover a neighbour: {p}" for p in problems]),
                          **base)
     failed = [(p, r) for p, (*_, r) in zip(local, locals_) if not r.verified]
     if failed:
         useless = all(r.status == CertificateStatus.NO_USEFUL_BOUND for _, r in failed)  # a local delta_i >= 1: so is the sum
-        return Guarantee("sound-union", event.description, "no-useful-bound" if useless else "unverified", None,
+        return Guarantee(CompositionSemantics.SOUND_UNION, event.description, GuaranteeStatus.NO_USEFUL_BOUND if useless else GuaranteeStatus.UNVERIFIED, None,
                          None, None, "union bound",
                          {"no_useful_bound" if useless else "unverified":
                           [f"{p.label}: {r.status.value} ({r.reason})" for p, r in failed]},
@@ -303,7 +303,7 @@ def check_contradictions(guarantees, monte_carlo, confidence: float = 0.999) -> 
                         "frequency": freq.frequency, "clopper_pearson_lower_99_9": lower,
                         "contradicted": contradicted})
         if contradicted:
-            g = replace(g, status="contradicted", safety_probability_lower_bound=None, warnings=g.warnings + (
+            g = replace(g, status=GuaranteeStatus.CONTRADICTED, safety_probability_lower_bound=None, warnings=g.warnings + (
                 f"CONTRADICTED: the Monte Carlo frequency {freq.frequency:.4g} of this event ({freq.count} of "
                 f"{freq.runs} runs, 99.9 % lower bound {lower:.4g}) exceeds the bound {g.failure_bound:.4g}",))
         out.append(g)
@@ -317,17 +317,17 @@ def _paper_max(model, approach, locals_, spsfs, network) -> Guarantee:
     event = Event.ALL_UNSAFE.description
     if not all(r.verified for r in by_type.values()):
         useless = all(r.verified or r.status == CertificateStatus.NO_USEFUL_BOUND for r in by_type.values())
-        return Guarantee("paper-max", event, "no-useful-bound" if useless else "unverified", None, None, None,
+        return Guarantee(CompositionSemantics.PAPER_MAX, event, GuaranteeStatus.NO_USEFUL_BOUND if useless else GuaranteeStatus.UNVERIFIED, None, None, None,
                          "Theorems 5.2/5.3", {}, ())
     if not all(r.options.kind == CertificateKind.BARRIER for r in by_type.values()):
-        return Guarantee("paper-max", event, "not-applicable", None, None, None, "Theorems 5.2/5.3",
+        return Guarantee(CompositionSemantics.PAPER_MAX, event, GuaranteeStatus.NOT_APPLICABLE, None, None, None, "Theorems 5.2/5.3",
                          {"reason": "the paper's composition needs a static barrier for every subsystem"}, ())
     if not all(r.constants.alpha > 0 for r in by_type.values()):
-        return Guarantee("paper-max", event, "not-applicable", None, None, None, "Theorems 5.2/5.3",
+        return Guarantee(CompositionSemantics.PAPER_MAX, event, GuaranteeStatus.NOT_APPLICABLE, None, None, None, "Theorems 5.2/5.3",
                          {"reason": "the gains rho/alpha need alpha > 0 (certificate.alpha; the sound union "
                                     "needs only B >= 0)"}, ())
     if not all(0 < r.constants.decay_sum < 1 for r in by_type.values()):
-        return Guarantee("paper-max", event, "not-applicable", None, None, None, "Theorems 5.2/5.3",
+        return Guarantee(CompositionSemantics.PAPER_MAX, event, GuaranteeStatus.NOT_APPLICABLE, None, None, None, "Theorems 5.2/5.3",
                          {"reason": "the max form needs kappa~ < 1"}, ())
     index = {inst.name: k for k, inst in enumerate(network.instances)}
     edges = [(index[e.source], index[e.target]) for e in network.edges]
@@ -351,7 +351,7 @@ def _paper_max(model, approach, locals_, spsfs, network) -> Guarantee:
         if g.status == GuaranteeStatus.COMPUTED_UNSOUND:
             break
     if g is None:
-        return Guarantee("paper-max", event, "not-applicable", None, None, None, "Theorems 5.2/5.3",
+        return Guarantee(CompositionSemantics.PAPER_MAX, event, GuaranteeStatus.NOT_APPLICABLE, None, None, None, "Theorems 5.2/5.3",
                          {"reason": "no p1, p2 gives a max form with kappa < 1"}, ())
     if g.status == GuaranteeStatus.SMALL_GAIN_VIOLATED:
         cycle = [network.instances[k].name for k in g.constants["cycle"]]

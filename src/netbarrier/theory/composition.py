@@ -77,11 +77,11 @@ class Guarantee:
 
     Attributes
     ----------
-    semantics : {"sound-union", "paper-max"}
-        Which composition produced the number.
+    semantics : CompositionSemantics
+        Which composition produced the number (``"sound-union"`` or ``"paper-max"``).
     event : str
         The event bounded, in words.
-    status : str
+    status : GuaranteeStatus
         ``verified``, ``no-useful-bound``, ``unverified``, ``refused``, ``contradicted``,
         ``small-gain-violated`` or ``computed-unsound`` (paper-max).
     delta, theta : float or None
@@ -98,9 +98,9 @@ class Guarantee:
         The :class:`~netbarrier.theory.events.Event` value of ``event``.
     """
 
-    semantics: str
+    semantics: CompositionSemantics
     event: str
-    status: str
+    status: GuaranteeStatus
     delta: float | None
     theta: float | None
     safety_probability_lower_bound: float | None
@@ -108,6 +108,10 @@ class Guarantee:
     constants: dict = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
     event_id: str | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "semantics", CompositionSemantics.parse(self.semantics, "semantics"))
+        object.__setattr__(self, "status", GuaranteeStatus.parse(self.status, "status"))
 
     @property
     def failure_bound(self) -> float | None:
@@ -123,7 +127,7 @@ class Guarantee:
         ``safety_probability_lower_bound`` (``None`` unless verified); ``paper-max`` gives
         ``paper_formula_failure`` and ``paper_formula_safety``, never a key called a lower bound.
         """
-        out = {"semantics": self.semantics, "event": self.event, "event_id": self.event_id, "status": self.status,
+        out = {"semantics": self.semantics.value, "event": self.event, "event_id": self.event_id, "status": self.status.value,
                "delta": self.delta, "theta": self.theta, "theorem": self.theorem,
                "constants": dict(self.constants), "warnings": list(self.warnings)}
         if self.semantics == CompositionSemantics.SOUND_UNION:
@@ -181,9 +185,9 @@ def compose_sound_union(locals_with_counts, horizon: int, thetas_with_counts=Non
     delta = min(1.0, total_delta)
     theta = None if total_theta is None else min(1.0, total_theta)
     lower = max(0.0, 1.0 - total)
-    status = "verified" if total < 1 else "no-useful-bound"
+    status = GuaranteeStatus.VERIFIED if total < 1 else GuaranteeStatus.NO_USEFUL_BOUND
     theorem = "union bound over local c-martingale bounds" + (" + Theorem 3.6 (theta)" if theta is not None else "")
-    return Guarantee("sound-union", event, status, delta, theta, lower, theorem,
+    return Guarantee(CompositionSemantics.SOUND_UNION, event, status, delta, theta, lower, theorem,
                      {"horizon": horizon, "certificates": len(consts), "per_certificate": parts})
 
 
@@ -419,11 +423,11 @@ def compose_paper_max(initial_levels, unsafe_levels, decays, offsets, gains, alp
     cycle_gain, cycle = max_cycle_gain(graph)
     event = Event.ALL_UNSAFE.description
     if cycle_gain >= 1:
-        return Guarantee("paper-max", event, "small-gain-violated", None, None, None, "Assumption 5.1",
+        return Guarantee(CompositionSemantics.PAPER_MAX, event, GuaranteeStatus.SMALL_GAIN_VIOLATED, None, None, None, "Assumption 5.1",
                          {"max_cycle_gain": cycle_gain, "cycle": cycle}, PAPER_MAX_WARNINGS)
     s = scalings(graph, cycle_gain)
     if not np.all(s > 0):
-        return Guarantee("paper-max", event, "no-useful-bound", 1.0, None, 0.0, "Theorems 5.2/5.3",
+        return Guarantee(CompositionSemantics.PAPER_MAX, event, GuaranteeStatus.NO_USEFUL_BOUND, 1.0, None, 0.0, "Theorems 5.2/5.3",
                          {"max_cycle_gain": cycle_gain, "reason": "the small-gain scalings span more than the "
                           "floating-point range (long paths of gains above 1): the composed gamma is infinite"},
                          PAPER_MAX_WARNINGS)
@@ -432,8 +436,8 @@ def compose_paper_max(initial_levels, unsafe_levels, decays, offsets, gains, alp
     kappa = float(np.max(graph.gain * s[graph.src] / s[graph.dst]))
     psi = float(np.max(np.asarray(offsets) / s))
     bound = theorem_3_3(gamma, lam, kappa, psi, horizon, event)
-    status = "computed-unsound" if bound.useful else "no-useful-bound"
-    return Guarantee("paper-max", event, status, bound.value, None, bound.safety, "Theorems 5.2/5.3 + Theorem 3.3",
+    status = GuaranteeStatus.COMPUTED_UNSOUND if bound.useful else GuaranteeStatus.NO_USEFUL_BOUND
+    return Guarantee(CompositionSemantics.PAPER_MAX, event, status, bound.value, None, bound.safety, "Theorems 5.2/5.3 + Theorem 3.3",
                      {"gamma": gamma, "lambda": lam, "kappa": kappa, "psi": psi, "max_cycle_gain": cycle_gain,
                       "branch": bound.branch, "scalings_identity": bool(np.allclose(s, 1.0))}, PAPER_MAX_WARNINGS)
 
@@ -471,18 +475,18 @@ def compose_paper_max_ssf(eps_phis, decays, gains, offsets, edges, level: float,
     cycle_gain, cycle = max_cycle_gain(graph)
     event = "some estimation error reaches epsilon within T (max-composed SSF)"
     if cycle_gain >= 1:
-        return Guarantee("paper-max", event, "small-gain-violated", None, None, None, "Assumption 5.4",
+        return Guarantee(CompositionSemantics.PAPER_MAX, event, GuaranteeStatus.SMALL_GAIN_VIOLATED, None, None, None, "Assumption 5.4",
                          {"max_cycle_gain": cycle_gain, "cycle": cycle}, PAPER_MAX_WARNINGS[:1])
     z = scalings(graph, cycle_gain)
     if not np.all(z > 0):
-        return Guarantee("paper-max", event, "no-useful-bound", None, 1.0, None, "Proposition 5.5",
+        return Guarantee(CompositionSemantics.PAPER_MAX, event, GuaranteeStatus.NO_USEFUL_BOUND, None, 1.0, None, "Proposition 5.5",
                          {"max_cycle_gain": cycle_gain, "reason": "the small-gain scalings span more than the "
                           "floating-point range"}, PAPER_MAX_WARNINGS[:1])
     mu = float(np.max(graph.gain * z[graph.src] / z[graph.dst]))
     c = float(np.max(np.asarray(offsets) / z))
     eps_phi = float(np.min(eps_phis / z))
     bound = theorem_3_6(initial_value, eps_phi * level, mu, c, horizon, event)
-    return Guarantee("paper-max", event, "computed-unsound", None, bound.value, None,
+    return Guarantee(CompositionSemantics.PAPER_MAX, event, GuaranteeStatus.COMPUTED_UNSOUND, None, bound.value, None,
                      "Proposition 5.5 + Theorem 3.6", {"mu": mu, "c": c, "eps_phi": eps_phi,
                                                        "max_cycle_gain": cycle_gain, "branch": bound.branch},
                      PAPER_MAX_WARNINGS[:1])

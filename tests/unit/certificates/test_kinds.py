@@ -32,7 +32,7 @@ def test_fully_observed_bound_is_above_the_exact_probability(kind):
     assert est.exact and sub.measurement == ()
     r = synthesize_local_barrier(sub, est, model.controller_of("cell", (), "A"), "A",
                                  CertificationOptions(degree=6, domain="strict", horizon=10, kappa=1.0, alpha=0.0,
-                                                kind=kind))
+                                                      kinds=(kind,)))
     assert r.verified, r.reason
     truth = exact_worst(0.9, 0.1, 10, 0.5)
     assert truth <= r.delta().value < 1  # a ratio below 1 would be a soundness bug

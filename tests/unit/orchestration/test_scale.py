@@ -139,7 +139,7 @@ def test_process_pool_and_dask_equal_serial():
 def test_a_failed_subsystem_is_named_and_the_others_finish():
     model = hetero(3)
     problems = local_problems(model, "A", barrier_options(model))
-    impossible = replace(problems[1].options, max_psi=0.0, decay=0.5, rho="zero")  # E[B+] <= B/2 with noise
+    impossible = replace(problems[1].options, max_psi=0.0, kappa=0.5, rho="zero")  # E[B+] <= B/2 with noise
     broken = replace(problems[2].options, solver="no-such-solver")                  # the job raises
     problems = [problems[0], replace(problems[1], options=impossible), replace(problems[2], options=broken)]
     outcomes, stats = solve_local_problems(problems)
