@@ -226,7 +226,7 @@ def loads_model(text: str, file: str = "<string>") -> Model:
                 reader.fail("certificate.measurement_model", f'"paper" needs bounded measurement noise, but '
                             f"types.{type_name}.noise.measurement is unbounded (its Y2 box would not hold every "
                             f"measurement)", '"error-bounded", or uniform measurement noise')
-    model_obj = Model(name, file, horizon, tuple(instances), tuple(edges), certificate, simulation, built)
+    model_obj = Model(name, file, tuple(instances), tuple(edges), certificate, simulation, built)
     try:
         model_obj.network()
     except ModelError as exc:

@@ -34,8 +34,6 @@ class Model:
         The model's name (``[model] name``).
     path : str
         The file it was read from (``"<string>"`` for :func:`loads_model`), used in messages.
-    horizon : int
-        T, the number of steps every bound is over.
     instances : tuple of (str, str, tuple)
         ``(instance name, type name, parameter overrides)`` per subsystem of the network.
     edges : tuple of Edge
@@ -48,12 +46,16 @@ class Model:
 
     name: str
     path: str
-    horizon: int
     instances: tuple[tuple[str, str, tuple], ...]  # (name, type, parameter overrides)
     edges: tuple[Edge, ...]
     certificate: CertificationOptions
     simulation: SimulationOptions
     _built: dict
+
+    @property
+    def horizon(self) -> int:
+        """T, the number of steps every bound is over (``[model] horizon``, kept in the options)."""
+        return self.certificate.horizon
 
     def subsystem(self, type_name: str, parameters: tuple = ()) -> tuple:
         """``(Subsystem, Estimator)`` of the distinct subsystem ``(type_name, parameters)``."""
