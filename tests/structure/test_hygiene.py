@@ -32,8 +32,6 @@ KNOWN_PRIVATE: dict[tuple[str, str], str] = {
     ("test_witness.py", "_classes"): "unit test of the witness's instance classes",
     ("test_witness.py", "_floor_sig"): "unit test of the statement's rounding",
     ("test_solvers.py", "_symmetric_from_lower"): "unit test of the MOSEK adapter's unpacking",
-    ("test_tube.py", "_ldl"): "unit test of the exact LDL^T of a covariance",
-    ("test_tube.py", "_affine_witness"): "unit test of the affine tube's worst-case trajectory",
     ("test_tube.py", "_raw"): "tampers with a tube's raw bounds to check that validate_tube catches it",
 }
 

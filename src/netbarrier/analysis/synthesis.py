@@ -43,7 +43,7 @@ from ..errors import ModelError
 from ..math import Polynomial
 from ..math.parametric import ParametricPolynomial
 from ..sos import SOSProgram, solve_program
-from ..models.systems import Controller, Estimator, Subsystem, _jacobian, hat, make_controller
+from ..models.systems import Controller, Estimator, Subsystem, hat, jacobian, make_controller
 from ..validate.verify import CertificateStatus, VerificationSettings, verify_certificate
 
 MAX_HALF_SPACE_COMBINATIONS = 16
@@ -187,7 +187,7 @@ def linear_model(sub: Subsystem, est: Estimator, equilibrium=None):
     def jac(point):
         full = np.zeros(len(sub.space))
         full[:n], full[n:n + m] = point[:n], point[n:]
-        return (_jacobian(sub.dynamics, sub.states, full), _jacobian(sub.dynamics, sub.inputs, full), full)
+        return (jacobian(sub.dynamics, sub.states, full), jacobian(sub.dynamics, sub.inputs, full), full)
 
     point = np.concatenate([center, np.zeros(m)])
     for _ in range(20):  # Gauss-Newton on f(x, u) = x, least-norm step towards the centre
@@ -205,10 +205,10 @@ def linear_model(sub: Subsystem, est: Estimator, equilibrium=None):
     A, B, full = jac(point)
     if np.abs(np.array([f.evaluate(full) for f in sub.dynamics]) - point[:n]).max() > 1e-9:
         raise ModelError("no input holds the linearised subsystem at rest near the requested design point")
-    A_w = _jacobian(sub.dynamics, sub.internal_inputs, full) if sub.internal_inputs else np.zeros((n, 0))
-    G = _jacobian(sub.dynamics, sub.process_noise, full) if sub.process_noise else np.zeros((n, 0))
-    C = _jacobian(sub.measurement, sub.states, full)
-    H = _jacobian(sub.measurement, sub.measurement_noise, full) if sub.measurement_noise else np.zeros((len(C), 0))
+    A_w = jacobian(sub.dynamics, sub.internal_inputs, full) if sub.internal_inputs else np.zeros((n, 0))
+    G = jacobian(sub.dynamics, sub.process_noise, full) if sub.process_noise else np.zeros((n, 0))
+    C = jacobian(sub.measurement, sub.states, full)
+    H = jacobian(sub.measurement, sub.measurement_noise, full) if sub.measurement_noise else np.zeros((len(C), 0))
     return A, B, A_w, G, C, H, np.asarray(est.gain, float), point[:n], point[n:]
 
 

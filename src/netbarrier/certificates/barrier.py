@@ -224,11 +224,13 @@ class LocalBarrierResult:
 
 
 # -------------------------------------------------------------- closed loop
-def _closed_loop(sub: Subsystem, est: Estimator, ctrl: Controller, space, ext, state_of, measured=None):
-    """Successor polynomials over ``ext`` of the true state and the estimate.
+def closed_loop_successors(sub: Subsystem, est: Estimator, ctrl: Controller, ext, state_of, measured=None):
+    """Successor polynomials over ``ext`` of the true state and the estimate: ``(x+, xh+, u)``.
 
-    ``state_of`` maps the true-state names of ``sub`` to polynomials over ``ext`` (the true
-    state, or ``xh + e`` in approach B); ``measured`` overrides ``y2`` (the "paper" model).
+    The closed loop of the subsystem ``sub``, its estimator ``est`` and its controller ``ctrl``
+    (``u = l(xh, wh)`` substituted).  ``state_of`` maps the true-state names of ``sub`` to
+    polynomials over ``ext`` (the true state, or ``xh + e`` in approach B); ``measured``
+    overrides ``y2`` (the "paper" model).
     """
     var = {n: Polynomial.variable(n, ext) for n in ext}
     zero = Polynomial.zero(ext)
@@ -260,8 +262,11 @@ def _closed_loop(sub: Subsystem, est: Estimator, ctrl: Controller, space, ext, s
     return true_next, est_next, law
 
 
-def _expect(poly, sub: Subsystem):
-    """Expectation over the process and measurement noise present in ``poly``'s variables."""
+def expect_over_noise(poly, sub: Subsystem):
+    """Expectation of ``poly`` over the process and measurement noise of ``sub`` present in its variables.
+
+    Exact (the noise models' moments); a noise whose variables ``poly`` lacks is left alone.
+    """
     for names, model in ((sub.process_noise, sub.process_noise_model),
                          (sub.measurement_noise, sub.measurement_noise_model)):
         if names and all(n in poly.variables for n in names):
@@ -335,7 +340,7 @@ class Frame:
 
         The expectation over the noises of subsystem ``sub`` is exact (their moments)."""
         b = barrier.embed(self.ext) if self.ext != self.space else barrier
-        return _expect(b.compose(list(self.successor)), sub).embed(self.space)
+        return expect_over_noise(b.compose(list(self.successor)), sub).embed(self.space)
 
 
 def frame(sub, est, ctrl, approach, opts) -> Frame:
@@ -400,14 +405,14 @@ def frame(sub, est, ctrl, approach, opts) -> Frame:
                     exits.append((f"exit.{n}.{side}", SemialgebraicSet(space, (g,))))
     if exact:
         state_of = {s: Polynomial.variable(s, ext) for s in xs}
-        true_next, _, _ = _closed_loop(sub, est, ctrl, space, ext, state_of)
+        true_next, _, _ = closed_loop_successors(sub, est, ctrl, ext, state_of)
         successor = true_next + [Polynomial.variable(n, ext) for n in ws]
         inputs_energy = sum((var[n] ** 2 for n in ws), zero) * (1.0 / p)
         domain = _box(space, [X] + ([W] if ws else []))
         in_energy = _energy(W, p) if ws else 0.0
     elif approach == "A":
         state_of = {s: Polynomial.variable(s, ext) for s in xs}
-        true_next, est_next, _ = _closed_loop(sub, est, ctrl, space, ext, state_of)
+        true_next, est_next, _ = closed_loop_successors(sub, est, ctrl, ext, state_of)
         successor = true_next + est_next + [Polynomial.variable(n, ext) for n in ws + wh]
         inputs_energy = sum((var[n] ** 2 for n in ws + wh), zero) * (1.0 / (2 * p))
         domain = _box(space, [X, Xh] + ([W, Box(wh, W.lower, W.upper)] if ws else []))
@@ -416,7 +421,7 @@ def frame(sub, est, ctrl, approach, opts) -> Frame:
         state_of = {s: Polynomial.variable(hat(s), ext) + (Polynomial.variable(f"e_{s}", ext) if errors else 0.0)
                     for s in xs}
         measured = [Polynomial.variable(y, ext) for y in ys] if ys else None
-        _, est_next, _ = _closed_loop(sub, est, ctrl, space, ext, state_of, measured)
+        _, est_next, _ = closed_loop_successors(sub, est, ctrl, ext, state_of, measured)
         successor = est_next + [Polynomial.variable(n, ext) for n in wh + errors + ys]
         inputs_energy = sum((var[n] ** 2 for n in wh), zero) * (1.0 / p)
         boxes = [Xh] + ([Box(wh, W.lower, W.upper)] if ws else [])

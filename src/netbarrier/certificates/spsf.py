@@ -342,7 +342,7 @@ def polynomial_spsf(sub: Subsystem, est: Estimator, ctrl, epsilon: float, horizo
     deviation : Box, optional
         The neighbours' ``w - wh`` per internal input.
     """
-    from .barrier import _closed_loop, _expect
+    from .barrier import closed_loop_successors, expect_over_noise
     from ..math import monomials_up_to
 
     if degree < 2 or degree % 2:
@@ -361,7 +361,7 @@ def polynomial_spsf(sub: Subsystem, est: Estimator, ctrl, epsilon: float, horizo
     ext = space + noise + tuple(sub.internal_inputs)
     V = {v: Polynomial.variable(v, ext) for v in ext}
     state_of = {s: V[hat(s)] + V[f"err_{s}"] for s in sub.states}
-    true_next, est_next, _ = _closed_loop(sub, est, ctrl, space, ext, state_of)
+    true_next, est_next, _ = closed_loop_successors(sub, est, ctrl, ext, state_of)
     to_dev = [V[v] if v not in sub.internal_inputs else V[hat(v)] + V[f"dev_{v}"] for v in ext]
     err_next = [(a - b).compose(to_dev) for a, b in zip(true_next, est_next)]
     sub_basis = monomials_up_to(n, degree)
@@ -382,7 +382,8 @@ def polynomial_spsf(sub: Subsystem, est: Estimator, ctrl, epsilon: float, horizo
         trial_phi = trial.new_polynomial("phi", basis)
         trial_c = trial.new_scalar("c", nonnegative=True)
         mapping = [err_next[k] if k < n else Polynomial.variable(name, ext) for k, name in enumerate(space)]
-        trial_expected = _expect(trial_phi.compose(mapping).embed(ext[: len(space) + len(noise)]), sub).embed(space)
+        trial_expected = expect_over_noise(trial_phi.compose(mapping).embed(ext[: len(space) + len(noise)]),
+                                           sub).embed(space)
         trial.add_sos(trial_phi - sum((v * v for v in e), Polynomial.zero(space)) ** (degree // 2), "lower")
         trial.add_nonnegative_on(mu * trial_phi + trial_c - trial_expected, domain, "decrease")
         trial_start = trial.new_scalar("phi0", nonnegative=True)

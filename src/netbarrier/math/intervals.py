@@ -1,8 +1,10 @@
 """Exact rational polynomials and outward-rounded interval floats for the tube (SPEC 2.4).
 
-:class:`_Q` holds the closed loop's polynomials with ``fractions.Fraction`` coefficients (no
-rounding); the interval helpers (``_iadd``, ``_imul``, ``_isum``, ``_imatmul``) round every float
-operation outward with ``np.nextafter``, and ``_q2f``/``_qarray`` enclose rationals in floats.
+:class:`RationalPolynomial` holds the closed loop's polynomials with ``fractions.Fraction``
+coefficients (no rounding); the interval helpers (:func:`interval_add`, :func:`interval_multiply`,
+:func:`interval_sum`, :func:`interval_matmul`) round every float operation outward with
+``np.nextafter`` (:func:`round_down`, :func:`round_up`), and :func:`enclose_rational` /
+:func:`enclose_rationals` enclose rationals in floats.
 """
 
 from __future__ import annotations
@@ -14,8 +16,13 @@ import numpy as np
 from ..errors import ModelError
 
 
-class _Q:
-    """A polynomial with exact rational coefficients over ``nv`` positional variables."""
+class RationalPolynomial:
+    """A polynomial with exact rational coefficients over ``nv`` positional variables.
+
+    ``terms`` maps exponent tuples (one entry per variable) to nonzero ``Fraction`` coefficients;
+    the zero coefficients given are dropped.  Sums and products (with another such polynomial or
+    a number, taken exactly) stay exact.
+    """
 
     __slots__ = ("nv", "terms")
 
@@ -24,56 +31,60 @@ class _Q:
         self.terms = {k: v for k, v in (terms or {}).items() if v != 0}
 
     @staticmethod
-    def const(nv, value) -> "_Q":
+    def const(nv, value) -> "RationalPolynomial":
+        """The constant ``value`` (taken exactly, as a ``Fraction``) over ``nv`` variables."""
         value = Fraction(value)
-        return _Q(nv, {(0,) * nv: value} if value else {})
+        return RationalPolynomial(nv, {(0,) * nv: value} if value else {})
 
     @staticmethod
-    def var(nv, index) -> "_Q":
+    def var(nv, index) -> "RationalPolynomial":
+        """The variable number ``index`` of ``nv`` variables, as a polynomial."""
         e = [0] * nv
         e[index] = 1
-        return _Q(nv, {tuple(e): Fraction(1)})
+        return RationalPolynomial(nv, {tuple(e): Fraction(1)})
 
-    def _lift(self, other) -> "_Q":
-        return other if isinstance(other, _Q) else _Q.const(self.nv, other)
+    def _lift(self, other) -> "RationalPolynomial":
+        return other if isinstance(other, RationalPolynomial) else RationalPolynomial.const(self.nv, other)
 
     def __add__(self, other):
         other = self._lift(other)
         out = dict(self.terms)
         for k, v in other.terms.items():
             out[k] = out.get(k, 0) + v
-        return _Q(self.nv, out)
+        return RationalPolynomial(self.nv, out)
 
     __radd__ = __add__
 
     def __neg__(self):
-        return _Q(self.nv, {k: -v for k, v in self.terms.items()})
+        return RationalPolynomial(self.nv, {k: -v for k, v in self.terms.items()})
 
     def __sub__(self, other):
         return self + (-self._lift(other))
 
     def __mul__(self, other):
-        if not isinstance(other, _Q):
+        if not isinstance(other, RationalPolynomial):
             c = Fraction(other)
-            return _Q(self.nv, {k: v * c for k, v in self.terms.items()})
+            return RationalPolynomial(self.nv, {k: v * c for k, v in self.terms.items()})
         out = {}
         for k1, v1 in self.terms.items():
             for k2, v2 in other.terms.items():
                 k = tuple(a + b for a, b in zip(k1, k2))
                 out[k] = out.get(k, 0) + v1 * v2
-        return _Q(self.nv, out)
+        return RationalPolynomial(self.nv, out)
 
     __rmul__ = __mul__
 
     @property
     def degree(self) -> int:
+        """The total degree (0 for a constant and for the zero polynomial)."""
         return max((sum(k) for k in self.terms), default=0)
 
     def depends_on(self, index: int) -> bool:
+        """Whether a term with a nonzero coefficient contains the variable number ``index``."""
         return any(k[index] for k in self.terms)
 
     def linear(self) -> tuple[list, Fraction]:
-        """Coefficients of an affine polynomial and its constant (degree <= 1 only)."""
+        """Coefficients of an affine polynomial (one per variable) and its constant (degree <= 1 only)."""
         coef = [Fraction(0)] * self.nv
         const = Fraction(0)
         for k, v in self.terms.items():
@@ -84,13 +95,13 @@ class _Q:
                 coef[k.index(1)] = v
         return coef, const
 
-    def compose(self, subs: list["_Q"]) -> "_Q":
+    def compose(self, subs: list["RationalPolynomial"]) -> "RationalPolynomial":
         """``p(subs[0], ..., subs[nv-1])`` (all substitutes over one space)."""
         nv = subs[0].nv if subs else 0
-        total = _Q(nv)
+        total = RationalPolynomial(nv)
         cache = {}
         for k, v in self.terms.items():
-            term = _Q.const(nv, v)
+            term = RationalPolynomial.const(nv, v)
             for j, e in enumerate(k):
                 if e:
                     if (j, e) not in cache:
@@ -100,19 +111,23 @@ class _Q:
         return total
 
 
-def _power(q: _Q, e: int) -> _Q:
-    out = _Q.const(q.nv, 1)
+def _power(q: RationalPolynomial, e: int) -> RationalPolynomial:
+    out = RationalPolynomial.const(q.nv, 1)
     for _ in range(e):
         out = out * q
     return out
 
 
-def _from_poly(poly, subs: dict, nv: int) -> _Q:
-    """A model polynomial (float coefficients, taken exactly) with each used variable substituted."""
-    total = _Q(nv)
+def to_rational_polynomial(poly, subs: dict, nv: int) -> RationalPolynomial:
+    """The model polynomial ``poly`` (float coefficients, taken exactly) with each variable it uses
+    replaced by ``subs[name]`` (a :class:`RationalPolynomial` over ``nv`` variables).
+
+    Raises :class:`~netbarrier.errors.ModelError` when a used variable has no substitute.
+    """
+    total = RationalPolynomial(nv)
     cache = {}
     for row, c in zip(poly.exponents.tolist(), poly.coefficients.tolist()):
-        term = _Q.const(nv, Fraction(c))
+        term = RationalPolynomial.const(nv, Fraction(c))
         for j, e in enumerate(row):
             if e:
                 name = poly.variables[j]
@@ -125,45 +140,50 @@ def _from_poly(poly, subs: dict, nv: int) -> _Q:
     return total
 
 
-def _dn(a):
+def round_down(a):
+    """The next float below ``a`` (elementwise): one outward rounding step down."""
     return np.nextafter(a, -np.inf)
 
 
-def _up(a):
+def round_up(a):
+    """The next float above ``a`` (elementwise): one outward rounding step up."""
     return np.nextafter(a, np.inf)
 
 
-def _iadd(alo, ahi, blo, bhi):
-    return _dn(alo + blo), _up(ahi + bhi)
+def interval_add(alo, ahi, blo, bhi):
+    """Outward-rounded interval sum ``[alo, ahi] + [blo, bhi]`` (elementwise): ``(lo, hi)``."""
+    return round_down(alo + blo), round_up(ahi + bhi)
 
 
-def _imul(alo, ahi, blo, bhi):
+def interval_multiply(alo, ahi, blo, bhi):
+    """Outward-rounded interval product ``[alo, ahi] * [blo, bhi]`` (elementwise, broadcasting): ``(lo, hi)``."""
     p1, p2, p3, p4 = alo * blo, alo * bhi, ahi * blo, ahi * bhi
-    return (_dn(np.minimum(np.minimum(p1, p2), np.minimum(p3, p4))),
-            _up(np.maximum(np.maximum(p1, p2), np.maximum(p3, p4))))
+    return (round_down(np.minimum(np.minimum(p1, p2), np.minimum(p3, p4))),
+            round_up(np.maximum(np.maximum(p1, p2), np.maximum(p3, p4))))
 
 
-def _isum(lo, hi, axis=-1):
-    """Outward-rounded sum along ``axis`` (sequential, one rounding step per addition)."""
+def interval_sum(lo, hi, axis=-1):
+    """Outward-rounded sum of the intervals ``[lo, hi]`` along ``axis`` (sequential, one rounding step per
+    addition): ``(lo, hi)`` with that axis summed out."""
     lo, hi = np.moveaxis(np.asarray(lo, float), axis, 0), np.moveaxis(np.asarray(hi, float), axis, 0)
     slo, shi = np.zeros(lo.shape[1:]), np.zeros(hi.shape[1:])
     for k in range(lo.shape[0]):
-        slo, shi = _iadd(slo, shi, lo[k], hi[k])
+        slo, shi = interval_add(slo, shi, lo[k], hi[k])
     return slo, shi
 
 
-def _imatmul(alo, ahi, blo, bhi):
-    """Interval matrix product ``[A] [B]`` (outward rounded)."""
+def interval_matmul(alo, ahi, blo, bhi):
+    """Interval matrix product ``[alo, ahi] [blo, bhi]`` (outward rounded): ``(lo, hi)``."""
     out_lo = np.zeros((alo.shape[0], blo.shape[1]))
     out_hi = np.zeros_like(out_lo)
     for l in range(alo.shape[1]):
-        plo, phi = _imul(alo[:, l:l + 1], ahi[:, l:l + 1], blo[l:l + 1, :], bhi[l:l + 1, :])
-        out_lo, out_hi = _iadd(out_lo, out_hi, plo, phi)
+        plo, phi = interval_multiply(alo[:, l:l + 1], ahi[:, l:l + 1], blo[l:l + 1, :], bhi[l:l + 1, :])
+        out_lo, out_hi = interval_add(out_lo, out_hi, plo, phi)
     return out_lo, out_hi
 
 
-def _q2f(q: Fraction) -> tuple[float, float]:
-    """The tightest float interval around an exact rational."""
+def enclose_rational(q: Fraction) -> tuple[float, float]:
+    """The tightest float interval ``(lo, hi)`` around the exact rational ``q``."""
     f = float(q)
     fq = Fraction(f)
     lo = f if fq <= q else float(np.nextafter(f, -np.inf))
@@ -171,9 +191,10 @@ def _q2f(q: Fraction) -> tuple[float, float]:
     return lo, hi
 
 
-def _qarray(values) -> tuple[np.ndarray, np.ndarray]:
+def enclose_rationals(values) -> tuple[np.ndarray, np.ndarray]:
+    """The tightest float intervals around an array of exact rationals ``values`` (any shape): ``(lo, hi)``."""
     arr = np.asarray(values, dtype=object)
     lo, hi = np.empty(arr.shape), np.empty(arr.shape)
     for idx, q in np.ndenumerate(arr):
-        lo[idx], hi[idx] = _q2f(Fraction(q))
+        lo[idx], hi[idx] = enclose_rational(Fraction(q))
     return lo, hi

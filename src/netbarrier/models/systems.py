@@ -263,7 +263,12 @@ def luenberger(sub: Subsystem, gain, measurements=None) -> Estimator:
     return Estimator(measurements, space, tuple(dynamics), gain)
 
 
-def _jacobian(polys, wrt, point) -> np.ndarray:
+def jacobian(polys, wrt, point) -> np.ndarray:
+    """The Jacobian of the polynomials ``polys`` with respect to the variables ``wrt`` at ``point``.
+
+    ``point`` holds a value for every variable of ``polys``; the result has one row per
+    polynomial and one column per variable of ``wrt`` (shape ``(len(polys), len(wrt))``).
+    """
     return np.array([[p.diff(v).evaluate(point) for v in wrt] for p in polys]).reshape(len(polys), len(wrt))
 
 
@@ -278,9 +283,9 @@ def linearize(sub: Subsystem, state=None, input=None):
         point[: sub.n_states] = state
     if input is not None:
         point[sub.n_states: sub.n_states + len(sub.inputs)] = input
-    return (_jacobian(sub.dynamics, sub.states, point), _jacobian(sub.dynamics, sub.inputs, point),
-            _jacobian(sub.dynamics, sub.process_noise, point), _jacobian(sub.measurement, sub.states, point),
-            _jacobian(sub.measurement, sub.measurement_noise, point))
+    return (jacobian(sub.dynamics, sub.states, point), jacobian(sub.dynamics, sub.inputs, point),
+            jacobian(sub.dynamics, sub.process_noise, point), jacobian(sub.measurement, sub.states, point),
+            jacobian(sub.measurement, sub.measurement_noise, point))
 
 
 def place_observer_gain(sub: Subsystem, poles, state=None, input=None) -> np.ndarray:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +11,8 @@ import pytest
 from scipy.stats import norm
 
 from netbarrier.certificates import tube
+from netbarrier.certificates.tube.affine import affine_witness
+from netbarrier.certificates.tube.truncation import exact_ldl
 from netbarrier.errors import ModelError
 from netbarrier.interfaces.model_file import load_model
 from netbarrier.models.network import Instance, Network, chain_edges
@@ -84,11 +87,11 @@ def test_tail_formulas_match_scipy():
 
 def test_noise_whitening_exact_and_bounded_noise():
     cov = np.array([[0.25, 0.25], [0.25, 0.25]])  # singular, exact in binary: one component
-    assert tube._ldl(cov.tolist()) == ([[1, 0], [1, 1]], [0.25, 0])
-    L, D = tube._ldl([[4.0, 2.0], [2.0, 5.0]])
-    assert D == [4, 4] and L[1][0] == tube.Fraction(1, 2)
+    assert exact_ldl(cov.tolist()) == ([[1, 0], [1, 1]], [0.25, 0])
+    L, D = exact_ldl([[4.0, 2.0], [2.0, 5.0]])
+    assert D == [4, 4] and L[1][0] == Fraction(1, 2)
     with pytest.raises(ModelError, match="positive semidefinite"):
-        tube._ldl([[1.0, 2.0], [2.0, 1.0]])
+        exact_ldl([[1.0, 2.0], [2.0, 1.0]])
     bounded = scalar(0.5, 0.0, process=UniformNoise([-0.02], [0.03]))[0]
     comps = tube.noise_components(bounded)
     assert len(comps) == 1 and not comps[0].gaussian and (comps[0].lower, comps[0].upper) == (-0.02, 0.03)
@@ -161,7 +164,7 @@ def test_acc_deterministic_margins_are_exact():
             lo = res._raw[2].lo
             k, i = np.unravel_index(np.argmin(lo["xh"] - s.state_set.lower), lo["xh"].shape)
             cl, setup, _ = res._raw
-            wit = tube._affine_witness(cl, setup.polygons, setup.Vlo, setup.Vhi, "xh", int(i), int(k), False)
+            wit = affine_witness(cl, setup.polygons, setup.Vlo, setup.Vhi, "xh", int(i), int(k), False)
             traj = simulate_point(s, est, ctrl, wit["state"], wit["estimate"], wit["disturbances"])
             assert traj[k][1][i] == pytest.approx(lo["xh"][k, i], abs=1e-12)
             assert traj[k][1][i] >= lo["xh"][k, i]

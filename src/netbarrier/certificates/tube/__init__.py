@@ -51,11 +51,6 @@ largest radius whose tube passes (the tube grows monotonically with ``r`` and wi
 
 from __future__ import annotations
 
-# ``Fraction``, ``_affine_witness`` and ``_ldl`` are not public: they stay importable from here (as
-# from the former single module) for the unit tests.
-from fractions import Fraction  # noqa: F401
-
-from .affine import _affine_witness  # noqa: F401
 from .compute import compute_tube
 from .interval import MAX_CELLS
 from .loop import ClosedLoop, closed_loop
@@ -64,7 +59,6 @@ from .results import NetworkTubeResult, TubeResult
 from .search import certify_tube
 from .truncation import (MAX_RADIUS, NoiseComponent, functional_tail_bound, gaussian_tail, noise_components,
     tail_bound)
-from .truncation import _ldl  # noqa: F401
 from .validate import validate_tube
 
 __all__ = [

@@ -1,9 +1,10 @@
 """The affine tube (SPEC 2.4): support functions of ``R_k`` for affine closed loops.
 
 The row recurrence ``omega A^k`` over the vertices of ``I0`` and each step's disturbance box, in
-outward-rounded interval floats (:func:`_affine_float`), its exact-rational recomputation by a
-forward column recurrence over integers (:func:`_affine_exact`, for validation), and the
-worst-case trajectory that attains a bound (:func:`_affine_witness`).
+outward-rounded interval floats (:func:`affine_float_bounds`), its exact-rational recomputation
+by a forward column recurrence over integers (:func:`affine_exact_bounds`, for validation), and
+the worst-case trajectory that attains a bound (:func:`affine_witness`).  The row functionals
+(:func:`affine_rows`) and the matrices ``A, B, c`` (:func:`affine_system`) are shared by them.
 """
 
 from __future__ import annotations
@@ -13,13 +14,21 @@ from fractions import Fraction
 
 import numpy as np
 
-from ...math.intervals import _dn, _iadd, _imatmul, _imul, _isum, _qarray, _up
+from ...math.intervals import (enclose_rationals, interval_add, interval_matmul, interval_multiply, interval_sum,
+    round_down, round_up)
 from .loop import ClosedLoop
-from .results import _Raw
+from .results import TubeBounds
+
+__all__ = ["affine_rows", "affine_system", "guaranteed_rows", "affine_float_bounds", "affine_exact_bounds",
+           "affine_witness"]
 
 
-def _rows(cl: ClosedLoop):
-    """Affine row functionals: (name-group, index, omega over z, direct over v, constant)."""
+def affine_rows(cl: ClosedLoop):
+    """The affine row functionals of the closed loop ``cl``: ``(group, index, omega, direct, constant)`` each.
+
+    ``group`` is ``"x"``, ``"xh"``, ``"y"``, ``"yh"`` or ``"u"``; a row's value is
+    ``omega . z + direct . v + constant`` (exact rationals; ``z = (x, xh)``, ``v`` the disturbances).
+    """
     n = cl.n
     nz = 2 * n
     out = []
@@ -34,7 +43,8 @@ def _rows(cl: ClosedLoop):
     return rows + out
 
 
-def _affine_system(cl: ClosedLoop):
+def affine_system(cl: ClosedLoop):
+    """``(A, B, c)`` of the affine closed loop ``cl``: ``z+ = A z + B v + c`` (lists of exact rationals)."""
     nz = 2 * cl.n
     A, B, c = [], [], []
     for q in cl.true_next + cl.est_next:
@@ -56,8 +66,9 @@ def _split(cl, values_lo, values_hi, rows):
     return lo, hi
 
 
-def _guaranteed_rows(cl: ClosedLoop, rows, input_bounds) -> list:
-    """Indices of the distinct row functionals (by ``omega``) whose bounds the certificate uses."""
+def guaranteed_rows(cl: ClosedLoop, rows, input_bounds) -> list:
+    """Indices into ``rows`` (:func:`affine_rows` of ``cl``) of the distinct row functionals (by ``omega``)
+    whose bounds the certificate uses: x, xh, y, yh, and u when ``input_bounds``."""
     groups = ("x", "xh", "y", "yh") + (("u",) if input_bounds else ())
     seen, out = set(), []
     for r, row in enumerate(rows):
@@ -68,34 +79,36 @@ def _guaranteed_rows(cl: ClosedLoop, rows, input_bounds) -> list:
     return out
 
 
-def _affine_float(cl: ClosedLoop, polygons, Vlo, Vhi, T, functional=None) -> _Raw:
+def affine_float_bounds(cl: ClosedLoop, polygons, Vlo, Vhi, T, functional=None) -> TubeBounds:
     """Rigorous (outward-rounded) bounds of every row over ``R_k``, by the row recurrence ``omega A^k``.
 
+    ``cl`` is the affine closed loop, ``polygons`` the exact vertices of ``I0`` per state component,
+    ``[Vlo, Vhi]`` the disturbance box and ``T`` the horizon.
     ``functional = (c, columns, scales, counted rows)``: the Gaussian columns are not boxed; each row
     gets ``± c * s_{omega,k}`` with ``s^2 = sum_{i<k} sum_j (omega A^i B)_j^2 scale_j^2`` (rounded up),
     and ``raw.events`` counts the one-sided events of the counted rows with ``s > 0``.
     """
-    A, B, c = _affine_system(cl)
-    rows = _rows(cl)
+    A, B, c = affine_system(cl)
+    rows = affine_rows(cl)
     n = cl.n
-    Alo, Ahi = _qarray(A)
-    Blo, Bhi = _qarray(B) if cl.n_disturbances else (np.zeros((2 * n, 0)), np.zeros((2 * n, 0)))
-    clo, chi = _qarray(c)
-    Wlo, Whi = _qarray([r[2] for r in rows])
+    Alo, Ahi = enclose_rationals(A)
+    Blo, Bhi = enclose_rationals(B) if cl.n_disturbances else (np.zeros((2 * n, 0)), np.zeros((2 * n, 0)))
+    clo, chi = enclose_rationals(c)
+    Wlo, Whi = enclose_rationals([r[2] for r in rows])
     dv = cl.n_disturbances
-    Dlo, Dhi = _qarray([r[3] for r in rows]) if dv else (np.zeros((len(rows), 0)), np.zeros((len(rows), 0)))
-    k0lo, k0hi = _qarray([r[4] for r in rows])
-    plo, phi = _imul(Dlo, Dhi, Vlo[None, :], Vhi[None, :])
-    dlo, dhi = _isum(plo, phi, axis=1)
-    direct_lo, direct_hi = _iadd(dlo, dhi, k0lo, k0hi)
-    verts = [(_qarray([v[0] for v in poly]), _qarray([v[1] for v in poly])) for poly in polygons]
+    Dlo, Dhi = enclose_rationals([r[3] for r in rows]) if dv else (np.zeros((len(rows), 0)), np.zeros((len(rows), 0)))
+    k0lo, k0hi = enclose_rationals([r[4] for r in rows])
+    plo, phi = interval_multiply(Dlo, Dhi, Vlo[None, :], Vhi[None, :])
+    dlo, dhi = interval_sum(plo, phi, axis=1)
+    direct_lo, direct_hi = interval_add(dlo, dhi, k0lo, k0hi)
+    verts = [(enclose_rationals([v[0] for v in poly]), enclose_rationals([v[1] for v in poly])) for poly in polygons]
     q = len(rows)
     Slo, Shi = np.zeros(q), np.zeros(q)
     var = np.zeros(q)
     events = 0
     if functional is not None:
         fc, cols, scales, counted = functional
-        scale2 = _up(np.asarray(scales, float) ** 2)
+        scale2 = round_up(np.asarray(scales, float) ** 2)
         # structural zeros (exact): a row's noise part is identically 0 until omega A^i B_gauss != 0
         a_pat = np.array([[x != 0 for x in row] for row in A], dtype=bool).reshape(2 * n, 2 * n)
         b_pat = np.array([[row[j] != 0 for j in cols] for row in B], dtype=bool).reshape(2 * n, len(cols))
@@ -105,36 +118,36 @@ def _affine_float(cl: ClosedLoop, polygons, Vlo, Vhi, T, functional=None) -> _Ra
     for k in range(T + 1):
         hlo, hhi = np.zeros(q), np.zeros(q)
         for j, ((alo, ahi), (blo, bhi)) in enumerate(verts):
-            ulo, uhi = _imul(Wlo[:, j:j + 1], Whi[:, j:j + 1], alo[None, :], ahi[None, :])
-            vlo, vhi = _imul(Wlo[:, n + j:n + j + 1], Whi[:, n + j:n + j + 1], blo[None, :], bhi[None, :])
-            slo, shi = _iadd(ulo, uhi, vlo, vhi)
-            hlo, hhi = _iadd(hlo, hhi, slo.min(axis=1), shi.max(axis=1))
-        tlo, thi = _iadd(hlo, hhi, Slo, Shi)
-        out_lo[k], out_hi[k] = _iadd(tlo, thi, direct_lo, direct_hi)
+            ulo, uhi = interval_multiply(Wlo[:, j:j + 1], Whi[:, j:j + 1], alo[None, :], ahi[None, :])
+            vlo, vhi = interval_multiply(Wlo[:, n + j:n + j + 1], Whi[:, n + j:n + j + 1], blo[None, :], bhi[None, :])
+            slo, shi = interval_add(ulo, uhi, vlo, vhi)
+            hlo, hhi = interval_add(hlo, hhi, slo.min(axis=1), shi.max(axis=1))
+        tlo, thi = interval_add(hlo, hhi, Slo, Shi)
+        out_lo[k], out_hi[k] = interval_add(tlo, thi, direct_lo, direct_hi)
         if functional is not None:
-            spread = _up(fc * _up(np.sqrt(var)))
-            out_lo[k], out_hi[k] = _dn(out_lo[k] - spread), _up(out_hi[k] + spread)
+            spread = round_up(fc * round_up(np.sqrt(var)))
+            out_lo[k], out_hi[k] = round_down(out_lo[k] - spread), round_up(out_hi[k] + spread)
             events += 2 * int(np.count_nonzero(noisy[counted]))
         if k == T:
             break
         if dv:
-            glo, ghi = _imatmul(Wlo, Whi, Blo, Bhi)
-            plo, phi = _imul(glo, ghi, Vlo[None, :], Vhi[None, :])
-            splo, sphi = _isum(plo, phi, axis=1)
-            Slo, Shi = _iadd(Slo, Shi, splo, sphi)
+            glo, ghi = interval_matmul(Wlo, Whi, Blo, Bhi)
+            plo, phi = interval_multiply(glo, ghi, Vlo[None, :], Vhi[None, :])
+            splo, sphi = interval_sum(plo, phi, axis=1)
+            Slo, Shi = interval_add(Slo, Shi, splo, sphi)
             if functional is not None and len(cols):
                 live = (w_pat.astype(int) @ b_pat.astype(int)) > 0  # (q, gaussian columns)
-                g2 = np.where(live, _up(np.maximum(glo[:, cols] ** 2, ghi[:, cols] ** 2)), 0.0)
-                _, add = _isum(np.zeros_like(g2), np.where(live, _up(g2 * scale2[None, :]), 0.0), axis=1)
-                var = np.where(live.any(axis=1), _up(var + add), var)
+                g2 = np.where(live, round_up(np.maximum(glo[:, cols] ** 2, ghi[:, cols] ** 2)), 0.0)
+                _, add = interval_sum(np.zeros_like(g2), np.where(live, round_up(g2 * scale2[None, :]), 0.0), axis=1)
+                var = np.where(live.any(axis=1), round_up(var + add), var)
                 noisy |= live.any(axis=1)
-        cclo, cchi = _imatmul(Wlo, Whi, clo[:, None], chi[:, None])
-        Slo, Shi = _iadd(Slo, Shi, cclo[:, 0], cchi[:, 0])
-        Wlo, Whi = _imatmul(Wlo, Whi, Alo, Ahi)
+        cclo, cchi = interval_matmul(Wlo, Whi, clo[:, None], chi[:, None])
+        Slo, Shi = interval_add(Slo, Shi, cclo[:, 0], cchi[:, 0])
+        Wlo, Whi = interval_matmul(Wlo, Whi, Alo, Ahi)
         if functional is not None:
             w_pat = (w_pat.astype(int) @ a_pat.astype(int)) > 0
     lo, hi = _split(cl, out_lo, out_hi, rows)
-    raw = _Raw(lo, hi, "affine (exact support functions, outward-rounded floats)")
+    raw = TubeBounds(lo, hi, "affine (exact support functions, outward-rounded floats)")
     raw.events = events
     return raw
 
@@ -152,14 +165,18 @@ def _scaled_ints(values) -> tuple[np.ndarray, int]:
     return ints, den
 
 
-def _affine_exact(cl: ClosedLoop, polygons, Vq, T, cols=(), scales=()):
-    """The same bounds in exact rationals, by an independent forward (column) recurrence:
-    ``Phi_{k+1} = A Phi_k``, ``Psi_{k} = A^k B``, ``d_{k+1} = A d_k + c``, midpoint-radius disturbances.
-    Also the exact variances ``sum_{i<k} sum_{j in cols} (omega Psi_i)_j^2 scale_j^2`` (functional mode).
+def affine_exact_bounds(cl: ClosedLoop, polygons, Vq, T, cols=(), scales=()):
+    """The bounds of :func:`affine_float_bounds` in exact rationals, by an independent forward (column)
+    recurrence: ``Phi_{k+1} = A Phi_k``, ``Psi_{k} = A^k B``, ``d_{k+1} = A d_k + c``, midpoint-radius
+    disturbances.  Also the exact variances ``sum_{i<k} sum_{j in cols} (omega Psi_i)_j^2 scale_j^2``
+    (functional mode: ``cols`` the Gaussian columns of ``v``, ``scales`` their standard deviations).
 
-    The matrix recurrences run on integers over a common denominator (no gcd per operation)."""
-    A, B, c = _affine_system(cl)
-    rows = _rows(cl)
+    ``cl``, ``polygons`` and ``T`` as for :func:`affine_float_bounds`; ``Vq`` is the disturbance box
+    as exact ``(lower, upper)`` pairs.  Returns ``(rows, lower, upper, variances)``, per step a list
+    over the rows.  The matrix recurrences run on integers over a common denominator (no gcd per
+    operation)."""
+    A, B, c = affine_system(cl)
+    rows = affine_rows(cl)
     m, n, q = 2 * cl.n, cl.n, len(rows)
     dv = cl.n_disturbances
     Ai, dA = _scaled_ints(A)
@@ -226,11 +243,16 @@ def _affine_exact(cl: ClosedLoop, polygons, Vq, T, cols=(), scales=()):
     return rows, out_lo, out_hi, out_var
 
 
-def _affine_witness(cl: ClosedLoop, polygons, Vlo, Vhi, group, index, step, upper) -> dict:
+def affine_witness(cl: ClosedLoop, polygons, Vlo, Vhi, group, index, step, upper) -> dict:
     """The initial pair (a vertex per component) and disturbance sequence that extremise one row at
-    ``step`` (floats; an illustration of the failure, exact for an affine loop up to rounding)."""
-    A, B, c = _affine_system(cl)
-    rows = _rows(cl)
+    ``step`` (floats; an illustration of the failure, exact for an affine loop up to rounding).
+
+    The row is ``(group, index)`` of :func:`affine_rows` of ``cl``, its upper bound when ``upper``
+    (else its lower one); ``polygons`` are ``I0``'s vertices per component and ``[Vlo, Vhi]`` the
+    disturbance box.  Returns ``{"state", "estimate", "disturbances", "disturbance_names"}``.
+    """
+    A, B, c = affine_system(cl)
+    rows = affine_rows(cl)
     r = next(i for i, row in enumerate(rows) if row[0] == group and row[1] == index)
     A = np.array(A, dtype=float)
     B = np.array(B, dtype=float).reshape(2 * cl.n, cl.n_disturbances)

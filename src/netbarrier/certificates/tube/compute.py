@@ -15,15 +15,15 @@ from ...errors import ModelError
 from ...math.sets import Box
 from ...models.systems import Controller, Estimator, Subsystem, hat
 from ...validate.verify import CertificateStatus
-from .affine import _affine_float, _affine_witness, _guaranteed_rows, _rows
-from ...math.intervals import _up
-from .conditions import _boxes, _condition_margins, _describe_failure, _enforced_margin, _failing_side, _fmt
-from .interval import MAX_CELLS, _interval_tube
+from .affine import affine_float_bounds, affine_rows, affine_witness, guaranteed_rows
+from ...math.intervals import round_up
+from .conditions import condition_margins, describe_failure, enforced_margin, failing_side, format_number, step_boxes
+from .interval import MAX_CELLS, interval_tube
 from .loop import ClosedLoop, closed_loop
-from .results import TubeResult, _Setup
-from .truncation import _horizon, _radii, functional_tail_bound, tail_bound
+from .results import TubeResult, TubeSetup
+from .truncation import check_horizon, component_radii, functional_tail_bound, tail_bound
 
-__all__ = ["compute_tube"]
+__all__ = ["compute_tube", "check_tube_arguments", "tube_result"]
 
 
 def _polygons(sub: Subsystem, exact_estimate: bool) -> list[list[tuple[Fraction, Fraction]]]:
@@ -54,7 +54,7 @@ def _polygons(sub: Subsystem, exact_estimate: bool) -> list[list[tuple[Fraction,
     return out
 
 
-def _setup(cl: ClosedLoop, internal_box, radius, truncation="box", input_bounds=False) -> _Setup:
+def _setup(cl: ClosedLoop, internal_box, radius, truncation="box", input_bounds=False) -> TubeSetup:
     sub = cl.subsystem
     if cl.p:
         W = internal_box if internal_box is not None else sub.internal_input_set
@@ -66,7 +66,7 @@ def _setup(cl: ClosedLoop, internal_box, radius, truncation="box", input_bounds=
         W, wlo, whi = None, np.zeros(0), np.zeros(0)
     if truncation not in ("box", "functional"):
         raise ModelError(f"truncation must be 'box' (SPEC 2.4) or 'functional', got {truncation!r}")
-    radii = _radii(radius, cl.components)
+    radii = component_radii(radius, cl.components)
     functional = None
     if truncation == "functional":
         if not cl.affine:
@@ -79,23 +79,28 @@ def _setup(cl: ClosedLoop, internal_box, radius, truncation="box", input_bounds=
         cols = [2 * cl.p + j for j, c in enumerate(cl.components) if c.gaussian]
         scales = [c.scale for c in cl.components if c.gaussian]
         functional = (values.pop() if values else 0.0, cols, scales,
-                      _guaranteed_rows(cl, _rows(cl), input_bounds))
+                      guaranteed_rows(cl, affine_rows(cl), input_bounds))
     lo, hi = [wlo, wlo], [whi, whi]
     for c, r in zip(cl.components, radii):
         if c.gaussian:
-            rho = float(_up(r * c.scale)) if r > 0 and truncation == "box" else 0.0
+            rho = float(round_up(r * c.scale)) if r > 0 and truncation == "box" else 0.0
             lo.append(np.array([-rho]))
             hi.append(np.array([rho]))
         else:
             lo.append(np.array([c.lower]))
             hi.append(np.array([c.upper]))
     gauss = {c.name: r for c, r in zip(cl.components, radii) if c.gaussian}
-    return _Setup(cl, _polygons(sub, cl.exact_estimate), np.concatenate(lo), np.concatenate(hi),
-                  gauss or None, W, truncation, functional)
+    return TubeSetup(cl, _polygons(sub, cl.exact_estimate), np.concatenate(lo), np.concatenate(hi),
+                     gauss or None, W, truncation, functional)
 
 
-def _check_args(horizon, domain, max_cells):
-    T = _horizon(horizon)
+def check_tube_arguments(horizon, domain, max_cells):
+    """The horizon ``T`` as an int, after checking the arguments every tube entry point shares.
+
+    ``horizon`` must be a positive integer, ``domain`` ``"strict"`` or ``"assumed"`` and
+    ``max_cells`` a positive integer; otherwise :class:`~netbarrier.errors.ModelError`.
+    """
+    T = check_horizon(horizon)
     if domain not in ("strict", "assumed"):
         raise ModelError(f"domain must be 'strict' or 'assumed', got {domain!r}")
     if isinstance(max_cells, bool) or not isinstance(max_cells, (int, np.integer)) or max_cells < 1:
@@ -115,25 +120,26 @@ def _compute(cl: ClosedLoop, T, radius, internal_box, domain, input_bounds, meth
     use_affine = cl.affine and method != "interval"
     fail_text, fail_step = None, None
     if use_affine:
-        raw = _affine_float(cl, setup.polygons, setup.Vlo, setup.Vhi, T, setup.functional)
+        raw = affine_float_bounds(cl, setup.polygons, setup.Vlo, setup.Vhi, T, setup.functional)
     else:
-        raw, fail_text, fail_step = _interval_tube(setup, T, domain, input_bounds, max_cells)
+        raw, fail_text, fail_step = interval_tube(setup, T, domain, input_bounds, max_cells)
     sub = cl.subsystem
-    margins_k, fail = _condition_margins(sub, raw.lo, raw.hi, domain, input_bounds)
+    margins_k, fail = condition_margins(sub, raw.lo, raw.hi, domain, input_bounds)
     if fail_text is None and fail.any():
         fail_step = int(np.flatnonzero(fail)[0])
-        fail_text = _describe_failure(sub, raw.lo, raw.hi, fail_step, domain, input_bounds)
+        fail_text = describe_failure(sub, raw.lo, raw.hi, fail_step, domain, input_bounds)
         if use_affine:
-            side = _failing_side(sub, raw.lo, raw.hi, fail_step, domain, input_bounds)
+            side = failing_side(sub, raw.lo, raw.hi, fail_step, domain, input_bounds)
             if side is not None:
-                raw.witness = _affine_witness(cl, setup.polygons, setup.Vlo, setup.Vhi, side[0], side[1],
-                                              fail_step, side[2])
+                raw.witness = affine_witness(cl, setup.polygons, setup.Vlo, setup.Vhi, side[0], side[1],
+                                             fail_step, side[2])
                 w = raw.witness
-                pair = ", ".join(f"{s}={_fmt(v)}" for s, v in zip(sub.states, w["state"]))
-                pair += "; " + ", ".join(f"{hat(s)}={_fmt(v)}" for s, v in zip(sub.states, w["estimate"]))
+                pair = ", ".join(f"{s}={format_number(v)}" for s, v in zip(sub.states, w["state"]))
+                pair += "; " + ", ".join(f"{hat(s)}={format_number(v)}"
+                                         for s, v in zip(sub.states, w["estimate"]))
                 fail_text += f" (attained from the initial pair {pair} with extreme disturbances)"
     margins = {key: float(np.min(v)) for key, v in margins_k.items()}
-    margin = float(np.min(_enforced_margin(margins_k, domain, input_bounds)))
+    margin = float(np.min(enforced_margin(margins_k, domain, input_bounds)))
     return setup, raw, margins, margin, fail_step, fail_text, time.perf_counter() - start
 
 
@@ -145,20 +151,52 @@ def _tail_of(cl, setup, raw, T) -> float:
     return tail_bound(cl.components, {c.name: setup.radii.get(c.name, 0.0) for c in cl.components}, T)
 
 
-def _result(cl, setup, raw, T, domain, input_bounds, margins, margin, fail_step, fail_text, status, reason,
-            validation=None, timings=None) -> TubeResult:
+def tube_result(cl, setup, raw, T, domain, input_bounds, margins, margin, fail_step, fail_text, status, reason,
+                validation=None, timings=None) -> TubeResult:
+    """The :class:`~netbarrier.certificates.tube.results.TubeResult` of a computed tube.
+
+    The result keeps ``(cl, setup, raw)`` as its private ``_raw`` (what :func:`validate_tube`
+    re-checks).
+
+    Parameters
+    ----------
+    cl : ClosedLoop
+        The exact closed loop.
+    setup : TubeSetup
+        What the tube was computed from (polygons, disturbance box, radii, ``W'``).
+    raw : TubeBounds
+        The per-step rigorous bounds.
+    T : int
+        The horizon.
+    domain : {"strict", "assumed"}
+        The domain mode the conditions were checked in.
+    input_bounds : bool
+        Whether the inputs were checked against ``U``.
+    margins : dict
+        The smallest margin of each condition.
+    margin : float
+        The smallest margin of the enforced conditions.
+    fail_step, fail_text : int or None, str or None
+        The first failing step and its description (None when the checks pass).
+    status : CertificateStatus
+        The status of the result.
+    reason : str
+        What passed, or why not.
+    validation, timings : dict, optional
+        The validation's report and the seconds per phase.
+    """
     sub = cl.subsystem
     lo, hi = raw.lo, raw.hi
     radii = setup.radii
     common = None
     if radii is not None and len(set(radii.values())) == 1:
         common = next(iter(radii.values()))
-    return TubeResult(
+    result = TubeResult(
         subsystem=sub.name, status=status, reason=reason, horizon=T, domain=domain, input_bounds=input_bounds,
         method=raw.method, truncation=setup.truncation, radius=common, radii=dict(radii or {}),
         internal_box=setup.W,
-        state_boxes=_boxes(sub.states, lo["x"], hi["x"]),
-        estimate_boxes=_boxes(tuple(hat(s) for s in sub.states), lo["xh"], hi["xh"]),
+        state_boxes=step_boxes(sub.states, lo["x"], hi["x"]),
+        estimate_boxes=step_boxes(tuple(hat(s) for s in sub.states), lo["xh"], hi["xh"]),
         output_ranges=np.stack([lo["y"], hi["y"]], axis=-1),
         estimate_output_ranges=np.stack([lo["yh"], hi["yh"]], axis=-1),
         input_ranges=np.stack([lo["u"][:T], hi["u"][:T]], axis=-1),
@@ -166,6 +204,8 @@ def _result(cl, setup, raw, T, domain, input_bounds, margins, margin, fail_step,
         components=sum(c.gaussian for c in cl.components),
         events=raw.events if setup.truncation == "functional" else T * sum(c.gaussian for c in cl.components),
         cells=raw.cells, validation=validation or {}, timings=timings or {}, _tail=_tail_of(cl, setup, raw, T))
+    object.__setattr__(result, "_raw", (cl, setup, raw))
+    return result
 
 
 def compute_tube(sub: Subsystem, est: Estimator, ctrl: Controller | None, horizon: int, radius=0.0,
@@ -206,12 +246,10 @@ def compute_tube(sub: Subsystem, est: Estimator, ctrl: Controller | None, horizo
     TubeResult
         ``unverified`` with reason "checks pass, not validated" or with the failing step and face.
     """
-    T = _check_args(horizon, domain, max_cells)
+    T = check_tube_arguments(horizon, domain, max_cells)
     cl = closed or closed_loop(sub, est, ctrl)
     setup, raw, margins, margin, fstep, ftext, secs = _compute(cl, T, radius, internal_box, domain,
                                                                bool(input_bounds), method, max_cells, truncation)
     reason = "the tube checks pass; not yet validated (validate_tube)" if ftext is None else ftext
-    res = _result(cl, setup, raw, T, domain, bool(input_bounds), margins, margin, fstep, ftext,
-                  CertificateStatus.UNVERIFIED, reason, timings={"tube": secs})
-    object.__setattr__(res, "_raw", (cl, setup, raw))
-    return res
+    return tube_result(cl, setup, raw, T, domain, bool(input_bounds), margins, margin, fstep, ftext,
+                       CertificateStatus.UNVERIFIED, reason, timings={"tube": secs})

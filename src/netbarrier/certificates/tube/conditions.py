@@ -11,11 +11,19 @@ import numpy as np
 from ...math.sets import Box
 from ...models.systems import Subsystem, hat
 
+__all__ = ["condition_margins", "enforced_margin", "format_number", "describe_failure", "failing_side", "step_boxes"]
+
 _EXIT, _UNSAFE, _INPUT = "exit", "unsafe", "input"
 
 
-def _condition_margins(sub: Subsystem, lo, hi, domain, input_bounds):
-    """Margins per step (leading axes kept): exits of x and xh, unsafe separation, inputs (k < T)."""
+def condition_margins(sub: Subsystem, lo, hi, domain, input_bounds):
+    """Margins per step of the bounds ``[lo, hi]`` of subsystem ``sub`` (leading axes kept), and where they fail.
+
+    Returns ``({"exit": ..., "unsafe": ..., "input": ...}, fail)``: the exits of x and xh from
+    ``X``, the separation from the unsafe boxes and the inputs inside ``U`` (``k < T``);
+    ``fail`` marks the steps where an enforced one fails (exits only when ``domain`` is
+    ``"strict"``, inputs only with ``input_bounds``).
+    """
     X = sub.state_set
     xl, xh_ = lo["x"], hi["x"]
     el, eh = lo["xh"], hi["xh"]
@@ -39,7 +47,9 @@ def _condition_margins(sub: Subsystem, lo, hi, domain, input_bounds):
     return {_EXIT: exit_m, _UNSAFE: unsafe_m, _INPUT: input_m}, fail
 
 
-def _enforced_margin(margins, domain, input_bounds):
+def enforced_margin(margins, domain, input_bounds):
+    """The smallest of the enforced ``margins`` (of :func:`condition_margins`) per step: the unsafe
+    separation, the exits when ``domain`` is ``"strict"`` and the inputs with ``input_bounds``."""
     parts = [margins[_UNSAFE]]
     if domain == "strict":
         parts.append(margins[_EXIT])
@@ -48,12 +58,14 @@ def _enforced_margin(margins, domain, input_bounds):
     return np.minimum.reduce(parts)
 
 
-def _fmt(v) -> str:
+def format_number(v) -> str:
+    """The number ``v`` in six significant digits, as the failure texts write it."""
     return f"{float(v):.6g}"
 
 
-def _describe_failure(sub: Subsystem, lo, hi, k, domain, input_bounds) -> str:
-    """Text for the worst failing condition at step ``k`` (arrays of shape (T+1, .))."""
+def describe_failure(sub: Subsystem, lo, hi, k, domain, input_bounds) -> str:
+    """Text for the worst failing condition of subsystem ``sub`` at step ``k`` of the bounds ``[lo, hi]``
+    (arrays of shape (T+1, .)), with ``domain`` and ``input_bounds`` as for :func:`condition_margins`."""
     X = sub.state_set
     worst = None  # (violation, text)
 
@@ -69,29 +81,35 @@ def _describe_failure(sub: Subsystem, lo, hi, k, domain, input_bounds) -> str:
                 below = X.lower[i] - lo[group][k, i]
                 above = hi[group][k, i] - X.upper[i]
                 if below > 0:
-                    consider(below, f"step {k}: {label}{name} leaves X below {_fmt(X.lower[i])} by {_fmt(below)}")
+                    consider(below, f"step {k}: {label}{name} leaves X below {format_number(X.lower[i])} "
+                                    f"by {format_number(below)}")
                 if above > 0:
-                    consider(above, f"step {k}: {label}{name} leaves X above {_fmt(X.upper[i])} by {_fmt(above)}")
+                    consider(above, f"step {k}: {label}{name} leaves X above {format_number(X.upper[i])} "
+                                    f"by {format_number(above)}")
     for bi, b in enumerate(sub.unsafe_set.boxes):
         sep = np.max(np.maximum(b.lower - hi["x"][k], lo["x"][k] - b.upper))
         if sep <= 0:
-            box = " x ".join(f"[{_fmt(a)}, {_fmt(c)}]" for a, c in zip(b.lower, b.upper))
+            box = " x ".join(f"[{format_number(a)}, {format_number(c)}]" for a, c in zip(b.lower, b.upper))
             consider(-sep + 1e-300, f"step {k}: the state's tube (box hull) meets unsafe box {bi} {box} "
-                                    f"(overlap {_fmt(-sep)} along every coordinate)")
+                                    f"(overlap {format_number(-sep)} along every coordinate)")
     if input_bounds and k < lo["x"].shape[0] - 1:
         U = sub.input_set
         for j, name in enumerate(sub.inputs):
             below = U.lower[j] - lo["u"][k, j]
             above = hi["u"][k, j] - U.upper[j]
             if below > 0:
-                consider(below, f"step {k}: input {name} leaves U below {_fmt(U.lower[j])} by {_fmt(below)}")
+                consider(below, f"step {k}: input {name} leaves U below {format_number(U.lower[j])} "
+                                f"by {format_number(below)}")
             if above > 0:
-                consider(above, f"step {k}: input {name} leaves U above {_fmt(U.upper[j])} by {_fmt(above)}")
+                consider(above, f"step {k}: input {name} leaves U above {format_number(U.upper[j])} "
+                                f"by {format_number(above)}")
     return worst[1] if worst else f"step {k}: a condition fails"
 
 
-def _failing_side(sub, lo, hi, k, domain, input_bounds):
-    """(group, index, upper?) of the worst failing exit/input row at step k, or None (unsafe)."""
+def failing_side(sub, lo, hi, k, domain, input_bounds):
+    """``(group, index, upper?)`` of the worst failing exit/input row of ``sub`` at step ``k``, or None (unsafe).
+
+    ``lo``, ``hi``, ``domain`` and ``input_bounds`` as for :func:`describe_failure`."""
     X = sub.state_set
     best = None
     if domain == "strict":
@@ -109,5 +127,6 @@ def _failing_side(sub, lo, hi, k, domain, input_bounds):
     return None if best is None else best[1:]
 
 
-def _boxes(names, lo, hi) -> tuple:
+def step_boxes(names, lo, hi) -> tuple:
+    """One :class:`~netbarrier.math.sets.Box` over ``names`` per step of the bounds ``lo``, ``hi`` (shape (T+1, .))."""
     return tuple(Box(tuple(names), lo[k], np.maximum(lo[k], hi[k])) for k in range(lo.shape[0]))

@@ -1,8 +1,8 @@
 """The interval tube (SPEC 2.4) for polynomial closed loops, with subdivision of ``I0``.
 
 The natural interval extension in ``(x, e = xh - x)``, outward rounded in floats
-(:func:`_interval_cells_float`) or rounded outward to multiples of ``2^-400`` in exact rationals
-(:func:`_interval_cells_exact`, for validation); ``I0`` is split into at most ``max_cells``
+(:func:`interval_cells_float`) or rounded outward to multiples of ``2^-400`` in exact rationals
+(:func:`interval_cells_exact`, for validation); ``I0`` is split into at most ``max_cells``
 cells (default :data:`MAX_CELLS`), else the tube is unverified.
 """
 
@@ -13,25 +13,32 @@ from fractions import Fraction
 
 import numpy as np
 
-from ...math.intervals import _Q, _dn, _iadd, _imul, _qarray, _up
-from .conditions import _condition_margins, _describe_failure, _enforced_margin
+from ...math.intervals import (RationalPolynomial, enclose_rationals, interval_add, interval_multiply, round_down,
+    round_up)
+from .conditions import condition_margins, describe_failure, enforced_margin
 from .loop import ClosedLoop
-from .results import _Raw, _Setup
+from .results import TubeBounds, TubeSetup
 
-__all__ = ["MAX_CELLS"]
+__all__ = ["MAX_CELLS", "CompiledIntervalPolynomial", "error_coordinates", "interval_cells_float",
+           "interval_cells_exact", "interval_tube"]
 
 
 MAX_CELLS = 4096
 """Default subdivision budget of ``I0`` for polynomial closed loops (cells of the interval tube)."""
 
 
-class _Compiled:
-    """A rational polynomial as float coefficient intervals, for outward-rounded evaluation."""
+class CompiledIntervalPolynomial:
+    """The rational polynomial ``q`` as float coefficient intervals, for outward-rounded evaluation.
 
-    def __init__(self, q: _Q):
+    Calling it with ``(powers, shape)`` evaluates it over boxes: ``powers(j, e)`` is the interval
+    ``(lo, hi)`` of variable ``j`` to the power ``e`` (arrays of ``shape``).
+    """
+
+    def __init__(self, q: RationalPolynomial):
         self.q = q
         self.exps = np.array(list(q.terms.keys()), dtype=np.int64).reshape(-1, q.nv)
-        self.clo, self.chi = _qarray(list(q.terms.values())) if q.terms else (np.zeros(0), np.zeros(0))
+        self.clo, self.chi = (enclose_rationals(list(q.terms.values())) if q.terms
+                              else (np.zeros(0), np.zeros(0)))
 
     def __call__(self, powers, shape):
         tlo, thi = np.zeros(shape), np.zeros(shape)
@@ -40,8 +47,8 @@ class _Compiled:
             for j, e in enumerate(self.exps[t]):
                 if e:
                     plo, phi = powers(j, int(e))
-                    mlo, mhi = _imul(mlo, mhi, plo, phi)
-            tlo, thi = _iadd(tlo, thi, mlo, mhi)
+                    mlo, mhi = interval_multiply(mlo, mhi, plo, phi)
+            tlo, thi = interval_add(tlo, thi, mlo, mhi)
         return tlo, thi
 
 
@@ -57,11 +64,12 @@ def _ipow(lo, hi, e):
         return lo, hi
     alo, ahi = np.abs(lo), np.abs(hi)
     if e % 2 == 0:
-        top = np.maximum(_pow_nonneg(alo, e, _up), _pow_nonneg(ahi, e, _up))
-        bottom = np.where(lo > 0, _pow_nonneg(alo, e, _dn), np.where(hi < 0, _pow_nonneg(ahi, e, _dn), 0.0))
+        top = np.maximum(_pow_nonneg(alo, e, round_up), _pow_nonneg(ahi, e, round_up))
+        bottom = np.where(lo > 0, _pow_nonneg(alo, e, round_down),
+                          np.where(hi < 0, _pow_nonneg(ahi, e, round_down), 0.0))
         return bottom, top
-    lower = np.where(lo >= 0, _pow_nonneg(alo, e, _dn), -_pow_nonneg(alo, e, _up))
-    upper = np.where(hi >= 0, _pow_nonneg(ahi, e, _up), -_pow_nonneg(ahi, e, _dn))
+    lower = np.where(lo >= 0, _pow_nonneg(alo, e, round_down), -_pow_nonneg(alo, e, round_up))
+    upper = np.where(hi >= 0, _pow_nonneg(ahi, e, round_up), -_pow_nonneg(ahi, e, round_down))
     return lower, upper
 
 
@@ -75,11 +83,12 @@ class _Powers:
         return self.cache[(j, e)]
 
 
-def _error_coordinates(cl: ClosedLoop):
-    """The closed loop in ``(x, e = xh - x, v)``: polynomials for ``x+``, ``e+``, ``xh``, ``y``, ``yh``, ``u``."""
+def error_coordinates(cl: ClosedLoop):
+    """The closed loop ``cl`` in ``(x, e = xh - x, v)``: polynomials for ``x+``, ``e+``, ``xh``, ``y``, ``yh``,
+    ``u``."""
     n = cl.n
     nv = len(cl.names)
-    var = [_Q.var(nv, i) for i in range(nv)]
+    var = [RationalPolynomial.var(nv, i) for i in range(nv)]
     subs = [var[i] for i in range(n)] + [var[i] + var[n + i] for i in range(n)] + var[2 * n:]
     xn = [q.compose(subs) for q in cl.true_next]
     hn = [q.compose(subs) for q in cl.est_next]
@@ -89,8 +98,15 @@ def _error_coordinates(cl: ClosedLoop):
             "yh": [q.compose(subs) for q in cl.est_outputs], "u": [q.compose(subs) for q in cl.law]}
 
 
-def _interval_cells_float(comp, cells_lo, cells_hi, Vlo, Vhi, T, n):
-    """Propagate cell boxes in ``(x, e)`` for T steps; per-step bounds of every row group."""
+def interval_cells_float(comp, cells_lo, cells_hi, Vlo, Vhi, T, n):
+    """Propagate the cell boxes ``[cells_lo, cells_hi]`` in ``(x, e)`` for ``T`` steps; per-step bounds of every
+    row group.
+
+    ``comp`` holds the :class:`CompiledIntervalPolynomial` of each :func:`error_coordinates` group,
+    ``[Vlo, Vhi]`` is the disturbance box and ``n`` the number of states.  Returns
+    ``(lo, hi, boxes_lo, boxes_hi)``: the bounds per group (shape (cells, T+1, .)) and the
+    ``(x, e)`` box of every cell at every step.
+    """
     C = cells_lo.shape[0]
     blo, bhi = cells_lo.copy(), cells_hi.copy()
     rec = {g: (np.zeros((C, T + 1, len(comp[g]))), np.zeros((C, T + 1, len(comp[g]))))
@@ -126,9 +142,14 @@ def _grid_up(q: Fraction) -> Fraction:
     return Fraction(math.ceil(q * _GRID), _GRID)
 
 
-def _interval_cells_exact(polys, cell_lo, cell_hi, Vq, T, n):
+def interval_cells_exact(polys, cell_lo, cell_hi, Vq, T, n):
     """Rational natural interval extension for one cell (validation of the float path): exact
-    operations, each result rounded outward to the grid ``2^-400`` so the numbers stay small."""
+    operations, each result rounded outward to the grid ``2^-400`` so the numbers stay small.
+
+    ``polys`` are the :func:`error_coordinates` groups, ``[cell_lo, cell_hi]`` the cell's ``(x, e)``
+    box, ``Vq`` the disturbance box as exact ``(lower, upper)`` pairs, ``T`` the horizon and ``n``
+    the number of states.  Returns per group a list over the steps of ``(lower, upper)`` pairs.
+    """
 
     def ipow(lo, hi, e):
         cands = [lo ** e, hi ** e]
@@ -186,24 +207,32 @@ def _cells_meet_I0(cl, lo, hi):
     return np.all((lo[:, :n] + lo[:, n:] <= est.upper) & (hi[:, :n] + hi[:, n:] >= est.lower), axis=1)
 
 
-def _interval_tube(setup: _Setup, T, domain, input_bounds, max_cells) -> tuple[_Raw, str | None, int | None]:
+def interval_tube(setup: TubeSetup, T, domain, input_bounds, max_cells) -> tuple[TubeBounds, str | None,
+                                                                                 int | None]:
+    """The interval tube of ``setup`` over ``T`` steps, subdividing ``I0`` into at most ``max_cells`` cells.
+
+    A cell whose tube fails a condition (``domain`` and ``input_bounds`` as for
+    :func:`~netbarrier.certificates.tube.conditions.condition_margins`) is split in two along its
+    widest coordinate.  Returns ``(bounds, failure text, failure step)``: the hull over the cells,
+    and ``None, None`` when every cell passes.
+    """
     cl = setup.cl
     sub = cl.subsystem
     n = cl.n
-    comp = {g: [_Compiled(q) for q in qs] for g, qs in _error_coordinates(cl).items()}
+    comp = {g: [CompiledIntervalPolynomial(q) for q in qs] for g, qs in error_coordinates(cl).items()}
     pending_lo, pending_hi = _initial_cells(cl)
     widths0 = np.maximum(pending_hi[0] - pending_lo[0], 1e-300)
     done = []  # (lo dict, hi dict, boxes_lo, boxes_hi, cells_lo, cells_hi)
     worst = None  # (margin, text, step)
     total = 1
     while pending_lo.shape[0]:
-        lo, hi, blo, bhi = _interval_cells_float(comp, pending_lo, pending_hi, setup.Vlo, setup.Vhi, T, n)
+        lo, hi, blo, bhi = interval_cells_float(comp, pending_lo, pending_hi, setup.Vlo, setup.Vhi, T, n)
         # the estimate at step 0 also lies in the initial-estimate box (I0)
         if not cl.exact_estimate:
             est = sub.initial_pairs.estimate
             lo["xh"][:, 0] = np.maximum(lo["xh"][:, 0], est.lower)
             hi["xh"][:, 0] = np.minimum(hi["xh"][:, 0], est.upper)
-        margins, fail = _condition_margins(sub, lo, hi, domain, input_bounds)
+        margins, fail = condition_margins(sub, lo, hi, domain, input_bounds)
         bad = fail.any(axis=1)
         good = ~bad
         if good.any():
@@ -211,11 +240,11 @@ def _interval_tube(setup: _Setup, T, domain, input_bounds, max_cells) -> tuple[_
                          blo[good], bhi[good]))
         if not bad.any():
             break
-        enforced = _enforced_margin(margins, domain, input_bounds)
+        enforced = enforced_margin(margins, domain, input_bounds)
         idx = np.flatnonzero(bad)
         cell_worst = idx[np.argmax(enforced[idx].min(axis=1))]  # the failing cell closest to passing
         step = int(np.flatnonzero(fail[cell_worst])[0])
-        text = _describe_failure(sub, {g: v[cell_worst] for g, v in lo.items()},
+        text = describe_failure(sub, {g: v[cell_worst] for g, v in lo.items()},
                                  {g: v[cell_worst] for g, v in hi.items()}, step, domain, input_bounds)
         m = float(enforced[cell_worst].min())
         if worst is None or m > worst[0]:
@@ -247,15 +276,16 @@ def _interval_tube(setup: _Setup, T, domain, input_bounds, max_cells) -> tuple[_
     bhi = np.concatenate([d[3] for d in done])
     hull_lo = {g: v.min(axis=0) for g, v in lo.items()}
     hull_hi = {g: v.max(axis=0) for g, v in hi.items()}
-    raw = _Raw(hull_lo, hull_hi, f"interval (natural extension in (x, xh - x), {blo.shape[0]} cells of I0)",
-               blo.shape[0], cell_boxes=(blo, bhi))
+    raw = TubeBounds(hull_lo, hull_hi, f"interval (natural extension in (x, xh - x), {blo.shape[0]} cells of I0)",
+                     blo.shape[0], cell_boxes=(blo, bhi))
     return raw, None, None
 
 
-def _hull_raw(done, lo, hi, total) -> _Raw:
+def _hull_raw(done, lo, hi, total) -> TubeBounds:
     """The hull over the passed and the current cells (a failed interval tube, for reporting)."""
     los = [d[0] for d in done] + [lo]
     his = [d[1] for d in done] + [hi]
     hull_lo = {g: np.min(np.concatenate([d[g] for d in los]), axis=0) for g in lo}
     hull_hi = {g: np.max(np.concatenate([d[g] for d in his]), axis=0) for g in hi}
-    return _Raw(hull_lo, hull_hi, f"interval (natural extension in (x, xh - x), {total} cells of I0)", total)
+    return TubeBounds(hull_lo, hull_hi, f"interval (natural extension in (x, xh - x), {total} cells of I0)",
+                      total)

@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 from ...errors import ModelError
 from ...models.systems import Controller, Estimator, Subsystem, hat
-from ...math.intervals import _Q, _from_poly
-from .truncation import _noise_parts
+from ...math.intervals import RationalPolynomial, to_rational_polynomial
+from .truncation import noise_substitutions
 
 __all__ = ["ClosedLoop", "closed_loop"]
 
@@ -76,20 +76,20 @@ def closed_loop(sub: Subsystem, est: Estimator, ctrl: Controller | None) -> Clos
         raise ModelError(f"subsystem {sub.name!r} has inputs {list(sub.inputs)} but no controller; the tube "
                          f"certificate needs the closed loop u = l(xh, wh)")
     exact = bool(getattr(est, "exact", False))
-    comps_p, subs_p = _noise_parts(sub, "process")
-    comps_m, subs_m = _noise_parts(sub, "measurement")
+    comps_p, subs_p = noise_substitutions(sub, "process")
+    comps_m, subs_m = noise_substitutions(sub, "measurement")
     all_comps = comps_p + comps_m
     n, p = sub.n_states, len(sub.internal_inputs)
     xs, xhs = sub.states, tuple(hat(s) for s in sub.states)
     ws, whs = sub.internal_inputs, tuple(hat(w) for w in sub.internal_inputs)
     nv = 2 * n + 2 * p + len(all_comps)
-    var = [_Q.var(nv, i) for i in range(nv)]
-    zero = _Q(nv)
+    var = [RationalPolynomial.var(nv, i) for i in range(nv)]
+    zero = RationalPolynomial(nv)
     base = 2 * n + 2 * p
     noise = {}
     for names, subs, offset in ((sub.process_noise, subs_p, 0), (sub.measurement_noise, subs_m, len(comps_p))):
         for name, (mu, terms) in zip(names, subs):
-            q = _Q.const(nv, mu)
+            q = RationalPolynomial.const(nv, mu)
             for k, coef in terms.items():
                 q = q + var[base + offset + k] * coef
             noise[name] = q
@@ -101,7 +101,7 @@ def closed_loop(sub: Subsystem, est: Estimator, ctrl: Controller | None) -> Clos
     law_map = dict(est_map)
     for name in est.space:
         law_map.setdefault(name, zero)
-    law = tuple(_from_poly(l, law_map, nv) for l in (ctrl.law if ctrl is not None else ()))
+    law = tuple(to_rational_polynomial(l, law_map, nv) for l in (ctrl.law if ctrl is not None else ()))
     sub_map = {}
     for k, name in enumerate(xs):
         sub_map[name] = var[k]
@@ -110,11 +110,11 @@ def closed_loop(sub: Subsystem, est: Estimator, ctrl: Controller | None) -> Clos
     for k, name in enumerate(ws):
         sub_map[name] = var[2 * n + k]
     sub_map.update(noise)
-    true_next = tuple(_from_poly(f, sub_map, nv) for f in sub.dynamics)
+    true_next = tuple(to_rational_polynomial(f, sub_map, nv) for f in sub.dynamics)
     if exact:
         est_next = true_next
     else:
-        y2 = [_from_poly(h, sub_map, nv) for h in sub.measurement]
+        y2 = [to_rational_polynomial(h, sub_map, nv) for h in sub.measurement]
         if len(y2) != len(est.measurements):
             raise ModelError(f"estimator of {sub.name!r} has {len(est.measurements)} measurements, the subsystem "
                              f"{len(y2)}")
@@ -123,9 +123,10 @@ def closed_loop(sub: Subsystem, est: Estimator, ctrl: Controller | None) -> Clos
             full[name] = law[k]
         for k, name in enumerate(est.measurements):
             full[name] = y2[k]
-        est_next = tuple(_from_poly(f, full, nv) for f in est.dynamics)
-    outputs = tuple(_from_poly(h, sub_map, nv) for h in sub.internal_output)
-    est_outputs = tuple(_from_poly(h, {s: var[n + k] for k, s in enumerate(xs)}, nv) for h in sub.internal_output)
+        est_next = tuple(to_rational_polynomial(f, full, nv) for f in est.dynamics)
+    outputs = tuple(to_rational_polynomial(h, sub_map, nv) for h in sub.internal_output)
+    est_outputs = tuple(to_rational_polynomial(h, {s: var[n + k] for k, s in enumerate(xs)}, nv)
+                        for h in sub.internal_output)
     # keep only the noise components the closed loop depends on (the others cannot cause a failure)
     used = [j for j in range(len(all_comps))
             if any(q.depends_on(base + j) for q in true_next + est_next)]
@@ -134,10 +135,10 @@ def closed_loop(sub: Subsystem, est: Estimator, ctrl: Controller | None) -> Clos
         nv2 = len(keep)
         proj = [None] * nv
         for new, old in enumerate(keep):
-            proj[old] = _Q.var(nv2, new)
+            proj[old] = RationalPolynomial.var(nv2, new)
         for j in range(len(all_comps)):
             if j not in used:
-                proj[base + j] = _Q(nv2)
+                proj[base + j] = RationalPolynomial(nv2)
 
         def shrink(qs):
             return tuple(q.compose(proj) for q in qs)

@@ -13,13 +13,13 @@ import numpy as np
 from ...errors import ModelError
 from ...math.sets import Box
 from ...validate.verify import CertificateStatus
-from .compute import _check_args, compute_tube
-from .conditions import _fmt
+from .compute import check_tube_arguments, compute_tube
+from .conditions import format_number
 from .interval import MAX_CELLS
 from .loop import closed_loop
 from .results import NetworkTubeResult
-from .search import _bisect, _gauss_names, _search_radii
-from .truncation import _radii
+from .search import bisect_largest_passing, gaussian_names, search_radii
+from .truncation import component_radii
 from .validate import validate_tube
 
 __all__ = ["certify_network_tubes"]
@@ -119,8 +119,9 @@ class _NetworkProblem:
                     if np.any(nlo < W.lower) or np.any(nhi > W.upper):
                         j = int(np.flatnonzero((nlo < W.lower) | (nhi > W.upper))[0])
                         exceeded = (f"group {self.groups[gi][0].name!r}: internal input {sub.internal_inputs[j]!r} "
-                                    f"needs [{_fmt(nlo[j])}, {_fmt(nhi[j])}] (its feeds over their tubes), which is "
-                                    f"not inside W = [{_fmt(W.lower[j])}, {_fmt(W.upper[j])}]")
+                                    f"needs [{format_number(nlo[j])}, {format_number(nhi[j])}] (its feeds over "
+                                    f"their tubes), which is not inside W = [{format_number(W.lower[j])}, "
+                                    f"{format_number(W.upper[j])}]")
                         break
                     cur = boxes[gi]
                     if np.any(nlo < cur.lower) or np.any(nhi > cur.upper):
@@ -199,7 +200,7 @@ def certify_network_tubes(network, horizon: int, domain: str = "strict", input_b
     grid : int
         Points per ray coordinate of the ``split``/``components`` searches (default 7).
     """
-    T = _check_args(horizon, domain, max_cells)
+    T = check_tube_arguments(horizon, domain, max_cells)
     if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:
         raise ModelError(f"max_iterations must be a positive integer, got {max_iterations!r}")
     if radii not in ("common", "split", "components"):
@@ -252,7 +253,7 @@ def certify_network_tubes(network, horizon: int, domain: str = "strict", input_b
             search.append((dict(rad) if isinstance(rad, dict) else rad, bool(cache[key][0])))
         return cache[key]
 
-    gauss = _gauss_names(prob.components)
+    gauss = gaussian_names(prob.components)
 
     def as_dict(r):
         return {n: float(r) for n in gauss} if np.isscalar(r) else r
@@ -261,14 +262,14 @@ def certify_network_tubes(network, horizon: int, domain: str = "strict", input_b
         if isinstance(radius, dict) or np.isscalar(radius):
             rad = as_dict(radius)
         else:
-            rad = dict(zip(gauss, _radii(radius, [c for c in prob.components if c.gaussian])))
+            rad = dict(zip(gauss, component_radii(radius, [c for c in prob.components if c.gaussian])))
     elif not gauss:
         rad = {}
     elif truncation == "functional":
-        c, _ = _bisect(lambda c: attempt(as_dict(c))[0])
+        c, _ = bisect_largest_passing(lambda c: attempt(as_dict(c))[0])
         rad = as_dict(0.0 if c is None else c)
     else:
-        best, _ = _search_radii(lambda r: attempt(r)[0], prob.components, T, radii, grid)
+        best, _ = search_radii(lambda r: attempt(r)[0], prob.components, T, radii, grid)
         rad = best if best is not None else as_dict(0.0)
     ok, why, tubes, boxes, needed, iters = attempt(rad)
     if ok:

@@ -1,8 +1,9 @@
 """The result records of the tube certificates (SPEC 2.4).
 
 :class:`TubeResult` (one subsystem's tube) and :class:`NetworkTubeResult` (the whole network's
-fixed point), and the internal records ``_Raw`` (per-step rigorous bounds) and ``_Setup`` (the
-initial polygons, disturbance boxes and radii of one tube computation).
+fixed point), and the records the tube modules share: :class:`TubeBounds` (per-step rigorous
+bounds) and :class:`TubeSetup` (the initial polygons, disturbance boxes and radii of one tube
+computation).
 """
 
 from __future__ import annotations
@@ -21,13 +22,14 @@ __all__ = ["TubeResult", "NetworkTubeResult"]
 
 
 @dataclass
-class _Raw:
-    """Per-step rigorous bounds, shape (T+1, .) each; rows x, xh, y (true h1), yh (h1 of xh), u."""
+class TubeBounds:
+    """Per-step rigorous bounds of one tube, shape (T+1, .) each; rows x, xh, y (true h1), yh (h1 of xh), u."""
 
-    lo: dict
-    hi: dict
-    method: str
-    cells: int = 1
+    lo: dict  # row group ("x", "xh", "y", "yh", "u") -> lower bounds, shape (T+1, rows)
+    hi: dict  # row group -> upper bounds, shape (T+1, rows)
+    method: str  # how they were computed: "affine (...)" or "interval (... cells of I0)"
+    cells: int = 1  # cells of I0 (1 for the affine path)
+    # affine tubes that fail: the initial pair and disturbances that attain the failing bound
     witness: dict | None = None
     cell_boxes: tuple | None = None  # interval path: (lo, hi) of (x, e) per cell, shape (C, T+1, 2n)
     events: int = 0  # functional truncation: number of one-sided tail events
@@ -179,14 +181,16 @@ class TubeResult:
 
 
 @dataclass
-class _Setup:
-    cl: ClosedLoop
-    polygons: list
-    Vlo: np.ndarray
-    Vhi: np.ndarray
+class TubeSetup:
+    """What one tube computation starts from: the closed loop, ``I0``'s polygons and the disturbance box."""
+
+    cl: ClosedLoop  # the exact closed loop
+    polygons: list  # per state component: the exact vertices (x_j, xh_j) of I0's polygon
+    Vlo: np.ndarray  # lower ends of the disturbance box of v = (w, wh, noise components)
+    Vhi: np.ndarray  # upper ends of the disturbance box
     radii: dict | None  # Gaussian component name -> radius (None: no Gaussian component)
-    W: Box | None
-    truncation: str = "box"
+    W: Box | None  # W', the box of w and of wh (None without internal inputs)
+    truncation: str = "box"  # "box" (SPEC 2.4) or "functional"
     functional: tuple | None = None  # (c, Gaussian columns of v, scales, counted rows)
 
 

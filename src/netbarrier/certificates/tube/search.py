@@ -13,18 +13,21 @@ import numpy as np
 from ...errors import ModelError
 from ...math.sets import Box
 from ...models.systems import Controller, Estimator, Subsystem
-from .compute import _check_args, compute_tube
+from .compute import check_tube_arguments, compute_tube
 from .interval import MAX_CELLS
 from .loop import closed_loop
 from .results import TubeResult
 from .truncation import MAX_RADIUS, tail_bound
 from .validate import validate_tube
 
-__all__ = ["certify_tube"]
+__all__ = ["certify_tube", "bisect_largest_passing", "gaussian_names", "search_radii"]
 
 
-def _bisect(passes, tol=1e-3, top=MAX_RADIUS) -> tuple[float | None, list]:
-    """Largest ``t`` in ``[0, top]`` with ``passes(t)`` (monotone; None if ``t = 0`` fails)."""
+def bisect_largest_passing(passes, tol=1e-3, top=MAX_RADIUS) -> tuple[float | None, list]:
+    """Largest ``t`` in ``[0, top]`` with ``passes(t)`` (monotone; None if ``t = 0`` fails), to within ``tol``.
+
+    Returns ``(t, history)``: the answer and every ``(t, passed)`` evaluated, in order.
+    """
     history = []
 
     def ok(t):
@@ -53,13 +56,14 @@ def _bisect(passes, tol=1e-3, top=MAX_RADIUS) -> tuple[float | None, list]:
     return lo, history
 
 
-def _gauss_names(components) -> list:
+def gaussian_names(components) -> list:
+    """The names of the Gaussian noise ``components`` (the ones a radius truncates), in order."""
     return [c.name for c in components if c.gaussian]
 
 
 def _directions(components, radii: str, grid: int):
     """Per-component weight vectors (max weight 1) whose rays ``t * d`` the search bisects."""
-    names = _gauss_names(components)
+    names = gaussian_names(components)
     if radii == "common" or len(names) <= 1:
         return [dict.fromkeys(names, 1.0)]
     if radii == "split":
@@ -80,13 +84,19 @@ def _directions(components, radii: str, grid: int):
     return out
 
 
-def _search_radii(passes, components, T, radii="common", grid=7):
-    """Minimise the tail bound over rays ``radius = t * d``: bisect ``t`` per direction ``d``."""
+def search_radii(passes, components, T, radii="common", grid=7):
+    """Minimise the tail bound over rays ``radius = t * d``: bisect ``t`` per direction ``d``.
+
+    ``passes(radius)`` says whether the tube passes at ``{component name: r}``; the directions are
+    one per ``radii`` mode (``"common"``, ``"split"``, ``"components"``, ``grid`` points per ray
+    coordinate) over the noise ``components``, and the tail bound is the one over ``T`` steps.
+    Returns ``(best radius or None, history)``.
+    """
     history = []
     best = None
     for d in _directions(components, radii, grid):
-        t, hist = _bisect(lambda t: passes({n: min(MAX_RADIUS, t * w) for n, w in d.items()}),
-                          top=MAX_RADIUS / max(d.values()))
+        t, hist = bisect_largest_passing(lambda t: passes({n: min(MAX_RADIUS, t * w) for n, w in d.items()}),
+                                         top=MAX_RADIUS / max(d.values()))
         history.extend((dict((n, t_ * w) for n, w in d.items()), ok) for t_, ok in hist)
         if t is None:
             continue
@@ -134,7 +144,7 @@ def certify_tube(sub: Subsystem, est: Estimator, ctrl: Controller | None, horizo
     internal inputs are assumed to stay in ``internal_box`` (default ``W``); in a network use
     :func:`certify_network_tubes`, which discharges that assumption.
     """
-    T = _check_args(horizon, domain, max_cells)
+    T = check_tube_arguments(horizon, domain, max_cells)
     if radii not in ("common", "split", "components"):
         raise ModelError(f"radii must be 'common', 'split' or 'components', got {radii!r}")
     if truncation == "functional" and radii != "common":
@@ -151,10 +161,10 @@ def certify_tube(sub: Subsystem, est: Estimator, ctrl: Controller | None, horizo
         if not any(c.gaussian for c in cl.components):
             radius = 0.0
         elif truncation == "functional":
-            best, history = _bisect(lambda c: run(c).passed)
+            best, history = bisect_largest_passing(lambda c: run(c).passed)
             radius = 0.0 if best is None else best
         else:
-            best, history = _search_radii(lambda r: run(r).passed, cl.components, T, radii)
+            best, history = search_radii(lambda r: run(r).passed, cl.components, T, radii)
             radius = 0.0 if best is None else best
     res = run(radius)
     search = time.perf_counter() - start

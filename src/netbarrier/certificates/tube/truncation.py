@@ -18,7 +18,8 @@ from ...errors import ModelError
 from ...models.noise import GaussianNoise, MomentTableNoise, UniformNoise
 from ...models.systems import Subsystem
 
-__all__ = ["MAX_RADIUS", "NoiseComponent", "noise_components", "gaussian_tail", "tail_bound", "functional_tail_bound"]
+__all__ = ["MAX_RADIUS", "NoiseComponent", "noise_components", "gaussian_tail", "tail_bound", "functional_tail_bound",
+           "exact_ldl", "noise_substitutions", "component_radii", "check_horizon"]
 
 
 MAX_RADIUS = 37.0
@@ -54,8 +55,12 @@ class NoiseComponent:
     upper: float = 0.0
 
 
-def _ldl(cov) -> tuple[list, list]:
-    """Exact ``Sigma = L D L^T`` (``L`` unit lower triangular, ``D >= 0``) of a float covariance."""
+def exact_ldl(cov) -> tuple[list, list]:
+    """Exact ``Sigma = L D L^T`` (``L`` unit lower triangular, ``D >= 0``) of the float covariance ``cov``.
+
+    Returns ``(L, D)`` as lists of ``Fraction``; raises :class:`~netbarrier.errors.ModelError`
+    when ``cov`` is not positive semidefinite in exact arithmetic.
+    """
     n = len(cov)
     S = [[Fraction(float(cov[i][j])) for j in range(n)] for i in range(n)]
     L = [[Fraction(int(i == j)) for j in range(n)] for i in range(n)]
@@ -84,8 +89,12 @@ def _sqrt_up(q: Fraction) -> float:
     return s
 
 
-def _noise_parts(sub: Subsystem, kind: str):
-    """``(components, substitutions)``: each noise variable as ``mu + sum_k L_jk xi_k``."""
+def noise_substitutions(sub: Subsystem, kind: str):
+    """``(components, substitutions)`` of the ``kind`` (``"process"`` or ``"measurement"``) noise of ``sub``.
+
+    Each noise variable is ``mu + sum_k L_jk xi_k``: its substitution is ``(mu, {k: L_jk})`` over the
+    whitened :class:`NoiseComponent` list (a degenerate uniform component is its constant).
+    """
     names = sub.process_noise if kind == "process" else sub.measurement_noise
     model = sub.process_noise_model if kind == "process" else sub.measurement_noise_model
     key = f"types.{sub.name}.noise.{kind}"
@@ -106,7 +115,7 @@ def _noise_parts(sub: Subsystem, kind: str):
                 comps.append(NoiseComponent(name, kind, False, 0.0, lo, hi))
         return comps, subs
     if isinstance(model, GaussianNoise):
-        L, D = _ldl(model.covariance.tolist())
+        L, D = exact_ldl(model.covariance.tolist())
         index = {}
         comps = []
         for k, name in enumerate(names):
@@ -126,7 +135,7 @@ def noise_components(sub: Subsystem) -> tuple[NoiseComponent, ...]:
 
     Raises :class:`ModelError` for a noise model without a tail formula (a moment table).
     """
-    return tuple(_noise_parts(sub, "process")[0] + _noise_parts(sub, "measurement")[0])
+    return tuple(noise_substitutions(sub, "process")[0] + noise_substitutions(sub, "measurement")[0])
 
 
 def gaussian_tail(radius: float) -> float:
@@ -145,9 +154,9 @@ def tail_bound(components, radius, horizon: int) -> float:
     standard deviations.  The value is padded by ``1e-12`` relative (scipy's ``erfc`` error) and
     clipped to 1.
     """
-    radii = _radii(radius, components)
+    radii = component_radii(radius, components)
     total = sum(gaussian_tail(r) for c, r in zip(components, radii) if c.gaussian)
-    return min(1.0, _horizon(horizon) * total * _TAIL_PAD)
+    return min(1.0, check_horizon(horizon) * total * _TAIL_PAD)
 
 
 def functional_tail_bound(events: int, radius: float) -> float:
@@ -158,12 +167,16 @@ def functional_tail_bound(events: int, radius: float) -> float:
 
     ``events`` is the number of one-sided events ``m`` and ``radius`` the one number ``c``.
     """
-    c = _radii(float(radius), [NoiseComponent("c", "process", True, 1.0)])[0]
+    c = component_radii(float(radius), [NoiseComponent("c", "process", True, 1.0)])[0]
     return min(1.0, int(events) * 0.5 * gaussian_tail(c) * _TAIL_PAD)
 
 
-def _radii(radius, components) -> list:
-    """Per-component radii from a number, a pair ``(process, measurement)`` or ``{name: r}``."""
+def component_radii(radius, components) -> list:
+    """Per-component radii (floats in ``[0, MAX_RADIUS]``) of the noise ``components``, from ``radius``.
+
+    ``radius`` is a number, a pair ``(process, measurement)`` or ``{name: r}`` (missing names: 0);
+    None is 0.  Anything else raises :class:`~netbarrier.errors.ModelError`.
+    """
     names = [c.name for c in components]
     if radius is None:
         radius = 0.0
@@ -192,7 +205,8 @@ def _radii(radius, components) -> list:
     return result
 
 
-def _horizon(horizon) -> int:
+def check_horizon(horizon) -> int:
+    """The tube ``horizon`` ``T`` as an int (a positive integer, else :class:`~netbarrier.errors.ModelError`)."""
     if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
         raise ModelError(f"the tube horizon T must be a positive integer, got {horizon!r}")
     return int(horizon)

@@ -16,12 +16,12 @@ import numpy as np
 from ...errors import ModelError
 from ...models.systems import hat
 from ...validate.verify import CertificateStatus
-from .affine import _affine_exact, _affine_system, _rows
-from .compute import _result
-from .interval import _Compiled, _error_coordinates, _interval_cells_exact, _interval_cells_float
+from .affine import affine_exact_bounds, affine_rows, affine_system
+from .compute import tube_result
+from .interval import CompiledIntervalPolynomial, error_coordinates, interval_cells_exact, interval_cells_float
 from .loop import ClosedLoop
-from .results import TubeResult, _Setup
-from .truncation import NoiseComponent, _noise_parts
+from .results import TubeResult, TubeSetup
+from .truncation import NoiseComponent, noise_substitutions
 
 __all__ = ["validate_tube"]
 
@@ -39,7 +39,7 @@ def _sample_noise(c: NoiseComponent, rho_lo, rho_hi, shape, rng):
     return np.where(extreme, side, inner)
 
 
-def _random_runs(cl: ClosedLoop, setup: _Setup, T, samples, rng):
+def _random_runs(cl: ClosedLoop, setup: TubeSetup, T, samples, rng):
     """Starts (the vertices of ``I0`` and ``samples`` random pairs) and disturbance sequences: ``w, wh``
     in ``W'`` and bounded noise in its support (half of the draws at the ends); Gaussian noise in
     ``[-r s, r s]`` (box mode, half at the ends) or, functional mode, ``scale_j * eta`` with the whole
@@ -73,11 +73,11 @@ def _random_runs(cl: ClosedLoop, setup: _Setup, T, samples, rng):
     return starts, vseq
 
 
-def _witness_runs(cl: ClosedLoop, setup: _Setup, T):
+def _witness_runs(cl: ClosedLoop, setup: TubeSetup, T):
     """Affine loops: for every row, side and step ``k >= 1`` the initial pair (a vertex per component)
     and disturbances that attain the bound (functional mode: the worst noise direction in the ball)."""
-    A, B, _ = _affine_system(cl)
-    rows = _rows(cl)
+    A, B, _ = affine_system(cl)
+    rows = affine_rows(cl)
     n = cl.n
     A = np.array(A, dtype=float).reshape(2 * n, 2 * n)
     B = np.array(B, dtype=float).reshape(2 * n, cl.n_disturbances)
@@ -136,8 +136,8 @@ def _simulate(cl: ClosedLoop, T, starts, vseq):
     M, n, p = starts.shape[0], cl.n, cl.p
     x, xh = starts[:, :n].copy(), starts[:, n:].copy()
     # noise substitution s = mu + L xi, as floats, for the model's polynomials
-    comps_p, subs_p = _noise_parts(sub, "process")
-    comps_m, subs_m = _noise_parts(sub, "measurement")
+    comps_p, subs_p = noise_substitutions(sub, "process")
+    comps_m, subs_m = noise_substitutions(sub, "measurement")
     used = {(c.kind, c.name): j for j, c in enumerate(cl.components)}
     base = 2 * p
     traj = {"x": [x], "xh": [xh], "u": [], "y": [], "yh": []}
@@ -242,7 +242,7 @@ def validate_tube(result: TubeResult, samples: int = 400, rng=0, validate_cells:
     if raw.cell_boxes is None:
         fun = setup.functional
         cols, scales = (fun[1], fun[2]) if fun is not None else ((), ())
-        rows, ex_lo, ex_hi, ex_var = _affine_exact(cl, setup.polygons, Vq, T, cols, scales)
+        rows, ex_lo, ex_hi, ex_var = affine_exact_bounds(cl, setup.polygons, Vq, T, cols, scales)
         c2 = Fraction(fun[0]) ** 2 if fun is not None else Fraction(0)
         idx = {}
         for r, row in enumerate(rows):
@@ -263,14 +263,14 @@ def validate_tube(result: TubeResult, samples: int = 400, rng=0, validate_cells:
         checked = "all rows"
     else:
         blo, bhi = raw.cell_boxes
-        polys = _error_coordinates(cl)
+        polys = error_coordinates(cl)
         C = blo.shape[0]
         pick = np.unique(np.linspace(0, C - 1, min(C, validate_cells)).round().astype(int))
-        comp = {g: [_Compiled(q) for q in qs] for g, qs in polys.items()}
-        flo_all, fhi_all, _, _ = _interval_cells_float(comp, blo[pick, 0], bhi[pick, 0], setup.Vlo, setup.Vhi,
+        comp = {g: [CompiledIntervalPolynomial(q) for q in qs] for g, qs in polys.items()}
+        flo_all, fhi_all, _, _ = interval_cells_float(comp, blo[pick, 0], bhi[pick, 0], setup.Vlo, setup.Vhi,
                                                        T, cl.n)
         for ci, c in enumerate(pick):
-            ex = _interval_cells_exact(polys, blo[c, 0], bhi[c, 0], Vq, T, cl.n)
+            ex = interval_cells_exact(polys, blo[c, 0], bhi[c, 0], Vq, T, cl.n)
             for g in ("xh", "y", "yh", "u"):
                 for k in range(T + 1):
                     for i, (a, b) in enumerate(ex[g][k]):
@@ -339,7 +339,5 @@ def validate_tube(result: TubeResult, samples: int = 400, rng=0, validate_cells:
                   f"sampled trajectories inside" + ("" if attained is None else
                                                     f", {len(labels)} worst-case trajectories attain the bounds "
                                                     f"(within {attained:.2g})"))
-    res = _result(cl, setup, raw, T, result.domain, result.input_bounds, result.margins, result.margin,
-                  result.failure_step, result.failure, status, reason, validation, timings)
-    object.__setattr__(res, "_raw", (cl, setup, raw))
-    return res
+    return tube_result(cl, setup, raw, T, result.domain, result.input_bounds, result.margins, result.margin,
+                       result.failure_step, result.failure, status, reason, validation, timings)
