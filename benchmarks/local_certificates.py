@@ -22,7 +22,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from netbarrier.certificates.barrier import _program, synthesize_local_barrier
+from netbarrier.certificates.barrier import barrier_program, synthesize_local_barrier
 from netbarrier.errors import ProblemTooLarge
 from netbarrier.interfaces.model_file import load_model
 from netbarrier.orchestration.pipeline import barrier_options
@@ -40,7 +40,7 @@ ORDER += [(a, k, d, m) for d in (6, 8) for k in ("barrier", "time-varying") for 
 
 def _estimate(sub, est, ctrl, approach, opts) -> tuple[dict, float]:
     """The program's size and the memory estimate of its solve (bytes), without solving."""
-    prog, *_ = _program(sub, est, ctrl, approach, opts)
+    prog = barrier_program(sub, est, ctrl, approach, opts).program
     problem = compile_program(prog).problem
     return problem.describe(), estimate_solver_memory(problem)
 

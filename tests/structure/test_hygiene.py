@@ -23,7 +23,6 @@ PUBLIC_UNDERSCORE = {"_repr_html_", "_fields", "_asdict", "_replace", "_make", "
 
 # (test file, private name): why it is still used / what replaces it.
 KNOWN_PRIVATE: dict[tuple[str, str], str] = {
-    ("test_jobs_robustness.py", "_program"): "issue 12 item 5: the public BarrierProgram builder",
     ("test_jobs_robustness.py", "_values_and_magnitudes"): "unit test of the falsifier's vectorised table",
     ("test_model_files.py", "_Parser"): "compares a parameter-bound parse with a direct parse of the parser",
     ("test_scale.py", "_sound"): "calls the sound composition of certify_approach on hand-made locals",

@@ -28,7 +28,7 @@ import numpy as np
 from ..theory.bounds import Bound
 from ..theory.composition import LocalConstants
 from ..errors import ModelError
-from ..math import Polynomial
+from ..math import ParametricPolynomial, Polynomial
 from ..math.sets import Box, SemialgebraicSet, inflate
 from ..solvers import SolverSettings
 from ..sos import SOSProgram, solve_program
@@ -437,11 +437,57 @@ def frame(sub, est, ctrl, approach, opts) -> Frame:
                  inputs_energy, in_energy)
 
 
-def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
-    """Build the SOS program of one approach and kind; ``only`` keeps one condition, ``drop`` removes one.
+@dataclass(frozen=True, eq=False)
+class BarrierProgram:
+    """The SOS program of one local barrier search and the decision expressions its result reads.
 
-    Returns ``(program, B, gamma, psi, rho, input energy)``; for the time-varying kind ``B`` is
-    ``B_0`` and ``psi = rho = 0``.
+    Attributes
+    ----------
+    program : SOSProgram
+        The conditions (A1-A4 or B1-B4, exits and inputs as the options ask) and the objective.
+    barrier : ParametricPolynomial
+        ``B`` over the program's variables (the time-varying kind: ``B_0``).
+    gamma : ParametricPolynomial
+        The decision scalar γ of the initial condition (A2/B2).
+    psi, rho : ParametricPolynomial
+        The decision scalars ψ~ and ρ~ of the decrease condition (the time-varying kind: both
+        constrained to 0).
+    input_energy : float
+        The maximum of the internal-input energy over ``W`` (``psi_eff = psi + rho *
+        input_energy``; 0 for the time-varying kind).
+    """
+
+    program: SOSProgram
+    barrier: ParametricPolynomial
+    gamma: ParametricPolynomial
+    psi: ParametricPolynomial
+    rho: ParametricPolynomial
+    input_energy: float
+
+
+def barrier_program(sub, est, ctrl, approach, opts, only=None, drop=None) -> BarrierProgram:
+    """Build the SOS program of one approach and kind (see the module table).
+
+    For the time-varying kind the barrier is ``B_0 .. B_T`` and :attr:`BarrierProgram.barrier`
+    is ``B_0``.
+
+    Parameters
+    ----------
+    sub, est, ctrl : Subsystem, Estimator, Controller
+        The subsystem, its estimator and its controller.
+    approach : {"A", "B"}
+        The approach (``B(x, xh)`` or ``B(xh)``).
+    opts : BarrierOptions
+        The search options (kind, degree, domain mode, ...).
+    only : str, optional
+        Keep only the condition of this name (for diagnosing infeasibility).
+    drop : str, optional
+        Leave out the condition of this name.
+
+    Returns
+    -------
+    BarrierProgram
+        The program and the barrier, γ, ψ~, ρ~ and the input energy the result is read with.
     """
     if opts.kind == "time-varying":
         return _time_varying_program(sub, est, ctrl, approach, opts, only, drop)
@@ -470,7 +516,7 @@ def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
     if keep(f"{f.label}4"):
         prog.add_nonnegative_on(decrease, f.domain, f"{f.label}4", mult, reference=reference)
     prog.minimize(gamma + opts.horizon * psi + (opts.horizon * f.in_energy) * rho)
-    return prog, barrier, gamma, psi, rho, f.in_energy
+    return BarrierProgram(prog, barrier, gamma, psi, rho, f.in_energy)
 
 
 def _scalars(prog, opts):
@@ -526,7 +572,7 @@ def _time_varying_program(sub, est, ctrl, approach, opts, only=None, drop=None):
             prog.add_nonnegative_on(b - f.expected(nxt, sub), f.domain, f"{f.label}4@{k}", mult,
                                     reference=reference)
     prog.minimize(gamma)
-    return prog, barriers[0], gamma, psi, rho, 0.0
+    return BarrierProgram(prog, barriers[0], gamma, psi, rho, 0.0)
 
 
 def _add_input_conditions(prog, sub, est, ctrl, space, excess, approach, mult, keep, suffix=""):
@@ -631,7 +677,8 @@ def _synthesize_one(subsystem: Subsystem, estimator: Estimator, controller: Cont
         raise ModelError(f"approach must be 'A' or 'B', got {approach!r}")
     opts = options
     start = time.perf_counter()
-    prog, barrier, gamma, psi, rho, in_energy = _program(subsystem, estimator, controller, approach, opts)
+    built = barrier_program(subsystem, estimator, controller, approach, opts)
+    prog = built.program
     face, pilot_s = (_pilot_face(subsystem, estimator, controller, approach, opts, prog)
                      if opts.degree >= FACE_FROM_DEGREE and opts.margin_first is not None else (None, 0.0))
     result = solve_program(prog, solver=opts.solver, settings=opts.solver_settings, build_started=start,
@@ -664,13 +711,14 @@ def _synthesize_one(subsystem: Subsystem, estimator: Estimator, controller: Cont
                                   **base)
     d = verification.decisions
     value = lambda e: float(e.with_decisions(d).constant_term())  # noqa: E731
-    constants = LocalConstants(value(gamma), opts.unsafe_level, _decay(opts), value(rho), value(psi), opts.alpha,
-                               in_energy)
+    constants = LocalConstants(value(built.gamma), opts.unsafe_level, _decay(opts), value(built.rho),
+                               value(built.psi), opts.alpha, built.input_energy)
     reason = verification.reason
     if constants.initial_level >= constants.unsafe_level:
         reason = "verified, but gamma >= lambda: no useful bound"
-    return LocalBarrierResult(status=CertificateStatus.VERIFIED, reason=reason, barrier=barrier.with_decisions(d),
-                              constants=constants, gram_margin=verification.min_margin(), **base)
+    return LocalBarrierResult(status=CertificateStatus.VERIFIED, reason=reason,
+                              barrier=built.barrier.with_decisions(d), constants=constants,
+                              gram_margin=verification.min_margin(), **base)
 
 
 FLOAT_ONLY = VerificationSettings(exact=False)  # the ladder's judge; the exact re-check only rescues (below)
@@ -709,7 +757,7 @@ def _pilot_face(sub, est, ctrl, approach, opts, full) -> tuple[dict | None, floa
     from ..sos.face import lift_face, weak_monomials
 
     pilot_opts = replace(opts, degree=opts.degree - 2)
-    pilot, *_ = _program(sub, est, ctrl, approach, pilot_opts)
+    pilot = barrier_program(sub, est, ctrl, approach, pilot_opts).program
     solved = solve_program(pilot, solver=opts.solver, settings=opts.solver_settings, interior=False)
     if solved.outcome.output.x is None or not solved.status.has_solution:
         return None, solved.solve_time
@@ -734,12 +782,12 @@ def _first_infeasible(sub, est, ctrl, approach, opts, prog) -> str | None:
     """The first condition infeasible on its own; else every condition whose removal restores feasibility."""
     names = _conditions(prog)
     for name in names:
-        single, *_ = _program(sub, est, ctrl, approach, opts, only=name)
+        single = barrier_program(sub, est, ctrl, approach, opts, only=name).program
         if solve_program(single, solver=opts.solver, interior=False).status.value == "infeasible":
             return name
     culprits = []
     for name in names:
-        rest, *_ = _program(sub, est, ctrl, approach, opts, drop=name)
+        rest = barrier_program(sub, est, ctrl, approach, opts, drop=name).program
         if solve_program(rest, solver=opts.solver, interior=False).status.value != "infeasible":
             culprits.append(name)
     return f"none alone; feasible without any one of {', '.join(culprits)}" if culprits else None
@@ -778,7 +826,8 @@ def revalidate_local_barrier(subsystem: Subsystem, estimator: Estimator, control
     from ..sos import validation_result
 
     start = time.perf_counter()
-    prog, barrier, gamma, psi, rho, in_energy = _program(subsystem, estimator, controller, approach, options)
+    built = barrier_program(subsystem, estimator, controller, approach, options)
+    prog = built.program
     decisions = np.asarray(decisions, dtype=float)
     if decisions.shape != (prog.width,):
         raise ModelError(f"the saved certificate has {decisions.size} decision values but the model's program "
@@ -793,17 +842,17 @@ def revalidate_local_barrier(subsystem: Subsystem, estimator: Estimator, control
         return LocalBarrierResult(status=verification.status, reason=verification.reason, **base)
     d = verification.decisions
     implied = {name: float(expr.with_decisions(d).constant_term()) for name, expr in
-               (("gamma", gamma), ("psi", psi), ("rho", rho))}
+               (("gamma", built.gamma), ("psi", built.psi), ("rho", built.rho))}
     wrong = [] if claimed is None else [f"{k} claimed {claimed[k]!r}, certificate gives {v!r}"
                                         for k, v in implied.items()
                                         if not np.isclose(claimed[k], v, rtol=1e-12, atol=0)]
     if wrong:
         return LocalBarrierResult(status=CertificateStatus.UNVERIFIED, reason="; ".join(wrong), **base)
     constants = LocalConstants(implied["gamma"], options.unsafe_level, _decay(options), implied["rho"],
-                               implied["psi"], options.alpha, in_energy)
+                               implied["psi"], options.alpha, built.input_energy)
     reason = verification.reason
     if constants.initial_level >= constants.unsafe_level:
         reason = "verified, but gamma >= lambda: no useful bound"
     return LocalBarrierResult(status=CertificateStatus.VERIFIED, reason=reason,
-                              barrier=barrier.with_decisions(d), constants=constants,
+                              barrier=built.barrier.with_decisions(d), constants=constants,
                               gram_margin=verification.min_margin(), **base)

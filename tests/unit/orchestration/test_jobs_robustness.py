@@ -107,10 +107,10 @@ def test_a_tampered_gamma_is_rejected_and_solved_again(solved, fresh_cache):
 def test_forged_decisions_never_give_their_number(solved, fresh_cache):
     """gamma lowered in the decision vector *and* in the stored constants, consistently: A2 fails."""
     model, problems, _, honest = solved
-    from netbarrier.certificates.barrier import _program
+    from netbarrier.certificates.barrier import barrier_program
 
     p = problems[0]
-    prog, *_ = _program(p.subsystem, p.estimator, p.controller, "A", p.options)
+    prog = barrier_program(p.subsystem, p.estimator, p.controller, "A", p.options).program
     column = next(b for b in prog.blocks if b.name == "gamma").start
 
     def forge(r):
@@ -262,7 +262,7 @@ def test_a_problem_over_the_memory_budget_is_refused_naming_the_options(monkeypa
 
 
 def test_memory_estimate_grows_with_the_gram_blocks():
-    from netbarrier.certificates.barrier import _program
+    from netbarrier.certificates.barrier import barrier_program
     from netbarrier.sos import compile_program
     from netbarrier.conic.memory import estimate_solver_memory
 
@@ -270,7 +270,7 @@ def test_memory_estimate_grows_with_the_gram_blocks():
     p = local_problems(model, "A", barrier_options(model))[0]
     sizes = []
     for degree in (2, 4, 6):
-        prog, *_ = _program(p.subsystem, p.estimator, p.controller, "A", replace(p.options, degree=degree))
+        prog = barrier_program(p.subsystem, p.estimator, p.controller, "A", replace(p.options, degree=degree)).program
         sizes.append(estimate_solver_memory(compile_program(prog).problem))
     assert sizes[0] < sizes[1] < sizes[2] and sizes[2] > 10 * sizes[1]  # ~ n^4 in the Gram order n
 
