@@ -124,13 +124,6 @@ def validation_result(program: SOSProgram, decisions) -> SOSResult:
     return SOSResult(program, CompiledProgram(shell, tuple(program.blocks), main), output, 0.0, (output,))
 
 
-# the strategy's pieces under their former names
-MULTIPLIER_FLOOR = interior_strategy.MULTIPLIER_FLOOR
-PRICED_OBJECTIVE_LOSS = interior_strategy.PRICED_OBJECTIVE_LOSS
-_forecast = interior_strategy._forecast
-_project_onto_equalities = interior_strategy.project_onto_equalities
-
-
 __all__ = [
     "SOSProgram", "SOSConstraint", "DecisionBlock", "SOSResult", "NoSolutionError", "CompiledProgram",
     "ConicProblem", "Cone", "ConeKind", "compile_program", "solve_program", "gram_basis", "svec", "smat",

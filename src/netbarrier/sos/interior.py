@@ -88,7 +88,6 @@ PRICED_OBJECTIVE_LOSS = 1e-4  # margin_first: weight * cap, the most the objecti
 FACE_THRESHOLD = 1e-6  # facial reduction: a monomial is weak when Q_ii <= this * max_j Q_jj
 USEFUL_TOLERANCE = 1e-6  # early exit: the lower bound is >= useful_below * (1 - this)
 DUAL_PSD_TOLERANCE = 1e-9  # a dual block is PSD when lambda_min >= -this * max(1, ||Z||)
-FORECAST_FACTOR = 16.0  # the former forecast asked margin > 16 n_max r
 FORECAST_SAFETY = 4.0  # the forecast asks lambda_min > 4 x the validator's requirement
 VALIDATOR_FP_FACTOR = 1e3  # the validator's default fp_factor (VerificationSettings)
 EPS = float(np.finfo(float).eps)
@@ -96,8 +95,8 @@ MIN_MARGIN_WEIGHT = 1e-6  # the smallest margin coefficient of a main block
 MAX_MULTIPLIER_FLOOR = 1e-6  # the largest floor the interior ladder raises it to
 MIN_BLOCK_SCALE = 1e-12  # the smallest scale of a Gram block in the margin re-solve
 FLOOR_SAFETY = 5.0  # the multiplier floor of a re-solve is at least 5 x the last solve's cone residual
-STALLED_START_SLACK = 1e-3
-WEAK_ROW_RATIO = 1e-4  # multiplier_only_rows: the other coefficients are below this times the multipliers'  # the interior ladder's first slack when the reference solve stopped "almost optimal"
+STALLED_START_SLACK = 1e-3  # the interior ladder's first slack when the reference solve stopped "almost optimal"
+WEAK_ROW_RATIO = 1e-4  # multiplier_only_rows: the other coefficients are below this times the multipliers'
 PRICED_FEASIBLE_MARGIN = 1e-8  # a priced point with margin t > -this counts as a point of the plain problem
 
 
@@ -175,16 +174,6 @@ def equality_residual(problem: ConicProblem, x: np.ndarray) -> float:
     """``max |b - A x|`` over the equality rows of ``problem``."""
     rows = _zero_rows(problem)
     return float(np.abs(problem.b[:rows] - problem.A[:rows] @ x).max(initial=0.0))
-
-
-def _main_orders(compiled: CompiledProgram) -> int:
-    main = set(compiled.main_gram_blocks)
-    return max((b.order for b in compiled.blocks if b.name in main), default=1)
-
-
-def _forecast(compiled: CompiledProgram, x: np.ndarray, t: float) -> bool:
-    """The former interior forecast: margin ``t`` above ``16 n_max r`` (``r`` the equality residual)."""
-    return t > FORECAST_FACTOR * _main_orders(compiled) * equality_residual(compiled.problem, x)
 
 
 def forecast(compiled: CompiledProgram, x: np.ndarray) -> tuple[bool, float]:
@@ -300,14 +289,6 @@ def projection_weights(compiled: CompiledProgram) -> np.ndarray:
         if blk.kind == "gram" and blk.name not in main:
             w[blk.columns] = MULTIPLIER_WEIGHT
     return w
-
-
-def _main_margin(compiled: CompiledProgram, x: np.ndarray) -> float:
-    """The smallest ``lambda_min`` over the main Gram blocks at ``x``."""
-    main = set(compiled.main_gram_blocks)
-    values = [float(np.linalg.eigvalsh(smat(x[b.columns], b.order))[0]) for b in compiled.blocks
-              if b.kind == "gram" and b.name in main and b.order]
-    return min(values, default=0.0)
 
 
 def interior_point(compiled: CompiledProgram, x: np.ndarray, t: float) -> tuple[np.ndarray | None, float]:
