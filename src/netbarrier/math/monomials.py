@@ -94,7 +94,7 @@ def unique_rows(exponents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         keys = grlex_keys(exponents, base)
         if m == 1 or bool(np.all(keys[1:] > keys[:-1])):  # already canonical: the common case, O(m)
             return exponents.copy(), np.arange(m, dtype=_INT)
-        uniq_keys, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+        _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
         return exponents[first], inverse.reshape(-1)
     order = grlex_order(exponents)
     sorted_rows = exponents[order]
