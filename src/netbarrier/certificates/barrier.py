@@ -709,15 +709,25 @@ def _synthesize_one(subsystem: Subsystem, estimator: Estimator, controller: Cont
         reason = verification.reason + (f"; infeasible on its own: {condition}" if condition else "")
         return LocalBarrierResult(status=verification.status, reason=reason, infeasible_condition=condition,
                                   **base)
-    d = verification.decisions
-    value = lambda e: float(e.with_decisions(d).constant_term())  # noqa: E731
-    constants = LocalConstants(value(built.gamma), opts.unsafe_level, _decay(opts), value(built.rho),
-                               value(built.psi), opts.alpha, built.input_energy)
+    return _verified(built, verification, opts, _implied_scalars(built, verification.decisions), base)
+
+
+def _implied_scalars(built: BarrierProgram, decisions) -> dict:
+    """``{"gamma", "psi", "rho"}``: the values of the program's scalars at ``decisions``."""
+    return {name: float(expr.with_decisions(decisions).constant_term()) for name, expr in
+            (("gamma", built.gamma), ("psi", built.psi), ("rho", built.rho))}
+
+
+def _verified(built: BarrierProgram, verification, options, implied: dict, base: dict) -> LocalBarrierResult:
+    """The verified result of a validated point: the barrier and the constants it implies (``implied``,
+    :func:`_implied_scalars`), with a reason that says when ``gamma >= lambda`` leaves no useful bound."""
+    constants = LocalConstants(implied["gamma"], options.unsafe_level, _decay(options), implied["rho"],
+                               implied["psi"], options.alpha, built.input_energy)
     reason = verification.reason
     if constants.initial_level >= constants.unsafe_level:
         reason = "verified, but gamma >= lambda: no useful bound"
     return LocalBarrierResult(status=CertificateStatus.VERIFIED, reason=reason,
-                              barrier=built.barrier.with_decisions(d), constants=constants,
+                              barrier=built.barrier.with_decisions(verification.decisions), constants=constants,
                               gram_margin=verification.min_margin(), **base)
 
 
@@ -840,19 +850,10 @@ def revalidate_local_barrier(subsystem: Subsystem, estimator: Estimator, control
     base.update(verification=verification, build_s=0.0, verify_s=time.perf_counter() - start)
     if not verification.verified:
         return LocalBarrierResult(status=verification.status, reason=verification.reason, **base)
-    d = verification.decisions
-    implied = {name: float(expr.with_decisions(d).constant_term()) for name, expr in
-               (("gamma", built.gamma), ("psi", built.psi), ("rho", built.rho))}
+    implied = _implied_scalars(built, verification.decisions)
     wrong = [] if claimed is None else [f"{k} claimed {claimed[k]!r}, certificate gives {v!r}"
                                         for k, v in implied.items()
                                         if not np.isclose(claimed[k], v, rtol=1e-12, atol=0)]
     if wrong:
         return LocalBarrierResult(status=CertificateStatus.UNVERIFIED, reason="; ".join(wrong), **base)
-    constants = LocalConstants(implied["gamma"], options.unsafe_level, _decay(options), implied["rho"],
-                               implied["psi"], options.alpha, built.input_energy)
-    reason = verification.reason
-    if constants.initial_level >= constants.unsafe_level:
-        reason = "verified, but gamma >= lambda: no useful bound"
-    return LocalBarrierResult(status=CertificateStatus.VERIFIED, reason=reason,
-                              barrier=built.barrier.with_decisions(d), constants=constants,
-                              gram_margin=verification.min_margin(), **base)
+    return _verified(built, verification, options, implied, base)

@@ -97,18 +97,23 @@ class RationalPolynomial:
 
     def compose(self, subs: list["RationalPolynomial"]) -> "RationalPolynomial":
         """``p(subs[0], ..., subs[nv-1])`` (all substitutes over one space)."""
-        nv = subs[0].nv if subs else 0
-        total = RationalPolynomial(nv)
-        cache = {}
-        for k, v in self.terms.items():
-            term = RationalPolynomial.const(nv, v)
-            for j, e in enumerate(k):
-                if e:
-                    if (j, e) not in cache:
-                        cache[(j, e)] = _power(subs[j], e)
-                    term = term * cache[(j, e)]
-            total = total + term
-        return total
+        return _substituted(self.terms.items(), subs.__getitem__, subs[0].nv if subs else 0)
+
+
+def _substituted(terms, substitute, nv: int) -> RationalPolynomial:
+    """``sum_k c_k prod_j substitute(j)^(e_kj)`` over ``terms`` (``(exponents, coefficient)`` pairs, the
+    coefficients taken exactly), each power computed once; the substitutes are over ``nv`` variables."""
+    total = RationalPolynomial(nv)
+    cache = {}
+    for k, v in terms:
+        term = RationalPolynomial.const(nv, v)
+        for j, e in enumerate(k):
+            if e:
+                if (j, e) not in cache:
+                    cache[(j, e)] = _power(substitute(j), e)
+                term = term * cache[(j, e)]
+        total = total + term
+    return total
 
 
 def _power(q: RationalPolynomial, e: int) -> RationalPolynomial:
@@ -124,20 +129,13 @@ def to_rational_polynomial(poly, subs: dict, nv: int) -> RationalPolynomial:
 
     Raises :class:`~netbarrier.errors.ModelError` when a used variable has no substitute.
     """
-    total = RationalPolynomial(nv)
-    cache = {}
-    for row, c in zip(poly.exponents.tolist(), poly.coefficients.tolist()):
-        term = RationalPolynomial.const(nv, Fraction(c))
-        for j, e in enumerate(row):
-            if e:
-                name = poly.variables[j]
-                if name not in subs:
-                    raise ModelError(f"internal error: no substitute for variable {name!r}")
-                if (name, e) not in cache:
-                    cache[(name, e)] = _power(subs[name], e)
-                term = term * cache[(name, e)]
-        total = total + term
-    return total
+    def substitute(j):
+        name = poly.variables[j]
+        if name not in subs:
+            raise ModelError(f"internal error: no substitute for variable {name!r}")
+        return subs[name]
+
+    return _substituted(zip(poly.exponents.tolist(), poly.coefficients.tolist()), substitute, nv)
 
 
 def round_down(a):

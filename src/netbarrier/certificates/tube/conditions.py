@@ -66,7 +66,6 @@ def format_number(v) -> str:
 def describe_failure(sub: Subsystem, lo, hi, k, domain, input_bounds) -> str:
     """Text for the worst failing condition of subsystem ``sub`` at step ``k`` of the bounds ``[lo, hi]``
     (arrays of shape (T+1, .)), with ``domain`` and ``input_bounds`` as for :func:`condition_margins`."""
-    X = sub.state_set
     worst = None  # (violation, text)
 
     def consider(amount, text):
@@ -75,17 +74,8 @@ def describe_failure(sub: Subsystem, lo, hi, k, domain, input_bounds) -> str:
             worst = (amount, text)
 
     if domain == "strict":
-        for group, label in (("x", ""), ("xh", "estimate ")):
-            names = sub.states if group == "x" else tuple(hat(s) for s in sub.states)
-            for i, name in enumerate(names):
-                below = X.lower[i] - lo[group][k, i]
-                above = hi[group][k, i] - X.upper[i]
-                if below > 0:
-                    consider(below, f"step {k}: {label}{name} leaves X below {format_number(X.lower[i])} "
-                                    f"by {format_number(below)}")
-                if above > 0:
-                    consider(above, f"step {k}: {label}{name} leaves X above {format_number(X.upper[i])} "
-                                    f"by {format_number(above)}")
+        for amount, _, _, _, text in _state_exits(sub, lo, hi, k):
+            consider(amount, text)
     for bi, b in enumerate(sub.unsafe_set.boxes):
         sep = np.max(np.maximum(b.lower - hi["x"][k], lo["x"][k] - b.upper))
         if sep <= 0:
@@ -93,16 +83,8 @@ def describe_failure(sub: Subsystem, lo, hi, k, domain, input_bounds) -> str:
             consider(-sep + 1e-300, f"step {k}: the state's tube (box hull) meets unsafe box {bi} {box} "
                                     f"(overlap {format_number(-sep)} along every coordinate)")
     if input_bounds and k < lo["x"].shape[0] - 1:
-        U = sub.input_set
-        for j, name in enumerate(sub.inputs):
-            below = U.lower[j] - lo["u"][k, j]
-            above = hi["u"][k, j] - U.upper[j]
-            if below > 0:
-                consider(below, f"step {k}: input {name} leaves U below {format_number(U.lower[j])} "
-                                f"by {format_number(below)}")
-            if above > 0:
-                consider(above, f"step {k}: input {name} leaves U above {format_number(U.upper[j])} "
-                                f"by {format_number(above)}")
+        for amount, _, _, _, text in _input_exits(sub, lo, hi, k):
+            consider(amount, text)
     return worst[1] if worst else f"step {k}: a condition fails"
 
 
@@ -110,21 +92,39 @@ def failing_side(sub, lo, hi, k, domain, input_bounds):
     """``(group, index, upper?)`` of the worst failing exit/input row of ``sub`` at step ``k``, or None (unsafe).
 
     ``lo``, ``hi``, ``domain`` and ``input_bounds`` as for :func:`describe_failure`."""
-    X = sub.state_set
-    best = None
-    if domain == "strict":
-        for group in ("x", "xh"):
-            for i in range(sub.n_states):
-                for upper, amount in ((False, X.lower[i] - lo[group][k, i]), (True, hi[group][k, i] - X.upper[i])):
-                    if amount > 0 and (best is None or amount > best[0]):
-                        best = (amount, group, i, upper)
+    rows = list(_state_exits(sub, lo, hi, k)) if domain == "strict" else []
     if input_bounds and k < lo["x"].shape[0] - 1:
-        U = sub.input_set
-        for j in range(len(sub.inputs)):
-            for upper, amount in ((False, U.lower[j] - lo["u"][k, j]), (True, hi["u"][k, j] - U.upper[j])):
-                if amount > 0 and (best is None or amount > best[0]):
-                    best = (amount, "u", j, upper)
+        rows += _input_exits(sub, lo, hi, k)
+    best = None
+    for amount, group, index, upper, _ in rows:
+        if best is None or amount > best[0]:
+            best = (amount, group, index, upper)
     return None if best is None else best[1:]
+
+
+def _state_exits(sub, lo, hi, k):
+    """``(amount, group, index, upper?, text)`` of every bound of ``x`` and ``xh`` at step ``k`` that leaves
+    ``X`` (by ``amount > 0``), in the order the failure texts consider them."""
+    X = sub.state_set
+    for group, label in (("x", ""), ("xh", "estimate ")):
+        names = sub.states if group == "x" else tuple(hat(s) for s in sub.states)
+        for i, name in enumerate(names):
+            for upper, amount, side, face in ((False, X.lower[i] - lo[group][k, i], "below", X.lower[i]),
+                                              (True, hi[group][k, i] - X.upper[i], "above", X.upper[i])):
+                if amount > 0:
+                    yield amount, group, i, upper, (f"step {k}: {label}{name} leaves X {side} {format_number(face)} "
+                                                    f"by {format_number(amount)}")
+
+
+def _input_exits(sub, lo, hi, k):
+    """``(amount, "u", index, upper?, text)`` of every input bound at step ``k`` that leaves ``U`` (``amount > 0``)."""
+    U = sub.input_set
+    for j, name in enumerate(sub.inputs):
+        for upper, amount, side, face in ((False, U.lower[j] - lo["u"][k, j], "below", U.lower[j]),
+                                          (True, hi["u"][k, j] - U.upper[j], "above", U.upper[j])):
+            if amount > 0:
+                yield amount, "u", j, upper, (f"step {k}: input {name} leaves U {side} {format_number(face)} "
+                                              f"by {format_number(amount)}")
 
 
 def step_boxes(names, lo, hi) -> tuple:
