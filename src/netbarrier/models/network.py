@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import ModelError
 from ..math import Polynomial
+from ..math.intervals import enclose_rational
 from ..math.sets import Box
 from .systems import Controller, Estimator, Subsystem
 
@@ -170,18 +171,6 @@ def _term_interval(lo, hi, e):
     return min(cands), max(cands)
 
 
-def _down(q: Fraction) -> float:
-    """The largest float <= q."""
-    f = float(q)
-    return f if Fraction(f) <= q else float(np.nextafter(f, -np.inf))
-
-
-def _up(q: Fraction) -> float:
-    """The smallest float >= q."""
-    f = float(q)
-    return f if Fraction(f) >= q else float(np.nextafter(f, np.inf))
-
-
 def interval_range(poly: Polynomial, box_lower, box_upper) -> tuple[float, float]:
     """A rigorous outer bound of ``poly`` over the box ``[box_lower, box_upper]`` (natural interval extension, per term).
 
@@ -202,7 +191,7 @@ def interval_range(poly: Polynomial, box_lower, box_upper) -> tuple[float, float
         c = Fraction(c)
         lo, hi = sorted((c * lo, c * hi))
         total_lo, total_hi = total_lo + lo, total_hi + hi
-    return _down(total_lo), _up(total_hi)
+    return enclose_rational(total_lo)[0], enclose_rational(total_hi)[1]
 
 
 def polynomial_range(poly: Polynomial, box: Box, depth: int = 6) -> tuple[float, float]:
