@@ -23,7 +23,6 @@ PUBLIC_UNDERSCORE = {"_repr_html_", "_fields", "_asdict", "_replace", "_make", "
 
 # (test file, private name): why it is still used / what replaces it.
 KNOWN_PRIVATE: dict[tuple[str, str], str] = {
-    ("test_jobs_robustness.py", "_program"): "issue 12 item 5: the public BarrierProgram builder",
     ("test_jobs_robustness.py", "_values_and_magnitudes"): "unit test of the falsifier's vectorised table",
     ("test_model_files.py", "_Parser"): "compares a parameter-bound parse with a direct parse of the parser",
     ("test_scale.py", "_sound"): "calls the sound composition of certify_approach on hand-made locals",
@@ -32,8 +31,6 @@ KNOWN_PRIVATE: dict[tuple[str, str], str] = {
     ("test_witness.py", "_classes"): "unit test of the witness's instance classes",
     ("test_witness.py", "_floor_sig"): "unit test of the statement's rounding",
     ("test_solvers.py", "_symmetric_from_lower"): "unit test of the MOSEK adapter's unpacking",
-    ("test_tube.py", "_ldl"): "unit test of the exact LDL^T of a covariance",
-    ("test_tube.py", "_affine_witness"): "unit test of the affine tube's worst-case trajectory",
     ("test_tube.py", "_raw"): "tampers with a tube's raw bounds to check that validate_tube catches it",
 }
 

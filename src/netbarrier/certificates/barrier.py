@@ -30,7 +30,7 @@ from ..theory.composition import LocalConstants
 from ..enums import Approach, CertificateKind, DomainMode, MeasurementModel, RhoMode
 from ..errors import ModelError
 from ..options import CertificationOptions
-from ..math import Polynomial
+from ..math import ParametricPolynomial, Polynomial
 from ..math.sets import Box, SemialgebraicSet, inflate
 from ..solvers import SolverSettings, SolverStatus
 from ..sos import SOSProgram, solve_program
@@ -127,11 +127,13 @@ class LocalBarrierResult:
 
 
 # -------------------------------------------------------------- closed loop
-def _closed_loop(sub: Subsystem, est: Estimator, ctrl: Controller, space, ext, state_of, measured=None):
-    """Successor polynomials over ``ext`` of the true state and the estimate.
+def closed_loop_successors(sub: Subsystem, est: Estimator, ctrl: Controller, ext, state_of, measured=None):
+    """Successor polynomials over ``ext`` of the true state and the estimate: ``(x+, xh+, u)``.
 
-    ``state_of`` maps the true-state names of ``sub`` to polynomials over ``ext`` (the true
-    state, or ``xh + e`` in approach B); ``measured`` overrides ``y2`` (the "paper" model).
+    The closed loop of the subsystem ``sub``, its estimator ``est`` and its controller ``ctrl``
+    (``u = l(xh, wh)`` substituted).  ``state_of`` maps the true-state names of ``sub`` to
+    polynomials over ``ext`` (the true state, or ``xh + e`` in approach B); ``measured``
+    overrides ``y2`` (the "paper" model).
     """
     var = {n: Polynomial.variable(n, ext) for n in ext}
     zero = Polynomial.zero(ext)
@@ -163,8 +165,11 @@ def _closed_loop(sub: Subsystem, est: Estimator, ctrl: Controller, space, ext, s
     return true_next, est_next, law
 
 
-def _expect(poly, sub: Subsystem):
-    """Expectation over the process and measurement noise present in ``poly``'s variables."""
+def expect_over_noise(poly, sub: Subsystem):
+    """Expectation of ``poly`` over the process and measurement noise of ``sub`` present in its variables.
+
+    Exact (the noise models' moments); a noise whose variables ``poly`` lacks is left alone.
+    """
     for names, model in ((sub.process_noise, sub.process_noise_model),
                          (sub.measurement_noise, sub.measurement_noise_model)):
         if names and all(n in poly.variables for n in names):
@@ -238,7 +243,7 @@ class Frame:
 
         The expectation over the noises of subsystem ``sub`` is exact (their moments)."""
         b = barrier.embed(self.ext) if self.ext != self.space else barrier
-        return _expect(b.compose(list(self.successor)), sub).embed(self.space)
+        return expect_over_noise(b.compose(list(self.successor)), sub).embed(self.space)
 
 
 def frame(sub, est, ctrl, approach, opts) -> Frame:
@@ -303,14 +308,14 @@ def frame(sub, est, ctrl, approach, opts) -> Frame:
                     exits.append((f"exit.{n}.{side}", SemialgebraicSet(space, (g,))))
     if exact:
         state_of = {s: Polynomial.variable(s, ext) for s in xs}
-        true_next, _, _ = _closed_loop(sub, est, ctrl, space, ext, state_of)
+        true_next, _, _ = closed_loop_successors(sub, est, ctrl, ext, state_of)
         successor = true_next + [Polynomial.variable(n, ext) for n in ws]
         inputs_energy = sum((var[n] ** 2 for n in ws), zero) * (1.0 / p)
         domain = _box(space, [X] + ([W] if ws else []))
         in_energy = _energy(W, p) if ws else 0.0
     elif approach == Approach.A:
         state_of = {s: Polynomial.variable(s, ext) for s in xs}
-        true_next, est_next, _ = _closed_loop(sub, est, ctrl, space, ext, state_of)
+        true_next, est_next, _ = closed_loop_successors(sub, est, ctrl, ext, state_of)
         successor = true_next + est_next + [Polynomial.variable(n, ext) for n in ws + wh]
         inputs_energy = sum((var[n] ** 2 for n in ws + wh), zero) * (1.0 / (2 * p))
         domain = _box(space, [X, Xh] + ([W, Box(wh, W.lower, W.upper)] if ws else []))
@@ -319,7 +324,7 @@ def frame(sub, est, ctrl, approach, opts) -> Frame:
         state_of = {s: Polynomial.variable(hat(s), ext) + (Polynomial.variable(f"e_{s}", ext) if errors else 0.0)
                     for s in xs}
         measured = [Polynomial.variable(y, ext) for y in ys] if ys else None
-        _, est_next, _ = _closed_loop(sub, est, ctrl, space, ext, state_of, measured)
+        _, est_next, _ = closed_loop_successors(sub, est, ctrl, ext, state_of, measured)
         successor = est_next + [Polynomial.variable(n, ext) for n in wh + errors + ys]
         inputs_energy = sum((var[n] ** 2 for n in wh), zero) * (1.0 / p)
         boxes = [Xh] + ([Box(wh, W.lower, W.upper)] if ws else [])
@@ -335,11 +340,57 @@ def frame(sub, est, ctrl, approach, opts) -> Frame:
                  inputs_energy, in_energy)
 
 
-def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
-    """Build the SOS program of one approach and kind; ``only`` keeps one condition, ``drop`` removes one.
+@dataclass(frozen=True, eq=False)
+class BarrierProgram:
+    """The SOS program of one local barrier search and the decision expressions its result reads.
 
-    Returns ``(program, B, gamma, psi, rho, input energy)``; for the time-varying kind ``B`` is
-    ``B_0`` and ``psi = rho = 0``.
+    Attributes
+    ----------
+    program : SOSProgram
+        The conditions (A1-A4 or B1-B4, exits and inputs as the options ask) and the objective.
+    barrier : ParametricPolynomial
+        ``B`` over the program's variables (the time-varying kind: ``B_0``).
+    gamma : ParametricPolynomial
+        The decision scalar γ of the initial condition (A2/B2).
+    psi, rho : ParametricPolynomial
+        The decision scalars ψ~ and ρ~ of the decrease condition (the time-varying kind: both
+        constrained to 0).
+    input_energy : float
+        The maximum of the internal-input energy over ``W`` (``psi_eff = psi + rho *
+        input_energy``; 0 for the time-varying kind).
+    """
+
+    program: SOSProgram
+    barrier: ParametricPolynomial
+    gamma: ParametricPolynomial
+    psi: ParametricPolynomial
+    rho: ParametricPolynomial
+    input_energy: float
+
+
+def barrier_program(sub, est, ctrl, approach, opts, only=None, drop=None) -> BarrierProgram:
+    """Build the SOS program of one approach and kind (see the module table).
+
+    For the time-varying kind the barrier is ``B_0 .. B_T`` and :attr:`BarrierProgram.barrier`
+    is ``B_0``.
+
+    Parameters
+    ----------
+    sub, est, ctrl : Subsystem, Estimator, Controller
+        The subsystem, its estimator and its controller.
+    approach : {"A", "B"}
+        The approach (``B(x, xh)`` or ``B(xh)``).
+    opts : CertificationOptions
+        The search options, narrowed to one kind (kind, degree, domain mode, ...).
+    only : str, optional
+        Keep only the condition of this name (for diagnosing infeasibility).
+    drop : str, optional
+        Leave out the condition of this name.
+
+    Returns
+    -------
+    BarrierProgram
+        The program and the barrier, γ, ψ~, ρ~ and the input energy the result is read with.
     """
     if opts.kind == CertificateKind.TIME_VARYING:
         return _time_varying_program(sub, est, ctrl, approach, opts, only, drop)
@@ -368,7 +419,7 @@ def _program(sub, est, ctrl, approach, opts, only=None, drop=None):
     if keep(f"{f.label}4"):
         prog.add_nonnegative_on(decrease, f.domain, f"{f.label}4", mult, reference=reference)
     prog.minimize(gamma + opts.horizon * psi + (opts.horizon * f.in_energy) * rho)
-    return prog, barrier, gamma, psi, rho, f.in_energy
+    return BarrierProgram(prog, barrier, gamma, psi, rho, f.in_energy)
 
 
 def _scalars(prog, opts):
@@ -424,7 +475,7 @@ def _time_varying_program(sub, est, ctrl, approach, opts, only=None, drop=None):
             prog.add_nonnegative_on(b - f.expected(nxt, sub), f.domain, f"{f.label}4@{k}", mult,
                                     reference=reference)
     prog.minimize(gamma)
-    return prog, barriers[0], gamma, psi, rho, 0.0
+    return BarrierProgram(prog, barriers[0], gamma, psi, rho, 0.0)
 
 
 def _add_input_conditions(prog, sub, est, ctrl, space, excess, approach, mult, keep, suffix=""):
@@ -529,7 +580,8 @@ def _synthesize_one(subsystem: Subsystem, estimator: Estimator, controller: Cont
         raise ModelError(f"approach must be 'A' or 'B', got {approach!r}")
     opts = options
     start = time.perf_counter()
-    prog, barrier, gamma, psi, rho, in_energy = _program(subsystem, estimator, controller, approach, opts)
+    built = barrier_program(subsystem, estimator, controller, approach, opts)
+    prog = built.program
     face, pilot_s = (_pilot_face(subsystem, estimator, controller, approach, opts, prog)
                      if opts.degree >= FACE_FROM_DEGREE and opts.margin_first is not None else (None, 0.0))
     result = solve_program(prog, solver=opts.solver, settings=solver_settings(opts), build_started=start,
@@ -560,15 +612,26 @@ def _synthesize_one(subsystem: Subsystem, estimator: Estimator, controller: Cont
         reason = verification.reason + (f"; infeasible on its own: {condition}" if condition else "")
         return LocalBarrierResult(status=verification.status, reason=reason, infeasible_condition=condition,
                                   **base)
-    d = verification.decisions
-    value = lambda e: float(e.with_decisions(d).constant_term())  # noqa: E731
-    constants = LocalConstants(value(gamma), opts.unsafe_level, _decay(opts), value(rho), value(psi), opts.alpha,
-                               in_energy)
+    return _verified(built, verification, opts, _implied_scalars(built, verification.decisions), base)
+
+
+def _implied_scalars(built: BarrierProgram, decisions) -> dict:
+    """``{"gamma", "psi", "rho"}``: the values of the program's scalars at ``decisions``."""
+    return {name: float(expr.with_decisions(decisions).constant_term()) for name, expr in
+            (("gamma", built.gamma), ("psi", built.psi), ("rho", built.rho))}
+
+
+def _verified(built: BarrierProgram, verification, options, implied: dict, base: dict) -> LocalBarrierResult:
+    """The verified result of a validated point: the barrier and the constants it implies (``implied``,
+    :func:`_implied_scalars`), with a reason that says when ``gamma >= lambda`` leaves no useful bound."""
+    constants = LocalConstants(implied["gamma"], options.unsafe_level, _decay(options), implied["rho"],
+                               implied["psi"], options.alpha, built.input_energy)
     reason = verification.reason
     if constants.initial_level >= constants.unsafe_level:
         reason = "verified, but gamma >= lambda: no useful bound"
-    return LocalBarrierResult(status=CertificateStatus.VERIFIED, reason=reason, barrier=barrier.with_decisions(d),
-                              constants=constants, gram_margin=verification.min_margin(), **base)
+    return LocalBarrierResult(status=CertificateStatus.VERIFIED, reason=reason,
+                              barrier=built.barrier.with_decisions(verification.decisions), constants=constants,
+                              gram_margin=verification.min_margin(), **base)
 
 
 FLOAT_ONLY = VerificationSettings(exact=False)  # the ladder's judge; the exact re-check only rescues (below)
@@ -607,7 +670,7 @@ def _pilot_face(sub, est, ctrl, approach, opts, full) -> tuple[dict | None, floa
     from ..sos.face import lift_face, weak_monomials
 
     pilot_opts = replace(opts, degree=opts.degree - 2)
-    pilot, *_ = _program(sub, est, ctrl, approach, pilot_opts)
+    pilot = barrier_program(sub, est, ctrl, approach, pilot_opts).program
     solved = solve_program(pilot, solver=opts.solver, settings=solver_settings(opts), interior=False)
     if solved.outcome.output.x is None or not solved.status.has_solution:
         return None, solved.solve_time
@@ -632,12 +695,12 @@ def _first_infeasible(sub, est, ctrl, approach, opts, prog) -> str | None:
     """The first condition infeasible on its own; else every condition whose removal restores feasibility."""
     names = _conditions(prog)
     for name in names:
-        single, *_ = _program(sub, est, ctrl, approach, opts, only=name)
+        single = barrier_program(sub, est, ctrl, approach, opts, only=name).program
         if solve_program(single, solver=opts.solver, interior=False).status == SolverStatus.INFEASIBLE:
             return name
     culprits = []
     for name in names:
-        rest, *_ = _program(sub, est, ctrl, approach, opts, drop=name)
+        rest = barrier_program(sub, est, ctrl, approach, opts, drop=name).program
         if solve_program(rest, solver=opts.solver, interior=False).status != SolverStatus.INFEASIBLE:
             culprits.append(name)
     return f"none alone; feasible without any one of {', '.join(culprits)}" if culprits else None
@@ -676,7 +739,8 @@ def revalidate_local_barrier(subsystem: Subsystem, estimator: Estimator, control
     from ..sos import validation_result
 
     start = time.perf_counter()
-    prog, barrier, gamma, psi, rho, in_energy = _program(subsystem, estimator, controller, approach, options)
+    built = barrier_program(subsystem, estimator, controller, approach, options)
+    prog = built.program
     decisions = np.asarray(decisions, dtype=float)
     if decisions.shape != (prog.width,):
         raise ModelError(f"the saved certificate has {decisions.size} decision values but the model's program "
@@ -689,19 +753,10 @@ def revalidate_local_barrier(subsystem: Subsystem, estimator: Estimator, control
     base.update(verification=verification, build_s=0.0, verify_s=time.perf_counter() - start)
     if not verification.verified:
         return LocalBarrierResult(status=verification.status, reason=verification.reason, **base)
-    d = verification.decisions
-    implied = {name: float(expr.with_decisions(d).constant_term()) for name, expr in
-               (("gamma", gamma), ("psi", psi), ("rho", rho))}
+    implied = _implied_scalars(built, verification.decisions)
     wrong = [] if claimed is None else [f"{k} claimed {claimed[k]!r}, certificate gives {v!r}"
                                         for k, v in implied.items()
                                         if not np.isclose(claimed[k], v, rtol=1e-12, atol=0)]
     if wrong:
         return LocalBarrierResult(status=CertificateStatus.UNVERIFIED, reason="; ".join(wrong), **base)
-    constants = LocalConstants(implied["gamma"], options.unsafe_level, _decay(options), implied["rho"],
-                               implied["psi"], options.alpha, in_energy)
-    reason = verification.reason
-    if constants.initial_level >= constants.unsafe_level:
-        reason = "verified, but gamma >= lambda: no useful bound"
-    return LocalBarrierResult(status=CertificateStatus.VERIFIED, reason=reason,
-                              barrier=barrier.with_decisions(d), constants=constants,
-                              gram_margin=verification.min_margin(), **base)
+    return _verified(built, verification, options, implied, base)
