@@ -340,6 +340,55 @@ def frame(sub, est, ctrl, approach, opts) -> Frame:
                  inputs_energy, in_energy)
 
 
+@dataclass(frozen=True)
+class ProgramSize:
+    """The size of a barrier program, estimated from its frame before anything is built.
+
+    Attributes
+    ----------
+    variables : int
+        The number of variables of the decrease condition A4/B4 (its space).
+    degree : int
+        The degree of that condition: ``degree(B) * max degree of the closed-loop successor``.
+    gram_order : int
+        The order of its main Gram block, ``C(variables + degree/2, degree/2)`` (every monomial of
+        half the degree; the Newton polytope can only remove some).
+    blocks : int
+        How many such blocks the program holds (``T + 1`` for the time-varying kind, else 1).
+    memory_bytes : float
+        The memory of those dense PSD blocks in the interior-point solve
+        (:func:`~netbarrier.conic.memory.psd_block_memory`): a lower bound of the solve's memory.
+    """
+
+    variables: int
+    degree: int
+    gram_order: int
+    blocks: int
+    memory_bytes: float
+
+
+def estimate_program_size(sub, est, ctrl, approach, opts) -> ProgramSize:
+    r"""The :class:`ProgramSize` of the barrier program of ``sub`` (with ``est`` and ``ctrl``) under
+    ``approach`` and ``opts``, from the polynomial maps alone: no SOS program is built, so a model
+    whose program would not fit in memory is refused in milliseconds.
+
+    .. math::  m = \binom{n + \lceil D/2 \rceil}{\lceil D/2 \rceil},\qquad
+               D = \deg B \cdot \max_i \deg F_i
+    """
+    from math import comb
+
+    from ..conic.memory import psd_block_memory
+
+    approach = Approach.parse(approach, "approach")
+    f = frame(sub, est, ctrl, approach, opts)
+    successor_degree = max([1] + [p.degree for p in f.successor])
+    degree = max(opts.degree * successor_degree, f.inputs_energy.degree)
+    half = (degree + 1) // 2
+    order = comb(len(f.space) + half, half)
+    blocks = opts.horizon + 1 if opts.kind == CertificateKind.TIME_VARYING else 1
+    return ProgramSize(len(f.space), degree, order, blocks, psd_block_memory([order] * blocks))
+
+
 @dataclass(frozen=True, eq=False)
 class BarrierProgram:
     """The SOS program of one local barrier search and the decision expressions its result reads.

@@ -36,11 +36,17 @@ BASE_BYTES = 32e6     # the solver's fixed overhead
 _SUFFIX = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
 
 
+def psd_block_memory(orders) -> float:
+    """Bytes of the dense scaling blocks of PSD cones of the given ``orders`` (``PSD_BYTES d^2`` each,
+    ``d = n (n + 1) / 2``), plus the solver's fixed overhead: a lower bound of a solve's memory."""
+    return PSD_BYTES * sum((float(n) * (n + 1) / 2) ** 2 for n in orders) + BASE_BYTES
+
+
 def estimate_solver_memory(problem: ConicProblem) -> float:
     """Bytes an interior-point solve of ``problem`` needs, roughly (see module doc)."""
-    dense = sum(float(c.dim) ** 2 for c in problem.cones if c.kind is ConeKind.PSD_TRIANGLE)
+    orders = [c.order for c in problem.cones if c.kind is ConeKind.PSD_TRIANGLE]
     rows, cols = problem.A.shape
-    return PSD_BYTES * dense + NNZ_BYTES * problem.A.nnz + VECTOR_BYTES * (rows + cols) + BASE_BYTES
+    return psd_block_memory(orders) + NNZ_BYTES * problem.A.nnz + VECTOR_BYTES * (rows + cols)
 
 
 def available_memory() -> float | None:
@@ -73,7 +79,7 @@ def memory_budget() -> tuple[float | None, str]:
     available = available_memory()
     if available is None:
         return None, "the available memory is unknown"
-    return DEFAULT_FRACTION * available, (f"{DEFAULT_FRACTION:g} of the {_size(available)} available; set "
+    return DEFAULT_FRACTION * available, (f"{DEFAULT_FRACTION:g} of the {format_bytes(available)} available; set "
                                           f"{ENV_BUDGET} to change it")
 
 
@@ -84,13 +90,14 @@ def check_memory(problem: ConicProblem) -> float:
     if budget is not None and need > budget:
         orders = [c.order for c in problem.cones if c.kind is ConeKind.PSD_TRIANGLE]
         raise ProblemTooLarge(
-            f"the SOS program would need about {_size(need)} of memory to solve ({len(orders)} Gram blocks, the "
+            f"the SOS program would need about {format_bytes(need)} of memory to solve ({len(orders)} Gram blocks, the "
             f"largest of order {max(orders, default=0)}; {problem.A.nnz} constraint nonzeros), more than the budget "
-            f"of {_size(budget)} ({source})")
+            f"of {format_bytes(budget)} ({source})")
     return need
 
 
-def _size(value: float) -> str:
+def format_bytes(value: float) -> str:
+    """``value`` bytes in three significant digits of the largest unit that fits (``"36 GB"``)."""
     for unit, scale in (("TB", 2**40), ("GB", 2**30), ("MB", 2**20), ("KB", 2**10)):
         if value >= scale:
             return f"{value / scale:.3g} {unit}"

@@ -102,6 +102,40 @@ def local_problems(model: Model, approach: str, opts: CertificationOptions,
     return out
 
 
+def refuse_oversized_programs(problems) -> None:
+    """Raise :class:`~netbarrier.errors.ProblemTooLarge` (exit 2) before anything is built when the
+    barrier program of one of the local ``problems`` would not fit in the memory budget.
+
+    Each subsystem type's program size is estimated once from its polynomial maps
+    (:func:`~netbarrier.certificates.barrier.estimate_program_size`, milliseconds); the budget is
+    :func:`~netbarrier.conic.memory.memory_budget` (``--memory-budget`` or
+    ``NETBARRIER_MEMORY_BUDGET``, else half the memory available).  The estimate counts the main
+    Gram blocks only, a lower bound of the solve's memory, and applies to the Clarabel backend
+    (whose dense KKT blocks it measures); the compiled program is checked again before each solve.
+    """
+    from ..certificates.barrier import estimate_program_size
+    from ..conic.memory import format_bytes, memory_budget
+    from ..errors import ProblemTooLarge
+
+    budget, source = memory_budget()
+    if budget is None:
+        return
+    seen = set()
+    for p in problems:
+        key = (p.type_name, p.approach, p.options.kind)
+        if key in seen or p.options.solver != "clarabel":
+            continue
+        seen.add(key)
+        size = estimate_program_size(p.subsystem, p.estimator, p.controller, p.approach, p.options)
+        if size.memory_bytes > budget:
+            raise ProblemTooLarge(
+                f"certificate.degree = {p.options.degree}: the {p.options.kind} program of type {p.type_name!r} "
+                f"(approach {p.approach}) needs at least {format_bytes(size.memory_bytes)} of memory ("
+                f"{size.blocks} Gram block(s) of order {size.gram_order}: degree {size.degree} in "
+                f"{size.variables} variables), more than the budget of {format_bytes(budget)} ({source}); "
+                f"lower certificate.degree or raise the budget (--memory-budget)")
+
+
 def neighbour_deviation(network, names, epsilon: float) -> Box | None:
     """The box of ``w - wh = h1(x_j) - h1(xh_j)`` per internal input, over every edge of ``network`` into ``names``.
 
@@ -188,6 +222,7 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
         opts = replace(opts, input_bounds=True)  # a designed law is certified to stay in U
     kinds = [k for k in model.certificate.kinds if k in BARRIER_KINDS] or [CertificateKind.BARRIER]
     by_kind = [local_problems(model, approach, opts.for_search(kind=kind), controller) for kind in kinds]
+    refuse_oversized_programs([p for ps in by_kind for p in ps])
     outcomes, stats = solve_local_problems([p for ps in by_kind for p in ps], jobs, cluster, cache, progress)
     per_kind = [outcomes[k * len(by_kind[0]):(k + 1) * len(by_kind[0])] for k in range(len(kinds))]
     problems = by_kind[0]
