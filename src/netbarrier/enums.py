@@ -84,6 +84,14 @@ class RhoMode(StrEnum):
     ZERO = "zero"
 
 
+class BoundSide(StrEnum):
+    """Which side a printed bound must keep: ``UPPER`` (a failure bound, rounded up) or ``LOWER`` (a
+    safety bound, rounded down); see :func:`netbarrier.math.rounding.format_bound`."""
+
+    UPPER = "upper"
+    LOWER = "lower"
+
+
 class CompositionSemantics(StrEnum):
     """``SOUND_UNION``: the union bound over instances (SPEC 4, the guarantee); ``PAPER_MAX``: the
     paper's max-type formula, computed and labelled, never a guarantee (SPEC 4.1)."""
