@@ -31,7 +31,8 @@ def test_hand_checked_values():
     assert format_bound(0.12876, "upper", 4) == "0.1288" and format_bound(0.12876, "lower", 4) == "0.1287"
     assert format_bound(0.5, "upper", 6) == "0.5" and format_bound(0.25, "lower", 1) == "0.2"
     assert format_bound(1 - 1e-16, "lower", 17) == "0.99999999999999988"  # 0.999999999999999888977...; floor
-    assert format_bound(1e-300, "upper", 2) == "1e-300" and format_bound(123456.0, "upper", 3) == "1.24e+05"
+    assert format_bound(1e-300, "lower", 2) == "1e-300" and format_bound(1e-300, "upper", 2) == "1.1e-300"  # 1e-300 is 1.00000000000000002e-300
+    assert format_bound(123456.0, "upper", 3) == "1.24e+05"
     assert format_bound(0.0, "upper") == "0" and format_bound(1.0, "lower") == "1"
     assert format_bound(math.inf, "upper") == "inf"
 
