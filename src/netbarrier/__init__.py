@@ -6,13 +6,18 @@ The library API (imported lazily, so ``import netbarrier`` stays cheap)::
     import netbarrier as nb
     model = nb.load_model("examples/acc_platoon.toml")
     result = nb.run(model, nb.RunOptions(runs=200))
-    result.summary["guarantees"]          # every bound, its theorem and its event
+    result.guarantees                     # every bound (RunGuarantee), its theorem and its event
+    result.to_json()                      # summary.json; nb.RunResult.from_json reads it back
+
+    from netbarrier.interfaces.outputs import write_outputs
+    write_outputs(result, "out")          # figures, report.md, report.html, summary.json
 
 =====================================  ===============================================
 name                                   what it is
 =====================================  ===============================================
 ``load_model``, ``loads_model``        a model file (TOML) to a :class:`Model`
-``run``, ``RunOptions``, ``RunResult``  the whole job: certificates, compositions, Monte Carlo
+``run``, ``RunOptions``                the whole job: certificates, compositions, Monte Carlo
+``RunResult``                          what a run found (typed records; ``to_json``/``from_json``)
 ``certify_approach``                   local certificates of one approach and both compositions
 ``synthesize_local_barrier``,          one local barrier search (SPEC 2), validated
 ``BarrierOptions``
@@ -38,7 +43,7 @@ from .math import ParametricPolynomial, Polynomial, expectation, gaussian_moment
 
 _LAZY = {
     "load_model": "interfaces.model_file", "loads_model": "interfaces.model_file", "Model": "models.model",
-    "run": "orchestration.runner", "RunOptions": "orchestration.runner", "RunResult": "orchestration.runner",
+    "run": "orchestration.runner", "RunOptions": "orchestration.runner", "RunResult": "orchestration.result",
     "certify_approach": "orchestration.pipeline", "synthesize_local_barrier": "certificates.barrier",
     "BarrierOptions": "certificates.barrier", "simulate": "analysis.simulate", "find_witness": "analysis.witness",
     "Event": "theory.events", "certified_event": "theory.events", "verify_certificate": "validate.verify",

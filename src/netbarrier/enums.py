@@ -108,7 +108,9 @@ class CertificateStatus(StrEnum):
     no point to validate (an inaccurate infeasibility, unboundedness, a
     solver failure or limit, a worker that died); ``NO_USEFUL_BOUND``: the search stopped because
     no certificate of the program can give a bound below 1 (its objective's lower bound is already
-    ``>= lambda``; nothing was validated and no number is handed out).
+    ``>= lambda``; nothing was validated and no number is handed out); ``UNAVAILABLE``: the search
+    does not apply to the subsystem (an SPSF of a kind the system does not have, or a job that
+    raised).
     """
 
     VERIFIED = "verified"
@@ -116,6 +118,7 @@ class CertificateStatus(StrEnum):
     INFEASIBLE = "infeasible"
     SOLVER_FAILURE = "solver-failure"
     NO_USEFUL_BOUND = "no-useful-bound"
+    UNAVAILABLE = "unavailable"
 
 
 class GuaranteeStatus(StrEnum):
@@ -125,7 +128,8 @@ class GuaranteeStatus(StrEnum):
     ``NO_USEFUL_BOUND``: validated, but the bound is 1 or more; ``UNVERIFIED``: some certificate
     was not validated; ``REFUSED``: the composition does not apply; ``CONTRADICTED``: the Monte
     Carlo or a witness exceeded a verified bound (a bug, exit 3); ``SMALL_GAIN_VIOLATED`` and
-    ``COMPUTED_UNSOUND``: the paper-max formula's statuses.
+    ``COMPUTED_UNSOUND``: the paper-max formula's statuses; ``NOT_APPLICABLE``: the paper-max formula
+    needs what the certificates do not have (a static barrier, ``alpha > 0``, ``kappa~ < 1``).
     """
 
     VERIFIED = "verified"
@@ -135,3 +139,4 @@ class GuaranteeStatus(StrEnum):
     CONTRADICTED = "contradicted"
     SMALL_GAIN_VIOLATED = "small-gain-violated"
     COMPUTED_UNSOUND = "computed-unsound"
+    NOT_APPLICABLE = "not-applicable"

@@ -95,6 +95,13 @@ class EventFrequency:
                 "frequency": self.frequency, "clopper_pearson_upper": self.upper_bound,
                 "confidence": self.confidence}
 
+    @classmethod
+    def from_dict(cls, data: dict) -> "EventFrequency":
+        """The frequency :meth:`to_dict` wrote (the frequency and the upper bound follow from the count).
+
+        ``data`` is that dictionary."""
+        return cls(data["event"], data["description"], data["count"], data["runs"], data["confidence"])
+
 
 @dataclass(frozen=True, eq=False)
 class MonteCarloResult:

@@ -104,9 +104,9 @@ def _load(args):
 
 def _run(args) -> int:
     """validate -> local certificates -> compositions -> bounds -> Monte Carlo -> report."""
-    from pathlib import Path
-
-    from ..orchestration.runner import RunOptions, guarantee_text, run, write_outputs
+    from ..orchestration.runner import RunOptions, run
+    from .outputs import write_outputs
+    from .report import guarantee_text, what_to_try, why_trivial
 
     progress = _reporter(args.quiet)
     model = _load(args)
@@ -115,8 +115,7 @@ def _run(args) -> int:
                           f"distinct subsystems, horizon {model.horizon}")
     options = RunOptions(approaches=tuple(args.approach) if args.approach else None, domain=args.domain,
                          runs=args.runs, seed=args.seed, jobs=args.jobs, cluster=args.cluster, cache=_cache(args),
-                         synthesize=args.synthesize, refine_budget=args.refine_budget,
-                         out=Path(args.out) if args.out else None)
+                         synthesize=args.synthesize, refine_budget=args.refine_budget)
     bar = _bar(len(options.approaches or model.certificate.approaches) * len(model.distinct_subsystems()),
                "local problems", args.quiet)
     result = run(model, options, progress, bar)
@@ -125,23 +124,23 @@ def _run(args) -> int:
     if result.failure is not None:
         print(f"netbarrier: {result.failure}", file=sys.stderr)
         return 1
-    paths = write_outputs(result, args.out) if args.out else None
-    if progress and paths:
-        progress("report", f"{paths[0]} and {paths[1]} written")
+    written = write_outputs(result, args.out) if args.out else None
+    if written is not None:
+        result = written.result  # with its figures (and the errors of those that failed)
+    if progress and written:
+        progress("report", f"{written.report} and {written.summary} written")
     if not args.quiet:
-        from .report import what_to_try, why_trivial
-
-        for g in result.summary["guarantees"]:
-            print(f"[{g['approach']}] {g['semantics']:<11} {g['status']:<18} {guarantee_text(g)}  ({g['event']})")
-            if g["semantics"] == "sound-union":
-                for reason in why_trivial(g, result.summary)[:3]:
+        for g in result.guarantees:
+            print(f"[{g.approach}] {g.semantics:<11} {g.status:<18} {guarantee_text(g)}  ({g.event})")
+            if g.sound:
+                for reason in why_trivial(g, result)[:3]:
                     print(f"      why: {reason}")
-                for tip in what_to_try(g, result.summary)[:2]:
+                for tip in what_to_try(g, result)[:2]:
                     print(f"      try: {tip}")
-        if paths:
-            print(f"report: {paths[0]}\nsummary: {paths[1]}")
+        if written:
+            print(f"report: {written.report}\nsummary: {written.summary}")
     if args.json:
-        print(json.dumps(result.summary, default=str))
+        print(result.to_json(indent=None))
     if result.contradicted:
         approach, g = result.contradicted[0]
         print(f"netbarrier: internal error: the Monte Carlo contradicts the verified bound of approach {approach} "

@@ -13,7 +13,8 @@ returns the path of the PNG it saved:
   on its failure probability;
 * :func:`plot_barrier_levels`: the level sets of a barrier of two variables over ``X``.
 
-:func:`report_figures` draws the summary figures of a finished run.
+:func:`report_figures` draws the summary figures of a finished run
+(:class:`~netbarrier.orchestration.result.RunResult`) and :func:`run_figures` all of them.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..enums import Approach, CertificateKind
 from ..errors import ModelError
 from ..analysis.simulate import MonteCarloResult
 from ..models.systems import Subsystem, hat
@@ -472,47 +474,56 @@ def _slug(text: str) -> str:
     return out or "subsystem"
 
 
-def bracket_rows(data: dict) -> list:
-    """The rows of :func:`plot_brackets` from a run's summary: one per sound guarantee with a bracket.
+def bracket_rows(result) -> list:
+    """The rows of :func:`plot_brackets` from a run: one per sound guarantee with a bracket.
 
-    ``data`` is the run's summary (``summary.json``'s dictionary).
+    ``result`` is the run's :class:`~netbarrier.orchestration.result.RunResult`.
     """
     rows = []
-    for g in data.get("guarantees", []):
-        if g["semantics"] != "sound-union" or not g.get("bracket"):
+    for g in result.guarantees:
+        if not g.sound or not g.bracket:
             continue
-        lo, hi = g["bracket"]
-        mc = data.get("monte_carlo", {}).get(g["approach"], {}).get("events", {}).get(g["event_id"])
-        rows.append((f"{g['approach']}: {g['event_id']}", float(lo), float(hi), g["status"] == "verified",
-                     None if mc is None else float(mc["frequency"])))
+        lo, hi = g.bracket
+        block = result.monte_carlo.get(g.approach)
+        mc = None if block is None else block.events.get(g.event_id)
+        rows.append((f"{g.approach}: {g.event_id}", float(lo), float(hi), g.verified,
+                     None if mc is None else float(mc.frequency)))
     return rows
 
 
-def bound_series(reports) -> dict:
+def bound_series(result) -> dict:
     """``{approach: (N, mean delta_i, mean theta_i)}`` of the approaches whose local certificates
     all verified (the input of :func:`plot_bound_vs_n`).
 
-    ``reports`` are the run's approach reports (:class:`~netbarrier.orchestration.pipeline.ApproachReport`).
+    ``result`` is the run's :class:`~netbarrier.orchestration.result.RunResult` (its local
+    certificates and estimation-error bounds).
     """
+    def key(entry):
+        return entry.type_name, tuple(entry.parameters.items())
+
     series = {}
-    for rep in reports:
-        if not rep.locals or not all(r.verified for *_, r in rep.locals):
+    for approach in dict.fromkeys(result.approaches):
+        locs = [c for c in result.local_certificates if c.approach is approach]
+        if not locs or not all(c.verified for c in locs):
             continue
-        thetas = {(t, p): (s.theta.value if s.status == "verified" else 1.0) for t, p, s in rep.spsf}
-        n = sum(count for _, _, count, _ in rep.locals)
-        delta = sum(count * r.delta().value for _, _, count, r in rep.locals) / n
-        theta = sum(count * thetas.get((t, p), 0.0) for t, p, count, _ in rep.locals) / n
-        series[f"approach {rep.approach}"] = (n, delta, theta)
+        thetas = {key(s): (s.theta.value if s.verified else 1.0) for s in result.estimation_errors
+                  if s.approach is approach}
+        n = sum(c.instances for c in locs)
+        delta = sum(c.instances * c.delta_i for c in locs) / n
+        theta = sum(c.instances * thetas.get(key(c), 0.0) for c in locs) / n
+        series[f"approach {approach}"] = (n, delta, theta)
     return series
 
 
-def report_figures(data: dict, reports, model, out) -> tuple[dict, list]:
+def report_figures(result, out) -> tuple[dict, list]:
     """The summary figures of a run in ``out``: the brackets, the bound against N and the barrier
     level sets of each 2-D subsystem.  Returns ``({title: path}, errors)``: a figure that fails
     is left out and its error is listed (a figure never costs the run its certificates).
 
-    ``data`` is the run's summary dictionary, ``reports`` its approach reports, ``model`` the
-    parsed model (for the subsystems of the level-set plots) and ``out`` the output directory.
+    ``result`` is the run's :class:`~netbarrier.orchestration.result.RunResult` and ``out`` the
+    output directory.  The level sets need the barrier polynomials, which only the runtime fields
+    (``reports``, ``networks``, ``model``) carry: a result read back from JSON gets the brackets and
+    the bound against N only.
     """
     out = Path(out)
     figures, errors = {}, []
@@ -523,16 +534,16 @@ def report_figures(data: dict, reports, model, out) -> tuple[dict, list]:
         except Exception as exc:  # noqa: BLE001 - reported in the report's warnings
             errors.append(f"figure {title!r} failed: {type(exc).__name__}: {exc}")
 
-    rows = bracket_rows(data)
+    rows = bracket_rows(result)
     if rows:
         attempt("Failure-probability bracket per event", lambda: plot_brackets(rows, out / "brackets.png"))
-    series = bound_series(reports)
+    series = bound_series(result)
     if series:
         attempt("Sound bound against N", lambda: plot_bound_vs_n(series, out / "bound_vs_n.png"))
-    for rep in reports:
-        network = model.network(rep.controller)
+    for rep in result.reports:
+        network, approach = result.networks[rep.approach], Approach.parse(rep.approach, "approach")
         first = {}
-        for name, type_name, params in model.instances:
+        for name, type_name, params in result.model.instances:
             first.setdefault((type_name, params), name)
         for type_name, params, count, r in rep.locals:
             if not r.verified or (type_name, params) not in first:
@@ -543,19 +554,39 @@ def report_figures(data: dict, reports, model, out) -> tuple[dict, list]:
             label = type_name + ("" if not params else " " + ", ".join(f"{k}={v:g}" if isinstance(v, float)
                                                                          else f"{k}={v}" for k, v in params))
             c = r.constants
-            eps = r.options.epsilon if rep.approach == "B" else None
-            path = out / f"barrier_{rep.approach}_{_slug(label)}.png"
+            eps = r.options.epsilon if approach is Approach.B else None
+            path = out / f"barrier_{approach}_{_slug(label)}.png"
             if any(p == path for p in figures.values()):
                 continue
-            attempt(f"Approach {rep.approach}: barrier level sets, {label}",
-                    lambda r=r, sub=sub, c=c, eps=eps, path=path, label=label: plot_barrier_levels(
+            varying = CertificateKind.parse(r.options.kind, "kind") is CertificateKind.TIME_VARYING
+            attempt(f"Approach {approach}: barrier level sets, {label}",
+                    lambda r=r, sub=sub, c=c, eps=eps, path=path, label=label, varying=varying: plot_barrier_levels(
                         r.barrier, sub, path, c.initial_level, c.unsafe_level, eps,
-                        f"Approach {rep.approach} barrier over X: {label}"
-                        + (" (B_0 of the time-varying kind)" if getattr(r.options, "kind", "") == "time-varying"
-                           else "")))
-            if sum(1 for k in figures if k.startswith(f"Approach {rep.approach}: barrier")) >= 4:
+                        f"Approach {approach} barrier over X: {label}"
+                        + (" (B_0 of the time-varying kind)" if varying else "")))
+            if sum(1 for k in figures if k.startswith(f"Approach {approach}: barrier")) >= 4:
                 break  # a heterogeneous network draws the first few only
     return figures, errors
+
+
+def run_figures(result, out) -> tuple[dict, list]:
+    """Every figure of a run in ``out``: the summary figures (:func:`report_figures`) first, then
+    each controller's recorded runs (:func:`trajectory_figures`); ``({title: path}, errors)``.
+
+    ``result`` is the run's :class:`~netbarrier.orchestration.result.RunResult`; the runs come from
+    its runtime ``simulations`` and ``networks`` (none after ``from_json``).
+    """
+    out = Path(out)
+    trajectories, errors = {}, []
+    for approach, simulation in result.simulations.items():
+        network = result.networks[approach]
+        inst = network.instances[network.index(simulation.recorded)]
+        drawn, failed = trajectory_figures(simulation, inst.subsystem, out, approach)
+        trajectories.update(drawn)
+        errors += failed
+    figures, failed = report_figures(result, out)
+    figures.update(trajectories)
+    return figures, errors + failed
 
 
 def trajectory_figures(result: MonteCarloResult, subsystem: Subsystem, out, approach: str) -> tuple[dict, list]:

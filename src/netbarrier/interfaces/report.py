@@ -1,9 +1,12 @@
-"""Summary JSON and the Markdown/HTML reports of ``netbarrier run`` (edge layer: formatting only).
+"""The Markdown/HTML reports and the terminal words of a run (edge layer: formatting only).
 
+Everything here reads a :class:`~netbarrier.orchestration.result.RunResult` (its typed records;
+``summary.json`` is the result's own :meth:`~netbarrier.orchestration.result.RunResult.to_json`).
 ``report.html`` is the template ``templates/report.html`` (:class:`string.Template`) filled by
-:func:`html_report`: the summary card (:func:`summary_card`, also a notebook's view of a
-:class:`~netbarrier.orchestration.runner.RunResult`), the tables, the figures embedded as base64 PNG and the
-warnings last.  Every string that comes from the model is escaped; the page needs no network.
+:func:`html_report`: the summary card (:func:`summary_card`, also what a notebook shows:
+``IPython.display.HTML(summary_card(result))``), the tables, the figures embedded as base64 PNG
+and the warnings last.  Every string that comes from the model is escaped; the page needs no
+network.
 """
 
 from __future__ import annotations
@@ -15,68 +18,38 @@ import string
 from importlib import resources
 from pathlib import Path
 
-MEANING = {
-    "sound-union": "a lower bound on the probability that no subsystem becomes unsafe (and, in strict mode, "
-                   "none leaves its state set) within the horizon; it follows from local certificates that "
-                   "passed the independent validation, combined by a union bound (SPEC 4.2)",
-    "paper-max": "the paper's own composition (Thms 5.2/5.3); NOT a guarantee for noisy subsystems and it "
-                 "bounds the event that all subsystems are unsafe at once (SPEC 4.1); shown for comparison",
-}
+from ..enums import Approach, CertificateKind, CertificateStatus, CompositionSemantics, DomainMode, GuaranteeStatus
+from ..orchestration.result import MEANING, EstimationErrorBound, LocalCertificate
+
+__all__ = ["MEANING", "guarantee_text", "html_report", "markdown", "ordered_figures", "report_warnings",
+           "summary_card", "what_to_try", "why_trivial"]
 
 
-def summary(model, reports, monte_carlo, published, timings, domain, contradictions=None) -> dict:
-    """The summary JSON of a run; ``contradictions`` maps an approach to the records of
-    :func:`netbarrier.orchestration.pipeline.check_contradictions` (``published`` is None for other models).
+def guarantee_text(g) -> str:
+    """The number of one guarantee in words: a certified bound, the paper's formula, or why there is none.
 
-    Parameters
-    ----------
-    model : Model
-        The model run.
-    reports : sequence of ApproachReport
-        One per approach.
-    monte_carlo : dict
-        ``{approach: MonteCarloResult}``.
-    published : dict or None
-        The comparison with the paper's numbers (:func:`netbarrier.analysis.published.check_published`), None
-        for other models.
-    timings : dict
-        Seconds per phase (``synthesis_s``, ``certificates_s``, ...).
-    domain : {"strict", "assumed"}
-        The domain mode certified.
-    contradictions : dict, optional
-        ``{approach: records}`` of :func:`netbarrier.orchestration.pipeline.check_contradictions`.
-    """
-    contradictions = contradictions or {}
-    guarantees, subsystems, mc = [], [], {}
-    for rep in reports:
-        for g in rep.guarantees:
-            d = g.to_dict()
-            d["approach"] = rep.approach
-            d["meaning"] = MEANING[g.semantics]
-            guarantees.append(d)
-        for type_name, params, count, r in rep.locals:
-            entry = r.to_dict()
-            entry.update(type=type_name, parameters=dict(params), instances=count)
-            subsystems.append(entry)
-        for type_name, params, spsf in rep.spsf:
-            subsystems.append({"type": type_name, "parameters": dict(params), "approach": "B",
-                               "estimation_error": spsf.to_dict()})
-    for approach, result in monte_carlo.items():
-        block = result.to_dict()
-        block["contradictions"] = contradictions.get(approach, [])
-        mc[approach] = block
-    return {"model": model.name, "model_file": model.path, "model_text": model.summary(),
-            "instances": len(model.instances), "horizon": model.horizon,
-            "approach": [r.approach for r in reports],
-            "domain": domain, "guarantees": guarantees, "subsystems": subsystems, "monte_carlo": mc,
-            "published": published, "timings": timings}
+    ``g`` is one guarantee of the run (:class:`~netbarrier.orchestration.result.RunGuarantee`)."""
+    if g.status is GuaranteeStatus.SMALL_GAIN_VIOLATED and g.constants.get("cycle"):
+        cycle = g.constants["cycle"]
+        names = " -> ".join(cycle[:4] + (["..."] if len(cycle) > 4 else []) + cycle[:1])
+        return f"cycle {names} ({len(cycle)} instances) has gain {g.constants['max_cycle_gain']:.4g} >= 1"
+    if g.semantics is CompositionSemantics.PAPER_MAX:
+        value = g.paper_formula_safety
+        return "-" if value is None else (f"paper's formula gives safety {value:.6g} (failure "
+                                          f"{g.paper_formula_failure:.6g}; NOT a guarantee: SPEC 4.1)")
+    witness = g.witness
+    seen = "" if witness is None else f"; witnessed failure >= {witness.lower_bound:.3g} (statistical)"
+    if g.verified:
+        return (f"safety >= {g.safety_probability_lower_bound!r} (failure <= "
+                f"{g.failure_probability_upper_bound!r}, {g.theorem}{seen})")
+    return "no guarantee" + seen
 
 
-def _point(witness: dict) -> str:
+def _point(witness) -> str:
     """``(x0, xh0)`` of a witness's first point, as text."""
-    p = witness["points"][0]
-    names = p["states"] + p["estimates"]
-    return "(" + ", ".join(f"{n} = {v:.4g}" for n, v in zip(names, p["x0"] + p["xh0"])) + ")"
+    p = witness.points[0]
+    names = list(p.states) + p.estimates
+    return "(" + ", ".join(f"{n} = {v:.4g}" for n, v in zip(names, list(p.x0) + list(p.xh0))) + ")"
 
 
 def _fmt(value, digits=6):
@@ -87,84 +60,82 @@ def _fmt(value, digits=6):
     return str(value)
 
 
-def report_warnings(data: dict) -> list[str]:
+def report_warnings(result) -> list[str]:
     """Every warning of a run: the guarantees', unverified certificates, inputs, failed figures.
 
-    ``data`` is the run's summary dictionary."""
-    warnings = sorted({w for g in data.get("guarantees", []) for w in g["warnings"]})
-    for s in data.get("subsystems", []):
-        if s.get("status") == "no-useful-bound":
-            warnings.append(f"no certificate: {s['type']} approach {s['approach']}: {s['reason']}")
-        elif s.get("status") not in (None, "verified"):
-            warnings.append(f"unverified certificate: {s['type']} approach {s['approach']}: {s['reason']}")
-    return warnings + list(data.get("input_warnings", [])) + list(data.get("figure_errors", []))
+    ``result`` is the run's :class:`~netbarrier.orchestration.result.RunResult`."""
+    warnings = sorted({w for g in result.guarantees for w in g.warnings})
+    for s in result.local_certificates:
+        if s.status is CertificateStatus.NO_USEFUL_BOUND:
+            warnings.append(f"no certificate: {s.type_name} approach {s.approach}: {s.reason}")
+        elif not s.verified:
+            warnings.append(f"unverified certificate: {s.type_name} approach {s.approach}: {s.reason}")
+    return warnings + list(result.input_warnings) + list(result.figure_errors)
 
 
-def markdown(data: dict, figures: dict) -> str:
+def markdown(result) -> str:
     """``report.md``: the model, the guarantees table, the local certificates, the Monte Carlo and the warnings.
 
-    ``data`` is the run's summary dictionary and ``figures`` maps a title to a PNG path (linked
-    in the report's order, :func:`ordered_figures`).
+    ``result`` is the run's :class:`~netbarrier.orchestration.result.RunResult`; its ``figures``
+    (``{title: PNG path}``) are linked in the report's order (:func:`ordered_figures`).
     """
-    lines = [f"# netbarrier report: {data['model']}", "",
-             f"Model file `{data['model_file']}`, approaches {', '.join(data['approach'])}, domain mode "
-             f"`{data['domain']}`.", "", "## The model", "", "```", data.get("model_text", ""), "```", "",
+    lines = [f"# netbarrier report: {result.model_name}", "",
+             f"Model file `{result.model_file}`, approaches {', '.join(result.approaches)}, domain mode "
+             f"`{result.domain}`.", "", "## The model", "", "```", result.model_text, "```", "",
              "## Guarantees", "",
              "| approach | semantics | status | event | delta (barrier part) | theta (estimation part) | "
              "failure bound delta + theta | safety | witnessed failure (statistical) |",
              "|---|---|---|---|---|---|---|---|---|"]
-    for g in data["guarantees"]:
-        if g["semantics"] == "sound-union":
-            failure, safety = g["failure_probability_upper_bound"], g["safety_probability_lower_bound"]
+    for g in result.guarantees:
+        if g.sound:
+            failure, safety = g.failure_probability_upper_bound, g.safety_probability_lower_bound
             safety = "-" if safety is None else f">= {_fmt(safety)} (certified)"
         else:
-            failure, safety = g["paper_formula_failure"], g["paper_formula_safety"]
+            failure, safety = g.paper_formula_failure, g.paper_formula_safety
             safety = "-" if safety is None else f"{_fmt(safety)} (paper's formula, NOT a guarantee)"
-        witness = g.get("witness")
-        seen = "-" if not witness else f">= {witness['lower_bound']:.3g} from {_point(witness)}"
-        lines.append(f"| {g['approach']} | {g['semantics']} | {g['status']} | {g['event']} | {_fmt(g['delta'])} | "
-                     f"{_fmt(g['theta'])} | {_fmt(failure)} | {safety} | {seen} |")
+        seen = "-" if g.witness is None else f">= {g.witness.lower_bound:.3g} from {_point(g.witness)}"
+        lines.append(f"| {g.approach} | {g.semantics} | {g.status} | {g.event} | {_fmt(g.delta)} | "
+                     f"{_fmt(g.theta)} | {_fmt(failure)} | {safety} | {seen} |")
     lines += ["", "What each semantics means:", ""]
     lines += [f"* **{k}**: {v}." for k, v in MEANING.items()]
     lines += ["", "## Local certificates", "",
               "| type | approach | kind | instances | status | degree | gamma | psi_eff | delta_i | solve s |",
               "|---|---|---|---|---|---|---|---|---|---|"]
-    for s in data["subsystems"]:
-        if "status" in s:
-            lines.append(f"| {s['type']} | {s['approach']} | {s.get('kind', 'barrier')} | {s['instances']} | "
-                         f"{s['status']} | {s['degree']} | "
-                         f"{_fmt(s.get('gamma'))} | {_fmt(s.get('psi_effective'))} | {_fmt(s.get('delta_i'))} | "
-                         f"{s['solve_s']:.2f} |")
+    for s in result.subsystems:
+        if isinstance(s, LocalCertificate):
+            lines.append(f"| {s.type_name} | {s.approach} | {s.kind} | {s.instances} | "
+                         f"{s.status} | {s.degree} | "
+                         f"{_fmt(s.gamma)} | {_fmt(s.psi_effective)} | {_fmt(s.delta_i)} | "
+                         f"{s.solve_s:.2f} |")
         else:
-            e = s["estimation_error"]
-            lines.append(f"| {s['type']} | B | SPSF | | {e['status']} | 2 | eps_phi {_fmt(e['eps_phi'])} | "
-                         f"c {_fmt(e['c'])} | theta_i {_fmt((e['theta'] or {}).get('value'))} | |")
-    pub = data["published"]
+            lines.append(f"| {s.type_name} | B | SPSF | | {s.status} | 2 | eps_phi {_fmt(s.eps_phi)} | "
+                         f"c {_fmt(s.c)} | theta_i {_fmt(None if s.theta is None else s.theta.value)} | |")
+    pub = result.published
     lines += [] if pub is None else ["", "## The paper's printed numbers", "",
-              f"* Theorem 3.3 with the printed constants gives delta = {pub['delta']['value']:.5f}, i.e. "
-              f"{100 * pub['implied_safety_A']:.2f} % (printed {100 * pub['printed_safety_A']:.2f} %); this number "
+              f"* Theorem 3.3 with the printed constants gives delta = {pub.delta.value:.5f}, i.e. "
+              f"{100 * pub.implied_safety_A:.2f} % (printed {100 * pub.printed_safety_A:.2f} %); this number "
               f"rests on the paper-max composition.",
-              f"* Theorem 3.6 with the printed SSF constants gives theta = {pub['theta']['value']:.4f}, not the "
-              f"printed {pub['printed_theta']}; the printed {100 * pub['printed_safety_B']:.2f} % equals "
-              f"1 - delta - {pub['printed_theta']}.",
-              f"* The printed M fails its LMI: lambda_min = {pub['ssf_lmi_min_eigenvalue']:.3g}; the smallest "
-              f"feasible mu is {pub['smallest_feasible_mu']:.3f}; lambda_min(M) = {pub['M_min_eigenvalue']:.3g} "
-              f"supports eps(s) = {pub['supported_eps_coefficient']:.3g} s^2, not 0.3 s^2."]
+              f"* Theorem 3.6 with the printed SSF constants gives theta = {pub.theta.value:.4f}, not the "
+              f"printed {pub.printed_theta}; the printed {100 * pub.printed_safety_B:.2f} % equals "
+              f"1 - delta - {pub.printed_theta}.",
+              f"* The printed M fails its LMI: lambda_min = {pub.ssf_lmi_min_eigenvalue:.3g}; the smallest "
+              f"feasible mu is {pub.smallest_feasible_mu:.3f}; lambda_min(M) = {pub.M_min_eigenvalue:.3g} "
+              f"supports eps(s) = {pub.supported_eps_coefficient:.3g} s^2, not 0.3 s^2."]
     lines += ["", "## Monte Carlo versus bounds", ""]
-    for approach, mc in data["monte_carlo"].items():
-        lines += [f"Controller {approach}: {mc['runs']} runs of T = {mc['horizon']}.", "",
+    for approach, mc in result.monte_carlo.items():
+        lines += [f"Controller {approach}: {mc.runs} runs of T = {mc.horizon}.", "",
                   "| event | frequency | Clopper-Pearson upper (95 %) |", "|---|---|---|"]
-        for name, ev in mc["events"].items():
-            lines.append(f"| {name} | {ev['frequency']:.4g} | {ev['clopper_pearson_upper']:.4g} |")
-        for c in mc["contradictions"]:
-            verdict = "CONTRADICTED (a bug): no guarantee is given" if c["contradicted"] else "consistent"
-            lines.append(f"\n{c['semantics']} bound {c['bound']:.4g} vs `{c['event']}` frequency "
-                         f"{c['frequency']:.4g}: {verdict}.")
+        for name, ev in mc.events.items():
+            lines.append(f"| {name} | {ev.frequency:.4g} | {ev.upper_bound:.4g} |")
+        for c in mc.contradictions:
+            verdict = "CONTRADICTED (a bug): no guarantee is given" if c.contradicted else "consistent"
+            lines.append(f"\n{c.semantics} bound {c.bound:.4g} vs `{c.event}` frequency "
+                         f"{c.frequency:.4g}: {verdict}.")
         lines.append("")
-    if figures:
+    if result.figures:
         lines += ["## Figures", ""]
-        lines += [f"![{name}]({Path(path).name})" for name, path in ordered_figures(figures)]
-    warnings = report_warnings(data)
+        lines += [f"![{name}]({Path(path).name})" for name, path in ordered_figures(result.figures)]
+    warnings = report_warnings(result)
     if warnings:
         lines += ["", "## Warnings", ""] + [f"* {w}" for w in warnings]
     return "\n".join(lines) + "\n"
@@ -207,10 +178,13 @@ def _table(headers, rows, classes=None, compact=False) -> str:
     return f'<div class="tablewrap">{table}<thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table></div>'
 
 
-BADGES = {"verified": ("certified", "ok"), "no-useful-bound": ("no useful bound", "warn"),
-          "unverified": ("unverified", "bad"), "contradicted": ("CONTRADICTED", "bad"), "refused": ("refused", "bad"),
-          "computed-unsound": ("paper's formula", "muted"), "small-gain-violated": ("small-gain violated", "muted"),
-          "not-applicable": ("not applicable", "muted")}
+# keyed by the guarantee statuses; a certificate status of the same value finds the same badge
+BADGES = {GuaranteeStatus.VERIFIED: ("certified", "ok"),
+          GuaranteeStatus.NO_USEFUL_BOUND: ("no useful bound", "warn"),
+          GuaranteeStatus.UNVERIFIED: ("unverified", "bad"), GuaranteeStatus.CONTRADICTED: ("CONTRADICTED", "bad"),
+          GuaranteeStatus.REFUSED: ("refused", "bad"), GuaranteeStatus.COMPUTED_UNSOUND: ("paper's formula", "muted"),
+          GuaranteeStatus.SMALL_GAIN_VIOLATED: ("small-gain violated", "muted"),
+          GuaranteeStatus.NOT_APPLICABLE: ("not applicable", "muted")}
 
 
 def _badge(status, inline=False) -> str:
@@ -223,66 +197,69 @@ def _badge(status, inline=False) -> str:
     return f'<span class="badge {kind}">{_e(text)}</span>'
 
 
-def _instances(data: dict) -> int | None:
-    if data.get("instances") is not None:
-        return data["instances"]
-    first = (data.get("approach") or [None])[0]
-    counts = [s.get("instances") or 0 for s in data.get("subsystems", []) if "status" in s and s["approach"] == first]
+
+
+def _instances(result) -> int | None:
+    if result.instances is not None:
+        return result.instances
+    first = result.approaches[0] if result.approaches else None
+    counts = [s.instances or 0 for s in result.local_certificates if s.approach is first]
     return sum(counts) or None
 
 
-def _horizon(data: dict):
-    if data.get("horizon") is not None:
-        return data["horizon"]
-    for block in data.get("monte_carlo", {}).values():
-        return block.get("horizon")
+def _horizon(result):
+    if result.horizon is not None:
+        return result.horizon
+    for block in result.monte_carlo.values():
+        return block.horizon
     return None
 
 
-def _locals_of(data: dict, approach: str) -> list:
-    return [s for s in data.get("subsystems", []) if "status" in s and s["approach"] == approach]
+def _locals_of(result, approach) -> list:
+    return [s for s in result.local_certificates if s.approach is approach]
 
 
-def _spsf_of(data: dict, approach: str) -> list:
-    return [s for s in data.get("subsystems", []) if "estimation_error" in s and s["approach"] == approach]
+def _spsf_of(result, approach) -> list:
+    return [s for s in result.estimation_errors if s.approach is approach]
 
 
-def _label(entry: dict) -> str:
-    params = entry.get("parameters") or {}
+def _label(entry) -> str:
+    params = entry.parameters or {}
     extra = ", ".join(f"{k} = {_fmt(v, 4)}" for k, v in params.items())
-    return entry["type"] + (f" ({extra})" if extra else "")
+    return entry.type_name + (f" ({extra})" if extra else "")
 
 
-def why_trivial(g: dict, data: dict) -> list[str]:
+def why_trivial(g, result) -> list[str]:
     """Why a sound guarantee hands out no useful number, one plain sentence per cause (text).
 
-    ``g`` is one guarantee of the summary and ``data`` the summary itself."""
-    status, constants = g["status"], g.get("constants") or {}
-    if status == "refused":
+    ``g`` is one guarantee (:class:`~netbarrier.orchestration.result.RunGuarantee`) of the run
+    ``result`` (:class:`~netbarrier.orchestration.result.RunResult`)."""
+    status, constants = g.status, g.constants or {}
+    if status is GuaranteeStatus.REFUSED:
         return [f"refused: {p}" for p in constants.get("range_problems", [])]
-    if status == "unverified":
+    if status is GuaranteeStatus.UNVERIFIED:
         return [f"unverified local certificate {u}" for u in constants.get("unverified", [])]
-    if status == "contradicted":
-        return [w for w in g["warnings"] if w.startswith("CONTRADICTED")]
-    if status != "no-useful-bound":
+    if status is GuaranteeStatus.CONTRADICTED:
+        return [w for w in g.warnings if w.startswith("CONTRADICTED")]
+    if status is not GuaranteeStatus.NO_USEFUL_BOUND:
         return []
-    out, strict = [f"local search {u}" for u in constants.get("no_useful_bound", [])], data.get("domain") == "strict"
-    locs = _locals_of(data, g["approach"])
+    out = [f"local search {u}" for u in constants.get("no_useful_bound", [])]
+    strict = result.domain is DomainMode.STRICT
+    locs = _locals_of(result, g.approach)
     thetas = {}
-    for s in _spsf_of(data, g["approach"]):
-        e = s["estimation_error"]
-        value = (e.get("theta") or {}).get("value") if e.get("status") == "verified" else None
+    for s in _spsf_of(result, g.approach):
+        value = None if not s.verified or s.theta is None else s.theta.value
         thetas[_label(s)] = 1.0 if value is None else value
-        if e.get("status") != "verified":
-            out.append(f"{_label(s)}: no estimation-error bound, θ_i = 1 ({e.get('reason')})")
+        if not s.verified:
+            out.append(f"{_label(s)}: no estimation-error bound, θ_i = 1 ({s.reason})")
     total, barrier, local_useful, pair_useful = 0.0, 0.0, True, True
     for c in constants.get("per_certificate", []):
-        entry = locs[c["index"]] if c["index"] < len(locs) else {"type": "?", "degree": "?"}
-        name = _label(entry)
+        entry = locs[c["index"]] if c["index"] < len(locs) else None
+        name, degree = ("?", "?") if entry is None else (_label(entry), entry.degree)
         gamma, lam = c.get("gamma"), c.get("lambda")
         if gamma is not None and lam is not None and gamma >= lam:
             out.append(f"{name}: γ = {gamma:.6g} ≥ λ = {lam:.6g}, so the barrier cannot separate X_a from X_b"
-                       + (" and the exits" if strict else "") + f" at degree {entry.get('degree')}")
+                       + (" and the exits" if strict else "") + f" at degree {degree}")
         elif c["delta_i"] >= 1:
             out.append(f"{name}: δ_i = (γ + T·ψ_eff)/λ ≥ 1 (γ = {gamma:.4g}, "
                        f"ψ_eff = {c.get('psi_effective'):.4g})")
@@ -306,32 +283,33 @@ def why_trivial(g: dict, data: dict) -> list[str]:
     return out
 
 
-def what_to_try(g: dict, data: dict) -> list[str]:
-    """Short suggestions for a trivial or unverified sound guarantee ``g`` of the summary ``data`` (text)."""
-    reasons = " ".join(why_trivial(g, data))
+def what_to_try(g, result) -> list[str]:
+    """Short suggestions for a trivial or unverified sound guarantee ``g`` (a
+    :class:`~netbarrier.orchestration.result.RunGuarantee`) of the run ``result`` (text)."""
+    reasons = " ".join(why_trivial(g, result))
     tips = []
     if "cannot separate" in reasons:
         tips.append('a higher certificate.degree' + (', or domain = "assumed" (exits not certified)'
-                                                     if data.get("domain") == "strict" else ""))
+                                                     if result.domain is DomainMode.STRICT else ""))
     if "θ_i = 1" in reasons and "initial" in reasons:
         tips.append("bound the initial estimation error with sets.initial_error")
     if "union bound" in reasons and "useful up to" in reasons:
         tips.append("fewer instances, or a smaller local δ_i")
-    if g["status"] == "unverified":
+    if g.status is GuaranteeStatus.UNVERIFIED:
         tips.append("see the local certificates table for the failing condition")
     return tips
 
 
-def _best_sound(data: dict) -> list:
+def _best_sound(result) -> list:
     """Per (approach, event) the sound guarantee with the smallest verified failure bound."""
     best: dict = {}
-    for g in data.get("guarantees", []):
-        if g["semantics"] != "sound-union":
+    for g in result.guarantees:
+        if not g.sound:
             continue
-        key = (g["approach"], g["event_id"])
+        key = (g.approach, g.event_id)
         old = best.get(key)
-        value = g["failure_probability_upper_bound"] if g["status"] == "verified" else None
-        old_value = None if old is None or old["status"] != "verified" else old["failure_probability_upper_bound"]
+        value = g.failure_probability_upper_bound if g.verified else None
+        old_value = None if old is None or not old.verified else old.failure_probability_upper_bound
         if old is None or (value is not None and (old_value is None or value < old_value)):
             best[key] = g
     return list(best.values())
@@ -349,109 +327,111 @@ def _bracket_bar(lo: float, hi: float, certified: bool) -> str:
             '<span>0</span><span>failure probability</span><span>1</span></div>')
 
 
-def _verdict(g: dict, data: dict) -> str:
+def _verdict(g, result) -> str:
     """One approach's block of the summary card (inline styles: it also shows in notebooks)."""
     muted = "color:#5b6472;font-size:13px"
-    parts = [f'<div style="font-weight:600;font-size:15px">Approach {_e(g["approach"])} {_badge(g["status"], True)}'
-             f'</div><div style="{muted}">Event: {_e(g["event"])}</div>']
-    if g["status"] == "verified":
+    parts = [f'<div style="font-weight:600;font-size:15px">Approach {_e(g.approach)} {_badge(g.status, True)}'
+             f'</div><div style="{muted}">Event: {_e(g.event)}</div>']
+    if g.verified:
         parts.append(f'<div style="margin-top:4px">Certified: the failure probability is at most '
-                     f'<b>{_num(g["failure_probability_upper_bound"], 6)}</b>, so the safety probability is at least '
-                     f'<b>{_num(g["safety_probability_lower_bound"], 6)}</b> ({_e(g.get("theorem"))}).</div>')
+                     f'<b>{_num(g.failure_probability_upper_bound, 6)}</b>, so the safety probability is at least '
+                     f'<b>{_num(g.safety_probability_lower_bound, 6)}</b> ({_e(g.theorem)}).</div>')
     else:
         parts.append('<div style="margin-top:4px"><b>No guarantee</b>: nothing below 1 is certified for this '
                      'event.</div>')
-    bracket, witness = g.get("bracket"), g.get("witness")
+    bracket, witness = g.bracket, g.witness
     if bracket:
         lo, hi = bracket
-        if not witness:
+        if witness is None:
             seen = f"at least <b>{_num(lo)}</b>"
-        elif witness["count"] == 0:
-            seen = (f"at least <b>0</b> (no failure in {witness['runs']} runs from the worst initial pair the "
+        elif witness.count == 0:
+            seen = (f"at least <b>0</b> (no failure in {witness.runs} runs from the worst initial pair the "
                     f"witness search found, {_e(_point(witness))})")
         else:
-            seen = (f"at least <b>{_num(lo)}</b>, witnessed (a statistical {100 * witness['confidence']:.1f} % "
-                    f"Clopper-Pearson lower bound: {witness['count']}/{witness['runs']} runs from "
+            seen = (f"at least <b>{_num(lo)}</b>, witnessed (a statistical {100 * witness.confidence:.1f} % "
+                    f"Clopper-Pearson lower bound: {witness.count}/{witness.runs} runs from "
                     f"{_e(_point(witness))} failed; not a guarantee)")
-        upper = (f"at most <b>{_num(hi, 6)}</b>, certified" if g["status"] == "verified"
+        upper = (f"at most <b>{_num(hi, 6)}</b>, certified" if g.verified
                  else "at most 1 (nothing certified)")
         parts.append(f'<div style="margin-top:4px">Bracket: the failure probability is {seen}, and {upper}.</div>')
-        parts.append(_bracket_bar(lo, hi, g["status"] == "verified"))
-    for reason in why_trivial(g, data):
+        parts.append(_bracket_bar(lo, hi, g.verified))
+    for reason in why_trivial(g, result):
         parts.append(f'<div style="{muted}">Why: {_e(reason)}</div>')
-    tips = what_to_try(g, data)
+    tips = what_to_try(g, result)
     if tips:
         parts.append(f'<div style="{muted}">Try: {_e("; ".join(tips))}.</div>')
-    paper = [p for p in data.get("guarantees", []) if p["semantics"] == "paper-max" and p["approach"] == g["approach"]]
+    paper = [p for p in result.guarantees if p.semantics is CompositionSemantics.PAPER_MAX and p.approach is g.approach]
     for p in paper:
-        if p.get("paper_formula_safety") is not None:
+        if p.paper_formula_safety is not None:
             parts.append(f'<div style="{muted}">Paper-max, for comparison only (NOT a guarantee; bounds the '
                          f'product event "all unsafe at once"): the paper\'s formula gives failure '
-                         f'{_num(p["paper_formula_failure"])}, safety {_num(p["paper_formula_safety"])}.</div>')
+                         f'{_num(p.paper_formula_failure)}, safety {_num(p.paper_formula_safety)}.</div>')
         else:
-            status = BADGES.get(p["status"], (p["status"],))[0]
+            status = BADGES.get(p.status, (p.status,))[0]
             parts.append(f'<div style="{muted}">Paper-max (not a guarantee): {_e(status)}'
-                         f'{_e(": " + p["constants"]["reason"]) if p.get("constants", {}).get("reason") else ""}.'
+                         f'{_e(": " + p.constants["reason"]) if p.constants.get("reason") else ""}.'
                          '</div>')
     return ('<div style="border-top:1px solid #d9dee5;padding:10px 0 4px;margin-top:8px">' + "".join(parts)
             + "</div>")
 
 
-DOMAIN_MEANING = {"strict": "strict (leaving the state set X counts as a failure)",
-                  "assumed": "assumed (exits from X are not certified; the bound is on failing before any exit)"}
+DOMAIN_MEANING = {DomainMode.STRICT: "strict (leaving the state set X counts as a failure)",
+                  DomainMode.ASSUMED: "assumed (exits from X are not certified; the bound is on failing before any "
+                                      "exit)"}
 
 
-def summary_card(data: dict) -> str:
+def summary_card(result) -> str:
     """The summary card of a run (HTML with inline styles, so a notebook shows it as the report
-    does): model, N, T, domain mode and, per approach, its best sound guarantee per event with
-    its bracket in words, why a bound is trivial, and the paper-max number labelled as such.
+    does, ``IPython.display.HTML(summary_card(result))``): model, N, T, domain mode and, per
+    approach, its best sound guarantee per event with its bracket in words, why a bound is
+    trivial, and the paper-max number labelled as such.
 
-    ``data`` is the run's summary dictionary.
+    ``result`` is the run's :class:`~netbarrier.orchestration.result.RunResult`.
     """
     box = ('font-family:system-ui,-apple-system,\'Segoe UI\',Roboto,\'DejaVu Sans\',Arial,sans-serif;'
            'border:1px solid #c9d1dc;border-radius:8px;padding:14px 18px;background:#fbfcfe;color:#1d2430;'
            'max-width:1100px;line-height:1.45')
-    title = f'<div style="font-size:18px;font-weight:700">netbarrier: {_e(data.get("model"))}</div>'
-    if data.get("failure"):
+    title = f'<div style="font-size:18px;font-weight:700">netbarrier: {_e(result.model_name)}</div>'
+    if result.failure:
         return (f'<div class="nb-card" style="{box}">{title}<div style="color:#a11d1d;margin-top:6px">'
-                f'{_e(data["failure"])}</div></div>')
-    n, horizon = _instances(data), _horizon(data)
-    types = {s["type"] for s in data.get("subsystems", []) if "status" in s}
-    distinct = len({(s["type"], tuple(sorted((s.get("parameters") or {}).items()))) for s in _locals_of(
-        data, (data.get("approach") or [None])[0])})
-    facts = [("Model", f'{_e(data.get("model"))} <span style="color:#5b6472">({_e(data.get("model_file"))})</span>'),
+                f'{_e(result.failure)}</div></div>')
+    n, horizon = _instances(result), _horizon(result)
+    types = {s.type_name for s in result.local_certificates}
+    first = result.approaches[0] if result.approaches else None
+    distinct = len({(s.type_name, tuple(sorted((s.parameters or {}).items()))) for s in _locals_of(result, first)})
+    facts = [("Model", f'{_e(result.model_name)} <span style="color:#5b6472">({_e(result.model_file)})</span>'),
              ("Instances N", f"{_num(n)} ({distinct} distinct subsystem{'s' if distinct != 1 else ''} of "
                              f"{len(types)} type{'s' if len(types) != 1 else ''})" if n is not None else "&ndash;"),
              ("Horizon T", f"{_num(horizon)} steps"),
-             ("Domain mode", _e(DOMAIN_MEANING.get(data.get("domain"), data.get("domain")))),
-             ("Approaches", _e(", ".join(data.get("approach", []))))]
+             ("Domain mode", _e(DOMAIN_MEANING.get(result.domain, result.domain))),
+             ("Approaches", _e(", ".join(result.approaches)))]
     grid = "".join(f'<div style="color:#5b6472;font-size:13px">{k}</div><div>{v}</div>' for k, v in facts)
-    blocks = "".join(_verdict(g, data) for g in _best_sound(data))
+    blocks = "".join(_verdict(g, result) for g in _best_sound(result))
     return (f'<div class="nb-card" style="{box}">{title}'
             f'<div style="display:grid;grid-template-columns:max-content 1fr;gap:2px 16px;margin-top:8px">{grid}</div>'
             f'{blocks}</div>')
 
 
-def _guarantees_table(data: dict) -> str:
+def _guarantees_table(result) -> str:
     rows, classes = [], []
-    for g in data["guarantees"]:
-        if g["semantics"] == "sound-union":
-            failure = _num(g["failure_probability_upper_bound"], 6)
-            safety = "&ndash;" if g["safety_probability_lower_bound"] is None else \
-                f"&ge; {_num(g['safety_probability_lower_bound'], 6)}<br><small>certified</small>"
+    for g in result.guarantees:
+        if g.sound:
+            failure = _num(g.failure_probability_upper_bound, 6)
+            safety = "&ndash;" if g.safety_probability_lower_bound is None else \
+                f"&ge; {_num(g.safety_probability_lower_bound, 6)}<br><small>certified</small>"
         else:
-            failure = _num(g["paper_formula_failure"], 6)
-            safety = "&ndash;" if g["paper_formula_safety"] is None else \
-                f"{_num(g['paper_formula_safety'], 6)}<br><small>paper's formula, NOT a guarantee</small>"
-        witness = g.get("witness")
-        seen = "&ndash;" if not witness else (f"&ge; {_num(witness['lower_bound'], 3)} ({witness['count']}/"
-                                               f"{witness['runs']} runs)<br><small>from {_e(_point(witness))}</small>")
-        bracket = "&ndash;" if not g.get("bracket") else f"[{_num(g['bracket'][0])}, {_num(g['bracket'][1], 6)}]"
-        rows.append([_e(g["approach"]), _e(g["semantics"]), ("text", f"{_e(g['event'])}<br><small><code>"
-                                                                   f"{_e(g.get('event_id'))}</code></small>"),
-                     _badge(g["status"]), ("num", _num(g["delta"])), ("num", _num(g["theta"])), ("num", failure),
+            failure = _num(g.paper_formula_failure, 6)
+            safety = "&ndash;" if g.paper_formula_safety is None else \
+                f"{_num(g.paper_formula_safety, 6)}<br><small>paper's formula, NOT a guarantee</small>"
+        witness = g.witness
+        seen = "&ndash;" if witness is None else (f"&ge; {_num(witness.lower_bound, 3)} ({witness.count}/"
+                                                   f"{witness.runs} runs)<br><small>from {_e(_point(witness))}</small>")
+        bracket = "&ndash;" if not g.bracket else f"[{_num(g.bracket[0])}, {_num(g.bracket[1], 6)}]"
+        rows.append([_e(g.approach), _e(g.semantics), ("text", f"{_e(g.event)}<br><small><code>"
+                                                                 f"{_e(g.event_id)}</code></small>"),
+                     _badge(g.status), ("num", _num(g.delta)), ("num", _num(g.theta)), ("num", failure),
                      safety, seen, ("num", bracket)])
-        classes.append("certified" if g["semantics"] == "sound-union" and g["status"] == "verified" else None)
+        classes.append("certified" if g.sound and g.verified else None)
     meaning = "".join(f"<li><b>{_e(k)}</b>: {_e(v)}.</li>" for k, v in MEANING.items())
     return (_table(["approach", "semantics", "event", "status", "&delta; barrier", "&theta; estimation",
                     "failure &le; &delta; + &theta;", "safety", "witnessed failure (statistical)",
@@ -461,7 +441,7 @@ def _guarantees_table(data: dict) -> str:
             + f'<p class="note">What each semantics means:</p><ul class="note">{meaning}</ul>')
 
 
-KINDS = {"A": "B(x, x&#770;)", "B": "B(x&#770;) + SPSF"}
+KINDS = {Approach.A: "B(x, x&#770;)", Approach.B: "B(x&#770;) + SPSF"}
 KINDS_NOTE = ("Certificate kinds: approach A certifies a barrier B(x, x&#770;) on state&ndash;estimate pairs; "
               "approach B a barrier B(x&#770;) on the estimate plus an SPSF that bounds x &minus; x&#770; "
               "(&theta;<sub>i</sub>). &delta;<sub>i</sub> = (&gamma; + T &psi;<sub>eff</sub>)/&lambda; is the local "
@@ -469,19 +449,18 @@ KINDS_NOTE = ("Certificate kinds: approach A certifies a barrier B(x, x&#770;) o
 MAX_ROWS_PER_TYPE = 25
 
 
-def _binding(entry: dict, data: dict) -> str:
+def _binding(entry, result) -> str:
     """Which condition binds: the validator's reason when trivial or unverified, the union bound
     when the local bound is useful but ``N delta_i`` is not."""
-    reason = entry.get("reason") or ""
-    if entry["status"] != "verified":
-        cond = entry.get("infeasible_condition")
+    reason = entry.reason or ""
+    if not entry.verified:
+        cond = entry.infeasible_condition
         return _e(reason + (f" (condition: {cond})" if cond else ""))
-    if entry.get("useful") is False:
+    if entry.useful is False:
         return _e(reason.split("but ", 1)[-1] if "but " in reason else reason)
-    g = next((g for g in data.get("guarantees", []) if g["semantics"] == "sound-union"
-              and g["approach"] == entry["approach"]), None)
-    if g is not None and g["status"] == "no-useful-bound":
-        reasons = why_trivial(g, data)
+    g = next((g for g in result.guarantees if g.sound and g.approach is entry.approach), None)
+    if g is not None and g.status is GuaranteeStatus.NO_USEFUL_BOUND:
+        reasons = why_trivial(g, result)
         parts = []
         if any(w.startswith(_label(entry) + ": no estimation-error") for w in reasons):
             parts.append("&theta;<sub>i</sub> = 1 (no estimation-error bound, below)")
@@ -490,47 +469,46 @@ def _binding(entry: dict, data: dict) -> str:
     return "none: &delta;<sub>i</sub> &lt; 1"
 
 
-def _certificates_section(data: dict) -> str:
+def _certificates_section(result) -> str:
     by_type: dict = {}
-    for s in data.get("subsystems", []):
-        by_type.setdefault(s["type"], []).append(s)
+    for s in result.subsystems:
+        by_type.setdefault(s.type_name, []).append(s)
     out = []
     for type_name, entries in by_type.items():
-        locs = [s for s in entries if "status" in s]
-        spsf = [s for s in entries if "estimation_error" in s]
-        count = sum(s.get("instances") or 0 for s in locs if s["approach"] == locs[0]["approach"]) if locs else 0
+        locs = [s for s in entries if isinstance(s, LocalCertificate)]
+        spsf = [s for s in entries if isinstance(s, EstimationErrorBound)]
+        count = sum(s.instances or 0 for s in locs if s.approach is locs[0].approach) if locs else 0
         out.append(f"<h3>Type {_e(type_name)} <span class=\"note\">({_num(count)} instances)</span></h3>")
-        shown = sorted(locs, key=lambda s: (s["approach"], -(s.get("delta_i") if s.get("delta_i") is not None
-                                                             else 2.0)))
+        shown = sorted(locs, key=lambda s: (s.approach, -(s.delta_i if s.delta_i is not None else 2.0)))
         per_approach: dict = {}
         for s in shown:
-            per_approach.setdefault(s["approach"], []).append(s)
+            per_approach.setdefault(s.approach, []).append(s)
         rows, hidden = [], []
         for approach, group in per_approach.items():
             rows += group[:MAX_ROWS_PER_TYPE]
             if len(group) > MAX_ROWS_PER_TYPE:
-                deltas = [s["delta_i"] for s in group if s.get("delta_i") is not None]
+                deltas = [s.delta_i for s in group if s.delta_i is not None]
                 hidden.append(f"approach {approach}: {len(group) - MAX_ROWS_PER_TYPE} more distinct parameter sets "
                               f"not shown (worst first; all are in summary.json)"
                               + (f"; δ_i from {min(deltas):.4g} to {max(deltas):.4g}" if deltas else ""))
-        has_params = any(s.get("parameters") for s in rows)
+        has_params = any(s.parameters for s in rows)
         table = []
         for s in rows:
-            kind = KINDS.get(s["approach"], _e(s["approach"]))
-            if s.get("kind") and s["kind"] != "barrier":
-                kind += f"<br><small>{_e(s['kind'])}" + (" B<sub>0</sub>..B<sub>T</sub>" if s["kind"] == "time-varying"
-                                                         else "") + "</small>"
-            row = [_e(s["approach"]), ("nowrap", kind)]
+            kind = KINDS.get(s.approach, _e(s.approach))
+            if s.kind is not CertificateKind.BARRIER:
+                kind += f"<br><small>{_e(s.kind)}" + (" B<sub>0</sub>..B<sub>T</sub>"
+                                                       if s.kind is CertificateKind.TIME_VARYING else "") + "</small>"
+            row = [_e(s.approach), ("nowrap", kind)]
             if has_params:
-                row.append(_e(", ".join(f"{k} = {_fmt(v, 4)}" for k, v in (s.get("parameters") or {}).items())))
-            row += [("num", _num(s.get("instances"))), _badge(s["status"] if s.get("useful", True) else
-                                                               "no-useful-bound") if s["status"] == "verified"
-                    else _badge(s["status"]),
-                    ("num", _num(s.get("degree"))), ("num", _num(s.get("kappa"))), ("num", _num(s.get("gamma"), 6)),
-                    ("num", _num(s.get("lambda"))), ("num", _num(s.get("psi"))), ("num", _num(s.get("psi_effective"))),
-                    ("num", _num(s.get("delta_i"))), ("text", _binding(s, data)),
-                    ("num", f"{s.get('build_s', 0):.2f} / {s.get('solve_s', 0):.2f} / {s.get('verify_s', 0):.2f}"
-                            f"<br><small>{_e((s.get('solver') or {}).get('solver', ''))}</small>")]
+                row.append(_e(", ".join(f"{k} = {_fmt(v, 4)}" for k, v in (s.parameters or {}).items())))
+            row += [("num", _num(s.instances)),
+                    (_badge(s.status if s.useful else CertificateStatus.NO_USEFUL_BOUND) if s.verified
+                     else _badge(s.status)),
+                    ("num", _num(s.degree)), ("num", _num(s.kappa)), ("num", _num(s.gamma, 6)),
+                    ("num", _num(s.lam)), ("num", _num(s.psi)), ("num", _num(s.psi_effective)),
+                    ("num", _num(s.delta_i)), ("text", _binding(s, result)),
+                    ("num", f"{s.build_s:.2f} / {s.solve_s:.2f} / {s.verify_s:.2f}"
+                            f"<br><small>{_e((s.solver or {}).get('solver', ''))}</small>")]
             table.append(row)
         headers = ["approach", "certificate"] + (["parameters"] if has_params else []) + [
             "instances", "status", "deg", "&kappa;", "&gamma; initial", "&lambda; unsafe",
@@ -541,13 +519,12 @@ def _certificates_section(data: dict) -> str:
         if spsf:
             rows = []
             for s in spsf[:MAX_ROWS_PER_TYPE]:
-                e = s["estimation_error"]
-                theta = (e.get("theta") or {}).get("value")
-                rows.append([_e(_label(s)), _badge(e["status"]), ("num", _num(e.get("epsilon"))),
-                             ("num", _num(e.get("eps_phi"))), ("num", _num(e.get("mu"))),
-                             ("num", _num(e.get("varrho"))), ("num", _num(e.get("c"))),
+                theta = None if s.theta is None else s.theta.value
+                rows.append([_e(_label(s)), _badge(s.status), ("num", _num(s.epsilon)),
+                             ("num", _num(s.eps_phi)), ("num", _num(s.mu)),
+                             ("num", _num(s.varrho)), ("num", _num(s.c)),
                              ("num", _num(theta) if theta is not None else "1 (no bound)"),
-                             ("wide", _e(e.get("reason")))])
+                             ("wide", _e(s.reason))])
             out.append("<p class=\"note\">Approach B's estimation-error bound (SPSF, Theorem 3.6): "
                        "&theta;<sub>i</sub> bounds P(|x &minus; x&#770;| reaches &epsilon; within T).</p>")
             out.append(_table(["subsystem", "status", "&epsilon;", "&epsilon;<sub>&phi;</sub>", "&mu;", "&varrho;",
@@ -555,33 +532,32 @@ def _certificates_section(data: dict) -> str:
     return "".join(out) or '<p class="note">No local certificates.</p>'
 
 
-def _monte_carlo_section(data: dict) -> str:
-    mc = data.get("monte_carlo", {})
+def _monte_carlo_section(result) -> str:
+    mc = result.monte_carlo
     if not mc:
         return '<p class="note">No Monte Carlo.</p>'
     approaches = list(mc)
-    certified = {(g["approach"], g["event_id"]): g for g in data.get("guarantees", [])
-                 if g["semantics"] == "sound-union"}
+    certified = {(g.approach, g.event_id): g for g in result.guarantees if g.sound}
     first = mc[approaches[0]]
-    intro = (f'<p class="note">{_num(first["runs"])} runs of T = {_num(first["horizon"])} per controller, '
+    intro = (f'<p class="note">{_num(first.runs)} runs of T = {_num(first.horizon)} per controller, '
              f"initial pairs drawn from I0. Highlighted: the event each approach certifies, with its bound. "
              f"Each frequency comes with its count and one-sided 95 % Clopper-Pearson upper bound.</p>")
-    events = list(first["events"])
+    events = list(first.events)
     rows, classes = [], []
     for name in events:
-        row = [("wide", f'{_e(first["events"][name]["description"])}<br><small><code>{_e(name)}</code></small>')]
+        row = [("wide", f'{_e(first.events[name].description)}<br><small><code>{_e(name)}</code></small>')]
         hot = False
         for a in approaches:
-            ev = mc[a]["events"].get(name)
+            ev = mc[a].events.get(name)
             if ev is None:
                 row += ["&ndash;", "&ndash;"]
                 continue
             g = certified.get((a, name))
             hot = hot or g is not None
-            bound = "" if g is None else (f"<b>{_num(g['failure_probability_upper_bound'], 4)}</b>"
-                                          if g["status"] == "verified" else "none (1)")
-            row += [("num", f"{_num(ev['frequency'])} <small>({ev['count']}/{ev['runs']}; &le; "
-                            f"{_num(ev['clopper_pearson_upper'])})</small>"), ("num", bound)]
+            bound = "" if g is None else (f"<b>{_num(g.failure_probability_upper_bound, 4)}</b>"
+                                          if g.verified else "none (1)")
+            row += [("num", f"{_num(ev.frequency)} <small>({ev.count}/{ev.runs}; &le; "
+                            f"{_num(ev.upper_bound)})</small>"), ("num", bound)]
         rows.append(row)
         classes.append("certified" if hot else None)
     headers = ["event"]
@@ -591,12 +567,12 @@ def _monte_carlo_section(data: dict) -> str:
     out = [intro, _table(headers, rows, classes)]
     checks = []
     for a in approaches:
-        for c in mc[a].get("contradictions", []):
-            verdict = _badge("contradicted") + " a bug or a violated assumption: no guarantee is given" \
-                if c["contradicted"] else _badge("verified").replace("certified", "consistent")
-            checks.append([_e(a), _e(c.get("source", "Monte Carlo")), f"<code>{_e(c['event'])}</code>",
-                           ("num", _num(c["bound"])), ("num", _num(c["frequency"])),
-                           ("num", _num(c.get("clopper_pearson_lower_99_9"))), verdict])
+        for c in mc[a].contradictions:
+            verdict = _badge(GuaranteeStatus.CONTRADICTED) + " a bug or a violated assumption: no guarantee is given" \
+                if c.contradicted else _badge(GuaranteeStatus.VERIFIED).replace("certified", "consistent")
+            checks.append([_e(a), _e(c.source or "Monte Carlo"), f"<code>{_e(c.event)}</code>",
+                           ("num", _num(c.bound)), ("num", _num(c.frequency)),
+                           ("num", _num(c.clopper_pearson_lower_99_9)), verdict])
     out.append("<h3>Contradiction check</h3>")
     if checks:
         out.append('<p class="note">Each verified bound against the 99.9 % Clopper-Pearson lower bound of its own '
@@ -608,31 +584,31 @@ def _monte_carlo_section(data: dict) -> str:
     return "".join(out)
 
 
-def _timings_section(data: dict) -> str:
-    t = data.get("timings", {})
+def _timings_section(result) -> str:
     names = {"synthesis_s": "controller synthesis", "certificates_s": "local certificates and composition",
              "monte_carlo_s": "Monte Carlo", "witness_s": "witness search", "total_s": "total"}
-    rows = [[_e(names.get(k, k)), ("num", f"{v:.2f}")] for k, v in t.items() if isinstance(v, (int, float))]
+    items = [] if result.timings is None else result.timings.items()
+    rows = [[_e(names.get(k, k)), ("num", f"{v:.2f}")] for k, v in items if isinstance(v, (int, float))]
     out = _table(["phase", "seconds"], rows, compact=True)
-    lp = data.get("local_problems", {})
+    lp = result.local_problems
     if lp:
         out += _table(["approach", "problems", "distinct", "from the cache", "solved", "raised", "seconds"],
-                      [[_e(a), ("num", _num(s.get("problems"))), ("num", _num(s.get("distinct"))),
-                        ("num", _num(s.get("cache_hits"))), ("num", _num(s.get("solved"))),
-                        _e(", ".join(s.get("raised") or []) or "none"), ("num", f"{s.get('seconds', 0):.2f}")]
+                      [[_e(a), ("num", _num(s.problems)), ("num", _num(s.distinct)),
+                        ("num", _num(s.cache_hits)), ("num", _num(s.solved)),
+                        _e(", ".join(s.raised or []) or "none"), ("num", f"{s.seconds:.2f}")]
                        for a, s in lp.items()], compact=True)
     return out
 
 
-def _synthesis_section(data: dict) -> str:
-    records = data.get("synthesis") or []
+def _synthesis_section(result) -> str:
+    records = result.synthesis
     if not records:
         return ""
     rows = []
     for r in records:
-        ref = r.get("refinement") or {}
+        ref = r.refinement or {}
         best = ref.get("best") or {}
-        rows.append([_e(r.get("type")), _e(r.get("parameters") or ""), _e(ref.get("law", "none")),
+        rows.append([_e(r.type_name), _e(r.parameters or ""), _e(ref.get("law", "none")),
                      _e(best.get("status", "failed")), ("num", _num(best.get("bound"))),
                      ("num", _num(len(ref.get("history", []))))])
     return ('<section id="synthesis"><h2>Controller synthesis</h2>'
@@ -692,18 +668,20 @@ def _figures_section(figures: dict) -> str:
     return "".join(out) or '<p class="note">No figures (pass an output directory).</p>'
 
 
+
+
 def _published_section(pub) -> str:
     if pub is None:
         return ""
-    items = [f"Theorem 3.3 with the printed constants gives &delta; = {pub['delta']['value']:.5f}, i.e. "
-             f"{100 * pub['implied_safety_A']:.2f} % (printed {100 * pub['printed_safety_A']:.2f} %); this number "
+    items = [f"Theorem 3.3 with the printed constants gives &delta; = {pub.delta.value:.5f}, i.e. "
+             f"{100 * pub.implied_safety_A:.2f} % (printed {100 * pub.printed_safety_A:.2f} %); this number "
              f"rests on the paper-max composition.",
-             f"Theorem 3.6 with the printed SSF constants gives &theta; = {pub['theta']['value']:.4f}, not the "
-             f"printed {_e(pub['printed_theta'])}; the printed {100 * pub['printed_safety_B']:.2f} % equals "
-             f"1 &minus; &delta; &minus; {_e(pub['printed_theta'])}.",
-             f"The printed M fails its LMI: &lambda;<sub>min</sub> = {pub['ssf_lmi_min_eigenvalue']:.3g}; the "
-             f"smallest feasible &mu; is {pub['smallest_feasible_mu']:.3f}; &lambda;<sub>min</sub>(M) = "
-             f"{pub['M_min_eigenvalue']:.3g} supports &epsilon;(s) = {pub['supported_eps_coefficient']:.3g} s&sup2;, "
+             f"Theorem 3.6 with the printed SSF constants gives &theta; = {pub.theta.value:.4f}, not the "
+             f"printed {_e(pub.printed_theta)}; the printed {100 * pub.printed_safety_B:.2f} % equals "
+             f"1 &minus; &delta; &minus; {_e(pub.printed_theta)}.",
+             f"The printed M fails its LMI: &lambda;<sub>min</sub> = {pub.ssf_lmi_min_eigenvalue:.3g}; the "
+             f"smallest feasible &mu; is {pub.smallest_feasible_mu:.3f}; &lambda;<sub>min</sub>(M) = "
+             f"{pub.M_min_eigenvalue:.3g} supports &epsilon;(s) = {pub.supported_eps_coefficient:.3g} s&sup2;, "
              f"not 0.3 s&sup2;."]
     return ('<section id="published"><h2>The paper\'s printed numbers</h2><p class="note">This model is the '
             "paper's case study; its printed constants, checked.</p><ul>"
@@ -714,28 +692,29 @@ def _template(name: str) -> string.Template:
     return string.Template((resources.files("netbarrier.interfaces") / "templates" / name).read_text(encoding="utf-8"))
 
 
-def html_report(data: dict, figures: dict) -> str:
-    """The self-contained ``report.html`` of a run's summary ``data`` with ``figures``
-    (``{title: PNG path}``, embedded as base64): summary card, tables, figures, warnings last."""
+def html_report(result) -> str:
+    """The self-contained ``report.html`` of the run ``result`` (a
+    :class:`~netbarrier.orchestration.result.RunResult`; its ``figures``, ``{title: PNG path}``, are
+    embedded as base64): summary card, tables, figures, warnings last."""
     from .. import __version__
 
-    warnings = report_warnings(data)
+    warnings = report_warnings(result)
     sections = [("summary", "Summary"), ("guarantees", "Guarantees"), ("certificates", "Local certificates"),
                 ("monte-carlo", "Monte Carlo"), ("timings", "Timings")]
-    sections += [("synthesis", "Synthesis")] if data.get("synthesis") else []
+    sections += [("synthesis", "Synthesis")] if result.synthesis else []
     sections += [("figures", "Figures")]
-    sections += [("published", "Paper's numbers")] if data.get("published") is not None else []
+    sections += [("published", "Paper's numbers")] if result.published is not None else []
     sections += [("model", "Model")] + ([("warnings", f"Warnings ({len(warnings)})")] if warnings else [])
     toc = "".join(f'<a href="#{key}">{_e(text)}</a>' for key, text in sections)
-    subtitle = (f"Model file <code>{_e(data.get('model_file'))}</code> &middot; approaches "
-                f"{_e(', '.join(data.get('approach', [])))} &middot; domain mode {_e(data.get('domain'))}")
+    subtitle = (f"Model file <code>{_e(result.model_file)}</code> &middot; approaches "
+                f"{_e(', '.join(result.approaches))} &middot; domain mode {_e(result.domain)}")
     warning_html = "" if not warnings else (
         '<section id="warnings" class="warnings"><h2>Warnings</h2><ul class="warnings">'
         + "".join(f"<li>{_e(w)}</li>" for w in warnings) + "</ul></section>")
     return _template("report.html").substitute(
-        version=_e(__version__), model=_e(data.get("model")), subtitle=subtitle, toc=toc, card=summary_card(data),
-        guarantees=_guarantees_table(data) if data.get("guarantees") else '<p class="note">No guarantees.</p>',
-        certificates=_certificates_section(data), monte_carlo=_monte_carlo_section(data),
-        timings=_timings_section(data), synthesis=_synthesis_section(data), figures=_figures_section(figures),
-        published=_published_section(data.get("published")),
-        model_section=f'<pre class="model">{_e(data.get("model_text", ""))}</pre>', warnings=warning_html)
+        version=_e(__version__), model=_e(result.model_name), subtitle=subtitle, toc=toc, card=summary_card(result),
+        guarantees=_guarantees_table(result) if result.guarantees else '<p class="note">No guarantees.</p>',
+        certificates=_certificates_section(result), monte_carlo=_monte_carlo_section(result),
+        timings=_timings_section(result), synthesis=_synthesis_section(result),
+        figures=_figures_section(result.figures), published=_published_section(result.published),
+        model_section=f'<pre class="model">{_e(result.model_text)}</pre>', warnings=warning_html)

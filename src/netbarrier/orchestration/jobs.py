@@ -625,6 +625,18 @@ class RunStats:
     rejected: tuple[str, ...] = ()
     cache_warning: str | None = None
 
+    def to_dict(self) -> dict:
+        """JSON-ready dictionary of every field (``summary.json``'s ``local_problems`` entry)."""
+        return {"problems": self.problems, "distinct": self.distinct, "cache_hits": self.cache_hits,
+                "solved": self.solved, "raised": list(self.raised), "seconds": self.seconds,
+                "rejected": list(self.rejected), "cache_warning": self.cache_warning}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "RunStats":
+        """The statistics :meth:`to_dict` wrote; ``data`` is that dictionary."""
+        return cls(data["problems"], data["distinct"], data["cache_hits"], data["solved"], tuple(data["raised"]),
+                   data["seconds"], tuple(data["rejected"]), data["cache_warning"])
+
 
 _FATAL = (ProblemTooLarge, EnvironmentFailure)  # stop the run: no result of this machine can be had
 

@@ -84,14 +84,15 @@ def barrier_options(model: Model, domain: str | None = None, degree: int | None 
 
 
 def local_problems(model: Model, approach: str, opts: BarrierOptions,
-                   controller: str | None = None) -> list[LocalProblem]:
+                   controller: str | None = None, network=None) -> list[LocalProblem]:
     """One :class:`LocalProblem` per distinct ``(type, parameters)`` of the model, with its instances.
 
     ``approach`` is ``"A"`` or ``"B"`` and ``opts`` the options of every search (approach B also
     takes its ε for the neighbours' deviation).  ``controller`` names the controller of every
-    instance (default: the one named like the approach).
+    instance (default: the one named like the approach); ``network`` is the model's network with
+    that controller when the caller has built it already (default None: built here).
     """
-    network = model.network(controller or approach)
+    network = network if network is not None else model.network(controller or approach)
     groups: dict = {}
     for name, type_name, params in model.instances:
         groups.setdefault((type_name, params), []).append(name)
@@ -172,7 +173,7 @@ def synthesize_controllers(model: Model, domain: str | None = None, budget: int 
 
 def certify_approach(model: Model, approach: str, domain: str | None = None, progress=None, jobs: int = 1,
                      cluster: str | None = None, cache: ResultCache | None = None,
-                     controller: str | None = None) -> ApproachReport:
+                     controller: str | None = None, network=None) -> ApproachReport:
     """Local certificates of every distinct subsystem, then the sound and the paper-max compositions.
 
     Distinct problems are solved once (:func:`netbarrier.orchestration.jobs.solve_local_problems`): serially,
@@ -182,16 +183,17 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
 
     ``model`` is the parsed model, ``approach`` ``"A"`` or ``"B"``, ``domain`` overrides the
     model's domain mode, and ``progress`` (a tqdm-like object, or None) advances once per solved
-    problem.
+    problem.  ``network`` is ``model.network(controller)`` when the caller has built it already
+    (default None: built here); it serves the local problems, the tube and the paper-max gains.
     """
     start = time.perf_counter()
     controller = controller or approach
-    network = model.network(controller)
+    network = network if network is not None else model.network(controller)
     opts = barrier_options(model, domain)
     if any(inst.controller.synthesized for inst in network.instances):
         opts = replace(opts, input_bounds=True)  # a designed law is certified to stay in U
     kinds = [k for k in model.certificate.kinds if k in BARRIER_KINDS] or ["barrier"]
-    by_kind = [local_problems(model, approach, replace(opts, kind=kind), controller) for kind in kinds]
+    by_kind = [local_problems(model, approach, replace(opts, kind=kind), controller, network) for kind in kinds]
     outcomes, stats = solve_local_problems([p for ps in by_kind for p in ps], jobs, cluster, cache, progress)
     per_kind = [outcomes[k * len(by_kind[0]):(k + 1) * len(by_kind[0])] for k in range(len(kinds))]
     problems = by_kind[0]

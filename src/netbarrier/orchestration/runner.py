@@ -1,22 +1,27 @@
 """The whole job on a model, as a library call: controllers, local certificates, compositions,
-the Monte Carlo, the contradiction check, witnesses, figures and the summary.
+the Monte Carlo, the contradiction check and the witnesses, returned as a typed
+:class:`~netbarrier.orchestration.result.RunResult`.
 
 :func:`run` is what ``netbarrier run`` calls; the CLI only translates flags into
-:class:`RunOptions` and prints the :class:`RunResult`.  Progress is reported through a
-callback ``progress(phase, message)`` (one call per phase, with the elapsed seconds in the
-message), so a terminal, a log file and a notebook all see the same lines.
+:class:`RunOptions`, prints the result and writes the outputs
+(:func:`netbarrier.interfaces.outputs.write_outputs` draws the figures and writes ``report.md``,
+``report.html`` and ``summary.json`` from the result; this layer draws and formats nothing).
+Progress is reported through a callback ``progress(phase, message)`` (one call per phase, with
+the elapsed seconds in the message), so a terminal, a log file and a notebook all see the same
+lines.  Each controller's network is built once per run and handed to every step that uses it.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 
 from .pipeline import (SYNTHESIZED, ApproachReport, certify_approach, check_contradictions,
     synthesize_controllers)
+from .result import RunResult
+
+__all__ = ["RunOptions", "RunResult", "certify", "prepare_controllers", "run"]
 
 
 @dataclass(frozen=True)
@@ -47,8 +52,6 @@ class RunOptions:
         (default True).
     witness_seconds : float
         Time cap of each witness search (default 30 s; the final fresh runs always complete).
-    out : Path or None
-        Directory for figures (default None: no figures).
     """
 
     approaches: tuple | None = None
@@ -62,58 +65,6 @@ class RunOptions:
     refine_budget: int = 20
     witnesses: bool = True
     witness_seconds: float = 30.0
-    out: Path | None = None
-
-
-@dataclass(frozen=True, eq=False)
-class RunResult:
-    """What :func:`run` found.  ``summary`` is the JSON-able summary (``summary.json``).
-
-    Attributes
-    ----------
-    model : Model
-        The model as run (with the synthesized controller, if any).
-    reports : tuple of ApproachReport
-        One per approach.
-    monte_carlo : dict
-        ``{approach: MonteCarloResult}``.
-    summary : dict
-        The JSON-able summary (``summary.json``).
-    figures : dict
-        ``{title: PNG path}`` (empty without ``RunOptions.out``).
-    failure : str or None
-        Set when no controller could be synthesized (nothing else was run).
-    """
-
-    model: object
-    reports: tuple
-    monte_carlo: dict
-    summary: dict
-    figures: dict = field(default_factory=dict)
-    failure: str | None = None  # set when no controller could be synthesized
-
-    @property
-    def contradicted(self) -> list:
-        """``(approach, Guarantee)`` of every guarantee the Monte Carlo contradicted."""
-        return [(rep.approach, g) for rep in self.reports for g in rep.guarantees if g.status == "contradicted"]
-
-    @property
-    def exit_status(self) -> int:
-        """0 some certificate verified, 1 none, 3 a verified bound was contradicted (a bug)."""
-        if self.contradicted:
-            return 3
-        return 0 if any(rep.any_verified() for rep in self.reports) else 1
-
-    def __repr__(self) -> str:
-        lines = [f"RunResult(model={self.summary.get('model')!r}, exit_status={self.exit_status})"]
-        for g in self.summary.get("guarantees", []):
-            lines.append(f"  [{g['approach']}] {g['semantics']} {g['status']}: {guarantee_text(g)}")
-        return "\n".join(lines)
-
-    def _repr_html_(self) -> str:
-        from ..interfaces.report import summary_card
-
-        return summary_card(self.summary)
 
 
 def prepare_controllers(model, domain: str, synthesize: bool, refine_budget: int, progress=None):
@@ -141,18 +92,34 @@ def prepare_controllers(model, domain: str, synthesize: bool, refine_budget: int
     return model, SYNTHESIZED, records, None
 
 
+def networks_of(model, approaches, controller=None) -> dict:
+    """``{controller name: Network}``: the network of each controller that ``approaches`` certify,
+    built once (``controller`` names the one controller of every approach; default: the approach's
+    name), for ``model``."""
+    out = {}
+    for approach in approaches:
+        name = controller or approach
+        if name not in out:
+            out[name] = model.network(name)
+    return out
+
+
 def certify(model, approaches, domain, controller=None, jobs=1, cluster=None, cache=None, progress=None,
-            bar=None) -> list[ApproachReport]:
+            bar=None, networks=None) -> list[ApproachReport]:
     """One :class:`ApproachReport` per approach (local certificates and both compositions).
 
     ``model`` is certified for each of ``approaches`` in ``domain`` mode with the controller
     named ``controller`` (default: the approach's name), on ``jobs`` processes or the Dask
     ``cluster``, through ``cache`` (a ResultCache or None).  ``progress(phase, message)`` gets one
-    line per approach and ``bar`` (tqdm-like, or None) one update per solved problem."""
+    line per approach and ``bar`` (tqdm-like, or None) one update per solved problem.
+    ``networks`` (``{controller name: Network}``, :func:`networks_of`) are the networks already
+    built (default None: built here)."""
+    networks = networks if networks is not None else networks_of(model, approaches, controller)
     reports = []
     for approach in approaches:
         start = time.perf_counter()
-        rep = certify_approach(model, approach, domain, bar, jobs, cluster, cache, controller)
+        rep = certify_approach(model, approach, domain, bar, jobs, cluster, cache, controller,
+                               network=networks[controller or approach])
         reports.append(rep)
         if progress is not None:
             st = rep.stats
@@ -167,11 +134,10 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
     """The whole job on ``model`` (see module doc); ``progress(phase, message)`` is called per phase.
 
     ``options`` are the :class:`RunOptions` (default: the model's own settings) and ``bar`` a
-    tqdm-like object updated once per solved local problem (or None)."""
-    from ..interfaces.figures import report_figures, trajectory_figures
+    tqdm-like object updated once per solved local problem (or None).  The result carries no
+    figures: :func:`netbarrier.interfaces.outputs.write_outputs` draws them and writes the reports."""
     from ..certificates.input_bounds import check_input_bounds
     from ..analysis.published import check_published, is_paper_case_study
-    from ..interfaces.report import summary
     from ..analysis.simulate import simulate
 
     started = time.perf_counter()
@@ -183,41 +149,34 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
                                                                 options.refine_budget, progress)
     timings["synthesis_s"] = time.perf_counter() - t
     if failure is not None:
-        return RunResult(model, (), {}, {"model": model.name, "synthesis": synthesis, "failure": failure},
-                         failure=failure)
+        return RunResult.failed(model, synthesis, failure)
     t = time.perf_counter()
     approaches = tuple(options.approaches or model.certificate.approaches)
+    built = networks_of(model, approaches, controller)
     reports = certify(model, approaches, domain, controller, options.jobs, options.cluster, options.cache,
-                      progress, bar)
+                      progress, bar, built)
+    networks = {rep.approach: built[rep.controller] for rep in reports}
     timings["certificates_s"] = time.perf_counter() - t
     say("composition", "; ".join(f"[{rep.approach}] sound-union {rep.guarantees[0].status}" for rep in reports))
-    if options.out is not None:
-        Path(options.out).mkdir(parents=True, exist_ok=True)
     t = time.perf_counter()
     runs = options.runs or model.simulation.runs
     seed = model.simulation.seed if options.seed is None else options.seed
-    monte_carlo, trajectories, figure_errors, input_warnings, contradictions = {}, {}, [], [], {}
+    monte_carlo, input_warnings, contradictions = {}, [], {}
     for k, rep in enumerate(reports):
-        network = model.network(rep.controller)
+        network = networks[rep.approach]
         middle = network.instances[len(network) // 2].name
         monte_carlo[rep.approach] = simulate(network, runs, model.horizon, rng=seed, initial=model.simulation.initial,
                                              memory_budget_mb=model.simulation.memory_budget_mb, record=middle,
                                              progress=False)
         checked, contradictions[rep.approach] = check_contradictions(rep.guarantees, monte_carlo[rep.approach])
         reports[k] = dataclasses.replace(rep, guarantees=checked)
-        if options.out is not None:
-            inst = network.instances[network.index(middle)]
-            drawn, errors = trajectory_figures(monte_carlo[rep.approach], inst.subsystem, Path(options.out),
-                                               rep.approach)
-            trajectories.update(drawn)
-            figure_errors += errors
         input_warnings += _input_warnings(rep, network, check_input_bounds)
     timings["monte_carlo_s"] = time.perf_counter() - t
     say("Monte Carlo", f"{runs} runs x {len(reports)} controllers ({timings['monte_carlo_s']:.1f} s)")
     witnesses = {}
     if options.witnesses:
         t = time.perf_counter()
-        witnesses = _witnesses(model, reports, runs, seed, options.witness_seconds)
+        witnesses = _witnesses(reports, networks, model.horizon, runs, seed, options.witness_seconds)
         timings["witness_s"] = time.perf_counter() - t
         for k, rep in enumerate(reports):  # a witness above a verified bound contradicts it as well
             checked, records = check_contradictions(rep.guarantees, witnesses[rep.approach].as_monte_carlo())
@@ -226,35 +185,22 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
         say("witnesses", "; ".join(f"[{a}] {w.describe()}" for a, w in witnesses.items())
             + f" ({timings['witness_s']:.1f} s)")
     timings["total_s"] = time.perf_counter() - started
-    published = check_published() if is_paper_case_study(model.network()) else None
-    data = summary(model, reports, monte_carlo, published, timings, domain, contradictions)
-    for g in data["guarantees"]:
-        w = witnesses.get(g["approach"]) if g["semantics"] == "sound-union" else None
-        g["witness"] = None if w is None else w.to_dict()
-        g["bracket"] = None if w is None else [w.lower_bound, g["failure_probability_upper_bound"]
-                                               if g["status"] == "verified" else 1.0]
-    data["input_warnings"] = input_warnings
-    data["local_problems"] = {rep.approach: dataclasses.asdict(rep.stats) for rep in reports}
-    data["synthesis"] = synthesis
-    figures = {}
-    if options.out is not None:  # the summary figures first, then the runs
-        figures, errors = report_figures(data, reports, model, Path(options.out))
-        figures.update(trajectories)
-        figure_errors += errors
-    if figure_errors:
-        data["figure_errors"] = figure_errors
-    return RunResult(model, tuple(reports), monte_carlo, data, figures)
+    any_network = next(iter(built.values()), None)  # the paper's case study does not depend on the controller
+    published = check_published() if is_paper_case_study(model.network() if any_network is None
+                                                         else any_network) else None
+    return RunResult.assemble(model, reports, monte_carlo, contradictions, witnesses, published, timings, domain,
+                              input_warnings, synthesis, networks)
 
 
-def _witnesses(model, reports, runs, seed, max_seconds) -> dict:
-    """Per approach, a witness (SPEC 7.1) for the event its sound guarantee bounds."""
+def _witnesses(reports, networks, horizon, runs, seed, max_seconds) -> dict:
+    """Per approach, a witness (SPEC 7.1) for the event its sound guarantee bounds, on its network."""
     from ..theory.events import Event
     from ..analysis.witness import find_witness
 
     out = {}
     for k, rep in enumerate(reports):
         sound = rep.guarantees[0]
-        out[rep.approach] = find_witness(model.network(rep.controller), model.horizon, Event(sound.event_id),
+        out[rep.approach] = find_witness(networks[rep.approach], horizon, Event(sound.event_id),
                                          runs=runs, rng=[seed, k], max_seconds=max_seconds)
     return out
 
@@ -266,37 +212,3 @@ def _input_warnings(rep, network, check_input_bounds) -> list[str]:
     return [f"controller {rep.approach}: {check.input} is not certified within its {check.side} bound "
             f"{check.bound:g} on X x W; worst value {check.worst_value:.4g} at {check.worst_point}"
             for check in check_input_bounds(inst.subsystem, inst.estimator, inst.controller) if not check.certified]
-
-
-def write_outputs(result: RunResult, out) -> tuple[Path, Path]:
-    """``report.md``, ``report.html`` and ``summary.json`` in ``out``; returns the report and summary paths.
-
-    ``result`` is :func:`run`'s result; ``out`` is created if needed."""
-    from ..interfaces.report import html_report, markdown
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "report.md").write_text(markdown(result.summary, result.figures))
-    (out / "report.html").write_text(html_report(result.summary, result.figures), encoding="utf-8")
-    (out / "summary.json").write_text(json.dumps(result.summary, indent=2, default=str))
-    return out / "report.html", out / "summary.json"
-
-
-def guarantee_text(g: dict) -> str:
-    """The number of one guarantee in words: a certified bound, the paper's formula, or why there is none.
-
-    ``g`` is one guarantee of the summary (:meth:`~netbarrier.theory.composition.Guarantee.to_dict`)."""
-    if g["status"] == "small-gain-violated" and g["constants"].get("cycle"):
-        cycle = g["constants"]["cycle"]
-        names = " -> ".join(cycle[:4] + (["..."] if len(cycle) > 4 else []) + cycle[:1])
-        return f"cycle {names} ({len(cycle)} instances) has gain {g['constants']['max_cycle_gain']:.4g} >= 1"
-    if g["semantics"] == "paper-max":
-        value = g["paper_formula_safety"]
-        return "-" if value is None else (f"paper's formula gives safety {value:.6g} (failure "
-                                          f"{g['paper_formula_failure']:.6g}; NOT a guarantee: SPEC 4.1)")
-    witness = g.get("witness")
-    seen = "" if not witness else f"; witnessed failure >= {witness['lower_bound']:.3g} (statistical)"
-    if g["status"] == "verified":
-        return (f"safety >= {g['safety_probability_lower_bound']!r} (failure <= "
-                f"{g['failure_probability_upper_bound']!r}, {g['theorem']}{seen})")
-    return "no guarantee" + seen

@@ -72,6 +72,14 @@ class Bound:
                 "branch": self.branch, "event": self.event, "constants": dict(self.constants),
                 "unclipped": self.raw, "below_one": self.useful}
 
+    @classmethod
+    def from_dict(cls, data: dict) -> "Bound":
+        """The bound :meth:`to_dict` wrote (``one_minus_value`` and ``below_one`` follow from ``value``).
+
+        ``data`` is that dictionary."""
+        return cls(data["value"], data["theorem"], data["branch"], data["event"], dict(data["constants"]),
+                   data["unclipped"])
+
 
 def _clip(x: float) -> float:
     return min(1.0, max(0.0, x))

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bounds import Bound, c_martingale, theorem_3_3, theorem_3_6
+from ..enums import CompositionSemantics, GuaranteeStatus
 from ..errors import ModelError
 from .events import Event
 
@@ -133,6 +134,23 @@ class Guarantee:
             out["paper_formula_failure"] = self.failure_bound
             out["paper_formula_safety"] = self.safety_probability_lower_bound
         return out
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Guarantee":
+        """The guarantee :meth:`to_dict` wrote, with ``semantics`` and ``status`` as enum members.
+
+        ``data`` is the dictionary (keys other than :meth:`to_dict`'s are ignored, so a run's
+        guarantee entry with its approach and witness reads as well).  The bound is read back from
+        the key that holds it: ``safety_probability_lower_bound`` for ``sound-union`` (None unless
+        verified, as written) and ``paper_formula_safety`` for ``paper-max``; ``delta`` and ``theta``
+        give the failure bound again.
+        """
+        semantics = CompositionSemantics.parse(data["semantics"], "semantics")
+        safety = (data["safety_probability_lower_bound"] if semantics is CompositionSemantics.SOUND_UNION
+                  else data["paper_formula_safety"])
+        return cls(semantics, data["event"], GuaranteeStatus.parse(data["status"], "status"), data["delta"],
+                   data["theta"], safety, data["theorem"], dict(data["constants"]), tuple(data["warnings"]),
+                   data.get("event_id"))
 
 
 # ------------------------------------------------------------------- sound union
