@@ -111,9 +111,11 @@ def test_cli_run_prints_progress_and_paths(tmp_path, capsys):
 def test_library_run_result():
     import netbarrier as nb
 
+    from netbarrier.interfaces.report import summary_card
+
     result = nb.run(scalar(T=5), nb.RunOptions(runs=100, witnesses=False))
     assert result.exit_status == 0 and "RunResult(model='scalar'" in repr(result)
-    card = result._repr_html_()
+    card = summary_card(result)  # what a notebook shows: IPython.display.HTML(summary_card(result))
     assert "nb-card" in card and "0.949802" in card  # the certified safety of the sound union
 
 

@@ -1,7 +1,9 @@
 """report.html is a real page (issue 15): structure, escaping, offline, the summary card in
-notebooks, and the page rendered by headless Chromium (skipped only where chromium is missing)."""
+notebooks, and the page rendered by headless Chromium (skipped only where chromium is missing).
+Everything is rendered from the typed RunResult (issue 18 item 5)."""
 
 import base64
+import dataclasses
 import re
 import shutil
 import subprocess
@@ -9,9 +11,11 @@ from pathlib import Path
 
 import pytest
 
+from netbarrier.enums import GuaranteeStatus
 from netbarrier.interfaces.model_file import loads_model
+from netbarrier.interfaces.outputs import write_outputs
 from netbarrier.interfaces.report import html_report, summary_card
-from netbarrier.orchestration.runner import RunOptions, run, write_outputs
+from netbarrier.orchestration.runner import RunOptions, run
 
 ROOT = Path(__file__).resolve().parents[3]
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -28,14 +32,14 @@ def report(tmp_path_factory):
             .replace('approaches = ["A", "B"]', 'approaches = ["A"]'))
     model = loads_model(text, "acc3.toml")
     out = tmp_path_factory.mktemp("report")
-    result = run(model, RunOptions(runs=100, out=out, witness_seconds=5))
-    page, _ = write_outputs(result, out)
-    return result, out, page.read_text(encoding="utf-8")
+    written = write_outputs(run(model, RunOptions(runs=100, witness_seconds=5)), out)
+    return written.result, out, written.report.read_text(encoding="utf-8")
 
 
 def test_model_name_is_escaped(report):
     result, _, page = report
-    assert result.summary["model"] == '<script>alert(1)</script> & "platoon"'
+    assert result.model_name == '<script>alert(1)</script> & "platoon"'
+    assert result.to_dict()["model"] == result.model_name
     assert "<script" not in page.lower()
     assert "&lt;script&gt;alert(1)&lt;/script&gt; &amp; &quot;platoon&quot;" in page
 
@@ -80,35 +84,35 @@ def test_figures_embedded_and_offline(report):
 
 def test_summary_card_content(report):
     result, _, page = report
-    card = summary_card(result.summary)
-    assert card in page  # the same card in the page and in a notebook
-    assert result._repr_html_() == card
+    card = summary_card(result)
+    assert card in page  # the same card in the page and in a notebook (IPython.display.HTML(card))
     for text in ("Instances N", "Horizon T", "Domain mode", "assumed", "Approach A", "Bracket: the failure "
                  "probability is"):
         assert text in card
-    g = next(g for g in result.summary["guarantees"] if g["semantics"] == "sound-union")
-    if g["status"] == "verified":
-        assert f"{g['failure_probability_upper_bound']:.6g}" in card
+    g = next(g for g in result.guarantees if g.sound)
+    if g.verified:
+        assert f"{g.failure_probability_upper_bound:.6g}" in card
     assert "NOT a guarantee" in card  # the paper-max line says what it is
 
 
 def test_published_section_only_for_the_paper(report):
     result, _, _ = report
-    other = dict(result.summary, published=None)
-    page = html_report(other, {})
+    other = dataclasses.replace(result, published=None, figures={})
+    page = html_report(other)
     assert 'id="published"' not in page and "printed" not in page
-    assert 'id="published"' in html_report(result.summary, {})
+    assert 'id="published"' in html_report(dataclasses.replace(result, figures={}))
 
 
 def test_trivial_bound_says_why(report):
     result, _, _ = report
-    data = dict(result.summary)
-    g = dict(next(g for g in data["guarantees"] if g["semantics"] == "sound-union"))
-    per = dict(g["constants"]["per_certificate"][0], delta_i=1.0, gamma=1.2)
-    g.update(status="no-useful-bound", failure_probability_upper_bound=None, safety_probability_lower_bound=None,
-             constants=dict(g["constants"], per_certificate=[per]))
-    data["guarantees"] = [g]
-    card = summary_card(data)
+    g = next(g for g in result.guarantees if g.sound)
+    per = dict(g.constants["per_certificate"][0], delta_i=1.0, gamma=1.2)
+    trivial = dataclasses.replace(g.guarantee, status=GuaranteeStatus.NO_USEFUL_BOUND,
+                                  safety_probability_lower_bound=None,
+                                  constants=dict(g.constants, per_certificate=[per]))
+    g = dataclasses.replace(g, guarantee=trivial)
+    assert g.failure_probability_upper_bound is None and g.safety_probability_lower_bound is None
+    card = summary_card(dataclasses.replace(result, guarantees=(g,)))
     assert "No guarantee" in card and "γ = 1.2 ≥ λ = 1" in card and "cannot separate" in card
 
 
