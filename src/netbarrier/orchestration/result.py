@@ -254,7 +254,7 @@ class EstimationErrorBound:
     def of(cls, type_name: str, parameters, spsf) -> "EstimationErrorBound":
         """The record of ``spsf`` (a :class:`~netbarrier.certificates.spsf.SPSFResult`) for the
         distinct subsystem ``type_name`` with ``parameters`` (pairs or a mapping)."""
-        return cls.from_dict(_plain({"type": type_name, "parameters": dict(parameters), "approach": "B",
+        return cls.from_dict(_plain({"type": type_name, "parameters": dict(parameters), "approach": Approach.B,
                                      "estimation_error": spsf.to_dict()}))
 
     def to_dict(self) -> dict:

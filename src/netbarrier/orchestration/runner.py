@@ -92,18 +92,6 @@ def prepare_controllers(model, domain: str, synthesize: bool, refine_budget: int
     return model, SYNTHESIZED, records, None
 
 
-def networks_of(model, approaches, controller=None) -> dict:
-    """``{controller name: Network}``: the network of each controller that ``approaches`` certify,
-    built once (``controller`` names the one controller of every approach; default: the approach's
-    name), for ``model``."""
-    out = {}
-    for approach in approaches:
-        name = controller or approach
-        if name not in out:
-            out[name] = model.network(name)
-    return out
-
-
 def certify(model, approaches, domain, controller=None, jobs=1, cluster=None, cache=None, progress=None,
             bar=None, networks=None) -> list[ApproachReport]:
     """One :class:`ApproachReport` per approach (local certificates and both compositions).
@@ -112,14 +100,18 @@ def certify(model, approaches, domain, controller=None, jobs=1, cluster=None, ca
     named ``controller`` (default: the approach's name), on ``jobs`` processes or the Dask
     ``cluster``, through ``cache`` (a ResultCache or None).  ``progress(phase, message)`` gets one
     line per approach and ``bar`` (tqdm-like, or None) one update per solved problem.
-    ``networks`` (``{controller name: Network}``, :func:`networks_of`) are the networks already
-    built (default None: built here)."""
-    networks = networks if networks is not None else networks_of(model, approaches, controller)
+    ``networks`` (``{controller name: Network}``, default None: a new one) holds the networks
+    built so far: an approach whose controller's network is missing builds it, once, and adds it
+    (so a caller that passes a dictionary gets every network back, for the later phases)."""
+    networks = {} if networks is None else networks
     reports = []
     for approach in approaches:
         start = time.perf_counter()
+        name = controller or approach
+        if name not in networks:
+            networks[name] = model.network(name)
         rep = certify_approach(model, approach, domain, bar, jobs, cluster, cache, controller,
-                               network=networks[controller or approach])
+                               network=networks[name])
         reports.append(rep)
         if progress is not None:
             st = rep.stats
@@ -152,7 +144,7 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
         return RunResult.failed(model, synthesis, failure)
     t = time.perf_counter()
     approaches = tuple(options.approaches or model.certificate.approaches)
-    built = networks_of(model, approaches, controller)
+    built = {}  # {controller name: Network}, each built once, filled by certify
     reports = certify(model, approaches, domain, controller, options.jobs, options.cluster, options.cache,
                       progress, bar, built)
     networks = {rep.approach: built[rep.controller] for rep in reports}
