@@ -17,6 +17,7 @@ import dataclasses
 import time
 from dataclasses import dataclass
 
+from ..enums import CertificateStatus
 from .pipeline import (SYNTHESIZED, ApproachReport, certify_approach, check_contradictions,
     synthesize_controllers)
 from .result import RunResult
@@ -86,7 +87,7 @@ def prepare_controllers(model, domain: str, synthesize: bool, refine_budget: int
         for r in records:
             ref = r["refinement"]
             bound = (f"certified local bound {ref['best']['bound']:.4g}, from {ref['start']['bound']:.4g} at the "
-                     f"LMI design" if ref["best"]["status"] == "verified" else "no certificate verified")
+                     f"LMI design" if ref["best"]["status"] == CertificateStatus.VERIFIED else "no certificate verified")
             progress("synthesis", f"{r['type']} {r['parameters'] or ''}: {ref['law']} ({bound}, "
                                   f"{len(ref['history'])} evaluations)")
     return model, SYNTHESIZED, records, None
