@@ -1,8 +1,9 @@
 """Command-line entry point.
 
-Exit codes: 0 success, 1 no verified certificate, 2 bad input, 3 internal error,
-4 environment failure (cache not writable, Dask missing or unreachable).
-The CLI only translates: every computation lives in the library modules.
+Exit codes (:data:`EXIT_CODES`): 0 a guarantee (a verified certificate of some kind gives a failure
+bound below 1 on the reported event), 1 none (unverified, infeasible or trivial), 2 bad input,
+3 internal error, 4 environment failure (a solver missing, out of memory, the cache not writable,
+Dask missing or unreachable).  The CLI only translates: every computation lives in the library.
 """
 
 from __future__ import annotations
@@ -10,10 +11,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 
 from .. import __version__
 
+EXIT_CODES = ("exit status: 0 a guarantee (a verified certificate of some kind gives a failure bound below 1 on "
+              "the reported event), 1 no guarantee (unverified, infeasible or trivial), 2 bad input, 3 internal "
+              "error, 4 environment failure (solver missing, out of memory, cache not writable, Dask unreachable)")
 
 
 def _smoke(args) -> int:
@@ -40,12 +45,23 @@ def _smoke(args) -> int:
 
 
 def _check(args) -> int:
-    """Validate a model file and print its summary (and W-coverage warnings)."""
+    """Validate a model file and print what decides its result, with its warnings (a model whose
+    initial set meets the unsafe set, where the failure probability is 1, is refused on reading)."""
     from .model_file import load_model
 
     model = load_model(args.model)
-    print(model.summary(None if args.verbose else 5))
+    warnings = model.warnings()
     problems = model.range_problems()
+    if args.json:
+        print(json.dumps({"model": model.name, "file": model.path, "instances": len(model.instances),
+                          "edges": len(model.edges), "horizon": model.horizon,
+                          "distinct_subsystems": len(model.distinct_subsystems()),
+                          "summary": model.summary(None if args.verbose else 5), "warnings": warnings,
+                          "uncovered_edges": problems}))
+        return 0
+    print(model.summary(None if args.verbose else 5))
+    for message in warnings:
+        print(f"warning: {message}")
     for problem in problems if args.verbose else problems[:5]:
         print(f"warning: {problem} (the sound composition will refuse this edge)")
     if len(problems) > 5 and not args.verbose:
@@ -54,26 +70,12 @@ def _check(args) -> int:
 
 
 def _reporter(quiet: bool):
-    """The progress callback of :func:`netbarrier.run.run`: one line per phase on stderr, with the
-    seconds since the command started (the same on a terminal and off one); None when quiet."""
-    import time
+    """The progress callback of :func:`netbarrier.orchestration.runner.run` (None when ``quiet``):
+    one line per phase on stderr and, off a terminal, a heartbeat line at least every 10 s
+    (:class:`~netbarrier.interfaces.progress.PhaseReporter`)."""
+    from .progress import PhaseReporter
 
-    started = time.perf_counter()
-    if quiet:
-        return None
-
-    def report(phase, message):
-        print(f"[{time.perf_counter() - started:6.1f} s] {phase}: {message}", file=sys.stderr, flush=True)
-
-    return report
-
-
-def _bar(total, desc, quiet):
-    if quiet or not sys.stderr.isatty():
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, unit="subsystem")
+    return None if quiet else PhaseReporter(quiet)
 
 
 def _cache(args):
@@ -82,8 +84,13 @@ def _cache(args):
     return None if args.no_cache else ResultCache(args.cache or default_cache_dir())
 
 
+# command-line flag -> CertificationOptions field (each validated by the options, like its model key)
+_OPTION_FLAGS = {"solver_tolerance": "--solver-tolerance", "solver_max_iterations": "--solver-max-iterations",
+                 "degree": "--degree", "kinds": "--kinds", "solver": "--solver"}
+
+
 def _load(args):
-    """The model file with the solver flags applied (each checked like its model key)."""
+    """The model file with the certificate flags applied (each checked like its model key)."""
     from dataclasses import replace
 
     from ..errors import ModelError
@@ -91,34 +98,66 @@ def _load(args):
     from .model_file import load_model
 
     model = load_model(args.model)
-    changes = {name: getattr(args, name) for name in ("solver_tolerance", "solver_max_iterations")
-               if getattr(args, name) is not None}
+    changes = {name: getattr(args, name) for name in _OPTION_FLAGS if getattr(args, name, None) is not None}
+    if "kinds" in changes:
+        changes["kinds"] = tuple(k.strip() for k in changes["kinds"].split(",") if k.strip())
     try:
         certificate = replace(model.certificate, **changes)
     except OptionError as exc:  # validated by the options themselves; the message names the flag
-        raise ModelError(f"--{exc.field.replace('_', '-')} {exc.shown}; expected {exc.expected}") from None
+        raise ModelError(f"{_OPTION_FLAGS[exc.field]} {exc.shown}; expected {exc.expected}") from None
     return replace(model, certificate=certificate) if changes else model
+
+
+def _check_out(out) -> None:
+    """Refuse ``--out`` naming something that is not a directory, before any work (exit 2)."""
+    from pathlib import Path
+
+    from ..errors import ModelError
+
+    if out is not None and Path(out).exists() and not Path(out).is_dir():
+        raise ModelError(f"--out {out}: is a file; expected a directory (created when missing)")
+
+
+def _apply_memory_budget(args) -> None:
+    """``--memory-budget`` becomes the process's budget (``NETBARRIER_MEMORY_BUDGET``, inherited by
+    the worker processes), checked now (exit 2 for a bad value)."""
+    from ..conic.memory import ENV_BUDGET, memory_budget
+
+    if getattr(args, "memory_budget", None) is not None:
+        os.environ[ENV_BUDGET] = args.memory_budget
+        memory_budget()
 
 
 def _run(args) -> int:
     """validate -> local certificates -> compositions -> bounds -> Monte Carlo -> report."""
+    _check_out(args.out)
+    _apply_memory_budget(args)
+    model = _load(args)
+    progress = _reporter(args.quiet)
+    try:
+        return _run_model(model, args, progress)
+    finally:
+        if progress is not None:
+            progress.close()
+
+
+def _run_model(model, args, progress) -> int:
+    """:func:`_run` on the loaded ``model``, reporting to ``progress`` (None when quiet)."""
     from ..orchestration.runner import RunOptions, run
     from .outputs import write_outputs
     from .report import guarantee_text, what_to_try, why_trivial
 
-    progress = _reporter(args.quiet)
-    model = _load(args)
     if progress:
         progress("model", f"{model.name}: {len(model.instances)} instances, {len(model.distinct_subsystems())} "
                           f"distinct subsystems, horizon {model.horizon}")
     options = RunOptions(approaches=tuple(args.approach) if args.approach else None, domain=args.domain,
                          runs=args.runs, seed=args.seed, jobs=args.jobs, cluster=args.cluster, cache=_cache(args),
                          synthesize=args.synthesize, refine_budget=args.refine_budget)
-    bar = _bar(len(options.approaches or model.certificate.approaches) * len(model.distinct_subsystems()),
-               "local problems", args.quiet)
+    total = len(options.approaches or model.certificate.approaches) * len(model.distinct_subsystems())
+    bar = progress.bar(total, "local problems") if progress else None
     result = run(model, options, progress, bar)
-    if bar is not None:
-        bar.close()
+    if bar is not None and bar is not progress:
+        bar.close()  # a terminal's tqdm bar (off a terminal the reporter counts, and closes last)
     if result.failure is not None:
         print(f"netbarrier: {result.failure}", file=sys.stderr)
         return 1
@@ -198,22 +237,35 @@ def _synthesize(args) -> int:
     from .certificate_file import certificates_document
     from ..orchestration.runner import certify, prepare_controllers
 
+    _check_out(args.out)
+    _apply_memory_budget(args)
     model = _load(args)
     domain = args.domain or model.certificate.domain
     progress = _reporter(args.quiet)
-    model, controller, _, failure = prepare_controllers(model, domain, args.synthesize, args.refine_budget, progress)
-    if failure is not None:
-        print(f"netbarrier: {failure}", file=sys.stderr)
-        return 1
-    approaches = tuple(args.approach) if args.approach else model.certificate.approaches
-    reports = certify(model, approaches, domain, controller, args.jobs, args.cluster, _cache(args), progress)
+    try:
+        model, controller, _, failure = prepare_controllers(model, domain, args.synthesize, args.refine_budget,
+                                                            progress)
+        if failure is not None:
+            print(f"netbarrier: {failure}", file=sys.stderr)
+            return 1
+        approaches = tuple(args.approach) if args.approach else model.certificate.approaches
+        reports = certify(model, approaches, domain, controller, args.jobs, args.cluster, _cache(args), progress)
+    finally:
+        if progress is not None:
+            progress.close()
     saved = certificates_document(model, reports)
     out = Path(args.out or ".")
     out.mkdir(parents=True, exist_ok=True)
     path = out / "certificates.json"
     path.write_text(json.dumps(saved, indent=1))
-    print(f"saved {len(saved['certificates'])} certificates to {path}")
-    return 0 if any(rep.any_verified() for rep in reports) else 1
+    guarantee = any(rep.has_guarantee() for rep in reports)
+    if args.json:
+        print(json.dumps({"saved": str(path), "certificates": len(saved["certificates"]),
+                          "verified": sum(e["status"] == "verified" for e in saved["certificates"]),
+                          "guarantee": guarantee}))
+    else:
+        print(f"saved {len(saved['certificates'])} certificates to {path}")
+    return 0 if guarantee else 1
 
 
 def _verify(args) -> int:
@@ -233,8 +285,12 @@ def _verify(args) -> int:
         return replace(opts, input_bounds=True) if synthesized else opts
 
     checks = verify_saved_certificates(model, saved, expected, args.saved_controller, args.certificates)
-    for check in checks:
-        print(f"{check.label}: {'verified' if check.verified else 'unverified'}: {check.message}")
+    if args.json:
+        print(json.dumps({"certificates": args.certificates, "model": args.model,
+                          "checks": [{"label": c.label, "verified": c.verified, "message": c.message} for c in checks]}))
+    else:
+        for check in checks:
+            print(f"{check.label}: {'verified' if check.verified else 'unverified'}: {check.message}")
     return 0 if checks and all(c.verified for c in checks) else 1
 
 
@@ -289,61 +345,68 @@ def _number(low=None, high=None, low_open=False, high_open=False):
 def build_parser() -> argparse.ArgumentParser:
     """The ``netbarrier`` argument parser: one sub-command per job (``run``, ``synthesize``, ``verify``, ...).
 
-    Each sub-command's ``handler`` default is the function :func:`main` calls; usage errors
-    exit 2 (the parser's ``error`` is the project's, one line on stderr).
+    :data:`HANDLERS` names the function :func:`main` calls for each sub-command; every option has a
+    help text and every sub-command takes ``--debug``; usage errors exit 2 (the parser's ``error``
+    is the project's, one line on stderr).
     """
+    from ..solvers import BACKENDS
+
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show the traceback of an error instead of one line")
     parser = _ArgumentParser(
         prog="netbarrier",
         description="Compositional safety controllers with probability guarantees for networks of POMDPs.",
-        epilog="Exit codes: 0 success, 1 no verified certificate, 2 bad input, 3 internal error, "
-               "4 environment failure (cache not writable, Dask missing or unreachable).",
+        epilog=EXIT_CODES[0].upper() + EXIT_CODES[1:] + ".", parents=[common],
     )
     parser.add_argument("--version", action="version", version=f"netbarrier {__version__}")
-    parser.add_argument("--debug", action="store_true", help="show tracebacks for errors")
-    sub = parser.add_subparsers(dest="command")
-    smoke = sub.add_parser("smoke", help="solve and validate the core SOS smoke problem")
-    smoke.add_argument("--solver", default="clarabel", help="backend name (default: clarabel)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    def command(name, help_text):
+        return sub.add_parser(name, help=help_text, description=help_text, parents=[common],
+                              epilog=EXIT_CODES[0].upper() + EXIT_CODES[1:] + ".")
+
+    smoke = command("smoke", "solve and validate the core SOS smoke problem (checks the installation)")
+    smoke.add_argument("--solver", default="clarabel", choices=tuple(BACKENDS), help="backend (default: clarabel)")
     smoke.add_argument("--json", action="store_true", help="print one JSON object")
-    smoke.set_defaults(handler=_smoke)
-    run = sub.add_parser("run", help="certify, compose, simulate and report a model")
+    run = command("run", "certify, compose, simulate and report a model")
     run.add_argument("model", help="model file (.toml)")
-    run.add_argument("--out", help="directory for report.md, report.html, summary.json and figures")
+    run.add_argument("--out", help="directory for report.md, report.html, summary.json and the figures, created "
+                                   "if missing (default: none, nothing is written)")
     run.add_argument("--seed", type=_int_in(0, MAX_SEED), default=None,
                      help="Monte Carlo seed, 0 <= seed < 2^63 (default: the model's)")
     run.add_argument("--runs", type=_int_in(1, MAX_RUNS), default=None,
                      help=f"Monte Carlo runs, 1..{MAX_RUNS} (default: the model's)")
-    run.add_argument("--approach", action="append", choices=("A", "B"), help="approach (default: the model's)")
-    run.add_argument("--domain", choices=("strict", "assumed"), default=None, help="domain mode (default: model's)")
+    _add_certificate_options(run)
     run.add_argument("--json", action="store_true", help="print the summary JSON as the last line")
-    run.add_argument("--quiet", action="store_true", help="no progress bars, no table")
+    run.add_argument("--quiet", action="store_true", help="no progress lines or bars, no table")
     _add_solve_options(run)
-    run.set_defaults(handler=_run)
-    syn = sub.add_parser("synthesize", help="local certificates only, saved as certificates.json")
-    syn.add_argument("model")
-    syn.add_argument("--out", help="directory for certificates.json (default: .)")
-    syn.add_argument("--approach", action="append", choices=("A", "B"))
-    syn.add_argument("--domain", choices=("strict", "assumed"), default=None)
-    syn.add_argument("--quiet", action="store_true")
+    syn = command("synthesize", "local certificates only, saved as certificates.json")
+    syn.add_argument("model", help="model file (.toml)")
+    syn.add_argument("--out", help="directory for certificates.json, created if missing (default: .)")
+    _add_certificate_options(syn)
+    syn.add_argument("--json", action="store_true", help="print one JSON object (file, counts, guarantee)")
+    syn.add_argument("--quiet", action="store_true", help="no progress lines or bars")
     _add_solve_options(syn)
-    syn.set_defaults(handler=_synthesize)
-    sim = sub.add_parser("simulate", help="closed-loop Monte Carlo only")
-    sim.add_argument("model")
-    sim.add_argument("--runs", type=_int_in(1, MAX_RUNS), default=None, help=f"1..{MAX_RUNS} (default: the model's)")
-    sim.add_argument("--seed", type=_int_in(0, MAX_SEED), default=None, help="0 <= seed < 2^63 (default: the model's)")
+    sim = command("simulate", "closed-loop Monte Carlo only")
+    sim.add_argument("model", help="model file (.toml)")
+    sim.add_argument("--runs", type=_int_in(1, MAX_RUNS), default=None,
+                     help=f"Monte Carlo runs, 1..{MAX_RUNS} (default: the model's)")
+    sim.add_argument("--seed", type=_int_in(0, MAX_SEED), default=None,
+                     help="Monte Carlo seed, 0 <= seed < 2^63 (default: the model's)")
     sim.add_argument("--controller", default=None, help="controller name (default: the first)")
     sim.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
-    sim.add_argument("--quiet", action="store_true")
-    sim.set_defaults(handler=_simulate)
-    ver = sub.add_parser("verify", help="re-validate saved certificates against a model")
+    sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    ver = command("verify", "re-validate saved certificates against a model")
     ver.add_argument("certificates", help="certificates.json written by synthesize")
-    ver.add_argument("model")
+    ver.add_argument("model", help="model file (.toml) the certificates must belong to")
     ver.add_argument("--domain", choices=("strict", "assumed"), default=None,
                      help="domain mode the certificates must have been computed in (default: the model's)")
     ver.add_argument("--saved-controller", action="store_true",
                      help="verify certificates of synthesized controllers with the law saved in the file "
                           "(it is not in the model); the output says so")
-    ver.set_defaults(handler=_verify)
-    bnd = sub.add_parser("bound", help="Theorem 3.3 / c-martingale calculator (optionally + Theorem 3.6)")
+    ver.add_argument("--json", action="store_true", help="print one JSON object with every check")
+    bnd = command("bound", "Theorem 3.3 / c-martingale calculator (optionally + Theorem 3.6)")
     bnd.add_argument("--gamma", type=_number(0), required=True, help="initial level gamma >= 0")
     bnd.add_argument("--lambda", dest="lam", type=_number(0, low_open=True), default=1.0,
                      help="unsafe level lambda > 0 (default 1)")
@@ -353,14 +416,30 @@ def build_parser() -> argparse.ArgumentParser:
     bnd.add_argument("--horizon", type=_int_in(1, MAX_HORIZON), required=True, help=f"horizon T, 1..{MAX_HORIZON}")
     bnd.add_argument("--theta-from", type=_number(), nargs=4, metavar=("PHI0", "E_EPS", "MU", "C"),
                      help="add theta from Theorem 3.6 (Theorem 3.8)")
-    bnd.set_defaults(handler=_bound)
-    check = sub.add_parser("check", help="validate a model file and print a summary")
+    check = command("check", "validate a model file and print what decides its result, with warnings")
     check.add_argument("model", help="model file (.toml)")
     check.add_argument("--verbose", action="store_true", help="list every distinct subsystem and uncovered edge")
-    check.set_defaults(handler=_check)
-    solvers = sub.add_parser("solvers", help="list installed solver backends")
-    solvers.set_defaults(handler=lambda args: _list_solvers())
+    check.add_argument("--json", action="store_true", help="print one JSON object (summary, warnings, errors)")
+    solvers = command("solvers", "list the installed solver backends")
     return parser
+
+
+def _add_certificate_options(parser):
+    """The flags that override the model's ``[certificate]`` table (each validated like its key)."""
+    from ..enums import CertificateKind
+    from ..solvers import BACKENDS
+
+    parser.add_argument("--approach", action="append", choices=("A", "B"),
+                        help="approach, repeatable (default: certificate.approaches)")
+    parser.add_argument("--domain", choices=("strict", "assumed"), default=None,
+                        help="domain mode (default: certificate.domain)")
+    parser.add_argument("--degree", type=int, default=None, metavar="D",
+                        help="barrier degree, even, 2..20 (default: certificate.degree)")
+    parser.add_argument("--kinds", default=None, metavar="K[,K...]",
+                        help="certificate kinds, comma-separated, among " + ", ".join(k.value for k in CertificateKind)
+                             + " (default: certificate.kinds)")
+    parser.add_argument("--solver", default=None, choices=tuple(BACKENDS),
+                        help="SDP backend (default: certificate.solver, clarabel)")
 
 
 def _add_solve_options(parser):
@@ -376,6 +455,10 @@ def _add_solve_options(parser):
     parser.add_argument("--cache", metavar="DIR", default=None,
                         help="result cache directory (default: $XDG_CACHE_HOME/netbarrier or ~/.cache/netbarrier)")
     parser.add_argument("--no-cache", action="store_true", help="neither read nor write the result cache")
+    parser.add_argument("--memory-budget", metavar="SIZE", default=None,
+                        help="memory one solve may use, bytes or with K, M, G, T (e.g. 8G), or 'off' (default: "
+                             "$NETBARRIER_MEMORY_BUDGET, else half the memory available); a program that cannot fit "
+                             "is refused before it is built (exit 2)")
     parser.add_argument("--solver-tolerance", type=float, default=None, metavar="TOL",
                         help="SDP gap/feasibility tolerance, 1e-14..1e-3 (default: the model's "
                              "certificate.solver_tolerance, 1e-8)")
@@ -383,19 +466,37 @@ def _add_solve_options(parser):
                         help="SDP iteration limit, 1..100000 (default: certificate.solver_max_iterations, 200)")
 
 
-def _list_solvers() -> int:
+def _list_solvers(args) -> int:
     from ..solvers import available_solvers
 
     print("\n".join(available_solvers()))
     return 0
 
 
+# sub-command -> the function main() calls with the parsed arguments
+HANDLERS = {"smoke": _smoke, "run": _run, "synthesize": _synthesize, "simulate": _simulate, "verify": _verify,
+            "bound": _bound, "check": _check, "solvers": _list_solvers}
+
+
+def sub_commands(parser: argparse.ArgumentParser) -> dict:
+    """``{name: sub-parser}`` of the sub-commands of ``parser`` (:func:`build_parser`'s)."""
+    return next(a.choices for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+
+
+def undocumented_options(parser: argparse.ArgumentParser) -> list[str]:
+    """``"COMMAND OPTION"`` for every option or argument of a sub-command of ``parser`` that has no
+    help text (empty for :func:`build_parser`'s: every option documents itself and its default)."""
+    return [f"{name} {'/'.join(a.option_strings) or a.dest}" for name, sub in sub_commands(parser).items()
+            for a in sub._actions if not a.help]
+
+
 def main(argv=None) -> int:
     """The ``netbarrier`` console script: parse ``argv``, run the sub-command, return its exit code.
 
     ``argv`` is the argument list without the program name (default ``sys.argv[1:]``).  Exit
-    codes: 0 success, 1 no verified certificate, 2 bad input, 3 internal error (``--debug``
-    re-raises for the traceback), 4 environment failure.
+    codes (:data:`EXIT_CODES`): 0 a guarantee, 1 none, 2 bad input (no sub-command included),
+    3 internal error (``--debug`` re-raises for the traceback), 4 environment failure (a solver
+    missing, out of memory, the cache not writable, Dask missing or unreachable).
     """
     parser = build_parser()
     try:
@@ -403,27 +504,43 @@ def main(argv=None) -> int:
     except SystemExit as exc:  # argparse exits 2 on bad usage, 0 on --help/--version
         return int(exc.code or 0)
     if args.command is None:
-        parser.print_help()
-        return 0
-    from ..errors import EnvironmentFailure, NetbarrierError
+        parser.print_help(sys.stderr)
+        print("netbarrier: error: a sub-command is required", file=sys.stderr)
+        return 2
+    from ..errors import EnvironmentFailure, NetbarrierError, SolverUnavailableError
 
+    from ..conic.memory import ENV_BUDGET
+
+    debug = getattr(args, "debug", False)
+    saved_budget = os.environ.get(ENV_BUDGET)  # --memory-budget holds for this command only
     try:
-        return args.handler(args)
-    except EnvironmentFailure as exc:  # the machine, not the input: cache not writable, Dask missing/unreachable
-        if args.debug:
+        return HANDLERS[args.command](args)
+    except (EnvironmentFailure, SolverUnavailableError) as exc:  # the machine, not the input
+        if debug:
             raise
         print(f"netbarrier: environment failure: {exc}", file=sys.stderr)
         return 4
+    except MemoryError:
+        if debug:
+            raise
+        print("netbarrier: environment failure: out of memory (lower certificate.degree, use fewer --jobs, or "
+              "set --memory-budget so that too large a program is refused before it is built)", file=sys.stderr)
+        return 4
     except NetbarrierError as exc:
-        if args.debug:
+        if debug:
             raise
         print(f"netbarrier: error: {exc}", file=sys.stderr)
         return 2
     except Exception as exc:  # a bug: one line unless --debug, distinct exit status
-        if args.debug:
+        if debug:
             raise
         print(f"netbarrier: internal error: {type(exc).__name__}: {exc} (rerun with --debug)", file=sys.stderr)
         return 3
+    finally:
+        if saved_budget is None:
+            os.environ.pop(ENV_BUDGET, None)
+        else:
+            os.environ[ENV_BUDGET] = saved_budget
 
 
 if __name__ == "__main__":

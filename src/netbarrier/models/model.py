@@ -8,8 +8,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from ..errors import ModelError
 from ..options import CertificationOptions
+from .systems import linearize
 from .network import Edge, Instance, Network, check_internal_input_ranges
 from ..math.sets import Box
 
@@ -114,7 +117,9 @@ class Model:
         return check_internal_input_ranges(self.network())
 
     def summary(self, limit: int | None = 5) -> str:
-        """A readable description: counts per type, then up to ``limit`` distinct subsystems (None: all)."""
+        """A readable description of what decides the result: counts per type, then for up to ``limit``
+        distinct subsystems (None: all) the dimensions, the sets (``X``, ``X_a``, ``X̂_a``, ``E0``,
+        ``U``, ``X_b``, ``W`` and how it is fed), the noise, the estimator, and the certificate options."""
         lines = [f"model {self.name!r} ({self.path}): horizon {self.horizon}, {len(self.instances)} instances, "
                  f"{len(self.edges)} edges"]
         counts: dict = {}
@@ -131,6 +136,7 @@ class Model:
         if limit is not None and len(shown) > limit:
             lines.append(f"  the first {limit} of {len(shown)} distinct subsystems (--verbose lists all):")
             shown = shown[:limit]
+        fed = self._fed_inputs()
         for (type_name, params), (sub, est, ctrls) in shown:
             count = counts[(type_name, params)]
             tag = f" with {dict(params)}" if params else ""
@@ -139,7 +145,83 @@ class Model:
                          f"{len(sub.measurement)}, controllers {sorted(ctrls) or 'none'}")
             lines.append(f"    X = {_box_text(sub.state_set)}, X_a = {_box_text(sub.initial_set)}, U = "
                          f"{_box_text(sub.input_set)}, X_b = " + " u ".join(_box_text(b) for b in sub.unsafe_set.boxes))
+            estimate = sub.initial_estimate_set
+            error = sub.initial_error_set
+            lines.append(f"    initial estimate X^_a = {_box_text(estimate) if estimate is not None else 'X_a'}, "
+                         f"E0 = {_box_text(error) if error is not None else 'unbounded'}")
+            if sub.internal_inputs:
+                feeds = fed.get((type_name, params), (0, 0))
+                lines.append(f"    W = {_box_text(sub.internal_input_set)}: {feeds[0]} of {feeds[1]} internal inputs "
+                             f"fed by edges, the others take w0 = {list(sub.unfed_inputs or (0.0,) * len(sub.internal_inputs))}")
+            lines.append(f"    noise: process {_noise_text(sub.process_noise_model)}; measurement "
+                         f"{_noise_text(sub.measurement_noise_model)}")
+            lines.append(f"    estimator: {_estimator_text(sub, est)}")
+        c = self.certificate
+        lines.append(f"  certificate: approaches {[a.value for a in c.approaches]}, kinds {[k.value for k in c.kinds]}, "
+                     f"degree {c.degree}, domain {c.domain.value}, horizon {c.horizon}, epsilon {c.epsilon:g}, kappa "
+                     f"{list(c.kappa_values) if isinstance(c.kappa, tuple) else c.kappa}, solver {c.solver}")
         return "\n".join(lines)
+
+    def _fed_inputs(self) -> dict:
+        """``{(type, parameters): (internal inputs fed by an edge, internal inputs)}`` over the instances."""
+        key_of = {name: (t, p) for name, t, p in self.instances}
+        fed_pairs = {(e.target, e.input) for e in self.edges}
+        out: dict = {}
+        for name, t, p in self.instances:
+            sub = self._built[(t, p)][0]
+            n = len(sub.internal_inputs)
+            done = sum((name, k) in fed_pairs for k in range(n))
+            have = out.get(key_of[name], (0, 0))
+            out[key_of[name]] = (have[0] + done, have[1] + n)
+        return out
+
+    def warnings(self) -> list[str]:
+        """One line per problem of the model that a search cannot fix: an unsafe box outside ``X``
+        (never reached in strict mode, not checked in assumed mode) and estimator error dynamics of
+        spectral radius ``>= 1`` (linearised at the centre of ``X``: the estimate need not converge).
+        (An initial set that meets the unsafe set is refused when the file is read.)"""
+        out = []
+        for (type_name, params), (sub, est, _) in self._built.items():
+            tag = f"type {type_name}" + (f" {dict(params)}" if params else "")
+            X = sub.state_set
+            for k, b in enumerate(sub.unsafe_set.boxes):
+                if np.any(b.lower > X.upper) or np.any(b.upper < X.lower):
+                    out.append(f"{tag}: unsafe box {k} {_box_text(b)} lies outside X = {_box_text(X)}")
+            radius = _error_spectral_radius(sub, est)
+            if radius is not None and radius >= 1:
+                out.append(f"{tag}: the estimator's error dynamics A - K C have spectral radius {radius:.4g} >= 1 "
+                           f"(linearised at the centre of X): the estimation error need not shrink")
+        return out
+
+
+def _noise_text(noise) -> str:
+    kind = type(noise).__name__.replace("Noise", "")
+    if hasattr(noise, "covariance"):
+        cov = np.atleast_2d(noise.covariance)
+        diagonal = np.count_nonzero(cov - np.diag(np.diag(cov))) == 0
+        shown = f"diag {[float(v) for v in np.diag(cov)]}" if diagonal else f"{cov.tolist()}"
+        return f"{kind}, mean {[float(v) for v in noise.mean]}, covariance {shown}"
+    if hasattr(noise, "lower"):
+        return f"{kind} on {[float(v) for v in noise.lower]} .. {[float(v) for v in noise.upper]}"
+    return kind if getattr(noise, "dim", 1) else "none"
+
+
+def _estimator_text(sub, est) -> str:
+    if est.exact:
+        return "exact (fully observed: x^ = x)"
+    if est.gain is None:
+        return "polynomial estimator (no gain)"
+    radius = _error_spectral_radius(sub, est)
+    return (f"Luenberger, gain K = {np.round(np.asarray(est.gain, dtype=float), 6).tolist()}, error dynamics "
+            f"A - K C spectral radius {radius:.4g} (linearised at the centre of X)")
+
+
+def _error_spectral_radius(sub, est) -> float | None:
+    """The spectral radius of ``A - K C`` at the centre of ``X`` (None without a Luenberger gain)."""
+    if est.exact or est.gain is None or not sub.measurement:
+        return None
+    A, _, _, C, _ = linearize(sub, state=(sub.state_set.lower + sub.state_set.upper) / 2)
+    return float(np.max(np.abs(np.linalg.eigvals(A - np.asarray(est.gain, dtype=float) @ C))))
 
 
 def _box_text(box: Box) -> str:

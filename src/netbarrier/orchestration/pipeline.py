@@ -62,6 +62,10 @@ class ApproachReport:
         """Whether at least one local certificate of this approach was verified."""
         return any(r.verified for *_, r in self.locals)
 
+    def has_guarantee(self) -> bool:
+        """Whether the sound guarantee of this approach is verified (a failure bound below 1)."""
+        return self.guarantees[0].status is GuaranteeStatus.VERIFIED
+
 
 def kappa_grid(model: Model):
     """The model's kappa~ grid, or None when it gives a single value."""

@@ -906,10 +906,17 @@ class RunResult:
 
     @property
     def exit_status(self) -> int:
-        """0 some local certificate verified, 1 none, 3 a verified bound was contradicted (a bug)."""
+        """Whether there is a guarantee: 0 when a verified certificate of some kind gives a non-trivial
+        bound (failure < 1) on the reported event, i.e. some sound-union guarantee is verified; 1 when
+        none does (unverified, infeasible, trivial); 3 when a verified bound was contradicted (a bug)."""
         if self.contradicted:
             return 3
-        return 0 if any(c.verified for c in self.local_certificates) else 1
+        return 0 if self.has_guarantee else 1
+
+    @property
+    def has_guarantee(self) -> bool:
+        """Whether some sound-union guarantee is verified (its failure bound is below 1)."""
+        return any(g.sound and g.verified for g in self.guarantees)
 
     def __repr__(self) -> str:
         lines = [f"RunResult(model={self.model_name!r}, exit_status={self.exit_status})"]

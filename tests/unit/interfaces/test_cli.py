@@ -9,9 +9,9 @@ from netbarrier.interfaces.cli import main
 def test_version_and_help(capsys):
     assert main(["--version"]) == 0
     assert __version__ in capsys.readouterr().out
-    assert main([]) == 0
-    out = capsys.readouterr().out
-    assert "smoke" in out and "check" in out
+    assert main([]) == 2  # no sub-command is a usage error: the help goes to stderr
+    err = capsys.readouterr().err
+    assert "smoke" in err and "check" in err and "a sub-command is required" in err
 
 
 def test_smoke_certifies(capsys):
@@ -25,4 +25,4 @@ def test_bad_input_exit_codes(capsys):
     assert main(["no-such-command"]) == 2
     assert main(["smoke", "--solver", "sedumi"]) == 2
     err = capsys.readouterr().err
-    assert "unknown solver" in err and "Traceback" not in err
+    assert "invalid choice: 'sedumi'" in err and "Traceback" not in err

@@ -326,9 +326,12 @@ def test_dask_missing_or_unreachable_is_an_environment_failure(tmp_path, monkeyp
 def test_exit_code_4_is_documented():
     from netbarrier.interfaces.cli import build_parser
 
-    assert "4 environment failure (cache not writable, Dask missing or unreachable)" in build_parser().epilog
+    from netbarrier.interfaces.cli import EXIT_CODES
+
+    assert "4 environment failure (solver missing, out of memory, cache not writable, Dask unreachable)" in EXIT_CODES
+    assert EXIT_CODES[1:] in " ".join(build_parser().epilog.split())
     readme = " ".join((ROOT / "README.md").read_text().split())
-    assert "4 environment failure (cache not writable, Dask missing or unreachable)" in readme
+    assert EXIT_CODES[1:] in readme  # the README states the same definition
 
 
 def test_no_warning_when_the_cache_works(solved, fresh_cache):
