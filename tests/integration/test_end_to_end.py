@@ -140,3 +140,18 @@ def test_sound_composition_refuses_an_uncovered_edge(tmp_path):
     sound = next(g for g in report.guarantees if g.semantics == "sound-union")
     assert sound.status == "refused" and sound.safety_probability_lower_bound is None
     assert any("edge car1 -> car2" in w for w in sound.warnings)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("example, status", [("acc_platoon_estimated", 0), ("acc_platoon", 1), ("ring_road", 1),
+                                             ("room_temperature", 1)])
+def test_the_bundled_examples_exit_0_exactly_when_they_have_a_guarantee(example, status):
+    from netbarrier.interfaces.model_file import load_model
+    from netbarrier.orchestration.runner import RunOptions, run
+
+    result = run(load_model(ROOT / "examples" / f"{example}.toml"), RunOptions(runs=100, witness_seconds=1))
+    assert result.exit_status == status
+    assert result.has_guarantee == (status == 0)
+    if status == 0:  # the estimated platoon: the tube certifies the strict event
+        sound = next(g for g in result.guarantees if g.sound and g.verified)
+        assert sound.failure_probability_upper_bound < 1e-6

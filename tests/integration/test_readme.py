@@ -14,10 +14,11 @@ def test_ci_runs_the_readme_test_command():
 
 def test_readme_main_command_runs_the_bundled_example():
     readme = (ROOT / "README.md").read_text()
-    first = "python3 -m venv .venv && .venv/bin/pip install . && .venv/bin/netbarrier run examples/acc_platoon.toml"
+    first = ("python3 -m venv .venv && .venv/bin/pip install . && .venv/bin/netbarrier run "
+             "examples/acc_platoon_estimated.toml")
     assert first in readme
     assert readme.index(first) < readme.index("pip install -e '.[test]'")
-    assert (ROOT / "examples" / "acc_platoon.toml").exists()
+    assert (ROOT / "examples" / "acc_platoon_estimated.toml").exists()
 
 
 def test_readme_python_example_runs(monkeypatch, capsys):
