@@ -137,7 +137,9 @@ class CertificationOptions:
     synthesis_initial_error: str = "zero"
 
     def __post_init__(self):
-        set_ = object.__setattr__.__get__(self)
+        def set_(name, value):  # a frozen dataclass normalises its own fields only here
+            object.__setattr__(self, name, value)
+
         set_("approaches", _members(Approach, self.approaches, "approaches", 'a non-empty list of "A" and/or "B" '
                                     "(each at most once)"))
         set_("kinds", _members(CertificateKind, self.kinds, "kinds", "a non-empty list of distinct kinds among "
