@@ -18,7 +18,7 @@ precision: this is for text only.
 from __future__ import annotations
 
 import math
-from decimal import ROUND_CEILING, ROUND_FLOOR, Decimal
+from decimal import ROUND_CEILING, ROUND_FLOOR, Decimal, Inexact, localcontext
 
 from ..enums import BoundSide
 
@@ -28,8 +28,9 @@ def format_bound(value: float, side: BoundSide | str, digits: int = 6) -> str:
 
     Parameters
     ----------
-    value : float
-        The bound (any finite float; ``nan`` and ``inf`` are written as such).
+    value : float or Decimal
+        The bound (any finite float, converted exactly; a :class:`~decimal.Decimal` is used as it
+        is, so an exact ``1 - failure`` can be passed; ``nan`` and ``inf`` are written as such).
     side : BoundSide or {"upper", "lower"}
         ``"upper"``: the text is ``>= value`` (a failure bound, rounded up); ``"lower"``: the text
         is ``<= value`` (a safety bound, rounded down).
@@ -39,15 +40,55 @@ def format_bound(value: float, side: BoundSide | str, digits: int = 6) -> str:
     side = BoundSide.parse(side, "side")
     if isinstance(digits, bool) or not isinstance(digits, int) or not 1 <= digits <= 17:
         raise ValueError(f"digits must be an integer in 1..17, got {digits!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        return repr(value)
-    if value == 0.0:
+    if isinstance(value, Decimal):
+        if not value.is_finite():
+            return repr(float(value))
+        exact = value
+    else:
+        value = float(value)
+        if not math.isfinite(value):
+            return repr(value)
+        exact = Decimal(value)
+    if exact == 0:
         return "0"
-    exact = Decimal(value)
     quantum = Decimal(1).scaleb(exact.adjusted() - digits + 1)
     rounded = exact.quantize(quantum, rounding=ROUND_CEILING if side is BoundSide.UPPER else ROUND_FLOOR)
     return _general_notation(rounded, digits)
+
+
+def format_safety(failure: float, digits: int = 4, safety: float | None = None) -> str:
+    """The safety lower bound ``1 - failure`` as text, rounded down (never above ``1 - failure``).
+
+    The complement is computed exactly (:mod:`decimal`), not in floating point, so the text is a
+    lower bound on ``1 - failure`` itself; when the caller also holds a stored ``safety`` number
+    (e.g. a guarantee's ``safety_probability_lower_bound``), the smaller of the two is printed.
+    ``digits`` counts the significant digits of the complement's failure part: the nines in front
+    are kept on top of them, so ``failure = 1.3997e-07`` with 4 digits prints ``0.99999986`` and a
+    safety bound below 1 never prints as 1 (at most 17 significant digits in all).
+
+    Parameters
+    ----------
+    failure : float
+        A certified upper bound on the failure probability, in ``[0, 1]``.
+    digits : int
+        Significant digits of the failure part, 1 to 17 (default 4).
+    safety : float or None
+        Another lower bound on the same safety probability (default None: ``1 - failure`` alone).
+    """
+    if isinstance(digits, bool) or not isinstance(digits, int) or not 1 <= digits <= 17:
+        raise ValueError(f"digits must be an integer in 1..17, got {digits!r}")
+    failure = float(failure)
+    if not math.isfinite(failure):
+        return repr(failure)
+    with localcontext() as exactly:  # a float's decimal has at most 1074 digits after the point
+        exactly.prec, exactly.traps[Inexact] = 2000, True
+        exact = Decimal(1) - Decimal(failure)
+    if safety is not None and math.isfinite(float(safety)):
+        exact = min(exact, Decimal(float(safety)))
+    if failure <= 0 or exact <= 0:
+        return format_bound(exact, BoundSide.LOWER, digits)
+    nines = max(0, -Decimal(failure).adjusted() - 1)  # 1.4e-07: six nines before the failure's digits
+    return format_bound(exact, BoundSide.LOWER, min(17, digits + nines))
 
 
 def _general_notation(number: Decimal, digits: int) -> str:

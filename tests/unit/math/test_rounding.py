@@ -1,13 +1,14 @@
 """Printed bounds are rounded in their safe direction (issue 19 item 1, SPEC section 5)."""
 
 import math
+from decimal import Decimal
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from netbarrier.enums import BoundSide
-from netbarrier.math.rounding import format_bound
+from netbarrier.math.rounding import format_bound, format_safety
 
 PROBABILITIES = st.floats(min_value=0.0, max_value=1.0, exclude_min=True, exclude_max=True, allow_subnormal=True)
 
@@ -46,3 +47,30 @@ def test_a_bad_digit_count_is_refused(bad):
 def test_a_bad_side_is_refused():
     with pytest.raises(ValueError, match="side"):
         format_bound(0.5, "up")
+
+
+@settings(max_examples=400, deadline=None)
+@given(PROBABILITIES, st.integers(min_value=1, max_value=17),
+       st.one_of(st.none(), st.floats(min_value=0.0, max_value=1.0)))
+def test_safety_from_a_failure_bound_is_below_the_exact_complement(failure, digits, stored):
+    """The complement is exact: the text is <= 1 - failure in real numbers, not just in floats."""
+    text = format_safety(failure, digits, stored)
+    assert Decimal(text) <= Decimal(1) - Decimal(failure)
+    if stored is not None:
+        assert Decimal(text) <= Decimal(stored)
+    assert text != "1" and float(text) <= 1.0 - failure  # parses back; below 1 never prints as 1
+
+
+def test_safety_from_a_failure_bound_hand_checked():
+    assert format_safety(1.3997362740809007e-07) == "0.99999986"   # the nines plus 4 digits
+    assert format_safety(1.3997362740809007e-07, 10) == "0.9999998600263725"
+    assert format_safety(0.128763) == "0.8712"
+    assert format_safety(0.05) == "0.94999"  # the float 0.05 is 0.05000000000000000277...: just below 0.95
+    assert format_safety(1e-300) == "0.99999999999999999"  # not "1": the subtraction is exact
+    assert format_safety(0.0) == "1" and format_safety(1.0) == "0"
+    assert format_safety(0.1, 6, safety=0.85) == "0.849999"  # the smaller of the two (the float 0.85 is below 0.85)
+
+
+def test_a_decimal_is_rounded_exactly():
+    exact = Decimal(1) - Decimal(0.1)  # 0.899999999999999994448884876874...
+    assert format_bound(exact, "lower", 5) == "0.89999" and format_bound(exact, "upper", 5) == "0.9"
