@@ -47,7 +47,9 @@ from itertools import product
 
 import numpy as np
 
+from ..enums import BoundSide
 from ..errors import ModelError
+from ..math.rounding import format_bound
 from ..theory.events import Event
 from ..models.network import Network
 from ..math.sets import Box, InitialPairs
@@ -384,11 +386,7 @@ def _num(v: float) -> str:
 
 
 def _floor_sig(p: float, digits: int = 3) -> str:
-    """``p`` rounded down to ``digits`` significant digits (a printed lower bound never exceeds it)."""
-    if p <= 0:
-        return "0"
-    if p >= 1:
-        return "1"
-    e = math.floor(math.log10(p)) - (digits - 1)
-    q = math.floor(p / 10.0**e + 1e-9) * 10.0**e
-    return f"{q:.{digits}g}"
+    """``p`` rounded down to ``digits`` significant digits (a printed lower bound never exceeds it;
+    :func:`netbarrier.math.rounding.format_bound`, exact, where ``floor(p / 10**e + 1e-9)`` rounded
+    0.26799999999 up to 0.268)."""
+    return format_bound(min(max(float(p), 0.0), 1.0), BoundSide.LOWER, digits)

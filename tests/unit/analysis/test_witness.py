@@ -122,6 +122,10 @@ def test_clopper_pearson_lower_against_beta():
     with pytest.raises(ModelError):
         clopper_pearson_lower(3, 2)
     assert _floor_sig(0.99659) == "0.996" and _floor_sig(1.234e-4) == "0.000123" and _floor_sig(0.0) == "0"
+    # just below a 3-digit value: the old floor(p / 10**e + 1e-9) printed 0.268 > p (issue 19 item 1)
+    for p in (0.2679999999999, 0.0012299999999999, 0.9989999999999):
+        assert float(_floor_sig(p)) <= p
+    assert _floor_sig(0.2679999999999) == "0.267" and _floor_sig(1.0) == "1"
 
 
 def test_deterministic_for_a_seed_and_global_state_untouched():
