@@ -148,6 +148,8 @@ def _run(args) -> int:
 
 def _bound(args) -> int:
     from ..theory.bounds import c_martingale, theorem_3_3, theorem_3_6, theorem_3_8
+    from ..enums import BoundSide
+    from ..math.rounding import format_bound, format_safety
 
     if args.kappa is not None and args.kappa < 1:
         delta = theorem_3_3(args.gamma, args.lam, args.kappa, args.psi, args.horizon)
@@ -163,8 +165,10 @@ def _bound(args) -> int:
 
                 raise ModelError(f"argument --theta-from: {label} is {value!r}; expected a number {what}")
         result = theorem_3_8(delta, theta_3_6 := theorem_3_6(phi0, level, mu, c, args.horizon))
-        print(f"theta {theta_3_6.value!r} ({theta_3_6.theorem}, branch {theta_3_6.branch})")
-    print(f"delta {result.value!r}\nsafety {result.safety!r}\nbranch {result.branch} ({result.theorem})")
+        print(f"theta {format_bound(theta_3_6.value, BoundSide.UPPER, 17)} ({theta_3_6.theorem}, "
+              f"branch {theta_3_6.branch})")  # 17 digits, each bound on its safe side (SPEC 5)
+    print(f"delta {format_bound(result.value, BoundSide.UPPER, 17)}\n"
+          f"safety {format_safety(result.value, 17, result.safety)}\nbranch {result.branch} ({result.theorem})")
     return 0
 
 

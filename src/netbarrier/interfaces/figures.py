@@ -20,12 +20,15 @@ returns the path of the PNG it saved:
 from __future__ import annotations
 
 import math
+from decimal import Decimal, localcontext
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 
-from ..enums import Approach, CertificateKind
+from ..enums import Approach, BoundSide, CertificateKind
 from ..errors import ModelError
+from ..math.rounding import format_bound
 from ..analysis.simulate import MonteCarloResult
 from ..models.systems import Subsystem, hat
 
@@ -289,11 +292,34 @@ def plot_state_plane(result: MonteCarloResult, subsystem: Subsystem, path, title
 
 
 def largest_useful_n(per_instance: float) -> int | None:
-    """The largest ``N`` with ``N * per_instance < 1`` (None: every ``N``, or no ``N``)."""
+    """The largest ``N`` with ``N * per_instance < 1`` in exact arithmetic (None: every ``N``, or no ``N``)."""
     if per_instance <= 0:
         return None
-    n = math.ceil(1.0 / per_instance) - 1
+    n = math.ceil(1 / Fraction(per_instance)) - 1
     return n if n >= 1 else 0
+
+
+def _up(value, digits: int = 3) -> str:
+    """A failure bound in a label, rounded up (SPEC 5, :func:`~netbarrier.math.rounding.format_bound`)."""
+    return format_bound(value, BoundSide.UPPER, digits)
+
+
+def _down(value, digits: int = 3) -> str:
+    """A lower bound in a label (a witnessed failure probability), rounded down."""
+    return format_bound(value, BoundSide.LOWER, digits)
+
+
+def _union_text(n: int, delta: float, theta: float, digits: int = 3, below_one: bool = False) -> str:
+    """``n (delta + theta)`` computed exactly and rounded up; with ``below_one`` (the value is < 1)
+    more digits are shown until the text is not ``1``."""
+    with localcontext() as exactly:
+        exactly.prec = 2000
+        exact = Decimal(int(n)) * (Decimal(float(delta)) + Decimal(float(theta)))
+    text = format_bound(exact, BoundSide.UPPER, digits)
+    while below_one and text == "1" and digits < 17:
+        digits += 1
+        text = format_bound(exact, BoundSide.UPPER, digits)
+    return text
 
 
 def plot_bound_vs_n(series: dict, path, title: str = "") -> Path:
@@ -313,7 +339,7 @@ def plot_bound_vs_n(series: dict, path, title: str = "") -> Path:
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     top_n = max([10] + [10 * n for n, _, _ in series.values()])
     for n_model, delta, theta in series.values():
-        useful = largest_useful_n(delta + theta)
+        useful = largest_useful_n(Fraction(delta) + Fraction(theta))
         if useful:
             top_n = max(top_n, 10 * useful)
     ns = np.unique(np.round(np.logspace(0, math.log10(top_n), 400)).astype(int))
@@ -325,8 +351,9 @@ def plot_bound_vs_n(series: dict, path, title: str = "") -> Path:
             ax.plot([], [], color=c, label=f"{label}: bound 0 for every N")
             continue
         floor, ceiling = min(floor, p), max(ceiling, 4 * n_model * p)
-        useful = largest_useful_n(p)
-        text = f"{label}: N × ({delta:.3g} + θ_i {theta:.3g})" if theta else f"{label}: N × δ_i, δ_i = {delta:.3g}"
+        useful = largest_useful_n(Fraction(delta) + Fraction(theta))  # exact: the label says N (δ_i + θ_i) < 1
+        text = (f"{label}: N × ({_up(delta)} + θ_i {_up(theta)})" if theta
+                else f"{label}: N × δ_i, δ_i = {_up(delta)}")
         ax.plot(ns, ns * p, color=c, lw=2, label=text + ("" if useful else "; no N has a bound < 1"))
         if theta and delta > 0:
             ax.plot(ns, ns * delta, color=c, lw=1, ls="--", label=f"{label}: barrier part N × δ_i alone")
@@ -334,10 +361,11 @@ def plot_bound_vs_n(series: dict, path, title: str = "") -> Path:
         if useful:
             ax.axvline(useful, color=c, ls=":", lw=1.2)
             ax.plot([useful], [useful * p], "o", color=c)
-            ax.annotate(f"largest useful N = {useful}\n(bound {useful * p:.3g} < 1)", (useful, useful * p),
+            ax.annotate(f"largest useful N = {useful}\n(bound {_union_text(useful, delta, theta, below_one=True)} < 1)",
+                        (useful, useful * p),
                         textcoords="offset points", xytext=(7, -8), ha="left", va="top", fontsize=8, color=c)
         ax.plot([n_model], [n_model * p], marker="s", color=c, mec="k", ms=7, zorder=5)
-        ax.annotate(f"this model: N = {n_model}, bound {n_model * p:.3g}", (n_model, n_model * p),
+        ax.annotate(f"this model: N = {n_model}, bound {_union_text(n_model, delta, theta)}", (n_model, n_model * p),
                     textcoords="offset points", xytext=(8, -4), ha="left", va="top", fontsize=8, color=c)
     ceiling = min(ceiling, 1e6)
     ax.axhspan(1.0, ceiling * 10, color=C_OUTSIDE, alpha=0.18, lw=0)
@@ -379,14 +407,15 @@ def plot_brackets(rows: list, path, title: str = "") -> Path:
         ax.plot([lo_plot, hi], [y, y], color=color, lw=9, alpha=0.55, solid_capstyle="butt")
         ax.plot([lo_plot], [y], marker="|", ms=20, mew=2.5, color="k")
         ax.plot([hi], [y], marker="|", ms=20, mew=2.5, color="#1f77b4" if certified else "k")
-        upper = f"certified ≤ {hi:.3g}" if certified else "nothing certified (1)"
+        upper = f"certified ≤ {_up(hi)}" if certified else "nothing certified (1)"
         narrow = (math.log10(hi / lo_plot) < 0.4) if log else (hi - lo_plot < 0.2)
         if narrow:  # one label beside the interval
             right = not log and hi < 0.6
-            ax.annotate(f"witnessed ≥ {lo:.3g}, {upper}", (hi if right else lo_plot, y), textcoords="offset points",
+            ax.annotate(f"witnessed ≥ {_down(lo)}, {upper}", (hi if right else lo_plot, y),
+                        textcoords="offset points",
                         xytext=(8, 0) if right else (-8, 0), ha="left" if right else "right", va="center", fontsize=8)
         else:
-            ax.annotate(f"witnessed ≥ {lo:.3g}", (lo_plot, y), textcoords="offset points", xytext=(3, 12),
+            ax.annotate(f"witnessed ≥ {_down(lo)}", (lo_plot, y), textcoords="offset points", xytext=(3, 12),
                         ha="left", fontsize=8)
             ax.annotate(upper, (hi, y), textcoords="offset points", xytext=(-3, -19), ha="right", fontsize=8)
         if freq is not None:

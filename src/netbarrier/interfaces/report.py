@@ -7,22 +7,75 @@ Everything here reads a :class:`~netbarrier.orchestration.result.RunResult` (its
 ``IPython.display.HTML(summary_card(result))``), the tables, the figures embedded as base64 PNG
 and the warnings last.  Every string that comes from the model is escaped; the page needs no
 network.
+
+Every bound that becomes text is rounded in its safe direction (SPEC 5,
+:func:`~netbarrier.math.rounding.format_bound`): failure bounds up, safety bounds down (the
+safety from the exact complement of the failure bound, :func:`~netbarrier.math.rounding.format_safety`),
+a witnessed lower bound down; the paper's formula's numbers, not guarantees, print the same way.
+Digits: the terminal line 10 (failure; the safety 10, or its leading nines plus 10); the card and
+the tables 6 (failure; the safety 6, or its nines plus 4), 4 for the constants and the Monte Carlo
+bounds, 3 for a witnessed bound.
+``summary.json`` keeps full precision.
 """
 
 from __future__ import annotations
 
 import base64
 import html
+from decimal import Decimal, localcontext
 import math
+import re
 import string
 from importlib import resources
 from pathlib import Path
 
-from ..enums import Approach, CertificateKind, CertificateStatus, CompositionSemantics, DomainMode, GuaranteeStatus
+from ..enums import (Approach, BoundSide, CertificateKind, CertificateStatus, CompositionSemantics, DomainMode,
+                     GuaranteeStatus)
+from ..math.rounding import format_bound, format_safety
 from ..orchestration.result import MEANING, EstimationErrorBound, LocalCertificate
 
 __all__ = ["MEANING", "guarantee_text", "html_report", "markdown", "ordered_figures", "report_warnings",
-           "summary_card", "what_to_try", "why_trivial"]
+           "summary_card", "tube_certificates", "verdict_line", "what_to_try", "why_trivial"]
+
+UP, DOWN = BoundSide.UPPER, BoundSide.LOWER
+TERMINAL_DIGITS = 10  # the terminal line: the failure bound's digits (and those after the safety's nines)
+
+
+def _up(value, digits=6) -> str:
+    """An upper bound (a failure probability, a constant that only makes a bound larger) rounded up."""
+    return "-" if value is None else format_bound(value, UP, digits)
+
+
+def _down(value, digits=6) -> str:
+    """A lower bound (a witnessed failure probability, a safety, an unsafe level) rounded down."""
+    return "-" if value is None else format_bound(value, DOWN, digits)
+
+
+def _safety(failure, safety=None, digits=6, failure_digits=4) -> str:
+    """The safety ``1 - failure`` rounded down from the exact complement (and at most ``safety``):
+    ``digits`` significant digits, or the leading nines plus ``failure_digits``
+    (:func:`~netbarrier.math.rounding.format_safety`)."""
+    if failure is None:
+        return "-" if safety is None else _down(safety, digits)
+    return format_safety(failure, digits, safety, failure_digits)
+
+
+def _percent_down(failure, safety, digits=4) -> str:
+    """``100 (1 - failure)`` in percent, rounded down from the exact complement (and at most ``100 safety``)."""
+    with localcontext() as exactly:
+        exactly.prec = 2000
+        exact = min(Decimal(1) - Decimal(float(failure)), Decimal(float(safety))) * 100
+    return format_bound(exact, DOWN, digits)
+
+
+def _certified_safety(g, digits=6, failure_digits=4) -> str:
+    """The certified safety lower bound of a verified sound guarantee ``g``, as text."""
+    return _safety(g.failure_probability_upper_bound, g.safety_probability_lower_bound, digits, failure_digits)
+
+
+def _paper_safety(g, digits=6, failure_digits=4) -> str:
+    """The paper's formula's safety number of a paper-max guarantee ``g`` (NOT a guarantee), as text."""
+    return _safety(g.paper_formula_failure, g.paper_formula_safety, digits, failure_digits)
 
 
 def guarantee_text(g) -> str:
@@ -32,32 +85,108 @@ def guarantee_text(g) -> str:
     if g.status is GuaranteeStatus.SMALL_GAIN_VIOLATED and g.constants.get("cycle"):
         cycle = g.constants["cycle"]
         names = " -> ".join(cycle[:4] + (["..."] if len(cycle) > 4 else []) + cycle[:1])
-        return f"cycle {names} ({len(cycle)} instances) has gain {g.constants['max_cycle_gain']:.4g} >= 1"
+        return f"cycle {names} ({len(cycle)} instances) has gain {_down(g.constants['max_cycle_gain'], 4)} >= 1"
     if g.semantics is CompositionSemantics.PAPER_MAX:
         value = g.paper_formula_safety
-        return "-" if value is None else (f"paper's formula gives safety {value:.6g} (failure "
-                                          f"{g.paper_formula_failure:.6g}; NOT a guarantee: SPEC 4.1)")
+        return "-" if value is None else (f"paper's formula gives safety {_paper_safety(g, 6)} (failure "
+                                          f"{_up(g.paper_formula_failure)}; NOT a guarantee: SPEC 4.1)")
     witness = g.witness
-    seen = "" if witness is None else f"; witnessed failure >= {witness.lower_bound:.3g} (statistical)"
+    seen = "" if witness is None else f"; witnessed failure >= {_down(witness.lower_bound, 3)} (statistical)"
     if g.verified:
-        return (f"safety >= {g.safety_probability_lower_bound!r} (failure <= "
-                f"{g.failure_probability_upper_bound!r}, {g.theorem}{seen})")
+        return (f"safety >= {_certified_safety(g, TERMINAL_DIGITS, TERMINAL_DIGITS)} (failure <= "
+                f"{_up(g.failure_probability_upper_bound, TERMINAL_DIGITS)}, {g.theorem}{seen})")
     return "no guarantee" + seen
 
 
+def verdict_line(g, strong=str, text=str) -> str:
+    """The one-line verdict of a sound guarantee ``g``: guarantee or not, the bound, the event, the theorem.
+
+    It opens ``report.md`` and the summary card of ``report.html`` (the same words); ``strong``
+    marks a number (bold in either) and ``text`` escapes the words around it (plain by default)."""
+    words = BADGES.get(g.status, (str(g.status),))[0]
+    if g.verified:
+        return (text(f"Approach {g.approach}: certified: the safety probability is at least ")
+                + strong(_certified_safety(g)) + text(", the failure probability at most ")
+                + strong(_up(g.failure_probability_upper_bound)) + text(f', for the event "{g.event}" ({g.theorem}).'))
+    return text(f'Approach {g.approach}: no guarantee ({words}): nothing below 1 is certified for the event '
+                f'"{g.event}" ({g.theorem}).')
+
+
+def _verdict_lines(result, strong=str, text=str) -> list[str]:
+    """The verdict of each approach's best sound guarantee (:func:`verdict_line`), or why there is none."""
+    if result.failure:
+        return [text(f"No guarantee: {result.failure}")]
+    lines = [verdict_line(g, strong, text) for g in _best_sound(result)]
+    return lines or [text("No guarantee: no sound guarantee was computed.")]
+
+
+def tube_certificates(result) -> list[tuple]:
+    """``(guarantee, tube)`` per sound guarantee of ``result`` that a network tube certificate
+    (SPEC 2.4) gives: ``tube`` is that certificate's dictionary (``constants["tube"]``)."""
+    return [(g, g.constants["tube"]) for g in result.guarantees
+            if g.sound and g.verified and (g.constants or {}).get("kind") == "tube" and g.constants.get("tube")]
+
+
+def _certificate_status(value):
+    """``value`` (a status as the tube's dictionary writes it) as a :class:`CertificateStatus`, else as it is."""
+    try:
+        return CertificateStatus.parse(value, "tube status")
+    except ValueError:
+        return value
+
+
+def _tube_instances(tube) -> int | None:
+    members = tube.get("members") or []
+    return sum(len(m) for m in members) or None
+
+
+def _tube_radius(tube) -> str:
+    radius = tube.get("radius")
+    if isinstance(radius, dict):
+        return ", ".join(f"{k} = {_fmt(v, 4)}" for k, v in radius.items())
+    return _fmt(radius, 4)
+
+
 def _point(witness) -> str:
-    """``(x0, xh0)`` of a witness's first point, as text."""
+    """``(x0, xh0)`` of a witness's first point, as text (the coordinates of a point, not bounds)."""
     p = witness.points[0]
     names = list(p.states) + p.estimates
     return "(" + ", ".join(f"{n} = {v:.4g}" for n, v in zip(names, list(p.x0) + list(p.xh0))) + ")"
 
 
 def _fmt(value, digits=6):
+    """A number that is not a bound (a parameter, a coordinate, seconds), to ``digits`` digits."""
     if value is None:
         return "-"
     if isinstance(value, float):
         return f"{value:.{digits}g}"
     return str(value)
+
+
+_MD_SPECIAL = re.compile(r"[\\`*\[\]|~]|(?<![^\W_])_|_(?![^\W_])")
+
+
+def _md(value) -> str:
+    """Text from the model (names, reasons) as Markdown that renders literally: ``& < >`` as
+    entities, the Markdown punctuation (and a table's ``|``) backslash-escaped; an underscore
+    inside a word cannot start emphasis and is left as it is."""
+    out = html.escape("" if value is None else str(value), quote=False)
+    return _MD_SPECIAL.sub(lambda m: "\\" + m.group(0), out).replace("\n", " ")
+
+
+def _md_code(value) -> str:
+    """``value`` as a Markdown code span (fenced by more backticks than it holds; a table's ``|`` escaped)."""
+    value = "" if value is None else str(value)
+    ticks = "`" * (max((len(r) for r in re.findall(r"`+", value)), default=0) + 1)
+    pad = " " if value.startswith("`") or value.endswith("`") else ""
+    return f"{ticks}{pad}{value}{pad}{ticks}"
+
+
+def _md_fence(value) -> str:
+    """A fenced code block that holds ``value`` literally (the fence longer than any backtick run in it)."""
+    value = "" if value is None else str(value)
+    fence = "`" * max(3, max((len(r) for r in re.findall(r"`+", value)), default=0) + 1)
+    return f"{fence}\n{value}\n{fence}"
 
 
 def report_warnings(result) -> list[str]:
@@ -74,48 +203,45 @@ def report_warnings(result) -> list[str]:
 
 
 def markdown(result) -> str:
-    """``report.md``: the model, the guarantees table, the local certificates, the Monte Carlo and the warnings.
+    """``report.md``: the verdict, the model, the guarantees table, the local certificates, the Monte
+    Carlo and the warnings.
 
-    ``result`` is the run's :class:`~netbarrier.orchestration.result.RunResult`; its ``figures``
-    (``{title: PNG path}``) are linked in the report's order (:func:`ordered_figures`).
+    It opens with the one-line verdict of each approach (:func:`verdict_line`, the words of the
+    HTML summary card).  Every string from the model is escaped so that it renders literally
+    (:func:`_md`).  ``result`` is the run's :class:`~netbarrier.orchestration.result.RunResult`;
+    its ``figures`` (``{title: PNG path}``) are linked in the report's order (:func:`ordered_figures`).
     """
-    lines = [f"# netbarrier report: {result.model_name}", "",
-             f"Model file `{result.model_file}`, approaches {', '.join(result.approaches)}, domain mode "
-             f"`{result.domain}`.", "", "## The model", "", "```", result.model_text, "```", "",
+    verdicts = _verdict_lines(result, strong=lambda n: f"**{n}**", text=_md)
+    lines = [f"# netbarrier report: {_md(result.model_name)}", ""] + [f"* {v}" for v in verdicts] + [
+             "", f"Model file {_md_code(result.model_file)}, approaches {_md(', '.join(result.approaches))}, "
+             f"domain mode {_md_code(result.domain)}.", "", "## The model", "", _md_fence(result.model_text), "",
              "## Guarantees", "",
              "| approach | semantics | status | event | delta (barrier part) | theta (estimation part) | "
              "failure bound delta + theta | safety | witnessed failure (statistical) |",
              "|---|---|---|---|---|---|---|---|---|"]
     for g in result.guarantees:
         if g.sound:
-            failure, safety = g.failure_probability_upper_bound, g.safety_probability_lower_bound
-            safety = "-" if safety is None else f">= {_fmt(safety)} (certified)"
+            failure = g.failure_probability_upper_bound
+            safety = "-" if failure is None else f">= {_certified_safety(g)} (certified)"
         else:
-            failure, safety = g.paper_formula_failure, g.paper_formula_safety
-            safety = "-" if safety is None else f"{_fmt(safety)} (paper's formula, NOT a guarantee)"
-        seen = "-" if g.witness is None else f">= {g.witness.lower_bound:.3g} from {_point(g.witness)}"
-        lines.append(f"| {g.approach} | {g.semantics} | {g.status} | {g.event} | {_fmt(g.delta)} | "
-                     f"{_fmt(g.theta)} | {_fmt(failure)} | {safety} | {seen} |")
+            failure = g.paper_formula_failure
+            safety = "-" if failure is None else f"{_paper_safety(g)} (paper's formula, NOT a guarantee)"
+        seen = "-" if g.witness is None else f">= {_down(g.witness.lower_bound, 3)} from {_md(_point(g.witness))}"
+        lines.append(f"| {g.approach} | {g.semantics} | {g.status} | {_md(g.event)} | {_up(g.delta)} | "
+                     f"{_up(g.theta)} | {_up(failure)} | {safety} | {seen} |")
     lines += ["", "What each semantics means:", ""]
-    lines += [f"* **{k}**: {v}." for k, v in MEANING.items()]
+    lines += [f"* **{k}**: {_md(v)}." for k, v in MEANING.items()]
     lines += ["", "## Local certificates", "",
-              "| type | approach | kind | instances | status | degree | gamma | psi_eff | delta_i | solve s |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
-    for s in result.subsystems:
-        if isinstance(s, LocalCertificate):
-            lines.append(f"| {s.type_name} | {s.approach} | {s.kind} | {s.instances} | "
-                         f"{s.status} | {s.degree} | "
-                         f"{_fmt(s.gamma)} | {_fmt(s.psi_effective)} | {_fmt(s.delta_i)} | "
-                         f"{s.solve_s:.2f} |")
-        else:
-            lines.append(f"| {s.type_name} | B | SPSF | | {s.status} | 2 | eps_phi {_fmt(s.eps_phi)} | "
-                         f"c {_fmt(s.c)} | theta_i {_fmt(None if s.theta is None else s.theta.value)} | |")
+              "Approach B's SPSF bounds the estimation error (eps_phi, c, theta_i); a network tube certificate "
+              "(SPEC 2.4) covers every instance at once (its delta in the delta_i column is the whole network's).",
+              "", "| " + " | ".join(MD_CERTIFICATE_COLUMNS) + " |", "|" + "---|" * len(MD_CERTIFICATE_COLUMNS)]
+    lines += ["| " + " | ".join(row) + " |" for row in _md_certificate_rows(result)]
     pub = result.published
     lines += [] if pub is None else ["", "## The paper's printed numbers", "",
-              f"* Theorem 3.3 with the printed constants gives delta = {pub.delta.value:.5f}, i.e. "
-              f"{100 * pub.implied_safety_A:.2f} % (printed {100 * pub.printed_safety_A:.2f} %); this number "
-              f"rests on the paper-max composition.",
-              f"* Theorem 3.6 with the printed SSF constants gives theta = {pub.theta.value:.4f}, not the "
+              f"* Theorem 3.3 with the printed constants gives delta = {_up(pub.delta.value, 5)}, i.e. "
+              f"{_percent_down(pub.delta.value, pub.implied_safety_A)} % (printed {100 * pub.printed_safety_A:.2f} %); "
+              f"this number rests on the paper-max composition.",
+              f"* Theorem 3.6 with the printed SSF constants gives theta = {_up(pub.theta.value, 4)}, not the "
               f"printed {pub.printed_theta}; the printed {100 * pub.printed_safety_B:.2f} % equals "
               f"1 - delta - {pub.printed_theta}.",
               f"* The printed M fails its LMI: lambda_min = {pub.ssf_lmi_min_eigenvalue:.3g}; the smallest "
@@ -126,20 +252,48 @@ def markdown(result) -> str:
         lines += [f"Controller {approach}: {mc.runs} runs of T = {mc.horizon}.", "",
                   "| event | frequency | Clopper-Pearson upper (95 %) |", "|---|---|---|"]
         for name, ev in mc.events.items():
-            lines.append(f"| {name} | {ev.frequency:.4g} | {ev.upper_bound:.4g} |")
+            lines.append(f"| {_md(name)} | {ev.frequency:.4g} | {_up(ev.upper_bound, 4)} |")
         for c in mc.contradictions:
             verdict = "CONTRADICTED (a bug): no guarantee is given" if c.contradicted else "consistent"
-            lines.append(f"\n{c.semantics} bound {c.bound:.4g} vs `{c.event}` frequency "
+            lines.append(f"\n{c.semantics} bound {_up(c.bound, 4)} vs {_md_code(c.event)} frequency "
                          f"{c.frequency:.4g}: {verdict}.")
         lines.append("")
     if result.figures:
         lines += ["## Figures", ""]
-        lines += [f"![{name}]({Path(path).name})" for name, path in ordered_figures(result.figures)]
+        lines += [f"![{_md(name)}]({Path(path).name})" for name, path in ordered_figures(result.figures)]
     warnings = report_warnings(result)
     if warnings:
-        lines += ["", "## Warnings", ""] + [f"* {w}" for w in warnings]
+        lines += ["", "## Warnings", ""] + [f"* {_md(w)}" for w in warnings]
     return "\n".join(lines) + "\n"
 
+
+MD_CERTIFICATE_COLUMNS = ("type", "approach", "kind", "instances", "status", "degree", "gamma", "psi_eff", "delta_i",
+                          "eps_phi", "c", "theta_i", "solve s")
+
+
+def _md_certificate_rows(result) -> list[list[str]]:
+    """The rows of report.md's local-certificates table, one cell per column of
+    :data:`MD_CERTIFICATE_COLUMNS`: the barriers, approach B's SPSF and the network tube."""
+    rows = []
+    for s in result.subsystems:
+        if isinstance(s, LocalCertificate):
+            rows.append([_md(s.type_name), str(s.approach), str(s.kind), str(s.instances), str(s.status),
+                         str(s.degree), _up(s.gamma, 4), _up(s.psi_effective, 4), _up(s.delta_i), "-", "-", "-",
+                         f"{s.solve_s:.2f}"])
+        else:
+            twin = next((c for c in result.local_certificates if c.approach is s.approach
+                         and c.type_name == s.type_name and (c.parameters or {}) == (s.parameters or {})), None)
+            theta = None if s.theta is None else s.theta.value
+            rows.append([_md(_label(s)), str(s.approach), "SPSF", "-" if twin is None else str(twin.instances),
+                         str(s.status), "2", "-", "-", "-", _down(s.eps_phi, 4), _up(s.c, 4),
+                         _up(theta) if theta is not None else ("-" if s.verified else "1 (no bound)"), "-"])
+    for g, tube in tube_certificates(result):
+        seconds = (tube.get("timings") or {}).get("total")
+        rows.append(["network (every type)", str(g.approach), f"tube ({_md(tube.get('truncation', ''))})",
+                     _fmt(_tube_instances(tube)), _md(tube.get("status", "")), "-", "-", "-",
+                     f"{_up(tube.get('delta'))} (network)", "-", "-", "-",
+                     "-" if seconds is None else f"{seconds:.2f}"])
+    return rows
 
 
 # ------------------------------------------------------------------ HTML
@@ -158,6 +312,16 @@ def _num(value, digits=4) -> str:
     if isinstance(value, float):
         return _e(f"{value:.{digits}g}")
     return _e(value)
+
+
+def _hup(value, digits=6) -> str:
+    """HTML of an upper bound rounded up (:func:`_up`); a dash for None."""
+    return "&ndash;" if value is None else _e(_up(value, digits))
+
+
+def _hdown(value, digits=6) -> str:
+    """HTML of a lower bound rounded down (:func:`_down`); a dash for None."""
+    return "&ndash;" if value is None else _e(_down(value, digits))
 
 
 def _table(headers, rows, classes=None, compact=False) -> str:
@@ -274,7 +438,7 @@ def why_trivial(g, result) -> list[str]:
         mean = amount / n
         useful = math.ceil(1 / mean) - 1 if mean > 0 else 0
         tail = f"; useful up to N = {useful}" if useful >= 1 else "; no N gives a bound < 1"
-        out.append(f"union bound{note}: {part} = {n} × {mean:.4g} = {amount:.4g} ≥ 1{tail}")
+        out.append(f"union bound{note}: {part} = {n} × {_up(mean, 4)} = {_up(amount, 4)} ≥ 1{tail}")
 
     if n and local_useful and barrier >= 1:  # every local bound is useful, their sum is not
         union("N·δ_i", barrier, " (even with θ_i = 0)" if thetas else "")
@@ -332,26 +496,19 @@ def _verdict(g, result) -> str:
     muted = "color:#5b6472;font-size:13px"
     parts = [f'<div style="font-weight:600;font-size:15px">Approach {_e(g.approach)} {_badge(g.status, True)}'
              f'</div><div style="{muted}">Event: {_e(g.event)}</div>']
-    if g.verified:
-        parts.append(f'<div style="margin-top:4px">Certified: the failure probability is at most '
-                     f'<b>{_num(g.failure_probability_upper_bound, 6)}</b>, so the safety probability is at least '
-                     f'<b>{_num(g.safety_probability_lower_bound, 6)}</b> ({_e(g.theorem)}).</div>')
-    else:
-        parts.append('<div style="margin-top:4px"><b>No guarantee</b>: nothing below 1 is certified for this '
-                     'event.</div>')
     bracket, witness = g.bracket, g.witness
     if bracket:
         lo, hi = bracket
         if witness is None:
-            seen = f"at least <b>{_num(lo)}</b>"
+            seen = f"at least <b>{_hdown(lo, 3)}</b>"
         elif witness.count == 0:
             seen = (f"at least <b>0</b> (no failure in {witness.runs} runs from the worst initial pair the "
                     f"witness search found, {_e(_point(witness))})")
         else:
-            seen = (f"at least <b>{_num(lo)}</b>, witnessed (a statistical {100 * witness.confidence:.1f} % "
+            seen = (f"at least <b>{_hdown(lo, 3)}</b>, witnessed (a statistical {100 * witness.confidence:.1f} % "
                     f"Clopper-Pearson lower bound: {witness.count}/{witness.runs} runs from "
                     f"{_e(_point(witness))} failed; not a guarantee)")
-        upper = (f"at most <b>{_num(hi, 6)}</b>, certified" if g.verified
+        upper = (f"at most <b>{_hup(hi, 6)}</b>, certified" if g.verified
                  else "at most 1 (nothing certified)")
         parts.append(f'<div style="margin-top:4px">Bracket: the failure probability is {seen}, and {upper}.</div>')
         parts.append(_bracket_bar(lo, hi, g.verified))
@@ -365,7 +522,7 @@ def _verdict(g, result) -> str:
         if p.paper_formula_safety is not None:
             parts.append(f'<div style="{muted}">Paper-max, for comparison only (NOT a guarantee; bounds the '
                          f'product event "all unsafe at once"): the paper\'s formula gives failure '
-                         f'{_num(p.paper_formula_failure)}, safety {_num(p.paper_formula_safety)}.</div>')
+                         f'{_hup(p.paper_formula_failure)}, safety {_e(_paper_safety(p))}.</div>')
         else:
             status = BADGES.get(p.status, (p.status,))[0]
             parts.append(f'<div style="{muted}">Paper-max (not a guarantee): {_e(status)}'
@@ -373,6 +530,12 @@ def _verdict(g, result) -> str:
                          '</div>')
     return ('<div style="border-top:1px solid #d9dee5;padding:10px 0 4px;margin-top:8px">' + "".join(parts)
             + "</div>")
+
+
+def _card_verdicts(result) -> str:
+    """The card's headline: one verdict line per approach (:func:`verdict_line`, as report.md opens)."""
+    lines = _verdict_lines(result, strong=lambda n: f"<b>{_e(n)}</b>", text=_e)
+    return "".join(f'<div class="nb-verdict" style="margin-top:6px;font-size:15px">{line}</div>' for line in lines)
 
 
 DOMAIN_MEANING = {DomainMode.STRICT: "strict (leaving the state set X counts as a failure)",
@@ -393,8 +556,8 @@ def summary_card(result) -> str:
            'max-width:1100px;line-height:1.45')
     title = f'<div style="font-size:18px;font-weight:700">netbarrier: {_e(result.model_name)}</div>'
     if result.failure:
-        return (f'<div class="nb-card" style="{box}">{title}<div style="color:#a11d1d;margin-top:6px">'
-                f'{_e(result.failure)}</div></div>')
+        return (f'<div class="nb-card" style="{box}">{title}<div class="nb-verdict" style="color:#a11d1d;'
+                f'margin-top:6px">{_verdict_lines(result, text=_e)[0]}</div></div>')
     n, horizon = _instances(result), _horizon(result)
     types = {s.type_name for s in result.local_certificates}
     first = result.approaches[0] if result.approaches else None
@@ -407,7 +570,7 @@ def summary_card(result) -> str:
              ("Approaches", _e(", ".join(result.approaches)))]
     grid = "".join(f'<div style="color:#5b6472;font-size:13px">{k}</div><div>{v}</div>' for k, v in facts)
     blocks = "".join(_verdict(g, result) for g in _best_sound(result))
-    return (f'<div class="nb-card" style="{box}">{title}'
+    return (f'<div class="nb-card" style="{box}">{title}{_card_verdicts(result)}'
             f'<div style="display:grid;grid-template-columns:max-content 1fr;gap:2px 16px;margin-top:8px">{grid}</div>'
             f'{blocks}</div>')
 
@@ -416,20 +579,20 @@ def _guarantees_table(result) -> str:
     rows, classes = [], []
     for g in result.guarantees:
         if g.sound:
-            failure = _num(g.failure_probability_upper_bound, 6)
-            safety = "&ndash;" if g.safety_probability_lower_bound is None else \
-                f"&ge; {_num(g.safety_probability_lower_bound, 6)}<br><small>certified</small>"
+            failure = _hup(g.failure_probability_upper_bound, 6)
+            safety = "&ndash;" if g.failure_probability_upper_bound is None else \
+                f"&ge; {_e(_certified_safety(g))}<br><small>certified</small>"
         else:
-            failure = _num(g.paper_formula_failure, 6)
-            safety = "&ndash;" if g.paper_formula_safety is None else \
-                f"{_num(g.paper_formula_safety, 6)}<br><small>paper's formula, NOT a guarantee</small>"
+            failure = _hup(g.paper_formula_failure, 6)
+            safety = "&ndash;" if g.paper_formula_failure is None else \
+                f"{_e(_paper_safety(g))}<br><small>paper's formula, NOT a guarantee</small>"
         witness = g.witness
-        seen = "&ndash;" if witness is None else (f"&ge; {_num(witness.lower_bound, 3)} ({witness.count}/"
+        seen = "&ndash;" if witness is None else (f"&ge; {_hdown(witness.lower_bound, 3)} ({witness.count}/"
                                                    f"{witness.runs} runs)<br><small>from {_e(_point(witness))}</small>")
-        bracket = "&ndash;" if not g.bracket else f"[{_num(g.bracket[0])}, {_num(g.bracket[1], 6)}]"
+        bracket = "&ndash;" if not g.bracket else f"[{_hdown(g.bracket[0], 3)}, {_hup(g.bracket[1], 6)}]"
         rows.append([_e(g.approach), _e(g.semantics), ("text", f"{_e(g.event)}<br><small><code>"
                                                                  f"{_e(g.event_id)}</code></small>"),
-                     _badge(g.status), ("num", _num(g.delta)), ("num", _num(g.theta)), ("num", failure),
+                     _badge(g.status), ("num", _hup(g.delta, 4)), ("num", _hup(g.theta, 4)), ("num", failure),
                      safety, seen, ("num", bracket)])
         classes.append("certified" if g.sound and g.verified else None)
     meaning = "".join(f"<li><b>{_e(k)}</b>: {_e(v)}.</li>" for k, v in MEANING.items())
@@ -490,7 +653,7 @@ def _certificates_section(result) -> str:
                 deltas = [s.delta_i for s in group if s.delta_i is not None]
                 hidden.append(f"approach {approach}: {len(group) - MAX_ROWS_PER_TYPE} more distinct parameter sets "
                               f"not shown (worst first; all are in summary.json)"
-                              + (f"; δ_i from {min(deltas):.4g} to {max(deltas):.4g}" if deltas else ""))
+                              + (f"; δ_i from {_up(min(deltas), 4)} to {_up(max(deltas), 4)}" if deltas else ""))
         has_params = any(s.parameters for s in rows)
         table = []
         for s in rows:
@@ -504,9 +667,9 @@ def _certificates_section(result) -> str:
             row += [("num", _num(s.instances)),
                     (_badge(s.status if s.useful else CertificateStatus.NO_USEFUL_BOUND) if s.verified
                      else _badge(s.status)),
-                    ("num", _num(s.degree)), ("num", _num(s.kappa)), ("num", _num(s.gamma, 6)),
-                    ("num", _num(s.lam)), ("num", _num(s.psi)), ("num", _num(s.psi_effective)),
-                    ("num", _num(s.delta_i)), ("text", _binding(s, result)),
+                    ("num", _num(s.degree)), ("num", _num(s.kappa)), ("num", _hup(s.gamma, 6)),
+                    ("num", _hdown(s.lam, 4)), ("num", _hup(s.psi, 4)), ("num", _hup(s.psi_effective, 4)),
+                    ("num", _hup(s.delta_i, 4)), ("text", _binding(s, result)),
                     ("num", f"{s.build_s:.2f} / {s.solve_s:.2f} / {s.verify_s:.2f}"
                             f"<br><small>{_e((s.solver or {}).get('solver', ''))}</small>")]
             table.append(row)
@@ -521,14 +684,26 @@ def _certificates_section(result) -> str:
             for s in spsf[:MAX_ROWS_PER_TYPE]:
                 theta = None if s.theta is None else s.theta.value
                 rows.append([_e(_label(s)), _badge(s.status), ("num", _num(s.epsilon)),
-                             ("num", _num(s.eps_phi)), ("num", _num(s.mu)),
-                             ("num", _num(s.varrho)), ("num", _num(s.c)),
-                             ("num", _num(theta) if theta is not None else "1 (no bound)"),
+                             ("num", _hdown(s.eps_phi, 4)), ("num", _num(s.mu)),
+                             ("num", _hup(s.varrho, 4)), ("num", _hup(s.c, 4)),
+                             ("num", _hup(theta, 4) if theta is not None else "1 (no bound)"),
                              ("wide", _e(s.reason))])
             out.append("<p class=\"note\">Approach B's estimation-error bound (SPSF, Theorem 3.6): "
                        "&theta;<sub>i</sub> bounds P(|x &minus; x&#770;| reaches &epsilon; within T).</p>")
             out.append(_table(["subsystem", "status", "&epsilon;", "&epsilon;<sub>&phi;</sub>", "&mu;", "&varrho;",
                                "c", "&theta;<sub>i</sub>", "reason"], rows))
+    tubes = tube_certificates(result)
+    if tubes:
+        rows = [[_e(g.approach), ("nowrap", f"tube<br><small>{_e(t.get('truncation', ''))} truncation</small>"),
+                 ("num", _num(_tube_instances(t))), _badge(_certificate_status(t.get("status"))),
+                 ("text", _e(_tube_radius(t))), ("num", _hup(t.get("delta"), 6)), ("wide", _e(t.get("reason", ""))),
+                 ("num", _fmt((t.get("timings") or {}).get("total"), 3))] for g, t in tubes]
+        out.append('<h3>Network tube certificate</h3><p class="note">The tube (SPEC 2.4) covers every instance at '
+                   "once: while every noise sample stays within its truncation radius, every state stays in its "
+                   "tube, so &delta; is the union bound of the noise-tail events. It is the sound guarantee where "
+                   "it beats the union of the local barriers.</p>")
+        out.append(_table(["approach", "certificate", "instances", "status", "radius", "&delta; (network)", "reason",
+                           "seconds"], rows))
     return "".join(out) or '<p class="note">No local certificates.</p>'
 
 
@@ -554,10 +729,10 @@ def _monte_carlo_section(result) -> str:
                 continue
             g = certified.get((a, name))
             hot = hot or g is not None
-            bound = "" if g is None else (f"<b>{_num(g.failure_probability_upper_bound, 4)}</b>"
+            bound = "" if g is None else (f"<b>{_hup(g.failure_probability_upper_bound, 4)}</b>"
                                           if g.verified else "none (1)")
             row += [("num", f"{_num(ev.frequency)} <small>({ev.count}/{ev.runs}; &le; "
-                            f"{_num(ev.upper_bound)})</small>"), ("num", bound)]
+                            f"{_hup(ev.upper_bound, 4)})</small>"), ("num", bound)]
         rows.append(row)
         classes.append("certified" if hot else None)
     headers = ["event"]
@@ -571,8 +746,8 @@ def _monte_carlo_section(result) -> str:
             verdict = _badge(GuaranteeStatus.CONTRADICTED) + " a bug or a violated assumption: no guarantee is given" \
                 if c.contradicted else _badge(GuaranteeStatus.VERIFIED).replace("certified", "consistent")
             checks.append([_e(a), _e(c.source or "Monte Carlo"), f"<code>{_e(c.event)}</code>",
-                           ("num", _num(c.bound)), ("num", _num(c.frequency)),
-                           ("num", _num(c.clopper_pearson_lower_99_9)), verdict])
+                           ("num", _hup(c.bound, 4)), ("num", _num(c.frequency)),
+                           ("num", _hdown(c.clopper_pearson_lower_99_9, 4)), verdict])
     out.append("<h3>Contradiction check</h3>")
     if checks:
         out.append('<p class="note">Each verified bound against the 99.9 % Clopper-Pearson lower bound of its own '
@@ -609,7 +784,7 @@ def _synthesis_section(result) -> str:
         ref = r.refinement or {}
         best = ref.get("best") or {}
         rows.append([_e(r.type_name), _e(r.parameters or ""), _e(ref.get("law", "none")),
-                     _e(best.get("status", "failed")), ("num", _num(best.get("bound"))),
+                     _e(best.get("status", "failed")), ("num", _hup(best.get("bound"), 4)),
                      ("num", _num(len(ref.get("history", []))))])
     return ('<section id="synthesis"><h2>Controller synthesis</h2>'
             + _table(["type", "parameters", "law", "status", "certified local bound", "evaluations"], rows)
@@ -673,10 +848,10 @@ def _figures_section(figures: dict) -> str:
 def _published_section(pub) -> str:
     if pub is None:
         return ""
-    items = [f"Theorem 3.3 with the printed constants gives &delta; = {pub.delta.value:.5f}, i.e. "
-             f"{100 * pub.implied_safety_A:.2f} % (printed {100 * pub.printed_safety_A:.2f} %); this number "
-             f"rests on the paper-max composition.",
-             f"Theorem 3.6 with the printed SSF constants gives &theta; = {pub.theta.value:.4f}, not the "
+    items = [f"Theorem 3.3 with the printed constants gives &delta; = {_up(pub.delta.value, 5)}, i.e. "
+             f"{_percent_down(pub.delta.value, pub.implied_safety_A)} % (printed {100 * pub.printed_safety_A:.2f} %); "
+             f"this number rests on the paper-max composition.",
+             f"Theorem 3.6 with the printed SSF constants gives &theta; = {_up(pub.theta.value, 4)}, not the "
              f"printed {_e(pub.printed_theta)}; the printed {100 * pub.printed_safety_B:.2f} % equals "
              f"1 &minus; &delta; &minus; {_e(pub.printed_theta)}.",
              f"The printed M fails its LMI: &lambda;<sub>min</sub> = {pub.ssf_lmi_min_eigenvalue:.3g}; the "

@@ -56,27 +56,31 @@ def format_bound(value: float, side: BoundSide | str, digits: int = 6) -> str:
     return _general_notation(rounded, digits)
 
 
-def format_safety(failure: float, digits: int = 4, safety: float | None = None) -> str:
+def format_safety(failure: float, digits: int = 6, safety: float | None = None, failure_digits: int = 4) -> str:
     """The safety lower bound ``1 - failure`` as text, rounded down (never above ``1 - failure``).
 
     The complement is computed exactly (:mod:`decimal`), not in floating point, so the text is a
     lower bound on ``1 - failure`` itself; when the caller also holds a stored ``safety`` number
     (e.g. a guarantee's ``safety_probability_lower_bound``), the smaller of the two is printed.
-    ``digits`` counts the significant digits of the complement's failure part: the nines in front
-    are kept on top of them, so ``failure = 1.3997e-07`` with 4 digits prints ``0.99999986`` and a
-    safety bound below 1 never prints as 1 (at most 17 significant digits in all).
+    The text has ``digits`` significant digits, or more where the nines in front would eat the
+    failure's digits: the nines plus ``failure_digits`` (at most 17 in all).  So
+    ``failure = 1.3997e-07`` prints ``0.99999986`` (not ``0.999999``, which says failure <= 1e-06)
+    and a safety bound below 1 never prints as 1.
 
     Parameters
     ----------
     failure : float
         A certified upper bound on the failure probability, in ``[0, 1]``.
     digits : int
-        Significant digits of the failure part, 1 to 17 (default 4).
+        Significant digits at least, 1 to 17 (default 6).
     safety : float or None
         Another lower bound on the same safety probability (default None: ``1 - failure`` alone).
+    failure_digits : int
+        Significant digits of the failure part after the leading nines, 1 to 17 (default 4).
     """
-    if isinstance(digits, bool) or not isinstance(digits, int) or not 1 <= digits <= 17:
-        raise ValueError(f"digits must be an integer in 1..17, got {digits!r}")
+    for name, value in (("digits", digits), ("failure_digits", failure_digits)):
+        if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 17:
+            raise ValueError(f"{name} must be an integer in 1..17, got {value!r}")
     failure = float(failure)
     if not math.isfinite(failure):
         return repr(failure)
@@ -88,7 +92,7 @@ def format_safety(failure: float, digits: int = 4, safety: float | None = None) 
     if failure <= 0 or exact <= 0:
         return format_bound(exact, BoundSide.LOWER, digits)
     nines = max(0, -Decimal(failure).adjusted() - 1)  # 1.4e-07: six nines before the failure's digits
-    return format_bound(exact, BoundSide.LOWER, min(17, digits + nines))
+    return format_bound(exact, BoundSide.LOWER, min(17, max(digits, nines + failure_digits)))
 
 
 def _general_notation(number: Decimal, digits: int) -> str:

@@ -51,10 +51,10 @@ def test_a_bad_side_is_refused():
 
 @settings(max_examples=400, deadline=None)
 @given(PROBABILITIES, st.integers(min_value=1, max_value=17),
-       st.one_of(st.none(), st.floats(min_value=0.0, max_value=1.0)))
-def test_safety_from_a_failure_bound_is_below_the_exact_complement(failure, digits, stored):
+       st.one_of(st.none(), st.floats(min_value=0.0, max_value=1.0)), st.integers(min_value=1, max_value=17))
+def test_safety_from_a_failure_bound_is_below_the_exact_complement(failure, digits, stored, failure_digits):
     """The complement is exact: the text is <= 1 - failure in real numbers, not just in floats."""
-    text = format_safety(failure, digits, stored)
+    text = format_safety(failure, digits, stored, failure_digits)
     assert Decimal(text) <= Decimal(1) - Decimal(failure)
     if stored is not None:
         assert Decimal(text) <= Decimal(stored)
@@ -62,13 +62,16 @@ def test_safety_from_a_failure_bound_is_below_the_exact_complement(failure, digi
 
 
 def test_safety_from_a_failure_bound_hand_checked():
-    assert format_safety(1.3997362740809007e-07) == "0.99999986"   # the nines plus 4 digits
-    assert format_safety(1.3997362740809007e-07, 10) == "0.9999998600263725"
-    assert format_safety(0.128763) == "0.8712"
-    assert format_safety(0.05) == "0.94999"  # the float 0.05 is 0.05000000000000000277...: just below 0.95
+    assert format_safety(1.3997362740809007e-07) == "0.99999986"   # the six nines plus 4 digits
+    assert format_safety(1.3997362740809007e-07, 10, failure_digits=10) == "0.9999998600263725"
+    assert format_safety(0.05019771389491723) == "0.949802"        # 6 digits at least
+    assert format_safety(0.128763, 4) == "0.8712"
+    assert format_safety(0.05, 5) == "0.94999"  # the float 0.05 is 0.05000000000000000277...: just below 0.95
     assert format_safety(1e-300) == "0.99999999999999999"  # not "1": the subtraction is exact
     assert format_safety(0.0) == "1" and format_safety(1.0) == "0"
     assert format_safety(0.1, 6, safety=0.85) == "0.849999"  # the smaller of the two (the float 0.85 is below 0.85)
+    with pytest.raises(ValueError, match="failure_digits"):
+        format_safety(0.1, 6, failure_digits=0)
 
 
 def test_a_decimal_is_rounded_exactly():
