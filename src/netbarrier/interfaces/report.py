@@ -34,7 +34,7 @@ from ..enums import (Approach, BoundSide, CertificateKind, CertificateStatus, Co
 from ..math.rounding import format_bound, format_safety
 from ..orchestration.result import MEANING, EstimationErrorBound, LocalCertificate
 
-__all__ = ["MEANING", "guarantee_text", "html_report", "markdown", "ordered_figures", "report_warnings",
+__all__ = ["MEANING", "guarantee_text", "html_report", "markdown", "md_escape", "ordered_figures", "report_warnings",
            "summary_card", "tube_certificates", "verdict_line", "what_to_try", "why_trivial"]
 
 UP, DOWN = BoundSide.UPPER, BoundSide.LOWER
@@ -166,8 +166,8 @@ def _fmt(value, digits=6):
 _MD_SPECIAL = re.compile(r"[\\`*\[\]|~]|(?<![^\W_])_|_(?![^\W_])")
 
 
-def _md(value) -> str:
-    """Text from the model (names, reasons) as Markdown that renders literally: ``& < >`` as
+def md_escape(value) -> str:
+    """``value`` (text from the model: names, reasons) as Markdown that renders literally: ``& < >`` as
     entities, the Markdown punctuation (and a table's ``|``) backslash-escaped; an underscore
     inside a word cannot start emphasis and is left as it is."""
     out = html.escape("" if value is None else str(value), quote=False)
@@ -208,12 +208,12 @@ def markdown(result) -> str:
 
     It opens with the one-line verdict of each approach (:func:`verdict_line`, the words of the
     HTML summary card).  Every string from the model is escaped so that it renders literally
-    (:func:`_md`).  ``result`` is the run's :class:`~netbarrier.orchestration.result.RunResult`;
+    (:func:`md_escape`).  ``result`` is the run's :class:`~netbarrier.orchestration.result.RunResult`;
     its ``figures`` (``{title: PNG path}``) are linked in the report's order (:func:`ordered_figures`).
     """
-    verdicts = _verdict_lines(result, strong=lambda n: f"**{n}**", text=_md)
-    lines = [f"# netbarrier report: {_md(result.model_name)}", ""] + [f"* {v}" for v in verdicts] + [
-             "", f"Model file {_md_code(result.model_file)}, approaches {_md(', '.join(result.approaches))}, "
+    verdicts = _verdict_lines(result, strong=lambda n: f"**{n}**", text=md_escape)
+    lines = [f"# netbarrier report: {md_escape(result.model_name)}", ""] + [f"* {v}" for v in verdicts] + [
+             "", f"Model file {_md_code(result.model_file)}, approaches {md_escape(', '.join(result.approaches))}, "
              f"domain mode {_md_code(result.domain)}.", "", "## The model", "", _md_fence(result.model_text), "",
              "## Guarantees", "",
              "| approach | semantics | status | event | delta (barrier part) | theta (estimation part) | "
@@ -226,11 +226,11 @@ def markdown(result) -> str:
         else:
             failure = g.paper_formula_failure
             safety = "-" if failure is None else f"{_paper_safety(g)} (paper's formula, NOT a guarantee)"
-        seen = "-" if g.witness is None else f">= {_down(g.witness.lower_bound, 3)} from {_md(_point(g.witness))}"
-        lines.append(f"| {g.approach} | {g.semantics} | {g.status} | {_md(g.event)} | {_up(g.delta)} | "
+        seen = "-" if g.witness is None else f">= {_down(g.witness.lower_bound, 3)} from {md_escape(_point(g.witness))}"
+        lines.append(f"| {g.approach} | {g.semantics} | {g.status} | {md_escape(g.event)} | {_up(g.delta)} | "
                      f"{_up(g.theta)} | {_up(failure)} | {safety} | {seen} |")
     lines += ["", "What each semantics means:", ""]
-    lines += [f"* **{k}**: {_md(v)}." for k, v in MEANING.items()]
+    lines += [f"* **{k}**: {md_escape(v)}." for k, v in MEANING.items()]
     lines += ["", "## Local certificates", "",
               "Approach B's SPSF bounds the estimation error (eps_phi, c, theta_i); a network tube certificate "
               "(SPEC 2.4) covers every instance at once (its delta in the delta_i column is the whole network's).",
@@ -252,7 +252,7 @@ def markdown(result) -> str:
         lines += [f"Controller {approach}: {mc.runs} runs of T = {mc.horizon}.", "",
                   "| event | frequency | Clopper-Pearson upper (95 %) |", "|---|---|---|"]
         for name, ev in mc.events.items():
-            lines.append(f"| {_md(name)} | {ev.frequency:.4g} | {_up(ev.upper_bound, 4)} |")
+            lines.append(f"| {md_escape(name)} | {ev.frequency:.4g} | {_up(ev.upper_bound, 4)} |")
         for c in mc.contradictions:
             verdict = "CONTRADICTED (a bug): no guarantee is given" if c.contradicted else "consistent"
             lines.append(f"\n{c.semantics} bound {_up(c.bound, 4)} vs {_md_code(c.event)} frequency "
@@ -260,10 +260,10 @@ def markdown(result) -> str:
         lines.append("")
     if result.figures:
         lines += ["## Figures", ""]
-        lines += [f"![{_md(name)}]({Path(path).name})" for name, path in ordered_figures(result.figures)]
+        lines += [f"![{md_escape(name)}]({Path(path).name})" for name, path in ordered_figures(result.figures)]
     warnings = report_warnings(result)
     if warnings:
-        lines += ["", "## Warnings", ""] + [f"* {_md(w)}" for w in warnings]
+        lines += ["", "## Warnings", ""] + [f"* {md_escape(w)}" for w in warnings]
     return "\n".join(lines) + "\n"
 
 
@@ -277,20 +277,20 @@ def _md_certificate_rows(result) -> list[list[str]]:
     rows = []
     for s in result.subsystems:
         if isinstance(s, LocalCertificate):
-            rows.append([_md(s.type_name), str(s.approach), str(s.kind), str(s.instances), str(s.status),
+            rows.append([md_escape(s.type_name), str(s.approach), str(s.kind), str(s.instances), str(s.status),
                          str(s.degree), _up(s.gamma, 4), _up(s.psi_effective, 4), _up(s.delta_i), "-", "-", "-",
                          f"{s.solve_s:.2f}"])
         else:
             twin = next((c for c in result.local_certificates if c.approach is s.approach
                          and c.type_name == s.type_name and (c.parameters or {}) == (s.parameters or {})), None)
             theta = None if s.theta is None else s.theta.value
-            rows.append([_md(_label(s)), str(s.approach), "SPSF", "-" if twin is None else str(twin.instances),
+            rows.append([md_escape(_label(s)), str(s.approach), "SPSF", "-" if twin is None else str(twin.instances),
                          str(s.status), "2", "-", "-", "-", _down(s.eps_phi, 4), _up(s.c, 4),
                          _up(theta) if theta is not None else ("-" if s.verified else "1 (no bound)"), "-"])
     for g, tube in tube_certificates(result):
         seconds = (tube.get("timings") or {}).get("total")
-        rows.append(["network (every type)", str(g.approach), f"tube ({_md(tube.get('truncation', ''))})",
-                     _fmt(_tube_instances(tube)), _md(tube.get("status", "")), "-", "-", "-",
+        rows.append(["network (every type)", str(g.approach), f"tube ({md_escape(tube.get('truncation', ''))})",
+                     _fmt(_tube_instances(tube)), md_escape(tube.get("status", "")), "-", "-", "-",
                      f"{_up(tube.get('delta'))} (network)", "-", "-", "-",
                      "-" if seconds is None else f"{seconds:.2f}"])
     return rows

@@ -11,10 +11,11 @@ from pathlib import Path
 
 import pytest
 
-from netbarrier.enums import GuaranteeStatus
+from netbarrier.enums import BoundSide, GuaranteeStatus
 from netbarrier.interfaces.model_file import loads_model
 from netbarrier.interfaces.outputs import write_outputs
 from netbarrier.interfaces.report import html_report, summary_card
+from netbarrier.math.rounding import format_bound
 from netbarrier.orchestration.runner import RunOptions, run
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -90,8 +91,8 @@ def test_summary_card_content(report):
                  "probability is"):
         assert text in card
     g = next(g for g in result.guarantees if g.sound)
-    if g.verified:
-        assert f"{g.failure_probability_upper_bound:.6g}" in card
+    if g.verified:  # rounded up (issue 19 item 1): the nearest .6g could print a number below the bound
+        assert f"at most <b>{format_bound(g.failure_probability_upper_bound, BoundSide.UPPER, 6)}</b>" in card
     assert "NOT a guarantee" in card  # the paper-max line says what it is
 
 
