@@ -105,10 +105,10 @@ def verdict_line(g, strong=str, text=str) -> str:
     marks a number (bold in either) and ``text`` escapes the words around it (plain by default)."""
     words = BADGES.get(g.status, (str(g.status),))[0]
     if g.verified:
-        return (text(f"Approach {g.approach}: certified: the safety probability is at least ")
+        return (text(f"Approach {g.approach}: Certified: the safety probability is at least ")
                 + strong(_certified_safety(g)) + text(", the failure probability at most ")
                 + strong(_up(g.failure_probability_upper_bound)) + text(f', for the event "{g.event}" ({g.theorem}).'))
-    return text(f'Approach {g.approach}: no guarantee ({words}): nothing below 1 is certified for the event '
+    return text(f'Approach {g.approach}: No guarantee ({words}): nothing below 1 is certified for the event '
                 f'"{g.event}" ({g.theorem}).')
 
 

@@ -183,10 +183,10 @@ def test_report_md_opens_with_the_cards_verdict():
     in_card = [_plain_html(v) for v in re.findall(r'<div class="nb-verdict"[^>]*>(.*?)</div>', card)]
     assert [_plain_md(v) for v in verdicts] == in_card and len(in_card) == 2
     first = in_card[0]
-    assert first.startswith("Approach A: certified: the safety probability is at least 0.99999986, the failure "
+    assert first.startswith("Approach A: Certified: the safety probability is at least 0.99999986, the failure "
                             "probability at most 1.39974e-07, for the event")
     assert STRICT_EVENT in first and "tube certificates (SPEC 2.4" in first  # the event and the theorem
-    assert in_card[1].startswith("Approach B: no guarantee (no useful bound): nothing below 1 is certified")
+    assert in_card[1].startswith("Approach B: No guarantee (no useful bound): nothing below 1 is certified")
     assert lines[4] == ""
 
 
