@@ -21,13 +21,14 @@ potentials with every ``kappa_ij s_j / s_i < 1``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from fractions import Fraction
 
 import numpy as np
 
 from ..enums import CompositionSemantics, GuaranteeStatus
 from .bounds import Bound, c_martingale, theorem_3_3, theorem_3_6
-from ..enums import CompositionSemantics, GuaranteeStatus
 from ..errors import ModelError
+from ..math.intervals import enclose_rational
 from .events import Event
 
 PAPER_MAX_WARNINGS = (
@@ -119,7 +120,9 @@ class Guarantee:
         """``delta + theta`` (clipped to 1), the number compared with the event's frequency."""
         if self.delta is None:
             return None
-        return min(1.0, self.delta + (self.theta or 0.0))
+        if not self.theta:
+            return min(1.0, self.delta)
+        return min(1.0, enclose_rational(Fraction(self.delta) + Fraction(self.theta))[1])
 
     def to_dict(self) -> dict:
         """JSON-ready dictionary; the bound is keyed by what it is.
@@ -191,22 +194,31 @@ def compose_sound_union(locals_with_counts, horizon: int, thetas_with_counts=Non
         k = int(np.argmax(bad))
         raise ModelError(f"local certificate {k}: gamma, psi must be finite and >= 0 and lambda > 0, got "
                          f"{gamma[k]!r}, {psi[k]!r}, {lam[k]!r}")
-    raw = (gamma + psi * horizon) / lam  # the c-martingale bound of each certificate
-    total_delta = float(np.dot(counts, raw))
+    raw = (gamma + psi * horizon) / lam  # the c-martingale bound of each certificate (listed, rounded)
+    # the sum exactly, in rationals over the distinct (gamma, psi, lambda), then rounded up: the bound
+    # handed out is never below the exact one (SPEC 5: never round a certificate down)
+    rows, inverse = np.unique(np.stack([gamma, psi, lam], axis=1), axis=0, return_inverse=True)
+    weights = np.bincount(inverse.ravel(), weights=counts, minlength=len(rows))
+    exact_delta = sum((int(w) * _local_bound(g, s, lm, horizon) for (g, s, lm), w in
+                       zip(rows.tolist(), weights.tolist())), Fraction(0))
     order = np.argsort(-raw, kind="stable")[:PER_CERTIFICATE_LISTED]
-    parts = [{"index": int(k), "delta_i": float(min(1.0, raw[k])), "count": int(counts[k]), "gamma": float(gamma[k]),
-              "lambda": float(lam[k]), "psi_effective": float(psi[k])} for k in order]
-    total_theta = None
-    if thetas_with_counts is not None:
-        total_theta = float(sum(count * theta for theta, count in thetas_with_counts))
-    total = total_delta + (total_theta or 0.0)
-    delta = min(1.0, total_delta)
-    theta = None if total_theta is None else min(1.0, total_theta)
-    lower = max(0.0, 1.0 - total)
-    status = GuaranteeStatus.VERIFIED if total < 1 else GuaranteeStatus.NO_USEFUL_BOUND
+    parts = [{"index": int(k), "delta_i": min(1.0, enclose_rational(_local_bound(gamma[k], psi[k], lam[k], horizon))[1]),
+              "count": int(counts[k]), "gamma": float(gamma[k]), "lambda": float(lam[k]),
+              "psi_effective": float(psi[k])} for k in order]
+    exact_theta = sum((int(count) * Fraction(theta) for theta, count in thetas_with_counts or ()), Fraction(0))
+    exact_total = exact_delta + exact_theta
+    delta = min(1.0, enclose_rational(exact_delta)[1])
+    theta = None if thetas_with_counts is None else min(1.0, enclose_rational(exact_theta)[1])
+    lower = max(0.0, enclose_rational(1 - exact_total)[0])
+    status = GuaranteeStatus.VERIFIED if exact_total < 1 else GuaranteeStatus.NO_USEFUL_BOUND
     theorem = "union bound over local c-martingale bounds" + (" + Theorem 3.6 (theta)" if theta is not None else "")
     return Guarantee(CompositionSemantics.SOUND_UNION, event, status, delta, theta, lower, theorem,
                      {"horizon": horizon, "certificates": len(consts), "per_certificate": parts})
+
+
+def _local_bound(gamma: float, psi: float, lam: float, horizon: int) -> Fraction:
+    """``(gamma + T psi) / lambda`` exactly (the floats are rationals)."""
+    return (Fraction(gamma) + Fraction(psi) * horizon) / Fraction(lam)
 
 
 # ---------------------------------------------------------------- gain graphs

@@ -153,7 +153,8 @@ def test_hand_made_result_round_trips():
     assert data["approach"] == ["B", "A"] and data["domain"] == "assumed" and data["figure_errors"]
     assert "source" not in data["monte_carlo"]["B"]["contradictions"][0]
     assert "gamma" not in data["subsystems"][3] and data["subsystems"][0]["lambda"] == 1.0
-    assert data["guarantees"][0]["failure_probability_upper_bound"] == 0.5
+    # the floats 0.4 + 0.1 add to 0.50000000000000002776 exactly: the bound is rounded up, not to 0.5
+    assert data["guarantees"][0]["failure_probability_upper_bound"] == 0.5000000000000001
     assert data["guarantees"][1]["paper_formula_failure"] is None and data["guarantees"][1]["witness"] is None
     assert "refinement" not in data["synthesis"][1]
     # no witness search: the timings have no witness_s

@@ -1,0 +1,33 @@
+"""The sound union is summed exactly and rounded up: the bound handed out is never below the exact sum."""
+
+from fractions import Fraction
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from netbarrier.theory.composition import LocalConstants, compose_sound_union
+
+
+def constants(gamma, psi, lam=1.0):
+    return LocalConstants(initial_level=gamma, unsafe_level=lam, decay_sum=1.0, gain_sum=0.0, offset_sum=psi,
+                          alpha=0.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.floats(0, 1e-2), st.floats(0, 1e-4), st.floats(0.5, 2.0), st.integers(1, 10_000)),
+                min_size=1, max_size=6), st.integers(1, 100))
+def test_the_union_is_at_least_the_exact_sum_and_safety_at_most_its_complement(locals_, horizon):
+    g = compose_sound_union([(constants(a, b, c), n) for a, b, c, n in locals_], horizon)
+    exact = sum((n * (Fraction(a) + Fraction(b) * horizon) / Fraction(c) for a, b, c, n in locals_), Fraction(0))
+    assert Fraction(g.delta) >= min(exact, Fraction(1))
+    assert Fraction(g.delta) - min(exact, Fraction(1)) <= Fraction(g.delta) * Fraction(1, 2**51)  # one ulp at most
+    assert (g.status.value == "verified") == (exact < 1)
+    if exact < 1:
+        assert Fraction(g.safety_probability_lower_bound) <= 1 - exact
+
+
+def test_a_sum_just_below_one_in_floats_is_not_verified():
+    # ten certificates of 0.1: the float sum in order gives 0.9999999999999999 < 1, the exact sum is above 1
+    g = compose_sound_union([(constants(0.1, 0.0), 1)] * 10, 1)
+    assert sum([0.1] * 10) < 1 and g.status.value == "no-useful-bound" and g.delta == 1.0
