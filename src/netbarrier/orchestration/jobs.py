@@ -82,7 +82,7 @@ from ..options import CertificationOptions
 from ..certificates.barrier import (LocalBarrierResult, revalidate_local_barrier,
     synthesize_local_barrier)
 from ..theory.composition import LocalConstants
-from ..errors import EnvironmentFailure, ModelError, ProblemTooLarge, SolverUnavailableError
+from ..errors import EnvironmentFailure, ModelError, ProblemTooLarge
 from ..math import Polynomial
 from ..math.sets import Box
 from ..certificates.spsf import SPSFResult, polynomial_spsf, quadratic_spsf
@@ -640,8 +640,7 @@ class RunStats:
                    data["seconds"], tuple(data["rejected"]), data["cache_warning"])
 
 
-# stop the run: no result of this machine can be had (a solver missing is the machine, exit 4)
-_FATAL = (ProblemTooLarge, EnvironmentFailure, SolverUnavailableError)
+_FATAL = (ProblemTooLarge, EnvironmentFailure)  # stop the run: no result of this machine can be had
 
 
 def solve_local_problems(problems, jobs: int = 1, cluster: str | None = None, cache: ResultCache | None = None,

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..options import BARRIER_KINDS, CertificationOptions
+from ..solvers import get_backend
 from ..enums import Approach, CertificateKind, CertificateStatus, CompositionSemantics, DomainMode, GuaranteeStatus
 from ..theory.composition import Guarantee, compose_paper_max, compose_sound_union
 from ..theory.convert import best_max_form
@@ -228,6 +229,8 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
         opts = replace(opts, input_bounds=True)  # a designed law is certified to stay in U
     kinds = [k for k in model.certificate.kinds if k in BARRIER_KINDS] or [CertificateKind.BARRIER]
     by_kind = [local_problems(model, approach, opts.for_search(kind=kind), controller, network) for kind in kinds]
+    for solver in sorted({p.options.solver for ps in by_kind for p in ps}):
+        get_backend(solver)  # a solver that is not installed stops the run here (the machine: exit 4)
     refuse_oversized_programs([p for ps in by_kind for p in ps])
     outcomes, stats = solve_local_problems([p for ps in by_kind for p in ps], jobs, cluster, cache, progress)
     per_kind = [outcomes[k * len(by_kind[0]):(k + 1) * len(by_kind[0])] for k in range(len(kinds))]

@@ -116,16 +116,18 @@ def test_run_without_a_controller_synthesizes_one_and_simulates_it(tmp_path, cap
     with redirect_stdout(buffer):
         code = main(["run", str(path), "--json", "--quiet", "--refine-budget", "3", "--no-cache"])
     data = json.loads(buffer.getvalue().strip().splitlines()[-1])
-    assert code == 0
     (record,) = data["synthesis"]
     assert record["lmi"][0]["status"] == "verified" and record["refinement"]["law"].startswith("u = ")
     assert record["refinement"]["best"]["bound"] <= record["refinement"]["start"]["bound"]
     sound = next(g for g in data["guarantees"] if g["semantics"] == "sound-union")
     assert sound["status"] in ("verified", "no-useful-bound") and "input leaves U" in sound["event"]
+    assert code == (0 if sound["status"] == "verified" else 1)  # exit 0 exactly with a guarantee
     assert data["monte_carlo"]["A"]["runs"] == 100
     assert data["monte_carlo"]["A"]["events"]["input_violation"]["count"] == 0 or sound["status"] != "verified"
-    assert main(["synthesize", str(path), "--out", str(tmp_path), "--quiet", "--refine-budget", "1",
-                 "--no-cache"]) == 0
+    with redirect_stdout(buffer := io.StringIO()):
+        code = main(["synthesize", str(path), "--out", str(tmp_path), "--quiet", "--refine-budget", "1",
+                     "--no-cache", "--json"])
+    assert code == (0 if json.loads(buffer.getvalue())["guarantee"] else 1)
     saved = json.loads((tmp_path / "certificates.json").read_text())
     assert saved["certificates"][0]["controller"]["name"] == "synthesized"
     assert saved["certificates"][0]["controller"]["synthesized"]

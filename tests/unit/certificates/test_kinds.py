@@ -124,7 +124,8 @@ def test_library_run_result():
 def test_check_and_simulate_summaries(tmp_path, capsys):
     hetero = ROOT.parent / "examples" / "platoon_heterogeneous.toml"
     assert main(["check", str(hetero)]) == 0
-    assert len(capsys.readouterr().out.splitlines()) < 20
+    out = capsys.readouterr().out
+    assert "the first 5 of 1000 distinct subsystems" in out and len(out.splitlines()) < 40
     path = tmp_path / "scalar.toml"
     path.write_text(scalar_exact_text(0.9, 0.1, 1.0, 5, 0.5))
     assert main(["simulate", str(path), "--runs", "20", "--quiet"]) == 0
