@@ -19,7 +19,7 @@ from netbarrier.models.network import Instance, Network, chain_edges
 from netbarrier.models.noise import GaussianNoise, MomentTableNoise, UniformNoise
 from netbarrier.math import variables
 from netbarrier.math.sets import Box, BoxUnion
-from netbarrier.models.systems import Subsystem, hat, luenberger, make_controller
+from netbarrier.models.systems import Subsystem, exact_estimator, hat, luenberger, make_controller
 from netbarrier.validate.verify import CertificateStatus
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -134,6 +134,19 @@ def test_scalar_functional_truncation_is_the_closed_form():
     assert done.verified and done.validation["max_attainment_gap"] < 1e-12
     assert done.delta == pytest.approx(2 * T * norm.sf(c), rel=1e-11)
     assert done.bound().branch.startswith("(#bound events)")
+
+
+def test_a_fully_observed_state_and_its_estimate_are_one_event_not_two():
+    """Under the exact estimator xh = x on every trajectory: the x and xh rows (and h1(x), h1(xh)) are
+    the same random variable and count once (issue 21 item 1: the bound was doubled for nothing)."""
+    a, std, c, T, x0 = 0.9, 0.05, 4.0, 8, (0.1, 0.3)
+    sub, _, _ = scalar(a, std, c=2.0, x0=x0)
+    est = exact_estimator(sub)
+    ctrl = make_controller(sub, est, (0.0 * variables(est.space)[0],))
+    res = tube.compute_tube(sub, est, ctrl, T, c, truncation="functional")
+    assert res.events == 2 * T  # the two sides of x at each noisy step; xh, y and yh add none
+    done = tube.validate_tube(res, samples=100)
+    assert done.verified and done.delta == pytest.approx(2 * T * norm.sf(c), rel=1e-11)
 
 
 def test_scalar_radius_by_bisection_matches_closed_form():

@@ -67,12 +67,20 @@ def _split(cl, values_lo, values_hi, rows):
 
 
 def guaranteed_rows(cl: ClosedLoop, rows, input_bounds) -> list:
-    """Indices into ``rows`` (:func:`affine_rows` of ``cl``) of the distinct row functionals (by ``omega``)
-    whose bounds the certificate uses: x, xh, y, yh, and u when ``input_bounds``."""
+    """Indices into ``rows`` (:func:`affine_rows` of ``cl``) of the distinct row functionals whose bounds
+    the certificate uses: x, xh, y, yh, and u when ``input_bounds``; each random variable counted once.
+
+    Two rows are the same random variable when their ``omega`` agree; for a fully observed subsystem
+    ``xh = x`` on every trajectory (``I0`` holds only pairs ``(x, x)`` and ``xh+ = x+``), so ``omega``
+    is compared folded, ``omega_x + omega_xh``: the x and xh rows (and ``h1(x)``, ``h1(xh)``) are one
+    event, not two.
+    """
     groups = ("x", "xh", "y", "yh") + (("u",) if input_bounds else ())
+    n = cl.n
     seen, out = set(), []
     for r, row in enumerate(rows):
-        key = tuple(row[2])
+        omega = row[2]
+        key = tuple(a + b for a, b in zip(omega[:n], omega[n:])) if cl.exact_estimate else tuple(omega)
         if row[0] in groups and key not in seen:
             seen.add(key)
             out.append(r)
