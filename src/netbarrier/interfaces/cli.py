@@ -238,6 +238,7 @@ def _simulate(args) -> int:
 def _synthesize(args) -> int:
     from pathlib import Path
 
+    from ..enums import CertificateStatus
     from .certificate_file import certificates_document
     from ..orchestration.runner import certify, prepare_controllers
 
@@ -265,7 +266,7 @@ def _synthesize(args) -> int:
     guarantee = any(rep.has_guarantee() for rep in reports)
     if args.json:
         print(json.dumps({"saved": str(path), "certificates": len(saved["certificates"]),
-                          "verified": sum(e["status"] == "verified" for e in saved["certificates"]),
+                          "verified": sum(e["status"] == CertificateStatus.VERIFIED for e in saved["certificates"]),
                           "guarantee": guarantee}))
     else:
         print(f"saved {len(saved['certificates'])} certificates to {path}")

@@ -124,7 +124,7 @@ def tube_certificates(result) -> list[tuple]:
     """``(guarantee, tube)`` per sound guarantee of ``result`` that a network tube certificate
     (SPEC 2.4) gives: ``tube`` is that certificate's dictionary (``constants["tube"]``)."""
     return [(g, g.constants["tube"]) for g in result.guarantees
-            if g.sound and g.verified and (g.constants or {}).get("kind") == "tube" and g.constants.get("tube")]
+            if g.sound and g.verified and (g.constants or {}).get("kind") == CertificateKind.TUBE and g.constants.get("tube")]
 
 
 def _certificate_status(value):
