@@ -50,6 +50,12 @@ class ProblemTooLarge(ModelError):
     """
 
 
+class CannotSample(ModelError):
+    """A noise model cannot be drawn from (a moment table without samples): the Monte Carlo and the
+    witness search of that model are skipped with this reason; its certificates, which need only
+    the moments, stand."""
+
+
 class EnvironmentFailure(NetbarrierError, RuntimeError):
     """The environment failed, not the input: the cache directory is not writable, Dask is
     missing or its scheduler unreachable, worker processes cannot start."""

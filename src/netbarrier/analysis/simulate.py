@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ModelError
+from ..errors import CannotSample, ModelError
 from ..theory.events import FIRST_TIMES, Event
 from ..models.network import Network
 from ..math import Polynomial
@@ -202,6 +202,28 @@ class _Group:
         return self.members.size
 
 
+def sampling_obstacle(network: Network) -> str | None:
+    """Why the runs of ``network`` cannot be drawn, or None when every noise model has a sampler.
+
+    A moment-table noise without samples defines its moments only, not a distribution to draw
+    from: the Monte Carlo (and the witness search, which simulates) of such a model is skipped
+    with this reason, while its certificates, which need only the moments, stand.
+    :func:`simulate` raises :class:`~netbarrier.errors.CannotSample` with the same text.
+    """
+    seen = set()
+    for inst in network.instances:
+        sub = inst.subsystem
+        if id(sub) in seen:
+            continue
+        seen.add(id(sub))
+        for kind, model in (("process", sub.process_noise_model), ("measurement", sub.measurement_noise_model)):
+            if model.dim and not model.can_sample:
+                return (f"the {kind} noise of {sub.name!r} is a {type(model).__name__} with no sampler (a moment "
+                        f"table without samples): the runs cannot be drawn, so no Monte Carlo or witness search "
+                        f"was done; the certificates, which need only its moments, stand")
+    return None
+
+
 def simulate(network: Network, runs: int, horizon: int, rng=None, initial: str = "random",
              memory_budget_mb: float = 512.0, record: str | None = None, record_runs: int = 10,
              confidence: float = 0.95, progress: bool | None = None,
@@ -236,6 +258,11 @@ def simulate(network: Network, runs: int, horizon: int, rng=None, initial: str =
         not required to lie in ``I0`` (:mod:`netbarrier.analysis.witness` keeps its points there). The
         random draws of ``initial`` are made all the same, so the noise stream does not depend
         on ``start`` (common random numbers across starts).
+
+    Raises
+    ------
+    CannotSample
+        When some noise model has no sampler (:func:`sampling_obstacle` says which).
     """
     if int(runs) != runs or runs <= 0:
         raise ModelError(f"runs must be a positive integer, got {runs!r}")
@@ -243,6 +270,9 @@ def simulate(network: Network, runs: int, horizon: int, rng=None, initial: str =
         raise ModelError(f"horizon must be a positive integer, got {horizon!r}")
     if initial not in ("random", "corners"):
         raise ModelError(f"initial must be 'random' or 'corners', got {initial!r}")
+    obstacle = sampling_obstacle(network)
+    if obstacle is not None:
+        raise CannotSample(obstacle)
     # the noise stream: an SFC64 generator seeded from the caller's rng (reproducible, and about
     # 20 % faster per normal than the default PCG64, which dominates the cost of a step)
     rng = np.random.Generator(np.random.SFC64(np.random.default_rng(rng).integers(2**63)))

@@ -22,7 +22,7 @@ from typing import Mapping
 
 import numpy as np
 
-from ..errors import ModelError
+from ..errors import CannotSample, ModelError
 from ..math import Polynomial, expectation, gaussian_moments, independent_moments
 
 
@@ -82,6 +82,11 @@ class GaussianNoise:
         if np.any(np.diag(self.covariance) > 0):
             return None
         return self.mean.copy(), self.mean.copy()
+
+    @property
+    def can_sample(self) -> bool:
+        """Whether :meth:`sample` can draw from this model.  Always: a Gaussian is drawn with numpy."""
+        return True
 
     def sample(self, shape, rng) -> np.ndarray:
         """``shape`` draws (an int or a tuple; each a vector of ``dim``) from ``N(mean, covariance)``, with the Generator or seed ``rng``."""
@@ -182,6 +187,11 @@ class UniformNoise:
         """The box ``[lower, upper]`` itself."""
         return np.array(self.lower, dtype=float), np.array(self.upper, dtype=float)
 
+    @property
+    def can_sample(self) -> bool:
+        """Whether :meth:`sample` can draw from this model.  Always: a uniform box is drawn with numpy."""
+        return True
+
     def sample(self, shape, rng) -> np.ndarray:
         """``shape`` draws (an int or a tuple; each a vector of ``dim``) uniform on ``[lower, upper]``, with the Generator or seed ``rng``."""
         rng = np.random.default_rng(rng)
@@ -254,10 +264,16 @@ class MomentTableNoise:
         """Unknown: a moment table does not bound the samples."""
         return None
 
+    @property
+    def can_sample(self) -> bool:
+        """Whether :meth:`sample` can draw from this model.  Only with ``samples`` (rows drawn with replacement); the moments alone do not define a sampler."""
+        return self.samples is not None
+
     def sample(self, shape, rng) -> np.ndarray:
         """``shape`` draws (an int or a tuple) of rows of ``samples``, with replacement, with the Generator or seed ``rng``; ModelError without samples."""
         if self.samples is None:
-            raise ModelError("this moment-table noise has no samples to simulate with")
+            raise CannotSample("this moment-table noise has no samples to simulate with (its moments define no "
+                               "sampler)")
         rng = np.random.default_rng(rng)
         shape = (shape,) if np.isscalar(shape) else tuple(shape)
         return self.samples[rng.integers(0, self.samples.shape[0], size=shape)]

@@ -220,14 +220,21 @@ def network_tube(network, horizon: int, opts):
 
     ``network`` carries the controllers, ``horizon`` is T and ``opts`` the
     :class:`~netbarrier.options.CertificationOptions` whose domain mode and input conditions apply.
+    A model the kind does not apply to (a moment-table noise has no tail formula) gets an
+    ``unavailable`` result whose one-line reason says why: the kind is skipped, not a crash.
     """
     from ..errors import ModelError
-    from ..certificates.tube import certify_network_tubes
+    from ..certificates.tube import certify_network_tubes, unavailable_network_tube
 
     try:
         return certify_network_tubes(network, horizon, opts.domain, opts.input_bounds, truncation="functional")
     except ModelError:  # not affine (or not Gaussian): SPEC 2.4's per-sample truncation
+        pass
+    try:
         return certify_network_tubes(network, horizon, opts.domain, opts.input_bounds, truncation="box")
+    except ModelError as exc:
+        return unavailable_network_tube(horizon, opts.domain, f"skipped, the tube kind does not apply to this "
+                                                              f"model: {exc}")
 
 
 def _best_of(sound: Guarantee, tube, event) -> Guarantee:

@@ -172,7 +172,7 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
     from ..certificates.input_bounds import check_input_bounds
     from ..analysis.published import check_published, is_paper_case_study
     from ..interfaces.report import summary
-    from ..analysis.simulate import simulate
+    from ..analysis.simulate import sampling_obstacle, simulate
 
     started = time.perf_counter()
     say = progress or (lambda phase, message: None)
@@ -197,8 +197,12 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
     runs = options.runs or model.simulation.runs
     seed = model.simulation.seed if options.seed is None else options.seed
     monte_carlo, trajectories, figure_errors, input_warnings, contradictions = {}, {}, [], [], {}
+    skipped = {}  # approach -> why its runs cannot be drawn (no sampler): no Monte Carlo, certificates kept
     for k, rep in enumerate(reports):
         network = model.network(rep.controller)
+        if (skip := sampling_obstacle(network)) is not None:
+            skipped[rep.approach], reports[k] = skip, _note_skipped(rep, skip)
+            continue
         middle = network.instances[len(network) // 2].name
         monte_carlo[rep.approach] = simulate(network, runs, model.horizon, rng=seed, initial=model.simulation.initial,
                                              memory_budget_mb=model.simulation.memory_budget_mb, record=middle,
@@ -213,13 +217,16 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
             figure_errors += errors
         input_warnings += _input_warnings(rep, network, check_input_bounds)
     timings["monte_carlo_s"] = time.perf_counter() - t
-    say("Monte Carlo", f"{runs} runs x {len(reports)} controllers ({timings['monte_carlo_s']:.1f} s)")
+    say("Monte Carlo", f"{runs} runs x {len(reports) - len(skipped)} controllers ({timings['monte_carlo_s']:.1f} s)"
+        + "".join(f"; [{a}] skipped: {why}" for a, why in skipped.items()))
     witnesses = {}
     if options.witnesses:
         t = time.perf_counter()
-        witnesses = _witnesses(model, reports, runs, seed, options.witness_seconds)
+        witnesses = _witnesses(model, reports, runs, seed, options.witness_seconds, skipped)
         timings["witness_s"] = time.perf_counter() - t
         for k, rep in enumerate(reports):  # a witness above a verified bound contradicts it as well
+            if rep.approach in skipped:
+                continue
             checked, records = check_contradictions(rep.guarantees, witnesses[rep.approach].as_monte_carlo())
             contradictions[rep.approach] += [dict(r, source="witness") for r in records]
             reports[k] = dataclasses.replace(rep, guarantees=checked)
@@ -234,6 +241,7 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
         g["bracket"] = None if w is None else [w.lower_bound, g["failure_probability_upper_bound"]
                                                if g["status"] == "verified" else 1.0]
     data["input_warnings"] = input_warnings
+    data["monte_carlo_skipped"] = skipped
     data["local_problems"] = {rep.approach: dataclasses.asdict(rep.stats) for rep in reports}
     data["synthesis"] = synthesis
     figures = {}
@@ -246,13 +254,22 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
     return RunResult(model, tuple(reports), monte_carlo, data, figures)
 
 
-def _witnesses(model, reports, runs, seed, max_seconds) -> dict:
-    """Per approach, a witness (SPEC 7.1) for the event its sound guarantee bounds."""
+def _note_skipped(rep, why):
+    """``rep`` with "Monte Carlo skipped: why" among the warnings of each guarantee (the summary and report show it)."""
+    return dataclasses.replace(rep, guarantees=[dataclasses.replace(g, warnings=g.warnings + (
+        f"Monte Carlo skipped: {why}",)) for g in rep.guarantees])
+
+
+def _witnesses(model, reports, runs, seed, max_seconds, skipped=()) -> dict:
+    """Per approach, a witness (SPEC 7.1) for the event its sound guarantee bounds (none for the
+    approaches in ``skipped``, whose runs cannot be drawn)."""
     from ..theory.events import Event
     from ..analysis.witness import find_witness
 
     out = {}
     for k, rep in enumerate(reports):
+        if rep.approach in skipped:
+            continue
         sound = rep.guarantees[0]
         out[rep.approach] = find_witness(model.network(rep.controller), model.horizon, Event(sound.event_id),
                                          runs=runs, rng=[seed, k], max_seconds=max_seconds)

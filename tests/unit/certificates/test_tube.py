@@ -440,3 +440,69 @@ def test_exact_estimator_if_available():
     assert res.verified and res.components == 1
     for a, b in zip(res.state_boxes, res.estimate_boxes):
         assert np.allclose(a.lower, b.lower) and np.allclose(a.upper, b.upper)
+
+
+# ------------------------------------------------- issue 19: a tube that blows up is a status
+def cubic():
+    """``x+ = 0.5 x + 0.1 x^3 + s``, ``std(s) = 0.05``: a small radius passes; near ``MAX_RADIUS`` the
+    natural interval extension leaves ``X`` at once and overflows to infinity within ``T = 10``."""
+    x, u, s, m = variables(("x", "u", "s", "m"))
+    sub = Subsystem("cubic", ("x",), ("u",), (), ("s",), ("m",), (0.5 * x + 0.1 * x ** 3 + u + s,), (x,), (x + m,),
+                    Box(("x",), [-3.0], [3.0]), Box(("u",), [-1.0], [1.0]), None, Box(("x",), [-0.5], [0.5]),
+                    BoxUnion((Box(("x",), [2.0], [3.0]),)), GaussianNoise.from_std([0.05]),
+                    GaussianNoise.from_std([0.0]), initial_error_set=Box(("x",), [0.0], [0.0]))
+    est = luenberger(sub, [[0.0]])
+    ctrl = make_controller(sub, est, (0.0 * variables(est.space)[0],))
+    return sub, est, ctrl
+
+
+@pytest.mark.parametrize("domain", ["strict", "assumed"])
+def test_an_interval_tube_that_overflows_is_unverified_with_the_reason(domain):
+    sub, est, ctrl = cubic()
+    with np.errstate(over="raise", invalid="raise"):  # the overflow is handled, not warned about
+        res = tube.compute_tube(sub, est, ctrl, 10, tube.MAX_RADIUS, domain=domain, max_cells=1)
+    assert not res.passed and res.status is CertificateStatus.UNVERIFIED
+    assert "overflows to infinity from step" in res.failure and res.margin == -np.inf
+    for box in res.state_boxes + res.estimate_boxes:  # reported boxes are finite and ordered
+        assert np.all(np.isfinite(box.lower)) and np.all(box.lower <= box.upper)
+    assert res.state_boxes[-1].upper[0] == np.finfo(float).max  # the blown-up steps say so
+    assert not any(np.isnan(v) for v in res.margins.values())
+    with pytest.raises(ModelError, match="no bound"):
+        res.delta
+
+
+def test_widen_overflow_never_lets_nan_through():
+    from netbarrier.certificates.tube.interval import overflow_step, widen_overflow
+
+    lo, hi = widen_overflow(np.array([1.0, np.nan, -np.inf, 0.0]), np.array([2.0, 1.0, 3.0, np.inf]))
+    assert lo.tolist() == [1.0, -np.inf, -np.inf, -np.inf] and hi.tolist() == [2.0, np.inf, np.inf, np.inf]
+    boxes = np.zeros((2, 4, 1))
+    assert overflow_step(boxes, boxes) is None
+    boxes[1, 2, 0] = np.inf
+    assert overflow_step(boxes, boxes + 1) == 2
+
+
+def test_the_radius_search_of_a_blowing_up_loop_backs_off_and_validates():
+    sub, est, ctrl = cubic()  # the search's first try, MAX_RADIUS, overflows: it used to crash
+    res = tube.certify_tube(sub, est, ctrl, 10, samples=50, max_cells=4)
+    assert res.verified, res.reason
+    assert 0 < res.radius < tube.MAX_RADIUS and res.delta == pytest.approx(10 * 2 * norm.sf(res.radius), rel=1e-11)
+    assert not res.validation["sample_escapes"]
+    net = Network([Instance("c1", sub, est, ctrl), Instance("c2", sub, est, ctrl)], [])
+    both = tube.certify_network_tubes(net, 10, samples=50, max_cells=4)
+    assert both.verified and both.delta == pytest.approx(2 * res.delta, rel=1e-9)
+
+
+def test_a_tube_kind_that_does_not_apply_is_skipped_with_its_reason():
+    from netbarrier.options import CertificationOptions
+    from netbarrier.orchestration.pipeline import network_tube
+
+    sub, est, ctrl = scalar(0.5, 0.1, process=MomentTableNoise({(1,): 0.0, (2,): 0.01}, 1))
+    net = Network([Instance("s1", sub, est, ctrl)], [])
+    res = network_tube(net, 5, CertificationOptions(domain="strict"))
+    assert res.status is CertificateStatus.UNAVAILABLE
+    assert not res.verified and res.reason.startswith("skipped, the tube kind does not apply")
+    assert "moment-table noise model gives no tail formula" in res.reason and "\n" not in res.reason
+    assert res.to_dict()["delta"] is None and res.groups == ()
+    with pytest.raises(ModelError, match="no bound"):
+        res.delta

@@ -54,7 +54,7 @@ from __future__ import annotations
 from .compute import compute_tube
 from .interval import MAX_CELLS
 from .loop import ClosedLoop, closed_loop
-from .network import certify_network_tubes
+from .network import certify_network_tubes, unavailable_network_tube
 from .results import NetworkTubeResult, TubeResult
 from .search import certify_tube
 from .truncation import (MAX_RADIUS, NoiseComponent, functional_tail_bound, gaussian_tail, noise_components,
@@ -65,5 +65,5 @@ __all__ = [
     "MAX_CELLS", "MAX_RADIUS", "TubeResult", "NetworkTubeResult", "ClosedLoop", "NoiseComponent",
     "closed_loop", "noise_components", "gaussian_tail", "tail_bound", "functional_tail_bound", "compute_tube",
     "validate_tube",
-    "certify_tube", "certify_network_tubes",
+    "certify_tube", "certify_network_tubes", "unavailable_network_tube",
 ]

@@ -129,5 +129,11 @@ def _input_exits(sub, lo, hi, k):
 
 
 def step_boxes(names, lo, hi) -> tuple:
-    """One :class:`~netbarrier.math.sets.Box` over ``names`` per step of the bounds ``lo``, ``hi`` (shape (T+1, .))."""
+    """One :class:`~netbarrier.math.sets.Box` over ``names`` per step of the bounds ``lo``, ``hi`` (shape (T+1, .)).
+
+    A bound that overflowed (an interval tube that blows up; such a tube fails every condition)
+    is shown as the largest finite float of its sign, since a box has finite ends.
+    """
+    big = np.finfo(float).max
+    lo, hi = np.clip(lo, -big, big), np.clip(hi, -big, big)
     return tuple(Box(tuple(names), lo[k], np.maximum(lo[k], hi[k])) for k in range(lo.shape[0]))

@@ -19,7 +19,8 @@ from .conditions import condition_margins, describe_failure, enforced_margin
 from .loop import ClosedLoop
 from .results import TubeBounds, TubeSetup
 
-__all__ = ["MAX_CELLS", "CompiledIntervalPolynomial", "error_coordinates", "interval_cells_float",
+__all__ = ["MAX_CELLS", "CompiledIntervalPolynomial", "error_coordinates", "interval_cells_float", "overflow_step",
+           "widen_overflow",
            "interval_cells_exact", "interval_tube"]
 
 
@@ -73,6 +74,22 @@ def _ipow(lo, hi, e):
     return lower, upper
 
 
+def widen_overflow(lo, hi):
+    """``(lo, hi)`` with every interval that has a non-finite end (an overflow, or ``inf - inf``) made
+    ``(-inf, inf)``: sound, and it fails every tube condition (no NaN reaches the checks)."""
+    bad = ~(np.isfinite(lo) & np.isfinite(hi))
+    if bad.any():
+        lo, hi = np.where(bad, -np.inf, lo), np.where(bad, np.inf, hi)
+    return lo, hi
+
+
+def overflow_step(boxes_lo, boxes_hi):
+    """The first step at which some cell's ``(x, e)`` box ``[boxes_lo, boxes_hi]`` (shape (cells, T+1, 2n)) is not
+    finite, or None."""
+    bad = ~(np.isfinite(boxes_lo) & np.isfinite(boxes_hi)).all(axis=(0, 2))
+    return int(np.flatnonzero(bad)[0]) if bad.any() else None
+
+
 class _Powers:
     def __init__(self, lo, hi):
         self.lo, self.hi, self.cache = lo, hi, {}
@@ -105,8 +122,14 @@ def interval_cells_float(comp, cells_lo, cells_hi, Vlo, Vhi, T, n):
     ``comp`` holds the :class:`CompiledIntervalPolynomial` of each :func:`error_coordinates` group,
     ``[Vlo, Vhi]`` is the disturbance box and ``n`` the number of states.  Returns
     ``(lo, hi, boxes_lo, boxes_hi)``: the bounds per group (shape (cells, T+1, .)) and the
-    ``(x, e)`` box of every cell at every step.
+    ``(x, e)`` box of every cell at every step.  A bound that overflows (a polynomial closed loop
+    that blows up over the horizon) makes its interval ``(-inf, inf)`` (:func:`widen_overflow`).
     """
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _interval_cells_float(comp, cells_lo, cells_hi, Vlo, Vhi, T, n)
+
+
+def _interval_cells_float(comp, cells_lo, cells_hi, Vlo, Vhi, T, n):
     C = cells_lo.shape[0]
     blo, bhi = cells_lo.copy(), cells_hi.copy()
     rec = {g: (np.zeros((C, T + 1, len(comp[g]))), np.zeros((C, T + 1, len(comp[g]))))
@@ -119,12 +142,12 @@ def interval_cells_float(comp, cells_lo, cells_hi, Vlo, Vhi, T, n):
         powers = _Powers(full_lo, full_hi)
         for g in ("xh", "y", "yh", "u"):
             for i, p in enumerate(comp[g]):
-                rec[g][0][:, k, i], rec[g][1][:, k, i] = p(powers, (C,))
+                rec[g][0][:, k, i], rec[g][1][:, k, i] = widen_overflow(*p(powers, (C,)))
         if k == T:
             break
         nlo, nhi = np.zeros_like(blo), np.zeros_like(bhi)
         for i, p in enumerate(comp["x+"] + comp["e+"]):
-            nlo[:, i], nhi[:, i] = p(powers, (C,))
+            nlo[:, i], nhi[:, i] = widen_overflow(*p(powers, (C,)))
         blo, bhi = nlo, nhi
     lo = {"x": boxes_lo[:, :, :n], "xh": rec["xh"][0], "y": rec["y"][0], "yh": rec["yh"][0], "u": rec["u"][0]}
     hi = {"x": boxes_hi[:, :, :n], "xh": rec["xh"][1], "y": rec["y"][1], "yh": rec["yh"][1], "u": rec["u"][1]}
@@ -246,6 +269,10 @@ def interval_tube(setup: TubeSetup, T, domain, input_bounds, max_cells) -> tuple
         step = int(np.flatnonzero(fail[cell_worst])[0])
         text = describe_failure(sub, {g: v[cell_worst] for g, v in lo.items()},
                                  {g: v[cell_worst] for g, v in hi.items()}, step, domain, input_bounds)
+        overflow = overflow_step(blo[cell_worst:cell_worst + 1], bhi[cell_worst:cell_worst + 1])
+        if overflow is not None:
+            text += (f" (the interval enclosure overflows to infinity from step {overflow}: the natural extension "
+                     f"of the polynomial closed loop blows up over the horizon)")
         m = float(enforced[cell_worst].min())
         if worst is None or m > worst[0]:
             worst = (m, text, step)

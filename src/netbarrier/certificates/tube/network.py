@@ -22,7 +22,7 @@ from .search import bisect_largest_passing, gaussian_names, search_radii
 from .truncation import component_radii
 from .validate import validate_tube
 
-__all__ = ["certify_network_tubes"]
+__all__ = ["certify_network_tubes", "unavailable_network_tube"]
 
 
 def _groups(network):
@@ -292,3 +292,11 @@ def certify_network_tubes(network, horizon: int, domain: str = "strict", input_b
     return NetworkTubeResult(status, reason, T, domain, truncation, dict(rad) if gauss else None, results,
                              tuple(tuple(i.name for i in g) for g in groups), tuple(boxes), needed_boxes, iters,
                              search, {"search": search_s, "total": time.perf_counter() - start})
+
+
+def unavailable_network_tube(horizon: int, domain: str, reason: str) -> NetworkTubeResult:
+    """The network tube of a model the kind does not apply to (e.g. a moment-table noise, which has no
+    tail formula): status ``unavailable`` with the one-line ``reason``, no groups, no number; ``horizon`` and
+    ``domain`` are the run's."""
+    return NetworkTubeResult(CertificateStatus.UNAVAILABLE, reason, int(horizon), domain, "box", None, (), (), (), (),
+                             0)
