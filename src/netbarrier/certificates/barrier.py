@@ -451,8 +451,9 @@ def _time_varying_program(sub, est, ctrl, approach, opts, only=None, drop=None):
     f = frame(sub, est, ctrl, approach, opts)
     prog = SOSProgram(f.space)
     T = opts.horizon
-    barriers = [prog.new_polynomial(f"B{k}", prog.monomials(f.barrier_vars, opts.degree)) for k in range(T + 1)]
-    gamma, psi, rho = _scalars(prog, replace(opts, rho="zero", max_psi=0.0))
+    # blocks B_0 .. B_T: a block "B2" would take the name of approach B's initial condition B2
+    barriers = [prog.new_polynomial(f"B_{k}", prog.monomials(f.barrier_vars, opts.degree)) for k in range(T + 1)]
+    gamma, psi, rho = _scalars(prog, replace(opts, rho=RhoMode.ZERO, max_psi=0.0))
     lam, mult = opts.unsafe_level, opts.multiplier_degree
     keep = (lambda name: (only is None or only in (name, name.split("@")[0])) and drop not in (name, name.split("@")[0]))
     for k, b in enumerate(barriers):

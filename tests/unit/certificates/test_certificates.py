@@ -217,6 +217,22 @@ def test_acc_approach_b_error_bounded():
     print(f"approach B: delta_i={r.delta().value:.6g}, theta_i={spsf.theta.value:.6g} ({spsf.theta.theorem})")
 
 
+def test_time_varying_barrier_under_approach_b_builds_and_verifies():
+    """Issue 19: the blocks B0..BT of the time-varying kind took the name of approach B's condition B2."""
+    from netbarrier.certificates.barrier import barrier_program
+
+    sub, est, ctrl = scalar_network()
+    opts = CertificationOptions(degree=2, domain="assumed", horizon=3, kinds=("time-varying",)).for_search(
+        kind="time-varying")
+    built = barrier_program(sub, est, ctrl, "B", opts)
+    names = [b.name for b in built.program.blocks]
+    assert [n for n in names if n.startswith("B_")] == ["B_0", "B_1", "B_2", "B_3"]
+    assert "B2" in [c.name for c in built.program.sos_constraints]  # the initial condition
+    r = synthesize_local_barrier(sub, est, ctrl, "B", opts)
+    assert r.verified, r.reason
+    assert r.options.kind == "time-varying" and 0 < r.delta().value < 1
+
+
 def test_failed_search_refuses_numbers_and_names_the_condition():
     sub, est, ctrl = scalar_network()
     r = synthesize_local_barrier(sub, est, ctrl, "A", CertificationOptions(degree=2, rho="zero", max_psi=0.0,
