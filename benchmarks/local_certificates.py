@@ -11,7 +11,10 @@ reference machine has 2 shared cores.
 Last line: one JSON object with ``rows``, ``a6_assumed_status``, ``a6_assumed_total_s`` (target
 <= 60 s), ``a4_strict_total_s`` (<= 2 s) and ``b4_assumed_total_s`` (<= 1 s).
 
+A row whose program cannot be built or solved is a row with status ``error`` and the reason.
+
 Usage: ``python benchmarks/local_certificates.py [--max-degree 6] [--tv-max-degree 4] [--only A6]``
+(``--max-degree 4`` skips the degree-6 solves: about 4 minutes on the reference machine)
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from netbarrier.certificates.barrier import barrier_program, synthesize_local_barrier
-from netbarrier.errors import ProblemTooLarge
+from netbarrier.errors import NetbarrierError, ProblemTooLarge
 from netbarrier.interfaces.model_file import load_model
 from netbarrier.orchestration.pipeline import barrier_options
 from netbarrier.sos import compile_program
@@ -72,6 +75,9 @@ def _row(model, approach, kind, degree, mode, solve: bool) -> dict:
         row.update(variables=described["variables"], largest_block=described["largest_psd_order"],
                    full_block=described["largest_psd_order"], memory_estimate_gb=need / 2**30, status="too-large",
                    reason=str(exc), total_s=time.perf_counter() - start)
+        return row
+    except NetbarrierError as exc:  # a row that cannot be built is a row with its reason, not the end of the table
+        row.update(status="error", reason=f"{type(exc).__name__}: {exc}", total_s=time.perf_counter() - start)
         return row
     total = time.perf_counter() - start
     info = r.solver

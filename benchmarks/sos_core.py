@@ -8,7 +8,9 @@ Each case runs through netbarrier (one SDP, Clarabel; ``interior=False`` so the
 work matches the peer's single solve) and through the ``sumofsquares`` package
 (sympy + picos).  picos cannot call Clarabel, so the peer uses CVXOPT (the only
 SDP solver picos finds here).  SDPA and SCS solve times on the same conic
-problem are printed beside Clarabel's.  Last line: one JSON object.
+problem are printed beside Clarabel's.  A peer that fails on a case (raises, dies, returns no
+objective) is a row with ``peer_status`` "failed" and its reason, not the end of the run.
+Last line: one JSON object.
 
 Usage: ``python benchmarks/sos_core.py [--smallest] [--no-peer]``
 """
@@ -88,34 +90,70 @@ def _peer_worker(queue, name, args):
             queue.put(timed_peer_solve(acc_sos.build_peer(), start))
         else:
             queue.put(peer_random(*args))
-    except Exception as exc:  # noqa: BLE001 - the failure is reported in the row
-        queue.put(exc)
+    except Exception as exc:  # noqa: BLE001 - the failure is reported in the row (as text: it may not pickle)
+        queue.put({"error": f"{type(exc).__name__}: {exc}"})
 
 
 def run_peer(name, args, timeout):
-    """Run a peer case in a child process; None when it exceeds ``timeout`` seconds."""
+    """Run a peer case in a child process: ``{"status": "solved", "build_s", "solve_s", "objective"}``,
+    ``{"status": "timeout"}`` past ``timeout`` seconds, or ``{"status": "failed", "reason"}`` when the
+    peer raised, died or returned no objective (a row with its status, never the end of the benchmark)."""
     import multiprocessing as mp
+    import queue as queues
 
-    queue = mp.get_context("fork").Queue()
-    proc = mp.get_context("fork").Process(target=_peer_worker, args=(queue, name, args))
+    ctx = mp.get_context("fork")
+    queue = ctx.Queue()
+    proc = ctx.Process(target=_peer_worker, args=(queue, name, args))
     proc.start()
     proc.join(timeout)
     if proc.is_alive():
         proc.kill()
         proc.join()
-        return None
-    out = queue.get()
-    if isinstance(out, Exception):
-        raise out
-    return out
+        return {"status": "timeout"}
+    try:
+        out = queue.get(timeout=10)
+    except queues.Empty:
+        return {"status": "failed", "reason": f"the peer process exited with code {proc.exitcode} and no answer"}
+    return peer_outcome(out)
+
+
+def peer_outcome(out) -> dict:
+    """The outcome of one peer solve from what its worker sent: ``{"error": text}``, an exception or
+    ``(build, solve, objective)``."""
+    if isinstance(out, dict) and "error" in out:
+        return {"status": "failed", "reason": str(out["error"])[:300]}
+    if isinstance(out, BaseException):
+        return {"status": "failed", "reason": f"{type(out).__name__}: {out}"[:300]}
+    build, solve, objective = out
+    if objective is None or not np.isfinite(objective):
+        return {"status": "failed", "reason": f"the peer returned no finite objective ({objective!r})"}
+    return {"status": "solved", "build_s": build, "solve_s": solve, "objective": objective}
 
 
 def apply_peer(row, outcome, timeout):
-    if outcome is None:
-        row.update(peer_total_s=None, peer_timeout_s=timeout, peer_objective=None)
-    else:
-        pb, ps, pobj = outcome
-        row.update(peer_total_s=pb + ps, peer_build_s=pb, peer_objective=pobj)
+    """Record a :func:`run_peer` outcome in ``row``: ``peer_status`` always, the times and objective when
+    solved, ``peer_timeout_s`` on a timeout, ``peer_reason`` on a failure."""
+    row.update(peer_status=outcome["status"], peer_total_s=None, peer_build_s=None, peer_objective=None,
+               peer_timeout_s=None, peer_reason=outcome.get("reason"))
+    if outcome["status"] == "timeout":
+        row["peer_timeout_s"] = timeout
+    elif outcome["status"] == "solved":
+        row.update(peer_total_s=outcome["build_s"] + outcome["solve_s"], peer_build_s=outcome["build_s"],
+                   peer_objective=outcome["objective"])
+
+
+def acc_speedup(rows):
+    """``(peer seconds / netbarrier seconds on the ACC case, whether it is a lower bound)``; None when the
+    peer was not run or failed there (no ratio can be stated)."""
+    acc = [r for r in rows if r["name"].startswith("acc")]
+    if not acc or acc[0].get("peer_status") not in ("solved", "timeout"):
+        return None, False
+    ours = acc[0]["build_s"] + acc[0]["solve_s"]
+    if ours <= 0:
+        return None, False
+    timed_out = acc[0]["peer_status"] == "timeout"
+    peer = acc[0]["peer_timeout_s"] if timed_out else acc[0]["peer_total_s"]
+    return peer / ours, timed_out  # a lower bound when the peer timed out
 
 
 def other_backends(result):
@@ -171,32 +209,40 @@ def main():
         row["backends"] = other_backends(result)
         rows.append(row)
         print_row(row)
-    acc = [r for r in rows if r["name"].startswith("acc")]
-    speedup = None
-    if acc and "peer_total_s" in acc[0]:
-        peer = acc[0]["peer_total_s"] if acc[0]["peer_total_s"] is not None else acc[0]["peer_timeout_s"]
-        speedup = peer / (acc[0]["build_s"] + acc[0]["solve_s"])  # a lower bound when the peer timed out
-    ratios = [r["build_s"] / r["solve_s"] for r in rows if r["target"]]
-    summary = {"cases": [{k: r.get(k) for k in ("name", "build_s", "solve_s", "objective", "peer_total_s",
-                                                 "peer_timeout_s", "peer_objective", "backends")} for r in rows],
-               "acc_speedup_vs_peer": speedup,
-               "acc_speedup_is_lower_bound": bool(acc and acc[0].get("peer_timeout_s") is not None), "max_build_over_solve": max(ratios, default=None),
+    speedup, lower_bound = acc_speedup(rows)
+    ratios = [r["build_s"] / r["solve_s"] for r in rows if r["target"] and r["solve_s"] > 0]
+    summary = {"cases": [{k: r.get(k) for k in ("name", "build_s", "solve_s", "objective", "peer_status",
+                                                 "peer_total_s", "peer_timeout_s", "peer_objective", "peer_reason",
+                                                 "backends")} for r in rows],
+               "acc_speedup_vs_peer": speedup, "acc_speedup_is_lower_bound": lower_bound,
+               "max_build_over_solve": max(ratios, default=None),
                "peer_solver": None if args.no_peer else "cvxopt (picos offers no Clarabel interface)"}
     print(json.dumps(summary))
 
 
-def print_row(row):
+def row_line(row) -> str:
+    """One printed line of a row: netbarrier's times and objective, the peer's (solved, timed out or
+    failed, with its reason) and the other backends'."""
     total = row["build_s"] + row["solve_s"]
     line = (f"{row['name']:<26} build {row['build_s']:8.4f}s  solve {row['solve_s']:8.4f}s  total {total:8.4f}s  "
             f"obj {row['objective']:.8g}")
-    if row.get("peer_timeout_s") is not None:
-        line += f" | peer did not finish in {row['peer_timeout_s']:.0f}s (ratio > {row['peer_timeout_s'] / total:.0f}x)"
-    elif "peer_total_s" in row:
+    status = row.get("peer_status")
+    if status == "timeout":
+        ratio = f" (ratio > {row['peer_timeout_s'] / total:.0f}x)" if total > 0 else ""
+        line += f" | peer did not finish in {row['peer_timeout_s']:.0f}s{ratio}"
+    elif status == "failed":
+        line += f" | peer failed: {row['peer_reason']}"
+    elif status == "solved":
         rel = abs(row["objective"] - row["peer_objective"]) / max(1e-12, abs(row["peer_objective"]))
-        line += (f" | peer total {row['peer_total_s']:8.3f}s obj {row['peer_objective']:.8g} "
-                 f"rel.diff {rel:.1e} ratio {row['peer_total_s'] / total:6.1f}x")
-    line += "".join(f" | {k} {v['status']} {v['solve_s']}s" for k, v in row["backends"].items())
-    print(line, flush=True)
+        ratio = f" ratio {row['peer_total_s'] / total:6.1f}x" if total > 0 else ""
+        line += f" | peer total {row['peer_total_s']:8.3f}s obj {row['peer_objective']:.8g} rel.diff {rel:.1e}{ratio}"
+    line += "".join(f" | {k} {v['status']} {v['solve_s']}s" for k, v in row.get("backends", {}).items())
+    return line
+
+
+def print_row(row):
+    """Print :func:`row_line` of ``row``."""
+    print(row_line(row), flush=True)
 
 
 if __name__ == "__main__":

@@ -214,6 +214,10 @@ def loads_model(text: str, file: str = "<string>") -> Model:
     for _, type_name, params in instances:
         if (type_name, params) not in built:
             built[(type_name, params)] = _build_type(reader, type_name, types[type_name], dict(params))
+    used = {type_name for _, type_name, _ in instances}
+    for type_name in types:  # a type no instance uses is still checked (its sets, expressions, noise), then dropped
+        if type_name not in used:
+            _build_type(reader, type_name, types[type_name], {})
     certificate = _certificate(reader, data.get("certificate", {}), horizon)
     simulation = _simulation(reader, data.get("simulation", {}))
     exact_types = sorted({t for (t, _), (_, est, _) in built.items() if est.exact})
@@ -509,6 +513,11 @@ def _build_type(reader, type_name, spec, overrides):
     input_set = _box(reader, reader.get(sets, "input", sk, "table-any"), f"{sk}.input", inputs)
     internal_set = _box(reader, reader.get(sets, "internal_input", sk, "table-any"), f"{sk}.internal_input",
                         internal) if internal else None
+    if not internal and "internal_input" in sets:  # unused without internal inputs, but every box is validated
+        raw = sets["internal_input"]
+        given = raw.get("lower") if isinstance(raw, dict) else None
+        _box(reader, raw, f"{sk}.internal_input",
+             [f"internal_input[{k}]" for k in range(len(given) if isinstance(given, list) else 0)])
     initial = _box(reader, reader.get(sets, "initial", sk, "table-any"), f"{sk}.initial", states)
     unsafe_raw = reader.get(sets, "unsafe", sk, "table-any")
     unsafe_list = unsafe_raw if isinstance(unsafe_raw, list) else [unsafe_raw]

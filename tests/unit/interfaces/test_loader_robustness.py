@@ -236,6 +236,39 @@ def test_8_absurd_values(tmp_path, capsys, old, new, key, fragment):
     refused(tmp_path, capsys, edit(ACC, old, new), key, fragment)
 
 
+def _without_internal_inputs(text):
+    """The ACC type with no internal input (its W box left in place, now used by nothing)."""
+    for old, new in (('internal_inputs = ["w"]', "internal_inputs = []"), ("d - v + tau*w + n1", "d - v + n1"),
+                     (" + 0.02*w_hat", ""), (" + 0.03*w_hat", ""), ('topology = "chain"', 'topology = "none"')):
+        text = edit(text, old, new)
+    return text
+
+
+def _spare_type(text, sets_edit=("", "")):
+    """``text`` with a copy of the vehicle type called ``spare`` that no instance uses."""
+    at = text.index("[network]")
+    spare = text[text.index("[types.vehicle]"):at].replace("types.vehicle", "types.spare")
+    if sets_edit[0]:
+        spare = edit(spare, *sets_edit)
+    return text[:at] + spare + text[at:]
+
+
+INVERTED_W = ("internal_input = { lower = [-2.0], upper = [3.0] }", "internal_input = { lower = [4.0], upper = [3.0] }")
+
+
+def test_8_an_inverted_box_is_refused_even_where_nothing_uses_it(tmp_path, capsys):
+    """Issue 19: an inverted W of a type without internal inputs, or of a type no instance uses, was accepted."""
+    unused = _without_internal_inputs(ACC)
+    assert loads_model(unused, "ok.toml").network("A").instances[0].subsystem.internal_inputs == ()
+    refused(tmp_path, capsys, edit(unused, *INVERTED_W), "types.vehicle.sets.internal_input", "lower <= upper")
+    refused(tmp_path, capsys, edit(unused, INVERTED_W[0], "internal_input = { lower = [1.0, 2.0], upper = [3.0] }"),
+            "types.vehicle.sets.internal_input.upper", "has 1 entries")
+    spare = _spare_type(ACC)
+    assert {t for _, t, _ in loads_model(spare, "spare.toml").instances} == {"vehicle"}
+    refused(tmp_path, capsys, _spare_type(ACC, INVERTED_W), "types.spare.sets.internal_input", "lower <= upper")
+    refused(tmp_path, capsys, _spare_type(ACC, ("d - v + tau*w + n1", "d - q")), "types.spare.dynamics[0]")
+
+
 def test_8_every_known_solver_name_loads():
     for name in ("clarabel", "scs", "sdpa", "mosek"):
         assert loads_model(edit(ACC, "degree = 4", f'degree = 4\nsolver = "{name}"'), "s.toml").certificate.solver == name
