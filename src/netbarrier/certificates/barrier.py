@@ -574,19 +574,58 @@ def synthesize_local_barrier(subsystem: Subsystem, estimator: Estimator, control
     return min(verified, key=lambda r: r.delta().value)
 
 
+STRICTER_SOLVE_FACTOR = 1e-2  # a point failing its Gram margins is re-solved at this times the tolerance
+STRICTER_SOLVE_FLOOR = 1e-12  # ... but never below this tolerance
+
+
+def gram_margin_failed(verification: Verification | None) -> bool:
+    """Whether ``verification`` rejected its point for a Gram margin (``lambda_min < n max|r| + fp`` on
+    some SOS condition): the failure a stricter solve (smaller residual ``r``) can cure."""
+    if verification is None or verification.status is not CertificateStatus.UNVERIFIED:
+        return False
+    return any(not c.passed and any(g.margin < 0 for g in c.grams) for c in verification.checks if c.kind == "sos")
+
+
 def _synthesize_one(subsystem: Subsystem, estimator: Estimator, controller: Controller, approach: str,
                     options: CertificationOptions, rng, diagnose: bool) -> LocalBarrierResult:
-    """One kappa~ value of :func:`synthesize_local_barrier`."""
+    """One kappa~ value of :func:`synthesize_local_barrier`.
+
+    A point that fails validation on a Gram margin (a residual too large for the margin it
+    has, which depends on the machine's floating point: issue 19) is searched once more with a
+    stricter solve, the solver tolerance times :data:`STRICTER_SOLVE_FACTOR` (at least
+    :data:`STRICTER_SOLVE_FLOOR`).  The validator is the same: the retried point is verified only
+    if it passes every check; the result's options stay those asked for (the program is the same),
+    ``solver["stricter_solve"]`` records the retry and the seconds of both searches are counted.
+    """
     if approach not in (Approach.A, Approach.B):
         raise ModelError(f"approach must be 'A' or 'B', got {approach!r}")
+    first = _search_one(subsystem, estimator, controller, approach, options, rng, diagnose, options.solver_tolerance)
+    tolerance = max(STRICTER_SOLVE_FLOOR, options.solver_tolerance * STRICTER_SOLVE_FACTOR)
+    if not gram_margin_failed(first.verification) or tolerance >= options.solver_tolerance:
+        return first
+    retry = _search_one(subsystem, estimator, controller, approach, options, rng, diagnose, tolerance)
+    note = {"tolerance": tolerance, "first_tolerance": options.solver_tolerance, "first_reason": first.reason,
+            "first_solve_s": first.solve_s, "verified": retry.verified}
+    reason = (f"{retry.reason} (re-solved at solver tolerance {tolerance:g}: the point of the solve at "
+              f"{options.solver_tolerance:g} failed its Gram margins)")
+    return replace(retry, reason=reason, build_s=first.build_s + retry.build_s, solve_s=first.solve_s + retry.solve_s,
+                   verify_s=first.verify_s + retry.verify_s, solver=dict(retry.solver, stricter_solve=note))
+
+
+def _search_one(subsystem: Subsystem, estimator: Estimator, controller: Controller, approach: str,
+                options: CertificationOptions, rng, diagnose: bool, tolerance: float) -> LocalBarrierResult:
+    """One search of :func:`_synthesize_one` with the solver at ``tolerance`` (an almost-optimal stop
+    may fall back to the options' own tolerance, never looser than the solve ladder's default)."""
     opts = options
     start = time.perf_counter()
     built = barrier_program(subsystem, estimator, controller, approach, opts)
     prog = built.program
     face, pilot_s = (_pilot_face(subsystem, estimator, controller, approach, opts, prog)
                      if opts.degree >= FACE_FROM_DEGREE and opts.margin_first is not None else (None, 0.0))
-    result = solve_program(prog, solver=opts.solver, settings=solver_settings(opts), build_started=start,
-                           margin_first=opts.margin_first, face=face,
+    stricter = tolerance < opts.solver_tolerance
+    result = solve_program(prog, solver=opts.solver, settings=solver_settings(replace(opts, solver_tolerance=tolerance)),
+                           retry_tolerances=(opts.solver_tolerance,) if stricter else (1e-7,),
+                           build_started=start, margin_first=opts.margin_first, face=face,
                            useful_below=opts.unsafe_level if opts.stop_without_bound else None,
                            validate=lambda candidate: verify_certificate(candidate, FLOAT_ONLY, rng=rng),
                            rescue=lambda candidate: verify_certificate(candidate, rng=rng))

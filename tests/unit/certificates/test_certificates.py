@@ -233,6 +233,61 @@ def test_time_varying_barrier_under_approach_b_builds_and_verifies():
     assert r.options.kind == "time-varying" and 0 < r.delta().value < 1
 
 
+def _failed_margin(name="A1"):
+    from netbarrier.validate.verify import ConstraintCheck, GramCheck, Verification
+
+    check = ConstraintCheck(name, "sos", False, "Gram margin", 1e-8, (GramCheck(f"{name}/gram", 15, -1e-8, 4e-7),))
+    return Verification(CertificateStatus.UNVERIFIED, f"{name}: Gram matrix '{name}/gram': lambda_min ...", (check,))
+
+
+def test_a_point_failing_its_gram_margins_is_re_solved_stricter_and_only_then(monkeypatch):
+    """Issue 19: a Gram-margin failure (machine-dependent) gets one stricter solve; nothing else does."""
+    from netbarrier.certificates import barrier
+    from netbarrier.certificates.barrier import LocalBarrierResult, gram_margin_failed
+
+    sub, est, ctrl = scalar_network()
+    opts = CertificationOptions(degree=2, domain="assumed", horizon=3, solver_tolerance=1e-6)
+    calls = []
+
+    def fake(subsystem, estimator, controller, approach, options, rng, diagnose, tolerance):
+        calls.append(tolerance)
+        ok = tolerance < options.solver_tolerance  # only a stricter solve than asked passes
+        return LocalBarrierResult(approach, subsystem.name, CertificateStatus.VERIFIED if ok else
+                                  CertificateStatus.UNVERIFIED, "passed" if ok else "A1: Gram margin", options,
+                                  verification=None if ok else _failed_margin(), solve_s=1.0, solver={"path": "x"})
+
+    monkeypatch.setattr(barrier, "_search_one", fake)
+    r = synthesize_local_barrier(sub, est, ctrl, "A", opts)
+    assert calls == [1e-6, pytest.approx(1e-8)] and r.status is CertificateStatus.VERIFIED
+    assert "re-solved at solver tolerance 1e-08" in r.reason and r.solve_s == 2.0
+    assert r.solver["stricter_solve"]["first_reason"] == "A1: Gram margin" and r.options.solver_tolerance == 1e-6
+    calls.clear()  # at the floor already: no retry
+    r = synthesize_local_barrier(sub, est, ctrl, "A", dataclasses.replace(opts, solver_tolerance=1e-12))
+    assert calls == [1e-12] and r.status is CertificateStatus.UNVERIFIED
+    assert gram_margin_failed(_failed_margin()) and not gram_margin_failed(None)
+    other = dataclasses.replace(_failed_margin(), checks=(dataclasses.replace(_failed_margin().checks[0], grams=()),))
+    assert not gram_margin_failed(other)  # an identity or falsifier failure is not a margin to buy
+
+
+@pytest.mark.slow
+def test_the_heterogeneous_platoons_fragile_vehicles_verify_through_the_stricter_solve():
+    """Issue 19: car255, car443 and car987 of examples/platoon_heterogeneous.toml fail their Gram margins
+    when the first solve is loose (here forced: tolerance 1e-6, as on the machine of the report); the
+    stricter re-solve verifies them, with the unchanged validator."""
+    from netbarrier.orchestration.pipeline import barrier_options
+
+    model = load_model(ROOT / "examples" / "platoon_heterogeneous.toml")
+    params = {name: p for name, _, p in model.instances}
+    opts = dataclasses.replace(barrier_options(model), solver_tolerance=1e-6)
+    for name in ("car255", "car443", "car987"):
+        sub, est = model.subsystem("vehicle", params[name])
+        r = synthesize_local_barrier(sub, est, model.controller_of("vehicle", params[name], "A"), "A", opts)
+        assert r.verified, (name, r.reason)
+        assert r.solver["stricter_solve"]["tolerance"] == pytest.approx(1e-8), name
+        assert "Gram" in r.solver["stricter_solve"]["first_reason"] and r.verification.verified
+        assert 0 < r.delta().value < 1
+
+
 def test_failed_search_refuses_numbers_and_names_the_condition():
     sub, est, ctrl = scalar_network()
     r = synthesize_local_barrier(sub, est, ctrl, "A", CertificationOptions(degree=2, rho="zero", max_psi=0.0,
