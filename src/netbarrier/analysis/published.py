@@ -77,7 +77,10 @@ def is_paper_case_study(network) -> bool:
     names = [inst.name for inst in network.instances]
     if sorted((e.source, e.target) for e in network.edges) != sorted(zip(names[:-1], names[1:])):
         return False
+    distinct = {}  # one check per distinct (subsystem, estimator): N = 10^6 copies are one linearisation
     for inst in network.instances:
+        distinct.setdefault((id(inst.subsystem), id(inst.estimator)), inst)
+    for inst in distinct.values():
         sub, est = inst.subsystem, inst.estimator
         if est.gain is None or sub.n_states != 2 or len(sub.inputs) != 1 or len(sub.measurement) != 1:
             return False

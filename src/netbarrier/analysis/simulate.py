@@ -174,9 +174,9 @@ class _Terms:
 class _Group:
     """Instances sharing subsystem, estimator and controller objects."""
 
-    def __init__(self, network: Network, members: list[int], output_offset: dict):
-        inst = network.instances[members[0]]
-        self.members = np.array(members)
+    def __init__(self, network: Network, members: np.ndarray, constant: dict):
+        inst = network.instances[int(members[0])]
+        self.members = np.asarray(members, dtype=np.int64)
         self.sub, self.est, self.ctrl = inst.subsystem, inst.estimator, inst.controller
         if self.ctrl is None:
             raise ModelError(f"instance {inst.name!r} has no controller to simulate")
@@ -186,16 +186,17 @@ class _Group:
         self.h2 = [_Terms(p) for p in sub.measurement]
         self.fh = [_Terms(p) for p in self.est.dynamics]
         self.law = [_Terms(p) for p in self.ctrl.law]
-        incoming = network.incoming()
-        constant = output_offset["__constants__"]
-        gather = np.array([[constant[v] for v in sub.unfed_values] for _ in members],
-                          dtype=np.int64).reshape(len(members), len(sub.internal_inputs))
-        for r, k in enumerate(members):
-            for e in incoming[network.instances[k].name]:
-                gather[r, e.input] = output_offset[e.source] + e.output
+        wiring = network.wiring()
+        p = len(sub.internal_inputs)
+        unfed = np.array([constant[float(v)] for v in sub.unfed_values], dtype=np.int64)
+        gather = np.tile(unfed, (self.members.size, 1)).reshape(self.members.size, p)
+        row = np.full(len(network), -1, dtype=np.int64)  # position -> row of this group
+        row[self.members] = np.arange(self.members.size)
+        fed = row[wiring.target] >= 0  # the edges into this group's instances
+        gather[row[wiring.target[fed]], wiring.input[fed]] = (wiring.output_offsets[wiring.source[fed]]
+                                                              + wiring.output[fed])
         self.gather = gather
-        self.output_columns = [np.array([output_offset[network.instances[k].name] + o for k in members])
-                               for o in range(len(sub.internal_output))]
+        self.output_columns = [wiring.output_offsets[self.members] + o for o in range(len(sub.internal_output))]
 
     @property
     def size(self) -> int:
@@ -210,12 +211,8 @@ def sampling_obstacle(network: Network) -> str | None:
     with this reason, while its certificates, which need only the moments, stand.
     :func:`simulate` raises :class:`~netbarrier.errors.CannotSample` with the same text.
     """
-    seen = set()
-    for inst in network.instances:
-        sub = inst.subsystem
-        if id(sub) in seen:
-            continue
-        seen.add(id(sub))
+    for k in network.wiring().representatives:
+        sub = network.instances[int(k)].subsystem
         for kind, model in (("process", sub.process_noise_model), ("measurement", sub.measurement_noise_model)):
             if model.dim and not model.can_sample:
                 return (f"the {kind} noise of {sub.name!r} is a {type(model).__name__} with no sampler (a moment "
@@ -317,17 +314,15 @@ def _progress(total, progress):
 
 
 def _groups(network: Network):
-    keys: dict[tuple, list[int]] = {}
-    for k, inst in enumerate(network.instances):
-        keys.setdefault((id(inst.subsystem), id(inst.estimator), id(inst.controller)), []).append(k)
-    offsets, pos = {}, 0
-    for inst in network.instances:
-        offsets[inst.name] = pos
-        pos += len(inst.subsystem.internal_output)
-    values = sorted({float(v) for inst in network.instances for v in inst.subsystem.unfed_values})
-    offsets["__constants__"] = {v: pos + k for k, v in enumerate(values)}
-    return [_Group(network, members, offsets) for members in keys.values()], pos + len(values), \
-        offsets["__constants__"]
+    """The simulation groups (one per class of :meth:`~netbarrier.models.network.Network.wiring`), the
+    width of the signal arrays (every internal output, then one column per distinct unfed value) and
+    ``{unfed value: column}``."""
+    wiring = network.wiring()
+    reps = [network.instances[int(k)].subsystem for k in wiring.representatives]
+    values = sorted({float(v) for sub in reps for v in sub.unfed_values})
+    pos = wiring.output_width
+    constants = {v: pos + k for k, v in enumerate(values)}
+    return [_Group(network, members, constants) for members in wiring.members], pos + len(values), constants
 
 
 def _initial(pairs, shape, rng, initial, first_run):
@@ -350,24 +345,40 @@ def _attach_start(network, groups, start):
         return
     if not isinstance(start, dict):
         raise ModelError(f"start must be a dict {{instance or type name: [x0..., xh0...]}}, got {type(start).__name__}")
-    names = {inst.name for inst in network.instances} | {inst.subsystem.name for inst in network.instances}
-    unknown = sorted(str(k) for k in start if k not in names)
+    types = {g.sub.name for g in groups}
+    unknown = sorted(str(k) for k in start if not (isinstance(k, str) and (network.has(k) or k in types)))
     if unknown:
         raise ModelError(f"start names {unknown}, which are neither instances nor subsystem types of the network")
+    named = {network.index(k): k for k in start if network.has(k)}  # an instance name wins over its type
+    positions = np.array(sorted(named), dtype=np.int64)
     for g in groups:
-        columns, vectors = [], []
-        for col, k in enumerate(g.members.tolist()):
-            inst = network.instances[k]
-            key = inst.name if inst.name in start else inst.subsystem.name if inst.subsystem.name in start else None
-            if key is None:
-                continue
-            vector = np.asarray(start[key], dtype=float).reshape(-1)
-            if vector.size != 2 * g.sub.n_states or not np.all(np.isfinite(vector)):
-                raise ModelError(f"start[{key!r}] must be {2 * g.sub.n_states} finite numbers "
-                                 f"[{', '.join(g.sub.states)}, then their estimates], got {start[key]!r}")
-            columns.append(col)
-            vectors.append(vector)
-        g.start = (np.array(columns, dtype=np.int64), np.array(vectors)) if columns else None
+        checked = {}
+
+        def vector_of(key, g=g, checked=checked):
+            if key not in checked:
+                vector = np.asarray(start[key], dtype=float).reshape(-1)
+                if vector.size != 2 * g.sub.n_states or not np.all(np.isfinite(vector)):
+                    raise ModelError(f"start[{key!r}] must be {2 * g.sub.n_states} finite numbers "
+                                     f"[{', '.join(g.sub.states)}, then their estimates], got {start[key]!r}")
+                checked[key] = vector
+            return checked[key]
+
+        cols = np.searchsorted(g.members, positions)
+        hit = (cols < g.size) & (g.members[np.minimum(cols, g.size - 1)] == positions) if positions.size else \
+            np.zeros(0, dtype=bool)
+        hit_cols, hit_keys = cols[hit], [named[k] for k in positions[hit].tolist()]
+        if g.sub.name in start:  # every member starts from its type's pair, the named instances from theirs
+            columns = np.arange(g.size, dtype=np.int64)
+            vectors = np.tile(vector_of(g.sub.name), (g.size, 1))
+            for c, key in zip(hit_cols.tolist(), hit_keys):
+                vectors[c] = vector_of(key)
+        elif hit_keys:
+            columns = hit_cols.astype(np.int64)
+            vectors = np.array([vector_of(key) for key in hit_keys])
+        else:
+            g.start = None
+            continue
+        g.start = (columns, vectors)
 
 
 def _apply_start(g, x, xh):

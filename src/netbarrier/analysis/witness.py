@@ -34,7 +34,9 @@ How
        only if its count is strictly larger (ties keep the first found); the search stops
        early when a candidate fails in every run.
     Every search evaluation uses the same seed (common random numbers), so candidates are
-    compared on the same noise.  The final ``runs`` runs use a different, independent seed,
+    compared on the same noise.  A large network searches with fewer runs per evaluation
+    (at most ``SEARCH_INSTANCE_RUNS`` instance-runs, at least ``MIN_SEARCH_RUNS`` runs), so that an
+    evaluation of 10^6 instances takes seconds, not minutes.  The final ``runs`` runs use a different, independent seed,
     so the reported frequency is not biased upwards by the selection.
 """
 
@@ -54,6 +56,8 @@ from ..math.sets import Box, InitialPairs
 from .simulate import clopper_pearson_interval, simulate
 
 MIN_STEP = 1.0 / 32
+SEARCH_INSTANCE_RUNS = 5_000_000  # a search evaluation simulates at most this many instance-runs ...
+MIN_SEARCH_RUNS = 10  # ... but never fewer runs than this (the final runs are never cut)
 
 
 def clopper_pearson_lower(count: int, runs: int, confidence: float = 0.999) -> float:
@@ -211,27 +215,31 @@ class _Class:
 
 
 def _classes(network: Network) -> list[_Class]:
-    by_key: dict[tuple, list[int]] = {}
-    for k, inst in enumerate(network.instances):
-        sub = inst.subsystem
+    """One :class:`_Class` per (type, ``I0``): computed once per class of the network's wiring (instances
+    sharing their subsystem object share their ``I0``), not once per instance."""
+    wiring = network.wiring()
+    by_key: dict[tuple, list[np.ndarray]] = {}
+    for rep, members in zip(wiring.representatives.tolist(), wiring.members):
+        sub = network.instances[rep].subsystem
         p = sub.initial_pairs
         bounds = tuple(tuple(np.asarray(b, dtype=float).tolist()) for b in
                        (p.state.lower, p.state.upper, p.estimate.lower, p.estimate.upper))
         error = None if p.error is None else (tuple(p.error.lower.tolist()), tuple(p.error.upper.tolist()))
-        by_key.setdefault((sub.name, tuple(sub.states), bounds, error), []).append(k)
+        by_key.setdefault((sub.name, tuple(sub.states), bounds, error), []).append(members)
     per_type: dict[str, int] = {}
     for key in by_key:
         per_type[key[0]] = per_type.get(key[0], 0) + 1
     classes, seen = [], {}
-    for key, members in by_key.items():
+    for key, parts in by_key.items():
+        members = np.sort(np.concatenate(parts))
         name = key[0]
-        names = tuple(network.instances[k].name for k in members)
+        names = tuple(network.instances[k].name for k in members.tolist())
         if per_type[name] == 1:
             label, keys = name, (name,)
         else:
             seen[name] = seen.get(name, 0) + 1
             label, keys = f"{name}[{seen[name]}]", names
-        classes.append(_Class(label, network.instances[members[0]].subsystem, names, keys))
+        classes.append(_Class(label, network.instances[int(members[0])].subsystem, names, keys))
     return classes
 
 
@@ -264,7 +272,8 @@ def _vertex_candidates(classes, max_vertices, rng) -> list[list[np.ndarray]]:
 
 def find_witness(network: Network, horizon: int, event, runs: int = 1000, search_runs: int = 200,
                  budget: int = 40, rng=0, confidence: float = 0.999, max_vertices: int = 64,
-                 max_seconds: float | None = None, memory_budget_mb: float = 512.0) -> Witness:
+                 max_seconds: float | None = None, memory_budget_mb: float = 512.0,
+                 max_instance_runs: int | None = SEARCH_INSTANCE_RUNS, progress=None) -> Witness:
     """Search ``I0`` for the initial pair with the highest frequency of ``event`` (module doc).
 
     Parameters
@@ -292,6 +301,13 @@ def find_witness(network: Network, horizon: int, event, runs: int = 1000, search
         Stop the search (not the final runs) once it has taken this long.
     memory_budget_mb : float
         The simulator's memory budget per evaluation (default 512).
+    max_instance_runs : int or None
+        Cap on ``search_runs * N`` per search evaluation (default :data:`SEARCH_INSTANCE_RUNS`): a
+        network of ``N`` instances searches with ``max(MIN_SEARCH_RUNS, max_instance_runs // N)`` runs
+        per evaluation when that is fewer, so one evaluation of a 10^6-instance network does not
+        take minutes (the final ``runs`` are never cut; None: no cap).
+    progress : callable, optional
+        ``progress(message)`` is told where the search is: its size, the best vertex, the final runs.
     """
     t0 = time.perf_counter()
     event = Event(event) if not isinstance(event, Event) else event
@@ -301,8 +317,13 @@ def find_witness(network: Network, horizon: int, event, runs: int = 1000, search
             raise ModelError(f"{label} must be an integer >= {low}, got {value!r}")
     if not 0.5 < confidence < 1:
         raise ModelError(f"confidence must lie in (0.5, 1), got {confidence!r}")
+    if max_instance_runs is not None and (int(max_instance_runs) != max_instance_runs or max_instance_runs < 1):
+        raise ModelError(f"max_instance_runs must be an integer >= 1 or None, got {max_instance_runs!r}")
     gen = np.random.default_rng(rng)
     search_seed, final_seed, vertex_seed = (int(s) for s in gen.integers(2**63, size=3))
+    if max_instance_runs is not None:
+        search_runs = min(int(search_runs), max(MIN_SEARCH_RUNS, int(max_instance_runs) // len(network)))
+    say = progress or (lambda message: None)
     classes = _classes(network)
 
     def start_map(points):
@@ -326,6 +347,8 @@ def find_witness(network: Network, horizon: int, event, runs: int = 1000, search
 
     best_points, best = None, -1
     vertices = _vertex_candidates(classes, max_vertices, np.random.default_rng(vertex_seed))
+    say(f"{event.value}: {len(vertices)} vertices of I0, then up to {budget} search steps, {search_runs} runs of "
+        f"{len(network)} instances each" + (f", at most {max_seconds:g} s" if max_seconds is not None else ""))
     for points in vertices:
         count = evaluate(points)
         if count > best:
@@ -366,6 +389,8 @@ def find_witness(network: Network, horizon: int, event, runs: int = 1000, search
         if not improved:
             step /= 2
 
+    say(f"{event.value}: best {best}/{search_runs} after {evaluations} evaluations "
+        f"({time.perf_counter() - t0:.1f} s); {runs} fresh runs from it")
     final = simulate(network, runs, horizon, rng=final_seed, start=start_map(best_points),
                      memory_budget_mb=memory_budget_mb, progress=False)
     count = final.events[event.value].count

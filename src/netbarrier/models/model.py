@@ -6,7 +6,7 @@ pipeline, the runner, the certificate file) reads a model only through them.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 from ..errors import ModelError
 from ..options import CertificationOptions
@@ -51,6 +51,9 @@ class Model:
     certificate: CertificationOptions
     simulation: SimulationOptions
     _built: dict
+    # the networks already built, by controller name: every phase of a run asks for the same ones, and at
+    # N = 10^6 each costs seconds (a copy made by replace() starts empty)
+    _networks: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def horizon(self) -> int:
@@ -86,7 +89,14 @@ class Model:
         return tuple(sorted(names))
 
     def network(self, controller: str | None = None) -> Network:
-        """The network with the named controller on every instance (None: no controllers)."""
+        """The network with the named controller on every instance (None: no controllers).
+
+        Built once per controller name and then shared (a :class:`Network` is immutable)."""
+        if controller not in self._networks:
+            self._networks[controller] = self._build_network(controller)
+        return self._networks[controller]
+
+    def _build_network(self, controller: str | None) -> Network:
         instances = []
         for name, type_name, params in self.instances:
             sub, est, ctrls = self._built[(type_name, params)]

@@ -84,11 +84,17 @@ class Network:
             if key in fed:
                 raise ModelError(f"internal input {e.input} of {e.target!r} is fed twice ({fed[key]} and {e.source})")
             fed[key] = e.source
+        outside = {}  # per subsystem object: its unfed values outside W (checked once, not per instance)
         for inst in instances:
             sub = inst.subsystem
-            for j, name in enumerate(sub.internal_inputs):
-                value, W = sub.unfed_values[j], sub.internal_input_set
-                if (inst.name, j) not in fed and not W.lower[j] <= value <= W.upper[j]:
+            if id(sub) not in outside:
+                W = sub.internal_input_set
+                outside[id(sub)] = [(j, name, value) for j, (name, value) in
+                                    enumerate(zip(sub.internal_inputs, sub.unfed_values))
+                                    if not W.lower[j] <= value <= W.upper[j]]
+            for j, name, value in outside[id(sub)]:
+                W = sub.internal_input_set
+                if (inst.name, j) not in fed:
                     raise ModelError(
                         f"instance {inst.name!r}: internal input {name!r} has no incoming edge, so it takes its "
                         f"unfed value {value:g} (types.{sub.name}.unfed_inputs, default 0), which is outside "
@@ -104,12 +110,97 @@ class Network:
         """The position of the instance called ``name`` in ``instances``."""
         return self._index[name]
 
+    def has(self, name: str) -> bool:
+        """Whether an instance of the network is called ``name``."""
+        return name in self._index
+
+    def wiring(self) -> "Wiring":
+        """The network as arrays (:class:`Wiring`), computed on the first call and kept (the network is
+        immutable): what the O(N) passes of the simulator, the pipeline and the checks read instead of
+        looping over instances and edges in Python."""
+        cached = getattr(self, "_wiring", None)
+        if cached is None:
+            cached = Wiring.of(self)
+            object.__setattr__(self, "_wiring", cached)
+        return cached
+
     def incoming(self) -> dict[str, list[Edge]]:
         """``{instance name: edges feeding it}`` for every instance (an empty list when unfed)."""
         out: dict[str, list[Edge]] = {inst.name: [] for inst in self.instances}
         for e in self.edges:
             out[e.target].append(e)
         return out
+
+
+@dataclass(frozen=True, eq=False)
+class Wiring:
+    """A :class:`Network` as arrays (:meth:`Network.wiring`).
+
+    Attributes
+    ----------
+    classes : ndarray of int, shape (N,)
+        The class of each instance: instances sharing the same subsystem, estimator and controller
+        objects form one class (numbered in order of first appearance).
+    representatives : ndarray of int
+        The position of the first instance of each class.
+    members : tuple of ndarray of int
+        The positions of the instances of each class, increasing.
+    source, target, output, input : ndarray of int, shape (E,)
+        Per edge: the positions of its source and target instances, the source's internal
+        output and the target's internal input.
+    output_offsets : ndarray of int, shape (N,)
+        The first column of each instance's internal outputs when they are stacked in instance
+        order (``output_width`` columns in all).
+    output_width : int
+        The number of internal outputs of the whole network.
+    """
+
+    classes: np.ndarray
+    representatives: np.ndarray
+    members: tuple
+    source: np.ndarray
+    target: np.ndarray
+    output: np.ndarray
+    input: np.ndarray
+    output_offsets: np.ndarray
+    output_width: int
+
+    @classmethod
+    def of(cls, network: "Network") -> "Wiring":
+        """The wiring of ``network`` (one pass over its instances and edges)."""
+        ids: dict[tuple, int] = {}
+        classes = np.fromiter((ids.setdefault((id(i.subsystem), id(i.estimator), id(i.controller)), len(ids))
+                               for i in network.instances), dtype=np.int64, count=len(network.instances))
+        _, first = np.unique(classes, return_index=True)  # classes are numbered by first appearance
+        order = np.argsort(classes, kind="stable")
+        members = tuple(np.split(order, np.cumsum(np.bincount(classes, minlength=len(ids)))[:-1]))
+        widths = np.array([len(network.instances[k].subsystem.internal_output) for k in first], dtype=np.int64)
+        per_instance = widths[classes]
+        offsets = np.concatenate([[0], np.cumsum(per_instance)[:-1]]).astype(np.int64)
+        index = network._index
+        edges = network.edges
+        source = np.fromiter((index[e.source] for e in edges), dtype=np.int64, count=len(edges))
+        target = np.fromiter((index[e.target] for e in edges), dtype=np.int64, count=len(edges))
+        output = np.fromiter((e.output for e in edges), dtype=np.int64, count=len(edges))
+        inputs = np.fromiter((e.input for e in edges), dtype=np.int64, count=len(edges))
+        return cls(classes, first.astype(np.int64), members, source, target, output, inputs, offsets,
+                   int(per_instance.sum()))
+
+    def edges_into(self, positions) -> np.ndarray:
+        """The indices of the edges whose target is one of the instances at ``positions`` (any order)."""
+        positions = np.asarray(positions, dtype=np.int64).reshape(-1)
+        if getattr(self, "_into", None) is None:  # edges sorted by target, with the start of each target's run
+            order = np.argsort(self.target, kind="stable")
+            start = np.searchsorted(self.target[order], np.arange(len(self.classes) + 1))
+            object.__setattr__(self, "_into", (order, start))
+        order, start = self._into
+        first, counts = start[positions], start[positions + 1] - start[positions]
+        total = int(counts.sum())
+        if not total:
+            return np.zeros(0, dtype=np.int64)
+        ends = np.cumsum(counts)
+        steps = np.arange(total) - np.repeat(ends - counts, counts)
+        return order[np.repeat(first, counts) + steps]
 
 
 # ---------------------------------------------------------------- topologies
@@ -217,23 +308,34 @@ def check_internal_input_ranges(network: Network) -> list[str]:
 
     Returns one message per offending edge of ``network`` (empty when every ``W`` covers its feeds).
     """
-    problems, ranges = [], {}
-    for e in network.edges:
-        src = network.instances[network.index(e.source)].subsystem
-        dst = network.instances[network.index(e.target)].subsystem
-        key = (id(src), e.output)  # identical instances share one range computation
-        if key not in ranges:
-            h = src.internal_output[e.output]
+    wiring = network.wiring()
+    if not len(network.edges):
+        return []
+    # one range check per (source class, output, target class, input): identical instances share it
+    kinds = np.stack([wiring.classes[wiring.source], wiring.output, wiring.classes[wiring.target], wiring.input], axis=1)
+    unique, which = np.unique(kinds, axis=0, return_inverse=True)
+    ranges, bad = {}, []
+    for src_cls, output, dst_cls, j in unique.tolist():
+        src = network.instances[int(wiring.representatives[src_cls])].subsystem
+        dst = network.instances[int(wiring.representatives[dst_cls])].subsystem
+        if (src_cls, output) not in ranges:
+            h = src.internal_output[output]
             h = h.embed(src.space) if h.variables != src.space else h
             states_only = Polynomial(src.states, h.exponents[:, : src.n_states], h.coefficients)
-            ranges[key] = polynomial_range(states_only, src.state_set)
-        lo, hi = ranges[key]
+            ranges[(src_cls, output)] = polynomial_range(states_only, src.state_set)
+        lo, hi = ranges[(src_cls, output)]
         w = dst.internal_input_set
-        wl, wu = float(w.lower[e.input]), float(w.upper[e.input])
-        if lo < wl or hi > wu:
-            problems.append(
-                f"edge {e.source} -> {e.target}: output {e.output} of {e.source} ranges over "
-                f"[{lo:.6g}, {hi:.6g}] on its state set, not inside W[{e.input}] = [{wl:.6g}, {wu:.6g}] of {e.target}")
+        wl, wu = float(w.lower[j]), float(w.upper[j])
+        bad.append((lo, hi, wl, wu) if lo < wl or hi > wu else None)
+    which = np.asarray(which).reshape(-1)
+    failing = np.array([b is not None for b in bad], dtype=bool)
+    problems = []
+    for k in np.flatnonzero(failing[which]).tolist():  # one message per offending edge, in edge order
+        e = network.edges[k]
+        lo, hi, wl, wu = bad[which[k]]
+        problems.append(
+            f"edge {e.source} -> {e.target}: output {e.output} of {e.source} ranges over "
+            f"[{lo:.6g}, {hi:.6g}] on its state set, not inside W[{e.input}] = [{wl:.6g}, {wu:.6g}] of {e.target}")
     return problems
 
 

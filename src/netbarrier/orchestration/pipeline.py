@@ -115,15 +115,17 @@ def neighbour_deviation(network, names, epsilon: float) -> Box | None:
     if not sub.internal_inputs:
         return None
     lower, upper = np.zeros(len(sub.internal_inputs)), np.zeros(len(sub.internal_inputs))
-    incoming, members, seen = network.incoming(), set(names), {}
-    for name in members:
-        for e in incoming[name]:
-            source = network.instances[network.index(e.source)].subsystem
-            key = (id(source), e.output)
-            if key not in seen:
-                seen[key] = deviation_bounds(source, epsilon, e.output)
-            lo, hi = seen[key]
-            lower[e.input], upper[e.input] = min(lower[e.input], lo), max(upper[e.input], hi)
+    wiring = network.wiring()
+    fed = wiring.edges_into([network.index(name) for name in names])  # one bound per (source class, output, input)
+    kinds = np.unique(np.stack([wiring.classes[wiring.source[fed]], wiring.output[fed], wiring.input[fed]], axis=1),
+                      axis=0)
+    seen = {}
+    for cls, output, j in kinds.tolist():
+        if (cls, output) not in seen:
+            source = network.instances[int(wiring.representatives[cls])].subsystem
+            seen[(cls, output)] = deviation_bounds(source, epsilon, output)
+        lo, hi = seen[(cls, output)]
+        lower[j], upper[j] = min(lower[j], lo), max(upper[j], hi)
     return Box(tuple(sub.internal_inputs), lower, upper)
 
 

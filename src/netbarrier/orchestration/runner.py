@@ -222,7 +222,7 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
     witnesses = {}
     if options.witnesses:
         t = time.perf_counter()
-        witnesses = _witnesses(model, reports, runs, seed, options.witness_seconds, skipped)
+        witnesses = _witnesses(model, reports, runs, seed, options.witness_seconds, skipped, say)
         timings["witness_s"] = time.perf_counter() - t
         for k, rep in enumerate(reports):  # a witness above a verified bound contradicts it as well
             if rep.approach in skipped:
@@ -260,9 +260,9 @@ def _note_skipped(rep, why):
         f"Monte Carlo skipped: {why}",)) for g in rep.guarantees])
 
 
-def _witnesses(model, reports, runs, seed, max_seconds, skipped=()) -> dict:
+def _witnesses(model, reports, runs, seed, max_seconds, skipped=(), say=None) -> dict:
     """Per approach, a witness (SPEC 7.1) for the event its sound guarantee bounds (none for the
-    approaches in ``skipped``, whose runs cannot be drawn)."""
+    approaches in ``skipped``, whose runs cannot be drawn); ``say(phase, message)`` hears the search."""
     from ..theory.events import Event
     from ..analysis.witness import find_witness
 
@@ -272,7 +272,9 @@ def _witnesses(model, reports, runs, seed, max_seconds, skipped=()) -> dict:
             continue
         sound = rep.guarantees[0]
         out[rep.approach] = find_witness(model.network(rep.controller), model.horizon, Event(sound.event_id),
-                                         runs=runs, rng=[seed, k], max_seconds=max_seconds)
+                                         runs=runs, rng=[seed, k], max_seconds=max_seconds,
+                                         progress=None if say is None else
+                                         (lambda message, a=rep.approach: say("witnesses", f"[{a}] {message}")))
     return out
 
 

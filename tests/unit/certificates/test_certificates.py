@@ -241,29 +241,42 @@ def _failed_margin(name="A1"):
 
 
 def test_a_point_failing_its_gram_margins_is_re_solved_stricter_and_only_then(monkeypatch):
-    """Issue 19: a Gram-margin failure (machine-dependent) gets one stricter solve; nothing else does."""
-    from netbarrier.certificates import barrier
-    from netbarrier.certificates.barrier import LocalBarrierResult, gram_margin_failed
+    """Issue 19: a Gram-margin failure (machine-dependent) gets one stricter solve; nothing else does.
 
+    The validator is made to reject every point of a solve at the options' tolerance (as the
+    machine of the report did for three vehicles): the stricter re-solve's point, judged by the
+    real validator, is the certificate."""
+    from netbarrier.certificates import barrier
+    from netbarrier.certificates.barrier import gram_margin_failed
+
+    real_solve, real_verify, tolerances, loose = barrier.solve_program, barrier.verify_certificate, [], [1e-6]
+
+    def solve(program, **kw):
+        tolerances.append(kw["settings"].tolerance_gap_abs)
+        return real_solve(program, **kw)
+
+    def verify(candidate, *args, **kw):
+        verdict = real_verify(candidate, *args, **kw)
+        if tolerances[-1] >= loose[0]:  # the loose solve: its points fail their margins here
+            return dataclasses.replace(_failed_margin(), decisions=verdict.decisions)
+        return verdict
+
+    monkeypatch.setattr(barrier, "solve_program", solve)
+    monkeypatch.setattr(barrier, "verify_certificate", verify)
     sub, est, ctrl = scalar_network()
     opts = CertificationOptions(degree=2, domain="assumed", horizon=3, solver_tolerance=1e-6)
-    calls = []
-
-    def fake(subsystem, estimator, controller, approach, options, rng, diagnose, tolerance):
-        calls.append(tolerance)
-        ok = tolerance < options.solver_tolerance  # only a stricter solve than asked passes
-        return LocalBarrierResult(approach, subsystem.name, CertificateStatus.VERIFIED if ok else
-                                  CertificateStatus.UNVERIFIED, "passed" if ok else "A1: Gram margin", options,
-                                  verification=None if ok else _failed_margin(), solve_s=1.0, solver={"path": "x"})
-
-    monkeypatch.setattr(barrier, "_search_one", fake)
-    r = synthesize_local_barrier(sub, est, ctrl, "A", opts)
-    assert calls == [1e-6, pytest.approx(1e-8)] and r.status is CertificateStatus.VERIFIED
-    assert "re-solved at solver tolerance 1e-08" in r.reason and r.solve_s == 2.0
-    assert r.solver["stricter_solve"]["first_reason"] == "A1: Gram margin" and r.options.solver_tolerance == 1e-6
-    calls.clear()  # at the floor already: no retry
-    r = synthesize_local_barrier(sub, est, ctrl, "A", dataclasses.replace(opts, solver_tolerance=1e-12))
-    assert calls == [1e-12] and r.status is CertificateStatus.UNVERIFIED
+    r = synthesize_local_barrier(sub, est, ctrl, "A", opts, diagnose=False)
+    assert tolerances[0] == 1e-6 and tolerances[-1] == pytest.approx(1e-8)
+    assert r.status is CertificateStatus.VERIFIED and r.verification.verified and 0 < r.delta().value < 1
+    assert "re-solved at solver tolerance 1e-08" in r.reason and r.options.solver_tolerance == 1e-6
+    note = r.solver["stricter_solve"]
+    assert note["tolerance"] == pytest.approx(1e-8) and note["first_reason"].startswith("A1: Gram matrix")
+    assert r.solve_s >= note["first_solve_s"]
+    tolerances.clear()  # at the floor already: no stricter solve, the failure stands
+    loose[0] = 1e-12
+    r = synthesize_local_barrier(sub, est, ctrl, "A", dataclasses.replace(opts, solver_tolerance=1e-12),
+                                 diagnose=False)
+    assert min(tolerances) == 1e-12 and r.status is CertificateStatus.UNVERIFIED and "stricter_solve" not in r.solver
     assert gram_margin_failed(_failed_margin()) and not gram_margin_failed(None)
     other = dataclasses.replace(_failed_margin(), checks=(dataclasses.replace(_failed_margin().checks[0], grams=()),))
     assert not gram_margin_failed(other)  # an identity or falsifier failure is not a margin to buy

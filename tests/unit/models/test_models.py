@@ -190,3 +190,29 @@ def test_figure_is_written(tmp_path):
     result = simulate(net, 10, model.horizon, rng=5, record="car5")
     out = plot_trajectories(result, net.instances[4].subsystem, tmp_path / "fig2.png")
     assert out.stat().st_size > 10_000 and out.read_bytes()[:4] == b"\x89PNG"
+
+
+# ------------------------------------------------- issue 19: nothing per instance that is per class
+def test_a_model_builds_each_network_once_and_a_copy_starts_afresh():
+    model = load_model(ACC)
+    a = model.network("A")
+    assert model.network("A") is a and model.network("B") is not a and model.network() is model.network(None)
+    designed = model.with_controllers("X", {k: model.controller_of(*k, "A") for k in model.distinct_keys()})
+    assert designed.network("X").instances[0].controller is model.controller_of("vehicle", (), "A")
+    assert designed.network("A") is not a  # the copy builds its own
+
+
+def test_the_wiring_is_the_network_as_arrays():
+    model = load_model(ACC)
+    x = model.network("A").instances[0]
+    other = Instance("odd", x.subsystem, x.estimator, None)  # another controller: another class
+    names = ["c1", "c2", "odd", "c3"]
+    insts = [Instance(n, x.subsystem, x.estimator, x.controller) if n != "odd" else other for n in names]
+    net = Network(tuple(insts), tuple(ring_edges(names)))
+    w = net.wiring()
+    assert net.wiring() is w and w.classes.tolist() == [0, 0, 1, 0] and w.representatives.tolist() == [0, 2]
+    assert [m.tolist() for m in w.members] == [[0, 1, 3], [2]]
+    assert w.source.tolist() == [0, 1, 2, 3] and w.target.tolist() == [1, 2, 3, 0]
+    assert w.output_offsets.tolist() == [0, 1, 2, 3] and w.output_width == 4
+    assert sorted(w.edges_into([0, 2]).tolist()) == [1, 3] and w.edges_into([]).size == 0
+    assert net.has("odd") and not net.has("car1")
