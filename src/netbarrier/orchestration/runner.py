@@ -131,7 +131,7 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
     figures: :func:`netbarrier.interfaces.outputs.write_outputs` draws them and writes the reports."""
     from ..certificates.input_bounds import check_input_bounds
     from ..analysis.published import check_published, is_paper_case_study
-    from ..analysis.simulate import simulate
+    from ..analysis.simulate import sampling_obstacle, simulate
 
     started = time.perf_counter()
     say = progress or (lambda phase, message: None)
@@ -155,8 +155,12 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
     runs = options.runs or model.simulation.runs
     seed = model.simulation.seed if options.seed is None else options.seed
     monte_carlo, input_warnings, contradictions = {}, [], {}
+    skipped = {}  # approach -> why its runs cannot be drawn (no sampler): no Monte Carlo, certificates kept
     for k, rep in enumerate(reports):
         network = networks[rep.approach]
+        if (skip := sampling_obstacle(network)) is not None:
+            skipped[rep.approach], reports[k] = skip, _note_skipped(rep, skip)
+            continue
         middle = network.instances[len(network) // 2].name
         monte_carlo[rep.approach] = simulate(network, runs, model.horizon, rng=seed, initial=model.simulation.initial,
                                              memory_budget_mb=model.simulation.memory_budget_mb, record=middle,
@@ -165,13 +169,16 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
         reports[k] = dataclasses.replace(rep, guarantees=checked)
         input_warnings += _input_warnings(rep, network, check_input_bounds)
     timings["monte_carlo_s"] = time.perf_counter() - t
-    say("Monte Carlo", f"{runs} runs x {len(reports)} controllers ({timings['monte_carlo_s']:.1f} s)")
+    say("Monte Carlo", f"{runs} runs x {len(reports) - len(skipped)} controllers ({timings['monte_carlo_s']:.1f} s)"
+        + "".join(f"; [{a}] skipped: {why}" for a, why in skipped.items()))
     witnesses = {}
     if options.witnesses:
         t = time.perf_counter()
-        witnesses = _witnesses(reports, networks, model.horizon, runs, seed, options.witness_seconds)
+        witnesses = _witnesses(reports, networks, model.horizon, runs, seed, options.witness_seconds, skipped, say)
         timings["witness_s"] = time.perf_counter() - t
         for k, rep in enumerate(reports):  # a witness above a verified bound contradicts it as well
+            if rep.approach in skipped:
+                continue
             checked, records = check_contradictions(rep.guarantees, witnesses[rep.approach].as_monte_carlo())
             contradictions[rep.approach] += [dict(r, source="witness") for r in records]
             reports[k] = dataclasses.replace(rep, guarantees=checked)
@@ -185,16 +192,27 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
                               input_warnings, synthesis, networks)
 
 
-def _witnesses(reports, networks, horizon, runs, seed, max_seconds) -> dict:
-    """Per approach, a witness (SPEC 7.1) for the event its sound guarantee bounds, on its network."""
+def _note_skipped(rep, why):
+    """``rep`` with "Monte Carlo skipped: why" among the warnings of each guarantee (the summary and report show it)."""
+    return dataclasses.replace(rep, guarantees=[dataclasses.replace(g, warnings=g.warnings + (
+        f"Monte Carlo skipped: {why}",)) for g in rep.guarantees])
+
+
+def _witnesses(reports, networks, horizon, runs, seed, max_seconds, skipped=(), say=None) -> dict:
+    """Per approach, a witness (SPEC 7.1) for the event its sound guarantee bounds, on its network (none
+    for the approaches in ``skipped``, whose runs cannot be drawn); ``say(phase, message)`` hears the search."""
     from ..theory.events import Event
     from ..analysis.witness import find_witness
 
     out = {}
     for k, rep in enumerate(reports):
+        if rep.approach in skipped:
+            continue
         sound = rep.guarantees[0]
         out[rep.approach] = find_witness(networks[rep.approach], horizon, Event(sound.event_id),
-                                         runs=runs, rng=[seed, k], max_seconds=max_seconds)
+                                         runs=runs, rng=[seed, k], max_seconds=max_seconds,
+                                         progress=None if say is None else
+                                         (lambda message, a=rep.approach: say("witnesses", f"[{a}] {message}")))
     return out
 
 

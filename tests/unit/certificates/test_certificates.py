@@ -217,6 +217,90 @@ def test_acc_approach_b_error_bounded():
     print(f"approach B: delta_i={r.delta().value:.6g}, theta_i={spsf.theta.value:.6g} ({spsf.theta.theorem})")
 
 
+def test_time_varying_barrier_under_approach_b_builds_and_verifies():
+    """Issue 19: the blocks B0..BT of the time-varying kind took the name of approach B's condition B2."""
+    from netbarrier.certificates.barrier import barrier_program
+
+    sub, est, ctrl = scalar_network()
+    opts = CertificationOptions(degree=2, domain="assumed", horizon=3, kinds=("time-varying",)).for_search(
+        kind="time-varying")
+    built = barrier_program(sub, est, ctrl, "B", opts)
+    names = [b.name for b in built.program.blocks]
+    assert [n for n in names if n.startswith("B_")] == ["B_0", "B_1", "B_2", "B_3"]
+    assert "B2" in [c.name for c in built.program.sos_constraints]  # the initial condition
+    r = synthesize_local_barrier(sub, est, ctrl, "B", opts)
+    assert r.verified, r.reason
+    assert r.options.kind == "time-varying" and 0 < r.delta().value < 1
+
+
+def _failed_margin(name="A1"):
+    from netbarrier.validate.verify import ConstraintCheck, GramCheck, Verification
+
+    check = ConstraintCheck(name, "sos", False, "Gram margin", 1e-8, (GramCheck(f"{name}/gram", 15, -1e-8, 4e-7),))
+    return Verification(CertificateStatus.UNVERIFIED, f"{name}: Gram matrix '{name}/gram': lambda_min ...", (check,))
+
+
+def test_a_point_failing_its_gram_margins_is_re_solved_stricter_and_only_then(monkeypatch):
+    """Issue 19: a Gram-margin failure (machine-dependent) gets one stricter solve; nothing else does.
+
+    The validator is made to reject every point of a solve at the options' tolerance (as the
+    machine of the report did for three vehicles): the stricter re-solve's point, judged by the
+    real validator, is the certificate."""
+    from netbarrier.certificates import barrier
+    from netbarrier.certificates.barrier import gram_margin_failed
+
+    real_solve, real_verify, tolerances, loose = barrier.solve_program, barrier.verify_certificate, [], [1e-6]
+
+    def solve(program, **kw):
+        tolerances.append(kw["settings"].tolerance_gap_abs)
+        return real_solve(program, **kw)
+
+    def verify(candidate, *args, **kw):
+        verdict = real_verify(candidate, *args, **kw)
+        if tolerances[-1] >= loose[0]:  # the loose solve: its points fail their margins here
+            return dataclasses.replace(_failed_margin(), decisions=verdict.decisions)
+        return verdict
+
+    monkeypatch.setattr(barrier, "solve_program", solve)
+    monkeypatch.setattr(barrier, "verify_certificate", verify)
+    sub, est, ctrl = scalar_network()
+    opts = CertificationOptions(degree=2, domain="assumed", horizon=3, solver_tolerance=1e-6)
+    r = synthesize_local_barrier(sub, est, ctrl, "A", opts, diagnose=False)
+    assert tolerances[0] == 1e-6 and tolerances[-1] == pytest.approx(1e-8)
+    assert r.status is CertificateStatus.VERIFIED and r.verification.verified and 0 < r.delta().value < 1
+    assert "re-solved at solver tolerance 1e-08" in r.reason and r.options.solver_tolerance == 1e-6
+    note = r.solver["stricter_solve"]
+    assert note["tolerance"] == pytest.approx(1e-8) and note["first_reason"].startswith("A1: Gram matrix")
+    assert r.solve_s >= note["first_solve_s"]
+    tolerances.clear()  # at the floor already: no stricter solve, the failure stands
+    loose[0] = 1e-12
+    r = synthesize_local_barrier(sub, est, ctrl, "A", dataclasses.replace(opts, solver_tolerance=1e-12),
+                                 diagnose=False)
+    assert min(tolerances) == 1e-12 and r.status is CertificateStatus.UNVERIFIED and "stricter_solve" not in r.solver
+    assert gram_margin_failed(_failed_margin()) and not gram_margin_failed(None)
+    other = dataclasses.replace(_failed_margin(), checks=(dataclasses.replace(_failed_margin().checks[0], grams=()),))
+    assert not gram_margin_failed(other)  # an identity or falsifier failure is not a margin to buy
+
+
+@pytest.mark.slow
+def test_the_heterogeneous_platoons_fragile_vehicles_verify_through_the_stricter_solve():
+    """Issue 19: car255, car443 and car987 of examples/platoon_heterogeneous.toml fail their Gram margins
+    when the first solve is loose (here forced: tolerance 1e-6, as on the machine of the report); the
+    stricter re-solve verifies them, with the unchanged validator."""
+    from netbarrier.orchestration.pipeline import barrier_options
+
+    model = load_model(ROOT / "examples" / "platoon_heterogeneous.toml")
+    params = {name: p for name, _, p in model.instances}
+    opts = dataclasses.replace(barrier_options(model), solver_tolerance=1e-6)
+    for name in ("car255", "car443", "car987"):
+        sub, est = model.subsystem("vehicle", params[name])
+        r = synthesize_local_barrier(sub, est, model.controller_of("vehicle", params[name], "A"), "A", opts)
+        assert r.verified, (name, r.reason)
+        assert r.solver["stricter_solve"]["tolerance"] == pytest.approx(1e-8), name
+        assert "Gram" in r.solver["stricter_solve"]["first_reason"] and r.verification.verified
+        assert 0 < r.delta().value < 1
+
+
 def test_failed_search_refuses_numbers_and_names_the_condition():
     sub, est, ctrl = scalar_network()
     r = synthesize_local_barrier(sub, est, ctrl, "A", CertificationOptions(degree=2, rho="zero", max_psi=0.0,
