@@ -17,7 +17,7 @@ import dataclasses
 import time
 from dataclasses import dataclass
 
-from ..enums import CertificateStatus
+from ..enums import CertificateStatus, GuaranteeStatus
 from .pipeline import (SYNTHESIZED, ApproachReport, certify_approach, check_contradictions,
     synthesize_controllers)
 from .result import RunResult
@@ -209,11 +209,30 @@ def _witnesses(reports, networks, horizon, runs, seed, max_seconds, skipped=(), 
         if rep.approach in skipped:
             continue
         sound = rep.guarantees[0]
-        out[rep.approach] = find_witness(networks[rep.approach], horizon, Event(sound.event_id),
-                                         runs=runs, rng=[seed, k], max_seconds=max_seconds,
-                                         progress=None if say is None else
-                                         (lambda message, a=rep.approach: say("witnesses", f"[{a}] {message}")))
+        tell = None if say is None else (lambda message, a=rep.approach: say("witnesses", f"[{a}] {message}"))
+        search = witness_search_settings(sound, runs)
+        if search and tell is not None:
+            tell(f"search skipped: the certified bound {sound.failure_bound:.3g} allows "
+                 f"{runs * sound.failure_bound:.2g} expected failures in {runs} runs")
+        out[rep.approach] = find_witness(networks[rep.approach], horizon, Event(sound.event_id), runs=runs,
+                                         rng=[seed, k], max_seconds=max_seconds, progress=tell, **search)
     return out
+
+
+# a witness search is skipped when the verified bound allows fewer expected failures in its runs
+HOPELESS_SEARCH = 0.01
+
+
+def witness_search_settings(sound, runs: int) -> dict:
+    """Keyword arguments of :func:`~netbarrier.analysis.witness.find_witness` for the ``sound``
+    guarantee (a :class:`~netbarrier.theory.composition.Guarantee`) and ``runs`` final runs: ``{}``
+    (the full search), or one candidate only (``budget 0, max_vertices 1``) when the guarantee is
+    verified and ``runs * bound < HOPELESS_SEARCH``: then no search could see a failure, and the
+    fresh runs from any point of ``I0`` give the same valid statistical statement, in a fraction of
+    the time (the estimated platoon: 28 s of witness search to 14 s)."""
+    if sound.status is GuaranteeStatus.VERIFIED and runs * sound.failure_bound < HOPELESS_SEARCH:
+        return {"budget": 0, "max_vertices": 1}
+    return {}
 
 
 def _input_warnings(rep, network, check_input_bounds) -> list[str]:

@@ -192,3 +192,17 @@ def test_records_hold_numbers_not_arrays(small_run):
     for c in small_run.local_certificates:
         assert not isinstance(c.delta_i, np.ndarray)
     assert all(isinstance(v, EventFrequency) for mc in small_run.monte_carlo.values() for v in mc.events.values())
+
+
+def test_a_witness_search_is_skipped_only_when_the_verified_bound_makes_it_hopeless():
+    from netbarrier.orchestration.runner import witness_search_settings
+
+    def sound(status, delta):
+        return Guarantee(CompositionSemantics.SOUND_UNION, "e", status, delta, None,
+                         None if delta is None else 1 - delta, "t")
+
+    assert witness_search_settings(sound(GuaranteeStatus.VERIFIED, 1.4e-7), 1000) == {"budget": 0, "max_vertices": 1}
+    assert witness_search_settings(sound(GuaranteeStatus.VERIFIED, 1e-4), 1000) == {}   # 0.1 expected failures
+    assert witness_search_settings(sound(GuaranteeStatus.VERIFIED, 1e-5), 1000) == {}   # exactly 0.01: searched
+    assert witness_search_settings(sound(GuaranteeStatus.NO_USEFUL_BOUND, 1.0), 10) == {}
+    assert witness_search_settings(sound(GuaranteeStatus.UNVERIFIED, None), 10) == {}
