@@ -338,8 +338,8 @@ def _paper_max(model, approach, locals_, spsfs, network) -> Guarantee:
     if not all(0 < r.constants.decay_sum < 1 for r in by_type.values()):
         return Guarantee(CompositionSemantics.PAPER_MAX, event, GuaranteeStatus.NOT_APPLICABLE, None, None, None, "Theorems 5.2/5.3",
                          {"reason": "the max form needs kappa~ < 1"}, ())
-    index = {inst.name: k for k, inst in enumerate(network.instances)}
-    edges = [(index[e.source], index[e.target]) for e in network.edges]
+    wiring = network.wiring()
+    edges = np.stack([wiring.source, wiring.target], axis=1)  # (j, i): j feeds i
     g = None
     for capped in (False, True):
         forms = {}

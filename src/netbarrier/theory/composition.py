@@ -384,13 +384,13 @@ def _topological_order(n: int, src: np.ndarray, dst: np.ndarray) -> list[int]:
 def small_gain_graph(decays, gains, denominators, edges) -> GainGraph:
     """Gain graph of a max composition: self-loops ``decays[i]``, edge ``j -> i`` gain ``gains[i] / denominators[j]``.
 
-    ``edges`` lists ``(j, i)`` pairs (``j`` feeds ``i``); ``denominators`` are α_j (barriers) or
-    ``eps_phi_j`` (SSFs).
+    ``edges`` lists ``(j, i)`` pairs (``j`` feeds ``i``; a list of pairs or an ``(E, 2)`` integer array);
+    ``denominators`` are α_j (barriers) or ``eps_phi_j`` (SSFs).
     """
     n = len(decays)
     gains, denominators = np.asarray(gains, float), np.asarray(denominators, float)
-    e_src = np.array([j for j, _ in edges], dtype=np.int64)
-    e_dst = np.array([i for _, i in edges], dtype=np.int64)
+    pairs = np.asarray(edges, dtype=np.int64).reshape(-1, 2)  # a list of pairs or an (E, 2) array
+    e_src, e_dst = pairs[:, 0], pairs[:, 1]
     edge_gain = gains[e_dst] / denominators[e_src] if e_src.size else np.zeros(0)
     return GainGraph(n, np.concatenate([np.arange(n), e_src]), np.concatenate([np.arange(n), e_dst]),
                      np.concatenate([np.asarray(decays, float), edge_gain]))
