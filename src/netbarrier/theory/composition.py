@@ -20,6 +20,7 @@ potentials with every ``kappa_ij s_j / s_i < 1``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from fractions import Fraction
 
@@ -28,7 +29,7 @@ import numpy as np
 from ..enums import CompositionSemantics, GuaranteeStatus
 from .bounds import Bound, c_martingale, theorem_3_3, theorem_3_6
 from ..errors import ModelError
-from ..math.intervals import enclose_rational
+from ..math.intervals import enclose_rational, round_up
 from .events import Event
 
 PAPER_MAX_WARNINGS = (
@@ -197,10 +198,7 @@ def compose_sound_union(locals_with_counts, horizon: int, thetas_with_counts=Non
     raw = (gamma + psi * horizon) / lam  # the c-martingale bound of each certificate (listed, rounded)
     # the sum exactly, in rationals over the distinct (gamma, psi, lambda), then rounded up: the bound
     # handed out is never below the exact one (SPEC 5: never round a certificate down)
-    rows, inverse = np.unique(np.stack([gamma, psi, lam], axis=1), axis=0, return_inverse=True)
-    weights = np.bincount(inverse.ravel(), weights=counts, minlength=len(rows))
-    exact_delta = sum((int(w) * _local_bound(g, s, lm, horizon) for (g, s, lm), w in
-                       zip(rows.tolist(), weights.tolist())), Fraction(0))
+    exact_delta = _union_upper(gamma, psi, lam, counts, horizon)
     order = np.argsort(-raw, kind="stable")[:PER_CERTIFICATE_LISTED]
     parts = [{"index": int(k), "delta_i": min(1.0, enclose_rational(_local_bound(gamma[k], psi[k], lam[k], horizon))[1]),
               "count": int(counts[k]), "gamma": float(gamma[k]), "lambda": float(lam[k]),
@@ -214,6 +212,24 @@ def compose_sound_union(locals_with_counts, horizon: int, thetas_with_counts=Non
     theorem = "union bound over local c-martingale bounds" + (" + Theorem 3.6 (theta)" if theta is not None else "")
     return Guarantee(CompositionSemantics.SOUND_UNION, event, status, delta, theta, lower, theorem,
                      {"horizon": horizon, "certificates": len(consts), "per_certificate": parts})
+
+
+EXACT_UNION_ROWS = 20_000  # distinct (gamma, psi, lambda) summed in exact rationals; beyond, directed floats
+
+
+def _union_upper(gamma, psi, lam, counts, horizon: int) -> Fraction:
+    """An upper bound, as a rational, of ``sum_i counts_i (gamma_i + T psi_i) / lambda_i``: the exact sum
+    over the distinct ``(gamma, psi, lambda)`` when there are at most :data:`EXACT_UNION_ROWS`, else
+    the float sum rounded up after every operation (each term rounded up, :func:`math.fsum` of
+    them, one step up: never below the exact sum, a few ulps above it)."""
+    rows, inverse = np.unique(np.stack([gamma, psi, lam], axis=1), axis=0, return_inverse=True)
+    weights = np.bincount(inverse.ravel(), weights=counts, minlength=len(rows))
+    if len(rows) <= EXACT_UNION_ROWS:
+        return sum((int(w) * _local_bound(g, s, lm, horizon) for (g, s, lm), w in
+                    zip(rows.tolist(), weights.tolist())), Fraction(0))
+    g, s, lm = rows.T
+    terms = round_up(weights * round_up(round_up(g + round_up(s * horizon)) / lm))
+    return Fraction(float(round_up(math.fsum(terms.tolist()))))
 
 
 def _local_bound(gamma: float, psi: float, lam: float, horizon: int) -> Fraction:

@@ -31,3 +31,17 @@ def test_a_sum_just_below_one_in_floats_is_not_verified():
     # ten certificates of 0.1: the float sum in order gives 0.9999999999999999 < 1, the exact sum is above 1
     g = compose_sound_union([(constants(0.1, 0.0), 1)] * 10, 1)
     assert sum([0.1] * 10) < 1 and g.status.value == "no-useful-bound" and g.delta == 1.0
+
+
+def test_beyond_the_exact_rows_the_directed_float_sum_is_still_above_the_exact_sum(monkeypatch):
+    from netbarrier.theory import composition
+
+    rng = __import__("numpy").random.default_rng(3)
+    locals_ = [(constants(float(a), float(b)), int(n)) for a, b, n in
+               zip(rng.uniform(0, 1e-4, 50), rng.uniform(0, 1e-6, 50), rng.integers(1, 100, 50))]
+    exact = compose_sound_union(locals_, 10)
+    monkeypatch.setattr(composition, "EXACT_UNION_ROWS", 10)  # 50 distinct rows: the float path
+    directed = compose_sound_union(locals_, 10)
+    truth = sum((n * (Fraction(c.initial_level) + Fraction(c.offset_sum) * 10) for c, n in locals_), Fraction(0))
+    assert Fraction(exact.delta) >= truth and Fraction(directed.delta) >= Fraction(exact.delta)
+    assert directed.delta - exact.delta <= 1e-15 * exact.delta + 1e-300
