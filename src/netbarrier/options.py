@@ -15,7 +15,7 @@ are narrowed to one search by :meth:`CertificationOptions.for_search`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 
 from .enums import Approach, CertificateKind, DomainMode, MeasurementModel, RhoMode
 from .errors import ModelError
@@ -207,13 +207,6 @@ class CertificationOptions:
         kind = self.kind if kind is None else CertificateKind.parse(kind, "kind")
         decay = self.kappa_values[0] if decay is None else float(decay)
         return replace(self, kinds=(kind,), kappa=decay)
-
-    def changed(self, **changes) -> "CertificationOptions":
-        """A copy with ``changes`` (field names to new values), validated like a new object."""
-        unknown = sorted(set(changes) - {f.name for f in fields(self)})
-        if unknown:
-            raise OptionError(unknown[0], "is not an option", "one of " + ", ".join(f.name for f in fields(self)))
-        return replace(self, **changes)
 
 
 def _is_number(value) -> bool:

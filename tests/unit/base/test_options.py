@@ -97,10 +97,10 @@ def test_the_options_round_trip_through_json():
     assert back == opts and hash(back) == hash(opts)
 
 
-def test_changed_refuses_an_unknown_option_and_every_field_is_documented():
-    with pytest.raises(OptionError, match="decay is not an option"):
-        CertificationOptions().changed(decay=0.9)
-    assert CertificationOptions().changed(degree=6).degree == 6
+def test_every_field_is_documented_and_an_unknown_option_is_refused():
+    with pytest.raises(TypeError, match="decay"):
+        replace(CertificationOptions(), decay=0.9)  # the per-search decay is kappa narrowed, not a field
+    assert replace(CertificationOptions(), degree=6).degree == 6
     doc = CertificationOptions.__doc__
     missing = [f.name for f in fields(CertificationOptions) if f"    {f.name} :" not in doc]
     assert not missing and "(default" in doc
