@@ -182,8 +182,9 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
             checked, records = check_contradictions(rep.guarantees, witnesses[rep.approach].as_monte_carlo())
             contradictions[rep.approach] += [dict(r, source="witness") for r in records]
             reports[k] = dataclasses.replace(rep, guarantees=checked)
-        say("witnesses", "; ".join(f"[{a}] {w.describe()}" for a, w in witnesses.items())
-            + f" ({timings['witness_s']:.1f} s)")
+        if witnesses:  # none when no approach could be simulated
+            say("witnesses", "; ".join(f"[{a}] {w.describe()}" for a, w in witnesses.items())
+                + f" ({timings['witness_s']:.1f} s)")
     timings["total_s"] = time.perf_counter() - started
     any_network = next(iter(built.values()), None)  # the paper's case study does not depend on the controller
     published = check_published() if is_paper_case_study(model.network() if any_network is None

@@ -21,7 +21,8 @@ def test_the_union_is_at_least_the_exact_sum_and_safety_at_most_its_complement(l
     g = compose_sound_union([(constants(a, b, c), n) for a, b, c, n in locals_], horizon)
     exact = sum((n * (Fraction(a) + Fraction(b) * horizon) / Fraction(c) for a, b, c, n in locals_), Fraction(0))
     assert Fraction(g.delta) >= min(exact, Fraction(1))
-    assert Fraction(g.delta) - min(exact, Fraction(1)) <= Fraction(g.delta) * Fraction(1, 2**51)  # one ulp at most
+    ulp = Fraction(g.delta) * Fraction(1, 2**51) + Fraction(5e-324)  # relative, or one subnormal step
+    assert Fraction(g.delta) - min(exact, Fraction(1)) <= ulp  # rounded up by one ulp at most
     assert (g.status.value == "verified") == (exact < 1)
     if exact < 1:
         assert Fraction(g.safety_probability_lower_bound) <= 1 - exact
