@@ -146,7 +146,7 @@ class Model:
         if limit is not None and len(shown) > limit:
             lines.append(f"  the first {limit} of {len(shown)} distinct subsystems (--verbose lists all):")
             shown = shown[:limit]
-        fed = self._fed_inputs()
+        fed = self._fed_inputs(counts)
         for (type_name, params), (sub, est, ctrls) in shown:
             count = counts[(type_name, params)]
             tag = f" with {dict(params)}" if params else ""
@@ -172,18 +172,18 @@ class Model:
                      f"{list(c.kappa_values) if isinstance(c.kappa, tuple) else c.kappa}, solver {c.solver}")
         return "\n".join(lines)
 
-    def _fed_inputs(self) -> dict:
-        """``{(type, parameters): (internal inputs fed by an edge, internal inputs)}`` over the instances."""
-        key_of = {name: (t, p) for name, t, p in self.instances}
-        fed_pairs = {(e.target, e.input) for e in self.edges}
-        out: dict = {}
-        for name, t, p in self.instances:
-            sub = self._built[(t, p)][0]
-            n = len(sub.internal_inputs)
-            done = sum((name, k) in fed_pairs for k in range(n))
-            have = out.get(key_of[name], (0, 0))
-            out[key_of[name]] = (have[0] + done, have[1] + n)
-        return out
+    def _fed_inputs(self, counts: dict) -> dict:
+        """``{(type, parameters): (internal inputs fed by an edge, internal inputs)}``; ``counts`` is the
+        number of instances of each ``(type, parameters)``."""
+        from collections import Counter
+
+        pairs = {(e.target, e.input) for e in self.edges}  # each fed input once
+        if len(counts) == 1:  # one distinct subsystem (the common large network): no lookup per edge
+            fed = Counter({next(iter(counts)): len(pairs)})
+        else:
+            key_of = {name: (t, p) for name, t, p in self.instances}
+            fed = Counter(key_of[target] for target, _ in pairs)
+        return {key: (fed[key], n * len(self._built[key][0].internal_inputs)) for key, n in counts.items()}
 
     def warnings(self) -> list[str]:
         """One line per problem of the model that a search cannot fix: an unsafe box outside ``X``
