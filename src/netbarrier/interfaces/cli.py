@@ -75,7 +75,7 @@ def _reporter(quiet: bool):
     (:class:`~netbarrier.interfaces.progress.PhaseReporter`)."""
     from .progress import PhaseReporter
 
-    return None if quiet else PhaseReporter(quiet)
+    return None if quiet else PhaseReporter(quiet=False)
 
 
 def _cache(args):
@@ -356,20 +356,21 @@ def build_parser() -> argparse.ArgumentParser:
     """
     from ..solvers import BACKENDS
 
+    epilog = EXIT_CODES[0].upper() + EXIT_CODES[1:] + "."
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                         help="show the traceback of an error instead of one line")
     parser = _ArgumentParser(
         prog="netbarrier",
         description="Compositional safety controllers with probability guarantees for networks of POMDPs.",
-        epilog=EXIT_CODES[0].upper() + EXIT_CODES[1:] + ".", parents=[common],
+        epilog=epilog, parents=[common],
     )
     parser.add_argument("--version", action="version", version=f"netbarrier {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     def command(name, help_text):
         return sub.add_parser(name, help=help_text, description=help_text, parents=[common],
-                              epilog=EXIT_CODES[0].upper() + EXIT_CODES[1:] + ".")
+                              epilog=epilog)
 
     smoke = command("smoke", "solve and validate the core SOS smoke problem (checks the installation)")
     smoke.add_argument("--solver", default="clarabel", choices=tuple(BACKENDS), help="backend (default: clarabel)")
