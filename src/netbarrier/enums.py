@@ -106,6 +106,7 @@ class CertificateKind(StrEnum):
     BARRIER = "barrier"
     TIME_VARYING = "time-varying"
     TUBE = "tube"
+    GRID = "grid"
 
 
 class CertificateStatus(StrEnum):

@@ -196,3 +196,32 @@ def enclose_rationals(values) -> tuple[np.ndarray, np.ndarray]:
     for idx, q in np.ndenumerate(arr):
         lo[idx], hi[idx] = enclose_rational(Fraction(q))
     return lo, hi
+
+
+def interval_power(lo, hi, e: int):
+    """Outward-rounded ``[lo, hi] ** e`` (elementwise, ``e >= 1``): tight for even powers (``[-1, 2]**2 = [0, 4]``)
+    and monotone odd ones: ``(lo, hi)``."""
+    def nonneg_power(a, rnd):
+        out = a
+        for _ in range(e - 1):
+            out = rnd(out * a)
+        return np.maximum(out, 0.0)
+
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    if e == 1:
+        return lo, hi
+    alo, ahi = np.abs(lo), np.abs(hi)
+    if e % 2 == 0:
+        top = np.maximum(nonneg_power(alo, round_up), nonneg_power(ahi, round_up))
+        bottom = np.where(lo > 0, nonneg_power(alo, round_down),
+                          np.where(hi < 0, nonneg_power(ahi, round_down), 0.0))
+        return bottom, top
+    lower = np.where(lo >= 0, nonneg_power(alo, round_down), -nonneg_power(alo, round_up))
+    upper = np.where(hi >= 0, nonneg_power(ahi, round_up), -nonneg_power(ahi, round_down))
+    return lower, upper
+
+
+def interval_divide_positive(alo, ahi, blo, bhi):
+    """Outward-rounded ``[alo, ahi] / [blo, bhi]`` for ``0 < blo <= bhi`` (elementwise): ``(lo, hi)``."""
+    q = [alo / blo, alo / bhi, ahi / blo, ahi / bhi]
+    return round_down(np.minimum.reduce(q)), round_up(np.maximum.reduce(q))

@@ -1,0 +1,244 @@
+"""The grid certificate of one subsystem (SPEC 2.5): :func:`certify_grid`, :class:`GridResult`.
+
+Start from an even partition, solve the robust value iteration, validate, then refine the
+slabs that carry the most value-weighted interval width (:func:`refinement_weights`) and repeat
+while the bound improves by more than :data:`IMPROVEMENT` and the cell and time budgets last.
+Every partition's validated bound is an upper bound of the same probability, so the smallest
+is kept.  In a network the bound assumes ``w, wh in W`` at every step before the failure, which
+the range check of every edge (``h1(X_j) ⊆ W_i``) guarantees while every subsystem is in its
+domain: the union over subsystems is sound exactly as for the barriers (SPEC 4.2).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ...enums import Approach, CertificateKind, CertificateStatus, DomainMode
+from ...errors import ModelError
+from ...options import CertificationOptions
+from ...theory.bounds import Bound
+from ...theory.composition import LocalConstants
+from .abstraction import Abstraction, Partition, abstraction, uniform_partition
+from .model import GridUnavailable, grid_model
+from .validate import validate_grid
+from .value import robust_value_iteration
+
+__all__ = ["GRID_THEOREM", "MAX_DIMENSION", "IMPROVEMENT", "GridResult", "certify_grid", "grid_bound",
+           "refinement_weights", "grid_unavailable"]
+
+GRID_THEOREM = "grid, SPEC 2.5 (robust value iteration of an interval Markov chain)"
+MAX_DIMENSION = 4
+"""Largest grid dimension (``dim z``) tried."""
+IMPROVEMENT = 0.01
+"""Refinement stops when the bound improves by less than this fraction."""
+
+
+@dataclass(frozen=True, eq=False)
+class GridResult:
+    """A grid certificate of one subsystem.  ``bound`` is handed out only when ``status`` is verified.
+
+    Attributes
+    ----------
+    approach : str
+        ``"A"`` (the pair, or the state when fully observed).
+    subsystem : str
+        The subsystem's name.
+    status : CertificateStatus
+        Verified, no-useful-bound, unverified or unavailable (the kind does not apply).
+    reason : str
+        One line on the status.
+    options : CertificationOptions
+        The options (``kinds == ("grid",)``).
+    bound : float or None
+        ``delta_i``: the largest ``V_0`` over the cells that meet ``I0``.
+    cells, entries : int
+        The size of the partition and of the transition matrix that gave ``bound``.
+    history : tuple of dict
+        One entry per partition tried: ``cells``, ``entries``, ``bound``, ``seconds``.
+    validation : dict
+        The independent check's report (:func:`~netbarrier.certificates.grid.validate.validate_grid`).
+    build_s, solve_s, verify_s : float
+        Seconds spent building abstractions, iterating values and validating.
+    """
+
+    approach: str
+    subsystem: str
+    status: CertificateStatus
+    reason: str
+    options: CertificationOptions
+    bound: float | None = None
+    cells: int = 0
+    entries: int = 0
+    history: tuple = ()
+    validation: dict = field(default_factory=dict)
+    build_s: float = 0.0
+    solve_s: float = 0.0
+    verify_s: float = 0.0
+
+    barrier = None          # a grid has no polynomial (the report's barrier figures skip it)
+    verification = None
+    solver: dict = field(default_factory=dict)
+    infeasible_condition = None
+    gram_margin = float("nan")
+
+    @property
+    def verified(self) -> bool:
+        """Whether the independent check accepted the bound."""
+        return self.status is CertificateStatus.VERIFIED
+
+    @property
+    def constants(self) -> LocalConstants | None:
+        """The bound in the sum form the union composes: ``gamma = delta_i``, ``lambda = 1``, ``psi = 0``."""
+        if not self.verified:
+            return None
+        return LocalConstants(self.bound, 1.0, 1.0, 0.0, 0.0, 0.0)
+
+    def delta(self, horizon: int | None = None) -> Bound:
+        """``delta_i`` as a :class:`~netbarrier.theory.bounds.Bound` (verified results only)."""
+        if not self.verified:
+            raise ModelError(f"no bound: the grid certificate of {self.subsystem!r} is {self.status.value} "
+                             f"({self.reason})")
+        strict = self.options.domain == DomainMode.STRICT
+        event = ("this subsystem's state enters X_b or its state or estimate leaves X" if strict
+                 else "this subsystem's state enters X_b before its state or estimate leaves X")
+        return Bound(min(1.0, self.bound), GRID_THEOREM, f"max of V_0 over the {self.cells} cells meeting I0",
+                     event, {"cells": self.cells, "entries": self.entries, "horizon": self.options.horizon},
+                     self.bound)
+
+    def to_dict(self) -> dict:
+        """JSON-ready dictionary with the keys of a local barrier result (``gamma = delta_i``, ``lambda = 1``,
+        ``psi = 0``) and the grid's size."""
+        out = {"approach": self.approach, "subsystem": self.subsystem, "status": self.status.value,
+               "kind": CertificateKind.GRID.value, "reason": self.reason, "degree": 0,
+               "domain": self.options.domain, "kappa": None, "build_s": self.build_s, "solve_s": self.solve_s,
+               "verify_s": self.verify_s, "solver": {}, "infeasible_condition": None}
+        if self.verified:
+            d = self.delta()
+            out.update(gamma=self.bound, psi=0.0, rho=0.0, psi_effective=0.0, delta_i=d.value, useful=d.useful,
+                       min_gram_margin=None)
+            out["lambda"] = 1.0
+        return out
+
+
+def grid_unavailable(subsystem: str, options: CertificationOptions, reason: str) -> GridResult:
+    """The result of a subsystem the grid kind does not apply to: ``unavailable`` with ``reason``."""
+    return GridResult(Approach.A, subsystem, CertificateStatus.UNAVAILABLE, f"grid kind skipped: {reason}", options)
+
+
+def grid_bound(model, chain: Abstraction, horizon: int, check_inputs: bool) -> tuple[float, np.ndarray]:
+    """``(delta, V_0)``: the largest ``V_0`` over the cells of ``chain`` that meet ``I0``, and ``V_0``."""
+    values = robust_value_iteration(chain.rows, chain.row_states, chain.terminal_values(), horizon,
+                                    _failing(chain) if check_inputs else None)
+    start = values[:chain.partition.cells][chain.initial]
+    return float(start.max()) if start.size else 1.0, values
+
+
+def _failing(chain: Abstraction):
+    out = np.zeros(chain.partition.cells + 2, bool)
+    out[:chain.partition.cells] = chain.input_violation
+    return out
+
+
+def refinement_weights(chain: Abstraction, values: np.ndarray) -> list:
+    """Per coordinate, the value-weighted interval width carried by each slab: ``sum_j (p_hi - p_lo) V_0(j)``
+    of the rows, summed over the cells of the slab."""
+    rows = chain.rows
+    weight = np.bincount(rows.row_ids(), weights=rows.width * values[rows.indices], minlength=rows.rows)
+    per_cell = np.zeros(chain.partition.cells)
+    per_cell[chain.row_states] = weight
+    grid = per_cell.reshape(chain.partition.shape)
+    return [grid.sum(axis=tuple(a for a in range(grid.ndim) if a != d)) for d in range(grid.ndim)]
+
+
+def _initial_slabs(model, max_cells: int) -> list:
+    """Slabs per coordinate of the first partition: an eighth of the cell budget, spread evenly."""
+    per = max(2, int(round((max_cells / 8) ** (1.0 / model.dimension))))
+    return [per] * model.dimension
+
+
+def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int = 200_000,
+                 time_budget_s: float = 30.0, rng=0) -> GridResult:
+    """The grid certificate (SPEC 2.5) of the subsystem ``sub`` with ``est`` and ``ctrl``, approach A.
+
+    Parameters
+    ----------
+    sub, est, ctrl : Subsystem, Estimator, Controller
+        The closed loop (``ctrl`` None only without inputs).
+    options : CertificationOptions
+        Domain mode, horizon T and ``input_bounds`` are read.
+    max_cells : int
+        The largest partition tried (default 200 000).
+    time_budget_s : float
+        Refinement stops after this many seconds (default 30); the first partition always runs.
+    rng : seed or Generator
+        Picks the cells the independent check recomputes (default 0).
+    """
+    options = options.for_search(kind=CertificateKind.GRID)
+    try:
+        model = grid_model(sub, est, ctrl)
+    except GridUnavailable as exc:
+        return grid_unavailable(sub.name, options, str(exc))
+    if model.dimension > MAX_DIMENSION:
+        return grid_unavailable(sub.name, options, f"the grid would have {model.dimension} coordinates (at most "
+                                                   f"{MAX_DIMENSION})")
+    strict = options.domain == DomainMode.STRICT
+    start = time.perf_counter()
+    partition = uniform_partition(model, _initial_slabs(model, max_cells))
+    best, history, build_s, solve_s = None, [], 0.0, 0.0
+    while True:
+        t0 = time.perf_counter()
+        try:
+            chain = abstraction(model, partition, strict, options.input_bounds)
+        except (MemoryError, ArithmeticError) as exc:
+            if best is None:
+                return grid_unavailable(sub.name, options, str(exc))
+            break
+        t1 = time.perf_counter()
+        bound, values = grid_bound(model, chain, options.horizon, options.input_bounds)
+        t2 = time.perf_counter()
+        build_s, solve_s = build_s + t1 - t0, solve_s + t2 - t1
+        history.append({"cells": partition.cells, "entries": chain.rows.entries, "bound": bound,
+                        "seconds": t2 - t0})
+        improved = best is None or bound < best[0] * (1 - IMPROVEMENT)
+        if best is None or bound < best[0]:
+            best = (bound, chain, values)
+        if not improved or time.perf_counter() - start > time_budget_s:
+            break
+        refined = _refine(partition, chain, values, max_cells)
+        if refined is None:
+            break
+        partition = refined
+    return _validated(sub.name, model, options, best, tuple(history), build_s, solve_s, rng)
+
+
+def _refine(partition: Partition, chain: Abstraction, values, max_cells: int) -> Partition | None:
+    """Halve the slabs whose weight is at least the median of their coordinate, within ``max_cells``."""
+    weights = refinement_weights(chain, values)
+    refined = partition
+    for d, w in enumerate(weights):
+        chosen = np.flatnonzero(w >= np.median(w)) if w.max() > 0 else np.arange(w.size)
+        candidate = refined.split(d, chosen)
+        if candidate.cells <= max_cells:
+            refined = candidate
+    return None if refined.cells == partition.cells else refined
+
+
+def _validated(name, model, options, best, history, build_s, solve_s, rng) -> GridResult:
+    bound, chain, _ = best
+    t0 = time.perf_counter()
+    report = validate_grid(model, chain, bound, options, history, rng=rng)
+    verify_s = time.perf_counter() - t0
+    common = dict(cells=chain.partition.cells, entries=chain.rows.entries, history=history, validation=report,
+                  build_s=build_s, solve_s=solve_s, verify_s=verify_s)
+    if not report["passed"]:
+        return GridResult(Approach.A, name, CertificateStatus.UNVERIFIED,
+                          f"the independent check rejected the grid: {report['failure']}", options, **common)
+    if bound >= 1:
+        return GridResult(Approach.A, name, CertificateStatus.NO_USEFUL_BOUND,
+                          f"the grid's bound is 1 on {chain.partition.cells} cells", options, bound=bound, **common)
+    return GridResult(Approach.A, name, CertificateStatus.VERIFIED,
+                      f"{chain.partition.cells} cells, {chain.rows.entries} transition entries, validated",
+                      options, bound=bound, **common)

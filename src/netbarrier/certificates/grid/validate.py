@@ -1,0 +1,209 @@
+"""The independent check of a grid certificate (SPEC 2.5, SPEC 5): :func:`validate_grid`.
+
+Nothing of the construction's float arithmetic is reused.  For a sample of rows (the cells that
+meet ``I0`` and give the bound first, then random ones):
+
+1. the mean's natural interval extension over the cell and ``W x W`` is recomputed in exact
+   rationals (``fractions.Fraction``, no rounding) and must lie inside the float enclosure;
+2. every stored entry's bounds are recomputed at the float mean range's ends in ``arb`` ball
+   arithmetic (python-flint, 128 bits; ``erfc`` with rigorous error bounds) for a Gaussian
+   coordinate, in exact rationals for a uniform one: the stored lower bound must not exceed the
+   recomputed minimum, the stored upper bound must not be below the recomputed maximum; the exit
+   mass likewise;
+3. the Bellman step is redone in exact rationals by the sorted greedy on the stored intervals
+   (the exact optimum) at the stored next values: the stored value must not be below it.
+
+On every row: ``sum p_lo <= 1 <= sum p_hi`` (float sums with their rounding error allowed for
+in the unfavourable direction).  Finally the bounds of the refinement history must not increase
+where the partition got finer (a coarser partition never gives a lower bound) beyond ``1e-9``
+relative.
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import numpy as np
+
+from ...enums import DomainMode
+
+__all__ = ["SAMPLED_ROWS", "validate_grid"]
+
+SAMPLED_ROWS = 24
+_PREC = 128
+
+
+def _arb():
+    from flint import arb, ctx, fmpq
+
+    ctx.prec = _PREC
+    return arb, fmpq
+
+
+def _exact_power(lo: Fraction, hi: Fraction, e: int):
+    ends = (lo ** e, hi ** e)
+    if e % 2 == 0 and lo <= 0 <= hi:
+        return Fraction(0), max(ends)
+    return min(ends), max(ends)
+
+
+def _exact_enclosure(q, box):
+    """The natural interval extension of the rational polynomial ``q`` over ``box`` (exact ``Fraction`` ends)."""
+    lo_sum, hi_sum = Fraction(0), Fraction(0)
+    for exps, coef in q.terms.items():
+        t_lo, t_hi = coef, coef
+        for j, e in enumerate(exps):
+            if e:
+                p_lo, p_hi = _exact_power(box[j][0], box[j][1], e)
+                products = (t_lo * p_lo, t_lo * p_hi, t_hi * p_lo, t_hi * p_hi)
+                t_lo, t_hi = min(products), max(products)
+        lo_sum, hi_sum = lo_sum + t_lo, hi_sum + t_hi
+    return lo_sum, hi_sum
+
+
+def _gaussian_p(arb, fmpq, variance: Fraction, a, b, mu):
+    ball = lambda q: arb(fmpq(q.numerator, q.denominator))  # noqa: E731 (exact for dyadic rationals)
+    sd = ball(variance).sqrt() * arb(2).sqrt()
+    return (((ball(a) - ball(mu)) / sd).erfc() - ((ball(b) - ball(mu)) / sd).erfc()) / 2
+
+
+def _uniform_p(noise, a: Fraction, b: Fraction, mu: Fraction) -> Fraction:
+    overlap = min(b, mu + noise.upper) - max(a, mu + noise.lower)
+    return max(overlap, Fraction(0)) / (noise.upper - noise.lower)
+
+
+def _coordinate_range(arb, fmpq, noise, a, b, mu_lo, mu_hi):
+    """Exact-or-ball ``(min, max)`` of ``P(a <= mu + s <= b)`` over ``mu`` in ``[mu_lo, mu_hi]`` (quasi-concave)."""
+    a, b, mu_lo, mu_hi = (Fraction(float(v)) for v in (a, b, mu_lo, mu_hi))
+    centre = (noise.lower + noise.upper) / 2 if not noise.gaussian else Fraction(0)
+    star = (a + b) / 2 - centre
+    peak = min(max(star, mu_lo), mu_hi)
+    if noise.gaussian:
+        p = lambda mu: _gaussian_p(arb, fmpq, noise.variance, a, b, mu)  # noqa: E731
+        low = [p(mu_lo), p(mu_hi)]
+        return min(float(v.lower()) for v in low), float(p(peak).upper())
+    vals = [_uniform_p(noise, a, b, mu) for mu in (mu_lo, mu_hi)]
+    return min(vals), _uniform_p(noise, a, b, peak)
+
+
+def _sampled_rows(chain, values, rng) -> np.ndarray:
+    cells = chain.partition.cells
+    v0 = values[:cells][chain.row_states]
+    start = chain.initial[chain.row_states]
+    worst = np.flatnonzero(start)[np.argsort(-v0[start])][:SAMPLED_ROWS // 2]
+    rest = np.setdiff1d(np.arange(chain.rows.rows), worst)
+    picked = rng.choice(rest, size=min(rest.size, SAMPLED_ROWS - worst.size), replace=False) if rest.size else rest
+    return np.concatenate([worst, picked]).astype(int)
+
+
+def _check_row(model, chain, r, strict, arb, fmpq):
+    """The failure text of row ``r`` (checks 1 and 2), or None."""
+    lo, hi = chain.partition.bounds()
+    cell = chain.row_states[r]
+    box = [(Fraction(float(lo[cell, d])), Fraction(float(hi[cell, d]))) for d in range(model.dimension)]
+    box += [(Fraction(float(a)), Fraction(float(b))) for a, b in zip(model.w_lower, model.w_upper)] * 2
+    for d, q in enumerate(model.mean):
+        m_lo, m_hi = _exact_enclosure(q, box)
+        if Fraction(float(chain.mean_lo[r, d])) > m_lo or Fraction(float(chain.mean_hi[r, d])) < m_hi:
+            return f"cell {cell}: the float mean enclosure of coordinate {model.coordinates[d]} misses the exact one"
+    shape, edges = chain.partition.shape, chain.partition.edges
+    start, stop = chain.rows.indptr[r], chain.rows.indptr[r + 1]
+    for k in range(start, stop):
+        col = chain.rows.indices[k]
+        if col >= chain.partition.cells:
+            continue
+        index = np.unravel_index(col, shape)
+        p_min, p_max = 1.0, 1.0
+        for d in range(model.dimension):
+            s = index[d]
+            c_min, c_max = _coordinate_range(arb, fmpq, model.noise[d], edges[d][s], edges[d][s + 1],
+                                             chain.mean_lo[r, d], chain.mean_hi[r, d])
+            p_min, p_max = p_min * float(c_min), p_max * float(c_max)
+        stored_lo, stored_hi = chain.rows.lower[k], chain.rows.lower[k] + chain.rows.width[k]
+        if stored_lo > p_min * (1 + 1e-13) or stored_hi < p_max * (1 - 1e-13):
+            return (f"cell {cell} -> cell {col}: stored [{stored_lo:.6g}, {stored_hi:.6g}] does not enclose "
+                    f"the recomputed [{p_min:.6g}, {p_max:.6g}]")
+    inside_min, inside_max = 1.0, 1.0
+    for d in range(model.dimension):
+        c_min, c_max = _coordinate_range(arb, fmpq, model.noise[d], model.lower[d], model.upper[d],
+                                         chain.mean_lo[r, d], chain.mean_hi[r, d])
+        inside_min, inside_max = inside_min * float(c_min), inside_max * float(c_max)
+    exit_col = chain.fail if strict else chain.stop
+    k = start + int(np.flatnonzero(chain.rows.indices[start:stop] == exit_col)[0])
+    exit_hi = chain.rows.lower[k] + chain.rows.width[k]
+    if chain.rows.lower[k] > (1 - inside_max) + 1e-12 or exit_hi < (1 - inside_min) - 1e-12:
+        return f"cell {cell}: the stored exit mass does not enclose the recomputed one"
+    return None
+
+
+def _exact_bellman(rows, r, values) -> Fraction:
+    """The exact optimum of the robust Bellman step of row ``r`` (sorted greedy in rationals)."""
+    start, stop = rows.indptr[r], rows.indptr[r + 1]
+    cols = rows.indices[start:stop]
+    lo = [Fraction(float(v)) for v in rows.lower[start:stop]]
+    width = [Fraction(float(v)) for v in rows.width[start:stop]]
+    vals = [Fraction(float(values[c])) for c in cols]
+    total = sum(l * v for l, v in zip(lo, vals))
+    remaining = 1 - sum(lo)
+    for j in sorted(range(len(cols)), key=lambda j: -vals[j]):
+        if remaining <= 0:
+            break
+        q = min(width[j], remaining)
+        total, remaining = total + q * vals[j], remaining - q
+    return total + max(remaining, Fraction(0))  # unplaced mass (impossible for sound rows) counted as failure
+
+
+def validate_grid(model, chain, bound: float, options, history=(), rng=0) -> dict:
+    """Check the grid certificate of ``model`` on the abstraction ``chain`` with the claimed ``bound``.
+
+    Returns ``{"passed", "failure", "rows_checked", "entries_checked", "bellman_checked"}``.
+    """
+    from .value import robust_value_iteration
+
+    rng = np.random.default_rng(rng)
+    arb, fmpq = _arb()
+    strict = options.domain == DomainMode.STRICT
+    rows = chain.rows
+    report = {"passed": False, "failure": None, "rows_checked": 0, "entries_checked": 0, "bellman_checked": 0}
+    slack = (np.diff(rows.indptr) + 2) * 2.0 ** -52
+    if np.any(rows.lower_sums() > 1 + slack) or np.any(rows.upper_sums() < 1 - slack):
+        report["failure"] = "a row's lower bounds sum above 1 or its upper bounds below 1"
+        return report
+    fails = chain.input_violation if options.input_bounds else None
+    failing = None
+    if fails is not None:
+        failing = np.zeros(chain.partition.cells + 2, bool)
+        failing[:chain.partition.cells] = fails
+    # V_1 (the next values of the first step) and V_0 recomputed by the same iteration: the check of
+    # step 0's rows against the exact greedy at V_1
+    terminal = chain.terminal_values()
+    v1 = robust_value_iteration(rows, chain.row_states, terminal, options.horizon - 1, failing) \
+        if options.horizon > 1 else terminal
+    v0 = robust_value_iteration(rows, chain.row_states, v1, 1, failing)
+    sample = _sampled_rows(chain, v0, rng)
+    for r in sample:
+        failure = _check_row(model, chain, int(r), strict, arb, fmpq)
+        if failure:
+            report["failure"] = failure
+            return report
+        report["rows_checked"] += 1
+        report["entries_checked"] += int(rows.indptr[r + 1] - rows.indptr[r])
+        cell = chain.row_states[r]
+        if failing is not None and failing[cell]:
+            continue
+        if Fraction(float(v0[cell])) < _exact_bellman(rows, int(r), v1):
+            report["failure"] = f"cell {cell}: the value iteration is below the exact Bellman step"
+            return report
+        report["bellman_checked"] += 1
+    start = v0[:chain.partition.cells][chain.initial]
+    if start.size and float(start.max()) > bound:
+        report["failure"] = f"the claimed bound {bound!r} is below the recomputed {float(start.max())!r}"
+        return report
+    for earlier, later in zip(history, history[1:]):
+        if later["cells"] > earlier["cells"] and earlier["bound"] < later["bound"] * (1 - 1e-9) - 1e-15:
+            report["failure"] = (f"a coarser partition ({earlier['cells']} cells) gave a lower bound "
+                                 f"{earlier['bound']:.6g} than a finer one ({later['cells']} cells, "
+                                 f"{later['bound']:.6g})")
+            return report
+    report["passed"] = True
+    return report

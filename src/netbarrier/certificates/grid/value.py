@@ -1,0 +1,130 @@
+"""Robust value iteration of an interval Markov chain (SPEC 2.5): :func:`robust_value_iteration`.
+
+Each row ``i`` has lower and upper transition probabilities ``p_lo <= p <= p_hi`` (sparse, the
+same pattern), and the adversary picks any distribution between them:
+
+.. math::  V_k(i) = \\max_{p_{lo} \\le p \\le p_{hi},\\ \\sum p = 1} \\sum_j p_j V_{k+1}(j)
+           = \\sum_j p_{lo,j} V_j + \\max_{0 \\le q \\le w,\\ \\sum q = r} \\sum_j q_j V_j
+
+with ``w = p_hi - p_lo`` and ``r = 1 - sum p_lo``.  The inner maximum is the sorted-greedy
+(O-maximisation): fill the highest values first.  The number handed on is not the greedy's but
+its LP dual, valid for *any* ``lambda`` (weak duality, ``V >= 0``):
+
+.. math::  \\max_q \\sum_j q_j V_j \\le \\lambda r + \\sum_j w_j (V_j - \\lambda)_+
+
+so a rounding error in the greedy can cost tightness but never soundness; ``lambda`` is the
+greedy's pivot value (where the exact dual is tight).  The float evaluation of the dual is
+padded by ``4 (m + 2) u`` times the row's upper mass (``m`` entries, ``u = 2^-53``): the error
+bound of a float sum of ``m`` non-negative products.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["IntervalRows", "robust_value_iteration", "bellman_upper"]
+
+_UNIT = 2.0 ** -53
+
+
+@dataclass(frozen=True, eq=False)
+class IntervalRows:
+    """Interval transition rows in CSR form over ``columns`` target states.
+
+    Attributes
+    ----------
+    indptr, indices : ndarray
+        The CSR pattern (row ``i``'s targets are ``indices[indptr[i]:indptr[i+1]]``).
+    lower, width : ndarray
+        ``p_lo`` and ``p_hi - p_lo`` of every entry.
+    columns : int
+        The number of target states.
+    """
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    lower: np.ndarray
+    width: np.ndarray
+    columns: int
+
+    @property
+    def rows(self) -> int:
+        """The number of rows."""
+        return self.indptr.size - 1
+
+    @property
+    def entries(self) -> int:
+        """The number of stored entries."""
+        return self.indices.size
+
+    def row_ids(self) -> np.ndarray:
+        """The row of every entry."""
+        return np.repeat(np.arange(self.rows), np.diff(self.indptr))
+
+    def lower_sums(self) -> np.ndarray:
+        """``sum_j p_lo`` per row."""
+        return np.bincount(self.row_ids(), weights=self.lower, minlength=self.rows)
+
+    def upper_sums(self) -> np.ndarray:
+        """``sum_j p_hi`` per row."""
+        return np.bincount(self.row_ids(), weights=self.lower + self.width, minlength=self.rows)
+
+
+def _pivots(rows: IntervalRows, values, remaining, row_ids):
+    """The greedy's pivot value per row: the value at which the mass ``remaining`` is used up."""
+    order = np.argsort(-values, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    permuted = sp.csr_matrix((rows.width.copy(), rank[rows.indices], rows.indptr.copy()), shape=(rows.rows, rows.columns))
+    permuted.has_sorted_indices = False
+    permuted.sort_indices()
+    data, sorted_values = permuted.data, values[order[permuted.indices]]
+    total = np.cumsum(data)
+    starts = rows.indptr[:-1]
+    offset = np.where(starts > 0, total[np.maximum(starts - 1, 0)], 0.0)
+    before = total - data - offset[row_ids]
+    crossing = (before < remaining[row_ids]) & (before + data >= remaining[row_ids])
+    pivot = np.ones(rows.rows)  # no crossing (the widths do not reach r): lambda = 1 is the dual's safe choice
+    hits = np.flatnonzero(crossing)
+    first = np.unique(row_ids[hits], return_index=True)
+    pivot[first[0]] = sorted_values[hits[first[1]]]
+    pivot[remaining <= 0] = 1.0  # nothing left to place: lambda = 1 makes the dual sum_j p_lo V_j + r
+    return pivot
+
+
+def bellman_upper(rows: IntervalRows, values: np.ndarray, pivot: np.ndarray | None = None) -> np.ndarray:
+    """One robust Bellman step: an upper bound of ``max_p sum_j p_j values_j`` per row (the module's dual).
+
+    ``pivot`` gives the ``lambda`` per row (default: the greedy's pivot); any ``lambda`` is sound.
+    """
+    row_ids = rows.row_ids()
+    base = np.bincount(row_ids, weights=rows.lower * values[rows.indices], minlength=rows.rows)
+    remaining = 1.0 - rows.lower_sums()
+    if pivot is None:
+        pivot = _pivots(rows, values, remaining, row_ids)
+    excess = np.maximum(values[rows.indices] - pivot[row_ids], 0.0)
+    dual = base + pivot * remaining + np.bincount(row_ids, weights=rows.width * excess, minlength=rows.rows)
+    counts = np.diff(rows.indptr)
+    pad = 4.0 * (counts + 2) * _UNIT * np.maximum(1.0, rows.upper_sums() + 1.0)
+    return np.minimum(1.0, dual + pad)
+
+
+def robust_value_iteration(rows: IntervalRows, row_states, fixed_values, horizon: int,
+                           failing_before_last=None) -> np.ndarray:
+    """``V_0`` over all states after ``horizon`` robust Bellman steps from ``V_T = fixed_values``.
+
+    ``row_states`` names the state of each row (the others keep ``fixed_values``: absorbing
+    failures at 1, stops at 0); ``failing_before_last`` (boolean over the states, optional) marks
+    states that count as failures at every step ``k < T`` but not at ``T`` (an input outside ``U``).
+    """
+    values = np.asarray(fixed_values, float).copy()
+    for k in range(horizon - 1, -1, -1):
+        updated = np.asarray(fixed_values, float).copy()
+        updated[row_states] = bellman_upper(rows, values)
+        if failing_before_last is not None:
+            updated[failing_before_last] = 1.0
+        values = updated
+    return values
