@@ -23,6 +23,8 @@ from .errors import ModelError
 MAX_DEGREE = 20           # degree and multiplier_degree
 MAX_KAPPA_GRID = 100      # kappa as a grid
 BARRIER_KINDS = (CertificateKind.BARRIER, CertificateKind.TIME_VARYING)  # the kinds an SOS search finds
+AUTOMATIC_KINDS = (CertificateKind.TUBE, CertificateKind.GRID, CertificateKind.BARRIER)
+"""The kinds tried, cheapest first, when a model names none (SPEC 2.6)."""
 
 
 class OptionError(ModelError):
@@ -108,6 +110,15 @@ class CertificationOptions:
     synthesis_initial_error : {"zero", "box"}
         The design's initial states: matched ``x̂(0) = x(0)`` at the vertices of ``X_a``
         (``"zero"``, default) or every pair of vertices of ``X_a x X_a`` (``"box"``).
+    automatic_kinds : bool
+        The kinds were chosen automatically (a model without ``certificate.kinds``: every kind of
+        :data:`AUTOMATIC_KINDS` that applies is tried and a kind that does not apply is skipped with
+        its reason; default False: the kinds were requested, and one that does not apply is refused).
+    grid_max_cells : int
+        The largest partition the grid kind (SPEC 2.5) refines to, 2..10^7 (default 200 000).
+    grid_time_budget_s : float
+        Seconds after which the grid kind stops refining one subsystem, ``> 0`` (default 20; the
+        partition being solved always finishes).
     """
 
     approaches: tuple = (Approach.A,)
@@ -135,6 +146,9 @@ class CertificationOptions:
     synthesis_feedforward: bool = True
     synthesis_equilibrium: tuple | None = None
     synthesis_initial_error: str = "zero"
+    automatic_kinds: bool = False
+    grid_max_cells: int = 200_000
+    grid_time_budget_s: float = 20.0
 
     def __post_init__(self):
         def set_(name, value):  # a frozen dataclass normalises its own fields only here
@@ -164,7 +178,9 @@ class CertificationOptions:
         if not _is_number(tol) or not 1e-14 <= tol <= 1e-3:
             raise OptionError("solver_tolerance", f"is {tol!r}", "a number in [1e-14, 1e-3]")
         _check_int(self.solver_max_iterations, "solver_max_iterations", 1, 100_000)
-        for name in ("input_bounds", "stop_without_bound", "synthesis_feedforward"):
+        _check_int(self.grid_max_cells, "grid_max_cells", 2, 10**7)
+        _check_number(self.grid_time_budget_s, "grid_time_budget_s", 0.0, True)
+        for name in ("input_bounds", "stop_without_bound", "synthesis_feedforward", "automatic_kinds"):
             if not isinstance(getattr(self, name), bool):
                 raise OptionError(name, f"is {getattr(self, name)!r}", "true or false")
         share = self.synthesis_input_share

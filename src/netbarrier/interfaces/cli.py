@@ -101,10 +101,11 @@ def _load(args):
     changes = {name: getattr(args, name) for name in _OPTION_FLAGS if getattr(args, name, None) is not None}
     if "kinds" in changes:
         changes["kinds"] = tuple(k.strip() for k in changes["kinds"].split(",") if k.strip())
+        changes["automatic_kinds"] = False  # requested kinds: one that does not apply is refused
     try:
         certificate = replace(model.certificate, **changes)
     except OptionError as exc:  # validated by the options themselves; the message names the flag
-        raise ModelError(f"{_OPTION_FLAGS[exc.field]} {exc.shown}; expected {exc.expected}") from None
+        raise ModelError(f"{_OPTION_FLAGS.get(exc.field, exc.field)} {exc.shown}; expected {exc.expected}") from None
     return replace(model, certificate=certificate) if changes else model
 
 
@@ -443,7 +444,7 @@ def _add_certificate_options(parser):
                         help="barrier degree, even, 2..20 (default: certificate.degree)")
     parser.add_argument("--kinds", default=None, metavar="K[,K...]",
                         help="certificate kinds, comma-separated, among " + ", ".join(k.value for k in CertificateKind)
-                             + " (default: certificate.kinds)")
+                             + " (default: certificate.kinds, else every kind that applies, SPEC 2.6)")
     parser.add_argument("--solver", default=None, choices=tuple(BACKENDS),
                         help="SDP backend (default: certificate.solver, clarabel)")
 

@@ -19,7 +19,7 @@ except ModuleNotFoundError:  # pragma: no cover
 from ..errors import ModelError, SOSProgramError
 from ..enums import Approach, MeasurementModel
 from ..models.model import Model, SimulationOptions
-from ..options import CertificationOptions, OptionError
+from ..options import AUTOMATIC_KINDS, CertificationOptions, OptionError
 from ..models.network import Edge, chain_edges, grid_edges, ring_edges, star_edges, two_way_ring_edges
 from ..models.noise import GaussianNoise, MomentTableNoise, UniformNoise
 from ..math.sets import Box, BoxUnion, InitialPairs
@@ -645,12 +645,12 @@ def _estimator(reader, spec, key, sub, params):
 # the keys of [certificate] (the other options have no model-file key)
 CERTIFICATE_KEYS = ("approaches", "degree", "multiplier_degree", "kappa", "rho_bound", "alpha", "domain", "epsilon",
                     "measurement_model", "solver", "rho", "input_bounds", "kinds", "solver_tolerance",
-                    "solver_max_iterations")
+                    "solver_max_iterations", "grid_max_cells", "grid_time_budget_s")
 # the TOML type of each key (the values are validated by CertificationOptions)
 _CERTIFICATE_TYPES = {"approaches": "strings", "degree": "int", "multiplier_degree": "int", "rho_bound": "number",
                       "alpha": "number", "domain": "str", "epsilon": "number", "measurement_model": "str",
                       "solver": "str", "rho": "str", "kinds": "strings", "solver_tolerance": "number",
-                      "solver_max_iterations": "int"}
+                      "solver_max_iterations": "int", "grid_max_cells": "int", "grid_time_budget_s": "number"}
 
 
 def _certificate(reader, spec, horizon: int) -> CertificationOptions:
@@ -662,6 +662,8 @@ def _certificate(reader, spec, horizon: int) -> CertificationOptions:
             else reader.get(spec, "kappa", key, "number")
     if "input_bounds" in spec:
         values["input_bounds"] = spec["input_bounds"]
+    if "kinds" not in spec:  # SPEC 2.6: every kind that applies, cheapest first
+        values.update(kinds=AUTOMATIC_KINDS, automatic_kinds=True)
     solver = values.get("solver")
     if solver is not None and solver not in SOLVERS:
         reader.fail(f"{key}.solver", f"is {_show(solver)}", f"one of {', '.join(SOLVERS)}")

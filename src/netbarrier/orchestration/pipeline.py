@@ -16,7 +16,7 @@ from ..theory.composition import Guarantee, compose_paper_max, compose_sound_uni
 from ..theory.convert import best_max_form
 from ..theory.events import Event, certified_event
 from ..models.model import Model
-from .jobs import LocalProblem, ResultCache, RunStats, solve_local_problems
+from .jobs import LocalOutcome, LocalProblem, ResultCache, RunStats, solve_local_problems
 from ..math.sets import Box
 
 
@@ -229,19 +229,25 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     opts = barrier_options(model, domain)
     if any(inst.controller.synthesized for inst in network.instances):
         opts = replace(opts, input_bounds=True)  # a designed law is certified to stay in U
-    kinds = [k for k in model.certificate.kinds if k in BARRIER_KINDS] or [CertificateKind.BARRIER]
+    requested = model.certificate.kinds
+    with_grid = CertificateKind.GRID in requested and approach == Approach.A
+    kinds = [k for k in requested if k in BARRIER_KINDS] or ([] if with_grid else [CertificateKind.BARRIER])
     by_kind = [local_problems(model, approach, opts.for_search(kind=kind), controller, network) for kind in kinds]
+    problems = by_kind[0] if by_kind else local_problems(model, approach, opts, controller, network)
     for solver in sorted({p.options.solver for ps in by_kind for p in ps}):
         get_backend(solver)  # a solver that is not installed stops the run here (the machine: exit 4)
     refuse_oversized_programs([p for ps in by_kind for p in ps])
     outcomes, stats = solve_local_problems([p for ps in by_kind for p in ps], jobs, cluster, cache, progress)
-    per_kind = [outcomes[k * len(by_kind[0]):(k + 1) * len(by_kind[0])] for k in range(len(kinds))]
-    problems = by_kind[0]
+    per_kind = [outcomes[k * len(problems):(k + 1) * len(problems)] for k in range(len(kinds))]
+    if with_grid:
+        kinds.append(CertificateKind.GRID)
+        per_kind.append(grid_outcomes(problems, opts, model.certificate.automatic_kinds))
     locals_, spsfs, alternatives = [], [], []
     for g, problem in enumerate(problems):
         candidates = [(kind, per_kind[k][g]) for k, kind in enumerate(kinds)]
         alternatives += [{"type": problem.type_name, "parameters": dict(problem.parameters), "kind": kind,
-                          "status": o.result.status.value,
+                          "status": o.result.status.value, "reason": o.result.reason,
+                          "seconds": o.result.build_s + o.result.solve_s + o.result.verify_s,
                           "delta_i": o.result.delta().value if o.result.verified else None}
                          for kind, o in candidates]
         verified = [o for _, o in candidates if o.result.verified]
@@ -258,6 +264,28 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     guarantees = [sound, replace(_paper_max(model, approach, locals_, spsfs, network), event_id=Event.ALL_UNSAFE.value)]
     return ApproachReport(approach, controller, locals_, spsfs, guarantees, range_problems,
                           time.perf_counter() - start, stats, alternatives, tube)
+
+
+def grid_outcomes(problems, opts: CertificationOptions, automatic: bool) -> list:
+    """The grid certificate (SPEC 2.5, :func:`~netbarrier.certificates.grid.certify_grid`) of every distinct
+    problem, as :class:`~netbarrier.orchestration.jobs.LocalOutcome` (approach A).
+
+    A subsystem the kind does not apply to gets an ``unavailable`` result with its reason when the
+    kinds were chosen automatically (``automatic``); when ``grid`` was requested it is refused:
+    :class:`~netbarrier.errors.ModelError` naming ``certificate.kinds`` (exit 2).
+    """
+    from ..certificates.grid import certify_grid
+    from ..errors import ModelError
+
+    out = []
+    for problem in problems:
+        result = certify_grid(problem.subsystem, problem.estimator, problem.controller, opts,
+                              opts.grid_max_cells, opts.grid_time_budget_s)
+        if result.status == CertificateStatus.UNAVAILABLE and not automatic:
+            raise ModelError(f"certificate.kinds: the grid kind does not apply to type {problem.type_name!r}: "
+                             f"{result.reason.removeprefix('grid kind skipped: ')}")
+        out.append(LocalOutcome(result, None))
+    return out
 
 
 def network_tube(network, horizon: int, opts):
@@ -330,7 +358,21 @@ def _sound(model, approach, opts, local, locals_, spsfs, problems) -> Guarantee:
                         "(Theorem 3.8), theta from I0 and the neighbours' output deviations (SPEC 4.2)")
     g = compose_sound_union([(r.constants, count) for _, _, count, r in locals_], model.horizon, thetas,
                             event.description)
-    return replace(g, warnings=tuple(dict.fromkeys(warnings)), **base)
+    return replace(g, theorem=_union_theorem(g.theorem, locals_), warnings=tuple(dict.fromkeys(warnings)), **base)
+
+
+def _union_theorem(theorem: str, locals_) -> str:
+    """The sound union's theorem text naming the kinds of the local bounds it sums (grid: SPEC 2.5)."""
+    kinds = {}
+    for type_name, _, _, r in locals_:
+        kinds.setdefault(CertificateKind.parse(r.options.kind, "kind"), []).append(type_name)
+    if set(kinds) <= set(BARRIER_KINDS):
+        return theorem
+    parts = [f"grid bounds, SPEC 2.5 ({len(v)} distinct subsystem{'s' if len(v) > 1 else ''})"
+             if k == CertificateKind.GRID else
+             f"{k.value} c-martingale bounds ({len(v)} distinct subsystem{'s' if len(v) > 1 else ''})"
+             for k, v in kinds.items()]
+    return theorem.replace("union bound over local c-martingale bounds", "union bound over local " + " and ".join(parts))
 
 
 def check_contradictions(guarantees, monte_carlo, confidence: float = 0.999) -> tuple[list, list[dict]]:

@@ -25,7 +25,7 @@ import numpy as np
 
 from ...math.intervals import enclose_rational, interval_power, round_down, round_up
 from ..tube.interval import CompiledIntervalPolynomial
-from .probability import slab_probability_bounds, sqrt_bounds
+from .probability import slab_probability_bounds, sqrt_bounds, window_probability_bounds
 from .value import IntervalRows
 
 __all__ = ["WINDOW_SIGMAS", "MAX_ENTRIES", "Partition", "Abstraction", "abstraction", "uniform_partition",
@@ -219,7 +219,8 @@ def _coordinate_rows(edges, mean_lo, mean_hi, noise, domain_lo, domain_hi):
     slab = first[:, None] + np.arange(L)[None, :]
     valid = (slab < first[:, None] + length[:, None]) & (slab < edges.size - 1)
     slab = np.minimum(slab, edges.size - 2)
-    p_lo, p_hi = slab_probability_bounds(noise, edges[slab], edges[slab + 1], mean_lo[:, None], mean_hi[:, None])
+    window = edges[np.minimum(first[:, None] + np.arange(L + 1)[None, :], edges.size - 1)]
+    p_lo, p_hi = window_probability_bounds(noise, window, mean_lo[:, None], mean_hi[:, None])
     stop = np.minimum(first + length, edges.size - 1)
     left = slab_probability_bounds(noise, domain_lo, edges[first], mean_lo, mean_hi)[1]
     right = slab_probability_bounds(noise, edges[stop], domain_hi, mean_lo, mean_hi)[1]

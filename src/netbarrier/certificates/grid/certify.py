@@ -21,8 +21,9 @@ from ...errors import ModelError
 from ...options import CertificationOptions
 from ...theory.bounds import Bound
 from ...theory.composition import LocalConstants
-from .abstraction import Abstraction, Partition, abstraction, uniform_partition
+from .abstraction import WINDOW_SIGMAS, Abstraction, Partition, abstraction, uniform_partition
 from .model import GridUnavailable, grid_model
+from .probability import sqrt_bounds
 from .validate import validate_grid
 from .value import robust_value_iteration
 
@@ -128,12 +129,12 @@ def grid_unavailable(subsystem: str, options: CertificationOptions, reason: str)
     return GridResult(Approach.A, subsystem, CertificateStatus.UNAVAILABLE, f"grid kind skipped: {reason}", options)
 
 
-def grid_bound(model, chain: Abstraction, horizon: int, check_inputs: bool) -> tuple[float, np.ndarray]:
-    """``(delta, V_0)``: the largest ``V_0`` over the cells of ``chain`` that meet ``I0``, and ``V_0``."""
-    values = robust_value_iteration(chain.rows, chain.row_states, chain.terminal_values(), horizon,
-                                    _failing(chain) if check_inputs else None)
+def grid_bound(model, chain: Abstraction, horizon: int, check_inputs: bool):
+    """``(delta, V_0, V_1)``: the largest ``V_0`` over the cells of ``chain`` that meet ``I0``, ``V_0`` and ``V_1``."""
+    values, following = robust_value_iteration(chain.rows, chain.row_states, chain.terminal_values(), horizon,
+                                                _failing(chain) if check_inputs else None, with_next=True)
     start = values[:chain.partition.cells][chain.initial]
-    return float(start.max()) if start.size else 1.0, values
+    return (float(start.max()) if start.size else 1.0), values, following
 
 
 def _failing(chain: Abstraction):
@@ -153,10 +154,31 @@ def refinement_weights(chain: Abstraction, values: np.ndarray) -> list:
     return [grid.sum(axis=tuple(a for a in range(grid.ndim) if a != d)) for d in range(grid.ndim)]
 
 
+INITIAL_ENTRIES = 2_000_000
+"""The first partition stores about this many transition entries at most."""
+
+
+def _noise_scale(noise) -> float:
+    if noise.gaussian:
+        return sqrt_bounds(noise.variance)[0]
+    return float(noise.upper - noise.lower)
+
+
 def _initial_slabs(model, max_cells: int) -> list:
-    """Slabs per coordinate of the first partition: an eighth of the cell budget, spread evenly."""
-    per = max(2, int(round((max_cells / 8) ** (1.0 / model.dimension))))
-    return [per] * model.dimension
+    """Slabs per coordinate of the first partition: an eighth of the noise scale wide (a standard deviation,
+    or a uniform noise's support), coarsened evenly to an eighth of ``max_cells`` and to about
+    :data:`INITIAL_ENTRIES` entries (a row spans about 17 standard deviations, or the support)."""
+    width = model.upper - model.lower
+    scale = np.array([_noise_scale(nz) for nz in model.noise])
+    slabs = np.maximum(2.0, np.ceil(width / (scale / 8)))
+    span = np.where([nz.gaussian for nz in model.noise], 2 * WINDOW_SIGMAS, 1.0) * scale
+
+    def entries(n):
+        return np.prod(n) * np.prod(np.minimum(n, np.ceil(span / (width / n)) + 2))
+
+    while (np.prod(slabs) > max_cells / 8 or entries(slabs) > INITIAL_ENTRIES) and slabs.max() > 2:
+        slabs = np.maximum(2.0, np.floor(slabs * 0.8))
+    return [int(n) for n in slabs]
 
 
 def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int = 200_000,
@@ -197,14 +219,14 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
                 return grid_unavailable(sub.name, options, str(exc))
             break
         t1 = time.perf_counter()
-        bound, values = grid_bound(model, chain, options.horizon, options.input_bounds)
+        bound, values, following = grid_bound(model, chain, options.horizon, options.input_bounds)
         t2 = time.perf_counter()
         build_s, solve_s = build_s + t1 - t0, solve_s + t2 - t1
         history.append({"cells": partition.cells, "entries": chain.rows.entries, "bound": bound,
                         "seconds": t2 - t0})
         improved = best is None or bound < best[0] * (1 - IMPROVEMENT)
         if best is None or bound < best[0]:
-            best = (bound, chain, values)
+            best = (bound, chain, values, following)
         if not improved or time.perf_counter() - start > time_budget_s:
             break
         refined = _refine(partition, chain, values, max_cells)
@@ -227,9 +249,9 @@ def _refine(partition: Partition, chain: Abstraction, values, max_cells: int) ->
 
 
 def _validated(name, model, options, best, history, build_s, solve_s, rng) -> GridResult:
-    bound, chain, _ = best
+    bound, chain, values, following = best
     t0 = time.perf_counter()
-    report = validate_grid(model, chain, bound, options, history, rng=rng)
+    report = validate_grid(model, chain, bound, values, following, options, history, rng=rng)
     verify_s = time.perf_counter() - t0
     common = dict(cells=chain.partition.cells, entries=chain.rows.entries, history=history, validation=report,
                   build_s=build_s, solve_s=solve_s, verify_s=verify_s)

@@ -23,9 +23,28 @@ import math
 import numpy as np
 from scipy.special import erfc
 
-from ...math.intervals import enclose_rational, interval_divide_positive, round_down, round_up
+from ...math.intervals import enclose_rational
 
-__all__ = ["RELATIVE_PAD", "gaussian_tail_bounds", "slab_probability_bounds", "sqrt_bounds"]
+_STEP, _TINY = 2.0 ** -51, 2.0 ** -1020
+
+
+def round_up(x):
+    """At least one float step above ``x`` (``x + 2^-51 |x| + 2^-1020``): cheaper than ``np.nextafter``, as safe."""
+    return x + (np.abs(x) * _STEP + _TINY)
+
+
+def round_down(x):
+    """At least one float step below ``x``."""
+    return x - (np.abs(x) * _STEP + _TINY)
+
+
+def interval_divide_positive(alo, ahi, blo, bhi):
+    """``[alo, ahi] / [blo, bhi]`` for ``0 < blo <= bhi``, outward rounded."""
+    return (round_down(np.where(alo >= 0, alo / bhi, alo / blo)),
+            round_up(np.where(ahi >= 0, ahi / blo, ahi / bhi)))
+
+__all__ = ["RELATIVE_PAD", "gaussian_tail_bounds", "slab_probability_bounds", "window_probability_bounds",
+           "sqrt_bounds"]
 
 RELATIVE_PAD = 1e-12
 _ABSOLUTE_PAD = 1e-300
@@ -105,4 +124,45 @@ def slab_probability_bounds(noise, a, b, mu_lo, mu_hi):
     star_hi = round_up(round_up((a + b) * 0.5) - centre_shift_lo)
     inside = (star_hi >= mu_lo) & (star_lo <= mu_hi)
     upper = np.where(inside, peak_hi, np.where(star_hi < mu_lo, hi_at_lo, hi_at_hi))
+    return lower, np.maximum(upper, lower)
+
+
+def _edge_tails(edges, mu, sd_lo, sd_hi):
+    """Per edge: whether it lies at or above ``mu`` and the bounds of ``Q(|e - mu| / sd)``."""
+    above = edges >= mu
+    gap_lo = np.where(above, round_down(edges - mu), round_down(mu - edges))
+    gap_hi = np.where(above, round_up(edges - mu), round_up(mu - edges))
+    t = interval_divide_positive(np.maximum(gap_lo, 0.0), gap_hi, sd_lo, sd_hi)
+    return above, *gaussian_tail_bounds(*t)
+
+
+def _slabs_at(edges, mu, sd_lo, sd_hi):
+    """Bounds of ``P(e_k <= mu + sd Z <= e_{k+1})`` for every slab of ``edges`` (last axis) at the points ``mu``."""
+    above, g_lo, g_hi = _edge_tails(edges, mu, sd_lo, sd_hi)
+    a_lo, a_hi, b_lo, b_hi = g_lo[..., :-1], g_hi[..., :-1], g_lo[..., 1:], g_hi[..., 1:]
+    both_above, both_below = above[..., :-1], ~above[..., 1:]
+    lo = np.where(both_above, round_down(a_lo - b_hi),
+                  np.where(both_below, round_down(b_lo - a_hi), round_down(round_down(1.0 - a_hi) - b_hi)))
+    hi = np.where(both_above, round_up(a_hi - b_lo),
+                  np.where(both_below, round_up(b_hi - a_lo), round_up(round_up(1.0 - a_lo) - b_lo)))
+    return np.clip(lo, 0.0, 1.0), np.clip(hi, 0.0, 1.0)
+
+
+def window_probability_bounds(noise, edges, mu_lo, mu_hi):
+    """:func:`slab_probability_bounds` of consecutive slabs at once: ``edges`` has shape ``(R, L + 1)``
+    (each row's window of cut points), ``mu_lo, mu_hi`` shape ``(R, 1)``; the Gaussian tails are
+    evaluated once per edge (a quarter of the work).  Returns ``(lower, upper)`` of shape ``(R, L)``."""
+    if not noise.gaussian:
+        return slab_probability_bounds(noise, edges[:, :-1], edges[:, 1:], mu_lo, mu_hi)
+    sd_lo, sd_hi = sqrt_bounds(noise.variance)
+    lo_at_lo, hi_at_lo = _slabs_at(edges, mu_lo, sd_lo, sd_hi)
+    lo_at_hi, hi_at_hi = _slabs_at(edges, mu_hi, sd_lo, sd_hi)
+    a, b = edges[:, :-1], edges[:, 1:]
+    star_lo, star_hi = round_down((a + b) * 0.5), round_up((a + b) * 0.5)
+    inside = (star_hi >= mu_lo) & (star_lo <= mu_hi)
+    upper = np.where(star_hi < mu_lo, hi_at_lo, hi_at_hi)
+    if inside.any():
+        half = round_up((b[inside] - a[inside]) * 0.5)
+        upper[inside] = _gaussian_at(-half, half, 0.0, sd_lo, sd_hi)[1]
+    lower = np.minimum(lo_at_lo, lo_at_hi)
     return lower, np.maximum(upper, lower)

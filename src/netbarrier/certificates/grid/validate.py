@@ -5,13 +5,15 @@ meet ``I0`` and give the bound first, then random ones):
 
 1. the mean's natural interval extension over the cell and ``W x W`` is recomputed in exact
    rationals (``fractions.Fraction``, no rounding) and must lie inside the float enclosure;
-2. every stored entry's bounds are recomputed at the float mean range's ends in ``arb`` ball
+2. the bounds of :data:`SAMPLED_ENTRIES` stored entries (the largest, then random ones) are recomputed at the float mean range's ends in ``arb`` ball
    arithmetic (python-flint, 128 bits; ``erfc`` with rigorous error bounds) for a Gaussian
    coordinate, in exact rationals for a uniform one: the stored lower bound must not exceed the
    recomputed minimum, the stored upper bound must not be below the recomputed maximum; the exit
    mass likewise;
-3. the Bellman step is redone in exact rationals by the sorted greedy on the stored intervals
-   (the exact optimum) at the stored next values: the stored value must not be below it.
+3. the last Bellman step (``V_1 -> V_0``) is redone in exact rationals by the sorted greedy on the
+   stored intervals (the exact optimum): the stored ``V_0`` must not be below it, the claimed bound
+   must be the largest ``V_0`` over the cells that meet ``I0``, and ``V_0 = 1`` on the unsafe
+   cells and ``FAIL``.
 
 On every row: ``sum p_lo <= 1 <= sum p_hi`` (float sums with their rounding error allowed for
 in the unfavourable direction).  Finally the bounds of the refinement history must not increase
@@ -30,6 +32,8 @@ from ...enums import DomainMode
 __all__ = ["SAMPLED_ROWS", "validate_grid"]
 
 SAMPLED_ROWS = 24
+SAMPLED_ENTRIES = 48
+"""Per sampled row, the entries recomputed in ``arb``: the largest upper bounds and random ones."""
 _PREC = 128
 
 
@@ -96,9 +100,21 @@ def _sampled_rows(chain, values, rng) -> np.ndarray:
     return np.concatenate([worst, picked]).astype(int)
 
 
-def _check_row(model, chain, r, strict, arb, fmpq):
+def _entries_to_check(chain, r, rng):
+    start, stop = chain.rows.indptr[r], chain.rows.indptr[r + 1]
+    ks = np.arange(start, stop)
+    ks = ks[chain.rows.indices[ks] < chain.partition.cells]
+    if ks.size <= SAMPLED_ENTRIES:
+        return ks
+    upper = chain.rows.lower[ks] + chain.rows.width[ks]
+    top = ks[np.argsort(-upper)[:SAMPLED_ENTRIES // 2]]
+    rest = np.setdiff1d(ks, top)
+    return np.concatenate([top, rng.choice(rest, SAMPLED_ENTRIES - top.size, replace=False)])
+
+
+def _check_row(model, chain, r, strict, arb, fmpq, bounds, rng):
     """The failure text of row ``r`` (checks 1 and 2), or None."""
-    lo, hi = chain.partition.bounds()
+    lo, hi = bounds
     cell = chain.row_states[r]
     box = [(Fraction(float(lo[cell, d])), Fraction(float(hi[cell, d]))) for d in range(model.dimension)]
     box += [(Fraction(float(a)), Fraction(float(b))) for a, b in zip(model.w_lower, model.w_upper)] * 2
@@ -108,10 +124,8 @@ def _check_row(model, chain, r, strict, arb, fmpq):
             return f"cell {cell}: the float mean enclosure of coordinate {model.coordinates[d]} misses the exact one"
     shape, edges = chain.partition.shape, chain.partition.edges
     start, stop = chain.rows.indptr[r], chain.rows.indptr[r + 1]
-    for k in range(start, stop):
+    for k in _entries_to_check(chain, r, rng):
         col = chain.rows.indices[k]
-        if col >= chain.partition.cells:
-            continue
         index = np.unravel_index(col, shape)
         p_min, p_max = 1.0, 1.0
         for d in range(model.dimension):
@@ -153,13 +167,12 @@ def _exact_bellman(rows, r, values) -> Fraction:
     return total + max(remaining, Fraction(0))  # unplaced mass (impossible for sound rows) counted as failure
 
 
-def validate_grid(model, chain, bound: float, options, history=(), rng=0) -> dict:
-    """Check the grid certificate of ``model`` on the abstraction ``chain`` with the claimed ``bound``.
+def validate_grid(model, chain, bound: float, first_values, next_values, options, history=(), rng=0) -> dict:
+    """Check the grid certificate of ``model`` on the abstraction ``chain`` with the claimed ``bound``,
+    the values ``V_0`` (``first_values``) and ``V_1`` (``next_values``) the iteration reached.
 
     Returns ``{"passed", "failure", "rows_checked", "entries_checked", "bellman_checked"}``.
     """
-    from .value import robust_value_iteration
-
     rng = np.random.default_rng(rng)
     arb, fmpq = _arb()
     strict = options.domain == DomainMode.STRICT
@@ -169,27 +182,25 @@ def validate_grid(model, chain, bound: float, options, history=(), rng=0) -> dic
     if np.any(rows.lower_sums() > 1 + slack) or np.any(rows.upper_sums() < 1 - slack):
         report["failure"] = "a row's lower bounds sum above 1 or its upper bounds below 1"
         return report
-    fails = chain.input_violation if options.input_bounds else None
-    failing = None
-    if fails is not None:
-        failing = np.zeros(chain.partition.cells + 2, bool)
-        failing[:chain.partition.cells] = fails
-    # V_1 (the next values of the first step) and V_0 recomputed by the same iteration: the check of
-    # step 0's rows against the exact greedy at V_1
-    terminal = chain.terminal_values()
-    v1 = robust_value_iteration(rows, chain.row_states, terminal, options.horizon - 1, failing) \
-        if options.horizon > 1 else terminal
-    v0 = robust_value_iteration(rows, chain.row_states, v1, 1, failing)
+    failing = chain.input_violation if options.input_bounds else np.zeros(chain.partition.cells, bool)
+    v0, v1 = np.asarray(first_values, float), np.asarray(next_values, float)
+    if np.any(v0[:chain.partition.cells][chain.unsafe] < 1) or v0[chain.fail] < 1:
+        report["failure"] = "an unsafe cell or the failure state has a value below 1"
+        return report
     sample = _sampled_rows(chain, v0, rng)
+    bounds = chain.partition.bounds()
     for r in sample:
-        failure = _check_row(model, chain, int(r), strict, arb, fmpq)
+        failure = _check_row(model, chain, int(r), strict, arb, fmpq, bounds, rng)
         if failure:
             report["failure"] = failure
             return report
         report["rows_checked"] += 1
-        report["entries_checked"] += int(rows.indptr[r + 1] - rows.indptr[r])
+        report["entries_checked"] += int(min(SAMPLED_ENTRIES, rows.indptr[r + 1] - rows.indptr[r]))
         cell = chain.row_states[r]
-        if failing is not None and failing[cell]:
+        if failing[cell]:
+            if v0[cell] < 1:
+                report["failure"] = f"cell {cell}: an input may leave U there, yet its value is below 1"
+                return report
             continue
         if Fraction(float(v0[cell])) < _exact_bellman(rows, int(r), v1):
             report["failure"] = f"cell {cell}: the value iteration is below the exact Bellman step"

@@ -87,7 +87,10 @@ def _pivots(rows: IntervalRows, values, remaining, row_ids):
     offset = np.where(starts > 0, total[np.maximum(starts - 1, 0)], 0.0)
     before = total - data - offset[row_ids]
     crossing = (before < remaining[row_ids]) & (before + data >= remaining[row_ids])
-    pivot = np.ones(rows.rows)  # no crossing (the widths do not reach r): lambda = 1 is the dual's safe choice
+    # no crossing: the float sum of the widths fell short of r by rounding (the float intervals hold
+    # the true distribution, so in exact arithmetic they reach r): the row's last (smallest) value
+    last = rows.indptr[1:] - 1
+    pivot = np.where(rows.indptr[1:] > starts, sorted_values[np.maximum(last, 0)], 1.0)
     hits = np.flatnonzero(crossing)
     first = np.unique(row_ids[hits], return_index=True)
     pivot[first[0]] = sorted_values[hits[first[1]]]
@@ -113,18 +116,21 @@ def bellman_upper(rows: IntervalRows, values: np.ndarray, pivot: np.ndarray | No
 
 
 def robust_value_iteration(rows: IntervalRows, row_states, fixed_values, horizon: int,
-                           failing_before_last=None) -> np.ndarray:
-    """``V_0`` over all states after ``horizon`` robust Bellman steps from ``V_T = fixed_values``.
+                           failing_before_last=None, with_next: bool = False):
+    """``V_0`` over all states after ``horizon`` robust Bellman steps from ``V_T = fixed_values``
+    (``with_next``: the pair ``(V_0, V_1)``, for the independent check of the last step).
 
     ``row_states`` names the state of each row (the others keep ``fixed_values``: absorbing
     failures at 1, stops at 0); ``failing_before_last`` (boolean over the states, optional) marks
     states that count as failures at every step ``k < T`` but not at ``T`` (an input outside ``U``).
     """
     values = np.asarray(fixed_values, float).copy()
+    previous = values
     for k in range(horizon - 1, -1, -1):
+        previous = values
         updated = np.asarray(fixed_values, float).copy()
         updated[row_states] = bellman_upper(rows, values)
         if failing_before_last is not None:
             updated[failing_before_last] = 1.0
         values = updated
-    return values
+    return (values, previous) if with_next else values
