@@ -268,7 +268,8 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
 
 def grid_outcomes(problems, opts: CertificationOptions, automatic: bool) -> list:
     """The grid certificate (SPEC 2.5, :func:`~netbarrier.certificates.grid.certify_grid`) of every distinct
-    problem, as :class:`~netbarrier.orchestration.jobs.LocalOutcome` (approach A).
+    problem of ``problems``, as :class:`~netbarrier.orchestration.jobs.LocalOutcome` (approach A), under
+    ``opts`` (domain, T, inputs, the grid's budgets).
 
     A subsystem the kind does not apply to gets an ``unavailable`` result with its reason when the
     kinds were chosen automatically (``automatic``); when ``grid`` was requested it is refused:

@@ -34,7 +34,9 @@ def test_exit_0_with_a_guarantee_and_1_without(tmp_path, capsys):
 def test_exit_2_for_bad_flags_each_naming_the_flag(tmp_path, capsys):
     model = small(tmp_path)
     for flags, named in ((["--degree", "3"], "--degree is 3; expected an even integer >= 2 and <= 20"),
-                         (["--kinds", "grid"], "--kinds is ['grid']; expected a non-empty list of distinct kinds"),
+                         (["--kinds", "grd"], "--kinds is ['grd']; expected a non-empty list of distinct kinds"),
+                         (["--kinds", "grid"], "certificate.kinds: the grid kind does not apply to type 'vehicle': "
+                                               "the noise component 'm' enters both"),
                          (["--kinds", ","], "--kinds is (); expected a non-empty list"),
                          (["--memory-budget", "lots"], "NETBARRIER_MEMORY_BUDGET='lots': expected a positive number"),
                          (["--solver-tolerance", "nan"], "--solver-tolerance is nan; expected a number in [1e-14, 1e-3]")):

@@ -27,8 +27,8 @@ HETERO = (ROOT / "examples" / "platoon_heterogeneous.toml").read_text()
 def small(count=2, kappa="0.95", approaches='["A"]'):
     text = (HETERO.replace("count = 1000 ", f"count = {count} ").replace("degree = 4", "degree = 2")
             .replace("kappa = 0.95", f"kappa = {kappa}").replace('approaches = ["A"]', f"approaches = {approaches}")
-            .replace("runs = 1000", "runs = 20"))
-    return text
+            .replace("runs = 1000", "runs = 20").replace("[certificate]\n", '[certificate]\nkinds = ["barrier"]\n'))
+    return text  # the barrier kind only: these tests are about the cache of barrier certificates
 
 
 def small_model(**kw):

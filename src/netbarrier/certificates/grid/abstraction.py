@@ -88,7 +88,8 @@ def _required_cuts(model) -> list:
 
 
 def uniform_partition(model, slabs_per_coordinate) -> Partition:
-    """About ``slabs_per_coordinate[d]`` equal slabs per coordinate, plus the required cuts."""
+    """About ``slabs_per_coordinate[d]`` equal slabs per coordinate of the domain of ``model``, plus the
+    required cuts (domain, unsafe and initial faces)."""
     edges = []
     for d, cuts in enumerate(_required_cuts(model)):
         grid = np.linspace(model.lower[d], model.upper[d], int(slabs_per_coordinate[d]) + 1)
@@ -97,8 +98,9 @@ def uniform_partition(model, slabs_per_coordinate) -> Partition:
 
 
 def enclose_over_cells(polys, cells_lo, cells_hi, w_lo, w_hi):
-    """Outward-rounded enclosures ``(lo, hi)`` (shape ``(M, len(polys))``) of polynomials over
-    ``coordinates + w + wh`` on every cell times ``W x W``."""
+    """Outward-rounded enclosures ``(lo, hi)`` (shape ``(M, len(polys))``) of the rational ``polys`` over
+    ``coordinates + w + wh`` on every cell ``[cells_lo, cells_hi]`` (shape ``(M, dim)``) times
+    ``W x W``, ``W = [w_lo, w_hi]``; an overflow gives ``(-inf, inf)``."""
     M = cells_lo.shape[0]
     box_lo = np.concatenate([cells_lo, np.broadcast_to(np.concatenate([w_lo, w_lo]), (M, 2 * w_lo.size))], axis=1)
     box_hi = np.concatenate([cells_hi, np.broadcast_to(np.concatenate([w_hi, w_hi]), (M, 2 * w_hi.size))], axis=1)
@@ -204,7 +206,8 @@ def _windows(edges, mean_lo, mean_hi, noise):
 
 
 def entry_estimate(model, partition: Partition, mean_lo, mean_hi) -> int:
-    """The number of stored entries the abstraction of ``partition`` would have (for the budget)."""
+    """The number of stored entries the abstraction of ``partition`` would have (for the budget), for the
+    grid ``model`` and the cells' mean enclosures ``[mean_lo, mean_hi]`` (shape ``(M, dim)``)."""
     total = np.ones(mean_lo.shape[0])
     for d in range(model.dimension):
         _, length = _windows(partition.edges[d], mean_lo[:, d], mean_hi[:, d], model.noise[d])

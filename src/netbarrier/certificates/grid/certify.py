@@ -81,7 +81,7 @@ class GridResult:
 
     barrier = None          # a grid has no polynomial (the report's barrier figures skip it)
     verification = None
-    solver: dict = field(default_factory=dict)
+    solver: dict = field(default_factory=dict)  # no solver: always empty (the keys of a barrier result)
     infeasible_condition = None
     gram_margin = float("nan")
 
@@ -98,7 +98,11 @@ class GridResult:
         return LocalConstants(self.bound, 1.0, 1.0, 0.0, 0.0, 0.0)
 
     def delta(self, horizon: int | None = None) -> Bound:
-        """``delta_i`` as a :class:`~netbarrier.theory.bounds.Bound` (verified results only)."""
+        """``delta_i`` as a :class:`~netbarrier.theory.bounds.Bound` (verified results only); ``horizon`` is
+        accepted for the interface of a barrier result and must be the options' T (the grid is built for it)."""
+        if horizon is not None and horizon != self.options.horizon:
+            raise ModelError(f"the grid certificate of {self.subsystem!r} is for T = {self.options.horizon}, "
+                             f"not {horizon}")
         if not self.verified:
             raise ModelError(f"no bound: the grid certificate of {self.subsystem!r} is {self.status.value} "
                              f"({self.reason})")
@@ -125,12 +129,16 @@ class GridResult:
 
 
 def grid_unavailable(subsystem: str, options: CertificationOptions, reason: str) -> GridResult:
-    """The result of a subsystem the grid kind does not apply to: ``unavailable`` with ``reason``."""
+    """The result for ``subsystem`` (a name) when the grid kind does not apply: ``unavailable`` with
+    ``reason``, under ``options``."""
     return GridResult(Approach.A, subsystem, CertificateStatus.UNAVAILABLE, f"grid kind skipped: {reason}", options)
 
 
 def grid_bound(model, chain: Abstraction, horizon: int, check_inputs: bool):
-    """``(delta, V_0, V_1)``: the largest ``V_0`` over the cells of ``chain`` that meet ``I0``, ``V_0`` and ``V_1``."""
+    """``(delta, V_0, V_1)``: the largest ``V_0`` over the cells of ``chain`` that meet ``I0``, ``V_0`` and ``V_1``.
+
+    ``model`` is the :class:`~netbarrier.certificates.grid.model.GridModel`, ``horizon`` T and
+    ``check_inputs`` whether the cells whose input may leave ``U`` count as failures before T."""
     values, following = robust_value_iteration(chain.rows, chain.row_states, chain.terminal_values(), horizon,
                                                 _failing(chain) if check_inputs else None, with_next=True)
     start = values[:chain.partition.cells][chain.initial]
@@ -145,7 +153,7 @@ def _failing(chain: Abstraction):
 
 def refinement_weights(chain: Abstraction, values: np.ndarray) -> list:
     """Per coordinate, the value-weighted interval width carried by each slab: ``sum_j (p_hi - p_lo) V_0(j)``
-    of the rows, summed over the cells of the slab."""
+    of the rows of ``chain``, summed over the cells of the slab; ``values`` is ``V_0``."""
     rows = chain.rows
     weight = np.bincount(rows.row_ids(), weights=rows.width * values[rows.indices], minlength=rows.rows)
     per_cell = np.zeros(chain.partition.cells)

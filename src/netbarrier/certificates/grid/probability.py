@@ -149,7 +149,7 @@ def _slabs_at(edges, mu, sd_lo, sd_hi):
 
 
 def window_probability_bounds(noise, edges, mu_lo, mu_hi):
-    """:func:`slab_probability_bounds` of consecutive slabs at once: ``edges`` has shape ``(R, L + 1)``
+    """:func:`slab_probability_bounds` (for the ``noise``) of consecutive slabs at once: ``edges`` has shape ``(R, L + 1)``
     (each row's window of cut points), ``mu_lo, mu_hi`` shape ``(R, 1)``; the Gaussian tails are
     evaluated once per edge (a quarter of the work).  Returns ``(lower, upper)`` of shape ``(R, L)``."""
     if not noise.gaussian:

@@ -169,7 +169,9 @@ def _exact_bellman(rows, r, values) -> Fraction:
 
 def validate_grid(model, chain, bound: float, first_values, next_values, options, history=(), rng=0) -> dict:
     """Check the grid certificate of ``model`` on the abstraction ``chain`` with the claimed ``bound``,
-    the values ``V_0`` (``first_values``) and ``V_1`` (``next_values``) the iteration reached.
+    the values ``V_0`` (``first_values``) and ``V_1`` (``next_values``) the iteration reached, under
+    ``options`` (domain, T, inputs); ``history`` is the refinement's list of ``{cells, bound}`` and
+    ``rng`` picks the random rows and entries.
 
     Returns ``{"passed", "failure", "rows_checked", "entries_checked", "bellman_checked"}``.
     """

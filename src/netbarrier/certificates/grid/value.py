@@ -99,7 +99,8 @@ def _pivots(rows: IntervalRows, values, remaining, row_ids):
 
 
 def bellman_upper(rows: IntervalRows, values: np.ndarray, pivot: np.ndarray | None = None) -> np.ndarray:
-    """One robust Bellman step: an upper bound of ``max_p sum_j p_j values_j`` per row (the module's dual).
+    """One robust Bellman step: an upper bound of ``max_p sum_j p_j values_j`` per row of ``rows``
+    (the module's dual), ``values`` the next step's values of every state.
 
     ``pivot`` gives the ``lambda`` per row (default: the greedy's pivot); any ``lambda`` is sound.
     """
@@ -120,7 +121,7 @@ def robust_value_iteration(rows: IntervalRows, row_states, fixed_values, horizon
     """``V_0`` over all states after ``horizon`` robust Bellman steps from ``V_T = fixed_values``
     (``with_next``: the pair ``(V_0, V_1)``, for the independent check of the last step).
 
-    ``row_states`` names the state of each row (the others keep ``fixed_values``: absorbing
+    ``rows`` (:class:`IntervalRows`) are the transitions; ``row_states`` names the state of each row (the others keep ``fixed_values``: absorbing
     failures at 1, stops at 0); ``failing_before_last`` (boolean over the states, optional) marks
     states that count as failures at every step ``k < T`` but not at ``T`` (an input outside ``U``).
     """
