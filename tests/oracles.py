@@ -59,3 +59,104 @@ def scalar_exact_text(a, sigma, c, horizon, x0, band=1e-3, kinds='["barrier"]') 
     """The TOML of the fully observed scalar cell (see :data:`SCALAR_EXACT`)."""
     return SCALAR_EXACT.format(a=a, sigma=sigma, T=horizon, lo=-c, hi=c, x0=x0, blo=-c + band, bhi=c - band,
                                kinds=kinds)
+
+
+def first_passage_general(mean, noise, state, unsafe, horizon: int, x0, strict: bool, nodes: int = 1200):
+    """The failure probability of the fully observed scalar chain ``x+ = mean(x) + s`` from ``x0``
+    (a number, or an array of starting points: then an array).
+
+    ``noise`` is ``("gaussian", sigma)`` or ``("uniform", lo, hi)``; ``state`` the interval ``X``
+    and ``unsafe`` a list of intervals inside it.  Strict: failure when some ``x_k``, ``k = 1..T``,
+    enters an unsafe interval or leaves ``X``; assumed: when it enters an unsafe interval before
+    ever leaving ``X``.  Nyström on the safe intervals (Gauss-Legendre, ``nodes`` per unit length,
+    at least 50 per interval) with the exact one-step probabilities from the noise's CDF; the
+    uniform kernel is discontinuous, so there the quadrature is accurate to about 1e-3 relative.
+    """
+    from scipy.special import ndtr
+
+    if noise[0] == "gaussian":
+        sigma = noise[1]
+        pdf = lambda z: np.exp(-0.5 * (z / sigma) ** 2) / (sigma * np.sqrt(2 * np.pi))  # noqa: E731
+        cdf = lambda z: ndtr(z / sigma)  # noqa: E731
+    else:
+        lo, hi = noise[1], noise[2]
+        pdf = lambda z: ((z >= lo) & (z <= hi)) / (hi - lo)  # noqa: E731
+        cdf = lambda z: np.clip((z - lo) / (hi - lo), 0.0, 1.0)  # noqa: E731
+    cuts = sorted({state[0], state[1], *[v for iv in unsafe for v in iv]})
+    safe = [(a, b) for a, b in zip(cuts, cuts[1:])
+            if not any(lo_ <= a and b <= hi_ for lo_, hi_ in unsafe)]
+    ys, ws = [], []
+    for a, b in safe:
+        k = max(50, int(nodes * (b - a)))
+        y, w = np.polynomial.legendre.leggauss(k)
+        ys.append(0.5 * (b - a) * y + 0.5 * (a + b))
+        ws.append(0.5 * (b - a) * w)
+    y, w = np.concatenate(ys), np.concatenate(ws)
+
+    def prob_into(intervals, m):
+        return sum(cdf(hi_ - m) - cdf(lo_ - m) for lo_, hi_ in intervals)
+
+    def failing(m):  # probability that the next state fails (strict: not safe; assumed: unsafe)
+        return 1.0 - prob_into(safe, m) if strict else prob_into(unsafe, m)
+
+    starts = np.atleast_1d(np.asarray(x0, float))
+    m0 = mean(starts)
+    total = failing(m0).astype(float)
+    q = pdf(y[:, None] - m0[None, :])            # densities of x_1 on the safe set, one column per start
+    means = mean(y)
+    kernel = pdf(y[:, None] - means[None, :]) * w[None, :]
+    fail_next = failing(means)
+    for _ in range(horizon - 1):
+        total += (w * fail_next) @ q
+        q = kernel @ q
+    return total if np.ndim(x0) else float(total[0])
+
+
+SCALAR_CASE = """
+[model]
+name = "scalar_case"
+horizon = {T}
+[types.cell]
+states = ["x"]
+inputs = [{inputs}]
+process_noise = ["n"]
+dynamics = ["{dynamics}"]
+internal_output = ["x"]
+[types.cell.sets]
+state = {{ lower = [{lo}], upper = [{hi}] }}
+input = {{ lower = [{ulo}], upper = [{uhi}] }}
+initial = {{ lower = [{ilo}], upper = [{ihi}] }}
+unsafe = [{unsafe}]
+[types.cell.noise]
+process = {noise}
+[types.cell.estimator]
+kind = "exact"
+{controllers}
+[network]
+type = "cell"
+count = 1
+topology = "none"
+[certificate]
+domain = "{domain}"
+{kinds}
+"""
+
+
+def scalar_case_text(dynamics: str, noise, state, unsafe, initial, horizon: int, strict: bool = True,
+                     law: str | None = None, kinds: str | None = '["grid"]', certificate: str = "") -> str:
+    """The TOML of a fully observed scalar cell ``x+ = dynamics`` (over ``x``, ``u`` and the noise ``n``).
+
+    ``noise`` is ``("gaussian", sigma)`` (the dynamics should read ``... + n``) or ``("uniform", lo, hi)``;
+    ``law`` is the controller ``u = law(x_hat)`` (None: no input); ``kinds`` the ``certificate.kinds``
+    TOML value (None: the key is absent, the automatic choice); ``certificate`` more ``[certificate]`` lines."""
+    if noise[0] == "gaussian":
+        noise_text = f'{{ kind = "gaussian", std = [{noise[1]}] }}'
+    else:
+        noise_text = f'{{ kind = "uniform", lower = [{noise[1]}], upper = [{noise[2]}] }}'
+    boxes = ", ".join(f"{{ lower = [{a}], upper = [{b}] }}" for a, b in unsafe)
+    return SCALAR_CASE.format(
+        T=horizon, inputs='"u"' if law else "", dynamics=dynamics, lo=state[0], hi=state[1],
+        ulo=-100.0 if law else "", uhi=100.0 if law else "", ilo=initial[0], ihi=initial[1], unsafe=boxes,
+        noise=noise_text, domain="strict" if strict else "assumed",
+        controllers=f'[types.cell.controllers]\nA = ["{law}"]' if law else "",
+        kinds=("" if kinds is None else f"kinds = {kinds}") + "\n" + certificate)

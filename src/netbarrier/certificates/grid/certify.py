@@ -35,6 +35,8 @@ MAX_DIMENSION = 4
 """Largest grid dimension (``dim z``) tried."""
 IMPROVEMENT = 0.01
 """Refinement stops when the bound improves by less than this fraction."""
+RELEVANT = 1e-3
+"""A slab carrying less than this share of its coordinate's largest weight is not refined."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -151,13 +153,31 @@ def _failing(chain: Abstraction):
     return out
 
 
-def refinement_weights(chain: Abstraction, values: np.ndarray) -> list:
-    """Per coordinate, the value-weighted interval width carried by each slab: ``sum_j (p_hi - p_lo) V_0(j)``
-    of the rows of ``chain``, summed over the cells of the slab; ``values`` is ``V_0``."""
-    rows = chain.rows
-    weight = np.bincount(rows.row_ids(), weights=rows.width * values[rows.indices], minlength=rows.rows)
-    per_cell = np.zeros(chain.partition.cells)
-    per_cell[chain.row_states] = weight
+def refinement_weights(chain: Abstraction, values: np.ndarray, horizon: int) -> list:
+    """Per coordinate, the share of the bound's looseness each slab carries.
+
+    A cell's looseness is its value-weighted interval width ``sum_j (p_hi - p_lo)_ij V_0(j)``
+    (what the adversary's freedom adds to its Bellman step), weighted by how often a path from the
+    cell that gives the bound visits it (the occupation of the lower transition probabilities
+    over ``horizon`` steps); summed over the cells of each slab.  ``chain`` is the abstraction and
+    ``values`` its ``V_0``.
+    """
+    import scipy.sparse as sp
+
+    rows, cells = chain.rows, chain.partition.cells
+    row_ids = rows.row_ids()
+    gap = np.bincount(row_ids, weights=rows.width * values[rows.indices], minlength=rows.rows)
+    inner = rows.indices < cells
+    lower = sp.csr_matrix((rows.lower[inner], (row_ids[inner], rows.indices[inner])), shape=(rows.rows, cells))
+    start = np.where(chain.initial[chain.row_states], values[chain.row_states], -1.0)
+    occupation = np.zeros(rows.rows)
+    visit = np.zeros(rows.rows)
+    visit[int(np.argmax(start))] = 1.0
+    for _ in range(horizon):
+        occupation += visit
+        visit = (lower.T @ visit)[chain.row_states]
+    per_cell = np.zeros(cells)
+    per_cell[chain.row_states] = occupation * gap
     grid = per_cell.reshape(chain.partition.shape)
     return [grid.sum(axis=tuple(a for a in range(grid.ndim) if a != d)) for d in range(grid.ndim)]
 
@@ -174,7 +194,7 @@ def _noise_scale(noise) -> float:
 
 def _initial_slabs(model, max_cells: int) -> list:
     """Slabs per coordinate of the first partition: an eighth of the noise scale wide (a standard deviation,
-    or a uniform noise's support), coarsened evenly to an eighth of ``max_cells`` and to about
+    or a uniform noise's support), coarsened evenly to a quarter of ``max_cells`` and to about
     :data:`INITIAL_ENTRIES` entries (a row spans about 17 standard deviations, or the support)."""
     width = model.upper - model.lower
     scale = np.array([_noise_scale(nz) for nz in model.noise])
@@ -184,7 +204,7 @@ def _initial_slabs(model, max_cells: int) -> list:
     def entries(n):
         return np.prod(n) * np.prod(np.minimum(n, np.ceil(span / (width / n)) + 2))
 
-    while (np.prod(slabs) > max_cells / 8 or entries(slabs) > INITIAL_ENTRIES) and slabs.max() > 2:
+    while (np.prod(slabs) > max_cells / 4 or entries(slabs) > INITIAL_ENTRIES) and slabs.max() > 2:
         slabs = np.maximum(2.0, np.floor(slabs * 0.8))
     return [int(n) for n in slabs]
 
@@ -237,22 +257,26 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
             best = (bound, chain, values, following)
         if not improved or time.perf_counter() - start > time_budget_s:
             break
-        refined = _refine(partition, chain, values, max_cells)
+        refined = _refine(partition, chain, values, max_cells, options.horizon)
         if refined is None:
             break
         partition = refined
     return _validated(sub.name, model, options, best, tuple(history), build_s, solve_s, rng)
 
 
-def _refine(partition: Partition, chain: Abstraction, values, max_cells: int) -> Partition | None:
-    """Halve the slabs whose weight is at least the median of their coordinate, within ``max_cells``."""
-    weights = refinement_weights(chain, values)
+def _refine(partition: Partition, chain: Abstraction, values, max_cells: int, horizon: int) -> Partition | None:
+    """Halve every slab whose weight is at least :data:`RELEVANT` of its coordinate's largest, heaviest first,
+    as many as ``max_cells`` allows (halving all of them is what reliably tightens the bound; the
+    weights only spare the slabs that carry no part of it)."""
+    weights = refinement_weights(chain, values, horizon)
     refined = partition
     for d, w in enumerate(weights):
-        chosen = np.flatnonzero(w >= np.median(w)) if w.max() > 0 else np.arange(w.size)
-        candidate = refined.split(d, chosen)
-        if candidate.cells <= max_cells:
-            refined = candidate
+        n = w.size
+        room = int(np.floor(n * (max_cells / refined.cells - 1)))
+        relevant = int(np.sum(w >= RELEVANT * w.max())) if w.max() > 0 else n
+        chosen = np.argsort(-w, kind="stable")[:min(room, relevant)]
+        if chosen.size:
+            refined = refined.split(d, chosen)
     return None if refined.cells == partition.cells else refined
 
 

@@ -90,7 +90,7 @@ def _uniform_at(a, b, mu, c_lo, c_hi, width_lo):
     over_hi = np.maximum(round_up(np.minimum(b, end_hi) - np.maximum(a, start_lo)), 0.0)
     over_lo = np.maximum(round_down(np.minimum(b, end_lo) - np.maximum(a, start_hi)), 0.0)
     return (np.clip(round_down(over_lo / round_up(c_hi - c_lo)), 0.0, 1.0),
-            np.clip(round_up(over_hi / width_lo), 0.0, 1.0))
+            np.where(over_hi > 0, np.clip(round_up(over_hi / width_lo), 0.0, 1.0), 0.0))  # no overlap: exactly 0
 
 
 def slab_probability_bounds(noise, a, b, mu_lo, mu_hi):
