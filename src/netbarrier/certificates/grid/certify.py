@@ -21,7 +21,7 @@ from ...errors import ModelError
 from ...options import CertificationOptions
 from ...theory.bounds import Bound
 from ...theory.composition import LocalConstants
-from .abstraction import WINDOW_SIGMAS, Abstraction, Partition, abstraction, uniform_partition
+from .abstraction import MAX_ENTRIES, WINDOW_SIGMAS, Abstraction, Partition, abstraction, uniform_partition
 from .model import GridUnavailable, grid_model
 from .probability import sqrt_bounds
 from .validate import validate_grid
@@ -182,8 +182,8 @@ def refinement_weights(chain: Abstraction, values: np.ndarray, horizon: int) -> 
     return [grid.sum(axis=tuple(a for a in range(grid.ndim) if a != d)) for d in range(grid.ndim)]
 
 
-INITIAL_ENTRIES = 2_000_000
-"""The first partition stores about this many transition entries at most."""
+ENTRY_STEPS = 100_000_000
+"""The refinement's budget of stored entries times the horizon (about 20 s of value iteration)."""
 
 
 def _noise_scale(noise) -> float:
@@ -192,21 +192,33 @@ def _noise_scale(noise) -> float:
     return float(noise.upper - noise.lower)
 
 
-def _initial_slabs(model, max_cells: int) -> list:
-    """Slabs per coordinate of the first partition: an eighth of the noise scale wide (a standard deviation,
-    or a uniform noise's support), coarsened evenly to a quarter of ``max_cells`` and to about
-    :data:`INITIAL_ENTRIES` entries (a row spans about 17 standard deviations, or the support)."""
+def estimated_entries(model, partition: Partition) -> float:
+    """About how many entries the abstraction of ``partition`` stores for the grid ``model``: per cell, a
+    window of about 17 standard deviations (or the uniform support) per coordinate, in mean slab widths."""
+    total = float(partition.cells)
+    for d, (n, nz) in enumerate(zip(partition.shape, model.noise)):
+        span = (2 * WINDOW_SIGMAS if nz.gaussian else 1.0) * _noise_scale(nz)
+        total *= min(n, np.ceil(span * n / (model.upper[d] - model.lower[d])) + 2)
+    return total
+
+
+def entry_budget(horizon: int) -> float:
+    """The most stored entries a partition may have for ``horizon`` steps of value iteration."""
+    return min(MAX_ENTRIES, ENTRY_STEPS / max(1, horizon))
+
+
+def _initial_partition(model, max_cells: int, horizon: int) -> Partition:
+    """The first partition: slabs an eighth of the noise scale wide (a standard deviation, or a uniform
+    noise's support), coarsened evenly to a quarter of ``max_cells`` and of the entry budget."""
     width = model.upper - model.lower
     scale = np.array([_noise_scale(nz) for nz in model.noise])
     slabs = np.maximum(2.0, np.ceil(width / (scale / 8)))
-    span = np.where([nz.gaussian for nz in model.noise], 2 * WINDOW_SIGMAS, 1.0) * scale
-
-    def entries(n):
-        return np.prod(n) * np.prod(np.minimum(n, np.ceil(span / (width / n)) + 2))
-
-    while (np.prod(slabs) > max_cells / 4 or entries(slabs) > INITIAL_ENTRIES) and slabs.max() > 2:
+    while True:
+        partition = uniform_partition(model, [int(n) for n in slabs])
+        small = partition.cells <= max_cells / 4 and estimated_entries(model, partition) <= entry_budget(horizon) / 4
+        if small or slabs.max() <= 2:
+            return partition
         slabs = np.maximum(2.0, np.floor(slabs * 0.8))
-    return [int(n) for n in slabs]
 
 
 def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int = 200_000,
@@ -236,7 +248,7 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
                                                    f"{MAX_DIMENSION})")
     strict = options.domain == DomainMode.STRICT
     start = time.perf_counter()
-    partition = uniform_partition(model, _initial_slabs(model, max_cells))
+    partition = _initial_partition(model, max_cells, options.horizon)
     best, history, build_s, solve_s = None, [], 0.0, 0.0
     while True:
         t0 = time.perf_counter()
@@ -257,17 +269,17 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
             best = (bound, chain, values, following)
         if not improved or time.perf_counter() - start > time_budget_s:
             break
-        refined = _refine(partition, chain, values, max_cells, options.horizon)
+        refined = _refine(model, partition, chain, values, max_cells, options.horizon)
         if refined is None:
             break
         partition = refined
     return _validated(sub.name, model, options, best, tuple(history), build_s, solve_s, rng)
 
 
-def _refine(partition: Partition, chain: Abstraction, values, max_cells: int, horizon: int) -> Partition | None:
+def _refine(model, partition: Partition, chain: Abstraction, values, max_cells: int, horizon: int) -> Partition | None:
     """Halve every slab whose weight is at least :data:`RELEVANT` of its coordinate's largest, heaviest first,
-    as many as ``max_cells`` allows (halving all of them is what reliably tightens the bound; the
-    weights only spare the slabs that carry no part of it)."""
+    as many as ``max_cells`` and the entry budget allow (halving all of them is what reliably tightens the
+    bound; the weights only spare the slabs that carry no part of it)."""
     weights = refinement_weights(chain, values, horizon)
     refined = partition
     for d, w in enumerate(weights):
@@ -275,8 +287,12 @@ def _refine(partition: Partition, chain: Abstraction, values, max_cells: int, ho
         room = int(np.floor(n * (max_cells / refined.cells - 1)))
         relevant = int(np.sum(w >= RELEVANT * w.max())) if w.max() > 0 else n
         chosen = np.argsort(-w, kind="stable")[:min(room, relevant)]
-        if chosen.size:
-            refined = refined.split(d, chosen)
+        while chosen.size:
+            candidate = refined.split(d, chosen)
+            if estimated_entries(model, candidate) <= entry_budget(horizon):
+                refined = candidate
+                break
+            chosen = chosen[:chosen.size // 2]
     return None if refined.cells == partition.cells else refined
 
 
