@@ -245,6 +245,21 @@ def _classes(network: Network) -> list[_Class]:
     return classes
 
 
+def _hinted_candidates(classes, hints: dict) -> list[list[np.ndarray]]:
+    """The hinted initial pairs as per-class points (the ``k``-th hint of every class; the centre of ``I0``
+    for a class with fewer hints), each mapped into its class's ``I0`` through the unit cube."""
+    count = max((len(hints.get(c.sub.name, ())) for c in classes), default=0)
+    out = []
+    for k in range(count):
+        points = []
+        for c in classes:
+            given = hints.get(c.sub.name, ())
+            cube = c.to_cube(np.asarray(given[k], float)) if k < len(given) else np.full(2 * c.n, 0.5)
+            points.append(c.to_point(cube))
+        out.append(points)
+    return out
+
+
 def _vertex_candidates(classes, max_vertices, rng) -> list[list[np.ndarray]]:
     """Vertices of I0 (all of them, or ``max_vertices`` distinct ones at random), as per-class points."""
     factors = [comp for c in classes for comp in c.component_vertices()]
@@ -275,7 +290,7 @@ def _vertex_candidates(classes, max_vertices, rng) -> list[list[np.ndarray]]:
 def find_witness(network: Network, horizon: int, event, runs: int = 1000, search_runs: int = 200,
                  budget: int = 40, rng=0, confidence: float = 0.999, max_vertices: int = 64,
                  max_seconds: float | None = None, memory_budget_mb: float = 512.0,
-                 max_instance_runs: int | None = SEARCH_INSTANCE_RUNS, progress=None) -> Witness:
+                 max_instance_runs: int | None = SEARCH_INSTANCE_RUNS, progress=None, hints=None) -> Witness:
     """Search ``I0`` for the initial pair with the highest frequency of ``event`` (module doc).
 
     Parameters
@@ -310,6 +325,10 @@ def find_witness(network: Network, horizon: int, event, runs: int = 1000, search
         take minutes (the final ``runs`` are never cut; None: no cap).
     progress : callable, optional
         ``progress(message)`` is told where the search is: its size, the best vertex, the final runs.
+    hints : dict, optional
+        ``{subsystem name: [point, ...]}``: initial pairs ``(x, xh)`` (arrays of ``2 n``, mapped into ``I0``)
+        evaluated before the vertices, e.g. the cells where a grid certificate's value is largest; a
+        class without hints starts from the centre of its ``I0`` box.
     """
     t0 = time.perf_counter()
     event = Event(event) if not isinstance(event, Event) else event
@@ -348,7 +367,8 @@ def find_witness(network: Network, horizon: int, event, runs: int = 1000, search
         return max_seconds is not None and time.perf_counter() - t0 > max_seconds
 
     best_points, best = None, -1
-    vertices = _vertex_candidates(classes, max_vertices, np.random.default_rng(vertex_seed))
+    vertices = _hinted_candidates(classes, hints or {}) + _vertex_candidates(classes, max_vertices,
+                                                                              np.random.default_rng(vertex_seed))
     say(f"{event.value}: {len(vertices)} vertices of I0, then up to {budget} search steps, {search_runs} runs of "
         f"{len(network)} instances each" + (f", at most {max_seconds:g} s" if max_seconds is not None else ""))
     for points in vertices:

@@ -246,9 +246,10 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     for g, problem in enumerate(problems):
         candidates = [(kind, per_kind[k][g]) for k, kind in enumerate(kinds)]
         alternatives += [{"type": problem.type_name, "parameters": dict(problem.parameters), "kind": kind,
-                          "status": o.result.status.value, "reason": o.result.reason,
+                          "subsystem": o.result.subsystem, "status": o.result.status.value, "reason": o.result.reason,
                           "seconds": o.result.build_s + o.result.solve_s + o.result.verify_s,
-                          "delta_i": o.result.delta().value if o.result.verified else None}
+                          "delta_i": o.result.delta().value if o.result.verified else None,
+                          "hints": getattr(o.result, "hints", ())}
                          for kind, o in candidates]
         verified = [o for _, o in candidates if o.result.verified]
         best = min(verified, key=lambda o: o.result.delta().value) if verified else candidates[0][1]

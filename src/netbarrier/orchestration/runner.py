@@ -215,8 +215,12 @@ def _witnesses(reports, networks, horizon, runs, seed, max_seconds, skipped=(), 
         if search and tell is not None:
             tell(f"search skipped: the certified bound {sound.failure_bound:.3g} allows "
                  f"{runs * sound.failure_bound:.2g} expected failures in {runs} runs")
+        hints = {}
+        for alternative in rep.alternatives:  # grid certificates know where their bound is attained
+            hints.setdefault(alternative["subsystem"], []).extend(alternative["hints"])
         out[rep.approach] = find_witness(networks[rep.approach], horizon, Event(sound.event_id), runs=runs,
-                                         rng=[seed, k], max_seconds=max_seconds, progress=tell, **search)
+                                         rng=[seed, k], max_seconds=max_seconds, progress=tell, hints=hints,
+                                         **search)
     return out
 
 

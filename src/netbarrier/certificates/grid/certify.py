@@ -25,7 +25,7 @@ from .abstraction import MAX_ENTRIES, WINDOW_SIGMAS, Abstraction, Partition, abs
 from .model import GridUnavailable, grid_model
 from .probability import sqrt_bounds
 from .validate import validate_grid
-from .value import robust_value_iteration
+from .value import lower_value_iteration, robust_value_iteration
 
 __all__ = ["GRID_THEOREM", "MAX_DIMENSION", "IMPROVEMENT", "GridResult", "certify_grid", "grid_bound",
            "refinement_weights", "grid_unavailable"]
@@ -65,6 +65,9 @@ class GridResult:
         The independent check's report (:func:`~netbarrier.certificates.grid.validate.validate_grid`).
     build_s, solve_s, verify_s : float
         Seconds spent building abstractions, iterating values and validating.
+    hints : tuple of ndarray
+        Initial pairs ``(x, xh)`` at the centres of the most dangerous initial cells, most dangerous
+        first: where a witness search should start (not a guarantee).
     """
 
     approach: str
@@ -80,6 +83,7 @@ class GridResult:
     build_s: float = 0.0
     solve_s: float = 0.0
     verify_s: float = 0.0
+    hints: tuple = ()
 
     barrier = None          # a grid has no polynomial (the report's barrier figures skip it)
     verification = None
@@ -296,13 +300,33 @@ def _refine(model, partition: Partition, chain: Abstraction, values, max_cells: 
     return None if refined.cells == partition.cells else refined
 
 
+HINTS = 32
+"""How many witness hints a grid result keeps."""
+
+
+def _hints(model, chain: Abstraction, values, horizon: int, bound: float) -> tuple:
+    """The centres ``(x, xh)`` of the :data:`HINTS` initial cells where the danger is largest: by the
+    minimising adversary's value (where failure is likely under every distribution of the intervals),
+    then by ``V_0``; none when ``bound`` is too small for a witness to see a failure."""
+    cells = np.flatnonzero(chain.initial & ~chain.unsafe)
+    if not cells.size or bound < 1e-4:
+        return ()
+    certain = lower_value_iteration(chain.rows, chain.row_states, chain.terminal_values(), horizon)
+    order = cells[np.lexsort((-values[cells], -certain[cells]))[:HINTS]]
+    lo, hi = chain.partition.bounds()
+    centres = 0.5 * (lo[order] + hi[order])
+    if model.fully_observed:
+        centres = np.concatenate([centres, centres], axis=1)
+    return tuple(centres)
+
+
 def _validated(name, model, options, best, history, build_s, solve_s, rng) -> GridResult:
     bound, chain, values, following = best
     t0 = time.perf_counter()
     report = validate_grid(model, chain, bound, values, following, options, history, rng=rng)
     verify_s = time.perf_counter() - t0
     common = dict(cells=chain.partition.cells, entries=chain.rows.entries, history=history, validation=report,
-                  build_s=build_s, solve_s=solve_s, verify_s=verify_s)
+                  build_s=build_s, solve_s=solve_s, verify_s=verify_s, hints=_hints(model, chain, values, options.horizon, bound))
     if not report["passed"]:
         return GridResult(Approach.A, name, CertificateStatus.UNVERIFIED,
                           f"the independent check rejected the grid: {report['failure']}", options, **common)

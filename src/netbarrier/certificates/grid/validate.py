@@ -65,10 +65,17 @@ def _exact_enclosure(q, box):
     return lo_sum, hi_sum
 
 
-def _gaussian_p(arb, fmpq, variance: Fraction, a, b, mu):
+def _gaussian_p(arb, fmpq, variance: Fraction, a: Fraction, b: Fraction, mu: Fraction):
+    """``P(a <= mu + s <= b)``, ``s ~ N(0, variance)``, as an ``arb`` ball; ``erfc`` of non-negative arguments
+    only (no cancellation against 2)."""
     ball = lambda q: arb(fmpq(q.numerator, q.denominator))  # noqa: E731 (exact for dyadic rationals)
     sd = ball(variance).sqrt() * arb(2).sqrt()
-    return (((ball(a) - ball(mu)) / sd).erfc() - ((ball(b) - ball(mu)) / sd).erfc()) / 2
+    tail = lambda gap: (ball(gap) / sd).erfc() / 2  # noqa: E731  P(s > gap) for gap >= 0
+    if a >= mu:
+        return tail(a - mu) - tail(b - mu)
+    if b <= mu:
+        return tail(mu - b) - tail(mu - a)
+    return 1 - tail(mu - a) - tail(b - mu)
 
 
 def _uniform_p(noise, a: Fraction, b: Fraction, mu: Fraction) -> Fraction:
@@ -212,8 +219,10 @@ def validate_grid(model, chain, bound: float, first_values, next_values, options
     if start.size and float(start.max()) > bound:
         report["failure"] = f"the claimed bound {bound!r} is below the recomputed {float(start.max())!r}"
         return report
+    # the value iteration's padding (module value) grows with the row lengths: allowed for, as it is sound
+    padding = 16.0 * (np.diff(rows.indptr).max() + 2) * 2.0 ** -53 * options.horizon
     for earlier, later in zip(history, history[1:]):
-        if later["cells"] > earlier["cells"] and earlier["bound"] < later["bound"] * (1 - 1e-9) - 1e-15:
+        if later["cells"] > earlier["cells"] and earlier["bound"] < later["bound"] * (1 - 1e-9) - padding:
             report["failure"] = (f"a coarser partition ({earlier['cells']} cells) gave a lower bound "
                                  f"{earlier['bound']:.6g} than a finer one ({later['cells']} cells, "
                                  f"{later['bound']:.6g})")

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["IntervalRows", "robust_value_iteration", "bellman_upper"]
+__all__ = ["IntervalRows", "robust_value_iteration", "bellman_upper", "lower_value_iteration"]
 
 _UNIT = 2.0 ** -53
 
@@ -98,22 +98,37 @@ def _pivots(rows: IntervalRows, values, remaining, row_ids):
     return pivot
 
 
-def bellman_upper(rows: IntervalRows, values: np.ndarray, pivot: np.ndarray | None = None) -> np.ndarray:
-    """One robust Bellman step: an upper bound of ``max_p sum_j p_j values_j`` per row of ``rows``
-    (the module's dual), ``values`` the next step's values of every state.
-
-    ``pivot`` gives the ``lambda`` per row (default: the greedy's pivot); any ``lambda`` is sound.
-    """
+def _dual(rows: IntervalRows, values: np.ndarray, pivot):
     row_ids = rows.row_ids()
     base = np.bincount(row_ids, weights=rows.lower * values[rows.indices], minlength=rows.rows)
     remaining = 1.0 - rows.lower_sums()
     if pivot is None:
         pivot = _pivots(rows, values, remaining, row_ids)
     excess = np.maximum(values[rows.indices] - pivot[row_ids], 0.0)
-    dual = base + pivot * remaining + np.bincount(row_ids, weights=rows.width * excess, minlength=rows.rows)
+    return base + pivot * remaining + np.bincount(row_ids, weights=rows.width * excess, minlength=rows.rows)
+
+
+def bellman_upper(rows: IntervalRows, values: np.ndarray, pivot: np.ndarray | None = None) -> np.ndarray:
+    """One robust Bellman step: an upper bound of ``max_p sum_j p_j values_j`` per row of ``rows``
+    (the module's dual), ``values`` the next step's values of every state.
+
+    ``pivot`` gives the ``lambda`` per row (default: the greedy's pivot); any ``lambda`` is sound.
+    """
     counts = np.diff(rows.indptr)
     pad = 4.0 * (counts + 2) * _UNIT * np.maximum(1.0, rows.upper_sums() + 1.0)
-    return np.minimum(1.0, dual + pad)
+    return np.minimum(1.0, _dual(rows, values, pivot) + pad)
+
+
+def lower_value_iteration(rows: IntervalRows, row_states, fixed_values, horizon: int) -> np.ndarray:
+    """``V_0`` of the minimising adversary (``min_p``, the greedy on the lowest values first), in floats
+    without outward rounding: about the least failure probability any distribution in the intervals
+    gives.  A guide (where the danger is certain), never a bound handed out."""
+    values = np.asarray(fixed_values, float).copy()
+    for _ in range(horizon):
+        updated = np.asarray(fixed_values, float).copy()
+        updated[row_states] = np.clip(-_dual(rows, -values, None), 0.0, 1.0)
+        values = updated
+    return values
 
 
 def robust_value_iteration(rows: IntervalRows, row_states, fixed_values, horizon: int,
