@@ -122,7 +122,9 @@ def bellman_upper(rows: IntervalRows, values: np.ndarray, pivot: np.ndarray | No
 def lower_value_iteration(rows: IntervalRows, row_states, fixed_values, horizon: int) -> np.ndarray:
     """``V_0`` of the minimising adversary (``min_p``, the greedy on the lowest values first), in floats
     without outward rounding: about the least failure probability any distribution in the intervals
-    gives.  A guide (where the danger is certain), never a bound handed out."""
+    gives, after ``horizon`` steps from ``fixed_values`` on the transitions ``rows`` of the states
+    ``row_states`` (as :func:`robust_value_iteration`).  A guide (where the danger is certain), never a
+    bound handed out."""
     values = np.asarray(fixed_values, float).copy()
     for _ in range(horizon):
         updated = np.asarray(fixed_values, float).copy()
