@@ -13,7 +13,7 @@ from netbarrier.certificates.grid import (IntervalRows, abstraction, bellman_upp
     robust_value_iteration, slab_probability_bounds, uniform_partition, validate_grid)
 from netbarrier.certificates.grid.certify import grid_bound
 from netbarrier.certificates.grid.model import CoordinateNoise
-from netbarrier.certificates.grid.validate import _exact_bellman
+from netbarrier.certificates.grid.validate import exact_bellman
 from netbarrier.enums import CertificateStatus
 from netbarrier.interfaces.model_file import loads_model
 from netbarrier.options import CertificationOptions
@@ -70,7 +70,7 @@ def test_the_dual_bound_is_sound_for_any_pivot(entries, pivot):
         return  # not an interval row of a distribution
     values = np.array([e[2] for e in entries])
     rows = IntervalRows(np.array([0, len(entries)]), np.arange(len(entries)), lower, width, len(entries))
-    exact = _exact_bellman(rows, 0, values)
+    exact = exact_bellman(rows, 0, values)
     assert Fraction(float(bellman_upper(rows, values)[0])) >= exact
     assert Fraction(float(bellman_upper(rows, values, np.array([pivot]))[0])) >= exact
     assert float(bellman_upper(rows, values)[0]) <= float(exact) + 1e-12  # the greedy pivot is tight

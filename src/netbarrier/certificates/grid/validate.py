@@ -29,7 +29,7 @@ import numpy as np
 
 from ...enums import DomainMode
 
-__all__ = ["SAMPLED_ROWS", "validate_grid"]
+__all__ = ["SAMPLED_ROWS", "SAMPLED_ENTRIES", "exact_bellman", "validate_grid"]
 
 SAMPLED_ROWS = 24
 SAMPLED_ENTRIES = 48
@@ -157,8 +157,9 @@ def _check_row(model, chain, r, strict, arb, fmpq, bounds, rng):
     return None
 
 
-def _exact_bellman(rows, r, values) -> Fraction:
-    """The exact optimum of the robust Bellman step of row ``r`` (sorted greedy in rationals)."""
+def exact_bellman(rows, r, values) -> Fraction:
+    """The exact optimum of the robust Bellman step of row ``r`` of ``rows`` at the next ``values`` (the sorted
+    greedy in rationals, on the stored floats taken exactly)."""
     start, stop = rows.indptr[r], rows.indptr[r + 1]
     cols = rows.indices[start:stop]
     lo = [Fraction(float(v)) for v in rows.lower[start:stop]]
@@ -211,7 +212,7 @@ def validate_grid(model, chain, bound: float, first_values, next_values, options
                 report["failure"] = f"cell {cell}: an input may leave U there, yet its value is below 1"
                 return report
             continue
-        if Fraction(float(v0[cell])) < _exact_bellman(rows, int(r), v1):
+        if Fraction(float(v0[cell])) < exact_bellman(rows, int(r), v1):
             report["failure"] = f"cell {cell}: the value iteration is below the exact Bellman step"
             return report
         report["bellman_checked"] += 1
