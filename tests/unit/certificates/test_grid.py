@@ -79,7 +79,7 @@ def test_the_dual_bound_is_sound_for_any_pivot(entries, pivot):
 def _scalar(dynamics="0.9*x + 0.1*n", noise=("gaussian", 1.0), T=10, strict=True, law=None,
             state=(-1.0, 1.0), unsafe=((-1.0, -0.9), (0.9, 1.0)), initial=(-0.3, 0.3), kinds='["grid"]'):
     return loads_model(scalar_case_text(dynamics, noise, state, list(unsafe), initial, T, strict, law, kinds,
-                                        "grid_max_cells = 400\ngrid_time_budget_s = 1.0"), "case.toml")
+                                        "grid_max_cells = 400\ngrid_time_budget_s = 120.0"), "case.toml")
 
 
 def _parts(model):
@@ -114,7 +114,7 @@ def test_the_grid_bound_is_above_and_close_to_the_exact_truth(case):
     # a Gaussian's scale is in the dynamics (0.1*n, unit noise); a uniform noise is given as it is
     model = _scalar(dynamics, ("gaussian", 1.0) if noise[0] == "gaussian" else noise, T, strict, law)
     result = certify_grid(*_parts(model), model.certificate.for_search(kind="grid"), max_cells=600,
-                          time_budget_s=2.0)
+                          time_budget_s=120.0)  # the cell budget decides, not the machine's speed
     assert result.status is CertificateStatus.VERIFIED, result.reason
     truth = first_passage_general(mean, noise, (-1.0, 1.0), [(-1.0, -0.9), (0.9, 1.0)], T,
                                   np.linspace(-0.3, 0.3, 13), strict, nodes=500).max()

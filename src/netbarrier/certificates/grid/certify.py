@@ -238,7 +238,8 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
     max_cells : int
         The largest partition tried (default 200 000).
     time_budget_s : float
-        Refinement stops after this many seconds (default 30); the first partition always runs.
+        No refinement is started that would end (by the time per entry so far) after this many
+        seconds (default 30); the first partition always runs.
     rng : seed or Generator
         Picks the cells the independent check recomputes (default 0).
     """
@@ -253,7 +254,7 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
     strict = options.domain == DomainMode.STRICT
     start = time.perf_counter()
     partition = _initial_partition(model, max_cells, options.horizon)
-    best, history, build_s, solve_s = None, [], 0.0, 0.0
+    best, coarsest, history, build_s, solve_s = None, None, [], 0.0, 0.0
     while True:
         t0 = time.perf_counter()
         try:
@@ -271,13 +272,17 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
         improved = best is None or bound < best[0] * (1 - IMPROVEMENT)
         if best is None or bound < best[0]:
             best = (bound, chain, values, following)
-        if not improved or time.perf_counter() - start > time_budget_s:
+        coarsest = coarsest or (chain, values)
+        if not improved:
             break
         refined = _refine(model, partition, chain, values, max_cells, options.horizon)
-        if refined is None:
+        # the next partition's time, predicted from this one's per stored entry (twice: it grows faster)
+        predicted = 2 * (t2 - t0) * estimated_entries(model, refined) / max(1, chain.rows.entries) if refined else 0
+        if refined is None or time.perf_counter() - start + predicted > time_budget_s:
             break
         partition = refined
-    return _validated(sub.name, model, options, best, tuple(history), build_s, solve_s, rng)
+    return _validated(sub.name, model, options, best, tuple(history), build_s, solve_s, rng,
+                      _hints(model, *coarsest, options.horizon, best[0]))
 
 
 def _refine(model, partition: Partition, chain: Abstraction, values, max_cells: int, horizon: int) -> Partition | None:
@@ -305,9 +310,10 @@ HINTS = 32
 
 
 def _hints(model, chain: Abstraction, values, horizon: int, bound: float) -> tuple:
-    """The centres ``(x, xh)`` of the :data:`HINTS` initial cells where the danger is largest: by the
-    minimising adversary's value (where failure is likely under every distribution of the intervals),
-    then by ``V_0``; none when ``bound`` is too small for a witness to see a failure."""
+    """The centres ``(x, xh)`` of the :data:`HINTS` initial cells of ``chain`` (the coarsest partition: cheap)
+    where the danger is largest: by the minimising adversary's value (where failure is likely under
+    every distribution of the intervals), then by ``V_0``; none when the certified ``bound`` is too
+    small for a witness to see a failure."""
     cells = np.flatnonzero(chain.initial & ~chain.unsafe)
     if not cells.size or bound < 1e-4:
         return ()
@@ -320,13 +326,13 @@ def _hints(model, chain: Abstraction, values, horizon: int, bound: float) -> tup
     return tuple(centres)
 
 
-def _validated(name, model, options, best, history, build_s, solve_s, rng) -> GridResult:
+def _validated(name, model, options, best, history, build_s, solve_s, rng, hints) -> GridResult:
     bound, chain, values, following = best
     t0 = time.perf_counter()
     report = validate_grid(model, chain, bound, values, following, options, history, rng=rng)
     verify_s = time.perf_counter() - t0
     common = dict(cells=chain.partition.cells, entries=chain.rows.entries, history=history, validation=report,
-                  build_s=build_s, solve_s=solve_s, verify_s=verify_s, hints=_hints(model, chain, values, options.horizon, bound))
+                  build_s=build_s, solve_s=solve_s, verify_s=verify_s, hints=hints)
     if not report["passed"]:
         return GridResult(Approach.A, name, CertificateStatus.UNVERIFIED,
                           f"the independent check rejected the grid: {report['failure']}", options, **common)

@@ -21,6 +21,7 @@ bound of a float sum of ``m`` non-negative products.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -28,6 +29,8 @@ import scipy.sparse as sp
 __all__ = ["IntervalRows", "robust_value_iteration", "bellman_upper", "lower_value_iteration"]
 
 _UNIT = 2.0 ** -53
+REORDER_TOLERANCE = 1e-6
+"""A sort of the entries is reused while no value exceeds an earlier one by more than this share of the largest."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,26 +65,56 @@ class IntervalRows:
 
     def row_ids(self) -> np.ndarray:
         """The row of every entry."""
-        return np.repeat(np.arange(self.rows), np.diff(self.indptr))
+        return self._row_ids
 
     def lower_sums(self) -> np.ndarray:
-        """``sum_j p_lo`` per row."""
-        return np.bincount(self.row_ids(), weights=self.lower, minlength=self.rows)
+        """``sum_j p_lo`` per row (computed once: the rows are not changed after construction)."""
+        return self._sums[0]
 
     def upper_sums(self) -> np.ndarray:
         """``sum_j p_hi`` per row."""
-        return np.bincount(self.row_ids(), weights=self.lower + self.width, minlength=self.rows)
+        return self._sums[1]
+
+    @cached_property
+    def _sums(self):
+        return (np.bincount(self._row_ids, weights=self.lower, minlength=self.rows),
+                np.bincount(self._row_ids, weights=self.lower + self.width, minlength=self.rows))
+
+    @cached_property
+    def _row_ids(self) -> np.ndarray:
+        return np.repeat(np.arange(self.rows), np.diff(self.indptr))
+
+    @cached_property
+    def _order_cache(self) -> dict:
+        return {}  # the entry permutation of the last greedy sort, reused while it still sorts the values
+
+
+def _entry_order(rows: IntervalRows, values) -> np.ndarray:
+    """The permutation of the entries that sorts each row by decreasing ``values`` of its targets.
+
+    The last one is reused while it still sorts the values up to :data:`REORDER_TOLERANCE` of the
+    largest (the values' order changes little from one step to the next; a near order costs the
+    greedy at most that share of tightness, and the dual stays sound for any pivot); else each row
+    is sorted again (scipy's per-row sort)."""
+    cache = rows._order_cache
+    order = cache.get("states")
+    if order is not None and np.max(np.diff(values[order]), initial=0.0) <= REORDER_TOLERANCE * values.max():
+        return cache["entries"]
+    order = np.argsort(-values, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    permuted = sp.csr_matrix((np.arange(rows.entries, dtype=np.float64), rank[rows.indices], rows.indptr.copy()),
+                             shape=(rows.rows, rows.columns))
+    permuted.has_sorted_indices = False
+    permuted.sort_indices()
+    cache["states"], cache["entries"] = order, permuted.data.astype(np.int64)
+    return cache["entries"]
 
 
 def _pivots(rows: IntervalRows, values, remaining, row_ids):
     """The greedy's pivot value per row: the value at which the mass ``remaining`` is used up."""
-    order = np.argsort(-values, kind="stable")
-    rank = np.empty_like(order)
-    rank[order] = np.arange(order.size)
-    permuted = sp.csr_matrix((rows.width.copy(), rank[rows.indices], rows.indptr.copy()), shape=(rows.rows, rows.columns))
-    permuted.has_sorted_indices = False
-    permuted.sort_indices()
-    data, sorted_values = permuted.data, values[order[permuted.indices]]
+    entries = _entry_order(rows, values)
+    data, sorted_values = rows.width[entries], values[rows.indices[entries]]
     total = np.cumsum(data)
     starts = rows.indptr[:-1]
     offset = np.where(starts > 0, total[np.maximum(starts - 1, 0)], 0.0)
