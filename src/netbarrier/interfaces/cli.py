@@ -52,14 +52,17 @@ def _check(args) -> int:
     model = load_model(args.model)
     warnings = model.warnings()
     problems = model.range_problems()
+    grids = _grid_lines(model, None if args.verbose else 5)
     if args.json:
         print(json.dumps({"model": model.name, "file": model.path, "instances": len(model.instances),
                           "edges": len(model.edges), "horizon": model.horizon,
                           "distinct_subsystems": len(model.distinct_subsystems()),
                           "summary": model.summary(None if args.verbose else 5), "warnings": warnings,
-                          "uncovered_edges": problems}))
+                          "uncovered_edges": problems, "grid": grids}))
         return 0
     print(model.summary(None if args.verbose else 5))
+    for line in grids:
+        print(line)
     for message in warnings:
         print(f"warning: {message}")
     for problem in problems if args.verbose else problems[:5]:
@@ -67,6 +70,22 @@ def _check(args) -> int:
     if len(problems) > 5 and not args.verbose:
         print(f"warning: ... and {len(problems) - 5} more uncovered edges (--verbose lists all)")
     return 0
+
+
+def _grid_lines(model, limit) -> list[str]:
+    """Per distinct subsystem (the first ``limit``; None: all), the grid kind's size or why it does not apply."""
+    from ..certificates.grid import describe_grid
+    from ..enums import CertificateKind
+
+    if CertificateKind.GRID not in model.certificate.kinds:
+        return []
+    out = []
+    for type_name, params, _ in model.distinct_subsystems()[:limit]:
+        sub, est = model.subsystem(type_name, params)
+        ctrl = model.controller_of(type_name, params, "A")
+        tag = type_name + (f" {dict(params)}" if params else "")
+        out.append(f"{tag}: " + describe_grid(sub, est, ctrl, model.certificate))
+    return out
 
 
 def _reporter(quiet: bool):

@@ -236,6 +236,9 @@ def markdown(result) -> str:
               "(SPEC 2.4) covers every instance at once (its delta in the delta_i column is the whole network's).",
               "", "| " + " | ".join(MD_CERTIFICATE_COLUMNS) + " |", "|" + "---|" * len(MD_CERTIFICATE_COLUMNS)]
     lines += ["| " + " | ".join(row) + " |" for row in _md_certificate_rows(result)]
+    tried = kinds_tried_lines(result)
+    lines += ["", "Every kind searched per subsystem (the smallest verified bound is used, SPEC 2.6):", ""] + \
+        [f"* {md_escape(t)}" for t in tried] if tried else []
     pub = result.published
     lines += [] if pub is None else ["", "## The paper's printed numbers", "",
               f"* Theorem 3.3 with the printed constants gives delta = {_up(pub.delta.value, 5)}, i.e. "
@@ -265,6 +268,23 @@ def markdown(result) -> str:
     if warnings:
         lines += ["", "## Warnings", ""] + [f"* {md_escape(w)}" for w in warnings]
     return "\n".join(lines) + "\n"
+
+
+def kinds_tried_lines(result) -> list[str]:
+    """One line per distinct subsystem that had several kinds searched: each kind's status, ``delta_i`` and
+    seconds, and why a kind failed or was skipped.  ``result`` is the run's
+    :class:`~netbarrier.orchestration.result.RunResult`."""
+    out = []
+    for s in result.local_certificates:
+        if len(s.kinds_tried) < 2:
+            continue
+        parts = []
+        for k in s.kinds_tried:
+            bound = f"δ_i = {_up(k['delta_i'], 4)}" if k.get("delta_i") is not None else k["status"]
+            why = "" if k.get("delta_i") is not None else f" ({k.get('reason', '')})"
+            parts.append(f"{k['kind']}: {bound}, {k.get('seconds') or 0:.2f} s{why}")
+        out.append(f"{_label(s)}, approach {s.approach} (used: {s.kind}): " + "; ".join(parts))
+    return out
 
 
 MD_CERTIFICATE_COLUMNS = ("type", "approach", "kind", "instances", "status", "degree", "gamma", "psi_eff", "delta_i",
@@ -679,6 +699,10 @@ def _certificates_section(result) -> str:
             "build / solve / verify s"]
         out.append(f'<p class="note">{KINDS_NOTE}</p>' + _table(headers, table))
         out += [f'<p class="note">{_e(h)}</p>' for h in hidden]
+        tried = [line for line in kinds_tried_lines(result) if line.startswith(type_name)]
+        if tried:
+            out.append('<p class="note">Every kind searched (the smallest verified bound is used, SPEC 2.6):</p><ul>'
+                       + "".join(f"<li>{_e(t)}</li>" for t in tried) + "</ul>")
         if spsf:
             rows = []
             for s in spsf[:MAX_ROWS_PER_TYPE]:

@@ -80,7 +80,7 @@ def _tuple(values):
 _VERIFIED_KEYS = ("gamma", "psi", "rho", "psi_effective", "delta_i", "useful", "min_gram_margin", "lambda")
 _LOCAL_KEYS = ("approach", "subsystem", "status", "kind", "reason", "degree", "domain", "kappa", "build_s",
                "solve_s", "verify_s", "solver", "infeasible_condition") + _VERIFIED_KEYS + (
-               "type", "parameters", "instances")
+               "type", "parameters", "instances", "kinds_tried")
 
 
 @dataclass(frozen=True)
@@ -128,6 +128,9 @@ class LocalCertificate:
         The type's parameters of this distinct subsystem.
     instances : int
         How many instances it stands for.
+    kinds_tried : tuple of dict
+        Every local kind searched for this subsystem (SPEC 2.6): ``kind``, ``status``, ``delta_i``
+        (verified only, else None), ``seconds`` and ``reason`` (why it failed or was skipped).
     """
 
     approach: Approach
@@ -154,6 +157,7 @@ class LocalCertificate:
     delta_i: float | None = None
     useful: bool | None = None
     min_gram_margin: float | None = None
+    kinds_tried: tuple = ()
 
     @property
     def verified(self) -> bool:
@@ -161,12 +165,14 @@ class LocalCertificate:
         return self.status is CertificateStatus.VERIFIED
 
     @classmethod
-    def of(cls, type_name: str, parameters, instances: int, result) -> "LocalCertificate":
+    def of(cls, type_name: str, parameters, instances: int, result, kinds_tried=()) -> "LocalCertificate":
         """The record of a local search's ``result`` (a
-        :class:`~netbarrier.certificates.barrier.LocalBarrierResult`) for the distinct subsystem
-        ``type_name`` with ``parameters`` (pairs or a mapping) standing for ``instances`` instances."""
+        :class:`~netbarrier.certificates.barrier.LocalBarrierResult` or a grid result) for the distinct
+        subsystem ``type_name`` with ``parameters`` (pairs or a mapping) standing for ``instances``
+        instances; ``kinds_tried`` lists every kind searched (the pipeline's alternatives)."""
         entry = result.to_dict()
-        entry.update(type=type_name, parameters=dict(parameters), instances=instances)
+        tried = [{k: a[k] for k in ("kind", "status", "delta_i", "seconds", "reason")} for a in kinds_tried]
+        entry.update(type=type_name, parameters=dict(parameters), instances=instances, kinds_tried=tried)
         return cls.from_dict(_plain(entry))
 
     def to_dict(self) -> dict:
@@ -180,7 +186,8 @@ class LocalCertificate:
             out.update(gamma=self.gamma, psi=self.psi, rho=self.rho, psi_effective=self.psi_effective,
                        delta_i=self.delta_i, useful=self.useful, min_gram_margin=self.min_gram_margin)
             out["lambda"] = self.lam
-        out.update(type=self.type_name, parameters=dict(self.parameters), instances=self.instances)
+        out.update(type=self.type_name, parameters=dict(self.parameters), instances=self.instances,
+                   kinds_tried=[dict(k) for k in self.kinds_tried])
         return out
 
     @classmethod
@@ -193,7 +200,7 @@ class LocalCertificate:
                    d["solve_s"], d["verify_s"], dict(d["solver"]), d["infeasible_condition"], d["type"],
                    dict(d["parameters"]), d["instances"], d.get("gamma"), d.get("lambda"), d.get("psi"),
                    d.get("rho"), d.get("psi_effective"), d.get("delta_i"), d.get("useful"),
-                   d.get("min_gram_margin"))
+                   d.get("min_gram_margin"), tuple(dict(k) for k in d.get("kinds_tried", ())))
 
 
 _SPSF_KEYS = ("status", "reason", "epsilon", "M", "eps_phi", "mu", "varrho", "c", "pi", "phi0", "theta")
@@ -1026,7 +1033,8 @@ class RunResult:
         for rep in reports:
             guarantees += [RunGuarantee.of(rep.approach, g, witnesses.get(rep.approach)) for g in rep.guarantees]
             for type_name, params, count, r in rep.locals:
-                subsystems.append(LocalCertificate.of(type_name, params, count, r))
+                tried = [a for a in rep.alternatives if a["type"] == type_name and a["parameters"] == dict(params)]
+                subsystems.append(LocalCertificate.of(type_name, params, count, r, tried))
             for type_name, params, spsf in rep.spsf:
                 subsystems.append(EstimationErrorBound.of(type_name, params, spsf))
         monte_carlo = {Approach.parse(a, "approach"): MonteCarloSummary.of(m, contradictions.get(a, []))

@@ -160,3 +160,28 @@ def test_the_pipeline_composes_the_grid_and_names_it():
     assert g.status == "verified" and "grid bounds, SPEC 2.5" in g.theorem
     assert report.locals[0][3].options.kind == "grid"
     assert g.failure_bound == pytest.approx(report.locals[0][3].bound, rel=1e-12)
+
+
+def test_check_shows_the_grid_size_or_why_it_does_not_apply(tmp_path, capsys):
+    from netbarrier.interfaces.cli import main
+
+    path = tmp_path / "cell.toml"
+    path.write_text(scalar_case_text("0.9*x + 0.1*n", ("gaussian", 1.0), (-1.0, 1.0), [(-1.0, -0.9), (0.9, 1.0)],
+                                     (-0.3, 0.3), 10, kinds=None))
+    assert main(["check", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "cell: grid: z = (x), first partition" in out and "transition entries" in out
+    path.write_text(path.read_text().replace("0.9*x + 0.1*n", "0.9*x + 0.1*x*n"))
+    assert main(["check", str(path)]) == 0
+    assert "grid: does not apply (the noise does not enter x+ additively" in capsys.readouterr().out
+
+
+def test_an_explicit_grid_request_that_does_not_apply_exits_2_naming_the_key(tmp_path, capsys):
+    from netbarrier.interfaces.cli import main
+
+    path = tmp_path / "cell.toml"
+    path.write_text(scalar_case_text("0.9*x + 0.1*x*n", ("gaussian", 1.0), (-1.0, 1.0), [(-1.0, -0.9), (0.9, 1.0)],
+                                     (-0.3, 0.3), 10))
+    assert main(["run", str(path), "--quiet", "--no-cache"]) == 2
+    err = capsys.readouterr().err
+    assert "certificate.kinds: the grid kind does not apply to type 'cell'" in err and err.count("\n") == 1

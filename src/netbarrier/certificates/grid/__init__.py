@@ -14,12 +14,12 @@ independent check               :mod:`.validate`: exact rationals and ``arb`` ba
 """
 
 from .abstraction import Partition, abstraction, uniform_partition
-from .certify import GRID_THEOREM, GridResult, certify_grid, grid_unavailable
+from .certify import GRID_THEOREM, GridResult, certify_grid, describe_grid, grid_unavailable
 from .model import GridModel, GridUnavailable, grid_model
 from .probability import slab_probability_bounds
 from .validate import validate_grid
 from .value import IntervalRows, bellman_upper, robust_value_iteration
 
-__all__ = ["GRID_THEOREM", "GridResult", "certify_grid", "grid_unavailable", "GridModel", "GridUnavailable",
+__all__ = ["GRID_THEOREM", "GridResult", "certify_grid", "describe_grid", "grid_unavailable", "GridModel", "GridUnavailable",
            "grid_model", "Partition", "abstraction", "uniform_partition", "slab_probability_bounds",
            "validate_grid", "IntervalRows", "bellman_upper", "robust_value_iteration"]

@@ -27,7 +27,7 @@ from .probability import sqrt_bounds
 from .validate import validate_grid
 from .value import lower_value_iteration, robust_value_iteration
 
-__all__ = ["GRID_THEOREM", "MAX_DIMENSION", "IMPROVEMENT", "GridResult", "certify_grid", "grid_bound",
+__all__ = ["GRID_THEOREM", "MAX_DIMENSION", "IMPROVEMENT", "GridResult", "certify_grid", "describe_grid", "grid_bound",
            "refinement_weights", "grid_unavailable"]
 
 GRID_THEOREM = "grid, SPEC 2.5 (robust value iteration of an interval Markov chain)"
@@ -35,7 +35,7 @@ MAX_DIMENSION = 4
 """Largest grid dimension (``dim z``) tried."""
 IMPROVEMENT = 0.01
 """Refinement stops when the bound improves by less than this fraction."""
-RELEVANT = 1e-3
+RELEVANT = 1e-9
 """A slab carrying less than this share of its coordinate's largest weight is not refined."""
 
 
@@ -223,6 +223,23 @@ def _initial_partition(model, max_cells: int, horizon: int) -> Partition:
         if small or slabs.max() <= 2:
             return partition
         slabs = np.maximum(2.0, np.floor(slabs * 0.8))
+
+
+def describe_grid(sub, est, ctrl, options: CertificationOptions) -> str:
+    """One line on the grid kind for the subsystem ``sub`` with ``est`` and ``ctrl`` under ``options`` (what
+    ``netbarrier check`` prints): its coordinates, the size of the first partition and of its transition
+    matrix, the budgets, or why it does not apply."""
+    try:
+        model = grid_model(sub, est, ctrl)
+    except GridUnavailable as exc:
+        return f"grid: does not apply ({exc})"
+    if model.dimension > MAX_DIMENSION:
+        return f"grid: does not apply ({model.dimension} coordinates, at most {MAX_DIMENSION})"
+    first = _initial_partition(model, options.grid_max_cells, options.horizon)
+    return (f"grid: z = ({', '.join(model.coordinates)}), first partition {first.cells} cells "
+            f"({' x '.join(str(n) for n in first.shape)}), about {estimated_entries(model, first):.3g} transition "
+            f"entries; refined up to {options.grid_max_cells} cells, {entry_budget(options.horizon):.3g} entries "
+            f"or {options.grid_time_budget_s:g} s")
 
 
 def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int = 200_000,
