@@ -1,0 +1,141 @@
+"""Per-row, per-step truncation levels ``c_{omega,k}`` of the functional truncation (SPEC 2.4).
+
+Each counted row ``r_k = omega z_k + ...`` of an affine Gaussian closed loop is its mean part (in
+``[m_lo, m_hi]`` over ``I0`` and the bounded disturbances) plus a noise part ``N_k ~ N(0, s_k^2)``
+(:mod:`~netbarrier.certificates.tube.moments`).  The row must stay inside its limits ``[L, U]``
+(the faces of ``X`` in strict mode, one separating face per unsafe box, ``U`` for inputs).  With
+the one-sided events ``A^+_k = {N_k > c^+_k s_k}``, ``A^-_k = {N_k < -c^-_k s_k}`` and
+
+.. math::  c^+_k = (U - m_{hi}) / s_k,\\qquad c^-_k = (m_{lo} - L) / s_k ,
+
+outside their union every row stays inside its limits, so no failure occurs and
+``P(failure) <= P(∪ A)``.  These levels minimise ``sum ½ erfc(c/√2)`` subject to the mean range
+widened by ``c s`` staying inside the limits: each term decreases in its own ``c`` and the
+constraints are independent (one per row, step and side), so each level is its largest admissible
+value.  Rows that are the same random variable (same ``omega``, the x and xh rows of an exact
+estimator) are one event with the smallest of their levels.  The union is bounded by the sum, or
+by Hunter-Worsley along time (:mod:`~netbarrier.certificates.tube.orthant`).
+
+Where rows feed neighbours (the ``W'`` of the local tube), their level is also capped by the common
+``c_W`` that sets the neighbours' boxes; that is the one coupling, searched outside (one number).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...enums import DomainMode
+from ...math.intervals import round_down, round_up
+from .orthant import chain_union, orthant_lower, upper_tail
+
+__all__ = ["row_limits", "row_levels", "event_levels", "pair_terms", "union_tail"]
+
+_SHRINK = 1.0 - 1e-12
+
+
+def _x_row(groups, index, i):
+    return next(r for r, (g, j) in enumerate(zip(groups, index)) if g == "x" and j == i)
+
+
+def row_limits(sub, groups, index, mean_lo, mean_hi, var_hi, domain, input_bounds):
+    """``(L, U, strict)``, arrays of shape (T+1, q): the limits each row must keep at each step.
+
+    ``groups`` / ``index`` name each row (``"x"``, ``"xh"``, ``"y"``, ``"yh"``, ``"u"`` and the
+    coordinate); the moments choose, per unsafe box and step, the face of the box that the state
+    keeps the most standard deviations away from (``strict``: that limit must hold strictly).
+    """
+    T1, q = mean_lo.shape
+    L, U = np.full((T1, q), -np.inf), np.full((T1, q), np.inf)
+    strict = np.zeros((T1, q), dtype=bool)
+    X = sub.state_set
+    for r, (g, j) in enumerate(zip(groups, index)):
+        if g in ("x", "xh") and domain == DomainMode.STRICT:
+            L[:, r], U[:, r] = X.lower[j], X.upper[j]
+        elif g == "u" and input_bounds:
+            L[:-1, r], U[:-1, r] = sub.input_set.lower[j], sub.input_set.upper[j]
+    s = np.sqrt(var_hi)
+    xrows = [_x_row(groups, index, i) for i in range(sub.n_states)]
+    for b in sub.unsafe_set.boxes:
+        for k in range(T1):
+            best = None
+            for i, r in enumerate(xrows):
+                for above, num in ((True, mean_lo[k, r] - b.upper[i]), (False, b.lower[i] - mean_hi[k, r])):
+                    score = np.inf * np.sign(num) if s[k, r] == 0 else num / s[k, r]
+                    if num > 0 and (best is None or score > best[0]):
+                        best = (score, r, above, i)
+            if best is None:  # the mean range meets the box: fail at this step (a level below 0)
+                L[k, xrows[0]], strict[k, xrows[0]] = np.inf, True
+                continue
+            _, r, above, i = best
+            if above:
+                L[k, r] = max(L[k, r], b.upper[i])
+            else:
+                U[k, r] = min(U[k, r], b.lower[i])
+            strict[k, r] = True
+    return L, U, strict
+
+
+def row_levels(mean_lo, mean_hi, var_hi, L, U, strict):
+    """``(c_lo, c_hi, s)``: the largest admissible levels of each row and side (rounded down) and the
+    standard deviations ``s = sqrt(var_hi)`` rounded up that they multiply.
+
+    ``+inf``: no event (an infinite limit, or no noise with the mean inside); a negative level: the
+    mean range itself leaves the limit (the tube fails there).
+    """
+    s = round_up(np.sqrt(var_hi))
+
+    def level(num):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c = round_down(round_down(num / np.where(s > 0, s, 1.0)) * _SHRINK)
+        ok0 = (num > 0) | ((num == 0) & ~strict)
+        return np.where(np.isposinf(num), np.inf, np.where(s > 0, np.where(num >= 0, c, -1.0),
+                                                           np.where(ok0, np.inf, -1.0)))
+
+    return level(round_down(mean_lo - L)), level(round_down(U - mean_hi)), s
+
+
+def event_levels(c_lo, c_hi, keys):
+    """The levels per event: rows with the same ``keys`` (the same noise part) are one random variable;
+    its event on each side has the smallest of their levels.  Returns ``(levels (T+1, e), event key
+    per column)`` with the upper sides first, then the lower ones."""
+    distinct = list(dict.fromkeys(keys))
+    cols = {key: [r for r, k in enumerate(keys) if k == key] for key in distinct}
+    up = np.stack([c_hi[:, cols[key]].min(axis=1) for key in distinct], axis=1)
+    dn = np.stack([c_lo[:, cols[key]].min(axis=1) for key in distinct], axis=1)
+    first = [cols[key][0] for key in distinct]
+    return np.concatenate([up, dn], axis=1), first + first
+
+
+def pair_terms(levels, rows, var_lo, var_hi, cov_lo):
+    """``(a, b, rho, lower)`` per consecutive pair of steps (shape (T, e)) of the event columns ``levels``:
+    the standardized thresholds rounded up (``c s_up / sqrt(var_lo)``), the correlation rounded down
+    and the lower bound of ``P(A_k ∩ A_{k+1})`` (0 where a threshold is infinite or ``rho <= 0``)."""
+    vl, vh, cv = var_lo[:, rows], var_hi[:, rows], cov_lo[:, rows]
+    s_up = round_up(np.sqrt(vh))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        thr = round_up(round_up(levels * s_up) / round_down(np.sqrt(vl)))
+        denom = np.where(cv[:-1] > 0, round_up(s_up[:-1] * s_up[1:]),
+                         round_down(round_down(np.sqrt(vl[:-1])) * round_down(np.sqrt(vl[1:]))))
+        rho = round_down(cv[:-1] / denom)
+    a, b = thr[:-1], thr[1:]
+    good = np.isfinite(a) & np.isfinite(b) & (vl[:-1] > 0) & (vl[1:] > 0) & np.isfinite(rho)
+    rho = np.where(good, np.clip(rho, -1.0, 1.0), 0.0)
+    pairs = np.zeros(a.shape)
+    if good.any():
+        pairs[good] = orthant_lower(a[good], b[good], rho[good])
+    return a, b, rho, pairs
+
+
+def union_tail(levels, rows, var_lo, var_hi, cov_lo, hunter_worsley=True) -> tuple[float, float]:
+    """``(sum of the tails, union bound)`` of the one-sided events ``levels`` (shape (T+1, e); column ``j``
+    is a side of row ``rows[j]`` of the moments ``var_lo``, ``var_hi``, ``cov_lo``).
+
+    The union bound is Hunter-Worsley along each column's steps (``k``, ``k+1``) with the pair
+    terms of :func:`pair_terms`; without ``hunter_worsley`` it is the sum.
+    """
+    tails = upper_tail(levels)
+    plain = float(round_up(np.sum(tails) * (1 + 1e-15 * max(1, tails.size))))
+    if not hunter_worsley or levels.shape[0] < 2:
+        return plain, plain
+    pairs = pair_terms(levels, rows, var_lo, var_hi, cov_lo)[3]
+    return plain, chain_union(tails.ravel(), pairs.ravel())

@@ -1,0 +1,222 @@
+"""Means and noise moments of the row functionals of an affine Gaussian system (SPEC 2.4, functional truncation).
+
+An :class:`AffineGaussian` is ``z+ = A z + B v + c`` with rows ``r_k = omega z_k + direct v_k + const``,
+``z_0`` in a product of polygons and ``v`` in a box whose Gaussian columns are independent
+``N(0, sigma_j^2)`` samples at each step.  Each row splits exactly into a mean part (a function of
+``z_0`` and the bounded columns) and a noise part
+
+.. math::  N_k = \\sum_{i<k} g_i \\xi_{k-1-i},\\qquad g_i = \\omega A^i B_{\\mathrm{gauss}},\\qquad
+           s_k^2 = \\sum_{i<k} \\sum_j g_{ij}^2 \\sigma_j^2,\\qquad
+           \\operatorname{Cov}(N_k, N_{k+1}) = \\sum_{i<k} \\sum_j g_{ij} g_{i+1,j} \\sigma_j^2 .
+
+:func:`float_moments` bounds the mean range (support functions over ``z_0`` and the box), ``s_k^2``
+from both sides and the consecutive covariances from below, in outward-rounded interval floats (the
+row recurrence ``omega A^k``); :func:`exact_moments` recomputes them in exact rationals (validation).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from fractions import Fraction
+
+import numpy as np
+
+from ...errors import ModelError
+from ...math.intervals import (enclose_rationals, interval_add, interval_matmul, interval_multiply, interval_sum,
+    round_down, round_up)
+
+__all__ = ["AffineGaussian", "Moments", "float_moments", "exact_moments", "SCALE_LOW"]
+
+SCALE_LOW = 1.0 - 1e-14
+"""``sigma_j >= SCALE_LOW * scale_j``: the scales are square roots rounded up by a few ulps at most."""
+
+
+@dataclass(frozen=True, eq=False)
+class AffineGaussian:
+    """An affine system with Gaussian and bounded disturbances, and the rows whose ranges matter.
+
+    Attributes
+    ----------
+    A, B, c : object ndarrays of Fraction, shapes (m, m), (m, d), (m,)
+        ``z+ = A z + B v + c``.
+    omega, direct, const : object ndarrays of Fraction, shapes (q, m), (q, d), (q,)
+        Row ``r`` at step ``k`` is ``omega[r] z_k + direct[r] v_k + const[r]``.
+    polygons : tuple of (tuple of int, tuple of tuple of Fraction)
+        ``z_0`` lies in the product over the polygons of the convex hull of the vertices of each
+        (over its coordinates); every coordinate belongs to exactly one polygon.
+    box : tuple of (Fraction, Fraction)
+        Per column of ``v``: its range (bounded columns; the Gaussian ones are ignored).
+    gauss : tuple of int
+        The Gaussian columns of ``v``: independent over columns and steps, ``N(0, sigma^2)``.
+    scales : tuple of float
+        Upper bounds of their standard deviations, ``SCALE_LOW * scale <= sigma <= scale``.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    c: np.ndarray
+    omega: np.ndarray
+    direct: np.ndarray
+    const: np.ndarray
+    polygons: tuple
+    box: tuple
+    gauss: tuple
+    scales: tuple
+
+    def __post_init__(self):
+        if self.gauss and any(q != 0 for q in self.direct[:, list(self.gauss)].flat):
+            raise ModelError("a row depends directly on a Gaussian noise sample; the functional truncation "
+                             "needs rows whose noise enters through the state")
+
+    @property
+    def bounded(self) -> list:
+        """The bounded (non-Gaussian) columns of ``v``."""
+        g = set(self.gauss)
+        return [j for j in range(self.B.shape[1]) if j not in g]
+
+
+@dataclass
+class Moments:
+    """Per step ``k = 0..T`` and row: the mean range ``[mean_lo, mean_hi]``, ``var_lo <= s_k^2 <= var_hi``
+    and ``cov_lo <= Cov(N_k, N_{k+1})`` (``cov_lo[T] = 0``), arrays of shape (T+1, q)."""
+
+    mean_lo: np.ndarray
+    mean_hi: np.ndarray
+    var_lo: np.ndarray
+    var_hi: np.ndarray
+    cov_lo: np.ndarray
+
+
+def _box_floats(model: AffineGaussian):
+    cols = model.bounded
+    lo = np.array([float(round_down(float(model.box[j][0]))) if Fraction(float(model.box[j][0])) > model.box[j][0]
+                   else float(model.box[j][0]) for j in cols])
+    hi = np.array([float(round_up(float(model.box[j][1]))) if Fraction(float(model.box[j][1])) < model.box[j][1]
+                   else float(model.box[j][1]) for j in cols])
+    return cols, lo, hi
+
+
+def _support(Wlo, Whi, verts):
+    """Interval bounds of ``max / min`` over the polygons of ``W z_0`` (outward rounded)."""
+    q = Wlo.shape[0]
+    hlo, hhi = np.zeros(q), np.zeros(q)
+    for coords, (vlo, vhi) in verts:
+        slo, shi = np.zeros((q, vlo.shape[0])), np.zeros((q, vlo.shape[0]))
+        for t, j in enumerate(coords):
+            plo, phi = interval_multiply(Wlo[:, j:j + 1], Whi[:, j:j + 1], vlo[None, :, t], vhi[None, :, t])
+            slo, shi = interval_add(slo, shi, plo, phi)
+        hlo, hhi = interval_add(hlo, hhi, slo.min(axis=1), shi.max(axis=1))
+    return hlo, hhi
+
+
+def float_moments(model: AffineGaussian, T: int) -> Moments:
+    """The :class:`Moments` of every row of ``model`` over ``k = 0..T`` in outward-rounded floats.
+
+    The mean range is the exact support function (vertices of each polygon, ends of each bounded
+    column) evaluated in interval arithmetic; ``s_k^2`` and the covariances accumulate
+    ``g_i = omega A^i B_gauss`` with ``sigma^2`` in ``[(SCALE_LOW scale)^2, scale^2]``.
+    """
+    Alo, Ahi = enclose_rationals(model.A)
+    Blo, Bhi = enclose_rationals(model.B)
+    clo, chi = enclose_rationals(model.c)
+    Wlo, Whi = enclose_rationals(model.omega)
+    q = Wlo.shape[0]
+    cols, Vlo, Vhi = _box_floats(model)
+    gauss = list(model.gauss)
+    sc_hi = round_up(np.asarray(model.scales, float) ** 2)
+    sc_lo = round_down((np.asarray(model.scales, float) * SCALE_LOW) ** 2)
+    Dlo, Dhi = enclose_rationals(model.direct[:, cols]) if cols else (np.zeros((q, 0)), np.zeros((q, 0)))
+    plo, phi = interval_multiply(Dlo, Dhi, Vlo[None, :], Vhi[None, :])
+    dlo, dhi = interval_sum(plo, phi, axis=1) if cols else (np.zeros(q), np.zeros(q))
+    k0lo, k0hi = enclose_rationals(model.const)
+    direct_lo, direct_hi = interval_add(dlo, dhi, k0lo, k0hi)
+    verts = [(coords, enclose_rationals([list(v) for v in vs])) for coords, vs in model.polygons]
+    Slo, Shi = np.zeros(q), np.zeros(q)
+    vlo, vhi, cvlo = np.zeros(q), np.zeros(q), np.zeros(q)
+    out = Moments(*(np.zeros((T + 1, q)) for _ in range(5)))
+    prev = None
+    for k in range(T + 1):
+        hlo, hhi = _support(Wlo, Whi, verts)
+        tlo, thi = interval_add(hlo, hhi, Slo, Shi)
+        out.mean_lo[k], out.mean_hi[k] = interval_add(tlo, thi, direct_lo, direct_hi)
+        out.var_lo[k], out.var_hi[k] = vlo, vhi
+        if k == T:
+            break
+        glo, ghi = interval_matmul(Wlo, Whi, Blo, Bhi)
+        if cols:
+            plo, phi = interval_multiply(glo[:, cols], ghi[:, cols], Vlo[None, :], Vhi[None, :])
+            a, b = interval_sum(plo, phi, axis=1)
+            Slo, Shi = interval_add(Slo, Shi, a, b)
+        if gauss:
+            gl, gh = glo[:, gauss], ghi[:, gauss]
+            sq_hi = round_up(np.maximum(gl ** 2, gh ** 2) * sc_hi[None, :])
+            mig = np.where((gl <= 0) & (gh >= 0), 0.0, np.minimum(np.abs(gl), np.abs(gh)))
+            sq_lo = round_down(round_down(mig ** 2) * sc_lo[None, :])
+            vlo = interval_sum(sq_lo, sq_lo, axis=1)[0] + vlo
+            vlo = round_down(vlo)
+            vhi = round_up(interval_sum(sq_hi, sq_hi, axis=1)[1] + vhi)
+            if prev is not None:
+                pl, ph = interval_multiply(prev[0], prev[1], gl, gh)
+                pl, ph = interval_multiply(pl, ph, sc_lo[None, :], sc_hi[None, :])
+                a, _ = interval_sum(pl, ph, axis=1)
+                cvlo = round_down(cvlo + a)
+            out.cov_lo[k] = cvlo
+            prev = (gl, gh)
+        cclo, cchi = interval_matmul(Wlo, Whi, clo[:, None], chi[:, None])
+        Slo, Shi = interval_add(Slo, Shi, cclo[:, 0], cchi[:, 0])
+        Wlo, Whi = interval_matmul(Wlo, Whi, Alo, Ahi)
+    return out
+
+
+def exact_moments(model: AffineGaussian, T: int) -> dict:
+    """The moments of :func:`float_moments` in exact rationals, for validation.
+
+    Returns ``{"mean_lo", "mean_hi", "g2", "gg"}``, lists over ``k = 0..T`` of lists over the rows:
+    the exact mean range, ``sum_{i<k} sum_j g_ij^2 scale_j^2`` and
+    ``sum_{i<k} sum_j g_ij g_{i+1,j} scale_j^2`` with ``scale_j`` as exact rationals (the true values
+    use ``sigma_j^2`` in ``[(SCALE_LOW scale_j)^2, scale_j^2]``).
+    """
+    W = model.omega.copy()
+    q = W.shape[0]
+    cols, gauss = model.bounded, list(model.gauss)
+    s2 = [Fraction(float(s)) ** 2 for s in model.scales]
+    direct = [model.const[r] + sum((min(model.direct[r, j] * model.box[j][0], model.direct[r, j] * model.box[j][1])
+                                    for j in cols), Fraction(0)) for r in range(q)]
+    direct_hi = [model.const[r] + sum((max(model.direct[r, j] * model.box[j][0], model.direct[r, j] * model.box[j][1])
+                                       for j in cols), Fraction(0)) for r in range(q)]
+    S_lo, S_hi = [Fraction(0)] * q, [Fraction(0)] * q
+    g2, gg = [Fraction(0)] * q, [Fraction(0)] * q
+    out = {"mean_lo": [], "mean_hi": [], "g2": [], "gg": []}
+    prev = None
+    for k in range(T + 1):
+        lo, hi = [], []
+        for r in range(q):
+            s_lo = s_hi = Fraction(0)
+            for coords, vs in model.polygons:
+                vals = [sum((W[r, j] * v[t] for t, j in enumerate(coords)), Fraction(0)) for v in vs]
+                s_lo, s_hi = s_lo + min(vals), s_hi + max(vals)
+            lo.append(s_lo + S_lo[r] + direct[r])
+            hi.append(s_hi + S_hi[r] + direct_hi[r])
+        out["mean_lo"].append(lo)
+        out["mean_hi"].append(hi)
+        out["g2"].append(list(g2))
+        if k == T:
+            out["gg"].append([Fraction(0)] * q)
+            break
+        g = W.dot(model.B)
+        for r in range(q):
+            for j in cols:
+                a, b = g[r, j] * model.box[j][0], g[r, j] * model.box[j][1]
+                S_lo[r] += min(a, b)
+                S_hi[r] += max(a, b)
+            g2[r] += sum((g[r, j] ** 2 * s2[t] for t, j in enumerate(gauss)), Fraction(0))
+            if prev is not None:
+                gg[r] += sum((prev[r, j] * g[r, j] * s2[t] for t, j in enumerate(gauss)), Fraction(0))
+        out["gg"].append(list(gg))
+        prev = g
+        cw = W.dot(model.c)
+        for r in range(q):
+            S_lo[r] += cw[r]
+            S_hi[r] += cw[r]
+        W = W.dot(model.A)
+    return out

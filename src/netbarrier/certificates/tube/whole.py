@@ -1,0 +1,450 @@
+"""The network tube (SPEC 2.4, last paragraph): the whole closed-loop network as one affine Gaussian system.
+
+When every closed loop is affine and every noise Gaussian or bounded, the network's closed loop is
+itself affine: each internal input ``w_i`` (and ``wh_i``) is the source's ``h1(x_j)`` (and
+``h1(xh_j)``), an affine function of the network state, or its unfed value.  Every row of every
+instance is then its mean part (over the product of the instances' ``I0`` and the bounded noises)
+plus a Gaussian noise part whose variance comes from the network's impulse responses.  No ``W'``
+box is needed, so strong coupling works.  With per-row levels
+(:mod:`~netbarrier.certificates.tube.levels`) and Hunter-Worsley along time
+(:mod:`~netbarrier.certificates.tube.orthant`),
+
+.. math::  P(\\exists i:\\ \\text{failure}_i \\text{ within } T) \\le \\sum_i P\\Big(\\bigcup_{\\omega, k, \\pm}
+           A^{\\pm}_{i,\\omega,k}\\Big)
+
+(the union over instances by the sum).  **Structure.**  A row of instance ``i`` up to step ``T``
+depends only on the instances within ``T + 1`` edges upstream (``h1`` reads the state, so every
+edge delays by a step; the input row reads ``wh`` at the same step, hence ``T + 1``): its *cone*.
+The cone is cut there and the cut inputs are kept as columns whose coefficients in ``i``'s rows
+are checked to be exactly zero up to ``T`` (a structural-zero pattern, then exact rationals in
+the validation), so the cut drops nothing.  Instances whose cones are the same labelled graph
+(same types, same wiring, found by a canonical breadth-first walk) have identically distributed
+rows: one computation per distinct cone, times its count.  A chain of ``N`` identical vehicles has
+``T + 3`` distinct cones whatever ``N``; a ring with ``N > T + 1`` one.
+
+Validation (required for ``verified``): each distinct cone's mean ranges, variances and
+covariances are recomputed in exact rationals and must lie inside the float ones, the cut
+columns' coefficients are exactly zero, and every tail and pair term is recomputed in ball
+arithmetic (python-flint ``arb``): the float tails must lie above, the pair lower bounds below.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from fractions import Fraction
+
+import numpy as np
+
+from ...enums import DomainMode
+from ...errors import ModelError
+from ...theory.bounds import Bound
+from ...validate.verify import CertificateStatus
+from .affine import affine_rows, affine_system
+from .compute import _polygons, check_tube_arguments
+from .conditions import format_number
+from .levels import event_levels, row_levels, row_limits, union_tail
+from .loop import closed_loop
+from .moments import SCALE_LOW, AffineGaussian, exact_moments, float_moments
+from .orthant import orthant_lower_arb, upper_tail, upper_tail_arb
+
+__all__ = ["WholeTubeResult", "certify_whole_network_tube", "cone_classes"]
+
+_FED, _UNFED, _CUT = "fed", "unfed", "cut"
+
+
+@dataclass(frozen=True, eq=False)
+class WholeTubeResult:
+    """The network tube of the whole network as one affine Gaussian system (see the module).
+
+    Attributes
+    ----------
+    status, reason
+        Verified only if every distinct cone passes and validates.
+    horizon, domain, input_bounds
+        ``T``, the domain mode and whether inputs must stay in ``U``.
+    truncation : str
+        ``"network"`` (per-row levels over the whole network's rows).
+    classes : tuple of dict
+        Per distinct cone: ``count``, ``representative``, ``cone`` (instances), ``sum`` (the tail sum),
+        ``union`` (Hunter-Worsley), ``events``, ``min_level``.
+    timings : dict
+        Seconds per phase.
+    """
+
+    status: CertificateStatus
+    reason: str
+    horizon: int
+    domain: str
+    input_bounds: bool
+    truncation: str = "network"
+    classes: tuple = ()
+    hunter_worsley: bool = True
+    timings: dict = field(default_factory=dict)
+    validation: dict = field(default_factory=dict)
+
+    @property
+    def verified(self) -> bool:
+        """Whether every distinct cone passed and validated."""
+        return self.status is CertificateStatus.VERIFIED
+
+    @property
+    def plain_delta(self) -> float:
+        """``sum_i`` of each instance's tail sum (without Hunter-Worsley), verified only."""
+        return self._total("sum")
+
+    @property
+    def delta(self) -> float:
+        """``sum_i P(∪ events of i)`` (Hunter-Worsley when enabled), verified only (else ModelError)."""
+        return self._total("union" if self.hunter_worsley else "sum")
+
+    def _total(self, key):
+        if not self.verified:
+            raise ModelError(f"no bound: the network tube is {self.status.value} ({self.reason})")
+        total = sum(c["count"] * c[key] for c in self.classes)
+        return float(min(1.0, np.nextafter(total * (1 + 1e-15 * len(self.classes)), np.inf)))
+
+    def bound(self) -> Bound:
+        """The verified bound as a labelled :class:`~netbarrier.theory.bounds.Bound`."""
+        value = self.delta
+        event = "some subsystem enters its unsafe set" + (" or a state or estimate leaves its set"
+                                                          if self.domain == DomainMode.STRICT else "") + " within T"
+        return Bound(value, "tube, SPEC 2.4 (the network as one affine system)",
+                     "sum_i [sum_k erfc(c_k/sqrt 2)/2 - sum_k P(A_k ∩ A_k+1)] (per-row levels, Hunter-Worsley)",
+                     event, {"horizon": self.horizon, "classes": len(self.classes)}, value)
+
+    def to_dict(self) -> dict:
+        """JSON-ready dictionary: status, δ (verified only), the classes and the timings."""
+        return {"status": self.status.value, "reason": self.reason, "kind": "tube", "truncation": self.truncation,
+                "horizon": self.horizon, "domain": self.domain, "input_bounds": self.input_bounds,
+                "delta": self.delta if self.verified else None,
+                "delta_sum": self.plain_delta if self.verified else None,
+                "classes": [dict(c) for c in self.classes], "validation": dict(self.validation),
+                "timings": dict(self.timings)}
+
+
+# ------------------------------------------------------------------ cones
+def _incoming(network):
+    inc = {k: {} for k in range(len(network))}
+    for e in network.edges:
+        inc[network.index(e.target)][e.input] = (network.index(e.source), e.output)
+    return inc
+
+
+def _cone(network, inc, classes, rep, depth):
+    """The instances within ``depth`` edges upstream of ``rep`` (breadth first, inputs in order) and the
+    cone's canonical signature: per node its class and per input ``fed`` (local source, output),
+    ``unfed`` or ``cut``."""
+    order, local, dist = [rep], {rep: 0}, {rep: 0}
+    sig = []
+    i = 0
+    while i < len(order):
+        node = order[i]
+        p = len(network.instances[node].subsystem.internal_inputs)
+        ins = []
+        for j in range(p):
+            if j not in inc[node]:
+                ins.append((_UNFED,))
+                continue
+            src, o = inc[node][j]
+            if src not in local:
+                if dist[node] >= depth:
+                    ins.append((_CUT,))
+                    continue
+                local[src] = len(order)
+                dist[src] = dist[node] + 1
+                order.append(src)
+            ins.append((_FED, local[src], o))
+        sig.append((int(classes[node]), tuple(ins)))
+        i += 1
+    return order, tuple(sig)
+
+
+def cone_classes(network, depth):
+    """``{signature: [positions]}``: the instances grouped by the canonical signature of their cone of
+    ``depth`` edges (same signature: the same labelled graph, so identically distributed rows)."""
+    classes = network.wiring().classes
+    inc = _incoming(network)
+    out = {}
+    for k in range(len(network)):
+        _, sig = _cone(network, inc, classes, k, depth)
+        out.setdefault(sig, []).append(k)
+    return out, inc
+
+
+# ------------------------------------------------------------------ assembly
+@dataclass(frozen=True, eq=False)
+class _Type:
+    cl: object
+    A: np.ndarray
+    B: np.ndarray
+    c: np.ndarray
+    rows: list
+    polygons: list
+    outputs: list  # per output: (omega over z, const)
+    est_outputs: list
+
+
+def _linear_in_z(q, nz):
+    coef, const = q.linear()
+    if any(x != 0 for x in coef[nz:]):
+        raise ModelError("an internal output depends on a disturbance; the network tube needs h1(x)")
+    return np.array(coef[:nz], dtype=object), const
+
+
+def _type_data(inst):
+    cl = closed_loop(inst.subsystem, inst.estimator, inst.controller)
+    if not cl.affine:
+        raise ModelError(f"the closed loop of {inst.subsystem.name!r} is not affine; the network tube needs "
+                         f"affine closed loops")
+    A, B, c = affine_system(cl)
+    nz, d = 2 * cl.n, cl.n_disturbances
+    return _Type(cl, np.array(A, dtype=object).reshape(nz, nz), np.array(B, dtype=object).reshape(nz, d),
+                 np.array(c, dtype=object), affine_rows(cl), _polygons(inst.subsystem, cl.exact_estimate),
+                 [_linear_in_z(q, nz) for q in cl.outputs], [_linear_in_z(q, nz) for q in cl.est_outputs])
+
+
+class _Assembly:
+    """Builds the cone's affine system: offsets of each node's ``z`` and the extra columns of ``v``."""
+
+    def __init__(self, network, types, order, sig):
+        self.network, self.types, self.order, self.sig = network, types, order, sig
+        self.tds = [types[s[0]] for s in sig]
+        self.off = np.concatenate([[0], np.cumsum([2 * td.cl.n for td in self.tds])]).astype(int)
+        self.m = int(self.off[-1])
+        self.cols, self.box, self.gauss, self.scales, self.cut = {}, [], [], [], []
+        for t, td in enumerate(self.tds):
+            p = td.cl.p
+            for j in range(2 * p):
+                if sig[t][1][j % p][0] == _CUT:
+                    W = network.instances[order[t]].subsystem.internal_input_set
+                    self._column(t, j, (Fraction(float(W.lower[j % p])), Fraction(float(W.upper[j % p]))))
+                    self.cut.append(self.cols[t, j])
+            for i, comp in enumerate(td.cl.components):
+                if comp.gaussian:
+                    self.gauss.append(len(self.box))
+                    self.scales.append(comp.scale)
+                    self._column(t, 2 * p + i, (Fraction(0), Fraction(0)))
+                else:
+                    self._column(t, 2 * p + i, (Fraction(comp.lower), Fraction(comp.upper)))
+
+    def _column(self, t, j, box):
+        self.cols[t, j] = len(self.box)
+        self.box.append(box)
+
+    def substitute(self, t, j, coef, z_row, v_row, const):
+        """Adds ``coef * v_j`` of node ``t`` to a row (``z_row``, ``v_row`` arrays; returns the new const)."""
+        td = self.tds[t]
+        p = td.cl.p
+        if j >= 2 * p or self.sig[t][1][j % p][0] == _CUT:
+            v_row[self.cols[t, j]] += coef
+            return const
+        kind = self.sig[t][1][j % p]
+        if kind[0] == _UNFED:
+            w0 = self.network.instances[self.order[t]].subsystem.unfed_values[j % p]
+            return const + coef * Fraction(float(w0))
+        src, o = kind[1], kind[2]
+        omega, c0 = (self.tds[src].outputs if j < p else self.tds[src].est_outputs)[o]
+        z_row[self.off[src]:self.off[src + 1]] += coef * omega
+        return const + coef * c0
+
+    def system(self, rep_rows):
+        m, d = self.m, len(self.box)
+        zero = Fraction(0)
+        A = np.full((m, m), zero, dtype=object)
+        B = np.full((m, d), zero, dtype=object)
+        c = np.full(m, zero, dtype=object)
+        for t, td in enumerate(self.tds):
+            sl = slice(self.off[t], self.off[t + 1])
+            A[sl, sl] = td.A
+            for r in range(2 * td.cl.n):
+                i = self.off[t] + r
+                c[i] = td.c[r]
+                for j in range(td.B.shape[1]):
+                    if td.B[r, j] != 0:
+                        c[i] = self.substitute(t, j, td.B[r, j], A[i], B[i], c[i])
+        q = len(rep_rows)
+        omega = np.full((q, m), zero, dtype=object)
+        direct = np.full((q, d), zero, dtype=object)
+        const = np.full(q, zero, dtype=object)
+        td = self.tds[0]
+        for r, row in enumerate(rep_rows):
+            omega[r, :2 * td.cl.n] = np.array(row[2], dtype=object)
+            k0 = row[4]
+            for j, coef in enumerate(row[3]):
+                if coef != 0:
+                    k0 = self.substitute(0, j, coef, omega[r], direct[r], k0)
+            const[r] = k0
+        polys = []
+        for t, td_ in enumerate(self.tds):
+            n = td_.cl.n
+            for j, verts in enumerate(td_.polygons):
+                polys.append(((int(self.off[t] + j), int(self.off[t] + n + j)), tuple(tuple(v) for v in verts)))
+        return AffineGaussian(A, B, c, omega, direct, const, tuple(polys), tuple(self.box), tuple(self.gauss),
+                              tuple(self.scales))
+
+
+def _cut_reaches(model, cut, T):
+    """Whether a cut column can reach a row within ``T`` steps (a superset of the exact nonzeros)."""
+    if not cut:
+        return False
+    a = np.array([[x != 0 for x in row] for row in model.A], dtype=bool).astype(np.int64)
+    b = np.array([[model.B[i, j] != 0 for j in cut] for i in range(model.B.shape[0])], dtype=bool).astype(np.int64)
+    w = np.array([[x != 0 for x in row] for row in model.omega], dtype=bool).astype(np.int64)
+    if any(model.direct[r, j] != 0 for r in range(model.direct.shape[0]) for j in cut):
+        return True
+    for _ in range(T):
+        if (w @ b).any():
+            return True
+        w = ((w @ a) > 0).astype(np.int64)
+    return False
+
+
+# ------------------------------------------------------------------ one cone
+def _row_keys(td, rows):
+    n = td.cl.n
+    keys = []
+    for row in rows:
+        omega = row[2]
+        keys.append(tuple(a + b for a, b in zip(omega[:n], omega[n:])) if td.cl.exact_estimate else tuple(omega))
+    return keys
+
+
+def _counted(rows, domain, input_bounds):
+    groups = ("x", "xh") if domain == DomainMode.STRICT else ("x",)
+    return [row for row in rows if row[0] in groups or (row[0] == "u" and input_bounds)]
+
+
+def _failure(sub, rows, c_lo, c_hi):
+    k, r = np.argwhere((c_lo < 0) | (c_hi < 0))[0]
+    side = "lower" if c_lo[k, r] < 0 else "upper"
+    g, j = rows[r][0], rows[r][1]
+    return f"step {k}: the mean range of row {g}[{j}] of {sub.name!r} already crosses its {side} limit"
+
+
+def _solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsley):
+    asm = _Assembly(network, types, order, sig)
+    td = asm.tds[0]
+    rows = _counted(td.rows, domain, input_bounds)
+    model = asm.system(rows)
+    if _cut_reaches(model, asm.cut, T):
+        raise ModelError("internal error: an input cut from the cone reaches its rows within T")
+    mom = float_moments(model, T)
+    sub = network.instances[order[0]].subsystem
+    groups, index = [r[0] for r in rows], [r[1] for r in rows]
+    L, U, strict = row_limits(sub, groups, index, mom.mean_lo, mom.mean_hi, mom.var_hi, domain, input_bounds)
+    c_lo, c_hi, s = row_levels(mom.mean_lo, mom.mean_hi, mom.var_hi, L, U, strict)
+    info = {"representative": network.instances[order[0]].name, "cone": len(order)}
+    if (c_lo < 0).any() or (c_hi < 0).any():
+        return model, mom, None, {**info, "failure": _failure(sub, rows, c_lo, c_hi)}
+    levels, cols = event_levels(c_lo, c_hi, _row_keys(td, rows))
+    plain, union = union_tail(levels, cols, mom.var_lo, mom.var_hi, mom.cov_lo, hunter_worsley)
+    finite = levels[np.isfinite(levels)]
+    info.update({"sum": plain, "union": union, "events": int(finite.size),
+                 "min_level": float(finite.min()) if finite.size else None})
+    return model, mom, (levels, cols), info
+
+
+# ------------------------------------------------------------------ validation
+def _validate_cone(model, mom, events, T):
+    """Problems found by the exact recomputation of the moments and the arb recomputation of the tails."""
+    ex = exact_moments(model, T)
+    problems = []
+    low2 = Fraction(SCALE_LOW) ** 2
+    for k in range(T + 1):
+        for r in range(model.omega.shape[0]):
+            if Fraction(float(mom.mean_lo[k, r])) > ex["mean_lo"][k][r] or \
+                    Fraction(float(mom.mean_hi[k, r])) < ex["mean_hi"][k][r]:
+                problems.append(f"mean range of row {r} at step {k}")
+            g2, gg = ex["g2"][k][r], ex["gg"][k][r]
+            if Fraction(float(mom.var_hi[k, r])) < g2 or Fraction(float(mom.var_lo[k, r])) > g2 * low2:
+                problems.append(f"variance of row {r} at step {k}")
+            if Fraction(float(mom.cov_lo[k, r])) > min(gg, gg * low2):
+                problems.append(f"covariance of row {r} at steps {k}, {k + 1}")
+    levels, cols = events
+    tails = upper_tail(levels)
+    for (k, e), c in np.ndenumerate(levels):
+        if np.isfinite(c) and upper_tail_arb(float(c)) > tails[k, e]:
+            problems.append(f"tail at level {c} (arb)")
+    return problems
+
+
+def _validate_pairs(levels, cols, mom):
+    """The pair terms recomputed in arb on the same cells: each float lower bound must not exceed arb's."""
+    from .levels import pair_terms
+
+    a, b, rho, pairs = pair_terms(levels, cols, mom.var_lo, mom.var_hi, mom.cov_lo)
+    bad = []
+    for idx in zip(*np.nonzero(pairs > 0)):
+        if pairs[idx] > orthant_lower_arb(float(a[idx]), float(b[idx]), float(rho[idx])):
+            bad.append(f"pair term at {idx} exceeds its arb lower bound")
+    return bad
+
+
+# ------------------------------------------------------------------ entry point
+def certify_whole_network_tube(network, horizon: int, domain: str = "strict", input_bounds: bool = False,
+                               hunter_worsley: bool = True, validate: bool = True) -> WholeTubeResult:
+    """The network tube: the whole network's closed loop as one affine Gaussian system (see the module).
+
+    Parameters
+    ----------
+    network : Network
+        Affine closed loops, Gaussian or bounded noise, a controller on every instance with inputs.
+    horizon : int
+        ``T``.
+    domain : {"strict", "assumed"}
+        Strict also counts the exits of ``x`` and ``xh`` from ``X``.
+    input_bounds : bool
+        Also count the inputs leaving ``U`` (``k < T``).
+    hunter_worsley : bool
+        The union over time by Hunter-Worsley (default) instead of the sum.
+    validate : bool
+        Run the independent validation (required for ``verified``).
+
+    Returns
+    -------
+    WholeTubeResult
+        ``verified`` with ``delta = sum_i P(∪ events of i)``, or ``unverified`` with the failing row.
+        A model it does not apply to (a polynomial closed loop, a moment-table noise) raises
+        :class:`~netbarrier.errors.ModelError` (the caller skips the kind with that reason).
+    """
+    T = check_tube_arguments(horizon, domain, 1)
+    start = time.perf_counter()
+    wiring = network.wiring()
+    types = {}
+    for cls, rep in enumerate(wiring.representatives):
+        types[cls] = _type_data(network.instances[int(rep)])
+    groups, inc = cone_classes(network, T + 1)
+    classes, problems, failure = [], [], None
+    setup_s = time.perf_counter() - start
+    validation_s = 0.0
+    for sig, members in groups.items():
+        order, _ = _cone(network, inc, wiring.classes, members[0], T + 1)
+        model, mom, events, info = _solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsley)
+        info["count"] = len(members)
+        classes.append(info)
+        if events is None:
+            failure = failure or info["failure"]
+            continue
+        if validate:
+            t0 = time.perf_counter()
+            problems += _validate_cone(model, mom, events, T)
+            if hunter_worsley:
+                problems += _validate_pairs(events[0], events[1], mom)
+            validation_s += time.perf_counter() - t0
+    timings = {"setup": setup_s, "validation": validation_s, "total": time.perf_counter() - start}
+    if failure:
+        return WholeTubeResult(CertificateStatus.UNVERIFIED, f"unverified: {failure}", T, domain, bool(input_bounds),
+                               classes=tuple(classes), hunter_worsley=hunter_worsley, timings=timings)
+    if problems or not validate:
+        why = ("validation failed (a bug): " + "; ".join(problems[:3])) if problems else "not validated"
+        return WholeTubeResult(CertificateStatus.UNVERIFIED, why, T, domain, bool(input_bounds), classes=tuple(classes),
+                               hunter_worsley=hunter_worsley, timings=timings)
+    res = WholeTubeResult(CertificateStatus.VERIFIED, "", T, domain, bool(input_bounds), classes=tuple(classes),
+                          hunter_worsley=hunter_worsley, timings=timings,
+                          validation={"exact_moments": True, "arb_tails": True, "cones": len(classes)})
+    reason = (f"the network as one affine system: {len(classes)} distinct cones of {len(network)} instances, "
+              f"per-row levels (smallest {format_number(min(c['min_level'] for c in classes if c['min_level'] is not None) if any(c['min_level'] is not None for c in classes) else float('inf'))}), "
+              f"{'Hunter-Worsley' if hunter_worsley else 'the sum'} over time; exact moments and arb tails validated")
+    object.__setattr__(res, "reason", reason)
+    return res
