@@ -261,26 +261,19 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
 
 
 def network_tube(network, horizon: int, opts):
-    """Tube certificates of the whole network (SPEC 2.4, :mod:`netbarrier.certificates.tube`): the functional
-    truncation where the closed loops are affine with Gaussian noise, per-sample boxes otherwise.
+    """Tube certificates of the whole network (SPEC 2.4, :mod:`netbarrier.certificates.tube`): the local tubes
+    (functional truncation where the closed loops are affine with Gaussian noise, per-sample boxes
+    otherwise) and the network tube (the whole network as one affine system), the smaller validated
+    bound wins (:func:`~netbarrier.certificates.tube.best_network_tube`).
 
     ``network`` carries the controllers, ``horizon`` is T and ``opts`` the
     :class:`~netbarrier.options.CertificationOptions` whose domain mode and input conditions apply.
     A model the kind does not apply to (a moment-table noise has no tail formula) gets an
     ``unavailable`` result whose one-line reason says why: the kind is skipped, not a crash.
     """
-    from ..errors import ModelError
-    from ..certificates.tube import certify_network_tubes, unavailable_network_tube
+    from ..certificates.tube import best_network_tube
 
-    try:
-        return certify_network_tubes(network, horizon, opts.domain, opts.input_bounds, truncation="functional")
-    except ModelError:  # not affine (or not Gaussian): SPEC 2.4's per-sample truncation
-        pass
-    try:
-        return certify_network_tubes(network, horizon, opts.domain, opts.input_bounds, truncation="box")
-    except ModelError as exc:
-        return unavailable_network_tube(horizon, opts.domain, f"skipped, the tube kind does not apply to this "
-                                                              f"model: {exc}")
+    return best_network_tube(network, horizon, opts.domain, opts.input_bounds)
 
 
 def _best_of(sound: Guarantee, tube, event) -> Guarantee:

@@ -60,10 +60,13 @@ from .search import certify_tube
 from .truncation import (MAX_RADIUS, NoiseComponent, functional_tail_bound, gaussian_tail, noise_components,
     tail_bound)
 from .validate import validate_tube
+from .whole import WholeTubeResult, certify_whole_network_tube
+from .best import best_network_tube
 
 __all__ = [
     "MAX_CELLS", "MAX_RADIUS", "TubeResult", "NetworkTubeResult", "ClosedLoop", "NoiseComponent",
     "closed_loop", "noise_components", "gaussian_tail", "tail_bound", "functional_tail_bound", "compute_tube",
     "validate_tube",
-    "certify_tube", "certify_network_tubes", "unavailable_network_tube",
+    "certify_tube", "certify_network_tubes", "unavailable_network_tube", "WholeTubeResult",
+    "certify_whole_network_tube", "best_network_tube",
 ]

@@ -43,6 +43,8 @@ def row_limits(sub, groups, index, mean_lo, mean_hi, var_hi, domain, input_bound
     ``groups`` / ``index`` name each row (``"x"``, ``"xh"``, ``"y"``, ``"yh"``, ``"u"`` and the
     coordinate); the moments choose, per unsafe box and step, the face of the box that the state
     keeps the most standard deviations away from (``strict``: that limit must hold strictly).
+    ``sub`` is the subsystem, ``[mean_lo, mean_hi]`` and ``var_hi`` the rows' moments, ``domain``
+    and ``input_bounds`` the conditions in force.
     """
     T1, q = mean_lo.shape
     L, U = np.full((T1, q), -np.inf), np.full((T1, q), np.inf)
@@ -77,7 +79,8 @@ def row_limits(sub, groups, index, mean_lo, mean_hi, var_hi, domain, input_bound
 
 def row_levels(mean_lo, mean_hi, var_hi, L, U, strict):
     """``(c_lo, c_hi, s)``: the largest admissible levels of each row and side (rounded down) and the
-    standard deviations ``s = sqrt(var_hi)`` rounded up that they multiply.
+    standard deviations ``s = sqrt(var_hi)`` rounded up that they multiply, for the mean range
+    ``[mean_lo, mean_hi]`` and the limits ``[L, U]`` of :func:`row_limits` (``strict``: must hold strictly).
 
     ``+inf``: no event (an infinite limit, or no noise with the mean inside); a negative level: the
     mean range itself leaves the limit (the tube fails there).
@@ -85,17 +88,20 @@ def row_levels(mean_lo, mean_hi, var_hi, L, U, strict):
     s = round_up(np.sqrt(var_hi))
 
     def level(num):
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             c = round_down(round_down(num / np.where(s > 0, s, 1.0)) * _SHRINK)
         ok0 = (num > 0) | ((num == 0) & ~strict)
-        return np.where(np.isposinf(num), np.inf, np.where(s > 0, np.where(num >= 0, c, -1.0),
+        return np.where(np.isposinf(num), np.inf, np.where(s > 0, np.where(ok0, c, -1.0),
                                                            np.where(ok0, np.inf, -1.0)))
 
-    return level(round_down(mean_lo - L)), level(round_down(U - mean_hi)), s
+    with np.errstate(invalid="ignore"):
+        num_lo = np.where(np.isneginf(L), np.inf, round_down(mean_lo - L))
+        num_hi = np.where(np.isposinf(U), np.inf, round_down(U - mean_hi))
+    return level(num_lo), level(num_hi), s
 
 
 def event_levels(c_lo, c_hi, keys):
-    """The levels per event: rows with the same ``keys`` (the same noise part) are one random variable;
+    """The levels per event from the row levels ``c_lo``, ``c_hi`` (:func:`row_levels`): rows with the same ``keys`` (the same noise part) are one random variable;
     its event on each side has the smallest of their levels.  Returns ``(levels (T+1, e), event key
     per column)`` with the upper sides first, then the lower ones."""
     distinct = list(dict.fromkeys(keys))
@@ -107,7 +113,8 @@ def event_levels(c_lo, c_hi, keys):
 
 
 def pair_terms(levels, rows, var_lo, var_hi, cov_lo):
-    """``(a, b, rho, lower)`` per consecutive pair of steps (shape (T, e)) of the event columns ``levels``:
+    """``(a, b, rho, lower)`` per consecutive pair of steps (shape (T, e)) of the event columns ``levels``
+    (column ``j`` a side of row ``rows[j]`` of the moments ``var_lo``, ``var_hi``, ``cov_lo``):
     the standardized thresholds rounded up (``c s_up / sqrt(var_lo)``), the correlation rounded down
     and the lower bound of ``P(A_k ∩ A_{k+1})`` (0 where a threshold is infinite or ``rho <= 0``)."""
     vl, vh, cv = var_lo[:, rows], var_hi[:, rows], cov_lo[:, rows]

@@ -169,7 +169,7 @@ def float_moments(model: AffineGaussian, T: int) -> Moments:
 
 
 def exact_moments(model: AffineGaussian, T: int) -> dict:
-    """The moments of :func:`float_moments` in exact rationals, for validation.
+    """The moments of :func:`float_moments` of ``model`` in exact rationals, for validation.
 
     Returns ``{"mean_lo", "mean_hi", "g2", "gg"}``, lists over ``k = 0..T`` of lists over the rows:
     the exact mean range, ``sum_{i<k} sum_j g_ij^2 scale_j^2`` and

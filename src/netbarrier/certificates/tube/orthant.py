@@ -92,7 +92,7 @@ def _arb():
 
 
 def orthant_lower_arb(a: float, b: float, rho: float) -> float:
-    """The sum of :func:`orthant_lower` on the same cells in ball arithmetic: its rigorous lower end (a float
+    """The sum of :func:`orthant_lower` (thresholds ``a``, ``b``, correlation ``rho``) on the same cells in ball arithmetic: its rigorous lower end (a float
     rounded down).  Validation: the float bound must not exceed it."""
     if not (0 < rho < 1 and a < 30 and b < 30):
         return 0.0

@@ -48,7 +48,8 @@ from .loop import closed_loop
 from .moments import SCALE_LOW, AffineGaussian, exact_moments, float_moments
 from .orthant import orthant_lower_arb, upper_tail, upper_tail_arb
 
-__all__ = ["WholeTubeResult", "certify_whole_network_tube", "cone_classes"]
+__all__ = ["WholeTubeResult", "certify_whole_network_tube", "cone_classes", "cone_of", "type_data", "solve_cone",
+           "validate_cone"]
 
 _FED, _UNFED, _CUT = "fed", "unfed", "cut"
 
@@ -68,8 +69,12 @@ class WholeTubeResult:
     classes : tuple of dict
         Per distinct cone: ``count``, ``representative``, ``cone`` (instances), ``sum`` (the tail sum),
         ``union`` (Hunter-Worsley), ``events``, ``min_level``.
-    timings : dict
-        Seconds per phase.
+    hunter_worsley : bool
+        Whether :attr:`delta` is Hunter-Worsley's union (else the sum of the tails).
+    members : tuple of tuple of str
+        The instance names (one group: the whole network).
+    timings, validation : dict
+        Seconds per phase; what the validation checked.
     """
 
     status: CertificateStatus
@@ -80,6 +85,7 @@ class WholeTubeResult:
     truncation: str = "network"
     classes: tuple = ()
     hunter_worsley: bool = True
+    members: tuple = ()
     timings: dict = field(default_factory=dict)
     validation: dict = field(default_factory=dict)
 
@@ -119,6 +125,7 @@ class WholeTubeResult:
                 "horizon": self.horizon, "domain": self.domain, "input_bounds": self.input_bounds,
                 "delta": self.delta if self.verified else None,
                 "delta_sum": self.plain_delta if self.verified else None,
+                "radius": None, "members": [list(m) for m in self.members],
                 "classes": [dict(c) for c in self.classes], "validation": dict(self.validation),
                 "timings": dict(self.timings)}
 
@@ -131,8 +138,9 @@ def _incoming(network):
     return inc
 
 
-def _cone(network, inc, classes, rep, depth):
-    """The instances within ``depth`` edges upstream of ``rep`` (breadth first, inputs in order) and the
+def cone_of(network, inc, classes, rep, depth):
+    """The instances of ``network`` within ``depth`` edges upstream of ``rep`` (``inc``: the incoming edges per
+    position, ``classes``: each instance's class) (breadth first, inputs in order) and the
     cone's canonical signature: per node its class and per input ``fed`` (local source, output),
     ``unfed`` or ``cut``."""
     order, local, dist = [rep], {rep: 0}, {rep: 0}
@@ -161,13 +169,13 @@ def _cone(network, inc, classes, rep, depth):
 
 
 def cone_classes(network, depth):
-    """``{signature: [positions]}``: the instances grouped by the canonical signature of their cone of
+    """``({signature: [positions]}, incoming)``: the instances of ``network`` grouped by the canonical signature of their cone of
     ``depth`` edges (same signature: the same labelled graph, so identically distributed rows)."""
     classes = network.wiring().classes
     inc = _incoming(network)
     out = {}
     for k in range(len(network)):
-        _, sig = _cone(network, inc, classes, k, depth)
+        _, sig = cone_of(network, inc, classes, k, depth)
         out.setdefault(sig, []).append(k)
     return out, inc
 
@@ -192,7 +200,9 @@ def _linear_in_z(q, nz):
     return np.array(coef[:nz], dtype=object), const
 
 
-def _type_data(inst):
+def type_data(inst):
+    """The exact affine closed loop of the instance ``inst`` (its type's matrices, rows, ``I0`` polygons and
+    the linear ``h1`` of ``x`` and of ``xh``); ModelError when it is not affine."""
     cl = closed_loop(inst.subsystem, inst.estimator, inst.controller)
     if not cl.affine:
         raise ModelError(f"the closed loop of {inst.subsystem.name!r} is not affine; the network tube needs "
@@ -322,7 +332,14 @@ def _failure(sub, rows, c_lo, c_hi):
     return f"step {k}: the mean range of row {g}[{j}] of {sub.name!r} already crosses its {side} limit"
 
 
-def _solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsley):
+def solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsley):
+    """One distinct cone of ``network``: ``(model, moments, events or None, info)``.
+
+    ``types`` maps a class to its :func:`type_data`, ``order`` and ``sig`` are :func:`cone_of`'s, ``T``
+    the horizon, ``domain`` / ``input_bounds`` the conditions and ``hunter_worsley`` the union used.
+    ``events`` is ``(levels, rows)`` (:func:`~netbarrier.certificates.tube.levels.event_levels`), None
+    when a mean range already crosses a limit (``info["failure"]`` says where).
+    """
     asm = _Assembly(network, types, order, sig)
     td = asm.tds[0]
     rows = _counted(td.rows, domain, input_bounds)
@@ -346,8 +363,9 @@ def _solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_wors
 
 
 # ------------------------------------------------------------------ validation
-def _validate_cone(model, mom, events, T):
-    """Problems found by the exact recomputation of the moments and the arb recomputation of the tails."""
+def validate_cone(model, mom, events, T):
+    """Problems found by the exact recomputation of the moments ``mom`` of ``model`` over ``T`` steps and the
+    arb recomputation of the tails of ``events`` (:func:`solve_cone`'s); empty when all is contained."""
     ex = exact_moments(model, T)
     problems = []
     low2 = Fraction(SCALE_LOW) ** 2
@@ -413,14 +431,14 @@ def certify_whole_network_tube(network, horizon: int, domain: str = "strict", in
     wiring = network.wiring()
     types = {}
     for cls, rep in enumerate(wiring.representatives):
-        types[cls] = _type_data(network.instances[int(rep)])
+        types[cls] = type_data(network.instances[int(rep)])
     groups, inc = cone_classes(network, T + 1)
     classes, problems, failure = [], [], None
     setup_s = time.perf_counter() - start
     validation_s = 0.0
     for sig, members in groups.items():
-        order, _ = _cone(network, inc, wiring.classes, members[0], T + 1)
-        model, mom, events, info = _solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsley)
+        order, _ = cone_of(network, inc, wiring.classes, members[0], T + 1)
+        model, mom, events, info = solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsley)
         info["count"] = len(members)
         classes.append(info)
         if events is None:
@@ -428,20 +446,21 @@ def certify_whole_network_tube(network, horizon: int, domain: str = "strict", in
             continue
         if validate:
             t0 = time.perf_counter()
-            problems += _validate_cone(model, mom, events, T)
+            problems += validate_cone(model, mom, events, T)
             if hunter_worsley:
                 problems += _validate_pairs(events[0], events[1], mom)
             validation_s += time.perf_counter() - t0
     timings = {"setup": setup_s, "validation": validation_s, "total": time.perf_counter() - start}
+    members = (tuple(inst.name for inst in network.instances),)
     if failure:
         return WholeTubeResult(CertificateStatus.UNVERIFIED, f"unverified: {failure}", T, domain, bool(input_bounds),
-                               classes=tuple(classes), hunter_worsley=hunter_worsley, timings=timings)
+                               classes=tuple(classes), hunter_worsley=hunter_worsley, members=members, timings=timings)
     if problems or not validate:
         why = ("validation failed (a bug): " + "; ".join(problems[:3])) if problems else "not validated"
         return WholeTubeResult(CertificateStatus.UNVERIFIED, why, T, domain, bool(input_bounds), classes=tuple(classes),
-                               hunter_worsley=hunter_worsley, timings=timings)
+                               hunter_worsley=hunter_worsley, members=members, timings=timings)
     res = WholeTubeResult(CertificateStatus.VERIFIED, "", T, domain, bool(input_bounds), classes=tuple(classes),
-                          hunter_worsley=hunter_worsley, timings=timings,
+                          hunter_worsley=hunter_worsley, members=members, timings=timings,
                           validation={"exact_moments": True, "arb_tails": True, "cones": len(classes)})
     reason = (f"the network as one affine system: {len(classes)} distinct cones of {len(network)} instances, "
               f"per-row levels (smallest {format_number(min(c['min_level'] for c in classes if c['min_level'] is not None) if any(c['min_level'] is not None for c in classes) else float('inf'))}), "

@@ -1,0 +1,48 @@
+"""The automatic tube of a network (SPEC 2.4): the local tubes with their ``W'`` fixed point and the
+network tube (the whole network as one affine system), the smaller validated bound wins."""
+
+from __future__ import annotations
+
+from ...errors import ModelError
+from .network import certify_network_tubes, unavailable_network_tube
+from .whole import certify_whole_network_tube
+
+__all__ = ["best_network_tube"]
+
+
+def _local(network, horizon, domain, input_bounds):
+    try:
+        return certify_network_tubes(network, horizon, domain, input_bounds, truncation="functional")
+    except ModelError:  # not affine (or not Gaussian): SPEC 2.4's per-sample truncation
+        pass
+    try:
+        return certify_network_tubes(network, horizon, domain, input_bounds, truncation="box")
+    except ModelError as exc:
+        return unavailable_network_tube(horizon, domain, f"skipped, the tube kind does not apply to this "
+                                                         f"model: {exc}")
+
+
+def best_network_tube(network, horizon: int, domain: str = "strict", input_bounds: bool = False):
+    """The smaller verified of the local tubes (:func:`certify_network_tubes`, functional truncation where
+    affine and Gaussian, else boxes) and the network tube (:func:`certify_whole_network_tube`, affine
+    Gaussian networks only; used alone where the local ``W'`` fixed point does not close).
+
+    ``network`` is the closed-loop network, ``horizon`` is ``T``, ``domain`` ``"strict"`` or
+    ``"assumed"``.  Both bound the same event (some subsystem fails within ``T``, exits counted in strict mode,
+    inputs with ``input_bounds``).  A kind that does not apply steps aside; when neither verifies,
+    the local result is returned with the network tube's reason appended.
+    """
+    local = _local(network, horizon, domain, input_bounds)
+    try:
+        net = certify_whole_network_tube(network, horizon, domain, input_bounds)
+    except ModelError as exc:
+        net, why = None, str(exc)
+    if net is not None and net.verified and (not local.verified or net.delta < local.delta):
+        return net
+    if not local.verified and net is not None:
+        why = net.reason
+    if not local.verified:
+        from dataclasses import replace
+
+        return replace(local, reason=f"{local.reason}; network tube: {why}")
+    return local

@@ -1,0 +1,169 @@
+"""Issue 21: per-row levels, Hunter-Worsley over time and the network tube (netbarrier.certificates.tube)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import integrate
+from scipy.stats import norm
+
+from netbarrier.certificates.tube.levels import row_levels
+from netbarrier.certificates.tube.orthant import (chain_union, orthant_lower, orthant_lower_arb, upper_tail,
+    upper_tail_arb)
+from netbarrier.certificates.tube import whole
+from netbarrier.certificates.tube.whole import certify_whole_network_tube, cone_classes
+from netbarrier.interfaces.model_file import loads_model
+from netbarrier.validate.verify import CertificateStatus
+from tests.oracles import first_passage_1d, scalar_exact_text
+
+ROOT = Path(__file__).resolve().parents[3]
+ACC = (ROOT / "examples" / "acc_platoon_estimated.toml").read_text()
+
+
+def acc_network(count, scale=1.0, tau=None, topology=None):
+    text = ACC.replace("count = 1000", f"count = {count}")
+    text = text.replace("std = [0.01, 0.01]", f"std = [{0.01 * scale}, {0.01 * scale}]")
+    text = text.replace("std = [0.01]", f"std = [{0.01 * scale}]")
+    if tau is not None:
+        text = text.replace("tau = 0.01", f"tau = {tau}")
+    if topology is not None:
+        text = text.replace('topology = "chain"', f'topology = "{topology}"')
+    return loads_model(text).network("A")
+
+
+def orthant_truth(a, b, rho):
+    """P(X > a, Y > b) by adaptive quadrature of the conditional tail (about 1e-13 relative)."""
+    f = lambda x: norm.pdf(x) * norm.sf((b - rho * x) / np.sqrt(1 - rho * rho))
+    value, _ = integrate.quad(f, a, np.inf, epsabs=0, epsrel=1e-13, limit=400)
+    return value
+
+
+# ------------------------------------------------------------------ tails and pairs
+@pytest.mark.parametrize("a,b,rho", [(2.0, 2.5, 0.5), (4.0, 4.0, 0.95), (5.5, 5.2, 0.999), (1.0, -0.5, 0.2),
+                                     (6.0, 6.0, 0.9999)])
+def test_orthant_lower_bound_is_below_the_truth_and_close(a, b, rho):
+    truth = orthant_truth(a, b, rho)
+    low = float(orthant_lower(a, b, rho)[0])
+    assert low <= truth
+    assert low >= 0.9 * truth  # the equal-mass Darboux sum is tight
+    assert low <= orthant_lower_arb(a, b, rho) <= truth * (1 + 1e-9)  # arb: the same sum, rigorously
+
+
+def test_orthant_lower_is_zero_without_positive_correlation():
+    assert orthant_lower([3.0, 3.0], [3.0, 3.0], [0.0, -0.5]).tolist() == [0.0, 0.0]
+
+
+def test_tails_are_upper_bounds_checked_in_arb():
+    c = np.array([0.0, 1.0, 3.3, 8.0, 20.0, np.inf])
+    up = upper_tail(c)
+    for ci, ui in zip(c, up):
+        assert ui >= upper_tail_arb(ci)
+        assert ui == pytest.approx(norm.sf(ci), rel=1e-11, abs=0)
+
+
+def test_hunter_worsley_never_below_the_union_of_its_own_events():
+    # two events, P(A)=P(B)=p, P(A and B)=r: the union is 2p - r exactly
+    p, r = 0.1, 0.04
+    assert chain_union([p, p], [r]) >= 2 * p - r
+    assert chain_union([p, p], [r]) == pytest.approx(2 * p - r, rel=1e-12)
+
+
+def test_levels_are_each_rows_largest_admissible_value():
+    mean_lo, mean_hi = np.array([[0.0, 1.0]]), np.array([[1.0, 2.0]])
+    var = np.array([[0.25, 1.0]])
+    L, U = np.array([[-2.0, -np.inf]]), np.array([[3.0, 5.0]])
+    c_lo, c_hi, s = row_levels(mean_lo, mean_hi, var, L, U, np.zeros((1, 2), bool))
+    assert c_lo[0, 0] == pytest.approx(4.0) and c_lo[0, 0] <= 4.0 and c_hi[0, 0] <= 4.0
+    assert np.isposinf(c_lo[0, 1]) and c_hi[0, 1] == pytest.approx(3.0) and c_hi[0, 1] <= 3.0
+    c_lo, _, _ = row_levels(np.array([[-3.0]]), np.array([[0.0]]), np.array([[1.0]]), np.array([[-2.0]]),
+                            np.array([[1.0]]), np.zeros((1, 1), bool))
+    assert c_lo[0, 0] < 0  # the mean range already crosses the limit: the tube fails
+
+
+# ------------------------------------------------------------------ 1-D Gauss-Markov
+@pytest.mark.parametrize("a,sigma,T", [(0.9, 0.15, 10), (0.95, 0.1, 12), (0.99, 0.08, 15)])
+def test_gauss_markov_union_is_above_the_exact_first_passage_and_tighter_than_the_sum(a, sigma, T):
+    """x+ = a x + sigma n on X = [-1, 1], X_b bands of 1e-3 at the ends, fully observed: the exact
+    exit probability by quadrature (tests/oracles.py) from the worst start of I0 = [-0.01, 0.01]."""
+    c, x0, band = 1.0, 0.01, 1e-3
+    net = loads_model(scalar_exact_text(a, sigma, c, T, x0, band, '["tube"]')).network("A")
+    res = certify_whole_network_tube(net, T)
+    assert res.verified, res.reason
+    truth = max(first_passage_1d(a, sigma, c - band, T, s) for s in (-x0, x0))
+    assert res.delta >= truth
+    assert res.delta < res.plain_delta  # Hunter-Worsley subtracts the consecutive pair terms
+    assert res.delta <= 1.25 * truth  # per-row levels and the pair terms: close to the exact value
+    assert res.plain_delta >= 1.4 * truth  # the sum over time is not
+    plain = certify_whole_network_tube(net, T, hunter_worsley=False)
+    assert plain.delta == pytest.approx(res.plain_delta, rel=1e-12)
+
+
+# ------------------------------------------------------------------ the network tube
+def test_cones_of_a_chain_and_of_a_ring():
+    groups, _ = cone_classes(acc_network(60), 11)
+    assert len(groups) == 13  # positions 0..11 and every later one
+    assert max(len(m) for m in groups.values()) == 60 - 12
+    groups, _ = cone_classes(acc_network(30, topology="ring"), 11)
+    assert len(groups) == 1
+
+
+def test_deeper_cones_give_the_same_bound():
+    """Cutting the cone at T + 1 edges drops nothing: a deeper cut gives the same numbers."""
+    net = acc_network(16, scale=2.0)
+    base = certify_whole_network_tube(net, 10, validate=False)
+    real = whole.cone_of
+    try:
+        whole.cone_of = lambda network, inc, classes, rep, depth: real(network, inc, classes, rep, depth + 3)
+        deep = certify_whole_network_tube(net, 10, validate=False)
+    finally:
+        whole.cone_of = real
+    assert len(deep.classes) > len(base.classes)
+    per_base = {c["representative"]: c["union"] for c in base.classes}
+    per_deep = {c["representative"]: c["union"] for c in deep.classes}
+    for name, value in per_base.items():
+        assert per_deep[name] == pytest.approx(value, rel=1e-10)  # only outward-rounding steps differ
+    assert sum(c["count"] * c["union"] for c in base.classes) == \
+        pytest.approx(sum(c["count"] * c["union"] for c in deep.classes), rel=1e-14)
+
+
+def test_network_tube_of_a_chain_matches_the_local_one_for_a_single_vehicle_and_validates():
+    res = certify_whole_network_tube(acc_network(1), 10)
+    assert res.verified and res.validation["exact_moments"]
+    assert res.delta < 1e-13  # the bundled example, one vehicle, noise 0.01: per-row levels about 7.9
+
+
+def test_validation_catches_a_shrunk_mean_range():
+    net = acc_network(1, scale=2.0)
+    wiring = net.wiring()
+    types = {0: whole.type_data(net.instances[0])}
+    groups, inc = cone_classes(net, 11)
+    sig, members = next(iter(groups.items()))
+    order, _ = whole.cone_of(net, inc, wiring.classes, members[0], 11)
+    model, mom, events, _ = whole.solve_cone(net, types, order, sig, 10, "strict", False, True)
+    assert whole.validate_cone(model, mom, events, 10) == []
+    mom.mean_hi[5, 0] -= 1e-9
+    assert any("mean range" in p for p in whole.validate_cone(model, mom, events, 10))
+    mom.mean_hi[5, 0] += 1e-9
+    mom.var_hi[5, 0] *= 1 - 1e-9
+    assert any("variance" in p for p in whole.validate_cone(model, mom, events, 10))
+
+
+def test_strongly_coupled_chain_where_the_local_fixed_point_fails_gets_a_network_bound():
+    from netbarrier.certificates.tube import certify_network_tubes
+
+    net = acc_network(2, tau=0.3)
+    local = certify_network_tubes(net, 10, truncation="functional")
+    res = certify_whole_network_tube(net, 10)
+    assert res.verified, res.reason
+    assert res.delta < 1e-3
+    if local.verified:
+        assert res.delta <= local.delta
+
+
+def test_polygonal_loop_is_refused_with_a_reason():
+    text = scalar_exact_text(0.5, 0.1, 1.0, 5, 0.2, 1e-3, '["tube"]').replace('"0.5*x + 0.1*n"', '"0.5*x + 0.1*x^3 + 0.1*n"')
+    net = loads_model(text).network("A")
+    with pytest.raises(Exception, match="not affine"):
+        certify_whole_network_tube(net, 5)
