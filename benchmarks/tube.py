@@ -13,7 +13,10 @@ N = 1000 chain, it reports:
 
 The target (a moonshot): ``delta_i <= 1e-5``, i.e. ``N delta_i <= 0.01``.  Last line: one JSON object.
 
-Usage: ``python benchmarks/tube.py [--quick]`` (``--quick`` skips the per-component search, ~40 s).
+Usage: ``python benchmarks/tube.py [--no-mc]``: the issue-21 case table (each tube variant per case, with
+its Monte Carlo truth at the worst vertex of I0, fixed seeds, and the ratio; last line JSON).
+``python benchmarks/tube.py --legacy [--quick]``: the issue-13 figures above (``--quick`` skips the
+per-component search, ~40 s).
 """
 
 from __future__ import annotations
@@ -50,10 +53,7 @@ def _row(label, res, elapsed):
     return row
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="skip the per-component radius search")
-    args = parser.parse_args()
+def legacy_main(args):
     model = load_model(ROOT / "examples" / "acc_platoon_estimated.toml")
     net = model.network("A")
     inst = net.instances[1]
@@ -113,5 +113,128 @@ def main():
         "rows": rows}, default=float))
 
 
+
+# ------------------------------------------------------------------ issue 21: the case table
+ACC_TEXT = (ROOT / "examples" / "acc_platoon_estimated.toml").read_text()
+MC_SEED = 2026
+
+
+def acc_network(count, scale=1.0, tau=None, topology=None):
+    """The bundled estimated ACC platoon, law A, with ``count`` vehicles, every noise std times ``scale``,
+    another ``tau`` and ``topology``."""
+    from netbarrier.interfaces.model_file import loads_model
+
+    text = ACC_TEXT.replace("count = 1000", f"count = {count}")
+    text = text.replace("std = [0.01, 0.01]", f"std = [{0.01 * scale}, {0.01 * scale}]")
+    text = text.replace("std = [0.01]", f"std = [{0.01 * scale}]")
+    if tau is not None:
+        text = text.replace("tau = 0.01", f"tau = {tau}")
+    if topology is not None:
+        text = text.replace('topology = "chain"', f'topology = "{topology}"')
+    return loads_model(text).network("A")
+
+
+def i0_vertices(sub):
+    """Every vertex of ``I0`` (the product of the per-component polygons) as ``[x..., xh...]``."""
+    from itertools import product
+
+    from netbarrier.certificates.tube.compute import _polygons
+
+    polys = _polygons(sub, False)
+    out = []
+    for pick in product(*polys):
+        out.append([float(v[0]) for v in pick] + [float(v[1]) for v in pick])
+    return out
+
+
+def monte_carlo(net, domain="strict", screen=20_000, runs=200_000, keep=2):
+    """The Monte Carlo failure frequency at the worst vertex of ``I0`` (every vehicle starts there):
+    ``screen`` runs at every vertex, then ``runs`` at the ``keep`` worst; fixed seeds.  Returns
+    ``(frequency, count, runs, vertex)``."""
+    from netbarrier.analysis.simulate import simulate
+    from netbarrier.theory.events import certified_event
+
+    event = certified_event("A", domain, False).value
+    sub = net.instances[0].subsystem
+    scored = []
+    for k, v in enumerate(i0_vertices(sub)):
+        res = simulate(net, screen, T, rng=MC_SEED + k, start={sub.name: v})
+        scored.append((res.events[event].count, k, v))
+    scored.sort(reverse=True)
+    best = (0.0, 0, runs, None)
+    for _, k, v in scored[:keep]:
+        res = simulate(net, runs, T, rng=MC_SEED + 1000 + k, start={sub.name: v})
+        c = res.events[event].count
+        if c / runs >= best[0]:
+            best = (c / runs, c, runs, v)
+    return best
+
+
+def _methods(net, domain):
+    """``{label: (bound or None, seconds, status)}`` of every tube variant on ``net``."""
+    out = {}
+    start = time.perf_counter()
+    try:
+        res = tube.certify_network_tubes(net, T, domain, truncation="functional")
+        out["today (local, common c, W')"] = (res.delta if res.verified else None, time.perf_counter() - start,
+                                             res.status.value)
+    except Exception as exc:  # noqa: BLE001 - the benchmark reports it
+        out["today (local, common c, W')"] = (None, time.perf_counter() - start, f"error: {exc}"[:80])
+    for label, kw in (("network tube alone (common level, sum)", {"per_row": False, "hunter_worsley": False}),
+                      ("+ per-row levels", {"per_row": True, "hunter_worsley": False}),
+                      ("+ Hunter-Worsley (common level)", {"per_row": False, "hunter_worsley": True}),
+                      ("all together", {"per_row": True, "hunter_worsley": True})):
+        start = time.perf_counter()
+        res = tube.certify_whole_network_tube(net, T, domain, **kw)
+        out[label] = (res.delta if res.verified else None, time.perf_counter() - start, res.status.value)
+    return out
+
+
+CASES = (
+    # label, network builder, domain, Monte Carlo?
+    ("bundled estimated example, N = 1000", lambda: acc_network(1000), "strict", False),
+    ("ACC noise x2, N = 1", lambda: acc_network(1, 2.0), "strict", True),
+    ("ACC noise x2, N = 10", lambda: acc_network(10, 2.0), "strict", True),
+    ("ACC noise x2.5, N = 1", lambda: acc_network(1, 2.5), "strict", True),
+    ("ACC noise x2.5, N = 10", lambda: acc_network(10, 2.5), "strict", True),
+    ("strong chain tau = 0.5, N = 2", lambda: acc_network(2, 1.0, tau=0.5), "strict", True),
+    ("strong chain tau = 0.5, N = 5, noise x0.5", lambda: acc_network(5, 0.5, tau=0.5), "strict", True),
+    ("strong ring tau = 0.5, N = 5, noise x0.5", lambda: acc_network(5, 0.5, tau=0.5, topology="ring"), "strict", True),
+)
+
+
+def main(legacy=None):
+    """The case table of issue 21 (``--legacy``: the issue-13 figures above); the last line is one JSON object."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="legacy: skip the per-component radius search")
+    parser.add_argument("--legacy", action="store_true", help="the issue-13 figures instead of the case table")
+    parser.add_argument("--no-mc", action="store_true", help="skip the Monte Carlo truths")
+    args = parser.parse_args()
+    if args.legacy:
+        return legacy(args)
+    rows = []
+    for label, build, domain, mc in CASES:
+        net = build()
+        methods = _methods(net, domain)
+        truth = monte_carlo(net, domain) if mc and not args.no_mc else None
+        for method, (bound, secs, status) in methods.items():
+            ratio = None if truth is None or bound is None or truth[0] == 0 else bound / truth[0]
+            rows.append({"case": label, "method": method, "status": status, "bound": bound, "seconds": secs,
+                         "mc_frequency": None if truth is None else truth[0],
+                         "mc_count": None if truth is None else truth[1], "mc_runs": None if truth is None else truth[2],
+                         "ratio": ratio, "below_truth": bool(bound is not None and truth is not None
+                                                              and bound < truth[0])})
+            print(f"{label:44s} {method:40s} {status:10s} bound {bound!s:24.24s} MC {truth[0] if truth else '-'!s:10.10s} "
+                  f"ratio {ratio!s:8.6s} {secs:7.2f}s", flush=True)
+    start = time.perf_counter()
+    big = tube.certify_whole_network_tube(acc_network(10_000), T)
+    big_s = time.perf_counter() - start
+    print(f"network tube, bundled example, N = 10^4: {big.status.value} bound {big.delta if big.verified else None} "
+          f"in {big_s:.2f}s ({len(big.classes)} distinct cones)")
+    print(json.dumps({"horizon": T, "mc_seed": MC_SEED, "rows": rows,
+                      "n10000": {"status": big.status.value, "bound": big.delta if big.verified else None,
+                                 "seconds": big_s, "cones": len(big.classes)}}, default=float))
+
+
 if __name__ == "__main__":
-    main()
+    main(legacy_main)

@@ -16,6 +16,7 @@ row recurrence ``omega A^k``); :func:`exact_moments` recomputes them in exact ra
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from fractions import Fraction
 
@@ -87,6 +88,18 @@ class Moments:
     cov_lo: np.ndarray
 
 
+def _enclose(values):
+    """:func:`enclose_rationals` of a mostly-zero array (zeros are exact floats)."""
+    arr = np.asarray(values, dtype=object)
+    lo, hi = np.zeros(arr.shape), np.zeros(arr.shape)
+    nz = [idx for idx, q in np.ndenumerate(arr) if q != 0]
+    if nz:
+        elo, ehi = enclose_rationals([arr[idx] for idx in nz])
+        for t, idx in enumerate(nz):
+            lo[idx], hi[idx] = elo[t], ehi[t]
+    return lo, hi
+
+
 def _box_floats(model: AffineGaussian):
     cols = model.bounded
     lo = np.array([float(round_down(float(model.box[j][0]))) if Fraction(float(model.box[j][0])) > model.box[j][0]
@@ -116,21 +129,21 @@ def float_moments(model: AffineGaussian, T: int) -> Moments:
     column) evaluated in interval arithmetic; ``s_k^2`` and the covariances accumulate
     ``g_i = omega A^i B_gauss`` with ``sigma^2`` in ``[(SCALE_LOW scale)^2, scale^2]``.
     """
-    Alo, Ahi = enclose_rationals(model.A)
-    Blo, Bhi = enclose_rationals(model.B)
-    clo, chi = enclose_rationals(model.c)
-    Wlo, Whi = enclose_rationals(model.omega)
+    Alo, Ahi = _enclose(model.A)
+    Blo, Bhi = _enclose(model.B)
+    clo, chi = _enclose(model.c)
+    Wlo, Whi = _enclose(model.omega)
     q = Wlo.shape[0]
     cols, Vlo, Vhi = _box_floats(model)
     gauss = list(model.gauss)
     sc_hi = round_up(np.asarray(model.scales, float) ** 2)
     sc_lo = round_down((np.asarray(model.scales, float) * SCALE_LOW) ** 2)
-    Dlo, Dhi = enclose_rationals(model.direct[:, cols]) if cols else (np.zeros((q, 0)), np.zeros((q, 0)))
+    Dlo, Dhi = _enclose(model.direct[:, cols]) if cols else (np.zeros((q, 0)), np.zeros((q, 0)))
     plo, phi = interval_multiply(Dlo, Dhi, Vlo[None, :], Vhi[None, :])
     dlo, dhi = interval_sum(plo, phi, axis=1) if cols else (np.zeros(q), np.zeros(q))
-    k0lo, k0hi = enclose_rationals(model.const)
+    k0lo, k0hi = _enclose(model.const)
     direct_lo, direct_hi = interval_add(dlo, dhi, k0lo, k0hi)
-    verts = [(coords, enclose_rationals([list(v) for v in vs])) for coords, vs in model.polygons]
+    verts = [(coords, _enclose([list(v) for v in vs])) for coords, vs in model.polygons]
     Slo, Shi = np.zeros(q), np.zeros(q)
     vlo, vhi, cvlo = np.zeros(q), np.zeros(q), np.zeros(q)
     out = Moments(*(np.zeros((T + 1, q)) for _ in range(5)))
@@ -168,21 +181,41 @@ def float_moments(model: AffineGaussian, T: int) -> Moments:
     return out
 
 
+def _ints(values):
+    """Exact rationals as integers over one common denominator: ``(ints, den)`` (object array, int)."""
+    arr = np.asarray(values, dtype=object)
+    den = 1
+    nz = [(idx, Fraction(q)) for idx, q in np.ndenumerate(arr) if q != 0]
+    for _, q in nz:
+        den = math.lcm(den, q.denominator)
+    ints = np.zeros(arr.shape, dtype=object)
+    for idx, q in nz:
+        ints[idx] = q.numerator * (den // q.denominator)
+    return ints, den
+
+
 def exact_moments(model: AffineGaussian, T: int) -> dict:
     """The moments of :func:`float_moments` of ``model`` in exact rationals, for validation.
 
     Returns ``{"mean_lo", "mean_hi", "g2", "gg"}``, lists over ``k = 0..T`` of lists over the rows:
     the exact mean range, ``sum_{i<k} sum_j g_ij^2 scale_j^2`` and
     ``sum_{i<k} sum_j g_ij g_{i+1,j} scale_j^2`` with ``scale_j`` as exact rationals (the true values
-    use ``sigma_j^2`` in ``[(SCALE_LOW scale_j)^2, scale_j^2]``).
+    use ``sigma_j^2`` in ``[(SCALE_LOW scale_j)^2, scale_j^2]``).  The recurrence runs on integers
+    over common denominators (no rounding, no gcd per operation).
     """
-    W = model.omega.copy()
-    q = W.shape[0]
+    q = model.omega.shape[0]
     cols, gauss = model.bounded, list(model.gauss)
-    s2 = [Fraction(float(s)) ** 2 for s in model.scales]
-    direct = [model.const[r] + sum((min(model.direct[r, j] * model.box[j][0], model.direct[r, j] * model.box[j][1])
+    A, dA = _ints(model.A)
+    B, dB = _ints(model.B)
+    c, dc = _ints(model.c)
+    W, dW = _ints(model.omega)
+    s2, dS = _ints([Fraction(float(s)) ** 2 for s in model.scales]) if gauss else (np.zeros(0, dtype=object), 1)
+    verts = [(coords, _ints([list(v) for v in vs])) for coords, vs in model.polygons]
+    lo_box = [model.box[j][0] for j in range(len(model.box))]
+    hi_box = [model.box[j][1] for j in range(len(model.box))]
+    direct = [model.const[r] + sum((min(model.direct[r, j] * lo_box[j], model.direct[r, j] * hi_box[j])
                                     for j in cols), Fraction(0)) for r in range(q)]
-    direct_hi = [model.const[r] + sum((max(model.direct[r, j] * model.box[j][0], model.direct[r, j] * model.box[j][1])
+    direct_hi = [model.const[r] + sum((max(model.direct[r, j] * lo_box[j], model.direct[r, j] * hi_box[j])
                                        for j in cols), Fraction(0)) for r in range(q)]
     S_lo, S_hi = [Fraction(0)] * q, [Fraction(0)] * q
     g2, gg = [Fraction(0)] * q, [Fraction(0)] * q
@@ -192,9 +225,10 @@ def exact_moments(model: AffineGaussian, T: int) -> dict:
         lo, hi = [], []
         for r in range(q):
             s_lo = s_hi = Fraction(0)
-            for coords, vs in model.polygons:
-                vals = [sum((W[r, j] * v[t] for t, j in enumerate(coords)), Fraction(0)) for v in vs]
-                s_lo, s_hi = s_lo + min(vals), s_hi + max(vals)
+            for coords, (V, dV) in verts:
+                vals = [sum(W[r, j] * V[i, t] for t, j in enumerate(coords)) for i in range(V.shape[0])]
+                s_lo += Fraction(min(vals), dW * dV)
+                s_hi += Fraction(max(vals), dW * dV)
             lo.append(s_lo + S_lo[r] + direct[r])
             hi.append(s_hi + S_hi[r] + direct_hi[r])
         out["mean_lo"].append(lo)
@@ -203,20 +237,22 @@ def exact_moments(model: AffineGaussian, T: int) -> dict:
         if k == T:
             out["gg"].append([Fraction(0)] * q)
             break
-        g = W.dot(model.B)
+        g, dg = W.dot(B), dW * dB
         for r in range(q):
             for j in cols:
-                a, b = g[r, j] * model.box[j][0], g[r, j] * model.box[j][1]
+                a, b = Fraction(g[r, j], dg) * lo_box[j], Fraction(g[r, j], dg) * hi_box[j]
                 S_lo[r] += min(a, b)
                 S_hi[r] += max(a, b)
-            g2[r] += sum((g[r, j] ** 2 * s2[t] for t, j in enumerate(gauss)), Fraction(0))
-            if prev is not None:
-                gg[r] += sum((prev[r, j] * g[r, j] * s2[t] for t, j in enumerate(gauss)), Fraction(0))
+            if gauss:
+                g2[r] += Fraction(sum(g[r, j] ** 2 * s2[t] for t, j in enumerate(gauss)), dg * dg * dS)
+                if prev is not None:
+                    gg[r] += Fraction(sum(prev[0][r, j] * g[r, j] * s2[t] for t, j in enumerate(gauss)),
+                                      prev[1] * dg * dS)
         out["gg"].append(list(gg))
-        prev = g
-        cw = W.dot(model.c)
+        prev = (g, dg)
+        cw = W.dot(c)
         for r in range(q):
-            S_lo[r] += cw[r]
-            S_hi[r] += cw[r]
-        W = W.dot(model.A)
+            S_lo[r] += Fraction(cw[r], dW * dc)
+            S_hi[r] += Fraction(cw[r], dW * dc)
+        W, dW = W.dot(A), dW * dA
     return out

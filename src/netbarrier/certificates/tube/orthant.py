@@ -33,7 +33,10 @@ import numpy as np
 
 from ...math.intervals import round_down, round_up
 
-__all__ = ["upper_tail", "orthant_lower", "orthant_lower_arb", "upper_tail_arb", "chain_union", "CELLS"]
+__all__ = ["MAX_LEVEL", "upper_tail", "orthant_lower", "orthant_lower_arb", "upper_tail_arb", "chain_union", "CELLS"]
+
+MAX_LEVEL = 37.0
+"""Levels are used up to 37 standard deviations (``P(Z > 37) ~ 6e-300``, a normal float)."""
 
 CELLS = 64
 """Cells of the lower Darboux sum (equal masses of the first variable's tail)."""
@@ -43,10 +46,14 @@ _PAIR_PAD = 1.0 - 1e-9
 
 
 def upper_tail(c) -> np.ndarray:
-    """``P(Z > c)`` for ``Z ~ N(0, 1)``, elementwise, rounded up (``1e-12`` relative); 0 for ``c = inf``."""
+    """``P(Z > c)`` for ``Z ~ N(0, 1)``, elementwise, rounded up (``1e-12`` relative); 0 for ``c = inf``.
+
+    Finite levels above ``MAX_LEVEL`` count as ``MAX_LEVEL`` (``P(Z > c)`` decreases in ``c``; beyond it
+    scipy's ``erfc`` reaches the subnormal range, where its relative accuracy is lost)."""
     from scipy.special import erfc
 
     c = np.asarray(c, float)
+    c = np.where(np.isposinf(c), c, np.minimum(c, MAX_LEVEL))
     return np.where(np.isposinf(c), 0.0, round_up(0.5 * erfc(c / np.sqrt(2.0)) * _TAIL_PAD))
 
 

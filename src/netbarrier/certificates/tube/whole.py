@@ -332,11 +332,12 @@ def _failure(sub, rows, c_lo, c_hi):
     return f"step {k}: the mean range of row {g}[{j}] of {sub.name!r} already crosses its {side} limit"
 
 
-def solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsley):
+def solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsley, per_row=True):
     """One distinct cone of ``network``: ``(model, moments, events or None, info)``.
 
     ``types`` maps a class to its :func:`type_data`, ``order`` and ``sig`` are :func:`cone_of`'s, ``T``
-    the horizon, ``domain`` / ``input_bounds`` the conditions and ``hunter_worsley`` the union used.
+    the horizon, ``domain`` / ``input_bounds`` the conditions and ``hunter_worsley`` the union used;
+    ``per_row`` False lowers every level to the smallest one (one common level, for comparison).
     ``events`` is ``(levels, rows)`` (:func:`~netbarrier.certificates.tube.levels.event_levels`), None
     when a mean range already crosses a limit (``info["failure"]`` says where).
     """
@@ -355,6 +356,8 @@ def solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsl
     if (c_lo < 0).any() or (c_hi < 0).any():
         return model, mom, None, {**info, "failure": _failure(sub, rows, c_lo, c_hi)}
     levels, cols = event_levels(c_lo, c_hi, _row_keys(td, rows))
+    if not per_row and np.isfinite(levels).any():  # a smaller level is admissible too
+        levels = np.where(np.isfinite(levels), levels[np.isfinite(levels)].min(), np.inf)
     plain, union = union_tail(levels, cols, mom.var_lo, mom.var_hi, mom.cov_lo, hunter_worsley)
     finite = levels[np.isfinite(levels)]
     info.update({"sum": plain, "union": union, "events": int(finite.size),
@@ -401,7 +404,8 @@ def _validate_pairs(levels, cols, mom):
 
 # ------------------------------------------------------------------ entry point
 def certify_whole_network_tube(network, horizon: int, domain: str = "strict", input_bounds: bool = False,
-                               hunter_worsley: bool = True, validate: bool = True) -> WholeTubeResult:
+                               hunter_worsley: bool = True, validate: bool = True,
+                               per_row: bool = True) -> WholeTubeResult:
     """The network tube: the whole network's closed loop as one affine Gaussian system (see the module).
 
     Parameters
@@ -418,6 +422,9 @@ def certify_whole_network_tube(network, horizon: int, domain: str = "strict", in
         The union over time by Hunter-Worsley (default) instead of the sum.
     validate : bool
         Run the independent validation (required for ``verified``).
+    per_row : bool
+        Each row, step and side its own largest admissible level (default); False: one common level
+        per distinct cone (the smallest), for comparison.
 
     Returns
     -------
@@ -438,7 +445,8 @@ def certify_whole_network_tube(network, horizon: int, domain: str = "strict", in
     validation_s = 0.0
     for sig, members in groups.items():
         order, _ = cone_of(network, inc, wiring.classes, members[0], T + 1)
-        model, mom, events, info = solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsley)
+        model, mom, events, info = solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsley,
+                                               per_row)
         info["count"] = len(members)
         classes.append(info)
         if events is None:
