@@ -148,7 +148,7 @@ def i0_vertices(sub):
 
 
 def monte_carlo(net, domain="strict", screen=20_000, runs=200_000, keep=2):
-    """The Monte Carlo failure frequency at the worst vertex of ``I0`` (every vehicle starts there):
+    """The Monte Carlo failure frequency at the worst common vertex of ``I0`` (every vehicle starts there):
     ``screen`` runs at every vertex, then ``runs`` at the ``keep`` worst; fixed seeds.  Returns
     ``(frequency, count, runs, vertex)``."""
     from netbarrier.analysis.simulate import simulate
@@ -167,6 +167,60 @@ def monte_carlo(net, domain="strict", screen=20_000, runs=200_000, keep=2):
         c = res.events[event].count
         if c / runs >= best[0]:
             best = (c / runs, c, runs, v)
+    return best
+
+
+def critical_starts(net, domain, top=2):
+    """Joint initial pairs (one per instance of the cone) that attain the mean of the most critical event
+    (smallest level) of the ``top`` distinct cones with the largest bounds: ``[{instance: [x..., xh...]}]``."""
+    import numpy as np
+
+    from netbarrier.certificates.tube import whole
+
+    wiring = net.wiring()
+    types = {cls: whole.type_data(net.instances[int(rep)]) for cls, rep in enumerate(wiring.representatives)}
+    groups, inc = whole.cone_classes(net, T + 1)
+    found = []
+    for sig, members in groups.items():
+        order, _ = whole.cone_of(net, inc, wiring.classes, members[0], T + 1)
+        model, mom, events, info, asm, rows = whole.solve_cone(net, types, order, sig, T, domain, False, True)
+        if events is None:
+            continue
+        levels, cols = events
+        k, e = np.unravel_index(np.argmin(np.where(np.isfinite(levels), levels, np.inf)), levels.shape)
+        upper = e < levels.shape[1] // 2
+        omega = np.array(model.omega[cols[e]], dtype=float) * (1.0 if upper else -1.0)
+        A = np.array(model.A, dtype=float)
+        for _ in range(k):
+            omega = omega @ A
+        start = {}
+        for t, td in enumerate(asm.tds):
+            name = net.instances[order[t]].name
+            n = td.cl.n
+            x, xh = [0.0] * n, [0.0] * n
+            for j, verts in enumerate(td.polygons):
+                vals = [omega[asm.off[t] + j] * float(a) + omega[asm.off[t] + n + j] * float(b) for a, b in verts]
+                a, b = verts[int(np.argmax(vals))]
+                x[j], xh[j] = float(a), float(b)
+            start[name] = x + xh
+        found.append((info["union"] * len(members), start))
+    found.sort(key=lambda f: -f[0])
+    return [f[1] for f in found[:top]]
+
+
+def monte_carlo_joint(net, domain, runs=200_000):
+    """The Monte Carlo frequency from each of :func:`critical_starts` (the other instances at the vertex that
+    the same event's mean picks, or random in I0 outside the cone): the largest, with its count."""
+    from netbarrier.analysis.simulate import simulate
+    from netbarrier.theory.events import certified_event
+
+    event = certified_event("A", domain, False).value
+    best = (0.0, 0, runs, None)
+    for k, start in enumerate(critical_starts(net, domain)):
+        res = simulate(net, runs, T, rng=MC_SEED + 5000 + k, start=start)
+        c = res.events[event].count
+        if c / runs >= best[0]:
+            best = (c / runs, c, runs, "critical joint start")
     return best
 
 
@@ -216,7 +270,10 @@ def main(legacy=None):
     for label, build, domain, mc in CASES:
         net = build()
         methods = _methods(net, domain)
-        truth = monte_carlo(net, domain) if mc and not args.no_mc else None
+        truth = None
+        if mc and not args.no_mc:
+            same, joint = monte_carlo(net, domain), monte_carlo_joint(net, domain)
+            truth = max(same, joint, key=lambda t: t[0])
         for method, (bound, secs, status) in methods.items():
             ratio = None if truth is None or bound is None or truth[0] == 0 else bound / truth[0]
             rows.append({"case": label, "method": method, "status": status, "bound": bound, "seconds": secs,

@@ -141,10 +141,16 @@ def test_validation_catches_a_shrunk_mean_range():
     groups, inc = cone_classes(net, 11)
     sig, members = next(iter(groups.items()))
     order, _ = whole.cone_of(net, inc, wiring.classes, members[0], 11)
-    model, mom, events, _ = whole.solve_cone(net, types, order, sig, 10, "strict", False, True)
+    model, mom, events, _, asm, rows = whole.solve_cone(net, types, order, sig, 10, "strict", False, True)
     assert whole.validate_cone(model, mom, events, 10) == []
+    from netbarrier.certificates.tube.whole_sampling import sample_cone
+
+    assert sample_cone(asm, rows, mom, 3.0, 10, 300, 1)[0] == 0
     mom.mean_hi[5, 0] -= 1e-9
     assert any("mean range" in p for p in whole.validate_cone(model, mom, events, 10))
+    mom.mean_hi[5, 0] -= 0.2  # an assembly bug of this size is caught by the sampled trajectories too
+    assert sample_cone(asm, rows, mom, 0.5, 10, 300, 1)[0] > 0
+    mom.mean_hi[5, 0] += 0.2
     mom.mean_hi[5, 0] += 1e-9
     mom.var_hi[5, 0] *= 1 - 1e-9
     assert any("variance" in p for p in whole.validate_cone(model, mom, events, 10))

@@ -24,8 +24,10 @@ rows: one computation per distinct cone, times its count.  A chain of ``N`` iden
 
 Validation (required for ``verified``): each distinct cone's mean ranges, variances and
 covariances are recomputed in exact rationals and must lie inside the float ones, the cut
-columns' coefficients are exactly zero, and every tail and pair term is recomputed in ball
-arithmetic (python-flint ``arb``): the float tails must lie above, the pair lower bounds below.
+columns' coefficients are structurally zero, every tail and pair term is recomputed in ball
+arithmetic (python-flint ``arb``): the float tails must lie above, the pair lower bounds below,
+and trajectories of the cone simulated with the model's own polynomials on the truncation event
+stay inside (:func:`~netbarrier.certificates.tube.whole_sampling.sample_cone`).
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ from .levels import event_levels, row_levels, row_limits, union_tail
 from .loop import closed_loop
 from .moments import SCALE_LOW, AffineGaussian, exact_moments, float_moments
 from .orthant import orthant_lower_arb, upper_tail, upper_tail_arb
+from .whole_sampling import sample_cone
 
 __all__ = ["WholeTubeResult", "certify_whole_network_tube", "cone_classes", "cone_of", "type_data", "solve_cone",
            "validate_cone"]
@@ -333,7 +336,7 @@ def _failure(sub, rows, c_lo, c_hi):
 
 
 def solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsley, per_row=True):
-    """One distinct cone of ``network``: ``(model, moments, events or None, info)``.
+    """One distinct cone of ``network``: ``(model, moments, events or None, info, assembly, rows)``.
 
     ``types`` maps a class to its :func:`type_data`, ``order`` and ``sig`` are :func:`cone_of`'s, ``T``
     the horizon, ``domain`` / ``input_bounds`` the conditions and ``hunter_worsley`` the union used;
@@ -354,7 +357,7 @@ def solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsl
     c_lo, c_hi, s = row_levels(mom.mean_lo, mom.mean_hi, mom.var_hi, L, U, strict)
     info = {"representative": network.instances[order[0]].name, "cone": len(order)}
     if (c_lo < 0).any() or (c_hi < 0).any():
-        return model, mom, None, {**info, "failure": _failure(sub, rows, c_lo, c_hi)}
+        return model, mom, None, {**info, "failure": _failure(sub, rows, c_lo, c_hi)}, asm, rows
     levels, cols = event_levels(c_lo, c_hi, _row_keys(td, rows))
     if not per_row and np.isfinite(levels).any():  # a smaller level is admissible too
         levels = np.where(np.isfinite(levels), levels[np.isfinite(levels)].min(), np.inf)
@@ -362,7 +365,7 @@ def solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsl
     finite = levels[np.isfinite(levels)]
     info.update({"sum": plain, "union": union, "events": int(finite.size),
                  "min_level": float(finite.min()) if finite.size else None})
-    return model, mom, (levels, cols), info
+    return model, mom, (levels, cols), info, asm, rows
 
 
 # ------------------------------------------------------------------ validation
@@ -405,7 +408,7 @@ def _validate_pairs(levels, cols, mom):
 # ------------------------------------------------------------------ entry point
 def certify_whole_network_tube(network, horizon: int, domain: str = "strict", input_bounds: bool = False,
                                hunter_worsley: bool = True, validate: bool = True,
-                               per_row: bool = True) -> WholeTubeResult:
+                               per_row: bool = True, samples: int = 100, rng=0) -> WholeTubeResult:
     """The network tube: the whole network's closed loop as one affine Gaussian system (see the module).
 
     Parameters
@@ -425,6 +428,8 @@ def certify_whole_network_tube(network, horizon: int, domain: str = "strict", in
     per_row : bool
         Each row, step and side its own largest admissible level (default); False: one common level
         per distinct cone (the smallest), for comparison.
+    samples, rng : int, seed
+        Sampled trajectories per distinct cone in the validation (:func:`sample_cone`) and their seed.
 
     Returns
     -------
@@ -442,10 +447,10 @@ def certify_whole_network_tube(network, horizon: int, domain: str = "strict", in
     groups, inc = cone_classes(network, T + 1)
     classes, problems, failure = [], [], None
     setup_s = time.perf_counter() - start
-    validation_s = 0.0
+    validation_s, sampled = 0.0, 0
     for sig, members in groups.items():
         order, _ = cone_of(network, inc, wiring.classes, members[0], T + 1)
-        model, mom, events, info = solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsley,
+        model, mom, events, info, asm, rows = solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsley,
                                                per_row)
         info["count"] = len(members)
         classes.append(info)
@@ -457,6 +462,13 @@ def certify_whole_network_tube(network, horizon: int, domain: str = "strict", in
             problems += validate_cone(model, mom, events, T)
             if hunter_worsley:
                 problems += _validate_pairs(events[0], events[1], mom)
+            finite = events[0][np.isfinite(events[0])]
+            escapes, first = sample_cone(asm, rows, mom, float(finite.min()) if finite.size else np.inf, T,
+                                         samples, rng)
+            sampled += samples
+            if escapes:
+                problems.append(f"{escapes} sampled trajectories of the cone of {info['representative']} leave "
+                                f"the tube; first: {first}")
             validation_s += time.perf_counter() - t0
     timings = {"setup": setup_s, "validation": validation_s, "total": time.perf_counter() - start}
     members = (tuple(inst.name for inst in network.instances),)
@@ -469,7 +481,8 @@ def certify_whole_network_tube(network, horizon: int, domain: str = "strict", in
                                hunter_worsley=hunter_worsley, members=members, timings=timings)
     res = WholeTubeResult(CertificateStatus.VERIFIED, "", T, domain, bool(input_bounds), classes=tuple(classes),
                           hunter_worsley=hunter_worsley, members=members, timings=timings,
-                          validation={"exact_moments": True, "arb_tails": True, "cones": len(classes)})
+                          validation={"exact_moments": True, "arb_tails": True, "cones": len(classes),
+                                      "samples": sampled, "sample_escapes": 0})
     reason = (f"the network as one affine system: {len(classes)} distinct cones of {len(network)} instances, "
               f"per-row levels (smallest {format_number(min(c['min_level'] for c in classes if c['min_level'] is not None) if any(c['min_level'] is not None for c in classes) else float('inf'))}), "
               f"{'Hunter-Worsley' if hunter_worsley else 'the sum'} over time; exact moments and arb tails validated")
