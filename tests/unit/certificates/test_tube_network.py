@@ -173,3 +173,22 @@ def test_polygonal_loop_is_refused_with_a_reason():
     net = loads_model(text).network("A")
     with pytest.raises(Exception, match="not affine"):
         certify_whole_network_tube(net, 5)
+
+
+def test_approach_b_counts_fewer_events_and_huge_heterogeneous_networks_step_aside():
+    net = acc_network(3, scale=2.5)
+    a = certify_whole_network_tube(net, 10)
+    b = certify_whole_network_tube(net, 10, approach="B")
+    assert a.verified and b.verified and b.delta <= a.delta and b.approach == "B"
+    assert "an estimate leaves" in b.bound().event
+    skipped = certify_whole_network_tube(net, 10, max_cones=2)
+    assert skipped.status is CertificateStatus.UNAVAILABLE and "max_cones = 2" in skipped.reason
+
+
+def test_the_automatic_tube_takes_the_network_tube_where_the_fixed_point_fails():
+    from netbarrier.certificates.tube import best_network_tube
+
+    net = acc_network(2, tau=0.5)
+    best = best_network_tube(net, 10)
+    assert best.verified and best.truncation == "network"
+    assert best.delta == pytest.approx(certify_whole_network_tube(net, 10).delta)

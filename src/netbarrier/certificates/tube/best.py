@@ -22,19 +22,21 @@ def _local(network, horizon, domain, input_bounds):
                                                          f"model: {exc}")
 
 
-def best_network_tube(network, horizon: int, domain: str = "strict", input_bounds: bool = False):
+def best_network_tube(network, horizon: int, domain: str = "strict", input_bounds: bool = False,
+                      approach: str = "A"):
     """The smaller verified of the local tubes (:func:`certify_network_tubes`, functional truncation where
     affine and Gaussian, else boxes) and the network tube (:func:`certify_whole_network_tube`, affine
     Gaussian networks only; used alone where the local ``W'`` fixed point does not close).
 
     ``network`` is the closed-loop network, ``horizon`` is ``T``, ``domain`` ``"strict"`` or
-    ``"assumed"``.  Both bound the same event (some subsystem fails within ``T``, exits counted in strict mode,
+    ``"assumed"``, ``approach`` whose event (``"B"``: the true state's exits are not counted; the
+    local tubes bound approach A's event, which contains it).  Both bound the same event (some subsystem fails within ``T``, exits counted in strict mode,
     inputs with ``input_bounds``).  A kind that does not apply steps aside; when neither verifies,
     the local result is returned with the network tube's reason appended.
     """
     local = _local(network, horizon, domain, input_bounds)
     try:
-        net = certify_whole_network_tube(network, horizon, domain, input_bounds)
+        net = certify_whole_network_tube(network, horizon, domain, input_bounds, approach=approach)
     except ModelError as exc:
         net, why = None, str(exc)
     if net is not None and net.verified and (not local.verified or net.delta < local.delta):

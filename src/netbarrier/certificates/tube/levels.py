@@ -37,21 +37,22 @@ def _x_row(groups, index, i):
     return next(r for r, (g, j) in enumerate(zip(groups, index)) if g == "x" and j == i)
 
 
-def row_limits(sub, groups, index, mean_lo, mean_hi, var_hi, domain, input_bounds):
+def row_limits(sub, groups, index, mean_lo, mean_hi, var_hi, domain, input_bounds, state_exits=True):
     """``(L, U, strict)``, arrays of shape (T+1, q): the limits each row must keep at each step.
 
     ``groups`` / ``index`` name each row (``"x"``, ``"xh"``, ``"y"``, ``"yh"``, ``"u"`` and the
     coordinate); the moments choose, per unsafe box and step, the face of the box that the state
     keeps the most standard deviations away from (``strict``: that limit must hold strictly).
     ``sub`` is the subsystem, ``[mean_lo, mean_hi]`` and ``var_hi`` the rows' moments, ``domain``
-    and ``input_bounds`` the conditions in force.
+    and ``input_bounds`` the conditions in force; ``state_exits`` False (approach B's event) leaves the
+    true state's exits from ``X`` uncounted (only the estimate's).
     """
     T1, q = mean_lo.shape
     L, U = np.full((T1, q), -np.inf), np.full((T1, q), np.inf)
     strict = np.zeros((T1, q), dtype=bool)
     X = sub.state_set
     for r, (g, j) in enumerate(zip(groups, index)):
-        if g in ("x", "xh") and domain == DomainMode.STRICT:
+        if (g == "xh" or (g == "x" and state_exits)) and domain == DomainMode.STRICT:
             L[:, r], U[:, r] = X.lower[j], X.upper[j]
         elif g == "u" and input_bounds:
             L[:-1, r], U[:-1, r] = sub.input_set.lower[j], sub.input_set.upper[j]

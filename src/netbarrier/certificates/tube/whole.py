@@ -67,6 +67,8 @@ class WholeTubeResult:
         Verified only if every distinct cone passes and validates.
     horizon, domain, input_bounds
         ``T``, the domain mode and whether inputs must stay in ``U``.
+    approach : {"A", "B"}
+        Whose event: B does not count the true state's exits from ``X``.
     truncation : str
         ``"network"`` (per-row levels over the whole network's rows).
     classes : tuple of dict
@@ -86,6 +88,7 @@ class WholeTubeResult:
     domain: str
     input_bounds: bool
     truncation: str = "network"
+    approach: str = "A"
     classes: tuple = ()
     hunter_worsley: bool = True
     members: tuple = ()
@@ -116,8 +119,9 @@ class WholeTubeResult:
     def bound(self) -> Bound:
         """The verified bound as a labelled :class:`~netbarrier.theory.bounds.Bound`."""
         value = self.delta
-        event = "some subsystem enters its unsafe set" + (" or a state or estimate leaves its set"
-                                                          if self.domain == DomainMode.STRICT else "") + " within T"
+        leaves = " or a state or estimate leaves its set" if self.approach == "A" else " or an estimate leaves its set"
+        event = "some subsystem enters its unsafe set" + (leaves if self.domain == DomainMode.STRICT else "") + \
+            (" or an input leaves U" if self.input_bounds else "") + " within T"
         return Bound(value, "tube, SPEC 2.4 (the network as one affine system)",
                      "sum_i [sum_k erfc(c_k/sqrt 2)/2 - sum_k P(A_k ∩ A_k+1)] (per-row levels, Hunter-Worsley)",
                      event, {"horizon": self.horizon, "classes": len(self.classes)}, value)
@@ -126,7 +130,7 @@ class WholeTubeResult:
         """JSON-ready dictionary: status, δ (verified only), the classes and the timings."""
         return {"status": self.status.value, "reason": self.reason, "kind": "tube", "truncation": self.truncation,
                 "horizon": self.horizon, "domain": self.domain, "input_bounds": self.input_bounds,
-                "delta": self.delta if self.verified else None,
+                "approach": self.approach, "delta": self.delta if self.verified else None,
                 "delta_sum": self.plain_delta if self.verified else None,
                 "radius": None, "members": [list(m) for m in self.members],
                 "classes": [dict(c) for c in self.classes], "validation": dict(self.validation),
@@ -335,12 +339,14 @@ def _failure(sub, rows, c_lo, c_hi):
     return f"step {k}: the mean range of row {g}[{j}] of {sub.name!r} already crosses its {side} limit"
 
 
-def solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsley, per_row=True):
+def solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsley, per_row=True,
+               state_exits=True):
     """One distinct cone of ``network``: ``(model, moments, events or None, info, assembly, rows)``.
 
     ``types`` maps a class to its :func:`type_data`, ``order`` and ``sig`` are :func:`cone_of`'s, ``T``
     the horizon, ``domain`` / ``input_bounds`` the conditions and ``hunter_worsley`` the union used;
-    ``per_row`` False lowers every level to the smallest one (one common level, for comparison).
+    ``per_row`` False lowers every level to the smallest one (one common level, for comparison);
+    ``state_exits`` False leaves the true state's exits from ``X`` uncounted (approach B's event).
     ``events`` is ``(levels, rows)`` (:func:`~netbarrier.certificates.tube.levels.event_levels`), None
     when a mean range already crosses a limit (``info["failure"]`` says where).
     """
@@ -353,7 +359,8 @@ def solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsl
     mom = float_moments(model, T)
     sub = network.instances[order[0]].subsystem
     groups, index = [r[0] for r in rows], [r[1] for r in rows]
-    L, U, strict = row_limits(sub, groups, index, mom.mean_lo, mom.mean_hi, mom.var_hi, domain, input_bounds)
+    L, U, strict = row_limits(sub, groups, index, mom.mean_lo, mom.mean_hi, mom.var_hi, domain, input_bounds,
+                              state_exits)
     c_lo, c_hi, s = row_levels(mom.mean_lo, mom.mean_hi, mom.var_hi, L, U, strict)
     info = {"representative": network.instances[order[0]].name, "cone": len(order)}
     if (c_lo < 0).any() or (c_hi < 0).any():
@@ -408,7 +415,8 @@ def _validate_pairs(levels, cols, mom):
 # ------------------------------------------------------------------ entry point
 def certify_whole_network_tube(network, horizon: int, domain: str = "strict", input_bounds: bool = False,
                                hunter_worsley: bool = True, validate: bool = True,
-                               per_row: bool = True, samples: int = 100, rng=0) -> WholeTubeResult:
+                               per_row: bool = True, samples: int = 100, rng=0, approach: str = "A",
+                               max_cones: int = 2000) -> WholeTubeResult:
     """The network tube: the whole network's closed loop as one affine Gaussian system (see the module).
 
     Parameters
@@ -430,6 +438,12 @@ def certify_whole_network_tube(network, horizon: int, domain: str = "strict", in
         per distinct cone (the smallest), for comparison.
     samples, rng : int, seed
         Sampled trajectories per distinct cone in the validation (:func:`sample_cone`) and their seed.
+    approach : {"A", "B"}
+        The event bounded: approach A counts the exits of states and estimates (strict), approach B
+        only the estimates' (``theory.events.certified_event``); the closed loop is the network's.
+    max_cones : int
+        More distinct cones than this (a large heterogeneous network): ``unavailable`` with the count
+        (the cost is one exact computation per distinct cone).
 
     Returns
     -------
@@ -445,13 +459,17 @@ def certify_whole_network_tube(network, horizon: int, domain: str = "strict", in
     for cls, rep in enumerate(wiring.representatives):
         types[cls] = type_data(network.instances[int(rep)])
     groups, inc = cone_classes(network, T + 1)
+    if len(groups) > max_cones:
+        return WholeTubeResult(CertificateStatus.UNAVAILABLE, f"skipped: {len(groups)} distinct cones (of "
+                               f"{len(network)} instances) exceed max_cones = {max_cones}", T, domain,
+                               bool(input_bounds), timings={"total": time.perf_counter() - start})
     classes, problems, failure = [], [], None
     setup_s = time.perf_counter() - start
     validation_s, sampled = 0.0, 0
     for sig, members in groups.items():
         order, _ = cone_of(network, inc, wiring.classes, members[0], T + 1)
         model, mom, events, info, asm, rows = solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsley,
-                                               per_row)
+                                               per_row, approach == "A")
         info["count"] = len(members)
         classes.append(info)
         if events is None:
@@ -474,13 +492,15 @@ def certify_whole_network_tube(network, horizon: int, domain: str = "strict", in
     members = (tuple(inst.name for inst in network.instances),)
     if failure:
         return WholeTubeResult(CertificateStatus.UNVERIFIED, f"unverified: {failure}", T, domain, bool(input_bounds),
-                               classes=tuple(classes), hunter_worsley=hunter_worsley, members=members, timings=timings)
+                               classes=tuple(classes), hunter_worsley=hunter_worsley, members=members,
+                               approach=approach, timings=timings)
     if problems or not validate:
         why = ("validation failed (a bug): " + "; ".join(problems[:3])) if problems else "not validated"
         return WholeTubeResult(CertificateStatus.UNVERIFIED, why, T, domain, bool(input_bounds), classes=tuple(classes),
-                               hunter_worsley=hunter_worsley, members=members, timings=timings)
+                               hunter_worsley=hunter_worsley, members=members,
+                               approach=approach, timings=timings)
     res = WholeTubeResult(CertificateStatus.VERIFIED, "", T, domain, bool(input_bounds), classes=tuple(classes),
-                          hunter_worsley=hunter_worsley, members=members, timings=timings,
+                          hunter_worsley=hunter_worsley, members=members, approach=approach, timings=timings,
                           validation={"exact_moments": True, "arb_tails": True, "cones": len(classes),
                                       "samples": sampled, "sample_escapes": 0})
     reason = (f"the network as one affine system: {len(classes)} distinct cones of {len(network)} instances, "
