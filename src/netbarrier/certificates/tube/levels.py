@@ -28,9 +28,12 @@ from ...enums import DomainMode
 from ...math.intervals import round_down, round_up
 from .orthant import chain_union, orthant_lower, upper_tail
 
-__all__ = ["row_limits", "row_levels", "event_levels", "pair_terms", "union_tail"]
+__all__ = ["PAIR_FLOOR", "row_limits", "row_levels", "event_levels", "pair_terms", "significant_pairs",
+           "union_tail"]
 
 _SHRINK = 1.0 - 1e-12
+PAIR_FLOOR = 1e-5
+"""Pair terms below this fraction of the tail sum are not subtracted (see :func:`significant_pairs`)."""
 
 
 def _x_row(groups, index, i):
@@ -145,5 +148,11 @@ def union_tail(levels, rows, var_lo, var_hi, cov_lo, hunter_worsley=True) -> tup
     plain = float(round_up(np.sum(tails) * (1 + 1e-15 * max(1, tails.size))))
     if not hunter_worsley or levels.shape[0] < 2:
         return plain, plain
-    pairs = pair_terms(levels, rows, var_lo, var_hi, cov_lo)[3]
+    pairs = significant_pairs(pair_terms(levels, rows, var_lo, var_hi, cov_lo)[3], plain)
     return plain, chain_union(tails.ravel(), pairs.ravel())
+
+
+def significant_pairs(pairs, plain):
+    """The pair terms worth subtracting: those above ``PAIR_FLOOR`` times the tail sum ``plain`` (the others
+    are set to 0, which only weakens the bound; each kept one is validated in arb)."""
+    return np.where(pairs > PAIR_FLOOR * plain, pairs, 0.0)

@@ -100,6 +100,25 @@ def _enclose(values):
     return lo, hi
 
 
+def _imatmul(alo, ahi, blo, bhi):
+    """Rigorous enclosure of the interval product ``[alo, ahi] [blo, bhi]`` by midpoint-radius (Rump):
+    ``C in Am Bm ± (|Am| Br + Ar (|Bm| + Br))``, plus the float error of every product of length
+    ``n``, at most ``gamma_{n+2} (|Am| |Bm| + R)`` (any summation order, with or without FMA), plus
+    ``n * 2^-1021`` for underflow; every step rounded up.  One BLAS call per term."""
+    n = alo.shape[1]
+    if n == 0:
+        return np.zeros((alo.shape[0], blo.shape[1])), np.zeros((alo.shape[0], blo.shape[1]))
+    am, bm = (alo + ahi) / 2, (blo + bhi) / 2
+    ar = round_up(np.maximum(round_up(ahi - am), round_up(am - alo)))
+    br = round_up(np.maximum(round_up(bhi - bm), round_up(bm - blo)))
+    gamma = (n + 2) * 2.0 ** -53 / (1 - (n + 2) * 2.0 ** -53)
+    mid = am @ bm
+    r = np.abs(am) @ br + ar @ (np.abs(bm) + br)
+    err = gamma * (np.abs(am) @ np.abs(bm) + r)
+    rad = round_up((r + err) * (1 + 4 * gamma) + n * 2.0 ** -1021)
+    return round_down(mid - rad), round_up(mid + rad)
+
+
 def _box_floats(model: AffineGaussian):
     cols = model.bounded
     lo = np.array([float(round_down(float(model.box[j][0]))) if Fraction(float(model.box[j][0])) > model.box[j][0]
@@ -109,17 +128,32 @@ def _box_floats(model: AffineGaussian):
     return cols, lo, hi
 
 
+def _pad_vertices(model):
+    """All polygons' vertices as ``(coords (P, 2), lo (P, V, 2), hi (P, V, 2))``, float enclosures, padded
+    to the largest vertex count by repeating a vertex (which changes no min or max); polygons over
+    one coordinate get a second coordinate with coefficient 0 via a zero vertex coordinate."""
+    P = len(model.polygons)
+    V = max(len(vs) for _, vs in model.polygons)
+    coords = np.zeros((P, 2), dtype=int)
+    lo, hi = np.zeros((P, V, 2)), np.zeros((P, V, 2))
+    for p, (cs, vs) in enumerate(model.polygons):
+        vl, vh = enclose_rationals([list(v) for v in vs])
+        vl, vh = vl.reshape(len(vs), -1), vh.reshape(len(vs), -1)
+        width = len(cs)
+        coords[p, :width] = cs
+        coords[p, width:] = cs[0]
+        pad = [t % len(vs) for t in range(V)]
+        lo[p, :, :width], hi[p, :, :width] = vl[pad], vh[pad]
+    return coords, lo, hi
+
+
 def _support(Wlo, Whi, verts):
-    """Interval bounds of ``max / min`` over the polygons of ``W z_0`` (outward rounded)."""
-    q = Wlo.shape[0]
-    hlo, hhi = np.zeros(q), np.zeros(q)
-    for coords, (vlo, vhi) in verts:
-        slo, shi = np.zeros((q, vlo.shape[0])), np.zeros((q, vlo.shape[0]))
-        for t, j in enumerate(coords):
-            plo, phi = interval_multiply(Wlo[:, j:j + 1], Whi[:, j:j + 1], vlo[None, :, t], vhi[None, :, t])
-            slo, shi = interval_add(slo, shi, plo, phi)
-        hlo, hhi = interval_add(hlo, hhi, slo.min(axis=1), shi.max(axis=1))
-    return hlo, hhi
+    """Interval bounds of ``min / max`` over the polygons of ``W z_0`` (outward rounded)."""
+    coords, vlo, vhi = verts
+    wl, wh = Wlo[:, coords][:, :, None, :], Whi[:, coords][:, :, None, :]  # (q, P, 1, 2)
+    plo, phi = interval_multiply(wl, wh, vlo[None], vhi[None])  # (q, P, V, 2)
+    slo, shi = interval_add(plo[..., 0], phi[..., 0], plo[..., 1], phi[..., 1])
+    return interval_sum(slo.min(axis=2), shi.max(axis=2), axis=1)
 
 
 def float_moments(model: AffineGaussian, T: int) -> Moments:
@@ -143,7 +177,7 @@ def float_moments(model: AffineGaussian, T: int) -> Moments:
     dlo, dhi = interval_sum(plo, phi, axis=1) if cols else (np.zeros(q), np.zeros(q))
     k0lo, k0hi = _enclose(model.const)
     direct_lo, direct_hi = interval_add(dlo, dhi, k0lo, k0hi)
-    verts = [(coords, _enclose([list(v) for v in vs])) for coords, vs in model.polygons]
+    verts = _pad_vertices(model)
     Slo, Shi = np.zeros(q), np.zeros(q)
     vlo, vhi, cvlo = np.zeros(q), np.zeros(q), np.zeros(q)
     out = Moments(*(np.zeros((T + 1, q)) for _ in range(5)))
@@ -155,7 +189,7 @@ def float_moments(model: AffineGaussian, T: int) -> Moments:
         out.var_lo[k], out.var_hi[k] = vlo, vhi
         if k == T:
             break
-        glo, ghi = interval_matmul(Wlo, Whi, Blo, Bhi)
+        glo, ghi = _imatmul(Wlo, Whi, Blo, Bhi)
         if cols:
             plo, phi = interval_multiply(glo[:, cols], ghi[:, cols], Vlo[None, :], Vhi[None, :])
             a, b = interval_sum(plo, phi, axis=1)
@@ -175,9 +209,9 @@ def float_moments(model: AffineGaussian, T: int) -> Moments:
                 cvlo = round_down(cvlo + a)
             out.cov_lo[k] = cvlo
             prev = (gl, gh)
-        cclo, cchi = interval_matmul(Wlo, Whi, clo[:, None], chi[:, None])
+        cclo, cchi = _imatmul(Wlo, Whi, clo[:, None], chi[:, None])
         Slo, Shi = interval_add(Slo, Shi, cclo[:, 0], cchi[:, 0])
-        Wlo, Whi = interval_matmul(Wlo, Whi, Alo, Ahi)
+        Wlo, Whi = _imatmul(Wlo, Whi, Alo, Ahi)
     return out
 
 
@@ -223,10 +257,11 @@ def exact_moments(model: AffineGaussian, T: int) -> dict:
     prev = None
     for k in range(T + 1):
         lo, hi = [], []
+        supports = [W[:, list(coords)].dot(V.T).tolist() for coords, (V, _) in verts]
         for r in range(q):
             s_lo = s_hi = Fraction(0)
-            for coords, (V, dV) in verts:
-                vals = [sum(W[r, j] * V[i, t] for t, j in enumerate(coords)) for i in range(V.shape[0])]
+            for p, (coords, (V, dV)) in enumerate(verts):
+                vals = supports[p][r]
                 s_lo += Fraction(min(vals), dW * dV)
                 s_hi += Fraction(max(vals), dW * dV)
             lo.append(s_lo + S_lo[r] + direct[r])

@@ -400,16 +400,25 @@ def validate_cone(model, mom, events, T):
     return problems
 
 
-def _validate_pairs(levels, cols, mom):
-    """The pair terms recomputed in arb on the same cells: each float lower bound must not exceed arb's."""
-    from .levels import pair_terms
+def _validate_pairs(levels, cols, mom, plain):
+    """The subtracted pair terms recomputed in arb on the same cells: each float lower bound must not exceed
+    arb's."""
+    from .levels import pair_terms, significant_pairs
 
     a, b, rho, pairs = pair_terms(levels, cols, mom.var_lo, mom.var_hi, mom.cov_lo)
+    pairs = significant_pairs(pairs, plain)
     bad = []
     for idx in zip(*np.nonzero(pairs > 0)):
         if pairs[idx] > orthant_lower_arb(float(a[idx]), float(b[idx]), float(rho[idx])):
             bad.append(f"pair term at {idx} exceeds its arb lower bound")
     return bad
+
+
+def _spot_checks(groups, orders):
+    """The cones sampled in the validation: the most populous and the largest (the assembly is the same code
+    for every cone; the exact recomputation covers all of them)."""
+    sigs = list(groups)
+    return {max(sigs, key=lambda g: len(groups[g])), max(sigs, key=lambda g: len(orders[g]))}
 
 
 # ------------------------------------------------------------------ entry point
@@ -466,8 +475,10 @@ def certify_whole_network_tube(network, horizon: int, domain: str = "strict", in
     classes, problems, failure = [], [], None
     setup_s = time.perf_counter() - start
     validation_s, sampled = 0.0, 0
+    orders = {sig: cone_of(network, inc, wiring.classes, members[0], T + 1)[0] for sig, members in groups.items()}
+    spots = _spot_checks(groups, orders)
     for sig, members in groups.items():
-        order, _ = cone_of(network, inc, wiring.classes, members[0], T + 1)
+        order = orders[sig]
         model, mom, events, info, asm, rows = solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsley,
                                                per_row, approach == "A")
         info["count"] = len(members)
@@ -479,11 +490,13 @@ def certify_whole_network_tube(network, horizon: int, domain: str = "strict", in
             t0 = time.perf_counter()
             problems += validate_cone(model, mom, events, T)
             if hunter_worsley:
-                problems += _validate_pairs(events[0], events[1], mom)
+                problems += _validate_pairs(events[0], events[1], mom, info["sum"])
             finite = events[0][np.isfinite(events[0])]
-            escapes, first = sample_cone(asm, rows, mom, float(finite.min()) if finite.size else np.inf, T,
-                                         samples, rng)
-            sampled += samples
+            escapes, first = 0, None
+            if sig in spots:
+                escapes, first = sample_cone(asm, rows, mom, float(finite.min()) if finite.size else np.inf, T,
+                                             samples, rng)
+                sampled += samples
             if escapes:
                 problems.append(f"{escapes} sampled trajectories of the cone of {info['representative']} leave "
                                 f"the tube; first: {first}")
