@@ -234,6 +234,13 @@ def _methods(net, domain):
                                              res.status.value)
     except Exception as exc:  # noqa: BLE001 - the benchmark reports it
         out["today (local, common c, W')"] = (None, time.perf_counter() - start, f"error: {exc}"[:80])
+    start = time.perf_counter()
+    try:
+        res = tube.certify_network_tubes(net, T, domain, truncation="levels")
+        out["local tube + per-row levels + Hunter-Worsley"] = (res.delta if res.verified else None,
+                                                               time.perf_counter() - start, res.status.value)
+    except Exception as exc:  # noqa: BLE001 - the benchmark reports it
+        out["local tube + per-row levels + Hunter-Worsley"] = (None, time.perf_counter() - start, f"error: {exc}"[:80])
     for label, kw in (("network tube alone (common level, sum)", {"per_row": False, "hunter_worsley": False}),
                       ("+ per-row levels", {"per_row": True, "hunter_worsley": False}),
                       ("+ Hunter-Worsley (common level)", {"per_row": False, "hunter_worsley": True}),
@@ -288,7 +295,14 @@ def main(legacy=None):
     big_s = time.perf_counter() - start
     print(f"network tube, bundled example, N = 10^4: {big.status.value} bound {big.delta if big.verified else None} "
           f"in {big_s:.2f}s ({len(big.classes)} distinct cones)")
+    start = time.perf_counter()
+    auto = tube.best_network_tube(acc_network(1000), T)
+    auto_s = time.perf_counter() - start
+    print(f"automatic tube (best_network_tube), bundled example, N = 1000: {auto.status.value} bound "
+          f"{auto.delta if auto.verified else None} ({auto.truncation}) in {auto_s:.2f}s")
     print(json.dumps({"horizon": T, "mc_seed": MC_SEED, "rows": rows,
+                      "bundled_automatic": {"bound": auto.delta if auto.verified else None, "seconds": auto_s,
+                                            "kind": auto.truncation},
                       "n10000": {"status": big.status.value, "bound": big.delta if big.verified else None,
                                  "seconds": big_s, "cones": len(big.classes)}}, default=float))
 

@@ -192,3 +192,45 @@ def test_the_automatic_tube_takes_the_network_tube_where_the_fixed_point_fails()
     best = best_network_tube(net, 10)
     assert best.verified and best.truncation == "network"
     assert best.delta == pytest.approx(certify_whole_network_tube(net, 10).delta)
+
+
+# ------------------------------------------------------------------ per-row levels in the local tube
+def test_local_levels_are_the_closed_form_on_a_scalar_loop():
+    """x+ = a x + sigma n from [x0_lo, x0_hi], unsafe |x| >= c (assumed mode): the upper level at step k is
+    (c - a^k x0_hi) / s_k, the lower (c + a^k x0_lo) / s_k, with s_k^2 = sigma^2 sum_{i<k} a^(2i); the
+    bound is the Hunter-Worsley union of those events, above the exact first passage."""
+    from netbarrier.certificates import tube
+    from tests.unit.certificates.test_tube import scalar
+
+    a, std, c, T, x0 = 0.9, 0.2, 1.0, 10, (0.1, 0.3)
+    sub, est, ctrl = scalar(a, std, c=c, x0=x0)
+    res = tube.certify_tube(sub, est, ctrl, T, domain="assumed", truncation="levels", samples=100)
+    assert res.verified, res.reason
+    row_lo, row_hi = res._raw[2].levels[1]
+    for k in range(1, T + 1):
+        s = std * np.sqrt(sum(a ** (2 * i) for i in range(k)))
+        assert row_hi[k, 0] == pytest.approx((c - a ** k * x0[1]) / s, rel=1e-9)
+        assert row_hi[k, 0] <= (c - a ** k * x0[1]) / s
+        assert row_lo[k, 0] == pytest.approx((c + a ** k * x0[0]) / s, rel=1e-9)
+    plain = sum(norm.sf((c - a ** k * x0[1]) / (std * np.sqrt(sum(a ** (2 * i) for i in range(k))))) +
+                norm.sf((c + a ** k * x0[0]) / (std * np.sqrt(sum(a ** (2 * i) for i in range(k)))))
+                for k in range(1, T + 1))
+    assert res._raw[2].levels[6] == pytest.approx(plain, rel=1e-9)
+    assert res.delta < plain
+    truth = first_passage_1d(a, std, c, T, x0[1])
+    assert res.delta >= truth
+    common = tube.certify_tube(sub, est, ctrl, T, domain="assumed", truncation="functional", samples=100)
+    assert res.delta < common.delta / 2
+
+
+def test_local_levels_beat_one_common_level_in_the_platoon_and_validate():
+    from netbarrier.certificates import tube
+
+    net = acc_network(10, 2.0)
+    levels = tube.certify_network_tubes(net, 10, truncation="levels", samples=100)
+    common = tube.certify_network_tubes(net, 10, truncation="functional", samples=100)
+    assert levels.verified and common.verified
+    assert all(g.validation["rational"] and g.validation["sample_escapes"] == 0 for g in levels.groups)
+    assert levels.delta < common.delta / 10
+    whole_bound = certify_whole_network_tube(net, 10).delta
+    assert whole_bound <= levels.delta  # the network tube needs no W' at all

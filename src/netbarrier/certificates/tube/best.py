@@ -11,10 +11,13 @@ __all__ = ["best_network_tube"]
 
 
 def _local(network, horizon, domain, input_bounds):
-    try:
-        return certify_network_tubes(network, horizon, domain, input_bounds, truncation="functional")
-    except ModelError:  # not affine (or not Gaussian): SPEC 2.4's per-sample truncation
-        pass
+    for truncation in ("levels", "functional"):  # per-row levels, else one common level
+        try:
+            res = certify_network_tubes(network, horizon, domain, input_bounds, truncation=truncation)
+        except ModelError:  # not affine (or not Gaussian): SPEC 2.4's per-sample truncation
+            break
+        if res.verified:
+            return res
     try:
         return certify_network_tubes(network, horizon, domain, input_bounds, truncation="box")
     except ModelError as exc:
@@ -24,8 +27,8 @@ def _local(network, horizon, domain, input_bounds):
 
 def best_network_tube(network, horizon: int, domain: str = "strict", input_bounds: bool = False,
                       approach: str = "A"):
-    """The smaller verified of the local tubes (:func:`certify_network_tubes`, functional truncation where
-    affine and Gaussian, else boxes) and the network tube (:func:`certify_whole_network_tube`, affine
+    """The smaller verified of the local tubes (:func:`certify_network_tubes`: per-row levels where affine and
+    Gaussian, else one common level, else boxes) and the network tube (:func:`certify_whole_network_tube`, affine
     Gaussian networks only; used alone where the local ``W'`` fixed point does not close).
 
     ``network`` is the closed-loop network, ``horizon`` is ``T``, ``domain`` ``"strict"`` or

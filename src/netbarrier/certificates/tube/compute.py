@@ -20,6 +20,7 @@ from .affine import affine_float_bounds, affine_rows, affine_witness, guaranteed
 from ...math.intervals import round_up
 from .conditions import condition_margins, describe_failure, enforced_margin, failing_side, format_number, step_boxes
 from .interval import MAX_CELLS, interval_tube
+from .local_levels import local_level_bounds
 from .loop import ClosedLoop, closed_loop
 from .results import TubeResult, TubeSetup
 from .truncation import check_horizon, component_radii, functional_tail_bound, tail_bound
@@ -65,11 +66,11 @@ def _setup(cl: ClosedLoop, internal_box, radius, truncation="box", input_bounds=
         wlo, whi = np.array(W.lower, float), np.array(W.upper, float)
     else:
         W, wlo, whi = None, np.zeros(0), np.zeros(0)
-    if truncation not in ("box", "functional"):
-        raise ModelError(f"truncation must be 'box' (SPEC 2.4) or 'functional', got {truncation!r}")
+    if truncation not in ("box", "functional", "levels"):
+        raise ModelError(f"truncation must be 'box' (SPEC 2.4), 'functional' or 'levels', got {truncation!r}")
     radii = component_radii(radius, cl.components)
     functional = None
-    if truncation == "functional":
+    if truncation in ("functional", "levels"):
         if not cl.affine:
             raise ModelError(f"the functional truncation needs an affine closed loop (its noise part is then "
                              f"Gaussian); {sub.name!r} is polynomial: use truncation 'box'")
@@ -84,7 +85,7 @@ def _setup(cl: ClosedLoop, internal_box, radius, truncation="box", input_bounds=
     lo, hi = [wlo, wlo], [whi, whi]
     for c, r in zip(cl.components, radii):
         if c.gaussian:
-            rho = float(round_up(r * c.scale)) if r > 0 and truncation == "box" else 0.0
+            rho = float(round_up(r * c.scale)) if r > 0 and truncation == "box" else 0.0  # functional: not boxed
             lo.append(np.array([-rho]))
             hi.append(np.array([rho]))
         else:
@@ -116,11 +117,16 @@ def _compute(cl: ClosedLoop, T, radius, internal_box, domain, input_bounds, meth
         raise ModelError(f"method must be 'auto', 'affine' or 'interval', got {method!r}")
     if method == "affine" and not cl.affine:
         raise ModelError(f"the closed loop of {cl.subsystem.name!r} is not affine; use method 'interval' or 'auto'")
-    if truncation == "functional" and method == "interval":
+    if truncation in ("functional", "levels") and method == "interval":
         raise ModelError("the functional truncation needs the affine method")
     use_affine = cl.affine and method != "interval"
     fail_text, fail_step = None, None
-    if use_affine:
+    if use_affine and truncation == "levels":
+        raw = local_level_bounds(cl, setup, T, domain, input_bounds, setup.functional[0])
+        finite = raw.levels[2][np.isfinite(raw.levels[2])]
+        c_min = float(min(setup.functional[0], finite.min() if finite.size else np.inf))
+        setup.functional = (max(c_min, 0.0),) + tuple(setup.functional[1:])  # the sampling radius (validation)
+    elif use_affine:
         raw = affine_float_bounds(cl, setup.polygons, setup.Vlo, setup.Vhi, T, setup.functional)
     else:
         raw, fail_text, fail_step = interval_tube(setup, T, domain, input_bounds, max_cells)
@@ -149,6 +155,8 @@ def _tail_of(cl, setup, raw, T) -> float:
         return 0.0  # every noise component is bounded and used whole
     if setup.truncation == "functional":
         return functional_tail_bound(raw.events, setup.functional[0])
+    if setup.truncation == "levels":
+        return min(1.0, raw.levels[5])
     return tail_bound(cl.components, {c.name: setup.radii.get(c.name, 0.0) for c in cl.components}, T)
 
 
@@ -203,7 +211,7 @@ def tube_result(cl, setup, raw, T, domain, input_bounds, margins, margin, fail_s
         input_ranges=np.stack([lo["u"][:T], hi["u"][:T]], axis=-1),
         margin=margin, margins=margins, failure_step=fail_step, failure=fail_text, witness=raw.witness,
         components=sum(c.gaussian for c in cl.components),
-        events=raw.events if setup.truncation == "functional" else T * sum(c.gaussian for c in cl.components),
+        events=raw.events if setup.truncation != "box" else T * sum(c.gaussian for c in cl.components),
         cells=raw.cells, validation=validation or {}, timings=timings or {}, _tail=_tail_of(cl, setup, raw, T))
     object.__setattr__(result, "_raw", (cl, setup, raw))
     return result
@@ -236,11 +244,14 @@ def compute_tube(sub: Subsystem, est: Estimator, ctrl: Controller | None, horizo
         Subdivision budget of ``I0`` (interval path).
     closed : ClosedLoop, optional
         A precomputed :func:`closed_loop` (saves the exact composition in searches).
-    truncation : {"box", "functional"}
+    truncation : {"box", "functional", "levels"}
         ``box`` (SPEC 2.4): every noise sample ``|xi_j(k)| <= r_j sigma_j``.  ``functional`` (affine
         closed loops, an extension): every bound's Gaussian noise part
         ``N_{omega,k} = omega sum_i A^i G xi`` (exactly ``N(0, s^2)``) within ``± c s``; on that
-        event the same induction holds and ``P <= (#events) erfc(c/sqrt 2)/2``.
+        event the same induction holds and ``P <= (#events) erfc(c/sqrt 2)/2``.  ``levels``: the
+        same with each row, step and side at its own largest admissible level, the rows that feed
+        the neighbours capped at ``radius`` (:mod:`~netbarrier.certificates.tube.local_levels`), the
+        union over time by Hunter-Worsley.
 
     Returns
     -------

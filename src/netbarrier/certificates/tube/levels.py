@@ -29,7 +29,7 @@ from ...math.intervals import round_down, round_up
 from .orthant import chain_union, orthant_lower, upper_tail
 
 __all__ = ["PAIR_FLOOR", "row_limits", "row_levels", "event_levels", "pair_terms", "significant_pairs",
-           "union_tail"]
+           "union_tail", "validate_union"]
 
 _SHRINK = 1.0 - 1e-12
 PAIR_FLOOR = 1e-5
@@ -153,6 +153,27 @@ def union_tail(levels, rows, var_lo, var_hi, cov_lo, hunter_worsley=True) -> tup
 
 
 def significant_pairs(pairs, plain):
-    """The pair terms worth subtracting: those above ``PAIR_FLOOR`` times the tail sum ``plain`` (the others
+    """The pair terms ``pairs`` worth subtracting: those above ``PAIR_FLOOR`` times the tail sum ``plain`` (the others
     are set to 0, which only weakens the bound; each kept one is validated in arb)."""
     return np.where(pairs > PAIR_FLOOR * plain, pairs, 0.0)
+
+
+def validate_union(levels, rows, var_lo, var_hi, cov_lo, plain) -> list:
+    """Problems found by recomputing in ball arithmetic (python-flint ``arb``) every tail of the event columns
+    ``levels`` (rows ``rows`` of the moments ``var_lo``, ``var_hi``, ``cov_lo``) and every pair term that
+    :func:`union_tail` subtracts (tail sum ``plain``): the float tails must lie above arb's upper ends,
+    the pair terms below arb's lower ends (the same cells).  Empty when all hold."""
+    from .orthant import orthant_lower_arb, upper_tail_arb
+
+    problems = []
+    tails = upper_tail(levels)
+    for (k, e), c in np.ndenumerate(levels):
+        if np.isfinite(c) and upper_tail_arb(float(min(c, 37.0))) > tails[k, e]:
+            problems.append(f"tail at level {c} exceeds its float bound (arb)")
+    if levels.shape[0] >= 2:
+        a, b, rho, pairs = pair_terms(levels, rows, var_lo, var_hi, cov_lo)
+        pairs = significant_pairs(pairs, plain)
+        for idx in zip(*np.nonzero(pairs > 0)):
+            if pairs[idx] > orthant_lower_arb(float(a[idx]), float(b[idx]), float(rho[idx])):
+                problems.append(f"pair term at {idx} exceeds its arb lower bound")
+    return problems

@@ -160,6 +160,33 @@ class _NetworkProblem:
         return boxes, needed, tubes
 
 
+def _best_feed_level(attempt, as_dict, groups):
+    """The common level ``c_W`` of the fed rows minimising the network's tail sum: below the largest that
+    passes, larger ``c_W`` lowers the fed rows' tails but widens the neighbours' ``W'`` (and so raises
+    every other row's tail); a grid of candidates up to the largest passing one (step 1/4 up to 10), refined
+    around the best (step 1/16), the smallest total wins (any passing ``c_W`` is sound)."""
+    top, _ = bisect_largest_passing(lambda c: attempt(as_dict(c))[0], tol=1e-2)
+    if top is None:
+        return 0.0
+    best = None
+
+    def consider(c):
+        nonlocal best
+        ok, _, tubes, _, _, _ = attempt(as_dict(float(c)))
+        if ok:
+            total = sum(len(g) * t._tail for g, t in zip(groups, tubes))
+            if best is None or total < best[0]:
+                best = (total, float(c))
+
+    for c in sorted({top} | set(np.arange(0.5, min(top, 10.0), 0.25).tolist())):
+        consider(c)
+    if best is not None:
+        for c in best[1] + np.arange(-3, 4) / 16:
+            if 0 < c <= top:
+                consider(c)
+    return top if best is None else best[1]
+
+
 def certify_network_tubes(network, horizon: int, domain: str = "strict", input_bounds: bool = False,
                           initial_guess=None, max_iterations: int = 20, rng=0, *, radius=None,
                           radii: str = "common", method: str = "auto", max_cells: int = MAX_CELLS,
@@ -205,7 +232,7 @@ def certify_network_tubes(network, horizon: int, domain: str = "strict", input_b
         raise ModelError(f"max_iterations must be a positive integer, got {max_iterations!r}")
     if radii not in ("common", "split", "components"):
         raise ModelError(f"radii must be 'common', 'split' or 'components', got {radii!r}")
-    if truncation == "functional" and radii != "common":
+    if truncation in ("functional", "levels") and radii != "common":
         raise ModelError("the functional truncation has one radius c; use radii='common'")
     start = time.perf_counter()
     prob = _NetworkProblem(network, T, domain, bool(input_bounds), method, max_cells, truncation, max_iterations)
@@ -268,6 +295,8 @@ def certify_network_tubes(network, horizon: int, domain: str = "strict", input_b
     elif truncation == "functional":
         c, _ = bisect_largest_passing(lambda c: attempt(as_dict(c))[0])
         rad = as_dict(0.0 if c is None else c)
+    elif truncation == "levels":
+        rad = as_dict(_best_feed_level(attempt, as_dict, groups))
     else:
         best, _ = search_radii(lambda r: attempt(r)[0], prob.components, T, radii, grid)
         rad = best if best is not None else as_dict(0.0)

@@ -34,6 +34,7 @@ class TubeBounds:
     witness: dict | None = None
     cell_boxes: tuple | None = None  # interval path: (lo, hi) of (x, e) per cell, shape (C, T+1, 2n)
     events: int = 0  # functional truncation: number of one-sided tail events
+    levels: tuple | None = None  # per-row levels (local_levels.local_level_bounds): levels, moments, bound
 
 
 @dataclass(frozen=True, eq=False)
@@ -157,8 +158,9 @@ class TubeResult:
         if self.input_bounds:
             event += " or an input leaves U"
         event += " within T, while its internal inputs stay in W'"
-        branch = ("T * sum_j erfc(r_j / sqrt 2)" if self.truncation == "box"
-                  else "(#bound events) * erfc(c / sqrt 2) / 2 (functional truncation)")
+        branch = {"box": "T * sum_j erfc(r_j / sqrt 2)",
+                  "functional": "(#bound events) * erfc(c / sqrt 2) / 2 (functional truncation)"}.get(
+            self.truncation, "sum of erfc(c_{omega,k}/sqrt 2)/2 - Hunter-Worsley pair terms (per-row levels)")
         return Bound(value, "tube, SPEC 2.4", branch, event,
                      {"horizon": self.horizon, "radii": dict(self.radii), "truncation": self.truncation,
                       "events": self.events, "gaussian_components": self.components, "margin": self.margin}, value)

@@ -16,6 +16,7 @@ import numpy as np
 from ...errors import ModelError
 from ...models.systems import hat
 from ...validate.verify import CertificateStatus
+from .levels import validate_union
 from .affine import affine_exact_bounds, affine_rows, affine_system
 from .compute import tube_result
 from .interval import CompiledIntervalPolynomial, error_coordinates, interval_cells_exact, interval_cells_float
@@ -244,6 +245,7 @@ def validate_tube(result: TubeResult, samples: int = 400, rng=0, validate_cells:
         cols, scales = (fun[1], fun[2]) if fun is not None else ((), ())
         rows, ex_lo, ex_hi, ex_var = affine_exact_bounds(cl, setup.polygons, Vq, T, cols, scales)
         c2 = Fraction(fun[0]) ** 2 if fun is not None else Fraction(0)
+        per_row = raw.levels[1] if raw.levels is not None else None  # (lower, upper) level per step and row
         idx = {}
         for r, row in enumerate(rows):
             idx.setdefault(row[0], []).append(r)
@@ -254,7 +256,12 @@ def validate_tube(result: TubeResult, samples: int = 400, rng=0, validate_cells:
                     up_gap = Fraction(float(fhi)) - ex_hi[k][r]   # must cover c * s_{omega,k} (0 in box mode)
                     dn_gap = ex_lo[k][r] - Fraction(float(flo))
                     need = c2 * ex_var[k][r]
-                    if up_gap < 0 or dn_gap < 0 or up_gap ** 2 < need or dn_gap ** 2 < need:
+                    need_dn = need_up = need
+                    if per_row is not None:
+                        need_dn = Fraction(float(max(per_row[0][k, r], 0.0))) ** 2 * ex_var[k][r]
+                        need_up = Fraction(float(max(per_row[1][k, r], 0.0))) ** 2 * ex_var[k][r]
+                        need = max(need_dn, need_up)
+                    if up_gap < 0 or dn_gap < 0 or up_gap ** 2 < need_up or dn_gap ** 2 < need_dn:
                         problems.append(f"rational recomputation: row {g}[{col}] at step {k} is "
                                         f"[{float(ex_lo[k][r])}, {float(ex_hi[k][r])}] ± {math.sqrt(need):.6g}, "
                                         f"outside the float bounds [{flo}, {fhi}]")
@@ -283,6 +290,9 @@ def validate_tube(result: TubeResult, samples: int = 400, rng=0, validate_cells:
                     if Fraction(float(blo[c, k, i])) > a or Fraction(float(bhi[c, k, i])) < b:
                         problems.append(f"rational recomputation: cell {c}, x[{i}] at step {k}")
         checked = f"{pick.size} of {C} cells"
+    if raw.levels is not None:
+        ev, ev_rows, mom, plain = raw.levels[2], raw.levels[3], raw.levels[4], raw.levels[6]
+        problems += ["tails: " + p for p in validate_union(ev, ev_rows, mom.var_lo, mom.var_hi, mom.cov_lo, plain)]
     starts, vseq = _random_runs(cl, setup, T, samples, rng)
     traj = _simulate(cl, T, starts, vseq)
     bad, first = _escapes(raw, traj, T)
@@ -330,6 +340,9 @@ def validate_tube(result: TubeResult, samples: int = 400, rng=0, validate_cells:
         status = CertificateStatus.VERIFIED
         if setup.radii is None:
             r = "no truncation (bounded noise)"
+        elif setup.truncation == "levels":
+            r = (f"per-row levels ({raw.events} one-sided events, fed rows at most {setup.radii and max(setup.radii.values()):.4g})"
+                 if setup.radii else "per-row levels")
         elif setup.truncation == "functional":
             r = f"functional truncation c = {setup.functional[0]:.4g} ({raw.events} one-sided bound events)"
         else:

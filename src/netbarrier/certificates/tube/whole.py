@@ -45,10 +45,9 @@ from ...validate.verify import CertificateStatus
 from .affine import affine_rows, affine_system
 from .compute import _polygons, check_tube_arguments
 from .conditions import format_number
-from .levels import event_levels, row_levels, row_limits, union_tail
+from .levels import event_levels, row_levels, row_limits, union_tail, validate_union
 from .loop import closed_loop
 from .moments import SCALE_LOW, AffineGaussian, exact_moments, float_moments
-from .orthant import orthant_lower_arb, upper_tail, upper_tail_arb
 from .whole_sampling import sample_cone
 
 __all__ = ["WholeTubeResult", "certify_whole_network_tube", "cone_classes", "cone_of", "type_data", "solve_cone",
@@ -392,26 +391,7 @@ def validate_cone(model, mom, events, T):
                 problems.append(f"variance of row {r} at step {k}")
             if Fraction(float(mom.cov_lo[k, r])) > min(gg, gg * low2):
                 problems.append(f"covariance of row {r} at steps {k}, {k + 1}")
-    levels, cols = events
-    tails = upper_tail(levels)
-    for (k, e), c in np.ndenumerate(levels):
-        if np.isfinite(c) and upper_tail_arb(float(c)) > tails[k, e]:
-            problems.append(f"tail at level {c} (arb)")
     return problems
-
-
-def _validate_pairs(levels, cols, mom, plain):
-    """The subtracted pair terms recomputed in arb on the same cells: each float lower bound must not exceed
-    arb's."""
-    from .levels import pair_terms, significant_pairs
-
-    a, b, rho, pairs = pair_terms(levels, cols, mom.var_lo, mom.var_hi, mom.cov_lo)
-    pairs = significant_pairs(pairs, plain)
-    bad = []
-    for idx in zip(*np.nonzero(pairs > 0)):
-        if pairs[idx] > orthant_lower_arb(float(a[idx]), float(b[idx]), float(rho[idx])):
-            bad.append(f"pair term at {idx} exceeds its arb lower bound")
-    return bad
 
 
 def _spot_checks(groups, orders):
@@ -489,8 +469,8 @@ def certify_whole_network_tube(network, horizon: int, domain: str = "strict", in
         if validate:
             t0 = time.perf_counter()
             problems += validate_cone(model, mom, events, T)
-            if hunter_worsley:
-                problems += _validate_pairs(events[0], events[1], mom, info["sum"])
+            problems += validate_union(events[0], events[1], mom.var_lo, mom.var_hi, mom.cov_lo,
+                                       info["sum"] if hunter_worsley else np.inf)
             finite = events[0][np.isfinite(events[0])]
             escapes, first = 0, None
             if sig in spots:
