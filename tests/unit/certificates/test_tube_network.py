@@ -206,7 +206,7 @@ def test_local_levels_are_the_closed_form_on_a_scalar_loop():
     sub, est, ctrl = scalar(a, std, c=c, x0=x0)
     res = tube.certify_tube(sub, est, ctrl, T, domain="assumed", truncation="levels", samples=100)
     assert res.verified, res.reason
-    row_lo, row_hi = res._raw[2].levels[1]
+    row_lo, row_hi = res.row_levels
     for k in range(1, T + 1):
         s = std * np.sqrt(sum(a ** (2 * i) for i in range(k)))
         assert row_hi[k, 0] == pytest.approx((c - a ** k * x0[1]) / s, rel=1e-9)
@@ -215,7 +215,7 @@ def test_local_levels_are_the_closed_form_on_a_scalar_loop():
     plain = sum(norm.sf((c - a ** k * x0[1]) / (std * np.sqrt(sum(a ** (2 * i) for i in range(k))))) +
                 norm.sf((c + a ** k * x0[0]) / (std * np.sqrt(sum(a ** (2 * i) for i in range(k)))))
                 for k in range(1, T + 1))
-    assert res._raw[2].levels[6] == pytest.approx(plain, rel=1e-9)
+    assert res.tail_sum == pytest.approx(plain, rel=1e-9)
     assert res.delta < plain
     truth = first_passage_1d(a, std, c, T, x0[1])
     assert res.delta >= truth

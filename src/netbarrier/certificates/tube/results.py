@@ -149,6 +149,19 @@ class TubeResult:
                              f"({self.reason})")
         return float(self._tail)
 
+    @property
+    def row_levels(self):
+        """Per-row levels (``levels`` truncation): ``(lower, upper)`` arrays of shape (T+1, rows of
+        ``affine_rows``), the level of each side of each row at each step; None otherwise."""
+        raw = getattr(self, "_raw", None)
+        return None if raw is None or raw[2].levels is None else raw[2].levels[1]
+
+    @property
+    def tail_sum(self):
+        """``levels`` truncation: the plain sum of the tails (the bound before Hunter-Worsley); None otherwise."""
+        raw = getattr(self, "_raw", None)
+        return None if raw is None or raw[2].levels is None else raw[2].levels[6]
+
     def bound(self) -> Bound:
         """The verified tail bound as a labelled :class:`~netbarrier.theory.bounds.Bound` ("tube, SPEC 2.4")."""
         value = self.delta
