@@ -30,6 +30,16 @@ network ``W'``                  fixed point: ``W'_i`` contains every source's ``
 functional truncation           (opt-in, affine ``F``; an extension of SPEC 2.4) each bound's Gaussian noise
                                 part ``omega sum_i A^i G xi ~ N(0, s^2)`` within ``c s``: on that event the
                                 same induction holds, ``P <= (#one-sided events) erfc(c / sqrt 2) / 2``
+per-row levels ``c_{omega,k}``   (``truncation="levels"``, affine ``F``; issue 21) each counted row, step and side
+                                at its largest admissible level ``(limit - mean end) / s`` (the optimum of
+                                ``sum erfc(c/sqrt 2)/2``: the constraints are independent); the rows feeding
+                                neighbours capped by one searched ``c_W`` (:mod:`.local_levels`, :mod:`.levels`)
+union over time                 Hunter-Worsley along each row's steps, ``sum P(A_k) - sum P(A_k ∩ A_k+1)``,
+                                the pair terms by a lower Darboux sum checked in ``arb`` (:mod:`.orthant`)
+network tube                    the whole network's closed loop as one affine Gaussian system, one solve per
+                                distinct cone of ``T + 1`` edges upstream; no ``W'``, so strong coupling works
+                                (:mod:`.whole`, sampled check :mod:`.whole_sampling`); :func:`best_network_tube`
+                                takes the smaller validated bound of the local and the network tube
 ==============================  ===========================================================================
 
 Independent validation (:func:`validate_tube`, required for ``verified``): the bounds are
