@@ -92,7 +92,7 @@ def _enclose(values):
     """:func:`enclose_rationals` of a mostly-zero array (zeros are exact floats)."""
     arr = np.asarray(values, dtype=object)
     lo, hi = np.zeros(arr.shape), np.zeros(arr.shape)
-    nz = [idx for idx, q in np.ndenumerate(arr) if q != 0]
+    nz = [tuple(idx) for idx in np.argwhere(arr != 0)]
     if nz:
         elo, ehi = enclose_rationals([arr[idx] for idx in nz])
         for t, idx in enumerate(nz):
@@ -219,7 +219,7 @@ def _ints(values):
     """Exact rationals as integers over one common denominator: ``(ints, den)`` (object array, int)."""
     arr = np.asarray(values, dtype=object)
     den = 1
-    nz = [(idx, Fraction(q)) for idx, q in np.ndenumerate(arr) if q != 0]
+    nz = [(tuple(idx), Fraction(arr[tuple(idx)])) for idx in np.argwhere(arr != 0)]
     for _, q in nz:
         den = math.lcm(den, q.denominator)
     ints = np.zeros(arr.shape, dtype=object)
@@ -245,6 +245,10 @@ def exact_moments(model: AffineGaussian, T: int) -> dict:
     W, dW = _ints(model.omega)
     s2, dS = _ints([Fraction(float(s)) ** 2 for s in model.scales]) if gauss else (np.zeros(0, dtype=object), 1)
     verts = [(coords, _ints([list(v) for v in vs])) for coords, vs in model.polygons]
+    dV = 1
+    for _, (_, d) in verts:
+        dV = math.lcm(dV, d)
+    verts = [(coords, (V * (dV // d), dV)) for coords, (V, d) in verts]  # one common denominator
     lo_box = [model.box[j][0] for j in range(len(model.box))]
     hi_box = [model.box[j][1] for j in range(len(model.box))]
     direct = [model.const[r] + sum((min(model.direct[r, j] * lo_box[j], model.direct[r, j] * hi_box[j])
@@ -259,11 +263,8 @@ def exact_moments(model: AffineGaussian, T: int) -> dict:
         lo, hi = [], []
         supports = [W[:, list(coords)].dot(V.T).tolist() for coords, (V, _) in verts]
         for r in range(q):
-            s_lo = s_hi = Fraction(0)
-            for p, (coords, (V, dV)) in enumerate(verts):
-                vals = supports[p][r]
-                s_lo += Fraction(min(vals), dW * dV)
-                s_hi += Fraction(max(vals), dW * dV)
+            s_lo = Fraction(sum(min(sp[r]) for sp in supports), dW * dV)
+            s_hi = Fraction(sum(max(sp[r]) for sp in supports), dW * dV)
             lo.append(s_lo + S_lo[r] + direct[r])
             hi.append(s_hi + S_hi[r] + direct_hi[r])
         out["mean_lo"].append(lo)
