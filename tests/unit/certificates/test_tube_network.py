@@ -238,3 +238,27 @@ def test_local_levels_beat_one_common_level_in_the_platoon_and_validate():
     assert levels.delta < common.delta / 10
     whole_bound = certify_whole_network_tube(net, 10).delta
     assert whole_bound <= levels.delta  # the network tube needs no W' at all
+
+
+def test_the_hunter_worsley_forest_beats_the_time_chains_and_is_a_forest():
+    """The maximum-weight spanning forest over time and cross-row edges subtracts at least what the time
+    chains alone do (they are a forest among its candidates), and has no cycle."""
+    from netbarrier.certificates.tube.levels import (pair_terms, significant_pairs, tree_pairs, union_bound,
+        union_tail, validate_union)
+
+    net = acc_network(1, scale=2.0)
+    wiring = net.wiring()
+    types = {0: whole.type_data(net.instances[0])}
+    groups, inc = cone_classes(net, 11)
+    sig, members = next(iter(groups.items()))
+    order, _ = whole.cone_of(net, inc, wiring.classes, members[0], 11)
+    model, mom, (levels, cols), info, _, _ = whole.solve_cone(net, types, order, sig, 10, "strict", False, True)
+    plain, tree = union_bound(levels, cols, mom)
+    _, chain = union_tail(levels, cols, mom.var_lo, mom.var_hi, mom.cov_lo)
+    assert tree < chain < plain
+    a, b, rho, low = tree_pairs(levels, cols, mom, plain)
+    nodes = int(np.isfinite(levels).sum())
+    assert 0 < low.size <= nodes - 1 and np.all(low > 0) and np.all(rho > 0)
+    chain_sum = significant_pairs(pair_terms(levels, cols, mom.var_lo, mom.var_hi, mom.cov_lo)[3], plain).sum()
+    assert low.sum() >= chain_sum
+    assert validate_union(levels, cols, mom, plain) == []

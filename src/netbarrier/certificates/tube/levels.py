@@ -29,7 +29,7 @@ from ...math.intervals import round_down, round_up
 from .orthant import chain_union, orthant_lower, upper_tail
 
 __all__ = ["PAIR_FLOOR", "row_limits", "row_levels", "event_levels", "pair_terms", "significant_pairs",
-           "union_tail", "validate_union"]
+           "tree_pairs", "union_bound", "union_tail", "validate_union"]
 
 _SHRINK = 1.0 - 1e-12
 PAIR_FLOOR = 1e-5
@@ -137,6 +137,92 @@ def pair_terms(levels, rows, var_lo, var_hi, cov_lo):
     return a, b, rho, pairs
 
 
+def _thresholds(levels, rows, mom):
+    """Standardized thresholds rounded up, ``c s_up / sqrt(var_lo)``, per step and event column (inf where
+    the variance has no positive lower bound or the level is infinite)."""
+    vl, vh = mom.var_lo[:, rows], mom.var_hi[:, rows]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        thr = round_up(round_up(levels * round_up(np.sqrt(vh))) / round_down(np.sqrt(vl)))
+    return np.where(np.isfinite(levels) & (vl > 0) & np.isfinite(thr), thr, np.inf)
+
+
+def _rho(cov_lo, sl_a, su_a, sl_b, su_b):
+    """A lower bound of the correlation from a lower bound of the covariance and bounds of both stds."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pos = round_down(cov_lo / round_up(su_a * su_b))
+        neg = round_down(cov_lo / round_down(sl_a * sl_b))
+    return np.where(cov_lo > 0, pos, np.where(np.isfinite(neg), neg, -1.0))
+
+
+def tree_pairs(levels, rows, mom, plain) -> tuple:
+    """The pair terms of a Hunter-Worsley tree over the events: ``(a, b, rho, lower)`` arrays, one per edge.
+
+    The events are the finite entries of ``levels`` (shape (T+1, e); column ``j`` is the upper side of
+    row ``rows[j]`` of the moments ``mom`` for ``j < e/2``, its lower side after).  Candidate edges: the
+    same column at consecutive steps (correlation from ``mom.cov_lo``) and two columns of different
+    rows at one step (from ``mom.cross_lo`` / ``cross_hi``; opposite sides flip the sign).  Each
+    candidate's lower bound comes from :func:`~netbarrier.certificates.tube.orthant.orthant_lower`;
+    those above ``PAIR_FLOOR`` times the tail sum ``plain`` enter a maximum-weight spanning forest
+    (Kruskal), whose edges are returned: subtracting them is Hunter-Worsley for that forest.
+    """
+    T1, e = levels.shape
+    half = e // 2
+    thr = _thresholds(levels, rows, mom)
+    vl, vh = mom.var_lo[:, rows], mom.var_hi[:, rows]
+    sl, su = round_down(np.sqrt(vl)), round_up(np.sqrt(vh))
+    cand = []  # (node a, node b, threshold a, threshold b, rho)
+    if T1 >= 2:
+        rho = _rho(mom.cov_lo[:-1][:, rows], sl[:-1], su[:-1], sl[1:], su[1:])
+        for k, j in zip(*np.nonzero(np.isfinite(thr[:-1]) & np.isfinite(thr[1:]) & (rho > 0))):
+            cand.append(((k, j), (k + 1, j), thr[k, j], thr[k + 1, j], rho[k, j]))
+    if mom.cross_lo is not None:
+        for j in range(e):
+            for j2 in range(j + 1, e):
+                ra, rb = rows[j], rows[j2]
+                if ra == rb:
+                    continue
+                same = (j < half) == (j2 < half)
+                cov = mom.cross_lo[:, ra, rb] if same else -mom.cross_hi[:, ra, rb]
+                rho = _rho(cov, sl[:, j], su[:, j], sl[:, j2], su[:, j2])
+                for k in np.nonzero(np.isfinite(thr[:, j]) & np.isfinite(thr[:, j2]) & (rho > 0))[0]:
+                    cand.append(((k, j), (k, j2), thr[k, j], thr[k, j2], rho[k]))
+    if not cand:
+        return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
+    a = np.array([c[2] for c in cand])
+    b = np.array([c[3] for c in cand])
+    rho = np.clip(np.array([c[4] for c in cand]), -1.0, 1.0)
+    low = orthant_lower(a, b, rho)
+    parent = {}
+
+    def find(x):
+        while parent.get(x, x) != x:
+            parent[x] = parent.get(parent[x], parent[x])
+            x = parent[x]
+        return x
+
+    keep = []
+    for idx in np.argsort(-low, kind="stable"):
+        if low[idx] <= PAIR_FLOOR * plain:
+            break
+        ra, rb = find(cand[idx][0]), find(cand[idx][1])
+        if ra != rb:
+            parent[ra] = rb
+            keep.append(idx)
+    keep = np.array(keep, dtype=int)
+    return a[keep], b[keep], rho[keep], low[keep]
+
+
+def union_bound(levels, rows, mom, hunter_worsley=True) -> tuple[float, float]:
+    """``(sum of the tails, union bound)`` of the one-sided events ``levels`` (shape (T+1, e); column ``j`` a
+    side of row ``rows[j]`` of the moments ``mom``): the union by Hunter-Worsley over the forest of
+    :func:`tree_pairs`, or by the sum without ``hunter_worsley``."""
+    tails = upper_tail(levels)
+    plain = float(round_up(np.sum(tails) * (1 + 1e-15 * max(1, tails.size))))
+    if not hunter_worsley:
+        return plain, plain
+    return plain, chain_union(tails.ravel(), tree_pairs(levels, rows, mom, plain)[3])
+
+
 def union_tail(levels, rows, var_lo, var_hi, cov_lo, hunter_worsley=True) -> tuple[float, float]:
     """``(sum of the tails, union bound)`` of the one-sided events ``levels`` (shape (T+1, e); column ``j``
     is a side of row ``rows[j]`` of the moments ``var_lo``, ``var_hi``, ``cov_lo``).
@@ -158,11 +244,11 @@ def significant_pairs(pairs, plain):
     return np.where(pairs > PAIR_FLOOR * plain, pairs, 0.0)
 
 
-def validate_union(levels, rows, var_lo, var_hi, cov_lo, plain) -> list:
+def validate_union(levels, rows, mom, plain, hunter_worsley=True) -> list:
     """Problems found by recomputing in ball arithmetic (python-flint ``arb``) every tail of the event columns
-    ``levels`` (rows ``rows`` of the moments ``var_lo``, ``var_hi``, ``cov_lo``) and every pair term that
-    :func:`union_tail` subtracts (tail sum ``plain``): the float tails must lie above arb's upper ends,
-    the pair terms below arb's lower ends (the same cells).  Empty when all hold."""
+    ``levels`` (rows ``rows`` of the moments ``mom``) and every pair term that :func:`union_bound`
+    subtracts with ``hunter_worsley`` (tail sum ``plain``): the float tails must lie above arb's upper
+    ends, the pair terms below arb's lower ends (the same cells).  Empty when all hold."""
     from .orthant import orthant_lower_arb, upper_tail_arb
 
     problems = []
@@ -170,10 +256,9 @@ def validate_union(levels, rows, var_lo, var_hi, cov_lo, plain) -> list:
     for (k, e), c in np.ndenumerate(levels):
         if np.isfinite(c) and upper_tail_arb(float(min(c, 37.0))) > tails[k, e]:
             problems.append(f"tail at level {c} exceeds its float bound (arb)")
-    if levels.shape[0] >= 2:
-        a, b, rho, pairs = pair_terms(levels, rows, var_lo, var_hi, cov_lo)
-        pairs = significant_pairs(pairs, plain)
-        for idx in zip(*np.nonzero(pairs > 0)):
-            if pairs[idx] > orthant_lower_arb(float(a[idx]), float(b[idx]), float(rho[idx])):
-                problems.append(f"pair term at {idx} exceeds its arb lower bound")
+    if hunter_worsley:
+        a, b, rho, low = tree_pairs(levels, rows, mom, plain)
+        for t in range(low.size):
+            if low[t] > orthant_lower_arb(float(a[t]), float(b[t]), float(rho[t])):
+                problems.append(f"pair term {t} exceeds its arb lower bound")
     return problems

@@ -25,7 +25,7 @@ import numpy as np
 
 from ...math.intervals import round_down, round_up
 from .affine import affine_rows, affine_system
-from .levels import event_levels, row_levels, row_limits, union_tail
+from .levels import event_levels, row_levels, row_limits, union_bound
 from .moments import AffineGaussian, float_moments
 from .orthant import MAX_LEVEL
 from .results import TubeBounds
@@ -85,8 +85,7 @@ def local_level_bounds(cl, setup, T, domain, input_bounds, c_feed, hunter_worsle
     counted = _counted_columns(groups, keys, domain, input_bounds, fed, e)
     ev = levels[:, counted]
     ev = np.where(np.isfinite(ev) & (mom.var_hi[:, [cols[j] for j in counted]] > 0), ev, np.inf)
-    plain, union = (0.0, 0.0) if not counted else union_tail(ev, [cols[j] for j in counted], mom.var_lo,
-                                                              mom.var_hi, mom.cov_lo, hunter_worsley)
+    plain, union = (0.0, 0.0) if not counted else union_bound(ev, [cols[j] for j in counted], mom, hunter_worsley)
     lo, hi = {}, {}
     for g in ("x", "xh", "y", "yh", "u"):
         idx = [r for r, gr in enumerate(groups) if gr == g]

@@ -79,13 +79,16 @@ class AffineGaussian:
 @dataclass
 class Moments:
     """Per step ``k = 0..T`` and row: the mean range ``[mean_lo, mean_hi]``, ``var_lo <= s_k^2 <= var_hi``
-    and ``cov_lo <= Cov(N_k, N_{k+1})`` (``cov_lo[T] = 0``), arrays of shape (T+1, q)."""
+    and ``cov_lo <= Cov(N_k, N_{k+1})`` (``cov_lo[T] = 0``), arrays of shape (T+1, q); and
+    ``cross_lo <= Cov(N^r_k, N^{r'}_k) <= cross_hi``, shape (T+1, q, q) (the rows at one step)."""
 
     mean_lo: np.ndarray
     mean_hi: np.ndarray
     var_lo: np.ndarray
     var_hi: np.ndarray
     cov_lo: np.ndarray
+    cross_lo: np.ndarray = None
+    cross_hi: np.ndarray = None
 
 
 def _enclose(values):
@@ -180,13 +183,15 @@ def float_moments(model: AffineGaussian, T: int) -> Moments:
     verts = _pad_vertices(model)
     Slo, Shi = np.zeros(q), np.zeros(q)
     vlo, vhi, cvlo = np.zeros(q), np.zeros(q), np.zeros(q)
-    out = Moments(*(np.zeros((T + 1, q)) for _ in range(5)))
+    out = Moments(*(np.zeros((T + 1, q)) for _ in range(5)), np.zeros((T + 1, q, q)), np.zeros((T + 1, q, q)))
+    xlo, xhi = np.zeros((q, q)), np.zeros((q, q))
     prev = None
     for k in range(T + 1):
         hlo, hhi = _support(Wlo, Whi, verts)
         tlo, thi = interval_add(hlo, hhi, Slo, Shi)
         out.mean_lo[k], out.mean_hi[k] = interval_add(tlo, thi, direct_lo, direct_hi)
         out.var_lo[k], out.var_hi[k] = vlo, vhi
+        out.cross_lo[k], out.cross_hi[k] = xlo, xhi
         if k == T:
             break
         glo, ghi = _imatmul(Wlo, Whi, Blo, Bhi)
@@ -200,7 +205,7 @@ def float_moments(model: AffineGaussian, T: int) -> Moments:
             mig = np.where((gl <= 0) & (gh >= 0), 0.0, np.minimum(np.abs(gl), np.abs(gh)))
             sq_lo = round_down(round_down(mig ** 2) * sc_lo[None, :])
             vlo = interval_sum(sq_lo, sq_lo, axis=1)[0] + vlo
-            vlo = round_down(vlo)
+            vlo = np.maximum(round_down(vlo), 0.0)  # a variance is >= 0
             vhi = round_up(interval_sum(sq_hi, sq_hi, axis=1)[1] + vhi)
             if prev is not None:
                 pl, ph = interval_multiply(prev[0], prev[1], gl, gh)
@@ -209,6 +214,10 @@ def float_moments(model: AffineGaussian, T: int) -> Moments:
                 cvlo = round_down(cvlo + a)
             out.cov_lo[k] = cvlo
             prev = (gl, gh)
+            pl, ph = interval_multiply(gl[:, None, :], gh[:, None, :], gl[None, :, :], gh[None, :, :])
+            pl, ph = interval_multiply(pl, ph, sc_lo[None, None, :], sc_hi[None, None, :])
+            a, b = interval_sum(pl, ph, axis=2)
+            xlo, xhi = round_down(xlo + a), round_up(xhi + b)
         cclo, cchi = _imatmul(Wlo, Whi, clo[:, None], chi[:, None])
         Slo, Shi = interval_add(Slo, Shi, cclo[:, 0], cchi[:, 0])
         Wlo, Whi = _imatmul(Wlo, Whi, Alo, Ahi)
@@ -231,7 +240,8 @@ def _ints(values):
 def exact_moments(model: AffineGaussian, T: int) -> dict:
     """The moments of :func:`float_moments` of ``model`` in exact rationals, for validation.
 
-    Returns ``{"mean_lo", "mean_hi", "g2", "gg"}``, lists over ``k = 0..T`` of lists over the rows:
+    Returns ``{"mean_lo", "mean_hi", "g2", "gg", "cross"}``, lists over ``k = 0..T`` of lists over the rows
+    (``cross``: of (q, q) object arrays, ``sum_{i<k} sum_j g^r_ij g^r'_ij scale_j^2``):
     the exact mean range, ``sum_{i<k} sum_j g_ij^2 scale_j^2`` and
     ``sum_{i<k} sum_j g_ij g_{i+1,j} scale_j^2`` with ``scale_j`` as exact rationals (the true values
     use ``sigma_j^2`` in ``[(SCALE_LOW scale_j)^2, scale_j^2]``).  The recurrence runs on integers
@@ -257,7 +267,8 @@ def exact_moments(model: AffineGaussian, T: int) -> dict:
                                        for j in cols), Fraction(0)) for r in range(q)]
     S_lo, S_hi = [Fraction(0)] * q, [Fraction(0)] * q
     g2, gg = [Fraction(0)] * q, [Fraction(0)] * q
-    out = {"mean_lo": [], "mean_hi": [], "g2": [], "gg": []}
+    out = {"mean_lo": [], "mean_hi": [], "g2": [], "gg": [], "cross": []}
+    cross = np.full((q, q), Fraction(0), dtype=object)
     prev = None
     for k in range(T + 1):
         lo, hi = [], []
@@ -270,10 +281,16 @@ def exact_moments(model: AffineGaussian, T: int) -> dict:
         out["mean_lo"].append(lo)
         out["mean_hi"].append(hi)
         out["g2"].append(list(g2))
+        out["cross"].append(cross.copy())
         if k == T:
             out["gg"].append([Fraction(0)] * q)
             break
         g, dg = W.dot(B), dW * dB
+        if gauss:
+            gs = g[:, gauss]
+            weighted = gs * s2[None, :]
+            cross = cross + np.array([[Fraction(int(v), dg * dg * dS) for v in row] for row in weighted.dot(gs.T)],
+                                     dtype=object)
         for r in range(q):
             for j in cols:
                 a, b = Fraction(g[r, j], dg) * lo_box[j], Fraction(g[r, j], dg) * hi_box[j]

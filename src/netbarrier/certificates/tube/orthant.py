@@ -9,7 +9,9 @@ the events ``S != ∅``, the right side counts ``|S| - |E ∩ S×S|``; the edges
 to ``S`` number at most ``|S| - 1``, so the count is ``>= 1``; outcomes in no event count 0.  Taking
 expectations gives the bound, and it stays true with every ``P(A_k)`` replaced by an upper and
 every ``P(A_i ∩ A_j)`` by a lower bound.  A forest also works (a subset of a tree's edges only
-drops nonnegative terms).  We use the chains ``(k, k+1)`` of each row and side.
+drops nonnegative terms).  We use a maximum-weight spanning forest over the candidate edges
+(the same row and side at steps ``k, k+1``; two rows at one step), weighted by the pair terms'
+lower bounds (:func:`~netbarrier.certificates.tube.levels.tree_pairs`).
 
 **The pair term.**  For ``(X, Y)`` standard bivariate normal with correlation ``rho > 0``,
 

@@ -292,7 +292,7 @@ def validate_tube(result: TubeResult, samples: int = 400, rng=0, validate_cells:
         checked = f"{pick.size} of {C} cells"
     if raw.levels is not None:
         ev, ev_rows, mom, plain = raw.levels[2], raw.levels[3], raw.levels[4], raw.levels[6]
-        problems += ["tails: " + p for p in validate_union(ev, ev_rows, mom.var_lo, mom.var_hi, mom.cov_lo, plain)]
+        problems += ["tails: " + p for p in validate_union(ev, ev_rows, mom, plain)]
     starts, vseq = _random_runs(cl, setup, T, samples, rng)
     traj = _simulate(cl, T, starts, vseq)
     bad, first = _escapes(raw, traj, T)

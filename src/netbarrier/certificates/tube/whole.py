@@ -45,7 +45,7 @@ from ...validate.verify import CertificateStatus
 from .affine import affine_rows, affine_system
 from .compute import _polygons, check_tube_arguments
 from .conditions import format_number
-from .levels import event_levels, row_levels, row_limits, union_tail, validate_union
+from .levels import event_levels, row_levels, row_limits, union_bound, validate_union
 from .loop import closed_loop
 from .moments import SCALE_LOW, AffineGaussian, exact_moments, float_moments
 from .whole_sampling import sample_cone
@@ -367,7 +367,7 @@ def solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsl
     levels, cols = event_levels(c_lo, c_hi, _row_keys(td, rows))
     if not per_row and np.isfinite(levels).any():  # a smaller level is admissible too
         levels = np.where(np.isfinite(levels), levels[np.isfinite(levels)].min(), np.inf)
-    plain, union = union_tail(levels, cols, mom.var_lo, mom.var_hi, mom.cov_lo, hunter_worsley)
+    plain, union = union_bound(levels, cols, mom, hunter_worsley)
     finite = levels[np.isfinite(levels)]
     info.update({"sum": plain, "union": union, "events": int(finite.size),
                  "min_level": float(finite.min()) if finite.size else None})
@@ -391,6 +391,11 @@ def validate_cone(model, mom, events, T):
                 problems.append(f"variance of row {r} at step {k}")
             if Fraction(float(mom.cov_lo[k, r])) > min(gg, gg * low2):
                 problems.append(f"covariance of row {r} at steps {k}, {k + 1}")
+            for r2 in range(model.omega.shape[0]):
+                x = ex["cross"][k][r, r2]
+                if Fraction(float(mom.cross_lo[k, r, r2])) > min(x, x * low2) or \
+                        Fraction(float(mom.cross_hi[k, r, r2])) < max(x, x * low2):
+                    problems.append(f"covariance of rows {r}, {r2} at step {k}")
     return problems
 
 
@@ -469,8 +474,7 @@ def certify_whole_network_tube(network, horizon: int, domain: str = "strict", in
         if validate:
             t0 = time.perf_counter()
             problems += validate_cone(model, mom, events, T)
-            problems += validate_union(events[0], events[1], mom.var_lo, mom.var_hi, mom.cov_lo,
-                                       info["sum"] if hunter_worsley else np.inf)
+            problems += validate_union(events[0], events[1], mom, info["sum"], hunter_worsley)
             finite = events[0][np.isfinite(events[0])]
             escapes, first = 0, None
             if sig in spots:
