@@ -252,15 +252,15 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     range_problems = model.range_problems()
     sound = _sound(model, approach, opts, problems, locals_, spsfs, range_problems)
     tube = None
-    if CertificateKind.TUBE in model.certificate.kinds and approach == Approach.A:
-        tube = network_tube(network, model.horizon, opts)
+    if CertificateKind.TUBE in model.certificate.kinds:
+        tube = network_tube(network, model.horizon, opts, approach)
         sound = _best_of(sound, tube, certified_event(approach, opts.domain, opts.input_bounds))
     guarantees = [sound, replace(_paper_max(model, approach, locals_, spsfs, network), event_id=Event.ALL_UNSAFE.value)]
     return ApproachReport(approach, controller, locals_, spsfs, guarantees, range_problems,
                           time.perf_counter() - start, stats, alternatives, tube)
 
 
-def network_tube(network, horizon: int, opts):
+def network_tube(network, horizon: int, opts, approach: str = "A"):
     """Tube certificates of the whole network (SPEC 2.4, :mod:`netbarrier.certificates.tube`): the local tubes
     (functional truncation where the closed loops are affine with Gaussian noise, per-sample boxes
     otherwise) and the network tube (the whole network as one affine system), the smaller validated
@@ -268,12 +268,13 @@ def network_tube(network, horizon: int, opts):
 
     ``network`` carries the controllers, ``horizon`` is T and ``opts`` the
     :class:`~netbarrier.options.CertificationOptions` whose domain mode and input conditions apply.
-    A model the kind does not apply to (a moment-table noise has no tail formula) gets an
-    ``unavailable`` result whose one-line reason says why: the kind is skipped, not a crash.
+    ``approach`` names the event bounded (approach B: estimate exits only; the local tubes bound approach
+    A's, which contains it).  A model the kind does not apply to (a moment-table noise has no tail
+    formula) gets an ``unavailable`` result whose one-line reason says why: the kind is skipped, not a crash.
     """
     from ..certificates.tube import best_network_tube
 
-    return best_network_tube(network, horizon, opts.domain, opts.input_bounds)
+    return best_network_tube(network, horizon, opts.domain, opts.input_bounds, approach)
 
 
 def _best_of(sound: Guarantee, tube, event) -> Guarantee:
