@@ -16,7 +16,7 @@ from netbarrier.certificates.tube import whole
 from netbarrier.certificates.tube.whole import certify_whole_network_tube, cone_classes
 from netbarrier.interfaces.model_file import loads_model
 from netbarrier.validate.verify import CertificateStatus
-from tests.oracles import first_passage_1d, scalar_exact_text
+from oracles import first_passage_1d, scalar_exact_text
 
 ROOT = Path(__file__).resolve().parents[3]
 ACC = (ROOT / "examples" / "acc_platoon_estimated.toml").read_text()
@@ -204,7 +204,7 @@ def test_local_levels_are_the_closed_form_on_a_scalar_loop():
     (c - a^k x0_hi) / s_k, the lower (c + a^k x0_lo) / s_k, with s_k^2 = sigma^2 sum_{i<k} a^(2i); the
     bound is the Hunter-Worsley union of those events, above the exact first passage."""
     from netbarrier.certificates import tube
-    from tests.unit.certificates.test_tube import scalar
+    from test_tube import scalar
 
     a, std, c, T, x0 = 0.9, 0.2, 1.0, 10, (0.1, 0.3)
     sub, est, ctrl = scalar(a, std, c=c, x0=x0)
