@@ -26,7 +26,7 @@ from ...errors import ModelError
 from ...math.intervals import (enclose_rationals, interval_add, interval_matmul, interval_multiply, interval_sum,
     round_down, round_up)
 
-__all__ = ["AffineGaussian", "Moments", "float_moments", "exact_moments", "SCALE_LOW"]
+__all__ = ["AffineGaussian", "Moments", "float_moments", "exact_moments", "check_moments", "SCALE_LOW"]
 
 SCALE_LOW = 1.0 - 1e-14
 """``sigma_j >= SCALE_LOW * scale_j``: the scales are square roots rounded up by a few ulps at most."""
@@ -309,3 +309,30 @@ def exact_moments(model: AffineGaussian, T: int) -> dict:
             S_hi[r] += Fraction(cw[r], dW * dc)
         W, dW = W.dot(A), dW * dA
     return out
+
+
+def check_moments(model: AffineGaussian, mom: Moments, T: int) -> list:
+    """Problems found by recomputing the moments ``mom`` of ``model`` over ``T`` steps in exact rationals
+    (:func:`exact_moments`): every float bound must contain the exact value (mean ranges, variances
+    from both sides, covariances of consecutive steps and of two rows at one step from below, and
+    from above for the latter).  Empty when all are contained."""
+    ex = exact_moments(model, T)
+    problems = []
+    low2 = Fraction(SCALE_LOW) ** 2
+    q = model.omega.shape[0]
+    for k in range(T + 1):
+        for r in range(q):
+            if Fraction(float(mom.mean_lo[k, r])) > ex["mean_lo"][k][r] or \
+                    Fraction(float(mom.mean_hi[k, r])) < ex["mean_hi"][k][r]:
+                problems.append(f"mean range of row {r} at step {k}")
+            g2, gg = ex["g2"][k][r], ex["gg"][k][r]
+            if Fraction(float(mom.var_hi[k, r])) < g2 or Fraction(float(mom.var_lo[k, r])) > g2 * low2:
+                problems.append(f"variance of row {r} at step {k}")
+            if Fraction(float(mom.cov_lo[k, r])) > min(gg, gg * low2):
+                problems.append(f"covariance of row {r} at steps {k}, {k + 1}")
+            for r2 in range(q):
+                x = ex["cross"][k][r, r2]
+                if Fraction(float(mom.cross_lo[k, r, r2])) > min(x, x * low2) or \
+                        Fraction(float(mom.cross_hi[k, r, r2])) < max(x, x * low2):
+                    problems.append(f"covariance of rows {r}, {r2} at step {k}")
+    return problems

@@ -17,6 +17,7 @@ from ...errors import ModelError
 from ...models.systems import hat
 from ...validate.verify import CertificateStatus
 from .levels import validate_union
+from .moments import check_moments
 from .affine import affine_exact_bounds, affine_rows, affine_system
 from .compute import tube_result
 from .interval import CompiledIntervalPolynomial, error_coordinates, interval_cells_exact, interval_cells_float
@@ -292,6 +293,9 @@ def validate_tube(result: TubeResult, samples: int = 400, rng=0, validate_cells:
         checked = f"{pick.size} of {C} cells"
     if raw.levels is not None:
         ev, ev_rows, mom, plain = raw.levels[2], raw.levels[3], raw.levels[4], raw.levels[6]
+        from .local_levels import local_model
+
+        problems += ["rational recomputation: " + p for p in check_moments(local_model(cl, setup), mom, T)]
         problems += ["tails: " + p for p in validate_union(ev, ev_rows, mom, plain)]
     starts, vseq = _random_runs(cl, setup, T, samples, rng)
     traj = _simulate(cl, T, starts, vseq)

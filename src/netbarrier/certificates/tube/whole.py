@@ -47,7 +47,7 @@ from .compute import _polygons, check_tube_arguments
 from .conditions import format_number
 from .levels import event_levels, row_levels, row_limits, union_bound, validate_union
 from .loop import closed_loop
-from .moments import SCALE_LOW, AffineGaussian, exact_moments, float_moments
+from .moments import AffineGaussian, check_moments, float_moments
 from .whole_sampling import sample_cone
 
 __all__ = ["WholeTubeResult", "certify_whole_network_tube", "cone_classes", "cone_of", "type_data", "solve_cone",
@@ -376,27 +376,10 @@ def solve_cone(network, types, order, sig, T, domain, input_bounds, hunter_worsl
 
 # ------------------------------------------------------------------ validation
 def validate_cone(model, mom, events, T):
-    """Problems found by the exact recomputation of the moments ``mom`` of ``model`` over ``T`` steps and the
-    arb recomputation of the tails of ``events`` (:func:`solve_cone`'s); empty when all is contained."""
-    ex = exact_moments(model, T)
-    problems = []
-    low2 = Fraction(SCALE_LOW) ** 2
-    for k in range(T + 1):
-        for r in range(model.omega.shape[0]):
-            if Fraction(float(mom.mean_lo[k, r])) > ex["mean_lo"][k][r] or \
-                    Fraction(float(mom.mean_hi[k, r])) < ex["mean_hi"][k][r]:
-                problems.append(f"mean range of row {r} at step {k}")
-            g2, gg = ex["g2"][k][r], ex["gg"][k][r]
-            if Fraction(float(mom.var_hi[k, r])) < g2 or Fraction(float(mom.var_lo[k, r])) > g2 * low2:
-                problems.append(f"variance of row {r} at step {k}")
-            if Fraction(float(mom.cov_lo[k, r])) > min(gg, gg * low2):
-                problems.append(f"covariance of row {r} at steps {k}, {k + 1}")
-            for r2 in range(model.omega.shape[0]):
-                x = ex["cross"][k][r, r2]
-                if Fraction(float(mom.cross_lo[k, r, r2])) > min(x, x * low2) or \
-                        Fraction(float(mom.cross_hi[k, r, r2])) < max(x, x * low2):
-                    problems.append(f"covariance of rows {r}, {r2} at step {k}")
-    return problems
+    """Problems found by the exact recomputation of the moments ``mom`` of ``model`` over ``T`` steps
+    (:func:`~netbarrier.certificates.tube.moments.check_moments`; ``events``, :func:`solve_cone`'s, are
+    checked by :func:`~netbarrier.certificates.tube.levels.validate_union`); empty when all is contained."""
+    return check_moments(model, mom, T)
 
 
 def _spot_checks(groups, orders):
