@@ -393,7 +393,7 @@ def _spot_checks(groups, orders):
 def certify_whole_network_tube(network, horizon: int, domain: str = "strict", input_bounds: bool = False,
                                hunter_worsley: bool = True, validate: bool = True,
                                per_row: bool = True, samples: int = 100, rng=0, approach: str = "A",
-                               max_cones: int = 2000) -> WholeTubeResult:
+                               max_cones: int = 400) -> WholeTubeResult:
     """The network tube: the whole network's closed loop as one affine Gaussian system (see the module).
 
     Parameters
