@@ -262,3 +262,20 @@ def test_the_hunter_worsley_forest_beats_the_time_chains_and_is_a_forest():
     chain_sum = significant_pairs(pair_terms(levels, cols, mom.var_lo, mom.var_hi, mom.cov_lo)[3], plain).sum()
     assert low.sum() >= chain_sum
     assert validate_union(levels, cols, mom, plain) == []
+
+
+def test_strongly_coupled_chain_bound_is_tight_against_monte_carlo():
+    """The two-vehicle chain with tau = 0.5 (the local W' does not close): 4e4 runs from the joint start
+    that attains its critical event (car1 slow, car2 fast) fail about 2.2 % of the time; the bound is
+    above the 99.9 % Clopper-Pearson lower end and within 1.3x of the frequency."""
+    from scipy.stats import beta
+
+    from netbarrier.analysis.simulate import simulate
+
+    net = acc_network(2, tau=0.5)
+    bound = certify_whole_network_tube(net, 10).delta
+    start = {"car1": [1.0, -0.4, 1.05, -0.35], "car2": [1.0, 0.4, 1.0, 0.35]}
+    runs = 40_000
+    count = simulate(net, runs, 10, rng=11, start=start).events["unsafe_or_exit"].count
+    assert bound >= beta.ppf(0.001, count, runs - count + 1)
+    assert bound <= 1.3 * count / runs
