@@ -103,6 +103,18 @@ def _enclose(values):
     return lo, hi
 
 
+def _isum(lo, hi, axis):
+    """Rigorous enclosure of the sum of the intervals ``[lo, hi]`` along ``axis`` in one vectorized pass:
+    ``|fl(sum x) - sum x| <= gamma_n sum |x|`` (any order), with ``sum |x|`` itself rounded up by
+    ``(1 + gamma_n)``, plus ``n * 2^-1021`` for underflow."""
+    n = lo.shape[axis]
+    if n == 0:
+        return np.sum(lo, axis=axis), np.sum(hi, axis=axis)
+    gamma = (n + 1) * 2.0 ** -53 / (1 - (n + 1) * 2.0 ** -53)
+    slack = lambda x: gamma * (1 + gamma) * np.sum(np.abs(x), axis=axis) * (1 + 4 * gamma) + n * 2.0 ** -1021  # noqa: E731
+    return round_down(np.sum(lo, axis=axis) - slack(lo)), round_up(np.sum(hi, axis=axis) + slack(hi))
+
+
 def _imatmul(alo, ahi, blo, bhi):
     """Rigorous enclosure of the interval product ``[alo, ahi] [blo, bhi]`` by midpoint-radius (Rump):
     ``C in Am Bm ± (|Am| Br + Ar (|Bm| + Br))``, plus the float error of every product of length
@@ -156,7 +168,7 @@ def _support(Wlo, Whi, verts):
     wl, wh = Wlo[:, coords][:, :, None, :], Whi[:, coords][:, :, None, :]  # (q, P, 1, 2)
     plo, phi = interval_multiply(wl, wh, vlo[None], vhi[None])  # (q, P, V, 2)
     slo, shi = interval_add(plo[..., 0], phi[..., 0], plo[..., 1], phi[..., 1])
-    return interval_sum(slo.min(axis=2), shi.max(axis=2), axis=1)
+    return _isum(slo.min(axis=2), shi.max(axis=2), axis=1)
 
 
 def float_moments(model: AffineGaussian, T: int) -> Moments:
@@ -177,7 +189,7 @@ def float_moments(model: AffineGaussian, T: int) -> Moments:
     sc_lo = round_down((np.asarray(model.scales, float) * SCALE_LOW) ** 2)
     Dlo, Dhi = _enclose(model.direct[:, cols]) if cols else (np.zeros((q, 0)), np.zeros((q, 0)))
     plo, phi = interval_multiply(Dlo, Dhi, Vlo[None, :], Vhi[None, :])
-    dlo, dhi = interval_sum(plo, phi, axis=1) if cols else (np.zeros(q), np.zeros(q))
+    dlo, dhi = _isum(plo, phi, axis=1) if cols else (np.zeros(q), np.zeros(q))
     k0lo, k0hi = _enclose(model.const)
     direct_lo, direct_hi = interval_add(dlo, dhi, k0lo, k0hi)
     verts = _pad_vertices(model)
@@ -197,26 +209,26 @@ def float_moments(model: AffineGaussian, T: int) -> Moments:
         glo, ghi = _imatmul(Wlo, Whi, Blo, Bhi)
         if cols:
             plo, phi = interval_multiply(glo[:, cols], ghi[:, cols], Vlo[None, :], Vhi[None, :])
-            a, b = interval_sum(plo, phi, axis=1)
+            a, b = _isum(plo, phi, axis=1)
             Slo, Shi = interval_add(Slo, Shi, a, b)
         if gauss:
             gl, gh = glo[:, gauss], ghi[:, gauss]
             sq_hi = round_up(np.maximum(gl ** 2, gh ** 2) * sc_hi[None, :])
             mig = np.where((gl <= 0) & (gh >= 0), 0.0, np.minimum(np.abs(gl), np.abs(gh)))
             sq_lo = round_down(round_down(mig ** 2) * sc_lo[None, :])
-            vlo = interval_sum(sq_lo, sq_lo, axis=1)[0] + vlo
+            vlo = _isum(sq_lo, sq_lo, axis=1)[0] + vlo
             vlo = np.maximum(round_down(vlo), 0.0)  # a variance is >= 0
-            vhi = round_up(interval_sum(sq_hi, sq_hi, axis=1)[1] + vhi)
+            vhi = round_up(_isum(sq_hi, sq_hi, axis=1)[1] + vhi)
             if prev is not None:
                 pl, ph = interval_multiply(prev[0], prev[1], gl, gh)
                 pl, ph = interval_multiply(pl, ph, sc_lo[None, :], sc_hi[None, :])
-                a, _ = interval_sum(pl, ph, axis=1)
+                a, _ = _isum(pl, ph, axis=1)
                 cvlo = round_down(cvlo + a)
             out.cov_lo[k] = cvlo
             prev = (gl, gh)
             pl, ph = interval_multiply(gl[:, None, :], gh[:, None, :], gl[None, :, :], gh[None, :, :])
             pl, ph = interval_multiply(pl, ph, sc_lo[None, None, :], sc_hi[None, None, :])
-            a, b = interval_sum(pl, ph, axis=2)
+            a, b = _isum(pl, ph, axis=2)
             xlo, xhi = round_down(xlo + a), round_up(xhi + b)
         cclo, cchi = _imatmul(Wlo, Whi, clo[:, None], chi[:, None])
         Slo, Shi = interval_add(Slo, Shi, cclo[:, 0], cchi[:, 0])
@@ -237,6 +249,24 @@ def _ints(values):
     return ints, den
 
 
+def _sparse_columns(M):
+    """Per column of the object matrix ``M``: ``(rows with a nonzero, their values)``."""
+    out = []
+    for j in range(M.shape[1]):
+        idx = np.flatnonzero(M[:, j] != 0)
+        out.append((idx, M[idx, j]))
+    return out
+
+
+def _sparse_dot(W, cols):
+    """``W @ M`` for the object matrix ``M`` given by :func:`_sparse_columns` (exact integers; zeros skipped)."""
+    out = np.zeros((W.shape[0], len(cols)), dtype=object)
+    for j, (idx, vals) in enumerate(cols):
+        if idx.size:
+            out[:, j] = W[:, idx].dot(vals)
+    return out
+
+
 def exact_moments(model: AffineGaussian, T: int) -> dict:
     """The moments of :func:`float_moments` of ``model`` in exact rationals, for validation.
 
@@ -250,6 +280,7 @@ def exact_moments(model: AffineGaussian, T: int) -> dict:
     q = model.omega.shape[0]
     cols, gauss = model.bounded, list(model.gauss)
     A, dA = _ints(model.A)
+    A_cols = _sparse_columns(A)
     B, dB = _ints(model.B)
     c, dc = _ints(model.c)
     W, dW = _ints(model.omega)
@@ -259,6 +290,12 @@ def exact_moments(model: AffineGaussian, T: int) -> dict:
     for _, (_, d) in verts:
         dV = math.lcm(dV, d)
     verts = [(coords, (V * (dV // d), dV)) for coords, (V, d) in verts]  # one common denominator
+    nv = max(V.shape[0] for _, (V, _) in verts)
+    c0 = [coords[0] for coords, _ in verts]
+    c1 = [coords[-1] for coords, _ in verts]
+    V0 = np.array([[V[t % V.shape[0], 0] for t in range(nv)] for _, (V, _) in verts], dtype=object)
+    V1 = np.array([[V[t % V.shape[0], -1] if len(coords) > 1 else 0 for t in range(nv)]
+                   for coords, (V, _) in verts], dtype=object)  # padded by repeating a vertex
     lo_box = [model.box[j][0] for j in range(len(model.box))]
     hi_box = [model.box[j][1] for j in range(len(model.box))]
     direct = [model.const[r] + sum((min(model.direct[r, j] * lo_box[j], model.direct[r, j] * hi_box[j])
@@ -272,10 +309,11 @@ def exact_moments(model: AffineGaussian, T: int) -> dict:
     prev = None
     for k in range(T + 1):
         lo, hi = [], []
-        supports = [W[:, list(coords)].dot(V.T).tolist() for coords, (V, _) in verts]
+        vals = W[:, c0][:, :, None] * V0[None] + W[:, c1][:, :, None] * V1[None]  # (q, polygons, vertices)
+        smin, smax = vals.min(axis=2).sum(axis=1), vals.max(axis=2).sum(axis=1)
         for r in range(q):
-            s_lo = Fraction(sum(min(sp[r]) for sp in supports), dW * dV)
-            s_hi = Fraction(sum(max(sp[r]) for sp in supports), dW * dV)
+            s_lo = Fraction(int(smin[r]), dW * dV)
+            s_hi = Fraction(int(smax[r]), dW * dV)
             lo.append(s_lo + S_lo[r] + direct[r])
             hi.append(s_hi + S_hi[r] + direct_hi[r])
         out["mean_lo"].append(lo)
@@ -307,7 +345,7 @@ def exact_moments(model: AffineGaussian, T: int) -> dict:
         for r in range(q):
             S_lo[r] += Fraction(cw[r], dW * dc)
             S_hi[r] += Fraction(cw[r], dW * dc)
-        W, dW = W.dot(A), dW * dA
+        W, dW = _sparse_dot(W, A_cols), dW * dA
     return out
 
 

@@ -23,8 +23,14 @@ __all__ = ["sample_cone"]
 _TOL = 1e-9
 
 
+_SUBS = {}
+
+
 def _noise_values(sub, comps_used, v, kind):
-    comps, subs = noise_substitutions(sub, kind)
+    key = (id(sub), kind)
+    if key not in _SUBS or _SUBS[key][0] is not sub:
+        _SUBS[key] = (sub, noise_substitutions(sub, kind))
+    comps, subs = _SUBS[key][1]
     used = {(c.kind, c.name): j for j, c in enumerate(comps_used)}
     out = []
     for mu, terms in subs:
