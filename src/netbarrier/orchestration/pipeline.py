@@ -259,8 +259,8 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     range_problems = model.range_problems()
     sound = _sound(model, approach, opts, problems, locals_, spsfs, range_problems)
     tube = None
-    if CertificateKind.TUBE in model.certificate.kinds and approach == Approach.A:
-        tube = network_tube(network, model.horizon, opts)
+    if CertificateKind.TUBE in model.certificate.kinds:
+        tube = network_tube(network, model.horizon, opts, approach)
         sound = _best_of(sound, tube, certified_event(approach, opts.domain, opts.input_bounds))
     guarantees = [sound, replace(_paper_max(model, approach, locals_, spsfs, network), event_id=Event.ALL_UNSAFE.value)]
     return ApproachReport(approach, controller, locals_, spsfs, guarantees, range_problems,
@@ -290,27 +290,21 @@ def grid_outcomes(problems, opts: CertificationOptions, automatic: bool) -> list
     return out
 
 
-def network_tube(network, horizon: int, opts):
-    """Tube certificates of the whole network (SPEC 2.4, :mod:`netbarrier.certificates.tube`): the functional
-    truncation where the closed loops are affine with Gaussian noise, per-sample boxes otherwise.
+def network_tube(network, horizon: int, opts, approach: str = "A"):
+    """Tube certificates of the whole network (SPEC 2.4, :mod:`netbarrier.certificates.tube`): the local tubes
+    (functional truncation where the closed loops are affine with Gaussian noise, per-sample boxes
+    otherwise) and the network tube (the whole network as one affine system), the smaller validated
+    bound wins (:func:`~netbarrier.certificates.tube.best_network_tube`).
 
     ``network`` carries the controllers, ``horizon`` is T and ``opts`` the
     :class:`~netbarrier.options.CertificationOptions` whose domain mode and input conditions apply.
-    A model the kind does not apply to (a moment-table noise has no tail formula) gets an
-    ``unavailable`` result whose one-line reason says why: the kind is skipped, not a crash.
+    ``approach`` names the event bounded (approach B: estimate exits only; the local tubes bound approach
+    A's, which contains it).  A model the kind does not apply to (a moment-table noise has no tail
+    formula) gets an ``unavailable`` result whose one-line reason says why: the kind is skipped, not a crash.
     """
-    from ..errors import ModelError
-    from ..certificates.tube import certify_network_tubes, unavailable_network_tube
+    from ..certificates.tube import best_network_tube
 
-    try:
-        return certify_network_tubes(network, horizon, opts.domain, opts.input_bounds, truncation="functional")
-    except ModelError:  # not affine (or not Gaussian): SPEC 2.4's per-sample truncation
-        pass
-    try:
-        return certify_network_tubes(network, horizon, opts.domain, opts.input_bounds, truncation="box")
-    except ModelError as exc:
-        return unavailable_network_tube(horizon, opts.domain, f"skipped, the tube kind does not apply to this "
-                                                              f"model: {exc}")
+    return best_network_tube(network, horizon, opts.domain, opts.input_bounds, approach)
 
 
 def _best_of(sound: Guarantee, tube, event) -> Guarantee:

@@ -30,6 +30,16 @@ network ``W'``                  fixed point: ``W'_i`` contains every source's ``
 functional truncation           (opt-in, affine ``F``; an extension of SPEC 2.4) each bound's Gaussian noise
                                 part ``omega sum_i A^i G xi ~ N(0, s^2)`` within ``c s``: on that event the
                                 same induction holds, ``P <= (#one-sided events) erfc(c / sqrt 2) / 2``
+per-row levels ``c_{omega,k}``   (``truncation="levels"``, affine ``F``; issue 21) each counted row, step and side
+                                at its largest admissible level ``(limit - mean end) / s`` (the optimum of
+                                ``sum erfc(c/sqrt 2)/2``: the constraints are independent); the rows feeding
+                                neighbours capped by one searched ``c_W`` (:mod:`.local_levels`, :mod:`.levels`)
+union over time                 Hunter-Worsley along each row's steps, ``sum P(A_k) - sum P(A_k ∩ A_k+1)``,
+                                the pair terms by a lower Darboux sum checked in ``arb`` (:mod:`.orthant`)
+network tube                    the whole network's closed loop as one affine Gaussian system, one solve per
+                                distinct cone of ``T + 1`` edges upstream; no ``W'``, so strong coupling works
+                                (:mod:`.whole`, sampled check :mod:`.whole_sampling`); :func:`best_network_tube`
+                                takes the smaller validated bound of the local and the network tube
 ==============================  ===========================================================================
 
 Independent validation (:func:`validate_tube`, required for ``verified``): the bounds are
@@ -60,10 +70,13 @@ from .search import certify_tube
 from .truncation import (MAX_RADIUS, NoiseComponent, functional_tail_bound, gaussian_tail, noise_components,
     tail_bound)
 from .validate import validate_tube
+from .whole import WholeTubeResult, certify_whole_network_tube
+from .best import best_network_tube
 
 __all__ = [
     "MAX_CELLS", "MAX_RADIUS", "TubeResult", "NetworkTubeResult", "ClosedLoop", "NoiseComponent",
     "closed_loop", "noise_components", "gaussian_tail", "tail_bound", "functional_tail_bound", "compute_tube",
     "validate_tube",
-    "certify_tube", "certify_network_tubes", "unavailable_network_tube",
+    "certify_tube", "certify_network_tubes", "unavailable_network_tube", "WholeTubeResult",
+    "certify_whole_network_tube", "best_network_tube",
 ]

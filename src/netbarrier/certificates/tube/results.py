@@ -34,6 +34,7 @@ class TubeBounds:
     witness: dict | None = None
     cell_boxes: tuple | None = None  # interval path: (lo, hi) of (x, e) per cell, shape (C, T+1, 2n)
     events: int = 0  # functional truncation: number of one-sided tail events
+    levels: tuple | None = None  # per-row levels (local_levels.local_level_bounds): levels, moments, bound
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,6 +149,19 @@ class TubeResult:
                              f"({self.reason})")
         return float(self._tail)
 
+    @property
+    def row_levels(self):
+        """Per-row levels (``levels`` truncation): ``(lower, upper)`` arrays of shape (T+1, rows of
+        ``affine_rows``), the level of each side of each row at each step; None otherwise."""
+        raw = getattr(self, "_raw", None)
+        return None if raw is None or raw[2].levels is None else raw[2].levels[1]
+
+    @property
+    def tail_sum(self):
+        """``levels`` truncation: the plain sum of the tails (the bound before Hunter-Worsley); None otherwise."""
+        raw = getattr(self, "_raw", None)
+        return None if raw is None or raw[2].levels is None else raw[2].levels[6]
+
     def bound(self) -> Bound:
         """The verified tail bound as a labelled :class:`~netbarrier.theory.bounds.Bound` ("tube, SPEC 2.4")."""
         value = self.delta
@@ -157,8 +171,9 @@ class TubeResult:
         if self.input_bounds:
             event += " or an input leaves U"
         event += " within T, while its internal inputs stay in W'"
-        branch = ("T * sum_j erfc(r_j / sqrt 2)" if self.truncation == "box"
-                  else "(#bound events) * erfc(c / sqrt 2) / 2 (functional truncation)")
+        branch = {"box": "T * sum_j erfc(r_j / sqrt 2)",
+                  "functional": "(#bound events) * erfc(c / sqrt 2) / 2 (functional truncation)"}.get(
+            self.truncation, "sum of erfc(c_{omega,k}/sqrt 2)/2 - Hunter-Worsley pair terms (per-row levels)")
         return Bound(value, "tube, SPEC 2.4", branch, event,
                      {"horizon": self.horizon, "radii": dict(self.radii), "truncation": self.truncation,
                       "events": self.events, "gaussian_components": self.components, "margin": self.margin}, value)
