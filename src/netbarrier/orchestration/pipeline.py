@@ -260,11 +260,31 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     sound = _sound(model, approach, opts, problems, locals_, spsfs, range_problems)
     tube = None
     if CertificateKind.TUBE in model.certificate.kinds:
-        tube = network_tube(network, model.horizon, opts, approach)
+        tube = _automatic_skip(model, CertificateKind.TUBE, len(problems))
+        tube = network_tube(network, model.horizon, opts, approach) if tube is None else tube
         sound = _best_of(sound, tube, certified_event(approach, opts.domain, opts.input_bounds))
     guarantees = [sound, replace(_paper_max(model, approach, locals_, spsfs, network), event_id=Event.ALL_UNSAFE.value)]
     return ApproachReport(approach, controller, locals_, spsfs, guarantees, range_problems,
                           time.perf_counter() - start, stats, alternatives, tube)
+
+
+AUTOMATIC_LIMITS = {CertificateKind.GRID: 16, CertificateKind.TUBE: 64}
+"""The automatic choice (SPEC 2.6) skips a kind on a network with more distinct subsystems than this (each
+needs its own grid, or its own tube group); a kind requested by ``certificate.kinds`` has no limit."""
+
+
+def _too_many(kind: CertificateKind, distinct: int) -> str:
+    return (f"skipped by the automatic choice: {distinct} distinct subsystems, more than "
+            f"{AUTOMATIC_LIMITS[kind]} (name it in certificate.kinds to try it anyway)")
+
+
+def _automatic_skip(model: Model, kind: CertificateKind, distinct: int):
+    """The unavailable tube of a network too varied for the automatic choice, else None."""
+    from ..certificates.tube import unavailable_network_tube
+
+    if model.certificate.automatic_kinds and distinct > AUTOMATIC_LIMITS[kind]:
+        return unavailable_network_tube(model.horizon, model.certificate.domain, _too_many(kind, distinct))
+    return None
 
 
 def grid_outcomes(problems, opts: CertificationOptions, automatic: bool) -> list:
@@ -279,8 +299,15 @@ def grid_outcomes(problems, opts: CertificationOptions, automatic: bool) -> list
     from ..certificates.grid import certify_grid
     from ..errors import ModelError
 
+    from ..certificates.grid import grid_unavailable
+
     out = []
+    too_many = automatic and len(problems) > AUTOMATIC_LIMITS[CertificateKind.GRID]
     for problem in problems:
+        if too_many:
+            out.append(LocalOutcome(grid_unavailable(problem.subsystem.name, opts.for_search(kind=CertificateKind.GRID),
+                                                     _too_many(CertificateKind.GRID, len(problems))), None))
+            continue
         result = certify_grid(problem.subsystem, problem.estimator, problem.controller, opts,
                               opts.grid_max_cells, opts.grid_time_budget_s)
         if result.status == CertificateStatus.UNAVAILABLE and not automatic:

@@ -62,7 +62,7 @@ def test_two_cell_value_iteration_by_hand():
 
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.tuples(st.floats(0, 0.3), st.floats(0, 0.5), st.floats(0, 1)), min_size=2, max_size=8),
-       st.floats(-1, 2))
+       st.floats(0, 1))
 def test_the_dual_bound_is_sound_for_any_pivot(entries, pivot):
     lower = np.array([e[0] for e in entries])
     width = np.array([e[1] for e in entries])

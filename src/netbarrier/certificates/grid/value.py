@@ -14,8 +14,8 @@ its LP dual, valid for *any* ``lambda`` (weak duality, ``V >= 0``):
 
 so a rounding error in the greedy can cost tightness but never soundness; ``lambda`` is the
 greedy's pivot value (where the exact dual is tight).  The float evaluation of the dual is
-padded by ``4 (m + 2) u`` times the row's upper mass (``m`` entries, ``u = 2^-53``): the error
-bound of a float sum of ``m`` non-negative products.
+padded (:func:`bellman_upper`) relative to its value (``m`` entries, ``u = 2^-53``): the error of a
+float sum of non-negative terms, so a tiny value keeps a tiny padding.
 """
 
 from __future__ import annotations
@@ -138,18 +138,22 @@ def _dual(rows: IntervalRows, values: np.ndarray, pivot):
     if pivot is None:
         pivot = _pivots(rows, values, remaining, row_ids)
     excess = np.maximum(values[rows.indices] - pivot[row_ids], 0.0)
-    return base + pivot * remaining + np.bincount(row_ids, weights=rows.width * excess, minlength=rows.rows)
+    return base + pivot * remaining + np.bincount(row_ids, weights=rows.width * excess, minlength=rows.rows), pivot
 
 
 def bellman_upper(rows: IntervalRows, values: np.ndarray, pivot: np.ndarray | None = None) -> np.ndarray:
     """One robust Bellman step: an upper bound of ``max_p sum_j p_j values_j`` per row of ``rows``
     (the module's dual), ``values`` the next step's values of every state.
 
-    ``pivot`` gives the ``lambda`` per row (default: the greedy's pivot); any ``lambda`` is sound.
+    ``pivot`` gives the ``lambda`` per row (default: the greedy's pivot); any ``lambda`` in ``[0, 1]`` is sound.
+    The float error is padded: the dual is a sum of ``m + 3`` non-negative terms (relative error at
+    most ``2 (m + 3) u``), and ``r = 1 - sum p_lo`` is off by at most ``(m + 1) u`` absolutely, which
+    ``lambda`` multiplies.
     """
+    dual, pivot = _dual(rows, values, pivot)
     counts = np.diff(rows.indptr)
-    pad = 4.0 * (counts + 2) * _UNIT * np.maximum(1.0, rows.upper_sums() + 1.0)
-    return np.minimum(1.0, _dual(rows, values, pivot) + pad)
+    pad = 2.0 * (counts + 3) * _UNIT * dual + 2.0 * (counts + 2) * _UNIT * np.abs(pivot)
+    return np.minimum(1.0, dual + pad)
 
 
 def lower_value_iteration(rows: IntervalRows, row_states, fixed_values, horizon: int) -> np.ndarray:
@@ -161,7 +165,7 @@ def lower_value_iteration(rows: IntervalRows, row_states, fixed_values, horizon:
     values = np.asarray(fixed_values, float).copy()
     for _ in range(horizon):
         updated = np.asarray(fixed_values, float).copy()
-        updated[row_states] = np.clip(-_dual(rows, -values, None), 0.0, 1.0)
+        updated[row_states] = np.clip(-_dual(rows, -values, None)[0], 0.0, 1.0)
         values = updated
     return values
 
