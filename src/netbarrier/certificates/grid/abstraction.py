@@ -189,35 +189,37 @@ def _flags(model, lo, hi, check_inputs: bool):
     return unsafe, initial, violation
 
 
-def _half_window(noise) -> tuple[float, float]:
+def _half_window(noise, sigmas: float) -> tuple[float, float]:
     if noise.gaussian:
         sd_hi = sqrt_bounds(noise.variance)[1]
-        return -WINDOW_SIGMAS * sd_hi, WINDOW_SIGMAS * sd_hi
+        return -sigmas * sd_hi, sigmas * sd_hi
     return enclose_rational(noise.lower)[0], enclose_rational(noise.upper)[1]
 
 
-def _windows(edges, mean_lo, mean_hi, noise):
-    """First slab and length of each cell's window along one coordinate."""
-    below, above = _half_window(noise)
+def _windows(edges, mean_lo, mean_hi, noise, sigmas: float = WINDOW_SIGMAS):
+    """First slab and length of each cell's window along one coordinate (``sigmas`` standard deviations
+    beyond the mean range, or the uniform support)."""
+    below, above = _half_window(noise, sigmas)
     n = edges.size - 1
     first = np.clip(np.searchsorted(edges, mean_lo + below, side="right") - 1, 0, n - 1)
     last = np.clip(np.searchsorted(edges, mean_hi + above, side="left"), 1, n)
     return first, np.maximum(last - first, 1)
 
 
-def entry_estimate(model, partition: Partition, mean_lo, mean_hi) -> int:
+def entry_estimate(model, partition: Partition, mean_lo, mean_hi, sigmas: float = WINDOW_SIGMAS) -> int:
     """The number of stored entries the abstraction of ``partition`` would have (for the budget), for the
-    grid ``model`` and the cells' mean enclosures ``[mean_lo, mean_hi]`` (shape ``(M, dim)``)."""
+    grid ``model``, the cells' mean enclosures ``[mean_lo, mean_hi]`` (shape ``(M, dim)``) and windows of
+    ``sigmas`` standard deviations."""
     total = np.ones(mean_lo.shape[0])
     for d in range(model.dimension):
-        _, length = _windows(partition.edges[d], mean_lo[:, d], mean_hi[:, d], model.noise[d])
+        _, length = _windows(partition.edges[d], mean_lo[:, d], mean_hi[:, d], model.noise[d], sigmas)
         total *= length.max()
     return int(total.sum())
 
 
-def _coordinate_rows(edges, mean_lo, mean_hi, noise, domain_lo, domain_hi):
+def _coordinate_rows(edges, mean_lo, mean_hi, noise, domain_lo, domain_hi, sigmas):
     """Per cell, the window's slab indices and their bounds, the window's outside mass and the in-domain bounds."""
-    first, length = _windows(edges, mean_lo, mean_hi, noise)
+    first, length = _windows(edges, mean_lo, mean_hi, noise, sigmas)
     L = int(length.max())
     slab = first[:, None] + np.arange(L)[None, :]
     valid = (slab < first[:, None] + length[:, None]) & (slab < edges.size - 1)
@@ -232,25 +234,19 @@ def _coordinate_rows(edges, mean_lo, mean_hi, noise, domain_lo, domain_hi):
     return slab, valid, p_lo, p_hi, round_up(outside), inside
 
 
-def abstraction(model, partition: Partition, strict: bool, check_inputs: bool = False) -> Abstraction:
-    """The interval Markov chain of ``model`` (a :class:`~netbarrier.certificates.grid.model.GridModel`)
-    on ``partition``; ``strict`` sends exits to ``FAIL`` (else ``STOP``); ``check_inputs`` marks the cells
-    whose input may leave ``U``.  Raises ``MemoryError`` beyond :data:`MAX_ENTRIES` entries."""
-    lo, hi = partition.bounds()
-    unsafe, initial, violation = _flags(model, lo, hi, check_inputs)
-    row_states = np.flatnonzero(~unsafe)
-    mean_lo, mean_hi = enclose_over_cells(model.mean, lo[row_states], hi[row_states], model.w_lower, model.w_upper)
-    if not (np.all(np.isfinite(mean_lo)) and np.all(np.isfinite(mean_hi))):
-        raise ArithmeticError("the mean map overflows on some cell")
-    if entry_estimate(model, partition, mean_lo, mean_hi) > MAX_ENTRIES:
-        raise MemoryError(f"the abstraction would store more than {MAX_ENTRIES} transition entries")
-    R = row_states.size
+CHUNK_ROWS = 20_000
+"""Rows built at once (the per-coordinate products of a chunk stay a few hundred MB at most)."""
+
+
+def _rows_of(model, partition: Partition, mean_lo, mean_hi, strict: bool, sigmas: float):
+    """``(counts, columns, lower, width)`` of the rows whose cells have the mean enclosures ``[mean_lo, mean_hi]``."""
+    R = mean_lo.shape[0]
     cols, keep = np.zeros((R, 1), np.int64), np.ones((R, 1), bool)
     e_lo, e_hi = np.ones((R, 1)), np.ones((R, 1))
     outside, in_lo, in_hi = np.zeros(R), np.ones(R), np.ones(R)
     for d in range(model.dimension):
         slab, valid, p_lo, p_hi, out_d, (i_lo, i_hi) = _coordinate_rows(
-            partition.edges[d], mean_lo[:, d], mean_hi[:, d], model.noise[d], model.lower[d], model.upper[d])
+            partition.edges[d], mean_lo[:, d], mean_hi[:, d], model.noise[d], model.lower[d], model.upper[d], sigmas)
         cols = (cols[:, :, None] * partition.shape[d] + slab[:, None, :]).reshape(R, -1)
         keep = (keep[:, :, None] & valid[:, None, :]).reshape(R, -1)
         e_lo = round_down(e_lo[:, :, None] * p_lo[:, None, :]).reshape(R, -1)
@@ -264,7 +260,6 @@ def abstraction(model, partition: Partition, strict: bool, check_inputs: bool = 
     fail_lo = exit_lo if strict else np.zeros(R)
     fail_hi = np.minimum(1.0, round_up((exit_hi if strict else 0.0) + outside))
     counts = keep.sum(axis=1) + 1 + (0 if strict else 1)
-    indptr = np.concatenate([[0], np.cumsum(counts)])
     extra_cols = [np.full((R, 1), fail)] + ([] if strict else [np.full((R, 1), stop)])
     extra_lo = [fail_lo[:, None]] + ([] if strict else [exit_lo[:, None]])
     extra_hi = [fail_hi[:, None]] + ([] if strict else [exit_hi[:, None]])
@@ -272,6 +267,28 @@ def abstraction(model, partition: Partition, strict: bool, check_inputs: bool = 
     all_lo = np.concatenate([e_lo] + extra_lo, axis=1)
     all_hi = np.concatenate([e_hi] + extra_hi, axis=1)
     mask = all_cols >= 0
-    rows = IntervalRows(indptr, all_cols[mask], all_lo[mask], np.maximum(round_up(all_hi[mask] - all_lo[mask]), 0.0),
-                        partition.cells + 2)
+    return counts, all_cols[mask], all_lo[mask], np.maximum(round_up(all_hi[mask] - all_lo[mask]), 0.0)
+
+
+def abstraction(model, partition: Partition, strict: bool, check_inputs: bool = False,
+                window_sigmas: float = WINDOW_SIGMAS) -> Abstraction:
+    """The interval Markov chain of ``model`` (a :class:`~netbarrier.certificates.grid.model.GridModel`)
+    on ``partition``; ``strict`` sends exits to ``FAIL`` (else ``STOP``); ``check_inputs`` marks the cells
+    whose input may leave ``U``; targets within ``window_sigmas`` standard deviations of a cell's mean
+    range are stored (the rest of the mass goes to ``FAIL``).  Raises ``MemoryError`` beyond
+    :data:`MAX_ENTRIES` entries."""
+    lo, hi = partition.bounds()
+    unsafe, initial, violation = _flags(model, lo, hi, check_inputs)
+    row_states = np.flatnonzero(~unsafe)
+    mean_lo, mean_hi = enclose_over_cells(model.mean, lo[row_states], hi[row_states], model.w_lower, model.w_upper)
+    if not (np.all(np.isfinite(mean_lo)) and np.all(np.isfinite(mean_hi))):
+        raise ArithmeticError("the mean map overflows on some cell")
+    if entry_estimate(model, partition, mean_lo, mean_hi, window_sigmas) > MAX_ENTRIES:
+        raise MemoryError(f"the abstraction would store more than {MAX_ENTRIES} transition entries")
+    parts = [_rows_of(model, partition, mean_lo[k:k + CHUNK_ROWS], mean_hi[k:k + CHUNK_ROWS], strict, window_sigmas)
+             for k in range(0, row_states.size, CHUNK_ROWS)]
+    counts = np.concatenate([c for c, *_ in parts]) if parts else np.zeros(0, np.int64)
+    indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    rows = IntervalRows(indptr, *(np.concatenate([p[i] for p in parts]) if parts else np.zeros(0)
+                                  for i in (1, 2, 3)), partition.cells + 2)
     return Abstraction(partition, rows, row_states, unsafe, violation & ~unsafe, initial, mean_lo, mean_hi)

@@ -196,12 +196,24 @@ def _noise_scale(noise) -> float:
     return float(noise.upper - noise.lower)
 
 
-def estimated_entries(model, partition: Partition) -> float:
+def window_sigmas(bound: float | None, horizon: int, dimension: int) -> float:
+    """The window (in standard deviations) of the next partition: wide enough that the mass it moves to
+    ``FAIL`` (at most ``2 Q(r)`` per coordinate and step) adds at most a thousandth of the last ``bound``;
+    :data:`WINDOW_SIGMAS` before any bound, never below 4."""
+    from scipy.stats import norm
+
+    if bound is None or bound <= 0:
+        return WINDOW_SIGMAS
+    share = 1e-3 * bound / (2 * horizon * dimension)
+    return float(np.clip(norm.isf(share) if share < 0.5 else 0.0, 4.0, WINDOW_SIGMAS))
+
+
+def estimated_entries(model, partition: Partition, sigmas: float = WINDOW_SIGMAS) -> float:
     """About how many entries the abstraction of ``partition`` stores for the grid ``model``: per cell, a
-    window of about 17 standard deviations (or the uniform support) per coordinate, in mean slab widths."""
+    window of ``2 sigmas`` standard deviations (or the uniform support) per coordinate, in mean slab widths."""
     total = float(partition.cells)
     for d, (n, nz) in enumerate(zip(partition.shape, model.noise)):
-        span = (2 * WINDOW_SIGMAS if nz.gaussian else 1.0) * _noise_scale(nz)
+        span = (2 * sigmas if nz.gaussian else 1.0) * _noise_scale(nz)
         total *= min(n, np.ceil(span * n / (model.upper[d] - model.lower[d])) + 2)
     return total
 
@@ -274,8 +286,9 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
     best, coarsest, history, build_s, solve_s = None, None, [], 0.0, 0.0
     while True:
         t0 = time.perf_counter()
+        sigmas = window_sigmas(None if best is None else best[0], options.horizon, model.dimension)
         try:
-            chain = abstraction(model, partition, strict, options.input_bounds)
+            chain = abstraction(model, partition, strict, options.input_bounds, sigmas)
         except (MemoryError, ArithmeticError) as exc:
             if best is None:
                 return grid_unavailable(sub.name, options, str(exc))
@@ -292,9 +305,11 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
         coarsest = coarsest or (chain, values)
         if not improved:
             break
-        refined = _refine(model, partition, chain, values, max_cells, options.horizon)
+        sigmas = window_sigmas(best[0], options.horizon, model.dimension)
+        refined = _refine(model, partition, chain, values, max_cells, options.horizon, sigmas)
         # the next partition's time, predicted from this one's per stored entry (twice: it grows faster)
-        predicted = 2 * (t2 - t0) * estimated_entries(model, refined) / max(1, chain.rows.entries) if refined else 0
+        predicted = (2 * (t2 - t0) * estimated_entries(model, refined, sigmas) / max(1, chain.rows.entries)
+                     if refined else 0)
         if refined is None or time.perf_counter() - start + predicted > time_budget_s:
             break
         partition = refined
@@ -302,7 +317,8 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
                       _hints(model, *coarsest, options.horizon, best[0]))
 
 
-def _refine(model, partition: Partition, chain: Abstraction, values, max_cells: int, horizon: int) -> Partition | None:
+def _refine(model, partition: Partition, chain: Abstraction, values, max_cells: int, horizon: int,
+            sigmas: float) -> Partition | None:
     """Halve every slab whose weight is at least :data:`RELEVANT` of its coordinate's largest, heaviest first,
     as many as ``max_cells`` and the entry budget allow (halving all of them is what reliably tightens the
     bound; the weights only spare the slabs that carry no part of it)."""
@@ -315,7 +331,7 @@ def _refine(model, partition: Partition, chain: Abstraction, values, max_cells: 
         chosen = np.argsort(-w, kind="stable")[:min(room, relevant)]
         while chosen.size:
             candidate = refined.split(d, chosen)
-            if estimated_entries(model, candidate) <= entry_budget(horizon):
+            if estimated_entries(model, candidate, sigmas) <= entry_budget(horizon):
                 refined = candidate
                 break
             chosen = chosen[:chosen.size // 2]

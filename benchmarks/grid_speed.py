@@ -1,0 +1,111 @@
+"""Speed of the grid kind (issue 20 targets: a 2-D subsystem with 10^4 cells <= 10 s; a 4-D one with
+10^6 cells <= 5 min within the memory budget).  Not a test.
+
+Fully observed linear cells ``x+ = 0.9 x + sigma n`` per coordinate (a rotation couples the first two)
+on ``[-1, 1]^d``, unsafe where ``x_0 >= 0.9``, ``I0 = [-0.3, 0.3]^d``, T = 10, strict mode.  Two rows
+per dimension: one even partition of the target size (then the value iteration and the independent
+check), and the grid kind itself (``certify_grid``, refining up to that many cells).  Each row: cells,
+stored entries (and their bytes), seconds, the bound, peak resident memory.
+
+Usage: ``python benchmarks/grid_speed.py [--skip-4d]``; the last line is one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import time
+
+from netbarrier.certificates.grid import abstraction, grid_model, uniform_partition, validate_grid
+from netbarrier.certificates.grid.certify import grid_bound
+from netbarrier.interfaces.model_file import loads_model
+
+TEMPLATE = """
+[model]
+name = "grid_speed"
+horizon = 10
+[types.cell]
+states = [{states}]
+inputs = []
+process_noise = [{noises}]
+dynamics = [{dynamics}]
+internal_output = ["x0"]
+[types.cell.sets]
+state = {{ lower = [{lo}], upper = [{hi}] }}
+input = {{ lower = [], upper = [] }}
+initial = {{ lower = [{ilo}], upper = [{ihi}] }}
+unsafe = [{{ lower = [{ulo}], upper = [{hi}] }}]
+[types.cell.noise]
+process = {{ kind = "gaussian", std = [{stds}] }}
+[types.cell.estimator]
+kind = "exact"
+[network]
+type = "cell"
+count = 1
+topology = "none"
+[certificate]
+kinds = ["grid"]
+"""
+
+
+def model_text(d: int, sigma: float) -> str:
+    xs = [f"x{k}" for k in range(d)]
+    dynamics = [f"0.85*x0 - 0.2*x1 + n0", "0.2*x0 + 0.85*x1 + n1"][:d] + [f"0.9*x{k} + n{k}" for k in range(2, d)]
+    return TEMPLATE.format(states=", ".join(f'"{x}"' for x in xs), noises=", ".join(f'"n{k}"' for k in range(d)),
+                           dynamics=", ".join(f'"{f}"' for f in dynamics), lo=", ".join(["-1.0"] * d),
+                           hi=", ".join(["1.0"] * d), ilo=", ".join(["-0.3"] * d), ihi=", ".join(["0.3"] * d),
+                           ulo=", ".join(["0.9"] + ["-1.0"] * (d - 1)), stds=", ".join([str(sigma)] * d))
+
+
+def row(d: int, slabs: int, sigma: float) -> dict:
+    model = loads_model(model_text(d, sigma), "grid_speed.toml")
+    sub, est = model.subsystem("cell")
+    gm = grid_model(sub, est, model.controller_of("cell", (), "A"))
+    partition = uniform_partition(gm, [slabs] * d)
+    t0 = time.perf_counter()
+    chain = abstraction(gm, partition, True)
+    t1 = time.perf_counter()
+    bound, v0, v1 = grid_bound(gm, chain, model.horizon, False)
+    t2 = time.perf_counter()
+    report = validate_grid(gm, chain, bound, v0, v1, model.certificate.for_search(kind="grid"))
+    t3 = time.perf_counter()
+    entries = chain.rows.entries
+    out = {"dimension": d, "sigma": sigma, "cells": partition.cells, "entries": entries,
+           "matrix_mb": entries * 24 / 2**20, "build_s": t1 - t0, "iterate_s": t2 - t1, "validate_s": t3 - t2,
+           "total_s": t3 - t0, "bound": bound, "validated": report["passed"],
+           "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    print(f"d = {d}: {partition.cells} cells, {entries} entries ({out['matrix_mb']:.0f} MB), build {out['build_s']:.1f} s, "
+          f"iterate {out['iterate_s']:.1f} s, validate {out['validate_s']:.1f} s, bound {bound:.4g}, "
+          f"peak {out['peak_rss_mb']:.0f} MB", flush=True)
+    return out
+
+
+def kind_row(d: int, max_cells: int, sigma: float) -> dict:
+    from netbarrier.certificates.grid import certify_grid
+
+    model = loads_model(model_text(d, sigma), "grid_speed.toml")
+    sub, est = model.subsystem("cell")
+    t0 = time.perf_counter()
+    r = certify_grid(sub, est, model.controller_of("cell", (), "A"), model.certificate, max_cells, 600.0)
+    out = {"dimension": d, "sigma": sigma, "kind": "certify_grid", "max_cells": max_cells, "cells": r.cells,
+           "entries": r.entries, "total_s": time.perf_counter() - t0, "bound": r.bound, "status": r.status.value,
+           "partitions": len(r.history),
+           "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    print(f"d = {d} certify_grid (<= {max_cells} cells): {r.status.value} {r.bound} on {r.cells} cells, "
+          f"{r.entries} entries, {out['total_s']:.1f} s, peak {out['peak_rss_mb']:.0f} MB", flush=True)
+    return out
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--skip-4d", action="store_true")
+    args = parser.parse_args()
+    rows = [row(2, 100, 0.05), kind_row(2, 10_000, 0.05)]
+    if not args.skip_4d:
+        rows += [row(4, 32, 0.004), kind_row(4, 1_000_000, 0.004)]
+    print(json.dumps({"rows": rows, "target_2d_s": 10, "target_4d_s": 300}))
+
+
+if __name__ == "__main__":
+    main()
