@@ -1,0 +1,367 @@
+"""Design against the judging certificate (SPEC 6.4): affine laws scored by the validated network tube.
+
+For affine-Gaussian subsystems the number a user is shown is the validated tube bound of the
+whole horizon (:func:`netbarrier.certificates.tube.certify_network_tubes`, functional truncation,
+the bound ``run`` prints).  The design optimises that number, in two stages per subsystem type:
+
+==============  =============================================================================
+stage           what it does
+==============  =============================================================================
+convex          LQR on the linearised estimate dynamics ``xh+ = A xh + B u`` (the Riccati
+                solution is the optimum of the SDP ``min E[xh^T Q xh + u^T R u]``) with
+                ``Q = sum_rows e_i e_i^T / m_i^2`` (each state row weighted by its margin
+                ``m_i`` to ``X``) and ``R = r / room^2`` (room to ``U``), for a grid of ``r``;
+                the feedforward ``F_w`` by least squares on the stationary shift of the rows
+                per unit of ``w``; every candidate scored by the validated bound
+local           Nelder-Mead (scipy) on the law's coefficients from the best candidate so far,
+                each evaluation one :func:`score_network` (the ``W'`` fixed point searched and
+                validated again)
+==============  =============================================================================
+
+The returned law is the best *validated* one among the published law (when given), the convex
+candidates and the local search; its certificate is computed with ``input_bounds`` on, so the
+law is certified to stay in ``U`` on the tube (checked, never assumed).  A candidate whose tube
+does not validate is never returned as a guarantee.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..enums import DomainMode
+from ..errors import ModelError
+from ..models.systems import hat
+from .synthesis import affine_controller, linear_model
+
+__all__ = ["TubeScore", "Candidate", "TypeDesign", "NetworkDesign", "lqr_gain", "feedforward_gain",
+           "convex_candidates", "score_network", "design_network", "law_coefficients", "DESIGNED"]
+
+DESIGNED = "designed"
+# the LQR input weights the convex stage tries (relative to the margins)
+INPUT_WEIGHTS = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0)
+# the score of a law whose tube does not even pass at c = 0 (above any log-bound of a passing law)
+FAILED_SCORE = 1e3
+
+
+@dataclass(frozen=True, eq=False)
+class TubeScore:
+    """The validated tube of a network with a candidate law, as a search score.
+
+    Attributes
+    ----------
+    verified : bool
+        Whether the network tube validated (a ``W'`` fixed point, every group checked).
+    bound : float or None
+        The network's failure bound (capped at 1; verified only).
+    log_bound : float
+        ``log`` of the uncapped bound ``sum_g |g| m_g erfc(c/sqrt 2)/2`` (the ranking score; lower
+        is better); ``FAILED_SCORE`` plus the deficit for a tube that fails at ``c = 0``.
+    radius : float or None
+        The functional truncation's ``c`` (verified only).
+    reason : str
+        The tube's one-line reason.
+    result : object
+        The :class:`~netbarrier.certificates.tube.NetworkTubeResult`.
+    """
+
+    verified: bool
+    bound: float | None
+    log_bound: float
+    radius: float | None
+    reason: str
+    result: object = field(repr=False, default=None)
+
+
+@dataclass(frozen=True, eq=False)
+class Candidate:
+    """One law of one type: the stage that proposed it, its coefficients and its score.
+
+    ``coefficients`` has one row per input: the estimates ``xh``, then ``wh``, then the constant."""
+
+    stage: str
+    coefficients: np.ndarray
+    score: TubeScore
+
+    def to_dict(self) -> dict:
+        """JSON-ready: stage, coefficients, verified, bound, c and reason."""
+        s = self.score
+        return {"stage": self.stage, "coefficients": self.coefficients.tolist(), "verified": s.verified,
+                "bound": s.bound, "radius": s.radius, "log_bound": s.log_bound, "reason": s.reason}
+
+
+@dataclass(frozen=True, eq=False)
+class TypeDesign:
+    """The design of one subsystem type: every stage's best candidate, the chosen one, the effort."""
+
+    type_name: str
+    names: tuple  # the coefficient names: xh..., wh..., "1"
+    candidates: tuple  # Candidate per stage (published, convex, local), each the stage's best
+    best: Candidate
+    evaluations: int
+    seconds: float
+
+    def to_dict(self) -> dict:
+        """JSON-ready: type, coefficient names, each stage's best, the chosen one, evaluations, seconds."""
+        return {"type": self.type_name, "names": list(self.names), "candidates": [c.to_dict() for c in self.candidates],
+                "best": self.best.to_dict(), "evaluations": self.evaluations, "seconds": self.seconds}
+
+
+@dataclass(frozen=True, eq=False)
+class NetworkDesign:
+    """The designed laws of a network, per type, and the final network tube with all of them in place.
+
+    ``final`` is the validated score of the network with every type's chosen law (the network
+    conditions re-checked once all types changed); ``published`` the score of the model's law."""
+
+    designs: tuple
+    final: TubeScore
+    published: TubeScore | None
+    controllers: dict = field(repr=False, default_factory=dict)  # {(type, params): Controller}
+
+    @property
+    def verified(self) -> bool:
+        """Whether the final network tube validated."""
+        return self.final.verified
+
+    def to_dict(self) -> dict:
+        """JSON-ready: per-type designs, the final and the published scores."""
+        def score(s):
+            return None if s is None else {"verified": s.verified, "bound": s.bound, "radius": s.radius,
+                                           "reason": s.reason}
+        return {"designs": [d.to_dict() for d in self.designs], "final": score(self.final),
+                "published": score(self.published)}
+
+
+# ------------------------------------------------------------------ convex stage
+def lqr_gain(A, B, Q, R) -> np.ndarray:
+    """``F`` of the discrete LQR ``u = F x`` minimising ``sum x^T Q x + u^T R u`` for ``x+ = A x + B u``.
+
+    ``F = -(R + B^T P B)^{-1} B^T P A`` with ``P`` the stabilising solution of the discrete
+    algebraic Riccati equation (scipy); raises ModelError when it does not exist (``(A, B)`` not
+    stabilisable).  This is the optimum of the convex program over the closed-loop covariance.
+    """
+    from scipy.linalg import solve_discrete_are
+
+    A, B, Q, R = (np.atleast_2d(np.asarray(a, float)) for a in (A, B, Q, R))
+    try:
+        P = solve_discrete_are(A, B, Q, R)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise ModelError(f"no stabilising LQR gain: {exc}") from None
+    F = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    if np.max(np.abs(np.linalg.eigvals(A + B @ F))) >= 1:
+        raise ModelError("the LQR closed loop is not stable (the pair (A, B) is not stabilisable)")
+    return F
+
+
+def feedforward_gain(A, B, A_w, F, weights) -> np.ndarray:
+    """``F_w`` minimising ``|| diag(weights) (I - A - B F)^{-1} (B F_w + A_w) ||_F``: the weighted
+    stationary shift of the state per unit of the internal input ``w`` (a linear least-squares problem)."""
+    A, B, A_w, F = (np.atleast_2d(np.asarray(a, float)) for a in (A, B, A_w, F))
+    if A_w.shape[1] == 0:
+        return np.zeros((B.shape[1], 0))
+    S = np.linalg.solve(np.eye(A.shape[0]) - A - B @ F, np.eye(A.shape[0]))
+    Wd = np.diag(np.asarray(weights, float))
+    M = Wd @ S @ B  # shift = M F_w + Wd S A_w
+    Fw, *_ = np.linalg.lstsq(M, -(Wd @ S @ A_w), rcond=None)
+    return Fw
+
+
+def _margins(sub, xs, domain) -> np.ndarray:
+    """Per state: the distance from the design point to the nearest bound the tube counts
+    (the faces of ``X`` in strict mode; the unsafe boxes' faces otherwise)."""
+    X = sub.state_set
+    out = np.minimum(X.upper - xs, xs - X.lower)
+    if domain != DomainMode.STRICT:
+        out = np.full(len(xs), np.inf)
+        for b in sub.unsafe_set.boxes:
+            gap = np.maximum(b.lower - xs, xs - b.upper)
+            out = np.minimum(out, np.where(gap > 0, gap, np.inf))
+    out = np.where(np.isfinite(out) & (out > 0), out, 1.0)
+    return out
+
+
+def convex_candidates(sub, est, domain=DomainMode.STRICT, input_weights=INPUT_WEIGHTS) -> list[np.ndarray]:
+    """The convex stage's laws of ``sub`` (one coefficient array per input weight): LQR feedback,
+    least-squares feedforward, constant through the design point ``u = u* + F (xh - xh*) + F_w wh``."""
+    A, B, A_w, _G, _C, _H, _K, xs, us = linear_model(sub, est)
+    U = sub.input_set
+    room = np.minimum(U.upper - us, us - U.lower)
+    if np.any(room <= 0):
+        raise ModelError(f"the equilibrium input {us.tolist()} is not inside U: no input margin is left")
+    weights = 1.0 / _margins(sub, xs, domain)
+    Q = np.diag(weights ** 2)
+    out = []
+    for r in input_weights:
+        F = lqr_gain(A, B, Q, np.diag(r / room ** 2))
+        Fw = feedforward_gain(A, B, A_w, F, weights)
+        out.append(np.column_stack([F, Fw, us - F @ xs]))
+    return out
+
+
+# ------------------------------------------------------------------ the judge
+def _log_tail(c: float) -> float:
+    from scipy.special import log_ndtr
+
+    return float(log_ndtr(-c))
+
+
+def score_network(network, horizon: int, domain=DomainMode.STRICT, samples: int = 200, rng=0,
+                  input_bounds: bool = True) -> TubeScore:
+    """The validated network tube (functional truncation, ``input_bounds`` on) of ``network`` as a score.
+
+    The bound is the one ``run`` prints for a designed law; the ranking score is its uncapped log,
+    so that laws whose bound is still 1 are ordered too.  A network whose closed loops are not
+    affine-Gaussian raises ModelError (the tube's own refusal)."""
+    from ..certificates.tube import certify_network_tubes
+
+    res = certify_network_tubes(network, horizon, domain, input_bounds, truncation="functional", samples=samples,
+                                rng=rng)
+    if not res.verified:
+        margin = min((g.margin for g in res.groups), default=-1.0)
+        return TubeScore(False, None, FAILED_SCORE + max(0.0, -margin), None, res.reason, res)
+    c = next(iter(res.radius.values())) if res.radius else math.inf
+    events = sum(len(m) * g.events for g, m in zip(res.groups, res.members))
+    log_bound = -math.inf if events == 0 or math.isinf(c) else math.log(events) + _log_tail(c)
+    return TubeScore(True, res.delta, log_bound, c, res.reason, res)
+
+
+# ------------------------------------------------------------------ the design
+def law_coefficients(sub, ctrl) -> np.ndarray | None:
+    """The affine coefficients of ``ctrl`` (rows: ``xh``, ``wh``, constant), or None for a non-affine law."""
+    names = [hat(s) for s in sub.states] + [hat(w) for w in sub.internal_inputs]
+    rows = []
+    for poly in ctrl.law:
+        if poly.degree > 1 or any(v not in names for v in poly.used_variables()):
+            return None
+        terms = poly.terms()
+        unit = [tuple(int(v == name) for v in poly.variables) for name in names]
+        rows.append([terms.get(e, 0.0) for e in unit] + [terms.get((0,) * len(poly.variables), 0.0)])
+    return np.array(rows, dtype=float)
+
+
+class _Judge:
+    """Scores a law of one type by the validated tube of the whole network with it in place."""
+
+    def __init__(self, model, type_name, keys, current, domain, samples):
+        self.model, self.type_name, self.keys, self.current = model, type_name, keys, dict(current)
+        self.domain, self.samples, self.evaluations = domain, samples, 0
+
+    def controllers(self, coefficients):
+        out = dict(self.current)
+        for key in self.keys:
+            sub, est = self.model.subsystem(*key)
+            out[key] = replace(affine_controller(sub, est, coefficients, DESIGNED), synthesized=True)
+        return out
+
+    def __call__(self, stage, coefficients) -> Candidate:
+        self.evaluations += 1
+        coefficients = np.atleast_2d(np.asarray(coefficients, float))
+        network = self.model.with_controllers(DESIGNED, self.controllers(coefficients)).network(DESIGNED)
+        return Candidate(stage, coefficients, score_network(network, self.model.horizon, self.domain, self.samples))
+
+
+def _better(a: Candidate, b: Candidate | None) -> bool:
+    return b is None or a.score.log_bound < b.score.log_bound
+
+
+def _local_stage(judge, start: Candidate, budget: int, seconds: float) -> Candidate:
+    """Nelder-Mead from ``start`` over the coefficients, each evaluation the validated tube."""
+    from scipy.optimize import minimize
+
+    shape = start.coefficients.shape
+    best = [start]
+    t0 = time.perf_counter()
+
+    def f(x):
+        if judge.evaluations and time.perf_counter() - t0 > seconds:
+            return best[0].score.log_bound + 1.0
+        cand = judge("local", x.reshape(shape))
+        if _better(cand, best[0]):
+            best[0] = cand
+        return cand.score.log_bound
+
+    x0 = start.coefficients.ravel()
+    simplex = [x0] + [x0 + np.eye(len(x0))[k] * max(0.1 * abs(x0[k]), 0.01) for k in range(len(x0))]
+    minimize(f, x0, method="Nelder-Mead", options={"maxfev": budget, "initial_simplex": np.array(simplex),
+                                                   "xatol": 1e-4, "fatol": 1e-3})
+    return best[0]
+
+
+def design_network(model, published: str | None = None, domain=DomainMode.STRICT, budget: int = 80,
+                   seconds_per_type: float = 60.0, samples: int = 200, progress=None) -> NetworkDesign:
+    """One affine law per subsystem type of ``model``, designed against the validated network tube.
+
+    Parameters
+    ----------
+    model : Model
+        The loaded model (affine-Gaussian closed loops; a Luenberger estimator per type).
+    published : str, optional
+        The model's controller to compare with and to seed from (default: none).
+    domain : {"strict", "assumed"}
+        The domain mode of the tube.
+    budget : int
+        Nelder-Mead evaluations per type (default 80).
+    seconds_per_type : float
+        Time cap of each type's local stage (default 60 s).
+    samples : int
+        Random starts of each validation (default 200).
+    progress : callable, optional
+        ``progress(phase, message)``.
+
+    Returns
+    -------
+    NetworkDesign
+        Per type the best validated candidate of each stage and the chosen law (the published law
+        when nothing beats it), and the final validated tube of the network with every chosen law.
+    """
+    say = progress or (lambda phase, message: None)
+    by_type: dict = {}
+    for key in model.distinct_keys():
+        by_type.setdefault(key[0], []).append(key)
+    current = {}
+    if published is not None:
+        for key in model.distinct_keys():
+            current[key] = model.controller_of(key[0], key[1], published)
+    published_score = None
+    if published is not None:
+        published_score = score_network(model.network(published), model.horizon, domain, samples)
+    designs = []
+    for type_name, keys in by_type.items():
+        start = time.perf_counter()
+        judge = _Judge(model, type_name, keys, current, domain, samples)
+        sub, est = model.subsystem(*keys[0])
+        stages = []
+        if published is not None:
+            coeffs = law_coefficients(sub, current[keys[0]])
+            if coeffs is not None:
+                stages.append(Candidate("published", coeffs, published_score))
+        convex = None
+        for coeffs in convex_candidates(sub, est, domain):
+            cand = judge("convex", coeffs)
+            convex = cand if _better(cand, convex) else convex
+        stages.append(convex)
+        seed = min(stages, key=lambda c: c.score.log_bound)
+        say("design", f"{type_name}: convex stage {_text(convex.score)}; local stage from the {seed.stage} law")
+        local = _local_stage(judge, seed, budget, seconds_per_type)
+        stages.append(local)
+        verified = [c for c in stages if c.score.verified]
+        best = min(verified or stages, key=lambda c: c.score.log_bound)
+        for key in keys:
+            s, e = model.subsystem(*key)
+            current[key] = replace(affine_controller(s, e, best.coefficients, DESIGNED), synthesized=True)
+        designs.append(TypeDesign(type_name, tuple([hat(s) for s in sub.states] + [hat(w) for w in sub.internal_inputs]
+                                                   + ["1"]), tuple(stages), best, judge.evaluations,
+                                  time.perf_counter() - start))
+        say("design", f"{type_name}: {best.stage} law {_text(best.score)} ({judge.evaluations} evaluations, "
+                      f"{designs[-1].seconds:.1f} s)")
+    final_model = model.with_controllers(DESIGNED, current)
+    final = score_network(final_model.network(DESIGNED), model.horizon, domain, samples=400, rng=1)
+    return NetworkDesign(tuple(designs), final, published_score, current)
+
+
+def _text(score: TubeScore) -> str:
+    return f"bound {score.bound:.3g} (c = {score.radius:.3f})" if score.verified else f"unverified ({score.reason})"
