@@ -291,6 +291,20 @@ def _local_stage(judge, start: Candidate, budget: int, seconds: float) -> Candid
     return best[0]
 
 
+def _lmi_candidate(judge, model, sub, est, domain) -> Candidate | None:
+    """The SOS route's law (SPEC 6.2, the LMI design) judged by the tube, or None when it does not verify."""
+    from ..options import CertificationOptions
+    from .synthesis import synthesize_controller
+
+    try:
+        lmi = synthesize_controller(sub, est, CertificationOptions(horizon=model.horizon, domain=domain))
+    except ModelError:
+        return None
+    if not lmi.verified:
+        return None
+    return judge("lmi", np.column_stack([lmi.gain, lmi.feedforward, lmi.equilibrium_input - lmi.gain @ lmi.equilibrium]))
+
+
 def design_network(model, published: str | None = None, domain=DomainMode.STRICT, budget: int = 80,
                    seconds_per_type: float = 60.0, samples: int = 200, progress=None) -> NetworkDesign:
     """One affine law per subsystem type of ``model``, designed against the validated network tube.
@@ -326,9 +340,10 @@ def design_network(model, published: str | None = None, domain=DomainMode.STRICT
     if published is not None:
         for key in model.distinct_keys():
             current[key] = model.controller_of(key[0], key[1], published)
-    published_score = None
+    published_score = None  # as `run` prints it: the input conditions only when the model asks
     if published is not None:
-        published_score = score_network(model.network(published), model.horizon, domain, samples)
+        published_score = score_network(model.network(published), model.horizon, domain, samples,
+                                        input_bounds=model.certificate.input_bounds)
     designs = []
     for type_name, keys in by_type.items():
         start = time.perf_counter()
@@ -337,8 +352,11 @@ def design_network(model, published: str | None = None, domain=DomainMode.STRICT
         stages = []
         if published is not None:
             coeffs = law_coefficients(sub, current[keys[0]])
-            if coeffs is not None:
-                stages.append(Candidate("published", coeffs, published_score))
+            if coeffs is not None:  # judged like every candidate: u in U certified
+                stages.append(judge("published", coeffs))
+        lmi = _lmi_candidate(judge, model, sub, est, domain)
+        if lmi is not None:
+            stages.append(lmi)
         convex = None
         for coeffs in convex_candidates(sub, est, domain):
             cand = judge("convex", coeffs)
