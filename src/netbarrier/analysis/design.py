@@ -230,6 +230,21 @@ def score_network(network, horizon: int, domain=DomainMode.STRICT, samples: int 
 
 
 # ------------------------------------------------------------------ the design
+def design_obstacle(model) -> str | None:
+    """Why the tube design does not apply to ``model`` (None when it does): every type needs affine
+    dynamics and measurements, a Luenberger estimator and zero-mean Gaussian noise."""
+    for key in model.distinct_keys():
+        sub, est = model.subsystem(*key)
+        if any(p.degree > 1 for p in tuple(sub.dynamics) + tuple(sub.measurement)):
+            return f"type {key[0]!r} is not affine (its dynamics or measurement has degree > 1)"
+        if est.gain is None:
+            return f"type {key[0]!r} has no Luenberger estimator gain"
+        for label, noise in (("process", sub.process_noise_model), ("measurement", sub.measurement_noise_model)):
+            if not hasattr(noise, "covariance") or np.any(np.asarray(noise.mean) != 0):
+                return f"type {key[0]!r} has {label} noise that is not zero-mean Gaussian"
+    return None
+
+
 def law_coefficients(sub, ctrl) -> np.ndarray | None:
     """The affine coefficients of ``ctrl`` (rows: ``xh``, ``wh``, constant), or None for a non-affine law."""
     names = [hat(s) for s in sub.states] + [hat(w) for w in sub.internal_inputs]

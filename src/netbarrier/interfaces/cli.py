@@ -128,6 +128,20 @@ def _apply_memory_budget(args) -> None:
         memory_budget()
 
 
+def _with_saved_controller(model, args):
+    """``(model, controller name or None)``: with ``--controller DIR`` the law read from the controller
+    file (checked against the model, exit 2 naming the file and the key) is added to the model."""
+    from ..errors import ModelError
+    from .controller_file import read_controller_file
+
+    if getattr(args, "controller", None) is None:
+        return model, None
+    if args.synthesize:
+        raise ModelError("--controller and --synthesize exclude each other (the law is given)")
+    saved = read_controller_file(args.controller, model)
+    return model.with_controllers(saved.name, saved.controllers), saved.name
+
+
 def _run(args) -> int:
     """validate -> local certificates -> compositions -> bounds -> Monte Carlo -> report."""
     _check_out(args.out)
@@ -150,9 +164,10 @@ def _run_model(model, args, progress) -> int:
     if progress:
         progress("model", f"{model.name}: {len(model.instances)} instances, {len(model.distinct_subsystems())} "
                           f"distinct subsystems, horizon {model.horizon}")
+    model, given = _with_saved_controller(model, args)
     options = RunOptions(approaches=tuple(args.approach) if args.approach else None, domain=args.domain,
                          runs=args.runs, seed=args.seed, jobs=args.jobs, cluster=args.cluster, cache=_cache(args),
-                         synthesize=args.synthesize, refine_budget=args.refine_budget)
+                         synthesize=args.synthesize, refine_budget=args.refine_budget, controller=given)
     total = len(options.approaches or model.certificate.approaches) * len(model.distinct_subsystems())
     bar = progress.bar(total, "local problems") if progress else None
     result = run(model, options, progress, bar)
@@ -236,15 +251,60 @@ def _simulate(args) -> int:
 
 
 def _synthesize(args) -> int:
+    """Design a law against the validated tube (SPEC 6.4) and write controller.toml, its certificate and a
+    report; ``--no-design`` (or a model the design does not apply to) saves the local certificates."""
+    from ..analysis.design import design_obstacle
+
+    _check_out(args.out)
+    _apply_memory_budget(args)
+    model = _load(args)
+    why = design_obstacle(model)
+    if args.no_design or why is not None:
+        if why is not None and not args.no_design and not args.quiet:
+            print(f"netbarrier: the tube design does not apply ({why}): local certificates only", file=sys.stderr)
+        return _save_certificates(args, model)
+    return _design(model, args)
+
+
+def _design(model, args) -> int:
+    """The design job of ``model`` (see :func:`_synthesize`), its files written under ``args.out``."""
+    from pathlib import Path
+
+    from .controller_file import write_controller_file
+    from .design_report import bound_text, controller_header, design_markdown
+    from ..orchestration.design import design_controllers
+
+    progress = _reporter(args.quiet)
+    try:
+        report = design_controllers(model, args.domain, runs=args.runs, seed=args.seed, budget=args.budget,
+                                    seconds_per_type=args.seconds_per_type, progress=progress)
+    finally:
+        if progress is not None:
+            progress.close()
+    out = Path(args.out or ".")
+    path = write_controller_file(out, report.model, report.design.controllers, report.designed.controller,
+                                 controller_header(report))
+    (out / "controller_certificate.json").write_text(json.dumps(report.to_dict(), indent=1, default=str))
+    (out / "controller_report.md").write_text(design_markdown(report))
+    d, p = report.designed, report.published
+    if args.json:
+        print(json.dumps({"controller": str(path), "designed": d.to_dict(), "published": None if p is None else
+                          p.to_dict(), "guarantee": d.verified and d.bound < 1}))
+    elif not args.quiet:
+        if p is not None:
+            print(f"published law {p.controller!r}: bound {bound_text(p)}")
+        print(f"designed law: bound {bound_text(d)}\ncontroller: {path}\nreport: {out / 'controller_report.md'}")
+    return 0 if d.verified and d.bound < 1 else 1
+
+
+def _save_certificates(args, model) -> int:
+    """The local certificates of the ``model``'s (or the synthesized) law, saved as certificates.json."""
     from pathlib import Path
 
     from ..enums import CertificateStatus
     from .certificate_file import certificates_document
     from ..orchestration.runner import certify, prepare_controllers
 
-    _check_out(args.out)
-    _apply_memory_budget(args)
-    model = _load(args)
     domain = args.domain or model.certificate.domain
     progress = _reporter(args.quiet)
     try:
@@ -274,6 +334,51 @@ def _synthesize(args) -> int:
 
 
 def _verify(args) -> int:
+    """Re-validate certificates.json against the model, or (``--saved-controller DIR``) recompute the
+    certificate of a saved controller file from scratch."""
+    from ..errors import ModelError
+
+    saved_dir = args.saved_controller if isinstance(args.saved_controller, str) else None
+    if saved_dir is not None:
+        if args.certificates is not None:
+            raise ModelError("give either CERTIFICATES MODEL or MODEL --saved-controller DIR, not both")
+        return _verify_controller(args, saved_dir)
+    if args.certificates is None:
+        raise ModelError("verify needs CERTIFICATES MODEL (or MODEL --saved-controller DIR)")
+    return _verify_certificates(args)
+
+
+def _verify_controller(args, saved_dir) -> int:
+    """Recompute the tube certificate of the law in ``saved_dir`` on the model (nothing on disk believed)."""
+    from .controller_file import controller_path, read_controller_file
+    from .design_report import bound_text
+    from .model_file import load_model
+    from ..orchestration.design import certify_saved_law
+
+    model = load_model(args.model)
+    saved = read_controller_file(saved_dir, model)
+    law = certify_saved_law(model, saved, args.domain)
+    claimed = _claimed_bound(controller_path(saved_dir).parent / "controller_certificate.json")
+    if args.json:
+        print(json.dumps({"controller": saved.path, "model": args.model, "recomputed": law.to_dict(),
+                          "claimed_bound": claimed}))
+    else:
+        print(f"{saved.path}: law {saved.name!r} {'verified' if law.verified else 'unverified'} (recomputed from "
+              f"the model, nothing on disk believed): bound {bound_text(law)} on {law.event}"
+              + ("" if claimed is None else f"; the saved certificate claimed {claimed:.3g}"))
+    return 0 if law.verified and law.bound < 1 else 1
+
+
+def _claimed_bound(path):
+    """The bound a saved controller_certificate.json claims (shown beside the recomputed one, never used)."""
+    try:
+        value = json.loads(path.read_text())["designed"]["bound"]
+        return float(value) if isinstance(value, (int, float)) and math.isfinite(value) else None
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _verify_certificates(args) -> int:
     """Re-validate certificates.json against the model: its controllers, domain mode and options."""
     from dataclasses import replace
 
@@ -289,7 +394,7 @@ def _verify(args) -> int:
         opts = barrier_options(model, domain)
         return replace(opts, input_bounds=True) if synthesized else opts
 
-    checks = verify_saved_certificates(model, saved, expected, args.saved_controller, args.certificates)
+    checks = verify_saved_certificates(model, saved, expected, bool(args.saved_controller), args.certificates)
     if args.json:
         print(json.dumps({"certificates": args.certificates, "model": args.model,
                           "checks": [{"label": c.label, "verified": c.verified, "message": c.message} for c in checks]}))
@@ -383,13 +488,28 @@ def build_parser() -> argparse.ArgumentParser:
                      help="Monte Carlo seed, 0 <= seed < 2^63 (default: the model's)")
     run.add_argument("--runs", type=_int_in(1, MAX_RUNS), default=None,
                      help=f"Monte Carlo runs, 1..{MAX_RUNS} (default: the model's)")
+    run.add_argument("--controller", metavar="DIR", default=None,
+                     help="certify and simulate the law of this controller file (a directory holding controller.toml, "
+                          "or the file, as `synthesize` writes it) instead of the model's")
     _add_certificate_options(run)
     run.add_argument("--json", action="store_true", help="print the summary JSON as the last line")
     run.add_argument("--quiet", action="store_true", help="no progress lines or bars, no table")
     _add_solve_options(run)
-    syn = command("synthesize", "local certificates only, saved as certificates.json")
+    syn = command("synthesize", "design a law against the validated tube (SPEC 6.4): controller.toml, its certificate "
+                                "and a report (--no-design: the local certificates, saved as certificates.json)")
     syn.add_argument("model", help="model file (.toml)")
-    syn.add_argument("--out", help="directory for certificates.json, created if missing (default: .)")
+    syn.add_argument("--out", help="directory for controller.toml, controller_certificate.json and "
+                                   "controller_report.md (or certificates.json), created if missing (default: .)")
+    syn.add_argument("--no-design", action="store_true",
+                     help="no design: certify the model's (or the LMI-synthesized) law and save certificates.json")
+    syn.add_argument("--budget", type=_int_in(1, MAX_REFINE_BUDGET), default=80,
+                     help="Nelder-Mead evaluations of the local design stage per type (default 80)")
+    syn.add_argument("--seconds-per-type", type=_number(0, low_open=True), default=60.0,
+                     help="time cap of the local design stage per type, seconds (default 60)")
+    syn.add_argument("--runs", type=_int_in(0, MAX_RUNS), default=None,
+                     help="Monte Carlo runs judging each law, 0..10^7 (default: the model's)")
+    syn.add_argument("--seed", type=_int_in(0, MAX_SEED), default=None,
+                     help="Monte Carlo seed (default: the model's)")
     _add_certificate_options(syn)
     syn.add_argument("--json", action="store_true", help="print one JSON object (file, counts, guarantee)")
     syn.add_argument("--quiet", action="store_true", help="no progress lines or bars")
@@ -404,13 +524,15 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     ver = command("verify", "re-validate saved certificates against a model")
-    ver.add_argument("certificates", help="certificates.json written by synthesize")
-    ver.add_argument("model", help="model file (.toml) the certificates must belong to")
+    ver.add_argument("certificates", nargs="?", default=None,
+                     help="certificates.json written by synthesize --no-design (omit with --saved-controller DIR)")
+    ver.add_argument("model", help="model file (.toml) the certificates or the saved controller must belong to")
     ver.add_argument("--domain", choices=("strict", "assumed"), default=None,
                      help="domain mode the certificates must have been computed in (default: the model's)")
-    ver.add_argument("--saved-controller", action="store_true",
-                     help="verify certificates of synthesized controllers with the law saved in the file "
-                          "(it is not in the model); the output says so")
+    ver.add_argument("--saved-controller", nargs="?", const=True, default=False, metavar="DIR",
+                     help="with DIR (a directory holding controller.toml, or the file): recompute the certificate "
+                          "of that designed law on MODEL from scratch; without: verify certificates of synthesized "
+                          "controllers with the law saved in CERTIFICATES (the output says so)")
     ver.add_argument("--json", action="store_true", help="print one JSON object with every check")
     bnd = command("bound", "Theorem 3.3 / c-martingale calculator (optionally + Theorem 3.6)")
     bnd.add_argument("--gamma", type=_number(0), required=True, help="initial level gamma >= 0")

@@ -53,6 +53,9 @@ class RunOptions:
         (default True).
     witness_seconds : float
         Time cap of each witness search (default 30 s; the final fresh runs always complete).
+    controller : str or None
+        Certify and simulate this controller of the model for every approach (default None: each
+        approach's own law, or the synthesized one); ``synthesize`` must then be False.
     """
 
     approaches: tuple | None = None
@@ -66,6 +69,7 @@ class RunOptions:
     refine_budget: int = 20
     witnesses: bool = True
     witness_seconds: float = 30.0
+    controller: str | None = None
 
 
 def prepare_controllers(model, domain: str, synthesize: bool, refine_budget: int, progress=None):
@@ -138,8 +142,15 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
     domain = options.domain or model.certificate.domain
     timings = {}
     t = time.perf_counter()
-    model, controller, synthesis, failure = prepare_controllers(model, domain, options.synthesize,
-                                                                options.refine_budget, progress)
+    if options.controller is not None:
+        if options.synthesize:
+            from ..errors import ModelError
+
+            raise ModelError("a given controller and synthesize=True exclude each other")
+        controller, synthesis, failure = options.controller, [], None
+    else:
+        model, controller, synthesis, failure = prepare_controllers(model, domain, options.synthesize,
+                                                                    options.refine_budget, progress)
     timings["synthesis_s"] = time.perf_counter() - t
     if failure is not None:
         return RunResult.failed(model, synthesis, failure)

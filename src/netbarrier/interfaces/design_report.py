@@ -1,0 +1,86 @@
+"""The design job's text: the header of controller.toml and ``controller_report.md`` (published vs designed).
+
+Every printed bound is rounded upward (SPEC 5); a witness is labelled statistical, never a
+guarantee; a law whose certificate did not validate shows no number.
+"""
+
+from __future__ import annotations
+
+from ..enums import BoundSide
+from ..math.rounding import format_bound
+
+__all__ = ["bound_text", "controller_header", "design_markdown"]
+
+
+def bound_text(law) -> str:
+    """The validated bound of ``law`` (a :class:`~netbarrier.orchestration.design.LawReport`) in words,
+    rounded up, with its truncation radius; "none (why)" when the certificate did not validate."""
+    if not law.verified:
+        return f"none ({law.score.reason})"
+    radius = "" if law.score.radius is None else f", c = {law.score.radius:.4g}"
+    return f"{format_bound(law.bound, BoundSide.UPPER, 3)}{radius}"
+
+
+def _gains(law) -> str:
+    return "; ".join(f"{t}: " + ", ".join(f"{n} = {v:.6g}" for n, v in g.items()) for t, g in law.gains.items()) \
+        or "(not affine)"
+
+
+def controller_header(report) -> str:
+    """The comment header of controller.toml for the design ``report`` (a
+    :class:`~netbarrier.orchestration.design.DesignReport`): the bound, the theorem, the gains."""
+    d, m = report.designed, report.model
+    lines = [f"netbarrier designed controller (SPEC 6.4) for model {m.name!r} ({m.path}), "
+             f"{len(m.instances)} instances, horizon T = {m.horizon}, {report.domain.value} mode",
+             f"certified bound: P({d.event}) <= {bound_text(d)} for the whole network",
+             "theorem: tube, SPEC 2.4 + sound union (SPEC 4.2), functional truncation; inputs certified in U",
+             f"gains: {_gains(d)} (stage: " + ", ".join(f"{t.type_name} {t.best.stage}" for t in report.design.designs)
+             + ")"]
+    if report.published is not None:
+        lines.append(f"published law {report.published.controller!r}: bound {bound_text(report.published)}")
+    lines.append("This header is a comment, never read back: `netbarrier verify --saved-controller DIR MODEL` "
+                 "recomputes the certificate.")
+    return "\n".join(lines)
+
+
+def _frequency(law) -> str:
+    if law.monte_carlo is None:
+        return "not simulated"
+    ev = law.monte_carlo.events[law.event]
+    return f"{ev.frequency:.4g} ({ev.count}/{ev.runs} runs; 95 % upper {ev.upper_bound:.3g})"
+
+
+def _witness(law) -> str:
+    return "not searched" if law.witness is None else law.witness.describe()
+
+
+def design_markdown(report) -> str:
+    """``controller_report.md`` of the design ``report``: published and designed law side by side
+    (bound, witness, Monte Carlo frequency, gains), then every stage's best candidate per type."""
+    laws = [law for law in (report.published, report.designed) if law is not None]
+    m = report.model
+    out = [f"# Controller design: {m.name}", "",
+           f"{len(m.instances)} instances, T = {m.horizon}, {report.domain.value} mode. Bounds are validated "
+           "network tube certificates (SPEC 2.4, functional truncation, sound union), rounded up; witnesses are "
+           "statistical, not guarantees.", "",
+           "| | " + " | ".join(f"{law.label} (`{law.controller}`)" for law in laws) + " |",
+           "|---|" + "---|" * len(laws)]
+    rows = [("certified bound", bound_text), ("event", lambda law: f"`{law.event}`"),
+            ("inputs certified in U", lambda law: "yes" if law.input_bounds else "no"),
+            ("Monte Carlo frequency", _frequency), ("witness (lower side)", _witness), ("gains", _gains),
+            ("laws", lambda law: "; ".join(f"{t}: u = {', '.join(v)}" for t, v in law.laws.items()))]
+    for title, cell in rows:
+        out.append(f"| {title} | " + " | ".join(cell(law).replace("|", "/") for law in laws) + " |")
+    out += ["", "## Stages (best candidate of each, per type)", "",
+            "| type | stage | bound | c | coefficients |", "|---|---|---|---|---|"]
+    for t in report.design.designs:
+        for c in t.candidates:
+            bound = format_bound(c.score.bound, BoundSide.UPPER, 3) if c.score.verified else "none"
+            radius = f"{c.score.radius:.4g}" if c.score.radius is not None else "-"
+            coeffs = ", ".join(f"{n} = {v:.6g}" for n, v in zip(t.names, c.coefficients[0]))
+            out.append(f"| {t.type_name} | {c.stage}{' (chosen)' if c is t.best else ''} | {bound} | {radius} | "
+                       f"{coeffs} |")
+        out.append(f"| {t.type_name} | | {t.evaluations} evaluations, {t.seconds:.1f} s | | |")
+    s = report.seconds
+    out += ["", f"Design {s['design']:.1f} s, judgement (certificates, Monte Carlo, witnesses) {s['judge']:.1f} s."]
+    return "\n".join(out) + "\n"
