@@ -303,7 +303,7 @@ def _local_stage(judge, start: Candidate, budget: int, seconds: float) -> Candid
     simplex = [x0] + [x0 + np.eye(len(x0))[k] * max(0.1 * abs(x0[k]), 0.01) for k in range(len(x0))]
     minimize(f, x0, method="Nelder-Mead", options={"maxfev": budget, "initial_simplex": np.array(simplex),
                                                    "xatol": 1e-4, "fatol": 1e-3})
-    return best[0]
+    return best[0] if best[0] is not start else replace(start, stage="local")  # no step improved on the seed
 
 
 def _lmi_candidate(judge, model, sub, est, domain) -> Candidate | None:
@@ -321,7 +321,7 @@ def _lmi_candidate(judge, model, sub, est, domain) -> Candidate | None:
 
 
 def design_network(model, published: str | None = None, domain=DomainMode.STRICT, budget: int = 80,
-                   seconds_per_type: float = 60.0, samples: int = 200, progress=None) -> NetworkDesign:
+                   seconds_per_type: float = 60.0, samples: int = 200, progress=None, lmi: bool = True) -> NetworkDesign:
     """One affine law per subsystem type of ``model``, designed against the validated network tube.
 
     Parameters
@@ -340,6 +340,8 @@ def design_network(model, published: str | None = None, domain=DomainMode.STRICT
         Random starts of each validation (default 200).
     progress : callable, optional
         ``progress(phase, message)``.
+    lmi : bool
+        Also judge the SOS route's law (the LMI design of SPEC 6.2; default True).
 
     Returns
     -------
@@ -369,9 +371,9 @@ def design_network(model, published: str | None = None, domain=DomainMode.STRICT
             coeffs = law_coefficients(sub, current[keys[0]])
             if coeffs is not None:  # judged like every candidate: u in U certified
                 stages.append(judge("published", coeffs))
-        lmi = _lmi_candidate(judge, model, sub, est, domain)
-        if lmi is not None:
-            stages.append(lmi)
+        sos = _lmi_candidate(judge, model, sub, est, domain) if lmi else None
+        if sos is not None:
+            stages.append(sos)
         convex = None
         for coeffs in convex_candidates(sub, est, domain):
             cand = judge("convex", coeffs)

@@ -191,7 +191,7 @@ def _witness_settings(score, runs) -> dict:
 
 def design_controllers(model, domain=None, published: str | None = None, runs: int | None = None,
                        seed: int | None = None, budget: int = 80, seconds_per_type: float = 60.0,
-                       witness_seconds: float = 10.0, progress=None) -> DesignReport:
+                       witness_seconds: float = 10.0, progress=None, lmi: bool = True) -> DesignReport:
     """Design one law per type of ``model`` against the validated tube and judge it beside the published law.
 
     Parameters
@@ -213,6 +213,8 @@ def design_controllers(model, domain=None, published: str | None = None, runs: i
         Time cap of each witness search.
     progress : callable, optional
         ``progress(phase, message)``.
+    lmi : bool
+        Also judge the LMI design's law (SPEC 6.2; default True).
     """
     from ..analysis.design import DESIGNED, design_network
 
@@ -222,7 +224,7 @@ def design_controllers(model, domain=None, published: str | None = None, runs: i
         published = model.controllers()[0]
     runs = model.simulation.runs if runs is None else runs
     seed = model.simulation.seed if seed is None else seed
-    design = design_network(model, published, domain, budget, seconds_per_type, progress=progress)
+    design = design_network(model, published, domain, budget, seconds_per_type, progress=progress, lmi=lmi)
     t = time.perf_counter()
     designed_model = model.with_controllers(DESIGNED, design.controllers)
     pub = None
