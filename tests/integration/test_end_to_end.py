@@ -64,7 +64,7 @@ def test_report_files_name_each_guarantee(run_output):
 
 
 def test_synthesize_verify_round_trip(small_model, tmp_path, capsys):
-    assert main(["synthesize", str(small_model), "--out", str(tmp_path), "--approach", "A", "--quiet"]) == 0
+    assert main(["synthesize", "--no-design", str(small_model), "--out", str(tmp_path), "--approach", "A", "--quiet"]) == 0
     saved = json.loads((tmp_path / "certificates.json").read_text())
     assert saved["certificates"][0]["status"] == "verified"
     assert main(["verify", str(tmp_path / "certificates.json"), str(small_model)]) == 0

@@ -187,7 +187,7 @@ def saved_certificates(tmp_path_factory):
     model.write_text(ACC_TEXT.replace("count = 1000", "count = 2").replace('domain = "strict"', 'domain = "assumed"')
                      .replace("degree = 4", "degree = 2").replace("kappa = 0.95", "kappa = [0.9, 1.0]"))
     # the local certificate verifies, but 2 vehicles x delta_i 0.725 >= 1: no guarantee, exit 1 (file written)
-    assert main(["synthesize", str(model), "--out", str(base), "--approach", "A", "--quiet", "--no-cache"]) == 1
+    assert main(["synthesize", "--no-design", str(model), "--out", str(base), "--approach", "A", "--quiet", "--no-cache"]) == 1
     saved = json.loads((base / "certificates.json").read_text())
     assert [e["status"] for e in saved["certificates"]] == ["verified"]
     return base, model

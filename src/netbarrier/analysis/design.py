@@ -95,7 +95,10 @@ class Candidate:
 
 @dataclass(frozen=True, eq=False)
 class TypeDesign:
-    """The design of one subsystem type: every stage's best candidate, the chosen one, the effort."""
+    """The design of one subsystem type: every stage's best candidate, the chosen one, the effort.
+
+    ``type_name`` names the type, ``evaluations`` counts the tube evaluations of its design and
+    ``seconds`` its wall time."""
 
     type_name: str
     names: tuple  # the coefficient names: xh..., wh..., "1"
@@ -114,7 +117,7 @@ class TypeDesign:
 class NetworkDesign:
     """The designed laws of a network, per type, and the final network tube with all of them in place.
 
-    ``final`` is the validated score of the network with every type's chosen law (the network
+    ``designs`` holds one :class:`TypeDesign` per type; ``final`` is the validated score of the network with every type's chosen law (the network
     conditions re-checked once all types changed); ``published`` the score of the model's law."""
 
     designs: tuple
@@ -185,8 +188,9 @@ def _margins(sub, xs, domain) -> np.ndarray:
 
 
 def convex_candidates(sub, est, domain=DomainMode.STRICT, input_weights=INPUT_WEIGHTS) -> list[np.ndarray]:
-    """The convex stage's laws of ``sub`` (one coefficient array per input weight): LQR feedback,
-    least-squares feedforward, constant through the design point ``u = u* + F (xh - xh*) + F_w wh``."""
+    """The convex stage's laws of ``sub`` with its Luenberger estimator ``est`` (one coefficient array per
+    entry of ``input_weights``): LQR feedback, least-squares feedforward, constant through the design
+    point ``u = u* + F (xh - xh*) + F_w wh``; the margins are those the tube counts in ``domain`` mode."""
     A, B, A_w, _G, _C, _H, _K, xs, us = linear_model(sub, est)
     U = sub.input_set
     room = np.minimum(U.upper - us, us - U.lower)
@@ -211,7 +215,9 @@ def _log_tail(c: float) -> float:
 
 def score_network(network, horizon: int, domain=DomainMode.STRICT, samples: int = 200, rng=0,
                   input_bounds: bool = True) -> TubeScore:
-    """The validated network tube (functional truncation, ``input_bounds`` on) of ``network`` as a score.
+    """The validated network tube (functional truncation, ``input_bounds`` on by default) of ``network``
+    over ``horizon`` steps in ``domain`` mode as a score; ``samples`` random starts (seed ``rng``) in the
+    sampling validation.
 
     The bound is the one ``run`` prints for a designed law; the ranking score is its uncapped log,
     so that laws whose bound is still 1 are ordered too.  A network whose closed loops are not
@@ -246,7 +252,8 @@ def design_obstacle(model) -> str | None:
 
 
 def law_coefficients(sub, ctrl) -> np.ndarray | None:
-    """The affine coefficients of ``ctrl`` (rows: ``xh``, ``wh``, constant), or None for a non-affine law."""
+    """The affine coefficients of ``ctrl``, a law of subsystem ``sub`` (rows: ``xh``, ``wh``, constant), or
+    None for a non-affine law."""
     names = [hat(s) for s in sub.states] + [hat(w) for w in sub.internal_inputs]
     rows = []
     for poly in ctrl.law:

@@ -147,6 +147,7 @@ def _run(args) -> int:
     _check_out(args.out)
     _apply_memory_budget(args)
     model = _load(args)
+    model, args.given_controller = _with_saved_controller(model, args)  # checked before any work (exit 2)
     progress = _reporter(args.quiet)
     try:
         return _run_model(model, args, progress)
@@ -164,7 +165,7 @@ def _run_model(model, args, progress) -> int:
     if progress:
         progress("model", f"{model.name}: {len(model.instances)} instances, {len(model.distinct_subsystems())} "
                           f"distinct subsystems, horizon {model.horizon}")
-    model, given = _with_saved_controller(model, args)
+    given = getattr(args, "given_controller", None)
     options = RunOptions(approaches=tuple(args.approach) if args.approach else None, domain=args.domain,
                          runs=args.runs, seed=args.seed, jobs=args.jobs, cluster=args.cluster, cache=_cache(args),
                          synthesize=args.synthesize, refine_budget=args.refine_budget, controller=given)

@@ -125,7 +125,7 @@ def test_run_without_a_controller_synthesizes_one_and_simulates_it(tmp_path, cap
     assert data["monte_carlo"]["A"]["runs"] == 100
     assert data["monte_carlo"]["A"]["events"]["input_violation"]["count"] == 0 or sound["status"] != "verified"
     with redirect_stdout(buffer := io.StringIO()):
-        code = main(["synthesize", str(path), "--out", str(tmp_path), "--quiet", "--refine-budget", "1",
+        code = main(["synthesize", "--no-design", str(path), "--out", str(tmp_path), "--quiet", "--refine-budget", "1",
                      "--no-cache", "--json"])
     assert code == (0 if json.loads(buffer.getvalue())["guarantee"] else 1)
     saved = json.loads((tmp_path / "certificates.json").read_text())

@@ -251,7 +251,7 @@ def test_a_problem_over_the_memory_budget_is_refused_naming_the_options(monkeypa
         solve_local_problems(local_problems(small_model(count=2), "A", barrier_options(model)))
     path = tmp_path / "m.toml"
     path.write_text(small(count=1))
-    assert main(["synthesize", str(path), "--no-cache", "--quiet", "--out", str(tmp_path)]) == 2
+    assert main(["synthesize", "--no-design", str(path), "--no-cache", "--quiet", "--out", str(tmp_path)]) == 2
     err_text = capsys.readouterr().err
     assert "certificate.degree" in err_text and "Traceback" not in err_text
     monkeypatch.setenv("NETBARRIER_MEMORY_BUDGET", "lots")
@@ -285,7 +285,7 @@ def test_a_cache_that_cannot_be_created_is_an_environment_failure(tmp_path, caps
     assert not isinstance(err.value, ValueError)  # not "bad input"
     path = tmp_path / "m.toml"
     path.write_text(small(count=1))
-    assert main(["synthesize", str(path), "--cache", str(blocker / "cache"), "--quiet", "--out", str(tmp_path)]) == 4
+    assert main(["synthesize", "--no-design", str(path), "--cache", str(blocker / "cache"), "--quiet", "--out", str(tmp_path)]) == 4
     err_text = capsys.readouterr().err
     assert "environment failure" in err_text and "--no-cache" in err_text and "Traceback" not in err_text
 
@@ -313,7 +313,7 @@ def test_dask_missing_or_unreachable_is_an_environment_failure(tmp_path, monkeyp
         solve_local_problems(problems, cluster="tcp://127.0.0.1:1")
     path = tmp_path / "m.toml"
     path.write_text(small(count=2))
-    args = ["synthesize", str(path), "--no-cache", "--quiet", "--out", str(tmp_path), "--cluster", "tcp://127.0.0.1:1"]
+    args = ["synthesize", "--no-design", str(path), "--no-cache", "--quiet", "--out", str(tmp_path), "--cluster", "tcp://127.0.0.1:1"]
     assert main(args) == 4
     assert "environment failure: cannot connect" in capsys.readouterr().err
     monkeypatch.setitem(sys.modules, "distributed", None)  # "import distributed" raises ImportError

@@ -158,14 +158,14 @@ def test_a_failed_subsystem_is_named_and_the_others_finish():
 def test_cli_cache_jobs_and_cluster_errors(tmp_path, capsys, monkeypatch):
     path = tmp_path / "h2.toml"
     path.write_text(HETERO.replace("count = 1000 ", "count = 2 ").replace("runs = 1000", "runs = 20"))
-    args = ["synthesize", str(path), "--out", str(tmp_path), "--cache", str(tmp_path / "c")]
+    args = ["synthesize", "--no-design", str(path), "--out", str(tmp_path), "--cache", str(tmp_path / "c")]
     assert main(args) == 0
     assert main(args) == 0
     assert "2 from the cache, 0 solved" in capsys.readouterr().err
     assert main(["run", str(path), "--jobs", "0"]) == 2
     assert "expected an integer in 1..1024" in capsys.readouterr().err
     monkeypatch.setattr("netbarrier.orchestration.jobs.DASK_CONNECT_TIMEOUT_S", 2.0)  # an environment failure: exit 4
-    assert main(["synthesize", str(path), "--no-cache", "--cluster", "tcp://127.0.0.1:1", "--quiet"]) == 4
+    assert main(["synthesize", "--no-design", str(path), "--no-cache", "--cluster", "tcp://127.0.0.1:1", "--quiet"]) == 4
     assert "cannot connect to the Dask scheduler at 'tcp://127.0.0.1:1'" in capsys.readouterr().err
 
 

@@ -1,0 +1,156 @@
+"""controller.toml (issue 22): the designed law in the model file's syntax, written, read back and refused."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from netbarrier.analysis.synthesis import affine_controller
+from netbarrier.interfaces.cli import main
+from netbarrier.interfaces.controller_file import (CONTROLLER_FILE, controller_text, read_controller_file,
+    write_controller_file)
+from netbarrier.interfaces.model_file import ModelFileError, loads_model
+
+ROOT = Path(__file__).resolve().parents[3]
+ESTIMATED = (ROOT / "examples" / "acc_platoon_estimated.toml").read_text().replace("count = 1000", "count = 3")
+LAW = "0.29500000000000004*d_hat - 1.0296093750000004*v_hat + 0.019468749999999996*w_hat - 0.5257812500000003"
+
+
+@pytest.fixture
+def model_file(tmp_path):
+    path = tmp_path / "acc3.toml"
+    path.write_text(ESTIMATED)
+    return path
+
+
+def write(tmp_path, laws, name="designed", extra=""):
+    path = tmp_path / "ctrl" / CONTROLLER_FILE
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(controller_text("acc_platoon_estimated", laws, name) + extra)
+    return path
+
+
+def test_round_trip_gives_the_same_law(tmp_path):
+    model = loads_model(ESTIMATED)
+    sub, est = model.subsystem("vehicle", ())
+    coefficients = np.array([[0.1234567890123456789, -1.0 / 3.0, 1e-7, -0.5]])
+    ctrl = affine_controller(sub, est, coefficients, "designed")
+    path = write_controller_file(tmp_path / "out", model, {("vehicle", ()): ctrl}, "designed",
+                                 header="bound 1e-9\ngains ...")
+    assert path.read_text().startswith("# bound 1e-9\n# gains ...\n")  # the header is comments only
+    saved = read_controller_file(tmp_path / "out", model)  # the directory ...
+    again = read_controller_file(path, model)  # ... or the file
+    for s in (saved, again):
+        (read,) = s.controllers.values()
+        assert s.name == "designed" and read.synthesized and read.name == "designed"
+        assert len(read.law) == 1 and read.law[0].equals(ctrl.law[0])  # bit for bit: full-precision text
+        assert read.law[0].variables == ctrl.law[0].variables
+
+
+def test_the_law_replaces_the_model_law_in_the_network(tmp_path):
+    model = loads_model(ESTIMATED)
+    saved = read_controller_file(write(tmp_path, {"vehicle": (LAW,)}), model)
+    net = model.with_controllers(saved.name, saved.controllers).network(saved.name)
+    assert all(inst.controller.synthesized and str(inst.controller.law[0]) == LAW for inst in net.instances)
+
+
+BAD = [
+    ({"truck": (LAW,)}, "", "types.truck", "has no type 'truck'"),
+    ({"vehicle": (LAW, LAW)}, "", "types.vehicle.controllers.designed", "has 2 laws"),
+    ({"vehicle": ("nan*d_hat",)}, "", "types.vehicle.controllers.designed[0]", "unknown name 'nan'"),
+    ({"vehicle": ("1e999*d_hat",)}, "", "types.vehicle.controllers.designed[0]", "larger in magnitude"),
+    ({"vehicle": ("0.3*d_hat + 0.1*x_hat",)}, "", "types.vehicle.controllers.designed[0]", "unknown name 'x_hat'"),
+    ({"vehicle": ("5 + 0.01*d_hat",)}, "", "types.vehicle.controllers.designed[0]", "outside U"),
+    ({}, "", "types", "is missing"),
+]
+
+
+@pytest.mark.parametrize("laws, extra, key, message", BAD)
+def test_bad_laws_are_refused_naming_the_file_and_the_key(tmp_path, laws, extra, key, message):
+    path = write(tmp_path, laws, extra=extra)
+    with pytest.raises(ModelFileError) as info:
+        read_controller_file(path, loads_model(ESTIMATED))
+    assert str(path) in str(info.value) and f": {key}: " in str(info.value) and message in str(info.value)
+
+
+@pytest.mark.parametrize("text, key", [
+    ('[controller]\nformat = 1\nname = "designed"\nmodel = "m"\n[types.vehicle.controllers]\ndesigned = [nan]\n',
+     "types.vehicle.controllers.designed"),
+    ('[controller]\nformat = 2\nname = "designed"\n', "controller.format"),
+    ('[controller]\nformat = 1\nname = "no way"\n', "controller.name"),
+    ('[controller]\nformat = 1\nname = "d"\n[types.vehicle.controllers]\nother = ["0"]\n', "types.vehicle.controllers"),
+    ('gains = [1, 2]\n', "gains"),
+    ("[controller\n", "<top level>"),
+])
+def test_malformed_files_are_refused(tmp_path, text, key):
+    path = tmp_path / CONTROLLER_FILE
+    path.write_text(text)
+    with pytest.raises(ModelFileError) as info:
+        read_controller_file(path, loads_model(ESTIMATED))
+    assert f"{path}: {key}: " in str(info.value)
+
+
+def test_cli_bad_controller_inputs_exit_2_with_one_line(tmp_path, model_file, capsys):
+    missing = tmp_path / "nowhere"
+    wrong_type = write(tmp_path, {"truck": (LAW,)})
+    cases = [(["run", str(model_file), "--controller", str(missing)], f"{missing}: <top level>: file not found"),
+             (["run", str(model_file), "--controller", str(wrong_type.parent)], "types.truck: the model"),
+             (["run", str(model_file), "--controller", str(wrong_type), "--synthesize"], "exclude each other"),
+             (["verify", str(model_file), "--saved-controller", str(missing)], "file not found"),
+             (["verify", str(model_file)], "verify needs CERTIFICATES MODEL"),
+             (["verify", "x.json", str(model_file), "--saved-controller", str(missing)], "not both")]
+    for argv, message in cases:
+        capsys.readouterr()
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, (argv, err)
+    nan_law = write(tmp_path, {"vehicle": ("nan*d_hat",)})
+    assert main(["verify", str(model_file), "--saved-controller", str(nan_law)]) == 2
+    assert "types.vehicle.controllers.designed[0]" in capsys.readouterr().err
+
+
+def test_verify_recomputes_the_saved_law_and_ignores_claimed_numbers(tmp_path, model_file, capsys):
+    path = write(tmp_path, {"vehicle": (LAW,)})
+    # a certificate on disk that claims a better bound than the truth is shown, never used
+    (path.parent / "controller_certificate.json").write_text(json.dumps({"designed": {"bound": 1e-300}}))
+    capsys.readouterr()
+    assert main(["verify", str(model_file), "--saved-controller", str(path.parent), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["claimed_bound"] == 1e-300
+    recomputed = out["recomputed"]
+    assert recomputed["verified"] and 1e-300 < recomputed["bound"] < 1e-6 and recomputed["input_bounds"]
+    # a law that the tube cannot certify with u in U: exit 1, no number
+    weak = write(tmp_path, {"vehicle": ("0.06*d_hat - 0.7*v_hat + 0.02*w_hat + 0.5",)})
+    assert main(["verify", str(model_file), "--saved-controller", str(weak)]) == 1
+    assert "unverified" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_synthesize_writes_a_law_that_run_and_verify_certify_alike(tmp_path, capsys):
+    """Noise x3 (the published law has no certificate): synthesize -> controller.toml -> run and verify."""
+    text = ESTIMATED.replace("std = [0.01, 0.01]", "std = [0.03, 0.03]").replace("std = [0.01]", "std = [0.03]") \
+        .replace("runs = 1000", "runs = 100").replace('approaches = ["A", "B"]', 'approaches = ["A"]')
+    model = tmp_path / "acc3x.toml"
+    model.write_text(text)
+    out = tmp_path / "design"
+    assert main(["synthesize", str(model), "--out", str(out), "--budget", "8", "--quiet", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    designed, published = summary["designed"], summary["published"]
+    assert designed["verified"] and designed["bound"] < 1e-6 and designed["input_bounds"]
+    assert published["bound"] == 1.0 and designed["monte_carlo"]["count"] == 0
+    assert {p.name for p in out.iterdir()} >= {CONTROLLER_FILE, "controller_certificate.json", "controller_report.md"}
+    header = (out / CONTROLLER_FILE).read_text()
+    assert "certified bound" in header and "tube, SPEC 2.4" in header and "d_hat = " in header
+    report = (out / "controller_report.md").read_text()
+    assert "| certified bound |" in report and "Monte Carlo frequency" in report and "witness" in report
+    assert main(["verify", str(model), "--saved-controller", str(out), "--json"]) == 0
+    again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["recomputed"]
+    assert again["bound"] == pytest.approx(designed["bound"], rel=1e-6)
+    assert main(["run", str(model), "--controller", str(out), "--kinds", "tube", "--runs", "50", "--quiet", "--json",
+                 "--no-cache"]) == 0
+    run = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    sound = next(g for g in run["guarantees"] if g["semantics"] == "sound-union")
+    assert sound["failure_probability_upper_bound"] == pytest.approx(designed["bound"], rel=1e-6) and "input leaves U" in sound["event"]
