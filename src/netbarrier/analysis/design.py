@@ -219,17 +219,24 @@ def score_network(network, horizon: int, domain=DomainMode.STRICT, samples: int 
     over ``horizon`` steps in ``domain`` mode as a score; ``samples`` random starts (seed ``rng``) in the
     sampling validation.
 
-    The bound is the one ``run`` prints for a designed law; the ranking score is its uncapped log,
-    so that laws whose bound is still 1 are ordered too.  A network whose closed loops are not
-    affine-Gaussian raises ModelError (the tube's own refusal)."""
+    The bound is the one ``run`` prints for a designed law (the functional truncation for affine
+    closed loops, the per-sample one otherwise); the ranking score is the log of the uncapped
+    functional bound, so that laws whose bound is still 1 are ordered too (for the per-sample
+    truncation the log of the capped bound).  A network the tube does not apply to at all raises
+    ModelError (the tube's own refusal)."""
     from ..certificates.tube import certify_network_tubes
 
-    res = certify_network_tubes(network, horizon, domain, input_bounds, truncation="functional", samples=samples,
-                                rng=rng)
+    try:
+        res = certify_network_tubes(network, horizon, domain, input_bounds, truncation="functional", samples=samples,
+                                    rng=rng)
+    except ModelError:  # not affine: SPEC 2.4's per-sample truncation (interval tube); its own refusal propagates
+        res = certify_network_tubes(network, horizon, domain, input_bounds, truncation="box", samples=samples, rng=rng)
     if not res.verified:
         margin = min((g.margin for g in res.groups), default=-1.0)
         return TubeScore(False, None, FAILED_SCORE + max(0.0, -margin), None, res.reason, res)
     c = next(iter(res.radius.values())) if res.radius else math.inf
+    if res.truncation != "functional":
+        return TubeScore(True, res.delta, math.log(res.delta) if res.delta > 0 else -math.inf, c, res.reason, res)
     events = sum(len(m) * g.events for g, m in zip(res.groups, res.members))
     log_bound = -math.inf if events == 0 or math.isinf(c) else math.log(events) + _log_tail(c)
     return TubeScore(True, res.delta, log_bound, c, res.reason, res)
@@ -327,6 +334,41 @@ def _lmi_candidate(judge, model, sub, est, domain) -> Candidate | None:
     return judge("lmi", np.column_stack([lmi.gain, lmi.feedforward, lmi.equilibrium_input - lmi.gain @ lmi.equilibrium]))
 
 
+# a type with more distinct parameter sets than this is searched on representatives (the final check is whole)
+MAX_SEARCH_KEYS = 6
+
+
+def representatives(keys, limit: int = MAX_SEARCH_KEYS) -> list:
+    """At most ``limit`` of the distinct subsystems ``keys`` (``(type, parameters)`` of one type): for each
+    parameter, the key with its smallest and the one with its largest value, in that order."""
+    if len(keys) <= limit:
+        return list(keys)
+    chosen = []
+    names = sorted({n for _, params in keys for n, _ in params})
+    for n in names:
+        valued = [k for k in keys if n in dict(k[1])]
+        for pick in (min, max):
+            k = pick(valued, key=lambda k: dict(k[1])[n])
+            if k not in chosen:
+                chosen.append(k)
+    return (chosen or list(keys))[:limit]
+
+
+def _search_model(model, by_type):
+    """The model the search evaluates: ``model`` itself, or, for a type with many distinct parameter
+    sets, the same network whose instances of that type cycle through its :func:`representatives`."""
+    mapping = {}
+    for type_name, keys in by_type.items():
+        reps = representatives(keys)
+        if len(reps) < len(keys):
+            k = 0
+            for name, t, _ in model.instances:
+                if t == type_name:
+                    mapping[name] = reps[k % len(reps)]
+                    k += 1
+    return model.with_parameters(mapping) if mapping else model
+
+
 def design_network(model, published: str | None = None, domain=DomainMode.STRICT, budget: int = 80,
                    seconds_per_type: float = 60.0, samples: int = 200, progress=None, lmi: bool = True) -> NetworkDesign:
     """One affine law per subsystem type of ``model``, designed against the validated network tube.
@@ -342,7 +384,8 @@ def design_network(model, published: str | None = None, domain=DomainMode.STRICT
     budget : int
         Nelder-Mead evaluations per type (default 80).
     seconds_per_type : float
-        Time cap of each type's local stage (default 60 s).
+        Time cap of each type's design (default 60 s): the local stage gets what the convex stage left
+        (at least one evaluation).
     samples : int
         Random starts of each validation (default 200).
     progress : callable, optional
@@ -364,14 +407,24 @@ def design_network(model, published: str | None = None, domain=DomainMode.STRICT
     if published is not None:
         for key in model.distinct_keys():
             current[key] = model.controller_of(key[0], key[1], published)
+    for keys in by_type.values():  # a type without a published law starts from a convex-stage law
+        if keys[0] not in current:
+            sub, est = model.subsystem(*keys[0])
+            seed_law = convex_candidates(sub, est, domain)[len(INPUT_WEIGHTS) // 2]
+            for key in keys:
+                s, e = model.subsystem(*key)
+                current[key] = replace(affine_controller(s, e, seed_law, DESIGNED), synthesized=True)
     published_score = None  # as `run` prints it: the input conditions only when the model asks
     if published is not None:
         published_score = score_network(model.network(published), model.horizon, domain, samples,
                                         input_bounds=model.certificate.input_bounds)
     designs = []
+    search = _search_model(model, by_type)
     for type_name, keys in by_type.items():
         start = time.perf_counter()
-        judge = _Judge(model, type_name, keys, current, domain, samples)
+        searched = [k for k in keys if k in search.distinct_keys()]
+        judge = _Judge(search, type_name, searched, {k: v for k, v in current.items() if k in search.distinct_keys()},
+                       domain, samples)
         sub, est = model.subsystem(*keys[0])
         stages = []
         if published is not None:
@@ -388,7 +441,7 @@ def design_network(model, published: str | None = None, domain=DomainMode.STRICT
         stages.append(convex)
         seed = min(stages, key=lambda c: c.score.log_bound)
         say("design", f"{type_name}: convex stage {_text(convex.score)}; local stage from the {seed.stage} law")
-        local = _local_stage(judge, seed, budget, seconds_per_type)
+        local = _local_stage(judge, seed, budget, max(0.0, seconds_per_type - (time.perf_counter() - start)))
         stages.append(local)
         verified = [c for c in stages if c.score.verified]
         best = min(verified or stages, key=lambda c: c.score.log_bound)

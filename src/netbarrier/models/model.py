@@ -115,6 +115,21 @@ class Model:
                  for key, (sub, est, ctrls) in self._built.items()}
         return replace(self, _built=built)
 
+    def with_parameters(self, parameters: dict) -> "Model":
+        """A copy in which each instance named in ``parameters`` takes the distinct subsystem
+        ``parameters[name]`` (a ``(type, parameters)`` of :meth:`distinct_keys` of the same type); the
+        others keep theirs, and distinct subsystems no instance uses any more are dropped.  (A search
+        on a few representative subsystems of a heterogeneous network uses it; the network's
+        structure, its edges and unfed inputs, stays as it is.)"""
+        instances = []
+        for name, type_name, params in self.instances:
+            key = parameters.get(name, (type_name, params))
+            if key not in self._built or key[0] != type_name:
+                raise ModelError(f"instance {name!r} of type {type_name!r} cannot take the subsystem {key!r}")
+            instances.append((name, type_name, key[1]))
+        used = {(t, p) for _, t, p in instances}
+        return replace(self, instances=tuple(instances), _built={k: v for k, v in self._built.items() if k in used})
+
     def distinct_subsystems(self) -> list[tuple[str, tuple, int]]:
         """``(type, parameters, instance count)`` of every distinct subsystem."""
         counts: dict = {}

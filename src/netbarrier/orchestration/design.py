@@ -77,7 +77,8 @@ class LawReport:
         ev = None if self.monte_carlo is None else self.monte_carlo.events[self.event].to_dict()
         return {"label": self.label, "controller": self.controller, "laws": {k: list(v) for k, v in self.laws.items()},
                 "gains": self.gains, "verified": self.verified, "bound": self.bound,
-                "theorem": "tube, SPEC 2.4 + sound union (SPEC 4.2), functional truncation",
+                "theorem": "tube, SPEC 2.4 + sound union (SPEC 4.2), "
+                           f"{getattr(self.score.result, 'truncation', 'functional')} truncation",
                 "radius": self.score.radius, "reason": self.score.reason, "input_bounds": self.input_bounds,
                 "event": self.event, "monte_carlo": ev,
                 "witness": None if self.witness is None else self.witness.to_dict()}
@@ -208,7 +209,7 @@ def design_controllers(model, domain=None, published: str | None = None, runs: i
     budget : int
         Nelder-Mead evaluations per type.
     seconds_per_type : float
-        Time cap of each type's local stage.
+        Time cap of each type's design (the local stage gets what the convex stage left).
     witness_seconds : float
         Time cap of each witness search.
     progress : callable, optional

@@ -154,3 +154,27 @@ def test_designed_law_of_an_unstable_plant_is_certified_and_no_worse_than_the_gi
         assert np.all(g.input_ranges[..., 0] >= -1.0) and np.all(g.input_ranges[..., 1] <= 1.0)
     ctrl = result.controllers[("plant", ())]
     assert ctrl.synthesized and ctrl.name == design.DESIGNED
+
+
+def test_representatives_keep_each_parameters_extremes():
+    keys = [("v", (("sigma", s), ("tau", t))) for s, t in [(0.01, 0.1), (0.012, 0.05), (0.008, 0.2), (0.011, 0.15),
+                                                             (0.009, 0.12), (0.0105, 0.07), (0.0101, 0.09)]]
+    # sigma's extremes are keys 2 (0.008) and 1 (0.012), which are also tau's (0.2 and 0.05)
+    assert design.representatives(keys, limit=6) == [keys[2], keys[1]]
+    shifted = keys[:6] + [("v", (("sigma", 0.0101), ("tau", 0.3)))]
+    assert design.representatives(shifted, limit=6) == [keys[2], keys[1], shifted[6]]  # tau's max added
+    assert design.representatives(keys[:3]) == keys[:3]  # few keys: all of them
+
+
+def test_with_parameters_moves_instances_onto_representatives():
+    text = SCALAR.format(a=1.2, bw=0.0, std='"s"', law="-0.5*x_hat", count=4).replace(
+        "parameters = { a = 1.2, bw = 0.0 }", "parameters = { a = 1.2, bw = 0.0, s = 0.02 }") + \
+        '\n[network.overrides.p2]\nparameters = { s = 0.03 }\n[network.overrides.p3]\nparameters = { s = 0.04 }\n'
+    model = loads_model(text)
+    assert len(model.distinct_keys()) == 3
+    key3 = next(k for k in model.distinct_keys() if dict(k[1]).get("s") == 0.04)
+    moved = model.with_parameters({"p2": key3})
+    assert len(moved.distinct_keys()) == 2 and len(moved.instances) == 4 and moved.edges == model.edges
+    assert [p for n, _, p in moved.instances if n == "p2"] == [key3[1]]
+    with pytest.raises(ModelError, match="cannot take"):
+        model.with_parameters({"p2": ("other", ())})
