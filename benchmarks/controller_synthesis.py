@@ -56,6 +56,7 @@ def _row(controller, approach, domain, input_bounds, result, theta, coefficients
 ESTIMATED = ROOT / "examples" / "acc_platoon_estimated.toml"
 # (label, noise scale, horizon, replacements of the model text)
 TUBE_ROWS = [("noise x1", 1, 10, ()), ("noise x2", 2, 10, ()), ("noise x3", 3, 10, ()), ("noise x5", 5, 10, ()),
+             ("noise x8", 8, 10, ()),
              ("noise x1, T = 30", 1, 30, ()), ("noise x2, T = 30", 2, 30, ()),
              ("unstable plant v+ = 1.1 v + u, noise x1", 1, 10, (('"v + u + n2"', '"1.1*v + u + n2"'),)),
              ("unstable plant v+ = 1.1 v + u, noise x2", 2, 10, (('"v + u + n2"', '"1.1*v + u + n2"'),))]
@@ -108,8 +109,9 @@ def _law(law) -> dict:
             "witness_lower": None if law.witness is None else law.witness.lower_bound, "gains": law.gains}
 
 
-def tube_rows(runs, budget, seconds):
-    """One row per entry of ``TUBE_ROWS``: published vs designed, judged by the validated tube."""
+def tube_rows(runs, budget, seconds, only=None):
+    """One row per entry of ``TUBE_ROWS`` and per 3-type platoon (those whose label contains ``only``, when
+    given): published vs designed, judged by the validated tube."""
     from netbarrier.orchestration.design import design_controllers
 
     rows = []
@@ -118,6 +120,8 @@ def tube_rows(runs, budget, seconds):
     cases += [(f"3-type heterogeneous platoon, noise x{s}", s, 10, lambda s=s: heterogeneous_model(1000, s))
               for s in HETEROGENEOUS_SCALES]
     for label, scale, horizon, build in cases:
+        if only is not None and not any(part in label for part in only.split(",")):
+            continue
         model = build()
         start = time.perf_counter()
         report = design_controllers(model, runs=runs, budget=budget, seconds_per_type=seconds, witness_seconds=10)
@@ -129,22 +133,25 @@ def tube_rows(runs, budget, seconds):
                "designed_le_published": bool(des.verified and (not pub.verified or des.bound <= pub.bound))}
         rows.append(row)
         print(f"{label}: published {pub.bound} -> designed {des.bound} (MC {row['published']['mc_frequency']} -> "
-              f"{row['designed']['mc_frequency']}), design {row['design_s']:.1f} s", flush=True)
+              f"{row['designed']['mc_frequency']}), design {row['design_s']:.1f} s"
+              + ("" if des.verified else f"; no law certified: {des.score.reason}; witness of the best law: "
+                 f"{des.witness.describe() if des.witness else 'none'}"), flush=True)
     return rows
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--budget", type=int, default=80, help="Nelder-Mead evaluations per type (tube rows)")
-    parser.add_argument("--seconds", type=float, default=60.0, help="time cap of the local stage per type")
+    parser.add_argument("--seconds", type=float, default=55.0, help="time cap of the design of each type")
     parser.add_argument("--runs", type=int, default=2000, help="Monte Carlo runs per law (tube rows)")
     parser.add_argument("--barrier", action="store_true", help="also the older barrier-refinement rows")
+    parser.add_argument("--only", default=None, help="only the tube rows whose label contains one of these comma-separated texts")
     parser.add_argument("--refine-budget", type=int, default=20, help="refinement budget of the barrier rows")
     parser.add_argument("--degree", type=int, default=4)
     args = parser.parse_args()
-    rows = tube_rows(args.runs, args.budget, args.seconds)
-    targets = {"x3_designed_le_1e-6": next(r for r in rows if r["row"] == "noise x3")["designed"]["bound"],
-               "x5_designed_le_0.01": next(r for r in rows if r["row"] == "noise x5")["designed"]["bound"],
+    rows = tube_rows(args.runs, args.budget, args.seconds, args.only)
+    by_label = {r["row"]: r["designed"]["bound"] for r in rows}
+    targets = {"x3_designed_le_1e-6": by_label.get("noise x3"), "x5_designed_le_0.01": by_label.get("noise x5"),
                "designed_le_published_on_every_row": all(r["designed_le_published"] for r in rows),
                "designed_le_tenth_of_published_rows": sum(1 for r in rows if r["designed"]["verified"] and (
                    r["published"]["bound"] is None or r["designed"]["bound"] <= r["published"]["bound"] / 10))}

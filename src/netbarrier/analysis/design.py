@@ -13,13 +13,20 @@ convex          LQR on the linearised estimate dynamics ``xh+ = A xh + B u`` (th
                 ``m_i`` to ``X``) and ``R = r / room^2`` (room to ``U``), for a grid of ``r``;
                 the feedforward ``F_w`` by least squares on the stationary shift of the rows
                 per unit of ``w``; every candidate scored by the validated bound
+SOS route      the LMI design of SPEC 6.2 (:func:`~netbarrier.analysis.synthesis.design_controller`,
+                its assumed-mode fallback included), judged by the same tube
 local           Nelder-Mead (scipy) on the law's coefficients from the best candidate so far,
                 each evaluation one :func:`score_network` (the ``W'`` fixed point searched and
                 validated again)
 ==============  =============================================================================
 
-The returned law is the best *validated* one among the published law (when given), the convex
-candidates and the local search; its certificate is computed with ``input_bounds`` on, so the
+One law per type: the types are designed in turn, each judged on the whole network with the
+other types' current laws in place; a type with many distinct parameter sets is searched on its
+:func:`representatives` (the network's structure kept), and the final network, every chosen law
+in place, is certified and validated once more (the network conditions re-checked).
+
+The returned law is the best *validated* one among the published law (when given), the SOS
+route, the convex candidates and the local search; its certificate is computed with ``input_bounds`` on, so the
 law is certified to stay in ``U`` on the tube (checked, never assumed).  A candidate whose tube
 does not validate is never returned as a guarantee.
 """
@@ -38,7 +45,8 @@ from ..models.systems import hat
 from .synthesis import affine_controller, linear_model
 
 __all__ = ["TubeScore", "Candidate", "TypeDesign", "NetworkDesign", "lqr_gain", "feedforward_gain",
-           "convex_candidates", "score_network", "design_network", "law_coefficients", "DESIGNED"]
+           "convex_candidates", "score_network", "design_network", "design_obstacle", "law_coefficients",
+           "representatives", "DESIGNED", "FAILED_SCORE", "INPUT_WEIGHTS", "MAX_SEARCH_KEYS"]
 
 DESIGNED = "designed"
 # the LQR input weights the convex stage tries (relative to the margins)
@@ -289,6 +297,8 @@ class _Judge:
     def __call__(self, stage, coefficients) -> Candidate:
         self.evaluations += 1
         coefficients = np.atleast_2d(np.asarray(coefficients, float))
+        if not np.all(np.isfinite(coefficients)):  # a search step can leave the reals: no law, no certificate
+            return Candidate(stage, coefficients, TubeScore(False, None, 2 * FAILED_SCORE, None, "non-finite gains"))
         network = self.model.with_controllers(DESIGNED, self.controllers(coefficients)).network(DESIGNED)
         return Candidate(stage, coefficients, score_network(network, self.model.horizon, self.domain, self.samples))
 
@@ -321,12 +331,13 @@ def _local_stage(judge, start: Candidate, budget: int, seconds: float) -> Candid
 
 
 def _lmi_candidate(judge, model, sub, est, domain) -> Candidate | None:
-    """The SOS route's law (SPEC 6.2, the LMI design) judged by the tube, or None when it does not verify."""
+    """The SOS route's law (SPEC 6.2, the LMI design in ``domain`` mode, else in assumed mode: a design only)
+    judged by the tube in ``domain`` mode, or None when no LMI solution verifies."""
     from ..options import CertificationOptions
-    from .synthesis import synthesize_controller
+    from .synthesis import design_controller
 
     try:
-        lmi = synthesize_controller(sub, est, CertificationOptions(horizon=model.horizon, domain=domain))
+        _, lmi = design_controller(sub, est, CertificationOptions(horizon=model.horizon, domain=domain))[-1]
     except ModelError:
         return None
     if not lmi.verified:
@@ -370,7 +381,7 @@ def _search_model(model, by_type):
 
 
 def design_network(model, published: str | None = None, domain=DomainMode.STRICT, budget: int = 80,
-                   seconds_per_type: float = 60.0, samples: int = 200, progress=None, lmi: bool = True) -> NetworkDesign:
+                   seconds_per_type: float = 55.0, samples: int = 200, progress=None, lmi: bool = True) -> NetworkDesign:
     """One affine law per subsystem type of ``model``, designed against the validated network tube.
 
     Parameters
@@ -384,7 +395,7 @@ def design_network(model, published: str | None = None, domain=DomainMode.STRICT
     budget : int
         Nelder-Mead evaluations per type (default 80).
     seconds_per_type : float
-        Time cap of each type's design (default 60 s): the local stage gets what the convex stage left
+        Time cap of each type's design (default 55 s, so that a type with the final checks stays within a minute): the local stage gets what the convex stage left
         (at least one evaluation).
     samples : int
         Random starts of each validation (default 200).

@@ -505,8 +505,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="no design: certify the model's (or the LMI-synthesized) law and save certificates.json")
     syn.add_argument("--budget", type=_int_in(1, MAX_REFINE_BUDGET), default=80,
                      help="Nelder-Mead evaluations of the local design stage per type (default 80)")
-    syn.add_argument("--seconds-per-type", type=_number(0, low_open=True), default=60.0,
-                     help="time cap of the design of each type, seconds (default 60; the local stage gets what is left)")
+    syn.add_argument("--seconds-per-type", type=_number(0, low_open=True), default=55.0,
+                     help="time cap of the design of each type, seconds (default 55; the local stage gets what is left)")
     syn.add_argument("--runs", type=_int_in(0, MAX_RUNS), default=None,
                      help="Monte Carlo runs judging each law, 0..10^7 (default: the model's)")
     syn.add_argument("--seed", type=_int_in(0, MAX_SEED), default=None,

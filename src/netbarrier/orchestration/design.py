@@ -191,7 +191,7 @@ def _witness_settings(score, runs) -> dict:
 
 
 def design_controllers(model, domain=None, published: str | None = None, runs: int | None = None,
-                       seed: int | None = None, budget: int = 80, seconds_per_type: float = 60.0,
+                       seed: int | None = None, budget: int = 80, seconds_per_type: float = 55.0,
                        witness_seconds: float = 10.0, progress=None, lmi: bool = True) -> DesignReport:
     """Design one law per type of ``model`` against the validated tube and judge it beside the published law.
 
