@@ -134,7 +134,8 @@ def tube_rows(runs, budget, seconds, only=None):
         rows.append(row)
         print(f"{label}: published {pub.bound} -> designed {des.bound} (MC {row['published']['mc_frequency']} -> "
               f"{row['designed']['mc_frequency']}), design {row['design_s']:.1f} s"
-              + ("" if des.verified else f"; no law certified: {des.score.reason}; witness of the best law: "
+              + ("" if des.verified and des.bound < 1 else
+                 f"; no useful bound for any law found ({des.score.reason}); witness of the best law: "
                  f"{des.witness.describe() if des.witness else 'none'}"), flush=True)
     return rows
 

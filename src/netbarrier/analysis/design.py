@@ -67,7 +67,7 @@ class TubeScore:
         The network's failure bound (capped at 1; verified only).
     log_bound : float
         ``log`` of the uncapped bound ``sum_g |g| m_g erfc(c/sqrt 2)/2`` (the ranking score; lower
-        is better); ``FAILED_SCORE`` plus the deficit for a tube that fails at ``c = 0``.
+        is better); ``FAILED_SCORE`` plus the groups' total deficit for a tube that does not validate.
     radius : float or None
         The functional truncation's ``c`` (verified only).
     reason : str
@@ -239,9 +239,9 @@ def score_network(network, horizon: int, domain=DomainMode.STRICT, samples: int 
                                     rng=rng)
     except ModelError:  # not affine: SPEC 2.4's per-sample truncation (interval tube); its own refusal propagates
         res = certify_network_tubes(network, horizon, domain, input_bounds, truncation="box", samples=samples, rng=rng)
-    if not res.verified:
-        margin = min((g.margin for g in res.groups), default=-1.0)
-        return TubeScore(False, None, FAILED_SCORE + max(0.0, -margin), None, res.reason, res)
+    if not res.verified:  # ranked by the groups' total deficit at the radius the search ended on
+        deficit = sum(max(0.0, -g.margin) for g in res.groups) if res.groups else 1.0
+        return TubeScore(False, None, FAILED_SCORE + deficit, None, res.reason, res)
     c = next(iter(res.radius.values())) if res.radius else math.inf
     if res.truncation != "functional":
         return TubeScore(True, res.delta, math.log(res.delta) if res.delta > 0 else -math.inf, c, res.reason, res)
@@ -414,12 +414,12 @@ def design_network(model, published: str | None = None, domain=DomainMode.STRICT
     by_type: dict = {}
     for key in model.distinct_keys():
         by_type.setdefault(key[0], []).append(key)
-    current = {}
+    current, given = {}, {}
     if published is not None:
         for key in model.distinct_keys():
-            current[key] = model.controller_of(key[0], key[1], published)
-    for keys in by_type.values():  # a type without a published law starts from a convex-stage law
-        if keys[0] not in current:
+            given[key] = current[key] = model.controller_of(key[0], key[1], published)
+    for keys in by_type.values():  # every other type is judged with a convex-stage law until designed
+        if len(by_type) > 1 or keys[0] not in current:
             sub, est = model.subsystem(*keys[0])
             seed_law = convex_candidates(sub, est, domain)[len(INPUT_WEIGHTS) // 2]
             for key in keys:
@@ -439,7 +439,7 @@ def design_network(model, published: str | None = None, domain=DomainMode.STRICT
         sub, est = model.subsystem(*keys[0])
         stages = []
         if published is not None:
-            coeffs = law_coefficients(sub, current[keys[0]])
+            coeffs = law_coefficients(sub, given[keys[0]])
             if coeffs is not None:  # judged like every candidate: u in U certified
                 stages.append(judge("published", coeffs))
         sos = _lmi_candidate(judge, model, sub, est, domain) if lmi else None

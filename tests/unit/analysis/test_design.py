@@ -178,3 +178,22 @@ def test_with_parameters_moves_instances_onto_representatives():
     assert [p for n, _, p in moved.instances if n == "p2"] == [key3[1]]
     with pytest.raises(ModelError, match="cannot take"):
         model.with_parameters({"p2": ("other", ())})
+
+
+@pytest.mark.slow
+def test_heterogeneous_network_gets_one_law_per_type_and_the_network_is_rechecked():
+    # two types along one chain: "weak" has half the actuation and a given law that leaves X
+    text = SCALAR.format(a=1.2, bw=0.05, std=0.02, law="-0.5*x_hat", count=2)
+    weak = text[text.index("[types.plant]"):text.index("[network]")].replace("types.plant", "types.weak") \
+        .replace('"a*x + u + bw*w + n"', '"a*x + 0.5*u + bw*w + n"').replace('P = ["-0.5*x_hat"]', 'P = ["-0.1*x_hat + 0.3"]')
+    network = ('[network]\ninstances = [{ name = "p1", type = "plant" }, { name = "q1", type = "weak" }, '
+               '{ name = "p2", type = "plant" }, { name = "q2", type = "weak" }]\ntopology = "chain"\n'
+               'connection = { output = 0, input = 0 }\n\n')
+    model = loads_model(text[:text.index("[network]")] + weak + network + text[text.index("[certificate]"):])
+    result = design.design_network(model, "P", budget=3, seconds_per_type=15, lmi=False)
+    assert [t.type_name for t in result.designs] == ["plant", "weak"]
+    assert not result.published.verified or result.published.bound >= 1
+    assert result.final.verified and result.final.bound < 1e-3
+    assert len(result.final.result.groups) == 2  # the whole network, every chosen law in place
+    laws = {key[0]: ctrl.law[0] for key, ctrl in result.controllers.items()}
+    assert not laws["plant"].equals(laws["weak"])  # designed per type
