@@ -381,7 +381,8 @@ def _search_model(model, by_type):
 
 
 def design_network(model, published: str | None = None, domain=DomainMode.STRICT, budget: int = 80,
-                   seconds_per_type: float = 55.0, samples: int = 200, progress=None, lmi: bool = True) -> NetworkDesign:
+                   seconds_per_type: float = 55.0, samples: int = 200, progress=None, lmi: bool = True,
+                   input_weights=INPUT_WEIGHTS) -> NetworkDesign:
     """One affine law per subsystem type of ``model``, designed against the validated network tube.
 
     Parameters
@@ -403,6 +404,8 @@ def design_network(model, published: str | None = None, domain=DomainMode.STRICT
         ``progress(phase, message)``.
     lmi : bool
         Also judge the SOS route's law (the LMI design of SPEC 6.2; default True).
+    input_weights : sequence of float
+        The convex stage's LQR input weights (default :data:`INPUT_WEIGHTS`).
 
     Returns
     -------
@@ -421,7 +424,8 @@ def design_network(model, published: str | None = None, domain=DomainMode.STRICT
     for keys in by_type.values():  # every other type is judged with a convex-stage law until designed
         if len(by_type) > 1 or keys[0] not in current:
             sub, est = model.subsystem(*keys[0])
-            seed_law = convex_candidates(sub, est, domain)[len(INPUT_WEIGHTS) // 2]
+            laws = convex_candidates(sub, est, domain, input_weights)
+            seed_law = laws[len(laws) // 2]
             for key in keys:
                 s, e = model.subsystem(*key)
                 current[key] = replace(affine_controller(s, e, seed_law, DESIGNED), synthesized=True)
@@ -446,7 +450,7 @@ def design_network(model, published: str | None = None, domain=DomainMode.STRICT
         if sos is not None:
             stages.append(sos)
         convex = None
-        for coeffs in convex_candidates(sub, est, domain):
+        for coeffs in convex_candidates(sub, est, domain, input_weights):
             cand = judge("convex", coeffs)
             convex = cand if _better(cand, convex) else convex
         stages.append(convex)

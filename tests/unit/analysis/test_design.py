@@ -141,7 +141,7 @@ def test_design_obstacle_names_what_the_tube_design_needs():
 def test_designed_law_of_an_unstable_plant_is_certified_and_no_worse_than_the_given_one():
     # a = 1.3: open-loop unstable; the given law -0.2 x_hat leaves the closed loop unstable (1.1)
     model = scalar_model(a=1.3, std=0.05, law="-0.2*x_hat", count=2)
-    result = design.design_network(model, "P", budget=4, seconds_per_type=20, lmi=False)
+    result = design.design_network(model, "P", budget=3, seconds_per_type=10, lmi=False, input_weights=(0.3, 3.0))
     given = result.published
     assert given.verified and given.bound > 1e-5
     assert result.final.verified and result.final.bound < given.bound / 10
