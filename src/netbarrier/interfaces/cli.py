@@ -272,7 +272,7 @@ def _design(model, args) -> int:
     from pathlib import Path
 
     from .controller_file import write_controller_file
-    from .design_report import bound_text, controller_header, design_markdown
+    from .design_report import bound_text, controller_header, design_figures, design_markdown
     from ..orchestration.design import design_controllers
 
     progress = _reporter(args.quiet)
@@ -286,7 +286,10 @@ def _design(model, args) -> int:
     path = write_controller_file(out, report.model, report.design.controllers, report.designed.controller,
                                  controller_header(report))
     (out / "controller_certificate.json").write_text(json.dumps(report.to_dict(), indent=1, default=str))
-    (out / "controller_report.md").write_text(design_markdown(report))
+    figures, errors = design_figures(report, out)
+    for error in errors:
+        print(f"netbarrier: warning: {error}", file=sys.stderr)
+    (out / "controller_report.md").write_text(design_markdown(report, figures))
     d, p = report.designed, report.published
     if args.json:
         print(json.dumps({"controller": str(path), "designed": d.to_dict(), "published": None if p is None else

@@ -6,10 +6,12 @@ guarantee; a law whose certificate did not validate shows no number.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from ..enums import BoundSide
 from ..math.rounding import format_bound
 
-__all__ = ["bound_text", "controller_header", "design_markdown"]
+__all__ = ["bound_text", "controller_header", "design_figures", "design_markdown"]
 
 
 def bound_text(law) -> str:
@@ -54,9 +56,25 @@ def _witness(law) -> str:
     return "not searched" if law.witness is None else law.witness.describe()
 
 
-def design_markdown(report) -> str:
+def design_figures(report, out) -> tuple[dict, list]:
+    """The trajectories of the recorded runs of each law of the design ``report`` (``trajectories_<label>.png``
+    and the state plane, in the directory ``out``): ``({title: path}, errors)``."""
+    from .figures import trajectory_figures
+
+    figures, errors = {}, []
+    for law in (report.published, report.designed):
+        if law is None or law.monte_carlo is None or law.monte_carlo.states is None:
+            continue
+        made, failed = trajectory_figures(law.monte_carlo, law.recorded, out, law.label)
+        figures.update(made)
+        errors += failed
+    return figures, errors
+
+
+def design_markdown(report, figures=None) -> str:
     """``controller_report.md`` of the design ``report``: published and designed law side by side
-    (bound, witness, Monte Carlo frequency, gains), then every stage's best candidate per type."""
+    (bound, witness, Monte Carlo frequency, gains), every stage's best candidate per type, and the
+    ``figures`` (``{title: path}``, linked by file name)."""
     laws = [law for law in (report.published, report.designed) if law is not None]
     m = report.model
     out = [f"# Controller design: {m.name}", "",
@@ -83,4 +101,7 @@ def design_markdown(report) -> str:
         out.append(f"| {t.type_name} | | {t.evaluations} evaluations, {t.seconds:.1f} s | | |")
     s = report.seconds
     out += ["", f"Design {s['design']:.1f} s, judgement (certificates, Monte Carlo, witnesses) {s['judge']:.1f} s."]
+    if figures:
+        out += ["", "## Trajectories (recorded Monte Carlo runs)", ""]
+        out += [f"![{title}]({Path(path).name})" for title, path in figures.items()]
     return "\n".join(out) + "\n"

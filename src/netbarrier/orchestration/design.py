@@ -44,6 +44,8 @@ class LawReport:
         The closed-loop runs (None when ``runs`` was 0).
     witness : Witness or None
         The witness of the certified event (None when not searched).
+    recorded : Subsystem or None
+        The subsystem of the instance whose first runs the Monte Carlo kept (for the figures).
     """
 
     label: str
@@ -55,6 +57,7 @@ class LawReport:
     event: str
     monte_carlo: object = None
     witness: object = None
+    recorded: object = None
 
     @property
     def verified(self) -> bool:
@@ -172,12 +175,14 @@ def judge_law(model, controller: str, label: str, domain, input_bounds: bool = T
     event = certified_event("A", domain, input_bounds)
     laws, gains = _laws_and_gains(model, controller)
     mc = witness = None
+    middle = network.instances[len(network) // 2]
     if runs:
-        mc = simulate(network, runs, model.horizon, rng=seed, initial=model.simulation.initial, progress=False)
+        mc = simulate(network, runs, model.horizon, rng=seed, initial=model.simulation.initial, progress=False,
+                      record=middle.name)
         settings = _witness_settings(score, runs)
         witness = find_witness(network, model.horizon, event, runs=runs, rng=[seed, 7], max_seconds=witness_seconds,
                                **settings)
-    return LawReport(label, controller, laws, gains, score, input_bounds, event.value, mc, witness)
+    return LawReport(label, controller, laws, gains, score, input_bounds, event.value, mc, witness, middle.subsystem)
 
 
 def _witness_settings(score, runs) -> dict:

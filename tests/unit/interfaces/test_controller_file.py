@@ -146,6 +146,7 @@ def test_synthesize_writes_a_law_that_run_and_verify_certify_alike(tmp_path, cap
     assert "certified bound" in header and "tube, SPEC 2.4" in header and "d_hat = " in header
     report = (out / "controller_report.md").read_text()
     assert "| certified bound |" in report and "Monte Carlo frequency" in report and "witness" in report
+    assert "![" in report and (out / "trajectories_designed.png").stat().st_size > 10_000
     assert main(["verify", str(model), "--saved-controller", str(out), "--json"]) == 0
     again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["recomputed"]
     assert again["bound"] == pytest.approx(designed["bound"], rel=1e-6)
