@@ -298,6 +298,9 @@ def _design(model, args) -> int:
         if p is not None:
             print(f"published law {p.controller!r}: bound {bound_text(p)}")
         print(f"designed law: bound {bound_text(d)}\ncontroller: {path}\nreport: {out / 'controller_report.md'}")
+        if not (d.verified and d.bound < 1):
+            print("no law found certifies a bound below 1 (the noise may be too large for this family of laws)"
+                  + (f"; the best law's witness: {d.witness.describe()}" if d.witness is not None else ""))
     return 0 if d.verified and d.bound < 1 else 1
 
 

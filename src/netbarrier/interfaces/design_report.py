@@ -16,11 +16,13 @@ __all__ = ["bound_text", "controller_header", "design_figures", "design_markdown
 
 def bound_text(law) -> str:
     """The validated bound of ``law`` (a :class:`~netbarrier.orchestration.design.LawReport`) in words,
-    rounded up, with its truncation radius; "none (why)" when the certificate did not validate."""
+    rounded up, with its truncation radius; "none (why)" when the certificate did not validate, and
+    "1 (no useful bound)" when it validated only the trivial bound."""
     if not law.verified:
         return f"none ({law.score.reason})"
     radius = "" if law.score.radius is None else f", c = {law.score.radius:.4g}"
-    return f"{format_bound(law.bound, BoundSide.UPPER, 3)}{radius}"
+    useless = " (no useful bound)" if law.bound >= 1 else ""
+    return f"{format_bound(law.bound, BoundSide.UPPER, 3)}{useless}{radius}"
 
 
 def _gains(law) -> str:

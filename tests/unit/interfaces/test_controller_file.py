@@ -155,3 +155,15 @@ def test_synthesize_writes_a_law_that_run_and_verify_certify_alike(tmp_path, cap
     run = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     sound = next(g for g in run["guarantees"] if g["semantics"] == "sound-union")
     assert sound["failure_probability_upper_bound"] == pytest.approx(designed["bound"], rel=1e-6) and "input leaves U" in sound["event"]
+
+
+@pytest.mark.slow
+def test_synthesize_says_when_no_law_of_the_family_is_certified(tmp_path, capsys):
+    text = ESTIMATED.replace("std = [0.01, 0.01]", "std = [0.1, 0.1]").replace("std = [0.01]", "std = [0.1]")
+    model = tmp_path / "acc10x.toml"
+    model.write_text(text)
+    code = main(["synthesize", str(model), "--out", str(tmp_path / "o"), "--budget", "2", "--seconds-per-type", "5",
+                 "--runs", "50"])
+    out = capsys.readouterr().out
+    assert code == 1 and "no law found certifies a bound below 1" in out and "witness" in out
+    assert "designed law: bound " in out and ("no useful bound" in out or "none (" in out)
