@@ -16,6 +16,7 @@ from ..theory.composition import Guarantee, compose_paper_max, compose_sound_uni
 from ..theory.convert import best_max_form
 from ..theory.events import Event, certified_event
 from ..models.model import Model
+from ..certificates.barrier import LocalBarrierResult
 from .jobs import LocalOutcome, LocalProblem, ResultCache, RunStats, solve_local_problems
 from ..math.sets import Box
 
@@ -231,7 +232,9 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
         opts = replace(opts, input_bounds=True)  # a designed law is certified to stay in U
     requested = model.certificate.kinds
     with_grid = CertificateKind.GRID in requested and approach == Approach.A
-    kinds = [k for k in requested if k in BARRIER_KINDS] or ([] if with_grid else [CertificateKind.BARRIER])
+    tube_only = CertificateKind.TUBE in requested and not with_grid
+    kinds = [k for k in requested if k in BARRIER_KINDS] or ([] if with_grid or tube_only else
+                                                              [CertificateKind.BARRIER])
     by_kind = [local_problems(model, approach, opts.for_search(kind=kind), controller, network) for kind in kinds]
     problems = by_kind[0] if by_kind else local_problems(model, approach, opts, controller, network)
     for solver in sorted({p.options.solver for ps in by_kind for p in ps}):
@@ -242,6 +245,12 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     if with_grid:
         kinds.append(CertificateKind.GRID)
         per_kind.append(grid_outcomes(problems, opts, model.certificate.automatic_kinds))
+    if not kinds:  # only the tube was requested: no local search (its bound covers the whole network)
+        kinds.append(CertificateKind.BARRIER)
+        per_kind.append([LocalOutcome(LocalBarrierResult(
+            approach, p.subsystem.name, CertificateStatus.UNAVAILABLE,
+            "no local certificate kind requested: certificate.kinds names only the tube", p.options), None)
+            for p in problems])
     locals_, spsfs, alternatives = [], [], []
     for g, problem in enumerate(problems):
         candidates = [(kind, per_kind[k][g]) for k, kind in enumerate(kinds)]

@@ -198,8 +198,9 @@ def _noise_scale(noise) -> float:
 
 def window_sigmas(bound: float | None, horizon: int, dimension: int) -> float:
     """The window (in standard deviations) of the next partition: wide enough that the mass it moves to
-    ``FAIL`` (at most ``2 Q(r)`` per coordinate and step) adds at most a thousandth of the last ``bound``;
-    :data:`WINDOW_SIGMAS` before any bound, never below 4."""
+    ``FAIL`` (at most ``2 Q(r)`` per coordinate and step, over ``horizon`` steps and ``dimension``
+    coordinates) adds at most a thousandth of the last ``bound``; :data:`WINDOW_SIGMAS` before any bound,
+    never below 4."""
     from scipy.stats import norm
 
     if bound is None or bound <= 0:

@@ -147,12 +147,13 @@ def bellman_upper(rows: IntervalRows, values: np.ndarray, pivot: np.ndarray | No
 
     ``pivot`` gives the ``lambda`` per row (default: the greedy's pivot); any ``lambda`` in ``[0, 1]`` is sound.
     The float error is padded: the dual is a sum of ``m + 3`` non-negative terms (relative error at
-    most ``2 (m + 3) u``), and ``r = 1 - sum p_lo`` is off by at most ``(m + 1) u`` absolutely, which
-    ``lambda`` multiplies.
+    most ``2 (m + 3) u``), ``r = 1 - sum p_lo`` is off by at most ``(m + 1) u`` absolutely, which
+    ``lambda`` multiplies, and a product that underflows loses at most the subnormal spacing.
     """
     dual, pivot = _dual(rows, values, pivot)
     counts = np.diff(rows.indptr)
-    pad = 2.0 * (counts + 3) * _UNIT * dual + 2.0 * (counts + 2) * _UNIT * np.abs(pivot)
+    pad = (2.0 * (counts + 3) * _UNIT * dual + 2.0 * (counts + 2) * _UNIT * np.abs(pivot)
+           + (counts + 3) * 2.0 ** -1060)  # underflow: each product may lose up to the subnormal spacing
     return np.minimum(1.0, dual + pad)
 
 
