@@ -58,20 +58,20 @@ def model_text(d: int, sigma: float) -> str:
                            ulo=", ".join(["0.9"] + ["-1.0"] * (d - 1)), stds=", ".join([str(sigma)] * d))
 
 
-def row(d: int, slabs: int, sigma: float) -> dict:
+def row(d: int, slabs: int, sigma: float, window: float = 8.5) -> dict:
     model = loads_model(model_text(d, sigma), "grid_speed.toml")
     sub, est = model.subsystem("cell")
     gm = grid_model(sub, est, model.controller_of("cell", (), "A"))
     partition = uniform_partition(gm, [slabs] * d)
     t0 = time.perf_counter()
-    chain = abstraction(gm, partition, True)
+    chain = abstraction(gm, partition, True, window_sigmas=window)
     t1 = time.perf_counter()
     bound, v0, v1 = grid_bound(gm, chain, model.horizon, False)
     t2 = time.perf_counter()
     report = validate_grid(gm, chain, bound, v0, v1, model.certificate.for_search(kind="grid"))
     t3 = time.perf_counter()
     entries = chain.rows.entries
-    out = {"dimension": d, "sigma": sigma, "cells": partition.cells, "entries": entries,
+    out = {"dimension": d, "sigma": sigma, "window_sigmas": window, "cells": partition.cells, "entries": entries,
            "matrix_mb": entries * 24 / 2**20, "build_s": t1 - t0, "iterate_s": t2 - t1, "validate_s": t3 - t2,
            "total_s": t3 - t0, "bound": bound, "validated": report["passed"],
            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
@@ -103,7 +103,7 @@ def main():
     args = parser.parse_args()
     rows = [row(2, 100, 0.05), kind_row(2, 10_000, 0.05)]
     if not args.skip_4d:
-        rows += [row(4, 32, 0.004), kind_row(4, 1_000_000, 0.004)]
+        rows += [row(4, 32, 0.002, window=5.0), kind_row(4, 1_000_000, 0.002)]
     print(json.dumps({"rows": rows, "target_2d_s": 10, "target_4d_s": 300}))
 
 

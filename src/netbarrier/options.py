@@ -119,6 +119,13 @@ class CertificationOptions:
     grid_time_budget_s : float
         Seconds after which the grid kind stops refining one subsystem, ``> 0`` (default 20; the
         partition being solved always finishes).
+    time_budget_s : float or None
+        Seconds for the whole certification of one approach, ``> 0`` (default None: no limit): the
+        tube runs first, the local kinds are skipped (with the reason) once it is spent, and each
+        grid gets at most what is left.
+    target_failure : float or None
+        A failure probability in ``(0, 1)`` that is good enough (default None): when the tube's
+        validated bound meets it, the local kinds are not searched.
     """
 
     approaches: tuple = (Approach.A,)
@@ -149,6 +156,8 @@ class CertificationOptions:
     automatic_kinds: bool = False
     grid_max_cells: int = 200_000
     grid_time_budget_s: float = 20.0
+    time_budget_s: float | None = None
+    target_failure: float | None = None
 
     def __post_init__(self):
         def set_(name, value):  # a frozen dataclass normalises its own fields only here
@@ -180,6 +189,11 @@ class CertificationOptions:
         _check_int(self.solver_max_iterations, "solver_max_iterations", 1, 100_000)
         _check_int(self.grid_max_cells, "grid_max_cells", 2, 10**7)
         _check_number(self.grid_time_budget_s, "grid_time_budget_s", 0.0, True)
+        if self.time_budget_s is not None:
+            _check_number(self.time_budget_s, "time_budget_s", 0.0, True)
+        target = self.target_failure
+        if target is not None and (not _is_number(target) or not 0 < target < 1):
+            raise OptionError("target_failure", f"is {target!r}", "a number in (0, 1)")
         for name in ("input_bounds", "stop_without_bound", "synthesis_feedforward", "automatic_kinds"):
             if not isinstance(getattr(self, name), bool):
                 raise OptionError(name, f"is {getattr(self, name)!r}", "true or false")

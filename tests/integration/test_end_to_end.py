@@ -143,8 +143,8 @@ def test_sound_composition_refuses_an_uncovered_edge(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("example, status", [("acc_platoon_estimated", 0), ("acc_platoon", 1), ("ring_road", 1),
-                                             ("room_temperature", 1)])
+@pytest.mark.parametrize("example, status", [("acc_platoon_estimated", 0), ("acc_platoon", 1), ("ring_road", 0),
+                                             ("room_temperature", 0)])  # ring and rooms: the tube, the grid
 def test_the_bundled_examples_exit_0_exactly_when_they_have_a_guarantee(example, status):
     from netbarrier.interfaces.model_file import load_model
     from netbarrier.orchestration.runner import RunOptions, run
@@ -152,6 +152,6 @@ def test_the_bundled_examples_exit_0_exactly_when_they_have_a_guarantee(example,
     result = run(load_model(ROOT / "examples" / f"{example}.toml"), RunOptions(runs=100, witness_seconds=1))
     assert result.exit_status == status
     assert result.has_guarantee == (status == 0)
-    if status == 0:  # the estimated platoon: the tube certifies the strict event
+    if status == 0:  # every certified example gets a small bound (platoon and ring: the tube; rooms: the grid)
         sound = next(g for g in result.guarantees if g.sound and g.verified)
         assert sound.failure_probability_upper_bound < 1e-6

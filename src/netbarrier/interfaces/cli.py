@@ -105,7 +105,7 @@ def _cache(args):
 
 # command-line flag -> CertificationOptions field (each validated by the options, like its model key)
 _OPTION_FLAGS = {"solver_tolerance": "--solver-tolerance", "solver_max_iterations": "--solver-max-iterations",
-                 "degree": "--degree", "kinds": "--kinds", "solver": "--solver"}
+                 "degree": "--degree", "kinds": "--kinds", "solver": "--solver", "time_budget_s": "--time-budget"}
 
 
 def _load(args):
@@ -595,6 +595,9 @@ def _add_certificate_options(parser):
                              + " (default: certificate.kinds, else every kind that applies, SPEC 2.6)")
     parser.add_argument("--solver", default=None, choices=tuple(BACKENDS),
                         help="SDP backend (default: certificate.solver, clarabel)")
+    parser.add_argument("--time-budget", dest="time_budget_s", type=float, default=None, metavar="S",
+                        help="seconds for the certification of each approach: the tube first, then the local "
+                             "kinds while time is left (default: certificate.time_budget_s, no limit)")
 
 
 def _add_solve_options(parser):

@@ -231,12 +231,17 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     if any(inst.controller.synthesized for inst in network.instances):
         opts = replace(opts, input_bounds=True)  # a designed law is certified to stay in U
     requested = model.certificate.kinds
-    with_grid = CertificateKind.GRID in requested and approach == Approach.A
-    tube_only = CertificateKind.TUBE in requested and not with_grid
-    kinds = [k for k in requested if k in BARRIER_KINDS] or ([] if with_grid or tube_only else
-                                                              [CertificateKind.BARRIER])
+    problems = local_problems(model, approach, opts, controller, network)
+    tube = None
+    if CertificateKind.TUBE in requested:  # the cheapest kind first (SPEC 2.6): it may make the others moot
+        tube = _automatic_skip(model, CertificateKind.TUBE, len(problems))
+        tube = network_tube(network, model.horizon, opts, approach) if tube is None else tube
+    skipped = _skip_reason(opts, tube, start)
+    with_grid = CertificateKind.GRID in requested and approach == Approach.A and skipped is None
+    kinds = [] if skipped else [k for k in requested if k in BARRIER_KINDS]
+    if not kinds and not with_grid and CertificateKind.TUBE not in requested:
+        kinds = [CertificateKind.BARRIER]
     by_kind = [local_problems(model, approach, opts.for_search(kind=kind), controller, network) for kind in kinds]
-    problems = by_kind[0] if by_kind else local_problems(model, approach, opts, controller, network)
     for solver in sorted({p.options.solver for ps in by_kind for p in ps}):
         get_backend(solver)  # a solver that is not installed stops the run here (the machine: exit 4)
     refuse_oversized_programs([p for ps in by_kind for p in ps])
@@ -244,13 +249,12 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     per_kind = [outcomes[k * len(problems):(k + 1) * len(problems)] for k in range(len(kinds))]
     if with_grid:
         kinds.append(CertificateKind.GRID)
-        per_kind.append(grid_outcomes(problems, opts, model.certificate.automatic_kinds))
-    if not kinds:  # only the tube was requested: no local search (its bound covers the whole network)
+        per_kind.append(grid_outcomes(problems, opts, model.certificate.automatic_kinds, start))
+    if not kinds:  # only the tube was requested, or the other kinds were skipped: no local search
+        reason = skipped or "no local certificate kind requested: certificate.kinds names only the tube"
         kinds.append(CertificateKind.BARRIER)
-        per_kind.append([LocalOutcome(LocalBarrierResult(
-            approach, p.subsystem.name, CertificateStatus.UNAVAILABLE,
-            "no local certificate kind requested: certificate.kinds names only the tube", p.options), None)
-            for p in problems])
+        per_kind.append([LocalOutcome(LocalBarrierResult(approach, p.subsystem.name, CertificateStatus.UNAVAILABLE,
+                                                         reason, p.options), None) for p in problems])
     locals_, spsfs, alternatives = [], [], []
     for g, problem in enumerate(problems):
         candidates = [(kind, per_kind[k][g]) for k, kind in enumerate(kinds)]
@@ -267,10 +271,7 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
             spsfs.append((problem.type_name, problem.parameters, best.spsf))
     range_problems = model.range_problems()
     sound = _sound(model, approach, opts, problems, locals_, spsfs, range_problems)
-    tube = None
-    if CertificateKind.TUBE in model.certificate.kinds:
-        tube = _automatic_skip(model, CertificateKind.TUBE, len(problems))
-        tube = network_tube(network, model.horizon, opts, approach) if tube is None else tube
+    if tube is not None:
         sound = _best_of(sound, tube, certified_event(approach, opts.domain, opts.input_bounds))
     guarantees = [sound, replace(_paper_max(model, approach, locals_, spsfs, network), event_id=Event.ALL_UNSAFE.value)]
     return ApproachReport(approach, controller, locals_, spsfs, guarantees, range_problems,
@@ -296,10 +297,22 @@ def _automatic_skip(model: Model, kind: CertificateKind, distinct: int):
     return None
 
 
-def grid_outcomes(problems, opts: CertificationOptions, automatic: bool) -> list:
+def _skip_reason(opts: CertificationOptions, tube, start: float) -> str | None:
+    """Why the local kinds are not searched after the tube: its validated bound already meets
+    ``target_failure``, or ``time_budget_s`` is spent; None: search them."""
+    if opts.target_failure is not None and tube is not None and tube.verified and tube.delta <= opts.target_failure:
+        return (f"skipped: the tube's validated bound {tube.delta:.3g} already meets certificate.target_failure = "
+                f"{opts.target_failure:g}")
+    if opts.time_budget_s is not None and time.perf_counter() - start > opts.time_budget_s:
+        return f"skipped for time: certificate.time_budget_s = {opts.time_budget_s:g} s was spent by the tube"
+    return None
+
+
+def grid_outcomes(problems, opts: CertificationOptions, automatic: bool, start: float | None = None) -> list:
     """The grid certificate (SPEC 2.5, :func:`~netbarrier.certificates.grid.certify_grid`) of every distinct
     problem of ``problems``, as :class:`~netbarrier.orchestration.jobs.LocalOutcome` (approach A), under
-    ``opts`` (domain, T, inputs, the grid's budgets).
+    ``opts`` (domain, T, inputs, the grid's budgets; with ``time_budget_s``, what is left of it since
+    ``start``, a ``time.perf_counter()`` reading, bounds each grid, and a grid with nothing left is skipped).
 
     A subsystem the kind does not apply to gets an ``unavailable`` result with its reason when the
     kinds were chosen automatically (``automatic``); when ``grid`` was requested it is refused:
@@ -317,8 +330,17 @@ def grid_outcomes(problems, opts: CertificationOptions, automatic: bool) -> list
             out.append(LocalOutcome(grid_unavailable(problem.subsystem.name, opts.for_search(kind=CertificateKind.GRID),
                                                      _too_many(CertificateKind.GRID, len(problems))), None))
             continue
+        budget = opts.grid_time_budget_s
+        if opts.time_budget_s is not None and start is not None:
+            left = opts.time_budget_s - (time.perf_counter() - start)
+            if left <= 0:
+                out.append(LocalOutcome(grid_unavailable(problem.subsystem.name, opts.for_search(kind=CertificateKind.GRID),
+                                                         f"skipped for time: certificate.time_budget_s = "
+                                                         f"{opts.time_budget_s:g} s was spent"), None))
+                continue
+            budget = min(budget, left)
         result = certify_grid(problem.subsystem, problem.estimator, problem.controller, opts,
-                              opts.grid_max_cells, opts.grid_time_budget_s)
+                              opts.grid_max_cells, budget)
         if result.status == CertificateStatus.UNAVAILABLE and not automatic:
             raise ModelError(f"certificate.kinds: the grid kind does not apply to type {problem.type_name!r}: "
                              f"{result.reason.removeprefix('grid kind skipped: ')}")
