@@ -213,7 +213,7 @@ def entry_estimate(model, partition: Partition, mean_lo, mean_hi, sigmas: float 
     total = np.ones(mean_lo.shape[0])
     for d in range(model.dimension):
         _, length = _windows(partition.edges[d], mean_lo[:, d], mean_hi[:, d], model.noise[d], sigmas)
-        total *= length.max()
+        total *= length  # per cell: the entries it stores (its padded chunk is the longest product)
     return int(total.sum())
 
 
