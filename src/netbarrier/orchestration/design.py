@@ -172,6 +172,7 @@ def judge_law(model, controller: str, label: str, domain, input_bounds: bool = T
     network = model.network(controller)
     if score is None:
         score = score_network(network, model.horizon, domain, samples=400, rng=1, input_bounds=input_bounds)
+    score = _as_run_prints(score, network, model.horizon, domain, input_bounds)
     event = certified_event("A", domain, input_bounds)
     laws, gains = _laws_and_gains(model, controller)
     mc = witness = None
@@ -183,6 +184,24 @@ def judge_law(model, controller: str, label: str, domain, input_bounds: bool = T
         witness = find_witness(network, model.horizon, event, runs=runs, rng=[seed, 7], max_seconds=witness_seconds,
                                **settings)
     return LawReport(label, controller, laws, gains, score, input_bounds, event.value, mc, witness, middle.subsystem)
+
+
+def _as_run_prints(score, network, horizon: int, domain, input_bounds: bool):
+    """``score`` with the bound ``run`` prints for this law: the search judges with the local tube (fast), and
+    ``run`` takes the smaller validated bound of the local and the network tube
+    (:func:`~netbarrier.certificates.tube.best_network_tube`); so does the report of a law."""
+    from dataclasses import replace
+
+    from ..certificates.tube import best_network_tube
+    from ..errors import ModelError
+
+    try:
+        best = best_network_tube(network, horizon, domain, input_bounds)
+    except ModelError:
+        return score
+    if best.verified and (not score.verified or best.delta < score.bound):
+        return replace(score, verified=True, bound=best.delta, reason=best.reason)
+    return score
 
 
 def _witness_settings(score, runs) -> dict:

@@ -130,7 +130,7 @@ def test_verify_recomputes_the_saved_law_and_ignores_claimed_numbers(tmp_path, m
 
 @pytest.mark.slow
 def test_synthesize_writes_a_law_that_run_and_verify_certify_alike(tmp_path, capsys):
-    """Noise x3 (the published law has no certificate): synthesize -> controller.toml -> run and verify."""
+    """Noise x3 (the published law is certified only at about 0.06): synthesize -> controller.toml -> run and verify."""
     text = ESTIMATED.replace("std = [0.01, 0.01]", "std = [0.03, 0.03]").replace("std = [0.01]", "std = [0.03]") \
         .replace("runs = 1000", "runs = 100").replace('approaches = ["A", "B"]', 'approaches = ["A"]')
     model = tmp_path / "acc3x.toml"
@@ -140,7 +140,8 @@ def test_synthesize_writes_a_law_that_run_and_verify_certify_alike(tmp_path, cap
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     designed, published = summary["designed"], summary["published"]
     assert designed["verified"] and designed["bound"] < 1e-6 and designed["input_bounds"]
-    assert published["bound"] == 1.0 and designed["monte_carlo"]["count"] == 0
+    # the published law: about 0.06 by the network tube (a witness sees about 0.035 at N = 3)
+    assert published["bound"] > 1e4 * designed["bound"] and designed["monte_carlo"]["count"] == 0
     assert {p.name for p in out.iterdir()} >= {CONTROLLER_FILE, "controller_certificate.json", "controller_report.md"}
     header = (out / CONTROLLER_FILE).read_text()
     assert "certified bound" in header and "tube, SPEC 2.4" in header and "d_hat = " in header
@@ -159,8 +160,9 @@ def test_synthesize_writes_a_law_that_run_and_verify_certify_alike(tmp_path, cap
 
 @pytest.mark.slow
 def test_synthesize_says_when_no_law_of_the_family_is_certified(tmp_path, capsys):
-    text = ESTIMATED.replace("std = [0.01, 0.01]", "std = [0.1, 0.1]").replace("std = [0.01]", "std = [0.1]")
-    model = tmp_path / "acc10x.toml"
+    # noise x30 (x10 is certified now by the network tube: about 0.5 at N = 3)
+    text = ESTIMATED.replace("std = [0.01, 0.01]", "std = [0.3, 0.3]").replace("std = [0.01]", "std = [0.3]")
+    model = tmp_path / "acc30x.toml"
     model.write_text(text)
     code = main(["synthesize", str(model), "--out", str(tmp_path / "o"), "--budget", "2", "--seconds-per-type", "5",
                  "--runs", "50"])

@@ -24,6 +24,13 @@ def hetero(count=3, extra=""):
     return loads_model(HETERO.replace("count = 1000 ", f"count = {count} ") + extra, "hetero.toml")
 
 
+def barrier_only(model):
+    """``model`` with ``certificate.kinds = ["barrier"]`` (no automatic choice)."""
+    from dataclasses import replace
+
+    return replace(model, certificate=replace(model.certificate, kinds=("barrier",), automatic_kinds=False))
+
+
 def with_random_block(block):
     """HETERO with its ``[network.random_parameters]`` table replaced by ``block`` (None: removed)."""
     head, rest = HETERO.split("\n[network.random_parameters]")
@@ -91,7 +98,7 @@ def test_noise_std_naming_an_unknown_parameter_is_an_error():
 # ------------------------------------------------------------------ cache and executors
 @pytest.mark.slow
 def test_cache_hit_returns_identical_json(tmp_path):
-    model = hetero(2)
+    model = barrier_only(hetero(2))  # the cache holds barrier certificates (a tube's report carries its timings)
     cache = ResultCache(tmp_path / "cache")
     first = certify_approach(model, "A", cache=cache)
     again = certify_approach(model, "A", cache=cache)
@@ -102,7 +109,7 @@ def test_cache_hit_returns_identical_json(tmp_path):
         assert json.dumps(comparable(r1)) == json.dumps(comparable(r2))
         assert r1.barrier.equals(r2.barrier)
     assert [g.to_dict() for g in first.guarantees] == [g.to_dict() for g in again.guarantees]
-    changed = hetero(2, "\n[network.overrides.car2]\nparameters = { tau = 0.03 }\n")
+    changed = barrier_only(hetero(2, "\n[network.overrides.car2]\nparameters = { tau = 0.03 }\n"))
     partial = certify_approach(changed, "A", cache=cache)
     assert (partial.stats.cache_hits, partial.stats.solved) == (1, 1)  # only the changed vehicle re-solves
 
