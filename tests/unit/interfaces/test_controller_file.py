@@ -160,7 +160,7 @@ def test_synthesize_writes_a_law_that_run_and_verify_certify_alike(tmp_path, cap
 
 @pytest.mark.slow
 def test_synthesize_says_when_no_law_of_the_family_is_certified(tmp_path, capsys):
-    # noise x30 (x10 is certified now by the network tube: about 0.5 at N = 3)
+    # noise x30 (at x10 the network tube now certifies some law below 1)
     text = ESTIMATED.replace("std = [0.01, 0.01]", "std = [0.3, 0.3]").replace("std = [0.01]", "std = [0.3]")
     model = tmp_path / "acc30x.toml"
     model.write_text(text)
