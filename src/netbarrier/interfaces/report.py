@@ -678,7 +678,9 @@ def _certificates_section(result) -> str:
         table = []
         for s in rows:
             kind = KINDS.get(s.approach, _e(s.approach))
-            if s.kind is not CertificateKind.BARRIER:
+            if s.kind is CertificateKind.GRID:  # no barrier: its delta_i is the value iteration's (gamma here)
+                kind = "interval Markov chain<br><small>grid, SPEC 2.5</small>"
+            elif s.kind is not CertificateKind.BARRIER:
                 kind += f"<br><small>{_e(s.kind)}" + (" B<sub>0</sub>..B<sub>T</sub>"
                                                        if s.kind is CertificateKind.TIME_VARYING else "") + "</small>"
             row = [_e(s.approach), ("nowrap", kind)]
