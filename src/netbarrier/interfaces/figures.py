@@ -342,7 +342,8 @@ def plot_bound_vs_n(series: dict, path, title: str = "") -> Path:
         useful = largest_useful_n(Fraction(delta) + Fraction(theta))
         if useful:
             top_n = max(top_n, 10 * useful)
-    ns = np.unique(np.round(np.logspace(0, math.log10(top_n), 400)).astype(int))
+    top_n = min(top_n, 10**15)  # a bound as small as 1e-300 is useful up to N beyond any integer array
+    ns = np.unique(np.round(np.logspace(0, math.log10(top_n), 400)).astype(np.int64))
     floor, ceiling = 1.0, 2.0
     for k, (label, (n_model, delta, theta)) in enumerate(series.items()):
         c = colors[k % len(colors)]
