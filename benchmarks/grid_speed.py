@@ -51,7 +51,7 @@ kinds = ["grid"]
 
 def model_text(d: int, sigma: float) -> str:
     xs = [f"x{k}" for k in range(d)]
-    dynamics = [f"0.85*x0 - 0.2*x1 + n0", "0.2*x0 + 0.85*x1 + n1"][:d] + [f"0.9*x{k} + n{k}" for k in range(2, d)]
+    dynamics = ["0.85*x0 - 0.2*x1 + n0", "0.2*x0 + 0.85*x1 + n1"][:d] + [f"0.9*x{k} + n{k}" for k in range(2, d)]
     return TEMPLATE.format(states=", ".join(f'"{x}"' for x in xs), noises=", ".join(f'"n{k}"' for k in range(d)),
                            dynamics=", ".join(f'"{f}"' for f in dynamics), lo=", ".join(["-1.0"] * d),
                            hi=", ".join(["1.0"] * d), ilo=", ".join(["-0.3"] * d), ihi=", ".join(["0.3"] * d),
