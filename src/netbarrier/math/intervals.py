@@ -219,9 +219,3 @@ def interval_power(lo, hi, e: int):
     lower = np.where(lo >= 0, nonneg_power(alo, round_down), -nonneg_power(alo, round_up))
     upper = np.where(hi >= 0, nonneg_power(ahi, round_up), -nonneg_power(ahi, round_down))
     return lower, upper
-
-
-def interval_divide_positive(alo, ahi, blo, bhi):
-    """Outward-rounded ``[alo, ahi] / [blo, bhi]`` for ``0 < blo <= bhi`` (elementwise): ``(lo, hi)``."""
-    q = [alo / blo, alo / bhi, ahi / blo, ahi / bhi]
-    return round_down(np.minimum.reduce(q)), round_up(np.maximum.reduce(q))

@@ -13,8 +13,8 @@ from fractions import Fraction
 
 import numpy as np
 
-from ...math.intervals import (RationalPolynomial, enclose_rationals, interval_add, interval_multiply, round_down,
-    round_up)
+from ...math.intervals import (RationalPolynomial, enclose_rationals, interval_add, interval_multiply,
+    interval_power)
 from .conditions import condition_margins, describe_failure, enforced_margin
 from .loop import ClosedLoop
 from .results import TubeBounds, TubeSetup
@@ -53,27 +53,6 @@ class CompiledIntervalPolynomial:
         return tlo, thi
 
 
-def _pow_nonneg(a, e, rnd):
-    out = a
-    for _ in range(e - 1):
-        out = rnd(out * a)
-    return np.maximum(out, 0.0)
-
-
-def _ipow(lo, hi, e):
-    if e == 1:
-        return lo, hi
-    alo, ahi = np.abs(lo), np.abs(hi)
-    if e % 2 == 0:
-        top = np.maximum(_pow_nonneg(alo, e, round_up), _pow_nonneg(ahi, e, round_up))
-        bottom = np.where(lo > 0, _pow_nonneg(alo, e, round_down),
-                          np.where(hi < 0, _pow_nonneg(ahi, e, round_down), 0.0))
-        return bottom, top
-    lower = np.where(lo >= 0, _pow_nonneg(alo, e, round_down), -_pow_nonneg(alo, e, round_up))
-    upper = np.where(hi >= 0, _pow_nonneg(ahi, e, round_up), -_pow_nonneg(ahi, e, round_down))
-    return lower, upper
-
-
 def widen_overflow(lo, hi):
     """``(lo, hi)`` with every interval that has a non-finite end (an overflow, or ``inf - inf``) made
     ``(-inf, inf)``: sound, and it fails every tube condition (no NaN reaches the checks)."""
@@ -96,7 +75,7 @@ class _Powers:
 
     def __call__(self, j, e):
         if (j, e) not in self.cache:
-            self.cache[(j, e)] = _ipow(self.lo[:, j], self.hi[:, j], e)
+            self.cache[(j, e)] = interval_power(self.lo[:, j], self.hi[:, j], e)
         return self.cache[(j, e)]
 
 
