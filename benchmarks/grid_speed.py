@@ -66,7 +66,7 @@ def row(d: int, slabs: int, sigma: float, window: float = 8.5) -> dict:
     t0 = time.perf_counter()
     chain = abstraction(gm, partition, True, window_sigmas=window)
     t1 = time.perf_counter()
-    bound, v0, v1 = grid_bound(gm, chain, model.horizon, False)
+    bound, v0, v1 = grid_bound(chain, model.horizon, False)
     t2 = time.perf_counter()
     report = validate_grid(gm, chain, bound, v0, v1, model.certificate.for_search(kind="grid"))
     t3 = time.perf_counter()

@@ -231,10 +231,9 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     if any(inst.controller.synthesized for inst in network.instances):
         opts = replace(opts, input_bounds=True)  # a designed law is certified to stay in U
     requested = model.certificate.kinds
-    problems = local_problems(model, approach, opts, controller, network)
     tube = None
     if CertificateKind.TUBE in requested:  # the cheapest kind first (SPEC 2.6): it may make the others moot
-        tube = _automatic_skip(model, CertificateKind.TUBE, len(problems))
+        tube = _automatic_skip(model, CertificateKind.TUBE, len(model.distinct_subsystems()))
         tube = network_tube(network, model.horizon, opts, approach) if tube is None else tube
     skipped = _skip_reason(opts, tube, start)
     with_grid = CertificateKind.GRID in requested and approach == Approach.A and skipped is None
@@ -242,6 +241,7 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     if not kinds and not with_grid and CertificateKind.TUBE not in requested:
         kinds = [CertificateKind.BARRIER]
     by_kind = [local_problems(model, approach, opts.for_search(kind=kind), controller, network) for kind in kinds]
+    problems = by_kind[0] if by_kind else local_problems(model, approach, opts, controller, network)
     for solver in sorted({p.options.solver for ps in by_kind for p in ps}):
         get_backend(solver)  # a solver that is not installed stops the run here (the machine: exit 4)
     refuse_oversized_programs([p for ps in by_kind for p in ps])

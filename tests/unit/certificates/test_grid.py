@@ -94,8 +94,8 @@ def test_a_refined_partition_never_gives_a_higher_bound(slabs, splits):
     gm = grid_model(*_parts(model))
     coarse = uniform_partition(gm, [slabs])
     fine = coarse.split(0, sorted({s % coarse.shape[0] for s in splits}))
-    b_coarse = grid_bound(gm, abstraction(gm, coarse, True), 5, False)[0]
-    b_fine = grid_bound(gm, abstraction(gm, fine, True), 5, False)[0]
+    b_coarse = grid_bound(abstraction(gm, coarse, True), 5, False)[0]
+    b_fine = grid_bound(abstraction(gm, fine, True), 5, False)[0]
     assert b_fine <= b_coarse * (1 + 1e-9) + 1e-15
 
 
@@ -126,7 +126,7 @@ def test_the_independent_check_rejects_a_lowered_upper_bound_and_a_low_claim():
     model = _scalar(T=5)
     gm = grid_model(*_parts(model))
     chain = abstraction(gm, uniform_partition(gm, [60]), True)
-    bound, v0, v1 = grid_bound(gm, chain, 5, False)
+    bound, v0, v1 = grid_bound(chain, 5, False)
     opts = CertificationOptions(horizon=5)
     assert validate_grid(gm, chain, bound, v0, v1, opts)["passed"]
     low = validate_grid(gm, chain, bound * 0.99, v0, v1, opts)

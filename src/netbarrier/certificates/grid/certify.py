@@ -140,11 +140,11 @@ def grid_unavailable(subsystem: str, options: CertificationOptions, reason: str)
     return GridResult(Approach.A, subsystem, CertificateStatus.UNAVAILABLE, f"grid kind skipped: {reason}", options)
 
 
-def grid_bound(model, chain: Abstraction, horizon: int, check_inputs: bool):
+def grid_bound(chain: Abstraction, horizon: int, check_inputs: bool):
     """``(delta, V_0, V_1)``: the largest ``V_0`` over the cells of ``chain`` that meet ``I0``, ``V_0`` and ``V_1``.
 
-    ``model`` is the :class:`~netbarrier.certificates.grid.model.GridModel`, ``horizon`` T and
-    ``check_inputs`` whether the cells whose input may leave ``U`` count as failures before T."""
+    ``horizon`` is T and ``check_inputs`` whether the cells whose input may leave ``U`` count as failures
+    before T."""
     values, following = robust_value_iteration(chain.rows, chain.row_states, chain.terminal_values(), horizon,
                                                 _failing(chain) if check_inputs else None, with_next=True)
     start = values[:chain.partition.cells][chain.initial]
@@ -238,16 +238,24 @@ def _initial_partition(model, max_cells: int, horizon: int) -> Partition:
         slabs = np.maximum(2.0, np.floor(slabs * 0.8))
 
 
+def _applicable_model(sub, est, ctrl):
+    """``(GridModel, None)``, or ``(None, reason)`` when the grid kind does not apply to this closed loop."""
+    try:
+        model = grid_model(sub, est, ctrl)
+    except GridUnavailable as exc:
+        return None, str(exc)
+    if model.dimension > MAX_DIMENSION:
+        return None, f"the grid would have {model.dimension} coordinates (at most {MAX_DIMENSION})"
+    return model, None
+
+
 def describe_grid(sub, est, ctrl, options: CertificationOptions) -> str:
     """One line on the grid kind for the subsystem ``sub`` with ``est`` and ``ctrl`` under ``options`` (what
     ``netbarrier check`` prints): its coordinates, the size of the first partition and of its transition
     matrix, the budgets, or why it does not apply."""
-    try:
-        model = grid_model(sub, est, ctrl)
-    except GridUnavailable as exc:
-        return f"grid: does not apply ({exc})"
-    if model.dimension > MAX_DIMENSION:
-        return f"grid: does not apply ({model.dimension} coordinates, at most {MAX_DIMENSION})"
+    model, reason = _applicable_model(sub, est, ctrl)
+    if model is None:
+        return f"grid: does not apply ({reason})"
     first = _initial_partition(model, options.grid_max_cells, options.horizon)
     return (f"grid: z = ({', '.join(model.coordinates)}), first partition {first.cells} cells "
             f"({' x '.join(str(n) for n in first.shape)}), about {estimated_entries(model, first):.3g} transition "
@@ -274,20 +282,16 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
         Picks the cells the independent check recomputes (default 0).
     """
     options = options.for_search(kind=CertificateKind.GRID)
-    try:
-        model = grid_model(sub, est, ctrl)
-    except GridUnavailable as exc:
-        return grid_unavailable(sub.name, options, str(exc))
-    if model.dimension > MAX_DIMENSION:
-        return grid_unavailable(sub.name, options, f"the grid would have {model.dimension} coordinates (at most "
-                                                   f"{MAX_DIMENSION})")
+    model, reason = _applicable_model(sub, est, ctrl)
+    if model is None:
+        return grid_unavailable(sub.name, options, reason)
     strict = options.domain == DomainMode.STRICT
     start = time.perf_counter()
     partition = _initial_partition(model, max_cells, options.horizon)
     best, coarsest, history, build_s, solve_s = None, None, [], 0.0, 0.0
+    sigmas = WINDOW_SIGMAS
     while True:
         t0 = time.perf_counter()
-        sigmas = window_sigmas(None if best is None else best[0], options.horizon, model.dimension)
         try:
             chain = abstraction(model, partition, strict, options.input_bounds, sigmas)
         except (MemoryError, ArithmeticError) as exc:
@@ -295,7 +299,7 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
                 return grid_unavailable(sub.name, options, str(exc))
             break
         t1 = time.perf_counter()
-        bound, values, following = grid_bound(model, chain, options.horizon, options.input_bounds)
+        bound, values, following = grid_bound(chain, options.horizon, options.input_bounds)
         t2 = time.perf_counter()
         build_s, solve_s = build_s + t1 - t0, solve_s + t2 - t1
         history.append({"cells": partition.cells, "entries": chain.rows.entries, "bound": bound,
@@ -306,7 +310,7 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
         coarsest = coarsest or (chain, values)
         if not improved:
             break
-        sigmas = window_sigmas(best[0], options.horizon, model.dimension)
+        sigmas = window_sigmas(best[0], options.horizon, model.dimension)  # this refinement's and the next chain's
         refined = _refine(model, partition, chain, values, max_cells, options.horizon, sigmas)
         # the next partition's time, predicted from this one's per stored entry (twice: it grows faster)
         predicted = (2 * (t2 - t0) * estimated_entries(model, refined, sigmas) / max(1, chain.rows.entries)
