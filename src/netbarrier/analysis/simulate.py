@@ -35,23 +35,24 @@ EVENTS = {event.value: event.description for event in Event}
 def clopper_pearson_upper(count: int, runs: int, confidence: float = 0.95) -> float:
     """One-sided upper confidence bound of a binomial proportion: ``count`` successes in ``runs`` trials.
 
-    Exact (beta quantile) at level ``confidence`` (default 0.95); 1 when every run counted."""
-    from scipy.stats import beta
+    Exact (beta quantile, ``scipy.special.betaincinv``: scipy.stats costs a second to import) at level
+    ``confidence`` (default 0.95); 1 when every run counted."""
+    from scipy.special import betaincinv
 
     if runs <= 0:
         raise ModelError("Clopper-Pearson needs at least one run")
     if count >= runs:
         return 1.0
-    return float(beta.ppf(confidence, count + 1, runs - count))
+    return float(betaincinv(count + 1, runs - count, confidence))
 
 
 def clopper_pearson_interval(count: int, runs: int, confidence: float = 0.95) -> tuple[float, float]:
     """Two-sided Clopper-Pearson interval ``(lower, upper)`` of ``count`` successes in ``runs`` trials at level ``confidence``."""
-    from scipy.stats import beta
+    from scipy.special import betaincinv
 
     alpha = 1 - confidence
-    lo = 0.0 if count == 0 else float(beta.ppf(alpha / 2, count, runs - count + 1))
-    hi = 1.0 if count == runs else float(beta.ppf(1 - alpha / 2, count + 1, runs - count))
+    lo = 0.0 if count == 0 else float(betaincinv(count, runs - count + 1, alpha / 2))
+    hi = 1.0 if count == runs else float(betaincinv(count + 1, runs - count, 1 - alpha / 2))
     return lo, hi
 
 

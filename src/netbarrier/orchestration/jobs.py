@@ -465,6 +465,22 @@ class _Serial:
 BLAS_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
+def spawn_pool(workers: int):
+    """A ``concurrent.futures.ProcessPoolExecutor`` of ``workers`` spawned processes, one BLAS thread each.
+
+    "spawn": forking a process whose BLAS/solver threads are running can deadlock the children.
+    One BLAS thread per worker, as Dask's nanny sets for its workers: N workers with a BLAS pool
+    each would oversubscribe the cores.  A spawned child reads these when it loads NumPy; the
+    parent's BLAS is loaded already, and a value the user set is kept.
+    """
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    for name in BLAS_THREAD_VARIABLES:
+        os.environ.setdefault(name, "1")
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+
+
 class _Pool:
     """A spawn process pool that survives the death of a worker (see module doc)."""
 
@@ -475,16 +491,7 @@ class _Pool:
 
     @staticmethod
     def _spawn(workers: int):
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        # "spawn": forking a process whose BLAS/solver threads are running can deadlock the children.
-        # One BLAS thread per worker, as Dask's nanny sets for its workers: N workers with a BLAS pool
-        # each would oversubscribe the cores.  A spawned child reads these when it loads NumPy; the
-        # parent's BLAS is loaded already, and a value the user set is kept.
-        for name in BLAS_THREAD_VARIABLES:
-            os.environ.setdefault(name, "1")
-        return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+        return spawn_pool(workers)
 
     def _started(self, tag: str) -> bool:
         """Whether the job ``tag`` was running when its worker died (its marker survived); clears the marker."""

@@ -18,11 +18,12 @@ import time
 from dataclasses import dataclass
 
 from ..enums import CertificateStatus, GuaranteeStatus
+from .lanes import Call, Lanes
 from .pipeline import (SYNTHESIZED, ApproachReport, certify_approach, check_contradictions,
     synthesize_controllers)
 from .result import RunResult
 
-__all__ = ["RunOptions", "RunResult", "certify", "prepare_controllers", "run"]
+__all__ = ["RunOptions", "RunResult", "approaches_side_by_side", "certify", "prepare_controllers", "run"]
 
 
 @dataclass(frozen=True)
@@ -98,7 +99,7 @@ def prepare_controllers(model, domain: str, synthesize: bool, refine_budget: int
 
 
 def certify(model, approaches, domain, controller=None, jobs=1, cluster=None, cache=None, progress=None,
-            bar=None, networks=None) -> list[ApproachReport]:
+            bar=None, networks=None, lanes=None) -> list[ApproachReport]:
     """One :class:`ApproachReport` per approach (local certificates and both compositions).
 
     ``model`` is certified for each of ``approaches`` in ``domain`` mode with the controller
@@ -107,24 +108,47 @@ def certify(model, approaches, domain, controller=None, jobs=1, cluster=None, ca
     line per approach and ``bar`` (tqdm-like, or None) one update per solved problem.
     ``networks`` (``{controller name: Network}``, default None: a new one) holds the networks
     built so far: an approach whose controller's network is missing builds it, once, and adds it
-    (so a caller that passes a dictionary gets every network back, for the later phases)."""
+    (so a caller that passes a dictionary gets every network back, for the later phases).
+
+    ``lanes`` (:class:`~netbarrier.orchestration.lanes.Lanes`, default None: the run's choice,
+    :func:`approaches_side_by_side`) runs the approaches side by side when it is wider than 1: the
+    local problems of each are then solved serially in its lane, and only this process's lane moves ``bar``.
+    """
     networks = {} if networks is None else networks
-    reports = []
+    own = lanes is None
+    lanes = Lanes(len(approaches) if approaches_side_by_side(model, approaches, jobs, cluster) else 1) if own \
+        else lanes
     for approach in approaches:
-        start = time.perf_counter()
         name = controller or approach
         if name not in networks:
             networks[name] = model.network(name)
-        rep = certify_approach(model, approach, domain, bar, jobs, cluster, cache, controller,
-                               network=networks[name])
-        reports.append(rep)
-        if progress is not None:
+    side = lanes.width > 1
+    try:
+        calls = [Call(certify_approach, (model, approach, domain),
+                      {"jobs": 1 if side else jobs, "cluster": cluster, "cache": cache, "controller": controller},
+                      {"progress": bar, "network": networks[controller or approach]}) for approach in approaches]
+        reports = lanes.map(calls)
+        if bar is not None:  # the other lanes' problems, solved where this process's bar cannot see them
+            bar.update(sum(rep.stats.problems for k, rep in enumerate(reports) if not lanes.is_local(k)))
+    finally:
+        if own:
+            lanes.close()
+    if progress is not None:
+        for rep in reports:
             st = rep.stats
-            progress("local problems", f"[{approach}] {st.distinct}/{st.problems} distinct problems, "
+            progress("local problems", f"[{rep.approach}] {st.distinct}/{st.problems} distinct problems, "
                                        f"{st.cache_hits} from the cache, {st.solved} solved"
                                        + (f"; raised: {', '.join(st.raised)}" if st.raised else "")
-                                       + f" ({time.perf_counter() - start:.1f} s)")
+                                       + f" ({rep.seconds:.1f} s" + (", side by side" if side else "") + ")")
     return reports
+
+
+def approaches_side_by_side(model, approaches, jobs: int, cluster=None) -> bool:
+    """Whether a run of ``model`` certifies, simulates and witnesses its ``approaches`` side by side, one
+    process each (:class:`~netbarrier.orchestration.lanes.Lanes`): with ``jobs >= 2`` processes and no Dask
+    ``cluster``, for two or more approaches when the model has fewer distinct subsystems than ``jobs``
+    (else the pool of distinct local problems uses the cores)."""
+    return cluster is None and jobs >= 2 and len(approaches) >= 2 and len(model.distinct_subsystems()) < jobs
 
 
 def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> RunResult:
@@ -157,45 +181,52 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
     t = time.perf_counter()
     approaches = tuple(options.approaches or model.certificate.approaches)
     built = {}  # {controller name: Network}, each built once, filled by certify
-    reports = certify(model, approaches, domain, controller, options.jobs, options.cluster, options.cache,
-                      progress, bar, built)
-    networks = {rep.approach: built[rep.controller] for rep in reports}
-    timings["certificates_s"] = time.perf_counter() - t
-    say("composition", "; ".join(f"[{rep.approach}] sound-union {rep.guarantees[0].status}" for rep in reports))
-    t = time.perf_counter()
-    runs = options.runs or model.simulation.runs
-    seed = model.simulation.seed if options.seed is None else options.seed
-    monte_carlo, input_warnings, contradictions = {}, [], {}
-    skipped = {}  # approach -> why its runs cannot be drawn (no sampler): no Monte Carlo, certificates kept
-    for k, rep in enumerate(reports):
-        network = networks[rep.approach]
-        if (skip := sampling_obstacle(network)) is not None:
-            skipped[rep.approach], reports[k] = skip, _note_skipped(rep, skip)
-            continue
-        middle = network.instances[len(network) // 2].name
-        monte_carlo[rep.approach] = simulate(network, runs, model.horizon, rng=seed, initial=model.simulation.initial,
-                                             memory_budget_mb=model.simulation.memory_budget_mb, record=middle,
-                                             progress=False)
-        checked, contradictions[rep.approach] = check_contradictions(rep.guarantees, monte_carlo[rep.approach])
-        reports[k] = dataclasses.replace(rep, guarantees=checked)
-        input_warnings += _input_warnings(rep, network, check_input_bounds)
-    timings["monte_carlo_s"] = time.perf_counter() - t
-    say("Monte Carlo", f"{runs} runs x {len(reports) - len(skipped)} controllers ({timings['monte_carlo_s']:.1f} s)"
-        + "".join(f"; [{a}] skipped: {why}" for a, why in skipped.items()))
-    witnesses = {}
-    if options.witnesses:
+    side = approaches_side_by_side(model, approaches, options.jobs, options.cluster)
+    with Lanes(len(approaches) if side else 1) as lanes:
+        reports = certify(model, approaches, domain, controller, options.jobs, options.cluster, options.cache,
+                          progress, bar, built, lanes)
+        networks = {rep.approach: built[rep.controller] for rep in reports}
+        timings["certificates_s"] = time.perf_counter() - t
+        say("composition", "; ".join(f"[{rep.approach}] sound-union {rep.guarantees[0].status}" for rep in reports))
         t = time.perf_counter()
-        witnesses = _witnesses(reports, networks, model.horizon, runs, seed, options.witness_seconds, skipped, say)
-        timings["witness_s"] = time.perf_counter() - t
-        for k, rep in enumerate(reports):  # a witness above a verified bound contradicts it as well
+        runs = options.runs or model.simulation.runs
+        seed = model.simulation.seed if options.seed is None else options.seed
+        input_warnings, contradictions = [], {}
+        skipped = {}  # approach -> why its runs cannot be drawn (no sampler): no Monte Carlo, certificates kept
+        for k, rep in enumerate(reports):
+            if (skip := sampling_obstacle(networks[rep.approach])) is not None:
+                skipped[rep.approach], reports[k] = skip, _note_skipped(rep, skip)
+        simulated = [rep for rep in reports if rep.approach not in skipped]
+        calls = [Call(simulate, (networks[rep.approach], runs, model.horizon),
+                      {"rng": seed, "initial": model.simulation.initial,
+                       "memory_budget_mb": model.simulation.memory_budget_mb,
+                       "record": networks[rep.approach].instances[len(networks[rep.approach]) // 2].name,
+                       "progress": False}) for rep in simulated]
+        monte_carlo = dict(zip((rep.approach for rep in simulated), lanes.map(calls)))
+        for k, rep in enumerate(reports):
             if rep.approach in skipped:
                 continue
-            checked, records = check_contradictions(rep.guarantees, witnesses[rep.approach].as_monte_carlo())
-            contradictions[rep.approach] += [dict(r, source="witness") for r in records]
+            checked, contradictions[rep.approach] = check_contradictions(rep.guarantees, monte_carlo[rep.approach])
             reports[k] = dataclasses.replace(rep, guarantees=checked)
-        if witnesses:  # none when no approach could be simulated
-            say("witnesses", "; ".join(f"[{a}] {w.describe()}" for a, w in witnesses.items())
-                + f" ({timings['witness_s']:.1f} s)")
+            input_warnings += _input_warnings(rep, networks[rep.approach], check_input_bounds)
+        timings["monte_carlo_s"] = time.perf_counter() - t
+        say("Monte Carlo", f"{runs} runs x {len(reports) - len(skipped)} controllers ({timings['monte_carlo_s']:.1f} s)"
+            + "".join(f"; [{a}] skipped: {why}" for a, why in skipped.items()))
+        witnesses = {}
+        if options.witnesses:
+            t = time.perf_counter()
+            witnesses = _witnesses(reports, networks, model.horizon, runs, seed, options.witness_seconds, skipped,
+                                   say, lanes)
+            timings["witness_s"] = time.perf_counter() - t
+            for k, rep in enumerate(reports):  # a witness above a verified bound contradicts it as well
+                if rep.approach in skipped:
+                    continue
+                checked, records = check_contradictions(rep.guarantees, witnesses[rep.approach].as_monte_carlo())
+                contradictions[rep.approach] += [dict(r, source="witness") for r in records]
+                reports[k] = dataclasses.replace(rep, guarantees=checked)
+            if witnesses:  # none when no approach could be simulated
+                say("witnesses", "; ".join(f"[{a}] {w.describe()}" for a, w in witnesses.items())
+                    + f" ({timings['witness_s']:.1f} s)")
     timings["total_s"] = time.perf_counter() - started
     any_network = next(iter(built.values()), None)  # the paper's case study does not depend on the controller
     published = check_published() if is_paper_case_study(model.network() if any_network is None
@@ -210,13 +241,14 @@ def _note_skipped(rep, why):
         f"Monte Carlo skipped: {why}",)) for g in rep.guarantees])
 
 
-def _witnesses(reports, networks, horizon, runs, seed, max_seconds, skipped=(), say=None) -> dict:
+def _witnesses(reports, networks, horizon, runs, seed, max_seconds, skipped=(), say=None, lanes=None) -> dict:
     """Per approach, a witness (SPEC 7.1) for the event its sound guarantee bounds, on its network (none
-    for the approaches in ``skipped``, whose runs cannot be drawn); ``say(phase, message)`` hears the search."""
+    for the approaches in ``skipped``, whose runs cannot be drawn); ``say(phase, message)`` hears the search
+    of the approaches searched in this process, side by side with the others' on ``lanes`` (default: here)."""
     from ..theory.events import Event
     from ..analysis.witness import find_witness
 
-    out = {}
+    calls, searched = [], []
     for k, rep in enumerate(reports):
         if rep.approach in skipped:
             continue
@@ -229,14 +261,16 @@ def _witnesses(reports, networks, horizon, runs, seed, max_seconds, skipped=(), 
         hints = {}
         for alternative in rep.alternatives:  # grid certificates know where their bound is attained
             hints.setdefault(alternative["subsystem"], []).extend(alternative["hints"])
-        out[rep.approach] = find_witness(networks[rep.approach], horizon, Event(sound.event_id), runs=runs,
-                                         rng=[seed, k], max_seconds=max_seconds, progress=tell, hints=hints,
-                                         **search)
-    return out
+        calls.append(Call(find_witness, (networks[rep.approach], horizon, Event(sound.event_id)),
+                          {"rng": [seed, k], "max_seconds": max_seconds, "hints": hints, "runs": runs, **search},
+                          {"progress": tell}))
+        searched.append(rep.approach)
+    return dict(zip(searched, (lanes or Lanes(1)).map(calls)))
 
 
 # a witness search is skipped when the verified bound allows fewer expected failures in its runs
 HOPELESS_SEARCH = 0.01
+HOPELESS_FINAL_RUNS = 100  # the fewest fresh runs of a skipped search's one candidate
 
 
 def witness_search_settings(sound, runs: int) -> dict:
@@ -245,9 +279,15 @@ def witness_search_settings(sound, runs: int) -> dict:
     (the full search), or one candidate only (``budget 0, max_vertices 1``) when the guarantee is
     verified and ``runs * bound < HOPELESS_SEARCH``: then no search could see a failure, and the
     fresh runs from any point of ``I0`` give the same valid statistical statement, in a fraction of
-    the time (the estimated platoon: 28 s of witness search to 14 s)."""
+    the time (the estimated platoon: 28 s of witness search to 14 s); that one candidate is then
+    evaluated with the fewest search runs (``MIN_SEARCH_RUNS``), since nothing is compared with it, and
+    its fresh runs are a tenth of ``runs`` (at least ``HOPELESS_FINAL_RUNS``): whatever their number,
+    they almost surely see no failure, and the statement ``P >= 0`` is the same."""
+    from ..analysis.witness import MIN_SEARCH_RUNS
+
     if sound.status is GuaranteeStatus.VERIFIED and runs * sound.failure_bound < HOPELESS_SEARCH:
-        return {"budget": 0, "max_vertices": 1}
+        return {"budget": 0, "max_vertices": 1, "search_runs": MIN_SEARCH_RUNS,
+                "runs": min(runs, max(HOPELESS_FINAL_RUNS, runs // 10))}
     return {}
 
 

@@ -191,12 +191,20 @@ def rational_zeros(target: ExactPoly, nvars: int, rng, starts: int = 64, max_den
     exps = np.array(list(target.keys()), dtype=np.int64).reshape(-1, nvars)
     coefs = np.array([float(v) for v in target.values()])
 
-    def value(z):
-        return float(np.prod(z[None, :] ** exps, axis=1) @ coefs)
+    def value_and_gradient(z):
+        powers = z[None, :] ** exps
+        terms = np.prod(powers, axis=1)
+        gradient = np.empty(nvars)
+        for i in range(nvars):  # d/dz_i of z^e is e_i z^(e - e_i)
+            lowered = powers.copy()
+            lowered[:, i] = np.where(exps[:, i] > 0, z[i] ** np.maximum(exps[:, i] - 1, 0), 0.0)
+            gradient[i] = (np.prod(lowered, axis=1) * exps[:, i]) @ coefs
+        return float(terms @ coefs), gradient
 
     found: list[tuple] = []
     for _ in range(starts):
-        res = minimize(value, rng.normal(scale=1.5, size=nvars), method="BFGS", options={"gtol": 1e-12})
+        res = minimize(value_and_gradient, rng.normal(scale=1.5, size=nvars), jac=True, method="BFGS",
+                       options={"gtol": 1e-12})
         if res.fun > 1e-8:
             continue
         z = tuple(Fraction(float(v)).limit_denominator(max_denominator) for v in res.x)
@@ -246,6 +254,8 @@ def certify_gram(target: ExactPoly, basis: np.ndarray, q_float: np.ndarray, rng)
     eigen = np.linalg.eigvalsh(q_float)
     if not eigen[0] < 1e-7 * max(1.0, eigen[-1]):
         return False, why
+    if _gram_is_unique(rows):
+        return False, why + " (the Gram matrix is unique on this basis: no face can hold another)"
     zeros = rational_zeros(target, basis.shape[1], rng)
     if not zeros:
         return False, why
@@ -256,6 +266,17 @@ def certify_gram(target: ExactPoly, basis: np.ndarray, q_float: np.ndarray, rng)
     if not ok:
         return False, why
     return True, f"exact rational certificate (face dimension {len(face)} of {n}, {len(zeros)} rational zeros)"
+
+
+def _gram_is_unique(rows: list) -> bool:
+    """Whether ``m^T Q m`` determines the symmetric ``Q`` over the basis ``rows`` (no two pairs
+    ``m_a m_b`` share a monomial, e.g. the basis ``[1, x_1, ..., x_n]`` of a quadratic).
+
+    Then the identity projection already found the only Gram matrix, and a face ``N`` can only
+    hold it again (``N R N^T`` is a Gram matrix): the zero search cannot change the verdict.
+    """
+    products = {tuple(x + y for x, y in zip(ri, rj)) for i, ri in enumerate(rows) for rj in rows[i:]}
+    return len(products) == len(rows) * (len(rows) + 1) // 2
 
 
 def _project_on_face(target: ExactPoly, rows: list, face: list, q_float: np.ndarray) -> tuple[bool, str]:

@@ -201,7 +201,10 @@ def test_a_witness_search_is_skipped_only_when_the_verified_bound_makes_it_hopel
         return Guarantee(CompositionSemantics.SOUND_UNION, "e", status, delta, None,
                          None if delta is None else 1 - delta, "t")
 
-    assert witness_search_settings(sound(GuaranteeStatus.VERIFIED, 1.4e-7), 1000) == {"budget": 0, "max_vertices": 1}
+    assert witness_search_settings(sound(GuaranteeStatus.VERIFIED, 1.4e-7), 1000) == {
+        "budget": 0, "max_vertices": 1, "search_runs": 10, "runs": 100}
+    assert witness_search_settings(sound(GuaranteeStatus.VERIFIED, 1e-12), 5000)["runs"] == 500
+    assert witness_search_settings(sound(GuaranteeStatus.VERIFIED, 1e-12), 50)["runs"] == 50  # never more than asked
     assert witness_search_settings(sound(GuaranteeStatus.VERIFIED, 1e-4), 1000) == {}   # 0.1 expected failures
     assert witness_search_settings(sound(GuaranteeStatus.VERIFIED, 1e-5), 1000) == {}   # exactly 0.01: searched
     assert witness_search_settings(sound(GuaranteeStatus.NO_USEFUL_BOUND, 1.0), 10) == {}

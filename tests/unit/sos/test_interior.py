@@ -213,6 +213,33 @@ def test_exact_recheck_skips_the_zero_search_when_the_plain_projection_passes(mo
     assert ok and "0 rational zeros" in why
 
 
+def test_exact_recheck_skips_the_zero_search_when_the_gram_matrix_is_unique(monkeypatch):
+    from netbarrier.validate import exact
+
+    def no_search(*args, **kwargs):
+        raise AssertionError("the zero search ran although the Gram matrix is unique")
+
+    monkeypatch.setattr(exact, "rational_zeros", no_search)
+    # x^2 - 2.000001 x y + y^2 over [x, y]: the only Gram matrix is indefinite, and no face holds another
+    target = {(2, 0): exact.exact(1.0), (1, 1): exact.exact(-2.000001), (0, 2): exact.exact(1.0)}
+    ok, why = exact.certify_gram(target, np.array([[1, 0], [0, 1]]), np.array([[1.0, -1.0], [-1.0, 1.0]]),
+                                 np.random.default_rng(0))
+    assert not ok and "unique" in why
+
+
+def test_rational_zeros_finds_the_exact_zeros_of_a_square():
+    from fractions import Fraction
+
+    from netbarrier.validate import exact
+
+    # (x - 1/2)^2 (y + 1)^2 + (x - 1/2)^2: zero exactly on the line x = 1/2 (one exact zero per start)
+    square = exact.mul({(1, 0): Fraction(1), (0, 0): Fraction(-1, 2)}, {(1, 0): Fraction(1), (0, 0): Fraction(-1, 2)})
+    shifted = exact.mul({(0, 1): Fraction(1), (0, 0): Fraction(1)}, {(0, 1): Fraction(1), (0, 0): Fraction(1)})
+    target = exact.add(exact.mul(square, shifted), square)
+    zeros = exact.rational_zeros(target, 2, np.random.default_rng(1), starts=8)
+    assert zeros and all(z[0] == Fraction(1, 2) and exact.evaluate(target, z) == 0 for z in zeros)
+
+
 def test_no_useful_bound_is_a_status_and_hands_out_no_number():
     from netbarrier.certificates.barrier import LocalBarrierResult
     from netbarrier.options import CertificationOptions

@@ -201,12 +201,12 @@ def window_sigmas(bound: float | None, horizon: int, dimension: int) -> float:
     ``FAIL`` (at most ``2 Q(r)`` per coordinate and step, over ``horizon`` steps and ``dimension``
     coordinates) adds at most a thousandth of the last ``bound``; :data:`WINDOW_SIGMAS` before any bound,
     never below 4."""
-    from scipy.stats import norm
+    from scipy.special import ndtri
 
     if bound is None or bound <= 0:
         return WINDOW_SIGMAS
     share = 1e-3 * bound / (2 * horizon * dimension)
-    return float(np.clip(norm.isf(share) if share < 0.5 else 0.0, 4.0, WINDOW_SIGMAS))
+    return float(np.clip(-ndtri(share) if share < 0.5 else 0.0, 4.0, WINDOW_SIGMAS))
 
 
 def estimated_entries(model, partition: Partition, sigmas: float = WINDOW_SIGMAS) -> float:

@@ -37,28 +37,42 @@ def _groups(network):
     return members
 
 
-def _needed(network, groups, group_of, tubes, T, at_zero=False):
-    """Per group, per internal input: the hull of every feed (sources' h1 over steps 0..T-1, true and
-    estimated; unfed values).  ``at_zero``: only the outputs over I0 (the initial guess)."""
+def _feeds(network, groups, group_of):
+    """Per group, per internal input: the distinct feeds of its members, ``("source", group, output)`` or
+    ``("value", w0)`` (identical instances share a group, so a long chain has a handful of feeds)."""
     incoming = network.incoming()
     out = []
     for members in groups:
         sub = members[0].subsystem
-        p = len(sub.internal_inputs)
-        lo, hi = [np.inf] * p, [-np.inf] * p
+        per_input = [set() for _ in sub.internal_inputs]
         for inst in members:
             fed = {e.input: e for e in incoming[inst.name]}
-            for j in range(p):
+            for j, feeds in enumerate(per_input):
                 if j in fed:
-                    e = fed[j]
-                    src = tubes[group_of[e.source]]
-                    steps = 1 if at_zero else T
-                    for ranges in (src.output_ranges, src.estimate_output_ranges):
-                        lo[j] = min(lo[j], float(ranges[:steps, e.output, 0].min()))
-                        hi[j] = max(hi[j], float(ranges[:steps, e.output, 1].max()))
+                    feeds.add(("source", group_of[fed[j].source], fed[j].output))
                 else:
-                    v = float(sub.unfed_values[j])
-                    lo[j], hi[j] = min(lo[j], v), max(hi[j], v)
+                    feeds.add(("value", float(sub.unfed_values[j])))
+        out.append([sorted(f) for f in per_input])
+    return out
+
+
+def _needed(feeds, tubes, T, at_zero=False):
+    """Per group, per internal input: the hull of every feed (sources' h1 over steps 0..T-1, true and
+    estimated; unfed values).  ``at_zero``: only the outputs over I0 (the initial guess)."""
+    steps = 1 if at_zero else T
+    out = []
+    for per_input in feeds:
+        p = len(per_input)
+        lo, hi = [np.inf] * p, [-np.inf] * p
+        for j, sources in enumerate(per_input):
+            for feed in sources:
+                if feed[0] == "value":
+                    lo[j], hi[j] = min(lo[j], feed[1]), max(hi[j], feed[1])
+                    continue
+                src = tubes[feed[1]]
+                for ranges in (src.output_ranges, src.estimate_output_ranges):
+                    lo[j] = min(lo[j], float(ranges[:steps, feed[2], 0].min()))
+                    hi[j] = max(hi[j], float(ranges[:steps, feed[2], 1].max()))
         out.append((np.array(lo), np.array(hi)) if p else None)
     return out
 
@@ -72,6 +86,7 @@ class _NetworkProblem:
             max_iterations
         self.groups = _groups(network)
         self.group_of = {inst.name: gi for gi, g in enumerate(self.groups) for inst in g}
+        self.feeds = _feeds(network, self.groups, self.group_of)
         self.closed = [closed_loop(g[0].subsystem, g[0].estimator, g[0].controller) for g in self.groups]
         names = {}
         for cl in self.closed:
@@ -91,7 +106,7 @@ class _NetworkProblem:
         return out
 
     def needed(self, tubes, at_zero=False):
-        return _needed(self.network, self.groups, self.group_of, tubes, self.T, at_zero)
+        return _needed(self.feeds, tubes, self.T, at_zero)
 
     def fixed_point(self, radius, start_boxes):
         """Grow ``W'`` to the hull of what its feeds need until it contains it (overshooting the growth by
