@@ -66,8 +66,9 @@ def _setup(cl: ClosedLoop, internal_box, radius, truncation="box", input_bounds=
         wlo, whi = np.array(W.lower, float), np.array(W.upper, float)
     else:
         W, wlo, whi = None, np.zeros(0), np.zeros(0)
-    if truncation not in ("box", "functional", "levels"):
-        raise ModelError(f"truncation must be 'box' (SPEC 2.4), 'functional' or 'levels', got {truncation!r}")
+    if truncation not in ("box", "functional", "levels", "nonlinear"):
+        raise ModelError(f"truncation must be 'box' (SPEC 2.4), 'functional', 'levels' or 'nonlinear', "
+                         f"got {truncation!r}")
     radii = component_radii(radius, cl.components)
     functional = None
     if truncation in ("functional", "levels"):
@@ -119,9 +120,14 @@ def _compute(cl: ClosedLoop, T, radius, internal_box, domain, input_bounds, meth
         raise ModelError(f"the closed loop of {cl.subsystem.name!r} is not affine; use method 'interval' or 'auto'")
     if truncation in ("functional", "levels") and method == "interval":
         raise ModelError("the functional truncation needs the affine method")
-    use_affine = cl.affine and method != "interval"
+    use_affine = cl.affine and method != "interval" and truncation != "nonlinear"
     fail_text, fail_step = None, None
-    if use_affine and truncation == "levels":
+    if truncation == "nonlinear":  # linearisation + rigorous remainder (issue 21 item 6)
+        from .nonlinear import nonlinear_tube
+
+        raw, fail_text, fail_step = nonlinear_tube(setup, T, domain, input_bounds, component_radii(radius, [
+            c for c in cl.components if c.gaussian])[0] if any(c.gaussian for c in cl.components) else 0.0)
+    elif use_affine and truncation == "levels":
         raw = local_level_bounds(cl, setup, T, domain, input_bounds, setup.functional[0])
         finite = raw.levels[2][np.isfinite(raw.levels[2])]
         c_min = float(min(setup.functional[0], finite.min() if finite.size else np.inf))
@@ -157,6 +163,8 @@ def _tail_of(cl, setup, raw, T) -> float:
         return functional_tail_bound(raw.events, setup.functional[0])
     if setup.truncation == "levels":
         return min(1.0, raw.levels[5])
+    if setup.truncation == "nonlinear":
+        return raw.nonlinear.tail
     return tail_bound(cl.components, {c.name: setup.radii.get(c.name, 0.0) for c in cl.components}, T)
 
 

@@ -35,6 +35,7 @@ class TubeBounds:
     cell_boxes: tuple | None = None  # interval path: (lo, hi) of (x, e) per cell, shape (C, T+1, 2n)
     events: int = 0  # functional truncation: number of one-sided tail events
     levels: tuple | None = None  # per-row levels (local_levels.local_level_bounds): levels, moments, bound
+    nonlinear: object = None  # the nonlinear tube's per-step record (nonlinear.NonlinearRecord)
 
 
 @dataclass(frozen=True, eq=False)
@@ -172,7 +173,9 @@ class TubeResult:
             event += " or an input leaves U"
         event += " within T, while its internal inputs stay in W'"
         branch = {"box": "T * sum_j erfc(r_j / sqrt 2)",
-                  "functional": "(#bound events) * erfc(c / sqrt 2) / 2 (functional truncation)"}.get(
+                  "functional": "(#bound events) * erfc(c / sqrt 2) / 2 (functional truncation)",
+                  "nonlinear": "sum_k m_k erfc(t_k / sqrt 2) (nonlinear tube: linear Gaussian part, remainder "
+                               "enclosed)"}.get(
             self.truncation, "sum of erfc(c_{omega,k}/sqrt 2)/2 - Hunter-Worsley pair terms (per-row levels)")
         return Bound(value, "tube, SPEC 2.4", branch, event,
                      {"horizon": self.horizon, "radii": dict(self.radii), "truncation": self.truncation,

@@ -147,7 +147,7 @@ def certify_tube(sub: Subsystem, est: Estimator, ctrl: Controller | None, horizo
     T = check_tube_arguments(horizon, domain, max_cells)
     if radii not in ("common", "split", "components"):
         raise ModelError(f"radii must be 'common', 'split' or 'components', got {radii!r}")
-    if truncation in ("functional", "levels") and radii != "common":
+    if truncation in ("functional", "levels", "nonlinear") and radii != "common":
         raise ModelError("the functional truncation has one radius c; use radii='common'")
     cl = closed_loop(sub, est, ctrl)
     start = time.perf_counter()
@@ -160,6 +160,11 @@ def certify_tube(sub: Subsystem, est: Estimator, ctrl: Controller | None, horizo
     if radius is None:
         if not any(c.gaussian for c in cl.components):
             radius = 0.0
+        elif truncation == "nonlinear":  # the cap of the per-step levels with the smallest tail
+            from .nonlinear_validate import best_cap
+
+            best, history = best_cap(run)
+            radius = 0.0 if best is None else best
         elif truncation in ("functional", "levels"):
             best, history = bisect_largest_passing(lambda c: run(c).passed)
             radius = 0.0 if best is None else best

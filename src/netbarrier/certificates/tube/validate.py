@@ -235,6 +235,10 @@ def validate_tube(result: TubeResult, samples: int = 400, rng=0, validate_cells:
     cl, setup, raw = result._raw
     if not result.passed:
         return result
+    if setup.truncation == "nonlinear":  # issue 21 item 6: its own exact recomputation and sampling
+        from .nonlinear_validate import validate_nonlinear_tube
+
+        return validate_nonlinear_tube(result, samples, rng)
     T = result.horizon
     start = time.perf_counter()
     rng = np.random.default_rng(rng)
