@@ -519,3 +519,21 @@ def test_a_tube_kind_that_does_not_apply_is_skipped_with_its_reason():
     assert res.to_dict()["delta"] is None and res.groups == ()
     with pytest.raises(ModelError, match="no bound"):
         res.delta
+
+
+def test_the_nonlinear_tube_validator_rejects_a_forged_too_narrow_tube():
+    """Issue 21 item 6: shrinking one step of a validated nonlinear tube (x+ = 0.9 x - 0.5 x^3 + s) is caught by the
+    exact recomputation of the mean range and its Gaussian spread."""
+    x, u, s, m = variables(("x", "u", "s", "m"))
+    sub = Subsystem("cubic", ("x",), ("u",), (), ("s",), ("m",), (0.9 * x - 0.5 * x ** 3 + u + s,), (x,), (x + m,),
+                    Box(("x",), [-1.0], [1.0]), Box(("u",), [-1.0], [1.0]), None, Box(("x",), [-0.1], [0.1]),
+                    BoxUnion((Box(("x",), [-1.0], [-0.3]), Box(("x",), [0.3], [1.0]))),
+                    GaussianNoise.from_std([0.04]), GaussianNoise.from_std([0.0]))
+    est = exact_estimator(sub)
+    ctrl = make_controller(sub, est, (0.0 * variables(est.space)[0],))
+    res = tube.compute_tube(sub, est, ctrl, 8, 3.5, truncation="nonlinear")
+    assert tube.validate_tube(res, samples=50).verified
+    raw = res._raw[2]
+    raw.hi["x"][5] = raw.hi["x"][5] - 0.3 * (raw.hi["x"][5] - raw.lo["x"][5])
+    forged = tube.validate_tube(res, samples=50)
+    assert not forged.verified and "too narrow" in forged.reason

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from ...errors import ModelError
 from .network import certify_network_tubes, unavailable_network_tube
+from .nonlinear_validate import better_tube
 from .whole import certify_whole_network_tube
 
 __all__ = ["best_network_tube"]
@@ -19,7 +20,8 @@ def _local(network, horizon, domain, input_bounds):
         if res.verified:
             return res
     try:
-        return certify_network_tubes(network, horizon, domain, input_bounds, truncation="box")
+        return better_tube(certify_network_tubes(network, horizon, domain, input_bounds, truncation="box"),
+                           network, horizon, domain, input_bounds)  # the nonlinear tube where it applies
     except ModelError as exc:
         return unavailable_network_tube(horizon, domain, f"skipped, the tube kind does not apply to this "
                                                          f"model: {exc}")

@@ -232,7 +232,7 @@ def certify_network_tubes(network, horizon: int, domain: str = "strict", input_b
         raise ModelError(f"max_iterations must be a positive integer, got {max_iterations!r}")
     if radii not in ("common", "split", "components"):
         raise ModelError(f"radii must be 'common', 'split' or 'components', got {radii!r}")
-    if truncation in ("functional", "levels") and radii != "common":
+    if truncation in ("functional", "levels", "nonlinear") and radii != "common":
         raise ModelError("the functional truncation has one radius c; use radii='common'")
     start = time.perf_counter()
     prob = _NetworkProblem(network, T, domain, bool(input_bounds), method, max_cells, truncation, max_iterations)
@@ -295,7 +295,7 @@ def certify_network_tubes(network, horizon: int, domain: str = "strict", input_b
     elif truncation == "functional":
         c, _ = bisect_largest_passing(lambda c: attempt(as_dict(c))[0])
         rad = as_dict(0.0 if c is None else c)
-    elif truncation == "levels":
+    elif truncation in ("levels", "nonlinear"):
         rad = as_dict(_best_feed_level(attempt, as_dict, groups))
     else:
         best, _ = search_radii(lambda r: attempt(r)[0], prob.components, T, radii, grid)

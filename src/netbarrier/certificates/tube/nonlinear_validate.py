@@ -35,7 +35,7 @@ from .results import TubeResult
 from .search import bisect_largest_passing
 from .validate import _escapes, _random_runs, _simulate
 
-__all__ = ["validate_nonlinear_tube", "best_cap"]
+__all__ = ["validate_nonlinear_tube", "best_cap", "better_tube"]
 
 _GRID = 2 ** 400
 
@@ -313,3 +313,27 @@ def best_cap(attempt, top=12.0):
             if res.passed and res._tail < best[0]:
                 best = (res._tail, float(c))
     return best[1], history
+
+
+def better_tube(box, network, horizon, domain, input_bounds):
+    """The smaller verified of the network's box tube ``box`` and its nonlinear tube (same ``network``,
+    ``horizon``, ``domain``, ``input_bounds``; :func:`~netbarrier.certificates.tube.certify_network_tubes` with
+    ``truncation="nonlinear"``).  Where the nonlinear tube does not apply (a noise that is not additive) or does
+    not verify (a remainder that blows up), ``box`` is returned with its one-line reason appended.
+
+    .. math::  \\delta = \\min(\\delta_{\\mathrm{box}}, \\delta_{\\mathrm{nonlinear}})
+    """
+    from dataclasses import replace
+
+    from ...errors import ModelError
+    from .network import certify_network_tubes
+
+    try:
+        nl = certify_network_tubes(network, horizon, domain, input_bounds, truncation="nonlinear")
+    except ModelError as exc:
+        return replace(box, reason=f"{box.reason}; nonlinear tube: {exc}") if not box.verified else box
+    if nl.verified and (not box.verified or nl.delta < box.delta):
+        return nl
+    if not box.verified:
+        return replace(box, reason=f"{box.reason}; nonlinear tube: {nl.reason}")
+    return box
