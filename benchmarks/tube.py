@@ -290,6 +290,9 @@ def main(legacy=None):
                                                               and bound < truth[0])})
             print(f"{label:44s} {method:40s} {status:10s} bound {bound!s:24.24s} MC {truth[0] if truth else '-'!s:10.10s} "
                   f"ratio {ratio!s:8.6s} {secs:7.2f}s", flush=True)
+    from tube_nonlinear import nonlinear_rows  # issue 21 item 6: the nonlinear tube's cases
+
+    rows += nonlinear_rows()
     start = time.perf_counter()
     big = tube.certify_whole_network_tube(acc_network(10_000), T)
     big_s = time.perf_counter() - start
