@@ -72,6 +72,7 @@ from .truncation import (MAX_RADIUS, NoiseComponent, functional_tail_bound, gaus
 from .validate import validate_tube
 from .whole import WholeTubeResult, certify_whole_network_tube
 from .best import best_network_tube
+from . import nonlinear_validate  # noqa: F401  (registers the nonlinear tube's validator)
 
 __all__ = [
     "MAX_CELLS", "MAX_RADIUS", "TubeResult", "NetworkTubeResult", "ClosedLoop", "NoiseComponent",

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from ...errors import ModelError
 from .network import certify_network_tubes, unavailable_network_tube
-from .nonlinear_validate import better_tube
+from .nonlinear_search import better_tube
 from .whole import certify_whole_network_tube
 
 __all__ = ["best_network_tube"]

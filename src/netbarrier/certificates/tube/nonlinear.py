@@ -48,7 +48,7 @@ from .results import TubeBounds, TubeSetup
 from .truncation import gaussian_tail
 
 __all__ = ["NonlinearLoop", "NonlinearRecord", "nonlinear_loop", "nonlinear_tube", "enclose_over_box",
-           "centred", "nonlinear_tail", "pieces_for"]
+           "centred", "nonlinear_tail", "pieces_for", "best_cap"]
 
 _TAIL_PAD = 1.0 + 1e-12
 
@@ -489,3 +489,41 @@ def _pad(arr, T, fill):
     pad = np.full((T + 1 - arr.shape[0], arr.shape[1]), fill)
     return np.concatenate([arr, pad])
 
+
+def best_cap(attempt, top=12.0):
+    """The level cap ``c`` minimising the tail of the passing tubes ``attempt(c)`` (a TubeResult): the largest
+    passing cap by bisection, then a grid below it (step 1), refined around the best (steps of 1/4).
+
+    ``top`` is the largest cap tried.  Any passing cap is sound; returns ``(cap or None, history)``.
+
+    .. math::  c^* = \\arg\\min_{c} \\sum_k m_k \\operatorname{erfc}(t_k(c)/\\sqrt 2)
+    """
+    history = []
+
+    def passes(c):
+        res = attempt(c)
+        history.append((float(c), res.passed))
+        return res
+
+    if not passes(0.0).passed:
+        return None, history
+    lo, hi = 0.0, top
+    if passes(top).passed:
+        lo = hi = top
+    while hi - lo > 1e-2:
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if passes(mid).passed else (lo, mid)
+    largest = lo
+    if largest == 0.0:
+        return 0.0, history
+    best = None
+    for c in sorted({largest} | set(np.arange(1.0, largest, 1.0).tolist())):
+        res = passes(c)
+        if res.passed and (best is None or res._tail < best[0]):
+            best = (res._tail, float(c))
+    for c in best[1] + np.array([-0.5, -0.25, 0.25, 0.5]):
+        if 0 < c <= largest:
+            res = passes(float(c))
+            if res.passed and res._tail < best[0]:
+                best = (res._tail, float(c))
+    return best[1], history

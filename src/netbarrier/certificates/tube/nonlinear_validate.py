@@ -32,10 +32,9 @@ from ...validate.verify import CertificateStatus
 from .compute import tube_result
 from .nonlinear import NonlinearLoop, _subdivide, nonlinear_loop, nonlinear_tail, pieces_for
 from .results import TubeResult
-from .search import bisect_largest_passing
-from .validate import _escapes, _random_runs, _simulate
+from .validate import VALIDATORS, _escapes, _random_runs, _simulate
 
-__all__ = ["validate_nonlinear_tube", "best_cap", "better_tube"]
+__all__ = ["validate_nonlinear_tube"]
 
 _GRID = 2 ** 400
 
@@ -284,56 +283,4 @@ def validate_nonlinear_tube(result: TubeResult, samples: int = 400, rng=0) -> Tu
                        result.failure_step, result.failure, status, reason, validation, timings)
 
 
-def best_cap(attempt, top=12.0):
-    """The level cap ``c`` minimising the tail of the passing tubes ``attempt(c)`` (a TubeResult): the largest
-    passing cap by bisection, then a grid below it (step 1), refined around the best (steps of 1/4).
-
-    ``top`` is the largest cap tried.  Any passing cap is sound; returns ``(cap or None, history)``.
-
-    .. math::  c^* = \\arg\\min_{c} \\sum_k m_k \\operatorname{erfc}(t_k(c)/\\sqrt 2)
-    """
-    history = []
-
-    def passes(c):
-        res = attempt(c)
-        history.append((float(c), res.passed))
-        return res
-
-    largest, _ = bisect_largest_passing(lambda c: passes(c).passed, tol=1e-2, top=top)
-    if largest is None:
-        return None, history
-    best = None
-    for c in sorted({largest} | set(np.arange(1.0, largest, 1.0).tolist())):
-        res = passes(c)
-        if res.passed and (best is None or res._tail < best[0]):
-            best = (res._tail, float(c))
-    for c in best[1] + np.array([-0.5, -0.25, 0.25, 0.5]):
-        if 0 < c <= largest:
-            res = passes(float(c))
-            if res.passed and res._tail < best[0]:
-                best = (res._tail, float(c))
-    return best[1], history
-
-
-def better_tube(box, network, horizon, domain, input_bounds):
-    """The smaller verified of the network's box tube ``box`` and its nonlinear tube (same ``network``,
-    ``horizon``, ``domain``, ``input_bounds``; :func:`~netbarrier.certificates.tube.certify_network_tubes` with
-    ``truncation="nonlinear"``).  Where the nonlinear tube does not apply (a noise that is not additive) or does
-    not verify (a remainder that blows up), ``box`` is returned with its one-line reason appended.
-
-    .. math::  \\delta = \\min(\\delta_{\\mathrm{box}}, \\delta_{\\mathrm{nonlinear}})
-    """
-    from dataclasses import replace
-
-    from ...errors import ModelError
-    from .network import certify_network_tubes
-
-    try:
-        nl = certify_network_tubes(network, horizon, domain, input_bounds, truncation="nonlinear")
-    except ModelError as exc:
-        return replace(box, reason=f"{box.reason}; nonlinear tube: {exc}") if not box.verified else box
-    if nl.verified and (not box.verified or nl.delta < box.delta):
-        return nl
-    if not box.verified:
-        return replace(box, reason=f"{box.reason}; nonlinear tube: {nl.reason}")
-    return box
+VALIDATORS["nonlinear"] = validate_nonlinear_tube

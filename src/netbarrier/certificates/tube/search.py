@@ -161,7 +161,7 @@ def certify_tube(sub: Subsystem, est: Estimator, ctrl: Controller | None, horizo
         if not any(c.gaussian for c in cl.components):
             radius = 0.0
         elif truncation == "nonlinear":  # the cap of the per-step levels with the smallest tail
-            from .nonlinear_validate import best_cap
+            from .nonlinear import best_cap
 
             best, history = best_cap(run)
             radius = 0.0 if best is None else best

@@ -28,6 +28,9 @@ from .truncation import NoiseComponent, noise_substitutions
 __all__ = ["validate_tube"]
 
 
+VALIDATORS: dict = {}
+"""Validators of other tube kinds by truncation name, registered by their modules (:mod:`.nonlinear_validate`)."""
+
 _SAMPLE_TOL = 1e-9       # relative tolerance of the sampling check (float simulation vs rigorous bounds)
 
 
@@ -235,10 +238,8 @@ def validate_tube(result: TubeResult, samples: int = 400, rng=0, validate_cells:
     cl, setup, raw = result._raw
     if not result.passed:
         return result
-    if setup.truncation == "nonlinear":  # issue 21 item 6: its own exact recomputation and sampling
-        from .nonlinear_validate import validate_nonlinear_tube
-
-        return validate_nonlinear_tube(result, samples, rng)
+    if setup.truncation in VALIDATORS:  # the nonlinear tube (issue 21 item 6): its own recomputation and sampling
+        return VALIDATORS[setup.truncation](result, samples, rng)
     T = result.horizon
     start = time.perf_counter()
     rng = np.random.default_rng(rng)
