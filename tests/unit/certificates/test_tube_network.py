@@ -169,14 +169,17 @@ def test_strongly_coupled_chain_where_the_local_fixed_point_fails_gets_a_network
 
 
 def test_a_cubic_loop_is_refused_by_the_network_tube_and_boxed_by_the_local_one():
+    from netbarrier.certificates.tube import certify_network_tubes
+
     text = scalar_exact_text(0.5, 0.1, 1.0, 5, 0.2, 1e-3, '["tube"]').replace('"0.5*x + 0.1*n"', '"0.5*x + 0.1*x^3 + 0.1*n"')
     net = loads_model(text).network("A")
     with pytest.raises(Exception, match="not affine"):
         certify_whole_network_tube(net, 5)
     from netbarrier.certificates.tube import best_network_tube
 
-    auto = best_network_tube(net, 5)  # the network tube steps aside; SPEC 2.4's boxes (interval tube) remain
-    assert auto.verified and auto.truncation == "box"
+    auto = best_network_tube(net, 5)  # the network tube steps aside; the nonlinear tube (issue 21 item 6) beats boxes
+    box = certify_network_tubes(net, 5, truncation="box")
+    assert auto.verified and auto.truncation == "nonlinear" and box.verified and auto.delta <= box.delta
 
 
 def test_approach_b_counts_fewer_events_and_huge_heterogeneous_networks_step_aside():
