@@ -88,3 +88,11 @@ def test_the_cli_runs_a_moment_table_model_to_its_json_line(tmp_path, capsys):
     assert code == 0 and data["monte_carlo"] == {}
     assert any(w.startswith("Monte Carlo skipped: ") for w in data["guarantees"][0]["warnings"])
     assert "Monte Carlo skipped" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_a_tube_named_alone_for_a_moment_table_model_is_refused_naming_the_key(tmp_path, capsys):
+    path = tmp_path / "moments_tube.toml"
+    path.write_text(MOMENTS.replace('kinds = ["barrier", "tube"]', 'kinds = ["tube"]'))
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--no-cache", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'certificate.kinds = ["tube"]' in err[0] and "no tail formula" in err[0]

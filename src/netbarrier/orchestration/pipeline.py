@@ -19,6 +19,7 @@ from ..models.model import Model
 from ..certificates.barrier import LocalBarrierResult
 from .jobs import LocalOutcome, LocalProblem, ResultCache, RunStats, solve_local_problems
 from ..math.sets import Box
+from ..errors import ModelError
 
 
 @dataclass(frozen=True, eq=False)
@@ -235,6 +236,10 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     if CertificateKind.TUBE in requested:  # the cheapest kind first (SPEC 2.6): it may make the others moot
         tube = _automatic_skip(model, CertificateKind.TUBE, len(model.distinct_subsystems()))
         tube = network_tube(network, model.horizon, opts, approach) if tube is None else tube
+        if tube.status == CertificateStatus.UNAVAILABLE and tuple(requested) == (CertificateKind.TUBE,) \
+                and not model.certificate.automatic_kinds:  # named alone: nothing else would certify
+            raise ModelError(f"certificate.kinds = [\"tube\"]: {tube.reason.replace('skipped, ', '', 1)}; name "
+                             f"another kind (barrier, time-varying, grid) or leave certificate.kinds out")
     skipped = _skip_reason(opts, tube, start)
     with_grid = CertificateKind.GRID in requested and approach == Approach.A and skipped is None
     kinds = [] if skipped else [k for k in requested if k in BARRIER_KINDS]
@@ -319,8 +324,6 @@ def grid_outcomes(problems, opts: CertificationOptions, automatic: bool, start: 
     :class:`~netbarrier.errors.ModelError` naming ``certificate.kinds`` (exit 2).
     """
     from ..certificates.grid import certify_grid
-    from ..errors import ModelError
-
     from ..certificates.grid import grid_unavailable
 
     out = []

@@ -195,3 +195,18 @@ def test_local_search_finds_an_interior_worst_estimate():
     truth = exact(point.x0[0], point.xh0[0])
     assert w.lower_bound <= truth <= exact(1.0, 0.0)
     assert w.lower_bound >= exact(1.0, 0.0) - 0.03
+
+
+@pytest.mark.slow
+def test_approach_b_witness_searches_approach_b_event():
+    # issue 21 item 5: approach B's event (unsafe, or an estimate leaves X; the true state's exits are not
+    # counted) gets its own witness; it is contained in approach A's event, run for run
+    text = (EXAMPLES / "acc_platoon.toml").read_text().replace("count = 1000", "count = 3")
+    net = loads_model(text, "acc_platoon.toml").network("B")
+    w = find_witness(net, 10, Event.UNSAFE_OR_ESTIMATE_EXIT, runs=500, search_runs=100, budget=20, rng=2)
+    assert w.event is Event.UNSAFE_OR_ESTIMATE_EXIT and "P(unsafe_or_estimate_exit) >= " in w.describe()
+    assert _in_pairs(net.instances[0].subsystem.initial_pairs, w.points[0].x0, w.points[0].xh0)
+    again = simulate(net, 500, 10, rng=5, start=w.start())
+    b_count = again.events["unsafe_or_estimate_exit"].count
+    assert b_count <= again.events["unsafe_or_exit"].count
+    assert w.lower_bound > 0.5 and abs(again.events["unsafe_or_estimate_exit"].frequency - w.frequency) < 0.1
