@@ -178,8 +178,8 @@ class _NetworkProblem:
 def _best_feed_level(attempt, as_dict, groups):
     """The common level ``c_W`` of the fed rows minimising the network's tail sum: below the largest that
     passes, larger ``c_W`` lowers the fed rows' tails but widens the neighbours' ``W'`` (and so raises
-    every other row's tail); a grid of candidates up to the largest passing one (step 1/4 up to 10), refined
-    around the best (step 1/16), the smallest total wins (any passing ``c_W`` is sound)."""
+    every other row's tail); candidates up to the largest passing one, step 1 (from 1/2 up to 10), then
+    step 1/4 and 1/16 around the best so far (any passing ``c_W`` is sound; the smallest total wins)."""
     top, _ = bisect_largest_passing(lambda c: attempt(as_dict(c))[0], tol=1e-2)
     if top is None:
         return 0.0
@@ -193,10 +193,13 @@ def _best_feed_level(attempt, as_dict, groups):
             if best is None or total < best[0]:
                 best = (total, float(c))
 
-    for c in sorted({top} | set(np.arange(0.5, min(top, 10.0), 0.25).tolist())):
-        consider(c)
-    if best is not None:
-        for c in best[1] + np.arange(-3, 4) / 16:
+    for c in sorted({top, 0.5} | set(np.arange(1.0, min(top, 10.0), 1.0).tolist())):
+        if c <= top:
+            consider(c)
+    for step in (0.25, 1 / 16):
+        if best is None:
+            break
+        for c in best[1] + step * np.array([-3, -2, -1, 1, 2, 3]):
             if 0 < c <= top:
                 consider(c)
     return top if best is None else best[1]
