@@ -178,7 +178,8 @@ def _run(args) -> int:
 
 def _run_model(model, args, progress) -> int:
     """:func:`_run` on the loaded ``model``, reporting to ``progress`` (None when quiet)."""
-    from ..orchestration.runner import RunOptions, run
+    from ..orchestration.lanes import Lanes
+    from ..orchestration.runner import RunOptions, approaches_side_by_side, run
     from .outputs import write_outputs
     from .report import guarantee_text, what_to_try, why_trivial
 
@@ -189,15 +190,18 @@ def _run_model(model, args, progress) -> int:
     options = RunOptions(approaches=tuple(args.approach) if args.approach else None, domain=args.domain,
                          runs=args.runs, seed=args.seed, jobs=args.jobs, cluster=args.cluster, cache=_cache(args),
                          synthesize=args.synthesize, refine_budget=args.refine_budget, controller=given)
-    total = len(options.approaches or model.certificate.approaches) * len(model.distinct_subsystems())
+    approaches = options.approaches or model.certificate.approaches
+    total = len(approaches) * len(model.distinct_subsystems())
     bar = progress.bar(total, "local problems") if progress else None
-    result = run(model, options, progress, bar)
-    if bar is not None and bar is not progress:
-        bar.close()  # a terminal's tqdm bar (off a terminal the reporter counts, and closes last)
-    if result.failure is not None:
-        print(f"netbarrier: {result.failure}", file=sys.stderr)
-        return 1
-    written = write_outputs(result, args.out) if args.out else None
+    side = approaches_side_by_side(model, approaches, options.jobs, options.cluster)
+    with Lanes(len(approaches) if side else 1) as lanes:  # kept for the figures
+        result = run(model, options, progress, bar, lanes)
+        if bar is not None and bar is not progress:
+            bar.close()  # a terminal's tqdm bar (off a terminal the reporter counts, and closes last)
+        if result.failure is not None:
+            print(f"netbarrier: {result.failure}", file=sys.stderr)
+            return 1
+        written = write_outputs(result, args.out, lanes) if args.out else None
     if written is not None:
         result = written.result  # with its figures (and the errors of those that failed)
     if progress and written:

@@ -599,19 +599,24 @@ def report_figures(result, out) -> tuple[dict, list]:
     return figures, errors
 
 
-def run_figures(result, out) -> tuple[dict, list]:
+def run_figures(result, out, lanes=None) -> tuple[dict, list]:
     """Every figure of a run in ``out``: the summary figures (:func:`report_figures`) first, then
     each controller's recorded runs (:func:`trajectory_figures`); ``({title: path}, errors)``.
 
     ``result`` is the run's :class:`~netbarrier.orchestration.result.RunResult`; the runs come from
-    its runtime ``simulations`` and ``networks`` (none after ``from_json``).
+    its runtime ``simulations`` and ``networks`` (none after ``from_json``).  ``lanes`` (a
+    :class:`~netbarrier.orchestration.lanes.Lanes`, default None: here) draws the controllers' runs side by side.
     """
+    from ..orchestration.lanes import Call, Lanes
+
     out = Path(out)
     trajectories, errors = {}, []
+    calls = []
     for approach, simulation in result.simulations.items():
         network = result.networks[approach]
         inst = network.instances[network.index(simulation.recorded)]
-        drawn, failed = trajectory_figures(simulation, inst.subsystem, out, approach)
+        calls.append(Call(trajectory_figures, (simulation, inst.subsystem, out, approach)))
+    for drawn, failed in (lanes or Lanes(1)).map(calls):
         trajectories.update(drawn)
         errors += failed
     figures, failed = report_figures(result, out)

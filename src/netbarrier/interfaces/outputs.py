@@ -45,15 +45,16 @@ class Outputs:
     summary: Path
 
 
-def draw_figures(result: RunResult, out) -> RunResult:
+def draw_figures(result: RunResult, out, lanes=None) -> RunResult:
     """``result`` with the figures of the run drawn in the directory ``out`` (created if needed):
     its ``figures`` (``{title: PNG path}``) and ``figure_errors`` (a figure that fails is left out
-    and listed; a figure never costs the run its certificates)."""
+    and listed; a figure never costs the run its certificates).  ``lanes`` (the run's
+    :class:`~netbarrier.orchestration.lanes.Lanes`, default None: here) draws the approaches side by side."""
     from .figures import run_figures
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    figures, errors = run_figures(result, out)
+    figures, errors = run_figures(result, out, lanes)
     return result.with_figures(figures, errors)
 
 
@@ -70,7 +71,8 @@ def write_reports(result: RunResult, out) -> Outputs:
     return Outputs(result, out / "report.html", out / "report.md", out / "summary.json")
 
 
-def write_outputs(result: RunResult, out) -> Outputs:
-    """The figures (:func:`draw_figures`), then ``report.md``, ``report.html`` and ``summary.json``
-    (:func:`write_reports`) of ``result`` in the directory ``out`` (created if needed)."""
-    return write_reports(draw_figures(result, out), out)
+def write_outputs(result: RunResult, out, lanes=None) -> Outputs:
+    """The figures (:func:`draw_figures`, side by side on ``lanes`` when given), then ``report.md``,
+    ``report.html`` and ``summary.json`` (:func:`write_reports`) of ``result`` in the directory ``out``
+    (created if needed)."""
+    return write_reports(draw_figures(result, out, lanes), out)

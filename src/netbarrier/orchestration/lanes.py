@@ -44,13 +44,15 @@ class Lanes:
 
     def map(self, calls) -> list:
         """The value of every :class:`Call` of ``calls``, in order: each ``width``-th call (from the first)
-        runs in this process with its ``local`` arguments, the others in the workers, side by side."""
+        runs in this process with its ``local`` arguments, the others in the workers, side by side (this
+        process runs its calls first, then collects the workers')."""
         calls = list(calls)
         futures = {k: self.pool.submit(c.function, *c.args, **c.kwargs)
                    for k, c in enumerate(calls) if not self.is_local(k)}
-        out = []
-        for k, c in enumerate(calls):
-            out.append(self._collect(futures[k], c) if k in futures else c.function(*c.args, **{**c.kwargs, **c.local}))
+        out = [c.function(*c.args, **{**c.kwargs, **c.local}) if k not in futures else None
+               for k, c in enumerate(calls)]
+        for k, future in futures.items():
+            out[k] = self._collect(future, calls[k])
         return out
 
     def _collect(self, future, call):

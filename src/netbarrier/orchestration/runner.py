@@ -151,12 +151,14 @@ def approaches_side_by_side(model, approaches, jobs: int, cluster=None) -> bool:
     return cluster is None and jobs >= 2 and len(approaches) >= 2 and len(model.distinct_subsystems()) < jobs
 
 
-def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> RunResult:
+def run(model, options: RunOptions = RunOptions(), progress=None, bar=None, lanes=None) -> RunResult:
     """The whole job on ``model`` (see module doc); ``progress(phase, message)`` is called per phase.
 
     ``options`` are the :class:`RunOptions` (default: the model's own settings) and ``bar`` a
     tqdm-like object updated once per solved local problem (or None).  The result carries no
-    figures: :func:`netbarrier.interfaces.outputs.write_outputs` draws them and writes the reports."""
+    figures: :func:`netbarrier.interfaces.outputs.write_outputs` draws them and writes the reports.
+    ``lanes`` (:class:`~netbarrier.orchestration.lanes.Lanes`, default None: opened and closed here when
+    :func:`approaches_side_by_side`) lets a caller keep the side-by-side workers for its own later work."""
     from ..certificates.input_bounds import check_input_bounds
     from ..analysis.published import check_published, is_paper_case_study
     from ..analysis.simulate import sampling_obstacle, simulate
@@ -181,8 +183,11 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
     t = time.perf_counter()
     approaches = tuple(options.approaches or model.certificate.approaches)
     built = {}  # {controller name: Network}, each built once, filled by certify
-    side = approaches_side_by_side(model, approaches, options.jobs, options.cluster)
-    with Lanes(len(approaches) if side else 1) as lanes:
+    own = lanes is None
+    if own:
+        lanes = Lanes(len(approaches) if approaches_side_by_side(model, approaches, options.jobs, options.cluster)
+                      else 1)
+    try:
         reports = certify(model, approaches, domain, controller, options.jobs, options.cluster, options.cache,
                           progress, bar, built, lanes)
         networks = {rep.approach: built[rep.controller] for rep in reports}
@@ -227,6 +232,9 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None) -> R
             if witnesses:  # none when no approach could be simulated
                 say("witnesses", "; ".join(f"[{a}] {w.describe()}" for a, w in witnesses.items())
                     + f" ({timings['witness_s']:.1f} s)")
+    finally:
+        if own:
+            lanes.close()
     timings["total_s"] = time.perf_counter() - started
     any_network = next(iter(built.values()), None)  # the paper's case study does not depend on the controller
     published = check_published() if is_paper_case_study(model.network() if any_network is None
