@@ -15,9 +15,13 @@ convex          LQR on the linearised estimate dynamics ``xh+ = A xh + B u`` (th
                 per unit of ``w``; every candidate scored by the validated bound
 SOS route      the LMI design of SPEC 6.2 (:func:`~netbarrier.analysis.synthesis.design_controller`,
                 its assumed-mode fallback included), judged by the same tube
-local           Nelder-Mead (scipy) on the law's coefficients from the best candidate so far,
-                each evaluation one :func:`score_network` (the ``W'`` fixed point searched and
-                validated again)
+estimator       optional (``estimator=True``, ``synthesize --estimator``): the best law so far judged
+                with each steady-state Kalman gain of :mod:`~netbarrier.analysis.observer` (process
+                covariance weighted), every gain first certified by the exact Lyapunov check of
+                its error dynamics ``A - K C`` (a gain that fails is rejected with the reason)
+local           Nelder-Mead (scipy) on the law's coefficients (and, with the estimator, the gain's
+                entries) from the best candidate so far, each evaluation one :func:`score_network`
+                (the ``W'`` fixed point searched and validated again)
 ==============  =============================================================================
 
 One law per type: the types are designed in turn, each judged on the whole network with the
@@ -41,12 +45,12 @@ import numpy as np
 
 from ..enums import DomainMode
 from ..errors import ModelError
-from ..models.systems import hat
+from ..models.systems import hat, luenberger
 from .synthesis import affine_controller, linear_model
 
 __all__ = ["TubeScore", "Candidate", "TypeDesign", "NetworkDesign", "lqr_gain", "feedforward_gain",
            "convex_candidates", "score_network", "design_network", "design_obstacle", "law_coefficients",
-           "representatives", "DESIGNED", "FAILED_SCORE", "INPUT_WEIGHTS", "MAX_SEARCH_KEYS"]
+           "representatives", "estimators_with_gain", "DESIGNED", "FAILED_SCORE", "INPUT_WEIGHTS", "MAX_SEARCH_KEYS"]
 
 DESIGNED = "designed"
 # the LQR input weights the convex stage tries (relative to the margins)
@@ -88,17 +92,27 @@ class TubeScore:
 class Candidate:
     """One law of one type: the stage that proposed it, its coefficients and its score.
 
-    ``coefficients`` has one row per input: the estimates ``xh``, then ``wh``, then the constant."""
+    ``coefficients`` has one row per input: the estimates ``xh``, then ``wh``, then the constant.
+    ``estimator_gain`` is the Luenberger gain ``K`` the law was judged with (None: the model's, the
+    design without ``estimator``) and ``contraction`` its
+    :class:`~netbarrier.analysis.observer.ErrorContraction` (None without ``estimator``)."""
 
     stage: str
     coefficients: np.ndarray
     score: TubeScore
+    estimator_gain: np.ndarray | None = None
+    contraction: object = None
 
     def to_dict(self) -> dict:
-        """JSON-ready: stage, coefficients, verified, bound, c and reason."""
+        """JSON-ready: stage, coefficients, verified, bound, c and reason (and the estimator gain with its
+        contraction certificate, when the estimator was designed too)."""
         s = self.score
-        return {"stage": self.stage, "coefficients": self.coefficients.tolist(), "verified": s.verified,
-                "bound": s.bound, "radius": s.radius, "log_bound": s.log_bound, "reason": s.reason}
+        out = {"stage": self.stage, "coefficients": self.coefficients.tolist(), "verified": s.verified,
+               "bound": s.bound, "radius": s.radius, "log_bound": s.log_bound, "reason": s.reason}
+        if self.estimator_gain is not None:
+            out["estimator_gain"] = np.asarray(self.estimator_gain).tolist()
+            out["contraction"] = None if self.contraction is None else self.contraction.to_dict()
+        return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,11 +128,15 @@ class TypeDesign:
     best: Candidate
     evaluations: int
     seconds: float
+    model_gain: np.ndarray | None = None  # the model's estimator gain, when the estimator was designed too
 
     def to_dict(self) -> dict:
         """JSON-ready: type, coefficient names, each stage's best, the chosen one, evaluations, seconds."""
-        return {"type": self.type_name, "names": list(self.names), "candidates": [c.to_dict() for c in self.candidates],
-                "best": self.best.to_dict(), "evaluations": self.evaluations, "seconds": self.seconds}
+        out = {"type": self.type_name, "names": list(self.names), "candidates": [c.to_dict() for c in self.candidates],
+               "best": self.best.to_dict(), "evaluations": self.evaluations, "seconds": self.seconds}
+        if self.model_gain is not None:
+            out["model_estimator_gain"] = self.model_gain.tolist()
+        return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,12 +144,17 @@ class NetworkDesign:
     """The designed laws of a network, per type, and the final network tube with all of them in place.
 
     ``designs`` holds one :class:`TypeDesign` per type; ``final`` is the validated score of the network with every type's chosen law (the network
-    conditions re-checked once all types changed); ``published`` the score of the model's law."""
+    conditions re-checked once all types changed); ``published`` the score of the model's law.
+    ``estimators`` is empty unless the estimator gains were designed too: then it holds the chosen
+    Luenberger estimator of every distinct subsystem, and ``contractions`` the exact error-contraction
+    certificate of each one (:func:`~netbarrier.analysis.observer.observer_contraction`)."""
 
     designs: tuple
     final: TubeScore
     published: TubeScore | None
     controllers: dict = field(repr=False, default_factory=dict)  # {(type, params): Controller}
+    estimators: dict = field(repr=False, default_factory=dict)  # {(type, params): Estimator}, designed only
+    contractions: dict = field(repr=False, default_factory=dict)  # {(type, params): ErrorContraction}
 
     @property
     def verified(self) -> bool:
@@ -143,8 +166,13 @@ class NetworkDesign:
         def score(s):
             return None if s is None else {"verified": s.verified, "bound": s.bound, "radius": s.radius,
                                            "reason": s.reason}
-        return {"designs": [d.to_dict() for d in self.designs], "final": score(self.final),
-                "published": score(self.published)}
+        out = {"designs": [d.to_dict() for d in self.designs], "final": score(self.final),
+               "published": score(self.published)}
+        if self.estimators:
+            out["estimators"] = {f"{t}{dict(p) if p else ''}": {"gain": np.asarray(e.gain).tolist(),
+                                                                  "contraction": self.contractions[(t, p)].to_dict()}
+                                 for (t, p), e in self.estimators.items()}
+        return out
 
 
 # ------------------------------------------------------------------ convex stage
@@ -281,11 +309,13 @@ def law_coefficients(sub, ctrl) -> np.ndarray | None:
 
 
 class _Judge:
-    """Scores a law of one type by the validated tube of the whole network with it in place."""
+    """Scores a law of one type (and, when given, an estimator gain of that type) by the validated tube of
+    the whole network with it in place; ``estimators`` holds the other types' current estimators."""
 
-    def __init__(self, model, type_name, keys, current, domain, samples):
+    def __init__(self, model, type_name, keys, current, domain, samples, estimators=None):
         self.model, self.type_name, self.keys, self.current = model, type_name, keys, dict(current)
         self.domain, self.samples, self.evaluations = domain, samples, 0
+        self.estimators = dict(estimators or {})
 
     def controllers(self, coefficients):
         out = dict(self.current)
@@ -294,13 +324,54 @@ class _Judge:
             out[key] = replace(affine_controller(sub, est, coefficients, DESIGNED), synthesized=True)
         return out
 
-    def __call__(self, stage, coefficients) -> Candidate:
+    def __call__(self, stage, coefficients, gain=None) -> Candidate:
         self.evaluations += 1
         coefficients = np.atleast_2d(np.asarray(coefficients, float))
-        if not np.all(np.isfinite(coefficients)):  # a search step can leave the reals: no law, no certificate
-            return Candidate(stage, coefficients, TubeScore(False, None, 2 * FAILED_SCORE, None, "non-finite gains"))
-        network = self.model.with_controllers(DESIGNED, self.controllers(coefficients)).network(DESIGNED)
-        return Candidate(stage, coefficients, score_network(network, self.model.horizon, self.domain, self.samples))
+        if gain is not None:
+            gain = np.atleast_2d(np.asarray(gain, float))
+        if not np.all(np.isfinite(coefficients)) or (gain is not None and not np.all(np.isfinite(gain))):
+            # a search step can leave the reals: no law, no certificate
+            return Candidate(stage, coefficients, TubeScore(False, None, 2 * FAILED_SCORE, None, "non-finite gains"),
+                             gain)
+        model, contraction = self.model, None
+        if gain is not None:
+            estimators, contraction = estimators_with_gain(model, self.keys, gain)
+            if not contraction.verified:  # rejected before any tube: the error dynamics are not certified stable
+                return Candidate(stage, coefficients, TubeScore(False, None, 2 * FAILED_SCORE, None,
+                                                                f"estimator gain rejected: {contraction.reason}"),
+                                 gain, contraction)
+            model = model.with_estimators({**self.estimators, **estimators})
+        elif self.estimators:
+            model = model.with_estimators(self.estimators)
+        network = model.with_controllers(DESIGNED, self.controllers(coefficients)).network(DESIGNED)
+        return Candidate(stage, coefficients, score_network(network, self.model.horizon, self.domain, self.samples),
+                         gain, contraction)
+
+
+def estimators_with_gain(model, keys, gain):
+    """``({key: Estimator}, contraction)``: the Luenberger estimator with the gain ``gain`` of every distinct
+    subsystem ``keys`` of ``model`` (measurement names kept), and the exact error-contraction certificate
+    (:func:`~netbarrier.analysis.observer.observer_contraction`) of the first key whose certificate fails,
+    else of the first key (an empty dict when one fails)."""
+    from .observer import observer_contraction
+
+    out, first = {}, None
+    for key in keys:
+        sub, est = model.subsystem(*key)
+        if est.exact or est.gain is None:
+            return {}, _refusal(f"type {key[0]!r} has no Luenberger estimator to take a gain")
+        contraction = observer_contraction(sub, gain)
+        if not contraction.verified:
+            return {}, contraction
+        first = first or contraction
+        out[key] = luenberger(sub, gain, est.measurements)
+    return out, first
+
+
+def _refusal(reason):
+    from .observer import ErrorContraction
+
+    return ErrorContraction(False, reason)
 
 
 def _better(a: Candidate, b: Candidate | None) -> bool:
@@ -308,31 +379,38 @@ def _better(a: Candidate, b: Candidate | None) -> bool:
 
 
 def _local_stage(judge, start: Candidate, budget: int, seconds: float) -> Candidate:
-    """Nelder-Mead from ``start`` over the coefficients, each evaluation the validated tube."""
+    """Nelder-Mead from ``start`` over the coefficients (and the estimator gain's entries when ``start`` has
+    one), each evaluation the validated tube."""
     from scipy.optimize import minimize
 
     shape = start.coefficients.shape
+    gain_shape = None if start.estimator_gain is None else start.estimator_gain.shape
+    split = int(np.prod(shape))
     best = [start]
     t0 = time.perf_counter()
 
     def f(x):
         if judge.evaluations and time.perf_counter() - t0 > seconds:
             return best[0].score.log_bound + 1.0
-        cand = judge("local", x.reshape(shape))
+        gain = None if gain_shape is None else x[split:].reshape(gain_shape)
+        cand = judge("local", x[:split].reshape(shape), gain)
         if _better(cand, best[0]):
             best[0] = cand
         return cand.score.log_bound
 
     x0 = start.coefficients.ravel()
+    if gain_shape is not None:
+        x0 = np.concatenate([x0, start.estimator_gain.ravel()])
     simplex = [x0] + [x0 + np.eye(len(x0))[k] * max(0.1 * abs(x0[k]), 0.01) for k in range(len(x0))]
     minimize(f, x0, method="Nelder-Mead", options={"maxfev": budget, "initial_simplex": np.array(simplex),
                                                    "xatol": 1e-4, "fatol": 1e-3})
     return best[0] if best[0] is not start else replace(start, stage="local")  # no step improved on the seed
 
 
-def _lmi_candidate(judge, model, sub, est, domain) -> Candidate | None:
+def _lmi_candidate(judge, model, sub, est, domain, gain=None) -> Candidate | None:
     """The SOS route's law (SPEC 6.2, the LMI design in ``domain`` mode, else in assumed mode: a design only)
-    judged by the tube in ``domain`` mode, or None when no LMI solution verifies."""
+    judged by the tube in ``domain`` mode (with the estimator gain ``gain``, None: the model's), or None
+    when no LMI solution verifies."""
     from ..options import CertificationOptions
     from .synthesis import design_controller
 
@@ -342,7 +420,8 @@ def _lmi_candidate(judge, model, sub, est, domain) -> Candidate | None:
         return None
     if not lmi.verified:
         return None
-    return judge("lmi", np.column_stack([lmi.gain, lmi.feedforward, lmi.equilibrium_input - lmi.gain @ lmi.equilibrium]))
+    return judge("lmi", np.column_stack([lmi.gain, lmi.feedforward, lmi.equilibrium_input - lmi.gain @ lmi.equilibrium]),
+                 gain)
 
 
 # a type with more distinct parameter sets than this is searched on representatives (the final check is whole)
@@ -382,7 +461,7 @@ def _search_model(model, by_type):
 
 def design_network(model, published: str | None = None, domain=DomainMode.STRICT, budget: int = 80,
                    seconds_per_type: float = 55.0, samples: int = 200, progress=None, lmi: bool = True,
-                   input_weights=INPUT_WEIGHTS) -> NetworkDesign:
+                   input_weights=INPUT_WEIGHTS, estimator: bool = False) -> NetworkDesign:
     """One affine law per subsystem type of ``model``, designed against the validated network tube.
 
     Parameters
@@ -406,17 +485,51 @@ def design_network(model, published: str | None = None, domain=DomainMode.STRICT
         Also judge the SOS route's law (the LMI design of SPEC 6.2; default True).
     input_weights : sequence of float
         The convex stage's LQR input weights (default :data:`INPUT_WEIGHTS`).
+    estimator : bool
+        Also choose each type's Luenberger gain (default False: the model's): the convex stage adds the
+        Kalman gains of :func:`~netbarrier.analysis.observer.observer_candidates`, the local stage moves
+        the gain's entries too, and every gain judged must first pass the exact error-contraction
+        certificate (a gain that fails is rejected with its reason).
 
     Returns
     -------
     NetworkDesign
         Per type the best validated candidate of each stage and the chosen law (the published law
-        when nothing beats it), and the final validated tube of the network with every chosen law.
+        when nothing beats it), and the final validated tube of the network with every chosen law
+        (and, with ``estimator``, every chosen estimator gain and its certificate).
     """
     say = progress or (lambda phase, message: None)
     by_type: dict = {}
     for key in model.distinct_keys():
         by_type.setdefault(key[0], []).append(key)
+    current, given = _starting_laws(model, by_type, published, domain, input_weights)
+    published_score = None  # as `run` prints it: the input conditions only when the model asks
+    if published is not None:
+        published_score = score_network(model.network(published), model.horizon, domain, samples,
+                                        input_bounds=model.certificate.input_bounds)
+    designs, gains = [], {}
+    search = _search_model(model, by_type)
+    for type_name, keys in by_type.items():
+        judge = _Judge(search, type_name, [k for k in keys if k in search.distinct_keys()],
+                       {k: v for k, v in current.items() if k in search.distinct_keys()}, domain, samples,
+                       _estimators_of(search, gains))
+        t = _design_type(judge, model, keys, given, domain, budget, seconds_per_type, lmi, input_weights, estimator,
+                         say)
+        designs.append(t)
+        for key in keys:
+            s, e = model.subsystem(*key)
+            current[key] = replace(affine_controller(s, e, t.best.coefficients, DESIGNED), synthesized=True)
+        if estimator:
+            gains[type_name] = t.best.estimator_gain
+    final_model, estimators, contractions, refusal = _with_designed_estimators(model, gains)
+    final = refusal or score_network(final_model.with_controllers(DESIGNED, current).network(DESIGNED), model.horizon,
+                                     domain, samples=400, rng=1)
+    return NetworkDesign(tuple(designs), final, published_score, current, estimators, contractions)
+
+
+def _starting_laws(model, by_type, published, domain, input_weights):
+    """``(current, given)``: every type's starting law (the published one, or a convex-stage law for the
+    types judged before they are designed) and the published laws."""
     current, given = {}, {}
     if published is not None:
         for key in model.distinct_keys():
@@ -429,48 +542,80 @@ def design_network(model, published: str | None = None, domain=DomainMode.STRICT
             for key in keys:
                 s, e = model.subsystem(*key)
                 current[key] = replace(affine_controller(s, e, seed_law, DESIGNED), synthesized=True)
-    published_score = None  # as `run` prints it: the input conditions only when the model asks
-    if published is not None:
-        published_score = score_network(model.network(published), model.horizon, domain, samples,
-                                        input_bounds=model.certificate.input_bounds)
-    designs = []
-    search = _search_model(model, by_type)
-    for type_name, keys in by_type.items():
-        start = time.perf_counter()
-        searched = [k for k in keys if k in search.distinct_keys()]
-        judge = _Judge(search, type_name, searched, {k: v for k, v in current.items() if k in search.distinct_keys()},
-                       domain, samples)
-        sub, est = model.subsystem(*keys[0])
-        stages = []
-        if published is not None:
-            coeffs = law_coefficients(sub, given[keys[0]])
-            if coeffs is not None:  # judged like every candidate: u in U certified
-                stages.append(judge("published", coeffs))
-        sos = _lmi_candidate(judge, model, sub, est, domain) if lmi else None
-        if sos is not None:
-            stages.append(sos)
-        convex = None
-        for coeffs in convex_candidates(sub, est, domain, input_weights):
-            cand = judge("convex", coeffs)
-            convex = cand if _better(cand, convex) else convex
-        stages.append(convex)
-        seed = min(stages, key=lambda c: c.score.log_bound)
-        say("design", f"{type_name}: convex stage {_text(convex.score)}; local stage from the {seed.stage} law")
-        local = _local_stage(judge, seed, budget, max(0.0, seconds_per_type - (time.perf_counter() - start)))
-        stages.append(local)
-        verified = [c for c in stages if c.score.verified]
-        best = min(verified or stages, key=lambda c: c.score.log_bound)
-        for key in keys:
-            s, e = model.subsystem(*key)
-            current[key] = replace(affine_controller(s, e, best.coefficients, DESIGNED), synthesized=True)
-        designs.append(TypeDesign(type_name, tuple([hat(s) for s in sub.states] + [hat(w) for w in sub.internal_inputs]
-                                                   + ["1"]), tuple(stages), best, judge.evaluations,
-                                  time.perf_counter() - start))
-        say("design", f"{type_name}: {best.stage} law {_text(best.score)} ({judge.evaluations} evaluations, "
-                      f"{designs[-1].seconds:.1f} s)")
-    final_model = model.with_controllers(DESIGNED, current)
-    final = score_network(final_model.network(DESIGNED), model.horizon, domain, samples=400, rng=1)
-    return NetworkDesign(tuple(designs), final, published_score, current)
+    return current, given
+
+
+def _estimators_of(model, gains):
+    """The designed estimators so far (``gains``: ``{type: K}``) of the distinct subsystems of ``model``."""
+    out = {}
+    for type_name, gain in gains.items():
+        keys = [k for k in model.distinct_keys() if k[0] == type_name]
+        out.update(estimators_with_gain(model, keys, gain)[0])
+    return out
+
+
+def _with_designed_estimators(model, gains):
+    """``(model, estimators, contractions, refusal)``: ``model`` with the designed gains (``{type: K}``) on
+    every distinct subsystem, each re-certified (every parameter set, not only the searched ones);
+    ``refusal`` is an unverified TubeScore naming the first subsystem whose certificate fails, else None."""
+    from .observer import observer_contraction
+
+    estimators, contractions = {}, {}
+    for key in model.distinct_keys():
+        if key[0] not in gains:
+            continue
+        sub, est = model.subsystem(*key)
+        contractions[key] = observer_contraction(sub, gains[key[0]])
+        if not contractions[key].verified:
+            reason = f"estimator gain of {key[0]!r} {dict(key[1])} rejected: {contractions[key].reason}"
+            return model, {}, {}, TubeScore(False, None, 2 * FAILED_SCORE, None, reason)
+        estimators[key] = luenberger(sub, gains[key[0]], est.measurements)
+    return (model.with_estimators(estimators) if estimators else model), estimators, contractions, None
+
+
+def _design_type(judge, model, keys, given, domain, budget, seconds, lmi, input_weights, estimator, say):
+    """The :class:`TypeDesign` of the type of ``keys`` (see :func:`design_network`)."""
+    start = time.perf_counter()
+    sub, est = model.subsystem(*keys[0])
+    own = np.asarray(est.gain, float) if estimator else None  # with `estimator`, every candidate names its gain
+    stages = []
+    if given:
+        coeffs = law_coefficients(sub, given[keys[0]])
+        if coeffs is not None:  # judged like every candidate: u in U certified
+            stages.append(judge("published", coeffs, own))
+    sos = _lmi_candidate(judge, model, sub, est, domain, own) if lmi else None
+    if sos is not None:
+        stages.append(sos)
+    convex = None
+    for coeffs in convex_candidates(sub, est, domain, input_weights):
+        cand = judge("convex", coeffs, own)
+        convex = cand if _better(cand, convex) else convex
+    stages.append(convex)
+    if estimator:
+        stages.append(_observer_stage(judge, sub, min(stages, key=lambda c: c.score.log_bound)))
+    seed = min(stages, key=lambda c: c.score.log_bound)
+    say("design", f"{judge.type_name}: convex stage {_text(convex.score)}; local stage from the {seed.stage} law")
+    stages.append(_local_stage(judge, seed, budget, max(0.0, seconds - (time.perf_counter() - start))))
+    verified = [c for c in stages if c.score.verified]
+    best = min(verified or stages, key=lambda c: c.score.log_bound)
+    names = tuple([hat(s) for s in sub.states] + [hat(w) for w in sub.internal_inputs] + ["1"])
+    design = TypeDesign(judge.type_name, names, tuple(stages), best, judge.evaluations, time.perf_counter() - start,
+                        own)
+    say("design", f"{judge.type_name}: {best.stage} law {_text(best.score)} ({judge.evaluations} evaluations, "
+                  f"{design.seconds:.1f} s)")
+    return design
+
+
+def _observer_stage(judge, sub, seed: Candidate) -> Candidate:
+    """The best of the Kalman gains (:func:`~netbarrier.analysis.observer.observer_candidates`) judged with
+    the law of ``seed``, the best candidate so far (``seed`` itself, restaged, when none beats it)."""
+    from .observer import observer_candidates
+
+    best = replace(seed, stage="kalman")
+    for gain in observer_candidates(sub):
+        cand = judge("kalman", seed.coefficients, gain)
+        best = cand if _better(cand, best) else best
+    return best
 
 
 def _text(score: TubeScore) -> str:

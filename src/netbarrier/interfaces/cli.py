@@ -158,8 +158,8 @@ def _with_saved_controller(model, args):
         return model, None
     if args.synthesize:
         raise ModelError("--controller and --synthesize exclude each other (the law is given)")
-    saved = read_controller_file(args.controller, model)
-    return model.with_controllers(saved.name, saved.controllers), saved.name
+    saved = read_controller_file(args.controller, model)  # a designed estimator gain re-certified on reading
+    return model.with_estimators(saved.estimators).with_controllers(saved.name, saved.controllers), saved.name
 
 
 def _run(args) -> int:
@@ -280,6 +280,11 @@ def _synthesize(args) -> int:
     _apply_memory_budget(args)
     model = _load(args)
     why = design_obstacle(model)
+    if args.estimator and (args.no_design or why is not None):
+        from ..errors import ModelError
+
+        raise ModelError(f"--estimator designs the estimator gain with the law: it needs the tube design "
+                         f"({'not --no-design' if args.no_design else why})")
     if args.no_design or why is not None:
         if why is not None and not args.no_design and not args.quiet:
             print(f"netbarrier: the tube design does not apply ({why}): local certificates only", file=sys.stderr)
@@ -298,13 +303,14 @@ def _design(model, args) -> int:
     progress = _reporter(args.quiet)
     try:
         report = design_controllers(model, args.domain, runs=args.runs, seed=args.seed, budget=args.budget,
-                                    seconds_per_type=args.seconds_per_type, progress=progress)
+                                    seconds_per_type=args.seconds_per_type, progress=progress,
+                                    estimator=args.estimator)
     finally:
         if progress is not None:
             progress.close()
     out = Path(args.out or ".")
     path = write_controller_file(out, report.model, report.design.controllers, report.designed.controller,
-                                 controller_header(report))
+                                 controller_header(report), report.design.estimators)
     (out / "controller_certificate.json").write_text(json.dumps(report.to_dict(), indent=1, default=str))
     figures, errors = design_figures(report, out)
     for error in errors:
@@ -393,6 +399,9 @@ def _verify_controller(args, saved_dir) -> int:
         print(f"{saved.path}: law {saved.name!r} {'verified' if law.verified else 'unverified'} (recomputed from "
               f"the model, nothing on disk believed): bound {bound_text(law)} on {law.event}"
               + ("" if claimed is None else f"; the saved certificate claimed {claimed:.3g}"))
+        for type_name, (gain, contraction) in (law.estimators or {}).items():
+            print(f"  estimator of type {type_name!r}: the saved gain K = {gain} (in place of the model's); "
+                  f"{contraction.reason}")
     return 0 if law.verified and law.bound < 1 else 1
 
 
@@ -517,7 +526,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help=f"Monte Carlo runs, 1..{MAX_RUNS} (default: the model's)")
     run.add_argument("--controller", metavar="DIR", default=None,
                      help="certify and simulate the law of this controller file (a directory holding controller.toml, "
-                          "or the file, as `synthesize` writes it) instead of the model's")
+                          "or the file, as `synthesize` writes it) instead of the model's, with its estimator gain "
+                          "(when it has one, re-certified stable) in place of the model's")
     _add_certificate_options(run)
     run.add_argument("--json", action="store_true", help="print the summary JSON as the last line")
     run.add_argument("--quiet", action="store_true", help="no progress lines or bars, no table")
@@ -529,6 +539,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "controller_report.md (or certificates.json), created if missing (default: .)")
     syn.add_argument("--no-design", action="store_true",
                      help="no design: certify the model's (or the LMI-synthesized) law and save certificates.json")
+    syn.add_argument("--estimator", action="store_true",
+                     help="also design each type's Luenberger estimator gain (Kalman candidates and the local search, "
+                          "each gain's error dynamics certified stable exactly) and write it into controller.toml "
+                          "(default: the model's gain)")
     syn.add_argument("--budget", type=_int_in(1, MAX_REFINE_BUDGET), default=80,
                      help="Nelder-Mead evaluations of the local design stage per type (default 80)")
     syn.add_argument("--seconds-per-type", type=_number(0, low_open=True), default=55.0,
@@ -558,7 +572,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="domain mode the certificates must have been computed in (default: the model's)")
     ver.add_argument("--saved-controller", nargs="?", const=True, default=False, metavar="DIR",
                      help="with DIR (a directory holding controller.toml, or the file): recompute the certificate "
-                          "of that designed law on MODEL from scratch; without: verify certificates of synthesized "
+                          "of that designed law (and of its estimator gain, when saved) on MODEL from scratch; without: verify certificates of synthesized "
                           "controllers with the law saved in CERTIFICATES (the output says so)")
     ver.add_argument("--json", action="store_true", help="print one JSON object with every check")
     bnd = command("bound", "Theorem 3.3 / c-martingale calculator (optionally + Theorem 3.6)")

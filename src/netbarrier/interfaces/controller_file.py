@@ -13,10 +13,18 @@ The file holds one law per subsystem type, exactly as a model file's
     [types.vehicle.controllers]
     designed = ["0.31*d_hat - 0.97*v_hat + 0.013*w_hat - 0.54"]
 
+    [types.vehicle.estimator]     # only from `synthesize --estimator`: the designed Luenberger gain
+    kind = "luenberger"
+    gain = [[1.62], [-0.55]]      # K, states x measurements, as in a model file
+
 Reading (:func:`read_controller_file`) checks the file against a *model*: every type named must
 be one of the model's, every type with inputs must have a law, one law per input, each a
 polynomial in that type's estimates with finite coefficients, and a law that leaves ``U`` at
-every initial estimate is refused.  Every failure is a
+every initial estimate is refused.  An ``estimator`` table replaces the model's Luenberger gain of
+that type (every parameter set): the model's type must have a Luenberger estimator, the gain must be
+a finite ``states x measurements`` matrix, and its error dynamics ``A - K C`` are certified
+contracting again, exactly (:func:`~netbarrier.analysis.observer.observer_contraction`), on every
+distinct subsystem of the type.  Every failure is a
 :class:`~netbarrier.interfaces.model_file.ModelFileError` naming the file and the key (exit 2).
 Nothing else in the file is believed: the certificate is recomputed by whoever uses the law.
 """
@@ -25,12 +33,12 @@ from __future__ import annotations
 
 import re
 import tomllib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from ..models.systems import hat, make_controller
+from ..models.systems import hat, luenberger, make_controller
 from .expressions import parse_polynomial
 from .model_file import ModelFileError
 
@@ -59,6 +67,13 @@ class SavedController:
         ``synthesized`` (so that its certificates include the input conditions).
     laws : dict
         ``{type: (law text, ...)}`` as written in the file.
+    estimators : dict
+        ``{(type, parameters): Estimator}``: the Luenberger estimators with the file's gains (empty when
+        the file has no ``estimator`` table), to be used in place of the model's.
+    gains : dict
+        ``{type: K}`` as read (arrays).
+    contractions : dict
+        ``{(type, parameters): ErrorContraction}``, the exact certificates recomputed on reading.
     """
 
     name: str
@@ -66,6 +81,9 @@ class SavedController:
     model_name: str
     controllers: dict
     laws: dict
+    estimators: dict = field(default_factory=dict)
+    gains: dict = field(default_factory=dict)
+    contractions: dict = field(default_factory=dict)
 
 
 def controller_path(path) -> Path:
@@ -78,18 +96,28 @@ def _comment(text: str) -> str:
     return "\n".join("# " + line if line else "#" for line in text.splitlines())
 
 
-def controller_text(model_name: str, laws: dict, name: str = "designed", header: str = "") -> str:
+def controller_text(model_name: str, laws: dict, name: str = "designed", header: str = "", gains=None) -> str:
     """The TOML text of a controller file: ``header`` as comments, ``[controller]``, then one
     ``[types.TYPE.controllers]`` table per entry of ``laws`` (``{type: (law text, ...)}``) with the
-    law called ``name``, designed for the model called ``model_name``."""
+    law called ``name``, designed for the model called ``model_name``; ``gains`` (``{type: K}``, default
+    none) adds a ``[types.TYPE.estimator]`` table per type, ``kind = "luenberger"`` and the gain at full
+    precision, as a model file writes it."""
     if not _NAME.match(name):
         raise ModelFileError("<controller>", "controller.name", f"is {name!r}", "an identifier")
     lines = [_comment(header), ""] if header else []
     lines += ["[controller]", f"format = {FORMAT}", f"name = {_toml_string(name)}",
               f"model = {_toml_string(model_name)}"]
+    gains = gains or {}
     for type_name, texts in laws.items():
         lines += ["", f"[types.{type_name}.controllers]",
                   f"{name} = [" + ", ".join(_toml_string(t) for t in texts) + "]"]
+        if type_name in gains:
+            rows = np.atleast_2d(np.asarray(gains[type_name], dtype=float))
+            if not np.all(np.isfinite(rows)):
+                raise ModelFileError("<controller>", f"types.{type_name}.estimator.gain", "has a non-finite entry",
+                                     "finite gains")
+            lines += ["", f"[types.{type_name}.estimator]", 'kind = "luenberger"',
+                      "gain = [" + ", ".join("[" + ", ".join(repr(float(v)) for v in row) + "]" for row in rows) + "]"]
     return "\n".join(lines) + "\n"
 
 
@@ -97,20 +125,25 @@ def _toml_string(text: str) -> str:
     return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
-def write_controller_file(out, model, controllers: dict, name: str = "designed", header: str = "") -> Path:
+def write_controller_file(out, model, controllers: dict, name: str = "designed", header: str = "",
+                          estimators=None) -> Path:
     """Write ``out/controller.toml`` (``out`` a directory, created when missing) and return its path.
 
     ``controllers`` is ``{(type, parameters): Controller}`` of ``model``; each type's law is taken
     from its first distinct subsystem (one law per type) and written as the model file would
     (``str`` of each polynomial: full-precision coefficients, so reading it back gives the same
-    law).  ``name`` and ``header`` are :func:`controller_text`'s."""
-    laws = {}
+    law).  ``estimators`` (``{(type, parameters): Estimator}``, default none: the model's are used)
+    writes each type's designed Luenberger gain the same way (``repr`` of each entry).  ``name`` and
+    ``header`` are :func:`controller_text`'s."""
+    laws, gains = {}, {}
     for (type_name, _), ctrl in controllers.items():
         laws.setdefault(type_name, tuple(str(p) for p in ctrl.law))
+    for (type_name, _), est in (estimators or {}).items():
+        gains.setdefault(type_name, est.gain)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / CONTROLLER_FILE
-    path.write_text(controller_text(model.name, laws, name, header))
+    path.write_text(controller_text(model.name, laws, name, header, gains))
     return path
 
 
@@ -164,9 +197,10 @@ def _laws_of(file, data, name, model) -> dict:
         if type_name not in known:
             raise ModelFileError(file, key, f"the model {model.path} has no type {type_name!r}",
                                  f"one of its types: {', '.join(known)}")
-        if not isinstance(spec, dict) or list(spec) != ["controllers"] or not isinstance(spec["controllers"], dict):
-            raise ModelFileError(file, key, "is not a table holding only a controllers table",
-                                 f"[{key}.controllers] with {name} = [law, ...]")
+        if not isinstance(spec, dict) or "controllers" not in spec or not isinstance(spec["controllers"], dict) \
+                or any(k not in ("controllers", "estimator") for k in spec):
+            raise ModelFileError(file, key, "is not a table holding a controllers table (and at most an estimator "
+                                            "table)", f"[{key}.controllers] with {name} = [law, ...]")
         ctrls = spec["controllers"]
         if list(ctrls) != [name]:
             raise ModelFileError(file, f"{key}.controllers", f"has the laws {sorted(ctrls)}",
@@ -237,6 +271,56 @@ def _check_inputs(file, where, sub, ctrl) -> None:
                                  f"a law with {sub.inputs[k]} in U somewhere on the initial set")
 
 
+def _gain_of(file, type_name, spec, model) -> np.ndarray:
+    """The gain of the ``[types.TYPE.estimator]`` table ``spec`` of the type ``type_name``, checked against
+    the model's estimator of that type (a Luenberger one, the shape ``states x measurements``)."""
+    key = f"types.{type_name}.estimator"
+    if not isinstance(spec, dict):
+        raise ModelFileError(file, key, "is not a table", 'a table with kind = "luenberger" and gain')
+    for k in spec:
+        if k not in ("kind", "gain"):
+            raise ModelFileError(file, f"{key}.{k}", "unknown key", "one of kind, gain")
+    if spec.get("kind") != "luenberger":
+        raise ModelFileError(file, f"{key}.kind", f"is {spec.get('kind')!r}", '"luenberger"')
+    sub, est = model.subsystem(*next(k for k in model.distinct_keys() if k[0] == type_name))
+    if est.exact or est.gain is None:
+        what = "is fully observed (estimator kind exact)" if est.exact else "has a polynomial estimator (no gain)"
+        raise ModelFileError(file, key, f"the model {model.path}'s type {type_name!r} {what}: it has no estimator "
+                                        f"gain to replace", f"no [{key}] table for this model")
+    n, q = sub.n_states, len(sub.measurement)
+    raw = spec.get("gain")
+    ok = isinstance(raw, list) and len(raw) == n and all(
+        isinstance(row, list) and len(row) == q and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                        for v in row) for row in raw)
+    if not ok:
+        raise ModelFileError(file, f"{key}.gain", f"is {raw!r}"[:200], f"a {n}x{q} matrix of numbers (states x "
+                                                                     f"measurements: {', '.join(sub.states)} x {q})")
+    gain = np.array(raw, dtype=float)
+    if not np.all(np.isfinite(gain)):
+        raise ModelFileError(file, f"{key}.gain", "has a non-finite entry", "finite gains")
+    return gain
+
+
+def _estimators(file, model, gains) -> tuple[dict, dict]:
+    """``({key: Estimator}, {key: ErrorContraction})`` with the file's ``gains`` on every distinct subsystem of
+    their types, each gain's error dynamics certified contracting exactly (else ModelFileError)."""
+    from ..analysis.observer import observer_contraction
+
+    estimators, contractions = {}, {}
+    for key in model.distinct_keys():
+        if key[0] not in gains:
+            continue
+        sub, est = model.subsystem(*key)
+        contraction = observer_contraction(sub, gains[key[0]])
+        if not contraction.verified:
+            tag = f" {dict(key[1])}" if key[1] else ""
+            raise ModelFileError(file, f"types.{key[0]}.estimator.gain", f"is not certified stable on the model's "
+                                 f"type {key[0]!r}{tag}: {contraction.reason}",
+                                 "a gain whose error dynamics A - K C contract (exact Lyapunov certificate)")
+        estimators[key], contractions[key] = luenberger(sub, gains[key[0]], est.measurements), contraction
+    return estimators, contractions
+
+
 def read_controller_file(path, model) -> SavedController:
     """Read the controller file at ``path`` (a directory holding ``controller.toml``, or the file)
     and check it against ``model`` (see the module doc); raises ModelFileError naming the file and
@@ -245,5 +329,9 @@ def read_controller_file(path, model) -> SavedController:
     data = _load_toml(file)
     name, model_name = _head(str(file), data)
     laws = _laws_of(str(file), data, name, model)
-    return SavedController(name, str(file), model_name, _build(str(file), model, name, laws), laws)
+    gains = {t: _gain_of(str(file), t, spec["estimator"], model) for t, spec in data["types"].items()
+             if "estimator" in spec}
+    estimators, contractions = _estimators(str(file), model, gains)
+    return SavedController(name, str(file), model_name, _build(str(file), model, name, laws), laws, estimators,
+                           gains, contractions)
 

@@ -42,9 +42,43 @@ def controller_header(report) -> str:
              + ")"]
     if report.published is not None:
         lines.append(f"published law {report.published.controller!r}: bound {bound_text(report.published)}")
+    lines += _estimator_lines(report)
     lines.append("This header is a comment, never read back: `netbarrier verify --saved-controller DIR MODEL` "
                  "recomputes the certificate.")
     return "\n".join(lines)
+
+
+def _gain_text(gain) -> str:
+    return "[" + ", ".join("[" + ", ".join(f"{float(v):.6g}" for v in row) + "]" for row in gain) + "]"
+
+
+def _estimator_lines(report) -> list[str]:
+    """The header's lines on the designed estimator gains (none when the estimator was not designed)."""
+    d, p = report.designed, report.published
+    if not report.design.estimators or d.estimators is None:
+        return []
+    out = []
+    for type_name, (gain, contraction) in d.estimators.items():
+        model_gain = next((t.model_gain for t in report.design.designs if t.type_name == type_name), None)
+        out.append(f"estimator (type {type_name}): designed Luenberger gain K = {_gain_text(gain)}"
+                   + ("" if model_gain is None else f" (the model's K = {_gain_text(model_gain)})"))
+        out.append(f"  error dynamics A - K C {'certified' if contraction.verified else 'NOT certified'}: "
+                   f"{contraction.reason}")
+    if p is not None and p.estimators is not None:
+        out.append("the published law is judged with the model's gain, the designed law with the designed gain")
+    return out
+
+
+def _estimator_cell(law) -> str:
+    if law.estimators is None:
+        return "-"
+    return "; ".join(f"{t}: K = {_gain_text(g)}" for t, (g, _) in law.estimators.items()) or "(no Luenberger gain)"
+
+
+def _contraction_cell(law) -> str:
+    if law.estimators is None:
+        return "-"
+    return "; ".join(f"{t}: {c.reason}" for t, (_, c) in law.estimators.items()) or "-"
 
 
 def _frequency(law) -> str:
@@ -75,8 +109,9 @@ def design_figures(report, out) -> tuple[dict, list]:
 
 def design_markdown(report, figures=None) -> str:
     """``controller_report.md`` of the design ``report``: published and designed law side by side
-    (bound, witness, Monte Carlo frequency, gains), every stage's best candidate per type, and the
-    ``figures`` (``{title: path}``, linked by file name)."""
+    (bound, witness, Monte Carlo frequency, gains, and with a designed estimator both estimator gains and
+    their certified error contractions), every stage's best candidate per type, and the ``figures``
+    (``{title: path}``, linked by file name)."""
     laws = [law for law in (report.published, report.designed) if law is not None]
     m = report.model
     out = [f"# Controller design: {m.name}", "",
@@ -89,6 +124,8 @@ def design_markdown(report, figures=None) -> str:
             ("inputs certified in U", lambda law: "yes" if law.input_bounds else "no"),
             ("Monte Carlo frequency", _frequency), ("witness (lower side)", _witness), ("gains", _gains),
             ("laws", lambda law: "; ".join(f"{t}: u = {', '.join(v)}" for t, v in law.laws.items()))]
+    if report.design.estimators:  # the estimator was designed too: both gains side by side
+        rows[-1:-1] = [("estimator gain", _estimator_cell), ("error contraction (exact)", _contraction_cell)]
     for title, cell in rows:
         out.append(f"| {title} | " + " | ".join(cell(law).replace("|", "/") for law in laws) + " |")
     out += ["", "## Stages (best candidate of each, per type)", "",
@@ -98,6 +135,8 @@ def design_markdown(report, figures=None) -> str:
             bound = format_bound(c.score.bound, BoundSide.UPPER, 3) if c.score.verified else "none"
             radius = f"{c.score.radius:.4g}" if c.score.radius is not None else "-"
             coeffs = ", ".join(f"{n} = {v:.6g}" for n, v in zip(t.names, c.coefficients[0]))
+            if c.estimator_gain is not None:
+                coeffs += f"; K = {_gain_text(c.estimator_gain)}"
             out.append(f"| {t.type_name} | {c.stage}{' (chosen)' if c is t.best else ''} | {bound} | {radius} | "
                        f"{coeffs} |")
         out.append(f"| {t.type_name} | | {t.evaluations} evaluations, {t.seconds:.1f} s | | |")

@@ -115,6 +115,21 @@ class Model:
                  for key, (sub, est, ctrls) in self._built.items()}
         return replace(self, _built=built)
 
+    def with_estimators(self, estimators: dict) -> "Model":
+        """A copy in which every ``(type, parameters)`` in ``estimators`` takes that estimator in place of
+        its own (the same estimator space: the controllers stay valid); a key the model does not have, or
+        an estimator over another space, raises ModelError."""
+        built = dict(self._built)
+        for key, est in estimators.items():
+            if key not in built:
+                raise ModelError(f"{self.path}: no distinct subsystem {key!r} to take a new estimator")
+            sub, old, ctrls = built[key]
+            if est.space != old.space or len(est.dynamics) != len(old.dynamics):
+                raise ModelError(f"{self.path}: type {key[0]!r}: the new estimator is over {list(est.space)}, "
+                                 f"not over the model's estimator space {list(old.space)}")
+            built[key] = (sub, est, ctrls)
+        return replace(self, _built=built)
+
     def with_parameters(self, parameters: dict) -> "Model":
         """A copy in which each instance named in ``parameters`` takes the distinct subsystem
         ``parameters[name]`` (a ``(type, parameters)`` of :meth:`distinct_keys` of the same type); the

@@ -46,6 +46,9 @@ class LawReport:
         The witness of the certified event (None when not searched).
     recorded : Subsystem or None
         The subsystem of the instance whose first runs the Monte Carlo kept (for the figures).
+    estimators : dict or None
+        ``{type: (gain K as nested lists, ErrorContraction)}`` of the Luenberger estimator the law was
+        judged with, each contraction recomputed exactly (None unless asked: the estimator was designed).
     """
 
     label: str
@@ -58,6 +61,7 @@ class LawReport:
     monte_carlo: object = None
     witness: object = None
     recorded: object = None
+    estimators: dict | None = None
 
     @property
     def verified(self) -> bool:
@@ -78,13 +82,16 @@ class LawReport:
         """JSON-ready: label, laws, gains, the certificate (status, bound, theorem, c), the Monte Carlo
         frequency of the certified event and the witness."""
         ev = None if self.monte_carlo is None else self.monte_carlo.events[self.event].to_dict()
-        return {"label": self.label, "controller": self.controller, "laws": {k: list(v) for k, v in self.laws.items()},
+        out = {"label": self.label, "controller": self.controller, "laws": {k: list(v) for k, v in self.laws.items()},
                 "gains": self.gains, "verified": self.verified, "bound": self.bound,
                 "theorem": "tube, SPEC 2.4 + sound union (SPEC 4.2), "
                            f"{getattr(self.score.result, 'truncation', 'functional')} truncation",
                 "radius": self.score.radius, "reason": self.score.reason, "input_bounds": self.input_bounds,
                 "event": self.event, "monte_carlo": ev,
                 "witness": None if self.witness is None else self.witness.to_dict()}
+        if self.estimators is not None:
+            out["estimators"] = {t: {"gain": gain, "contraction": c.to_dict()} for t, (gain, c) in self.estimators.items()}
+        return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,7 +101,8 @@ class DesignReport:
     Attributes
     ----------
     model : Model
-        The model with the designed law added under ``designed.controller``.
+        The model with the designed law added under ``designed.controller`` (and, when the estimator was
+        designed, the designed estimator gains in place of the model's).
     domain : str
         The domain mode.
     design : NetworkDesign
@@ -141,7 +149,7 @@ def _laws_and_gains(model, controller: str):
 
 
 def judge_law(model, controller: str, label: str, domain, input_bounds: bool = True, runs: int = 0,
-              seed: int = 0, witness_seconds: float = 10.0, score=None) -> LawReport:
+              seed: int = 0, witness_seconds: float = 10.0, score=None, estimators: bool = False) -> LawReport:
     """The law ``controller`` of ``model`` judged as a user sees it (see :class:`LawReport`).
 
     Parameters
@@ -164,6 +172,9 @@ def judge_law(model, controller: str, label: str, domain, input_bounds: bool = T
         The witness search's time cap.
     score : TubeScore, optional
         A score computed already with the same options (default: computed here).
+    estimators : bool
+        Also report each type's estimator gain with its exact error-contraction certificate, recomputed
+        here (default False: the report of a law whose estimator was not designed).
     """
     from ..analysis.design import score_network
     from ..analysis.simulate import simulate
@@ -183,7 +194,21 @@ def judge_law(model, controller: str, label: str, domain, input_bounds: bool = T
         settings = _witness_settings(score, runs)
         witness = find_witness(network, model.horizon, event, runs=runs, rng=[seed, 7], max_seconds=witness_seconds,
                                **settings)
-    return LawReport(label, controller, laws, gains, score, input_bounds, event.value, mc, witness, middle.subsystem)
+    return LawReport(label, controller, laws, gains, score, input_bounds, event.value, mc, witness, middle.subsystem,
+                     _estimator_gains(model) if estimators else None)
+
+
+def _estimator_gains(model) -> dict:
+    """``{type: (K as nested lists, ErrorContraction)}`` of the first distinct subsystem of each type with a
+    Luenberger estimator, the contraction recomputed exactly (:func:`~netbarrier.analysis.observer.observer_contraction`)."""
+    from ..analysis.observer import observer_contraction
+
+    out = {}
+    for key in model.distinct_keys():
+        sub, est = model.subsystem(*key)
+        if key[0] not in out and est.gain is not None and not est.exact:
+            out[key[0]] = (est.gain.tolist(), observer_contraction(sub, est.gain))
+    return out
 
 
 def _as_run_prints(score, network, horizon: int, domain, input_bounds: bool):
@@ -216,7 +241,8 @@ def _witness_settings(score, runs) -> dict:
 
 def design_controllers(model, domain=None, published: str | None = None, runs: int | None = None,
                        seed: int | None = None, budget: int = 80, seconds_per_type: float = 55.0,
-                       witness_seconds: float = 10.0, progress=None, lmi: bool = True) -> DesignReport:
+                       witness_seconds: float = 10.0, progress=None, lmi: bool = True,
+                       estimator: bool = False) -> DesignReport:
     """Design one law per type of ``model`` against the validated tube and judge it beside the published law.
 
     Parameters
@@ -240,6 +266,9 @@ def design_controllers(model, domain=None, published: str | None = None, runs: i
         ``progress(phase, message)``.
     lmi : bool
         Also judge the LMI design's law (SPEC 6.2; default True).
+    estimator : bool
+        Also design each type's Luenberger gain, certified stable (default False: the model's gain); the
+        designed law is then judged with the designed gains and the published one with the model's.
     """
     from ..analysis.design import DESIGNED, design_network
 
@@ -249,14 +278,18 @@ def design_controllers(model, domain=None, published: str | None = None, runs: i
         published = model.controllers()[0]
     runs = model.simulation.runs if runs is None else runs
     seed = model.simulation.seed if seed is None else seed
-    design = design_network(model, published, domain, budget, seconds_per_type, progress=progress, lmi=lmi)
+    design = design_network(model, published, domain, budget, seconds_per_type, progress=progress, lmi=lmi,
+                            estimator=estimator)
     t = time.perf_counter()
     designed_model = model.with_controllers(DESIGNED, design.controllers)
     pub = None
-    if published is not None:
+    if published is not None:  # with the model's estimator
         pub = judge_law(designed_model, published, "published", domain, model.certificate.input_bounds, runs, seed,
-                        witness_seconds, design.published)
-    des = judge_law(designed_model, DESIGNED, "designed", domain, True, runs, seed, witness_seconds, design.final)
+                        witness_seconds, design.published, estimator)
+    if estimator:  # the designed law with the designed estimator gains
+        designed_model = designed_model.with_estimators(design.estimators)
+    des = judge_law(designed_model, DESIGNED, "designed", domain, True, runs, seed, witness_seconds, design.final,
+                    estimator)
     now = time.perf_counter()
     return DesignReport(designed_model, domain, design, pub, des,
                         {"design": t - start, "judge": now - t, "total": now - start})
@@ -264,10 +297,13 @@ def design_controllers(model, domain=None, published: str | None = None, runs: i
 
 def certify_saved_law(model, saved, domain=None, runs: int = 0, seed: int | None = None) -> LawReport:
     """Recompute from scratch the certificate of a law read from disk (``saved``, a
-    :class:`~netbarrier.interfaces.controller_file.SavedController`-like object with ``name`` and
-    ``controllers``) on ``model`` in ``domain`` (default: the model's), with ``u`` in ``U``
-    certified; ``runs`` Monte Carlo runs with ``seed`` (default: the model's) when asked."""
+    :class:`~netbarrier.interfaces.controller_file.SavedController`-like object with ``name``,
+    ``controllers`` and ``estimators``, the designed estimators, possibly empty) on ``model`` in
+    ``domain`` (default: the model's), with ``u`` in ``U`` certified and each designed estimator's
+    error contraction re-certified; ``runs`` Monte Carlo runs with ``seed`` (default: the model's)
+    when asked."""
     domain = DomainMode(domain or model.certificate.domain)
-    with_law = model.with_controllers(saved.name, saved.controllers)
+    estimators = getattr(saved, "estimators", None) or {}
+    with_law = model.with_estimators(estimators).with_controllers(saved.name, saved.controllers)
     seed = with_law.simulation.seed if seed is None else seed
-    return judge_law(with_law, saved.name, saved.name, domain, True, runs, seed)
+    return judge_law(with_law, saved.name, saved.name, domain, True, runs, seed, estimators=bool(estimators))

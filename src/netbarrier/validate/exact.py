@@ -134,6 +134,28 @@ def is_psd(q) -> bool:
     return True
 
 
+def is_positive_definite(q) -> bool:
+    """Whether the rational symmetric matrix ``q`` is positive definite, by an exact ``LDL^T`` without
+    pivoting (Sylvester: every leading pivot, a ratio of leading principal minors, is ``> 0``).
+
+    Every entry of ``q`` is read as the rational it is (floats exactly); a matrix that is not
+    symmetric exactly is refused (False)."""
+    a = [[v if isinstance(v, Fraction) else exact(v) for v in row] for row in q]
+    n = len(a)
+    if any(len(row) != n for row in a) or any(a[i][j] != a[j][i] for i in range(n) for j in range(i)):
+        return False
+    for k in range(n):
+        pivot = a[k][k]
+        if pivot <= 0:
+            return False
+        for i in range(k + 1, n):
+            f = a[i][k] / pivot
+            if f:
+                for j in range(k + 1, n):
+                    a[i][j] -= f * a[k][j]
+    return True
+
+
 def _rref(rows: list[list[Fraction]], ncols: int):
     """Reduced row echelon form over the first ``ncols`` columns: (rows, pivot columns)."""
     a = [list(r) for r in rows]
