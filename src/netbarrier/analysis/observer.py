@@ -65,7 +65,7 @@ class ErrorContraction:
         One line: what was certified, or why the gain is rejected.
     factor : float or None
         ``t``, the certified contraction in the ``P``-norm (``|e+|_P < t |e|_P`` without noise; the
-        spectral radius of ``M`` is below it): a decimal of 4 significant digits, the float nearest to the
+        spectral radius of ``M`` is below it): a short decimal (4 significant digits, more near 1), the float nearest to the
         rational that was checked; verified only.
     spectral_radius : float or None
         numpy's estimate of the spectral radius of ``M`` (information only, never the certificate).
@@ -138,6 +138,15 @@ def _rational_lyapunov(Mf: np.ndarray, t: float):
     return [[exact(P[min(i, j), max(i, j)]) for j in range(n)] for i in range(n)]
 
 
+def _decimal_below_one(value: float) -> str | None:
+    """The shortest decimal of at least 4 significant digits that is ``>= value`` and ``< 1`` (None if none)."""
+    for digits in range(4, 18):
+        text = format_bound(value, BoundSide.UPPER, digits)
+        if Fraction(text) < 1:
+            return text
+    return None
+
+
 def certify_error_contraction(matrix) -> ErrorContraction:
     """The exact certificate that ``e+ = M e`` contracts, for the square ``matrix`` ``M`` (rationals, or
     floats read exactly): a rational ``P`` from the discrete Lyapunov equation of ``M / t`` (scipy), then
@@ -156,16 +165,16 @@ def certify_error_contraction(matrix) -> ErrorContraction:
         return ErrorContraction(False, f"the error dynamics A - K C are not stable (spectral radius about "
                                        f"{radius:.6g} >= 1)", None, radius)
     for step in _CONTRACTION_STEPS:
-        text = format_bound(radius + step * (1 - radius), BoundSide.UPPER, 4)  # a short decimal, rounded up
-        tq = Fraction(text)  # the decimal exactly
-        if not tq < 1:
+        text = _decimal_below_one(radius + step * (1 - radius))
+        if text is None:
             continue
+        tq = Fraction(text)  # the decimal exactly
         P = _rational_lyapunov(Mf, float(tq))
         if P is None or not is_positive_definite(P):
             continue
         MPM = _congruence(M, P)
         if is_positive_definite([[tq * tq * P[i][j] - MPM[i][j] for j in range(n)] for i in range(n)]):
-            return ErrorContraction(True, f"exact Lyapunov certificate: |(A - K C) e|_P < {text} |e|_P "
+            return ErrorContraction(True, f"exact Lyapunov certificate: norm_P((A - K C) e) < {text} norm_P(e) "
                                           f"(spectral radius < {text} < 1)", float(tq), radius, tuple(map(tuple, P)))
     return ErrorContraction(False, f"no exact Lyapunov certificate found for A - K C (spectral radius about "
                                    f"{radius:.6g}, too close to 1 or the matrix too ill-conditioned)", None, radius)
