@@ -293,8 +293,8 @@ def _gain_of(file, type_name, spec, model) -> np.ndarray:
         isinstance(row, list) and len(row) == q and all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                                         for v in row) for row in raw)
     if not ok:
-        raise ModelFileError(file, f"{key}.gain", f"is {raw!r}"[:200], f"a {n}x{q} matrix of numbers (states x "
-                                                                     f"measurements: {', '.join(sub.states)} x {q})")
+        raise ModelFileError(file, f"{key}.gain", f"is {raw!r}"[:200], f"a {n}x{q} matrix of numbers (one row per "
+                             f"state {', '.join(sub.states)}, one column per measurement)")
     gain = np.array(raw, dtype=float)
     if not np.all(np.isfinite(gain)):
         raise ModelFileError(file, f"{key}.gain", "has a non-finite entry", "finite gains")

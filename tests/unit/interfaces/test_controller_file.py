@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -169,3 +170,144 @@ def test_synthesize_says_when_no_law_of_the_family_is_certified(tmp_path, capsys
     out = capsys.readouterr().out
     assert code == 1 and "no law found certifies a bound below 1" in out and "witness" in out
     assert "designed law: bound " in out and ("no useful bound" in out or "none (" in out)
+
+
+# ------------------------------------------------------------------ a designed estimator gain (issue 22 item 2)
+GAIN = [[1.5971478807037074], [-0.559865175417704]]
+GAIN_TABLE = '\n[types.vehicle.estimator]\nkind = "luenberger"\ngain = {gain}\n'
+
+
+def test_round_trip_with_an_estimator_gain_gives_the_same_estimator(tmp_path):
+    from netbarrier.models.systems import luenberger
+
+    model = loads_model(ESTIMATED)
+    sub, est = model.subsystem("vehicle", ())
+    ctrl = affine_controller(sub, est, [[0.3, -1.0, 0.02, -0.5]], "designed")
+    gain = np.array([[1.0 / 3.0], [-0.1234567890123456789]])
+    designed = luenberger(sub, gain, est.measurements)
+    path = write_controller_file(tmp_path / "out", model, {("vehicle", ()): ctrl}, "designed",
+                                 estimators={("vehicle", ()): designed})
+    text = path.read_text()
+    assert '[types.vehicle.estimator]\nkind = "luenberger"\ngain = [[0.3333333333333333], [-0.12345678901234568]]' in text
+    saved = read_controller_file(path, model)
+    assert np.array_equal(saved.gains["vehicle"], gain)  # bit for bit: repr of each float
+    (read,) = saved.estimators.values()
+    assert np.array_equal(read.gain, gain) and read.space == est.space
+    assert all(p.equals(q) for p, q in zip(read.dynamics, designed.dynamics))
+    assert saved.contractions[("vehicle", ())].verified  # re-certified on reading, not read from the file
+    # used in place of the model's estimator, every instance
+    net = model.with_estimators(saved.estimators).with_controllers(saved.name, saved.controllers).network(saved.name)
+    assert all(np.array_equal(inst.estimator.gain, gain) for inst in net.instances)
+    assert np.array_equal(model.network("A").instances[0].estimator.gain, [[1.7], [-0.72]])  # the model untouched
+    # without estimators the file is exactly as before: no estimator table
+    plain = write_controller_file(tmp_path / "plain", model, {("vehicle", ()): ctrl}, "designed")
+    assert "estimator" not in plain.read_text() and read_controller_file(plain, model).estimators == {}
+
+
+FULLY_OBSERVED = """
+[model]
+name = "observed"
+horizon = 5
+
+[types.plant]
+states = ["x"]
+inputs = ["u"]
+process_noise = ["n"]
+dynamics = ["0.5*x + u + n"]
+internal_output = ["x"]
+
+[types.plant.sets]
+state = { lower = [-2.0], upper = [2.0] }
+input = { lower = [-1.0], upper = [1.0] }
+initial = { lower = [-0.1], upper = [0.1] }
+unsafe = [{ lower = [1.9], upper = [2.0] }]
+
+[types.plant.noise]
+process = { kind = "gaussian", std = [0.01] }
+
+[types.plant.estimator]
+kind = "exact"
+
+[network]
+type = "plant"
+count = 1
+topology = "none"
+
+[certificate]
+approaches = ["A"]
+kinds = ["tube"]
+"""
+
+
+@pytest.mark.parametrize("gain_text, key, message", [
+    ("[[1.0, 2.0]]", "types.vehicle.estimator.gain", "a 2x1 matrix"),  # the wrong shape
+    ("[[1.0], [2.0], [3.0]]", "types.vehicle.estimator.gain", "a 2x1 matrix"),
+    ('[["1.0"], [2.0]]', "types.vehicle.estimator.gain", "matrix of numbers"),
+    ("[[nan], [0.0]]", "types.vehicle.estimator.gain", "non-finite"),
+    ("[[0.0], [0.0]]", "types.vehicle.estimator.gain", "not certified stable"),  # A - K C = A: eigenvalue 1
+    ("[[3.0], [0.0]]", "types.vehicle.estimator.gain", "not certified stable"),
+])
+def test_cli_bad_estimator_gains_exit_2_naming_the_file_and_the_field(tmp_path, model_file, capsys, gain_text, key,
+                                                                      message):
+    path = write(tmp_path, {"vehicle": (LAW,)}, extra=GAIN_TABLE.format(gain=gain_text))
+    for argv in (["run", str(model_file), "--controller", str(path)],
+                 ["verify", str(model_file), "--saved-controller", str(path.parent)]):
+        capsys.readouterr()
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert f"{path}: {key}: " in err and message in err, err
+        assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_cli_estimator_table_refusals(tmp_path, model_file, capsys):
+    kalman = write(tmp_path, {"vehicle": (LAW,)}, extra=GAIN_TABLE.format(gain=GAIN).replace('"luenberger"', '"kalman"'))
+    poles = tmp_path / "poles.toml"
+    poles.write_text(kalman.read_text().replace('"kalman"', '"luenberger"') + "poles = [0.1, 0.2]\n")
+    scalar = tmp_path / "scalar.toml"
+    scalar.write_text(f'[controller]\nformat = 1\nname = "designed"\nmodel = "m"\n[types.vehicle]\nestimator = 3\n'
+                      f'[types.vehicle.controllers]\ndesigned = ["{LAW}"]\n')
+    for path, key in ((kalman, "types.vehicle.estimator.kind"), (poles, "types.vehicle.estimator.poles"),
+                      (scalar, "types.vehicle.estimator")):
+        capsys.readouterr()
+        assert main(["run", str(model_file), "--controller", str(path)]) == 2
+        err = capsys.readouterr().err
+        assert f"{path}: {key}: " in err and len(err.strip().splitlines()) == 1, err
+    # a model whose type has no estimator gain (fully observed): the table is refused, naming the field
+    observed = tmp_path / "observed.toml"
+    observed.write_text(FULLY_OBSERVED)
+    ctrl = tmp_path / "obs" / CONTROLLER_FILE
+    ctrl.parent.mkdir()
+    ctrl.write_text(controller_text("observed", {"plant": ("-0.2*x_hat",)}, "designed", gains={"plant": [[0.5]]}))
+    for argv in (["run", str(observed), "--controller", str(ctrl)],
+                 ["verify", str(observed), "--saved-controller", str(ctrl)]):
+        capsys.readouterr()
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert f"{ctrl}: types.plant.estimator: " in err and "fully observed" in err, err
+        assert len(err.strip().splitlines()) == 1
+    # synthesize --estimator without the design, or for a model the design does not apply to: exit 2
+    for argv in (["synthesize", str(model_file), "--estimator", "--no-design", "--out", str(tmp_path / "o")],
+                 ["synthesize", str(observed), "--estimator", "--out", str(tmp_path / "o2")]):
+        capsys.readouterr()
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert "--estimator" in err and len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.slow
+def test_verify_uses_the_saved_estimator_gain_and_recertifies_it(tmp_path, model_file, capsys):
+    from dataclasses import replace
+
+    from netbarrier.orchestration.design import certify_saved_law
+
+    with_gain = write(tmp_path, {"vehicle": (LAW,)}, extra=GAIN_TABLE.format(gain=GAIN))
+    capsys.readouterr()
+    assert main(["verify", str(model_file), "--saved-controller", str(with_gain), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["recomputed"]
+    assert out["estimators"]["vehicle"]["gain"] == GAIN and out["estimators"]["vehicle"]["contraction"]["verified"]
+    assert out["verified"] and 0 < out["bound"] < 1e-6
+    # the same law with the model's gain (the saved gain dropped) is another closed loop: another bound
+    saved = read_controller_file(with_gain, loads_model(ESTIMATED))
+    plain = certify_saved_law(loads_model(ESTIMATED), replace(saved, estimators={}, gains={}, contractions={}))
+    assert plain.verified and plain.estimators is None
+    assert not math.isclose(plain.bound, out["bound"], rel_tol=1e-3)
