@@ -9,7 +9,12 @@ validated tube bound (as ``run`` prints it) and Monte Carlo frequency, the desig
 stage scored by the validated network tube).  ``--barrier`` adds the older rows below (the LMI
 design refined against the local barrier).  Last line: JSON with ``rows``.
 
-Usage: ``python benchmarks/controller_synthesis.py [--runs 2000] [--budget 80] [--barrier]``
+``--estimator`` adds, per tube row, the design of the law and the estimator gain together
+(``synthesize --estimator``: Kalman candidates, the gain's entries moved by the local stage, each gain's
+error dynamics certified by an exact Lyapunov check) beside the controller-only design, e.g.
+``--only "noise x5" --estimator`` for the estimated platoon at noise x5 (N = 1000, strict).
+
+Usage: ``python benchmarks/controller_synthesis.py [--runs 2000] [--budget 80] [--barrier] [--estimator]``
 
 The older rows (``--barrier``):
 
@@ -109,9 +114,11 @@ def _law(law) -> dict:
             "witness_lower": None if law.witness is None else law.witness.lower_bound, "gains": law.gains}
 
 
-def tube_rows(runs, budget, seconds, only=None):
+def tube_rows(runs, budget, seconds, only=None, estimator=False):
     """One row per entry of ``TUBE_ROWS`` and per 3-type platoon (those whose label contains ``only``, when
-    given): published vs designed, judged by the validated tube."""
+    given): published vs designed, judged by the validated tube; with ``estimator`` each row also designs
+    the law and the estimator gain together (``synthesize --estimator``) and reports it beside the
+    controller-only design."""
     from netbarrier.orchestration.design import design_controllers
 
     rows = []
@@ -131,13 +138,33 @@ def tube_rows(runs, budget, seconds, only=None):
                "stages": [c.to_dict() for t in report.design.designs for c in t.candidates],
                "design_s": report.seconds["design"], "total_s": time.perf_counter() - start,
                "designed_le_published": bool(des.verified and (not pub.verified or des.bound <= pub.bound))}
+        if estimator:
+            row["with_estimator"] = _with_estimator(model, runs, budget, seconds)
         rows.append(row)
         print(f"{label}: published {pub.bound} -> designed {des.bound} (MC {row['published']['mc_frequency']} -> "
               f"{row['designed']['mc_frequency']}), design {row['design_s']:.1f} s"
               + ("" if des.verified and des.bound < 1 else
                  f"; no useful bound for any law found ({des.score.reason}); witness of the best law: "
                  f"{des.witness.describe() if des.witness else 'none'}"), flush=True)
+        if estimator:
+            e = row["with_estimator"]
+            print(f"{label}, --estimator: designed {e['designed']['bound']} (MC {e['designed']['mc_frequency']}), "
+                  f"K = {e['gain']} ({e['contraction']}), design {e['design_s']:.1f} s", flush=True)
     return rows
+
+
+def _with_estimator(model, runs, budget, seconds) -> dict:
+    """The design of the law and the estimator gain together (``synthesize --estimator``) of ``model``."""
+    from netbarrier.orchestration.design import design_controllers
+
+    start = time.perf_counter()
+    report = design_controllers(model, runs=runs, budget=budget, seconds_per_type=seconds, witness_seconds=10,
+                                estimator=True)
+    des = report.designed
+    (gain, contraction), = list(des.estimators.values())[:1]
+    return {"designed": _law(des), "gain": gain, "contraction": contraction.reason,
+            "stages": [c.to_dict() for t in report.design.designs for c in t.candidates],
+            "design_s": report.seconds["design"], "total_s": time.perf_counter() - start}
 
 
 def main():
@@ -147,10 +174,13 @@ def main():
     parser.add_argument("--runs", type=int, default=2000, help="Monte Carlo runs per law (tube rows)")
     parser.add_argument("--barrier", action="store_true", help="also the older barrier-refinement rows")
     parser.add_argument("--only", default=None, help="only the tube rows whose label contains one of these comma-separated texts")
+    parser.add_argument("--estimator", action="store_true",
+                        help="also design the estimator gain (synthesize --estimator) on each tube row, beside the "
+                             "controller-only design")
     parser.add_argument("--refine-budget", type=int, default=20, help="refinement budget of the barrier rows")
     parser.add_argument("--degree", type=int, default=4)
     args = parser.parse_args()
-    rows = tube_rows(args.runs, args.budget, args.seconds, args.only)
+    rows = tube_rows(args.runs, args.budget, args.seconds, args.only, args.estimator)
     by_label = {r["row"]: r["designed"]["bound"] for r in rows}
     targets = {"x3_designed_le_1e-6": by_label.get("noise x3"), "x5_designed_le_0.01": by_label.get("noise x5"),
                "designed_le_published_on_every_row": all(r["designed_le_published"] for r in rows),
