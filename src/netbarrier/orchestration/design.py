@@ -80,15 +80,16 @@ class LawReport:
 
     def to_dict(self) -> dict:
         """JSON-ready: label, laws, gains, the certificate (status, bound, theorem, c), the Monte Carlo
-        frequency of the certified event and the witness."""
+        frequency of the certified event and the witness (and, when reported, the estimator gains with
+        their contraction certificates)."""
         ev = None if self.monte_carlo is None else self.monte_carlo.events[self.event].to_dict()
         out = {"label": self.label, "controller": self.controller, "laws": {k: list(v) for k, v in self.laws.items()},
-                "gains": self.gains, "verified": self.verified, "bound": self.bound,
-                "theorem": "tube, SPEC 2.4 + sound union (SPEC 4.2), "
-                           f"{getattr(self.score.result, 'truncation', 'functional')} truncation",
-                "radius": self.score.radius, "reason": self.score.reason, "input_bounds": self.input_bounds,
-                "event": self.event, "monte_carlo": ev,
-                "witness": None if self.witness is None else self.witness.to_dict()}
+               "gains": self.gains, "verified": self.verified, "bound": self.bound,
+               "theorem": "tube, SPEC 2.4 + sound union (SPEC 4.2), "
+                          f"{getattr(self.score.result, 'truncation', 'functional')} truncation",
+               "radius": self.score.radius, "reason": self.score.reason, "input_bounds": self.input_bounds,
+               "event": self.event, "monte_carlo": ev,
+               "witness": None if self.witness is None else self.witness.to_dict()}
         if self.estimators is not None:
             out["estimators"] = {t: {"gain": gain, "contraction": c.to_dict()} for t, (gain, c) in self.estimators.items()}
         return out
