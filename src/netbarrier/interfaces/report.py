@@ -250,6 +250,7 @@ def markdown(result) -> str:
               f"* The printed M fails its LMI: lambda_min = {pub.ssf_lmi_min_eigenvalue:.3g}; the smallest "
               f"feasible mu is {pub.smallest_feasible_mu:.3f}; lambda_min(M) = {pub.M_min_eigenvalue:.3g} "
               f"supports eps(s) = {pub.supported_eps_coefficient:.3g} s^2, not 0.3 s^2."]
+    lines += [] if pub is None else [f"* {line}" for line in ours_versus_printed(result)]
     lines += ["", "## Monte Carlo versus bounds", ""]
     for approach, mc in result.monte_carlo.items():
         lines += [f"Controller {approach}: {mc.runs} runs of T = {mc.horizon}.", "",
@@ -871,7 +872,41 @@ def _figures_section(figures: dict) -> str:
 
 
 
-def _published_section(pub) -> str:
+def ours_versus_printed(result) -> list[str]:
+    """Plain-text lines that put this run's sound guarantees beside the paper's printed numbers and say
+    why they differ (the paper's case study only: ``result.published`` is set).
+
+    ``result`` is the run's :class:`~netbarrier.orchestration.result.RunResult`.
+    """
+    pub = result.published
+    if pub is None:
+        return []
+    printed = {"A": pub.printed_safety_A, "B": pub.printed_safety_B}
+    out = []
+    for g in result.guarantees:
+        if not g.sound:
+            continue
+        ours = (f"safety >= {_certified_safety(g, 6, 6)} ({g.theorem})" if g.verified
+                else f"no guarantee ({g.status})")
+        out.append(f"Ours, approach {g.approach}: {ours}, for the event: {g.event}; the paper prints "
+                   f"{100 * printed.get(str(g.approach), float('nan')):.2f} %.")
+    out.append("They differ because the paper's numbers bound another event with an unsound composition: all "
+               "vehicles unsafe at one time, by the max-type small-gain composition that does not hold under "
+               "noise (SPEC 4.1), from printed constants that do not all check (above); ours bound that some "
+               "vehicle fails within T (the events above), by the sound union (SPEC 4.2) of validated "
+               "certificates" + (", with this model's initial estimate error E0 instead of the paper's estimate "
+                                 "anywhere in X_a (SPEC 8)" if _has_initial_error(result) else "") + ".")
+    return out
+
+
+def _has_initial_error(result) -> bool:
+    model = result.model
+    if model is None:
+        return False
+    return any(model.subsystem(t, p)[0].initial_pairs.error is not None for t, p in model.distinct_keys())
+
+
+def _published_section(pub, result=None) -> str:
     if pub is None:
         return ""
     items = [f"Theorem 3.3 with the printed constants gives &delta; = {_up(pub.delta.value, 5)}, i.e. "
@@ -884,6 +919,7 @@ def _published_section(pub) -> str:
              f"smallest feasible &mu; is {pub.smallest_feasible_mu:.3f}; &lambda;<sub>min</sub>(M) = "
              f"{pub.M_min_eigenvalue:.3g} supports &epsilon;(s) = {pub.supported_eps_coefficient:.3g} s&sup2;, "
              f"not 0.3 s&sup2;."]
+    items += [_e(line) for line in ([] if result is None else ours_versus_printed(result))]
     return ('<section id="published"><h2>The paper\'s printed numbers</h2><p class="note">This model is the '
             "paper's case study; its printed constants, checked.</p><ul>"
             + "".join(f"<li>{i}</li>" for i in items) + "</ul></section>")
@@ -917,5 +953,5 @@ def html_report(result) -> str:
         guarantees=_guarantees_table(result) if result.guarantees else '<p class="note">No guarantees.</p>',
         certificates=_certificates_section(result), monte_carlo=_monte_carlo_section(result),
         timings=_timings_section(result), synthesis=_synthesis_section(result),
-        figures=_figures_section(result.figures), published=_published_section(result.published),
+        figures=_figures_section(result.figures), published=_published_section(result.published, result),
         model_section=f'<pre class="model">{_e(result.model_text)}</pre>', warnings=warning_html)

@@ -101,7 +101,15 @@ def test_published_section_only_for_the_paper(report):
     other = dataclasses.replace(result, published=None, figures={})
     page = html_report(other)
     assert 'id="published"' not in page and "printed" not in page
-    assert 'id="published"' in html_report(dataclasses.replace(result, figures={}))
+    page = html_report(dataclasses.replace(result, figures={}))
+    assert 'id="published"' in page
+    # ours beside the printed numbers, and why they differ (issue 23 item 5)
+    section = page[page.index('id="published"'):]
+    section = section[:section.index("</section>")]
+    g = next(g for g in result.guarantees if g.sound)
+    assert "Ours, approach A: " in section and "the paper prints 87.12 %" in section
+    assert ("safety &gt;= " in section) == g.verified and "They differ because" in section
+    assert "SPEC 4.1" in section and "SPEC 4.2" in section
 
 
 def test_trivial_bound_says_why(report):
