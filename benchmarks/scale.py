@@ -6,8 +6,10 @@ with ``jobs = 1`` (no cache) and ``jobs = 2`` (process pool, filling an empty ca
 cached rerun with ``jobs = 1`` and ``jobs = 2`` (model load + keys + cache reads + the
 re-validation of every cached certificate, whose program is rebuilt from the model and whose
 stored decision vector is re-checked, + compositions, as ``netbarrier run`` does it: nothing
-from the cache is believed, issue 11 item 4), and with a local Dask cluster of 2
-single-threaded workers on loopback.  Before that, the re-validation time of one ACC
+from the cache is believed, issue 11 item 4), and with ``--cluster local`` (a local Dask cluster
+of 2 single-threaded workers, its profiler off, the model data scattered once per worker):
+``dask_over_pool`` is its time over the ``jobs = 2`` pool's, measured in the same run (the pool's
+run also fills the cache, which costs it a little).  Before that, the re-validation time of one ACC
 certificate (examples/acc_platoon.toml, approach A, degree 4, assumed mode: in strict mode degree 4
 gives no useful bound and the search stops after one solve).  Then the N = 10^6 chain
 composition: the sound union bound over 10^6 distinct local constants, and the paper-max
@@ -140,14 +142,11 @@ def main():
                     f"hetero_{n}_parallel_efficiency": t1 / (2 * t2), f"hetero_{n}_cached_rerun_s": tc,
                     f"hetero_{n}_cached_rerun_jobs2_s": tc2,
                     f"hetero_{n}_verified": verified, f"hetero_{n}_sound_delta": sound.delta})
-        if not args.skip_dask:
-            from distributed import LocalCluster
-
-            with LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None) as cl:
-                td, _, _, sound4 = _certify(n, cluster=cl.scheduler_address)
+        if not args.skip_dask:  # --cluster local: 2 single-threaded workers, profiler off, data once per worker
+            td, _, _, sound4 = _certify(n, jobs=2, cluster="local")
             assert sound4.delta == sound.delta
-            out[f"dask_{n}_s"] = td
-            print(f"N={n} dask (2 local workers): {td:.1f} s", flush=True)
+            out[f"dask_{n}_s"], out[f"dask_{n}_over_pool"] = td, td / t2
+            print(f"N={n} dask (local cluster, 2 workers): {td:.1f} s, {td / t2:.2f} x the pool", flush=True)
     sound_s, paper_s, sound, paper = compose_million()
     print(f"N=1e6 chain: sound union {sound_s:.2f} s (delta {sound.delta}), paper-max {paper_s:.2f} s "
           f"({paper.status}, max cycle gain {paper.constants.get('max_cycle_gain')})", flush=True)
@@ -158,6 +157,7 @@ def main():
                "cached_rerun_s": out.get(f"hetero_{big}_cached_rerun_s"),
                "cached_rerun_jobs2_s": out.get(f"hetero_{big}_cached_rerun_jobs2_s"),
                "revalidation_per_acc_certificate_s": best, "dask_1000_s": out.get(f"dask_{big}_s"),
+               "dask_over_pool": out.get(f"dask_{big}_over_pool"),
                "compose_1e6_s": sound_s + paper_s, "compose_1e6_sound_s": sound_s, "compose_1e6_paper_max_s": paper_s,
                "largest_n": big, "details": out}
     print(json.dumps(summary))

@@ -627,7 +627,8 @@ def _add_solve_options(parser):
     parser.add_argument("--jobs", type=_int_in(1, MAX_JOBS), default=1,
                         help="worker processes for the distinct local problems (default 1: serial)")
     parser.add_argument("--cluster", metavar="tcp://HOST:PORT", default=None,
-                        help="solve the local problems on this Dask scheduler (extra 'dask'; overrides --jobs)")
+                        help="solve the local problems on this Dask scheduler, or 'local' for a local Dask cluster "
+                             "of --jobs workers (extra 'dask'; replaces the process pool)")
     parser.add_argument("--cache", metavar="DIR", default=None,
                         help="result cache directory (default: $XDG_CACHE_HOME/netbarrier or ~/.cache/netbarrier)")
     parser.add_argument("--no-cache", action="store_true", help="neither read nor write the result cache")

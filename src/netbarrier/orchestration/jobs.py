@@ -562,27 +562,63 @@ class _Pool:
         shutil.rmtree(self.marker_dir, ignore_errors=True)
 
 
-class _Dask:
-    """Jobs on a Dask scheduler (which reruns the jobs of a lost worker itself)."""
+DASK_LOCAL = "local"  # --cluster local: a Dask cluster of --jobs single-threaded workers on this machine
 
-    def __init__(self, cluster: str):
+
+class _Dask:
+    """Jobs on a Dask scheduler (which reruns the jobs of a lost worker itself), or on a local cluster of
+    ``jobs`` single-threaded workers when ``cluster`` is :data:`DASK_LOCAL`.
+
+    The model data travel once per worker, not once per task: the distinct subsystems, estimators and
+    controllers of a batch are scattered in one call, and each task names them (a worker fetches what it
+    needs once).  The workers' statistical profiler (a 10 ms sampling of every task's stack, which holds
+    the GIL) is paused while the jobs run and resumed on close; the local cluster starts without it.
+    """
+
+    def __init__(self, cluster: str, jobs: int = 1):
         try:
-            from distributed import Client
+            import dask
+            from distributed import Client, LocalCluster
         except ImportError:
             raise EnvironmentFailure("--cluster needs Dask, which is not installed: pip install 'netbarrier[dask]'") \
                 from None
+        self.local = None
+        if cluster == DASK_LOCAL:
+            with dask.config.set({"distributed.worker.profile.enabled": False}):
+                self.local = LocalCluster(n_workers=int(jobs), threads_per_worker=1, processes=True,
+                                          host="127.0.0.1", dashboard_address=None)
+            cluster = self.local.scheduler_address
         try:
             self.client = Client(cluster, timeout=DASK_CONNECT_TIMEOUT_S)
         except ValueError as exc:  # not an address at all: the flag is wrong
-            raise ModelError(f"--cluster {cluster!r} is not a Dask scheduler address: {exc}") from None
+            raise ModelError(f"--cluster {cluster!r} is not a Dask scheduler address (or 'local'): {exc}") from None
         except (OSError, TimeoutError) as exc:
             raise EnvironmentFailure(f"cannot connect to the Dask scheduler at {cluster!r}: {exc}") from None
         self.executor = self.client.get_executor(pure=False)
+        self.paused = _run_on_workers(self.client, _pause_profiler)
+
+    def _shipped(self, tasks):
+        """``tasks`` with each problem's model parts replaced by futures of one scatter (see class doc)."""
+        parts, order = {}, []
+        for _, _, args in tasks:
+            problem = args[0]
+            key = (id(problem.subsystem), id(problem.estimator), id(problem.controller))
+            if key not in parts:
+                parts[key] = len(order)
+                order.append([problem.subsystem, problem.estimator, problem.controller])
+        futures = self.client.scatter(order, hash=False) if order else []
+        out = []
+        for tag, fn, args in tasks:
+            problem = args[0]
+            shell = replace(problem, subsystem=None, estimator=None, controller=None)
+            key = (id(problem.subsystem), id(problem.estimator), id(problem.controller))
+            out.append((tag, _with_parts, (fn, shell, futures[parts[key]], *args[1:])))
+        return out
 
     def results(self, tasks):
         from concurrent.futures import as_completed
 
-        futures = {self.executor.submit(fn, *args): tag for tag, fn, args in tasks}
+        futures = {self.executor.submit(fn, *args): tag for tag, fn, args in self._shipped(list(tasks))}
         for future in as_completed(futures):
             try:
                 value = future.result()
@@ -592,13 +628,47 @@ class _Dask:
                 yield futures[future], value, None
 
     def close(self):
+        paused = [address for address, was in self.paused.items() if was]
+        if paused:
+            _run_on_workers(self.client, _resume_profiler, paused)
         self.client.close()
+        if self.local is not None:
+            self.local.close()
+
+
+def _with_parts(fn, shell: LocalProblem, parts, *rest):
+    """``fn(problem, *rest)`` on a Dask worker, the problem rebuilt from its ``shell`` and its model ``parts``."""
+    subsystem, estimator, controller = parts
+    return fn(replace(shell, subsystem=subsystem, estimator=estimator, controller=controller), *rest)
+
+
+def _run_on_workers(client, fn, workers=None) -> dict:
+    """``{worker address: fn(worker)}`` on every worker (or those named); {} when the cluster refuses."""
+    try:
+        return client.run(fn, workers=workers)
+    except Exception:  # noqa: BLE001 - an old or locked-down cluster: the jobs run with its profiler
+        return {}
+
+
+def _pause_profiler(dask_worker) -> bool:
+    callback = getattr(dask_worker, "periodic_callbacks", {}).get("profile")
+    if callback is None or not callback.is_running():
+        return False
+    callback.stop()
+    return True
+
+
+def _resume_profiler(dask_worker) -> bool:
+    callback = getattr(dask_worker, "periodic_callbacks", {}).get("profile")
+    if callback is not None and not callback.is_running():
+        callback.start()
+    return True
 
 
 def _executor(jobs: int, cluster: str | None, tasks: int):
     """Where the jobs run: a Dask scheduler, a process pool (``jobs > 1`` and more than one job), or here."""
     if cluster is not None:
-        return _Dask(cluster)
+        return _Dask(cluster, jobs)
     if jobs > 1 and tasks > 1:
         return _Pool(jobs)
     return _Serial()
@@ -663,7 +733,8 @@ def solve_local_problems(problems, jobs: int = 1, cluster: str | None = None, ca
     jobs : int
         Worker processes of the local pool (default 1: serial, in this process).
     cluster : str, optional
-        Address of a Dask scheduler (``tcp://HOST:PORT``); overrides ``jobs``.
+        Address of a Dask scheduler (``tcp://HOST:PORT``), or ``"local"`` for a local Dask cluster of ``jobs``
+        single-threaded workers; overrides the process pool.
     cache : ResultCache, optional
         Read (and re-validated) before solving, written after each solve that did not fail.
     progress : object with ``update(n)``, optional

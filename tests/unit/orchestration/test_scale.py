@@ -136,10 +136,13 @@ def test_process_pool_and_dask_equal_serial():
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None,
                                   processes=True) as cluster:
         dask, stats = solve_local_problems(problems, cluster=cluster.scheduler_address)
-    assert stats.solved == 3 and not stats.raised
-    for a, b, c in zip(serial, pooled, dask):
+        with distributed.Client(cluster.scheduler_address) as client:  # the profiler was resumed on close
+            assert all(client.run(lambda dask_worker: dask_worker.periodic_callbacks["profile"].is_running()).values())
+    local, local_stats = solve_local_problems(problems, jobs=2, cluster="local")  # --cluster local
+    assert stats.solved == local_stats.solved == 3 and not stats.raised
+    for a, b, c, d in zip(serial, pooled, dask, local):
         assert a.result.verified
-        assert comparable(a.result) == comparable(b.result) == comparable(c.result)
+        assert comparable(a.result) == comparable(b.result) == comparable(c.result) == comparable(d.result)
 
 
 @pytest.mark.slow
