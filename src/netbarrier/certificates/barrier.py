@@ -46,6 +46,62 @@ def solver_settings(options: CertificationOptions) -> SolverSettings:
                           max_iterations=options.solver_max_iterations)
 
 
+@dataclass(frozen=True)
+class LadderRung:
+    """One rung of a local search's ladder (one degree and κ̃ solved and validated): its size and time.
+
+    Attributes
+    ----------
+    degree : int
+        The barrier's degree.
+    kappa : float
+        The rung's κ̃.
+    status : str
+        The validator's verdict on the rung's point (``verified``, ``no-useful-bound``, ...).
+    delta_i : float or None
+        The rung's validated local bound (verified rungs only).
+    variables : int or None
+        Decision variables of the rung's program (None when no program was compiled).
+    largest_block : int or None
+        The largest Gram block solved (on a face or split: the largest block of it).
+    full_block : int or None
+        The largest Gram block of the full program.
+    solves : int
+        SDP solves of the rung (pilot included).
+    seconds : float
+        Build, solve and validation seconds of the rung.
+    """
+
+    degree: int
+    kappa: float
+    status: str
+    delta_i: float | None
+    variables: int | None
+    largest_block: int | None
+    full_block: int | None
+    solves: int
+    seconds: float
+
+    @classmethod
+    def of(cls, result: "LocalBarrierResult") -> "LadderRung":
+        """The rung of one search's ``result`` (a :class:`LocalBarrierResult` of one degree and κ̃)."""
+        info = result.solver
+        problem = info.get("problem", {})
+        full = problem.get("largest_psd_order")
+        face = (info.get("strategy") or {}).get("face") or {}
+        solved = [kept for kept, order in face.values() if order == full]
+        return cls(result.options.degree, float(result.options.decay), result.status.value,
+                   result.delta().value if result.verified else None, problem.get("variables"),
+                   max(solved) if solved else full, full, int(info.get("solves", 1 if problem else 0)),
+                   result.build_s + result.solve_s + result.verify_s)
+
+    def to_dict(self) -> dict:
+        """JSON-ready dictionary of the rung's fields."""
+        return {"degree": self.degree, "kappa": self.kappa, "status": self.status, "delta_i": self.delta_i,
+                "variables": self.variables, "largest_block": self.largest_block, "full_block": self.full_block,
+                "solves": self.solves, "seconds": self.seconds}
+
+
 @dataclass(frozen=True, eq=False)
 class LocalBarrierResult:
     """A local barrier search.  Numbers are handed out only when ``status`` is verified.
@@ -76,6 +132,9 @@ class LocalBarrierResult:
         The solver's report (:meth:`~netbarrier.solvers.SolverOutput.to_dict`).
     gram_margin : float
         The smallest main Gram margin the validator found (NaN when not validated).
+    rungs : tuple of LadderRung
+        Every rung the search solved (one per κ̃ of a grid, in order, up to the early exit), with
+        its size and time; JSON: ``solver["rungs"]``.
     """
 
     approach: str
@@ -92,6 +151,7 @@ class LocalBarrierResult:
     verify_s: float = 0.0
     solver: dict = field(default_factory=dict)
     gram_margin: float = float("nan")  # smallest main Gram margin the validator found
+    rungs: tuple = ()
 
     @property
     def verified(self) -> bool:
@@ -110,12 +170,14 @@ class LocalBarrierResult:
         return self.constants.delta(horizon or self.options.horizon, event)
 
     def to_dict(self) -> dict:
-        """JSON-ready dictionary: status, options in brief, timings and, if verified, γ, λ, ψ̃, ρ̃, ψ_eff and δ_i."""
+        """JSON-ready dictionary: status, options in brief, timings (the rungs in ``solver["rungs"]``) and, if
+        verified, γ, λ, ψ̃, ρ̃, ψ_eff and δ_i."""
         out = {"approach": self.approach, "subsystem": self.subsystem, "status": self.status.value,
                "kind": self.options.kind, "reason": self.reason, "degree": self.options.degree,
                "domain": self.options.domain,
                "kappa": self.options.decay, "build_s": self.build_s, "solve_s": self.solve_s,
-               "verify_s": self.verify_s, "solver": self.solver, "infeasible_condition": self.infeasible_condition}
+               "verify_s": self.verify_s, "infeasible_condition": self.infeasible_condition,
+               "solver": dict(self.solver, rungs=[r.to_dict() for r in self.rungs]) if self.rungs else self.solver}
         if self.verified:
             c = self.constants
             d = self.delta()
@@ -609,18 +671,51 @@ def synthesize_local_barrier(subsystem: Subsystem, estimator: Estimator, control
     diagnose : bool
         On infeasibility, name the condition responsible (see :func:`_first_infeasible`).
     decays : sequence of float, optional
-        A grid of kappa~ values; each is one SDP and the verified result with the smallest
-        local bound ``delta_i`` is returned (default: ``options.decay`` only).
+        A grid of kappa~ values, the rungs of a ladder climbed in the given order: each is one
+        search, and the verified result with the smallest local bound ``delta_i`` is returned
+        (default: ``options.decay`` only).  The ladder stops early at the first rung whose
+        validated bound is no better than the last validated one (:func:`climb`); every rung
+        solved is in the result's ``rungs``.
     """
     opts = options or CertificationOptions()
     if not decays:
-        return _synthesize_one(subsystem, estimator, controller, approach, opts, rng, diagnose)
-    results = [_synthesize_one(subsystem, estimator, controller, approach, replace(opts, kappa=float(k)), rng,
-                               diagnose and k == decays[-1]) for k in decays]
-    verified = [r for r in results if r.verified]
-    if not verified:
-        return results[-1]
-    return min(verified, key=lambda r: r.delta().value)
+        one = _synthesize_one(subsystem, estimator, controller, approach, opts, rng, diagnose)
+        return replace(one, rungs=(LadderRung.of(one),))
+    last = float(decays[-1])
+    return climb([float(k) for k in decays],
+                 lambda k: _synthesize_one(subsystem, estimator, controller, approach, replace(opts, kappa=k), rng,
+                                           diagnose and k == last))
+
+
+def climb(values, search) -> LocalBarrierResult:
+    """Climb a ladder: ``search(v)`` for each of ``values`` in turn, until a rung's validated bound is no better
+    than the last validated one (the early exit: a worse rung says the ladder has passed its best).
+
+    Parameters
+    ----------
+    values : sequence
+        The rungs' parameters (κ̃ values), in the order they are tried.
+    search : callable
+        ``search(value) -> LocalBarrierResult``.
+
+    Returns
+    -------
+    LocalBarrierResult
+        The verified rung with the smallest ``delta_i`` (else the last rung solved), with every rung
+        solved in ``rungs``.  Unverified rungs never stop the ladder.
+    """
+    results, best = [], None
+    for value in values:
+        result = search(value)
+        results.append(result)
+        if not result.verified:
+            continue
+        bound = result.delta().value
+        if best is not None and bound >= best.delta().value:
+            break
+        best = result
+    rungs = tuple(LadderRung.of(r) for r in results)
+    return replace(best if best is not None else results[-1], rungs=rungs)
 
 
 STRICTER_SOLVE_FACTOR = 1e-2  # a point failing its Gram margins is re-solved at this times the tolerance

@@ -236,6 +236,10 @@ def markdown(result) -> str:
               "(SPEC 2.4) covers every instance at once (its delta in the delta_i column is the whole network's).",
               "", "| " + " | ".join(MD_CERTIFICATE_COLUMNS) + " |", "|" + "---|" * len(MD_CERTIFICATE_COLUMNS)]
     lines += ["| " + " | ".join(row) + " |" for row in _md_certificate_rows(result)]
+    rungs = rung_lines(result)
+    lines += ["", "Each rung of the local searches (degree, κ̃, size and seconds; a ladder stops at the first rung "
+              "whose validated bound is no better than the last):", ""] + [f"* {md_escape(t)}" for t in rungs] \
+        if rungs else []
     tried = kinds_tried_lines(result)
     lines += ["", "Every kind searched per subsystem (the smallest verified bound is used, SPEC 2.6):", ""] + \
         [f"* {md_escape(t)}" for t in tried] if tried else []
@@ -268,6 +272,26 @@ def markdown(result) -> str:
     if warnings:
         lines += ["", "## Warnings", ""] + [f"* {md_escape(w)}" for w in warnings]
     return "\n".join(lines) + "\n"
+
+
+def rung_lines(result) -> list[str]:
+    """One line per local barrier certificate whose search kept its rungs (``solver["rungs"]``): each rung's degree,
+    κ̃, status or ``delta_i``, variables, largest Gram block solved (``/`` the full one when smaller) and
+    seconds.  ``result`` is the run's :class:`~netbarrier.orchestration.result.RunResult`."""
+    out = []
+    for s in result.local_certificates:
+        rungs = (s.solver or {}).get("rungs") or []
+        parts = []
+        for r in rungs:
+            bound = f"δ_i = {_up(r['delta_i'], 4)}" if r.get("delta_i") is not None else r.get("status", "")
+            block = r.get("largest_block")
+            full = r.get("full_block")
+            size = "-" if block is None else (f"{block}" if full in (None, block) else f"{block}/{full}")
+            parts.append(f"degree {r.get('degree')}, κ̃ {r.get('kappa'):g}: {bound}, {r.get('variables') or '-'} "
+                         f"variables, block {size}, {r.get('solves', 0)} solves, {r.get('seconds') or 0:.2f} s")
+        if parts:
+            out.append(f"{_label(s)}, approach {s.approach}: " + "; ".join(parts))
+    return out
 
 
 def kinds_tried_lines(result) -> list[str]:

@@ -827,7 +827,8 @@ def run(compiled: CompiledProgram, backend, settings: SolverSettings, *, interio
         # a face whose identities have rows only the multipliers reach cannot absorb the solver's
         # residual there (the multipliers would leave their cone, and the validator's shift of them
         # adds terms outside the face's span): it gives the reference, the full basis the interior
-        reference_only = interior and bool(multiplier_only_rows(restricted.compiled).size)
+        # (a split keeps every monomial: the validator's span is the full basis's, the whole ladder runs on it)
+        reference_only = interior and not restricted.complete and bool(multiplier_only_rows(restricted.compiled).size)
         attempt = _attempt(state, restricted, margin_first, interior, interior_slack, max_interior_slack,
                            reference_only=reference_only)
         if attempt.accepted:

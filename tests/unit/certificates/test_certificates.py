@@ -371,4 +371,8 @@ def test_decay_grid_returns_the_best_verified():
     best = synthesize_local_barrier(sub, est, ctrl, "A", opts, decays=grid)
     singles = [synthesize_local_barrier(sub, est, ctrl, "A", CertificationOptions(degree=4, domain="assumed", horizon=3,
                                                                              rho="zero", kappa=k)) for k in grid]
-    assert best.delta().value == pytest.approx(min(r.delta().value for r in singles if r.verified))
+    tried = [r.kappa for r in best.rungs]  # the ladder stops at the first rung no better than the last
+    assert tried == list(grid[:len(tried)]) and [r.degree for r in best.rungs] == [4] * len(tried)
+    by_kappa = dict(zip(grid, singles))
+    assert best.delta().value == pytest.approx(min(by_kappa[k].delta().value for k in tried if by_kappa[k].verified))
+    assert all(r.variables and r.largest_block and r.seconds > 0 for r in best.rungs)

@@ -144,3 +144,13 @@ def test_page_renders_in_headless_chromium(report, tmp_path):
     widths = re.search(r'data-widths="([0-9,]*)"', dom)
     assert widths, "the probe did not run"
     assert [int(w) > 300 for w in widths.group(1).split(",")] == [True] * page.count("<img")
+
+
+def test_report_md_lists_each_rung_of_the_local_search(report):
+    result, out, _ = report
+    md = (out / "report.md").read_text(encoding="utf-8")
+    rungs = result.local_certificates[0].solver["rungs"]
+    assert rungs and all(r["variables"] > 0 and r["largest_block"] > 0 and r["seconds"] > 0 for r in rungs)
+    assert "Each rung of the local searches" in md
+    first = rungs[0]
+    assert f"degree {first['degree']}, κ̃ {first['kappa']:g}: " in md and f"{first['variables']} variables" in md
