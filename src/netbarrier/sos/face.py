@@ -96,8 +96,9 @@ class Restricted:
 
 
 def split_groups(value, order: int, name: str = "") -> tuple[np.ndarray, ...]:
-    """The diagonal blocks of one entry of :func:`restrict`'s ``kept``: an index array (a face: one group) or a
-    tuple or list of index arrays (a split); checked to be non-empty, disjoint and inside ``0 .. order - 1``."""
+    """The diagonal blocks of one entry ``value`` of :func:`restrict`'s ``kept``: an index array (a face: one
+    group) or a tuple or list of index arrays (a split); checked to be non-empty, disjoint and inside
+    ``0 .. order - 1`` (``name``, the block's, is for the error message)."""
     items = value if isinstance(value, (tuple, list)) and len(value) and np.ndim(value[0]) == 1 else (value,)
     groups = tuple(np.unique(np.asarray(g, dtype=np.int64)) for g in items)
     joined = np.concatenate(groups)
