@@ -5,6 +5,9 @@ program from the *model* (its controller, domain mode and options), checks that 
 options are the model's (every mismatch is named), and re-validates the saved decision
 vector with :func:`netbarrier.certificates.barrier.revalidate_local_barrier`.  A law that is not in
 the model (a synthesized controller) is taken from the file only when the caller asks for it.
+Within one call, an entry whose model part and certificate (decisions and claimed constants)
+are the same as an earlier entry's reuses that verdict (:mod:`netbarrier.validate.memo`, in
+memory only).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from ..certificates.barrier import revalidate_local_barrier
 from ..errors import ModelError
 from ..math import Polynomial
 from ..models.systems import make_controller
+from ..validate.memo import remembered, verdict_memo
 
 FORMAT = 3  # 3: the options are CertificationOptions (kappa and kinds narrowed to the search)
 # options that say how a certificate was searched, not what it certifies: never a mismatch (kappa~
@@ -101,13 +105,14 @@ def verify_saved_certificates(model, saved: dict, expected_options, trust_saved_
         The file's name, used only in error messages (default ``"certificates.json"``).
     """
     out = []
-    for k, entry in enumerate(saved["certificates"]):
-        try:
-            out.append(_verify_entry(model, entry, expected_options, trust_saved_controller))
-        except (KeyError, TypeError, ValueError) as exc:
-            if isinstance(exc, ModelError):
-                raise
-            raise ModelError(f"{path}: certificates[{k}] is malformed (missing or bad {exc})") from None
+    with verdict_memo():  # the same certificate of the same model part listed twice: validated once
+        for k, entry in enumerate(saved["certificates"]):
+            try:
+                out.append(_verify_entry(model, entry, expected_options, trust_saved_controller))
+            except (KeyError, TypeError, ValueError) as exc:
+                if isinstance(exc, ModelError):
+                    raise
+                raise ModelError(f"{path}: certificates[{k}] is malformed (missing or bad {exc})") from None
     return out
 
 
@@ -148,7 +153,7 @@ def _verify_entry(model, entry, expected_options, trust_saved_controller) -> Sav
         return SavedCheck(label, False, "the certificate does not match the model's options: " + "; ".join(mismatches))
     opts = replace(expected, kappa=saved_options.decay)
     claimed = {key: entry[key] for key in ("gamma", "psi", "rho")}
-    result = revalidate_local_barrier(sub, est, ctrl, approach, opts, entry["decisions"], claimed)
+    result = remembered(revalidate_local_barrier, sub, est, ctrl, approach, opts, entry["decisions"], claimed)
     if result.verified and not Polynomial.from_json(entry).equals(result.barrier):
         return SavedCheck(label, False, "the saved barrier polynomial differs from the one its decisions define")
     return SavedCheck(label, result.verified, f"{result.status.value} ({result.reason}){note}")

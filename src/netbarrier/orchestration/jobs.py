@@ -29,6 +29,11 @@ solve would run: in this process, a worker of its pool, or its Dask cluster):
   slow exact rational re-check is attempted only for the conditions the entry records
   as having needed it (a hint: a wrong one can make re-validation slower or reject the
   entry, never pass it);
+* within one run an identical claim is validated once: the re-validation goes through the run's
+  verdict memo (:mod:`netbarrier.validate.memo`, in memory only), keyed by a SHA-256 of the model
+  part (subsystem, estimator, controller, approach, options) and the certificate (every bit of
+  its decision vector and claimed constants), so a claim that differs in anything is validated
+  on its own; the checks of the stored constants and barrier below run for every entry;
 * an entry that fails any of this is discarded and the problem is solved again
   (:attr:`RunStats.rejected` names it and says why);
 * a stored result that is not verified is kept as not verified (it never yields a
@@ -87,6 +92,7 @@ from ..math import Polynomial
 from ..math.sets import Box
 from ..certificates.spsf import SPSFResult, polynomial_spsf, quadratic_spsf
 from ..models.systems import Controller, Estimator, Subsystem
+from ..validate.memo import remembered, verdict_memo
 from ..validate.verify import CertificateStatus, Verification, VerificationSettings
 
 CACHE_FORMAT = 2  # 2: no SPSF stored (recomputed on every hit), entries re-validated
@@ -360,8 +366,10 @@ def revalidate_cached(problem: LocalProblem, stored: dict) -> tuple[LocalOutcome
         # a wrong one can only make re-validation slower, or reject the entry)
         hint = stored["result"]["verification"].get("exact", [])
         exact = tuple(n for n in hint if isinstance(n, str)) if isinstance(hint, list) else ()
-        checked = revalidate_local_barrier(p.subsystem, p.estimator, p.controller, p.approach, opts, v.decisions,
-                                           claimed, settings=VerificationSettings(exact_conditions=exact))
+        # through the run's verdict memo: the same model part and certificate (decisions and claimed
+        # constants, bit for bit) met again in this run is not validated twice
+        checked = remembered(revalidate_local_barrier, p.subsystem, p.estimator, p.controller, p.approach, opts,
+                             v.decisions, claimed, settings=VerificationSettings(exact_conditions=exact))
         if not checked.verified:
             return None, f"re-validation failed: {checked.reason}"
         mine, theirs = asdict(checked.constants), asdict(c)
@@ -698,39 +706,42 @@ def solve_local_problems(problems, jobs: int = 1, cluster: str | None = None, ca
         stored = {key: data for key in members if (data := cache.load(key)) is not None}
     tasks = [(f"check-{key}", revalidate_cached, (first[key], stored[key])) if key in stored else
              (f"solve-{key}", solve_local_problem, (first[key],)) for key in members]
-    executor = _executor(int(jobs), cluster, len(tasks)) if tasks else _Serial()
-    try:
-        while tasks:
-            again = []
-            results = executor.results(tasks)
-            try:
-                for tag, value, error in results:
-                    kind, key = tag.split("-", 1)
-                    problem = first[key]
-                    if isinstance(error, _FATAL):
-                        raise error
-                    if kind == "check":
-                        outcome, why = value if error is None else (None, f"{type(error).__name__}: {error}")
-                        if outcome is not None:
-                            hits += 1
-                            finish(key, outcome)
-                        else:
-                            rejected.append(f"{problem.label}: {why}")
-                            again.append((f"solve-{key}", solve_local_problem, (problem,)))
-                        continue
-                    solved += 1
-                    if error is not None:
-                        raised.append(problem.label)
-                        finish(key, _failed(problem, error))
-                        continue
-                    if cache is not None:
-                        cache.put(key, value)
-                    finish(key, value)
-            finally:
-                results.close()
-            tasks = again
-    finally:
-        executor.close()
+    # re-validations run here (serially) share the run's verdicts; a worker of a pool or a Dask
+    # cluster validates each job it is sent (the jobs are distinct by problem_key already)
+    with verdict_memo():
+        executor = _executor(int(jobs), cluster, len(tasks)) if tasks else _Serial()
+        try:
+            while tasks:
+                again = []
+                results = executor.results(tasks)
+                try:
+                    for tag, value, error in results:
+                        kind, key = tag.split("-", 1)
+                        problem = first[key]
+                        if isinstance(error, _FATAL):
+                            raise error
+                        if kind == "check":
+                            outcome, why = value if error is None else (None, f"{type(error).__name__}: {error}")
+                            if outcome is not None:
+                                hits += 1
+                                finish(key, outcome)
+                            else:
+                                rejected.append(f"{problem.label}: {why}")
+                                again.append((f"solve-{key}", solve_local_problem, (problem,)))
+                            continue
+                        solved += 1
+                        if error is not None:
+                            raised.append(problem.label)
+                            finish(key, _failed(problem, error))
+                            continue
+                        if cache is not None:
+                            cache.put(key, value)
+                        finish(key, value)
+                finally:
+                    results.close()
+                tasks = again
+        finally:
+            executor.close()
     stats = RunStats(len(problems), len(members), hits, solved, tuple(raised), time.perf_counter() - start,
                      tuple(rejected), None if cache is None else cache.write_error)
     return [done[key] for key in keys], stats

@@ -433,3 +433,70 @@ def test_falsifier_table_equals_evaluation():
     absolute = Polynomial(poly.variables, poly.exponents, np.abs(poly.coefficients))
     assert np.allclose(values, poly.evaluate(pts), rtol=1e-12, atol=1e-12 * np.abs(values).max())
     assert np.allclose(magnitudes, absolute.evaluate(np.abs(pts)), rtol=1e-12, atol=0)
+
+
+# ------------------------------------------------------------------ issue 23.2: re-validation by distinct certificate
+def _counting(monkeypatch, module):
+    """Count the calls of ``module.revalidate_local_barrier`` (the memo calls it through that name)."""
+    calls = []
+    real = module.revalidate_local_barrier
+    monkeypatch.setattr(module, "revalidate_local_barrier", lambda *a, **k: calls.append(a[4].decay) or real(*a, **k))
+    return calls
+
+
+def test_identical_claims_in_one_run_are_validated_once(solved, fresh_cache, monkeypatch):
+    """Two problems with distinct keys (another horizon) but the same model part and certificate."""
+    import netbarrier.orchestration.jobs as jobs
+
+    _, problems, _, honest = solved
+    twin = replace(problems[0], horizon=problems[0].horizon + 1)  # another problem_key, the same barrier claim
+    fresh_cache.put(problem_key(twin), revalidate_cached(problems[0], fresh_cache.load(problem_key(problems[0])))[0])
+    calls = _counting(monkeypatch, jobs)
+    outcomes, stats = solve_local_problems([problems[0], twin, problems[1]], cache=fresh_cache)
+    assert (stats.distinct, stats.cache_hits, stats.solved, stats.rejected) == (3, 3, 0, ())
+    assert len(calls) == 2  # problems[0] and its twin share one re-validation
+    assert outcomes[0].result.constants == outcomes[1].result.constants == honest.locals[0][3].constants
+    calls.clear()
+    solve_local_problems([problems[0], twin], cache=fresh_cache)
+    assert len(calls) == 1  # a new run: validated again (the memo lives for one run only)
+
+
+def test_a_tampered_duplicate_is_not_accepted_through_the_memo(solved, fresh_cache, monkeypatch):
+    """The twin's entry is the honest one with gamma lowered in its decisions and constants: A2 fails."""
+    import netbarrier.orchestration.jobs as jobs
+    from netbarrier.certificates.barrier import barrier_program
+
+    _, problems, _, honest = solved
+    p = problems[0]
+    twin = replace(p, horizon=p.horizon + 1)
+    column = next(b for b in barrier_program(p.subsystem, p.estimator, p.controller, "A", p.options).program.blocks
+                  if b.name == "gamma").start
+    forged = json.loads(json.dumps(fresh_cache.load(problem_key(p))))
+    forged["key"] = problem_key(twin)
+    forged["result"]["verification"]["decisions"][column] = 0.001
+    forged["result"]["constants"]["initial_level"] = 0.001
+    path = entry_path(fresh_cache, twin)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(forged))
+    calls = _counting(monkeypatch, jobs)
+    outcomes, stats = solve_local_problems([p, twin], cache=fresh_cache)
+    assert len(calls) == 2 and stats.cache_hits == 1 and stats.solved == 1
+    assert stats.rejected and "A2" in stats.rejected[0]
+    assert outcomes[1].result.constants.initial_level == honest.locals[0][3].constants.initial_level != 0.001
+
+
+def test_a_certificate_listed_twice_is_validated_once_and_a_tampered_copy_is_refused(solved, monkeypatch):
+    import netbarrier.interfaces.certificate_file as certificate_file
+    from netbarrier.interfaces.certificate_file import certificates_document, verify_saved_certificates
+
+    model, _, _, honest = solved
+    saved = certificates_document(model, [honest])
+    first = saved["certificates"][0]
+    tampered = json.loads(json.dumps(first))
+    tampered["gamma"] = 0.5 * first["gamma"]
+    saved["certificates"] += [json.loads(json.dumps(first)), tampered]
+    calls = _counting(monkeypatch, certificate_file)
+    checks = verify_saved_certificates(model, saved, lambda approach, synthesized: barrier_options(model))
+    assert [c.verified for c in checks] == [True, True, True, False]
+    assert "gamma claimed" in checks[3].message
+    assert len(calls) == 3  # the honest copy of the first entry was answered from the memo
