@@ -19,6 +19,7 @@ from itertools import combinations_with_replacement
 import numpy as np
 
 from ..errors import PolynomialError
+from .memo import BoundedMemo
 
 _INT = np.int64
 _MAX_KEY = np.iinfo(np.int64).max
@@ -56,20 +57,36 @@ def _key_base(exponents: np.ndarray) -> int | None:
     m, n = exponents.shape
     if m == 0:
         return 1
-    base = int(exponents.sum(axis=1).max()) + 1
+    base = int((exponents @ _ones(n)).max()) + 1  # the largest total degree, plus one
     if base ** (n + 1) >= _MAX_KEY:
         return None
     return base
 
 
+@lru_cache(maxsize=256)
+def _ones(n: int) -> np.ndarray:
+    out = np.ones(n, dtype=_INT)
+    out.setflags(write=False)
+    return out
+
+
+@lru_cache(maxsize=1024)
+def _key_weights(base: int, n: int) -> np.ndarray:
+    """``base**n + base**(n - 1 - j)`` for each column ``j``: the degree's weight folded into every column."""
+    weights = base ** np.arange(n, -1, -1, dtype=_INT)  # base**n for degree, then lex
+    out = weights[0] + weights[1:]
+    out.setflags(write=False)
+    return out
+
+
 def grlex_keys(exponents: np.ndarray, base: int) -> np.ndarray:
     """Integer keys of the rows of ``exponents`` whose ascending order is ascending graded lex order.
 
-    ``base`` is the radix (larger than every total degree; ``base ** (n + 1)`` must fit in int64)."""
-    n = exponents.shape[1]
-    weights = base ** np.arange(n, -1, -1, dtype=_INT)  # base**n for degree, then lex
-    degree = exponents.sum(axis=1)
-    return degree * weights[0] + exponents @ weights[1:]
+    ``base`` is the radix (larger than every total degree; ``base ** (n + 1)`` must fit in int64).
+    The key ``deg * base**n + sum_j E[:, j] * base**(n - 1 - j)`` is one product with
+    ``base**n + base**(n - 1 - j)`` (``deg = sum_j E[:, j]``), exact in int64 since every
+    partial sum is at most the key."""
+    return exponents @ _key_weights(int(base), exponents.shape[1])
 
 
 def grlex_order(exponents: np.ndarray) -> np.ndarray:
@@ -81,10 +98,44 @@ def grlex_order(exponents: np.ndarray) -> np.ndarray:
     return np.lexsort(columns + [exponents.sum(axis=1)])
 
 
+_UNIQUE = BoundedMemo(64 * 2**20)  # per process: 64 MB of unique_rows results
+MEMO_MIN_ROWS = 32  # smaller matrices are cheaper to order than to key
+
+
+def _compact_key(exponents: np.ndarray):
+    """An exact key of an exponent matrix: its shape and its entries' bytes, as uint8 when they fit."""
+    data = np.ascontiguousarray(exponents)
+    if data.dtype == _INT and data.size and 0 <= int(data.min()) and int(data.max()) < 256:
+        return data.shape, "u1", data.astype(np.uint8).tobytes()
+    return data.shape, data.dtype.str, data.tobytes()
+
+
 def unique_rows(exponents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distinct rows in canonical order and, for each input row, its index there.
 
-    Returns ``(unique, inverse)`` with ``unique[inverse] == exponents``.
+    Returns ``(unique, inverse)`` with ``unique[inverse] == exponents``, both read-only for
+    matrices of :data:`MEMO_MIN_ROWS` rows or more: those are memoised (at most 64 MB per
+    process) by their exact content, since same-shaped problems (every vehicle of a network, a
+    program and its validation) merge the same exponent layouts again and again.
+    """
+    if exponents.shape[0] < MEMO_MIN_ROWS:
+        return unique_rows_uncached(exponents)
+    return _UNIQUE.get(_compact_key(exponents), lambda: _read_only(unique_rows_uncached(exponents)))
+
+
+def _read_only(arrays):
+    for array in arrays:
+        array.setflags(write=False)
+    return arrays
+
+
+def unique_rows_uncached(exponents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`unique_rows` computed afresh (never memoised, writable results).
+
+    Parameters
+    ----------
+    exponents : ndarray of int, shape (terms, variables)
+        The rows.
     """
     m, n = exponents.shape
     if m == 0:

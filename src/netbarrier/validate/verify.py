@@ -484,6 +484,36 @@ def _monomial_table(exponents: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return table[take]
 
 
+_TABLES = BoundedMemo(64 * 2**20)  # per process: 64 MB of falsifier tables
+
+
+def monomial_table(exponents: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """``z^a`` for every exponent row ``a`` (rows) at every point of ``pts`` (columns), read-only.
+
+    Memoised (at most 64 MB per process) by the bytes of both arrays: the falsifier draws the
+    same points for every certificate of a program's shape (its seed is fixed), so the many
+    same-shaped problems of a network share their tables.  A hit is the same computation on
+    the same bits, so the values are the ones computed afresh.
+
+    Parameters
+    ----------
+    exponents : ndarray of int, shape (terms, variables)
+        The monomials.
+    pts : ndarray of float, shape (points, variables)
+        The points.
+    """
+    exponents = np.ascontiguousarray(exponents, dtype=np.int64)
+    pts = np.ascontiguousarray(pts, dtype=float)
+    key = (exponents.shape, exponents.tobytes(), pts.shape, pts.tobytes())
+
+    def build():
+        table = _monomial_table(exponents, pts)
+        table.setflags(write=False)
+        return table
+
+    return _TABLES.get(key, build)
+
+
 def _values_and_magnitudes(poly: Polynomial, pts: np.ndarray, magnitudes: bool = True):
     """``p(z)`` and ``|p|(|z|)`` (absolute coefficients) at every point, from one table of monomials.
 
@@ -495,7 +525,7 @@ def _values_and_magnitudes(poly: Polynomial, pts: np.ndarray, magnitudes: bool =
     chunk = max(1, 4_000_000 // poly.nterms)
     abs_coefs = np.abs(poly.coefficients)
     for start in range(0, pts.shape[0], chunk):
-        table = _monomial_table(poly.exponents, pts[start:start + chunk])
+        table = monomial_table(poly.exponents, pts[start:start + chunk])
         values[start:start + chunk] = poly.coefficients @ table
         if magnitudes:
             magnitude[start:start + chunk] = abs_coefs @ np.abs(table)  # |z^a| = |z|^a
