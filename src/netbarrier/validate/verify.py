@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 
 import numpy as np
 
@@ -318,8 +319,6 @@ def _affine_substitute(exponents: np.ndarray, coefficients: np.ndarray, shift: n
     once through :func:`netbarrier.math.compose.affine_scaling_matrix`): for variable ``j``
     every term ``c z_j^e`` becomes ``sum_k C(e, k) shift_j^(e-k) scale_j^k c t_j^k``.
     """
-    from math import comb
-
     exps, coefs = exponents, coefficients
     for j in range(exps.shape[1]):
         if shift[j] == 0.0 and scale[j] == 1.0:
@@ -330,7 +329,7 @@ def _affine_substitute(exponents: np.ndarray, coefficients: np.ndarray, shift: n
             continue
         owner = np.repeat(np.arange(e.size), e + 1)                 # one row per (term, k <= e)
         k = np.arange(owner.size) - np.repeat(np.cumsum(e + 1) - (e + 1), e + 1)
-        binom = np.array([[comb(a, b) for b in range(top + 1)] for a in range(top + 1)], dtype=float)[e[owner], k]
+        binom = _binomials(top)[e[owner], k]
         factor = binom * np.float_power(shift[j], e[owner] - k) * np.float_power(scale[j], k)
         new = exps[owner].copy()
         new[:, j] = k
@@ -340,10 +339,30 @@ def _affine_substitute(exponents: np.ndarray, coefficients: np.ndarray, shift: n
     return exps, coefs
 
 
+@lru_cache(maxsize=64)
+def _binomials(top: int) -> np.ndarray:
+    """``C(a, b)`` for ``0 <= a, b <= top`` as floats (0 above the diagonal), read-only."""
+    from math import comb
+
+    table = np.array([[comb(a, b) for b in range(top + 1)] for a in range(top + 1)], dtype=float)
+    table.setflags(write=False)
+    return table
+
+
 def _gram_terms(gram: np.ndarray, basis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unmerged terms of ``m^T Q m`` from the upper triangle (off-diagonal entries twice)."""
-    i, j = np.triu_indices(basis.shape[0])
-    return basis[i] + basis[j], np.where(i == j, 1.0, 2.0) * gram[i, j]
+    i, j, weights = _triangle(basis.shape[0])
+    return basis[i] + basis[j], weights * gram[i, j]
+
+
+@lru_cache(maxsize=256)
+def _triangle(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``np.triu_indices(n)`` and the weight of each entry (1 on the diagonal, 2 off it), read-only."""
+    i, j = np.triu_indices(n)
+    weights = np.where(i == j, 1.0, 2.0)
+    for array in (i, j, weights):
+        array.setflags(write=False)
+    return i, j, weights
 
 
 def float_identity_check(con: SOSConstraint, result: SOSResult, decisions: np.ndarray,
