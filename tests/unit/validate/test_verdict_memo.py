@@ -49,7 +49,7 @@ def test_the_digest_is_exact_and_typed():
 def test_one_changed_decision_changes_the_digest(values, k):
     changed = list(values)
     k %= len(values)
-    changed[k] = np.nextafter(changed[k], np.inf) if np.isfinite(changed[k]) else 0.0
+    changed[k] = float(np.nextafter(changed[k], 0.0)) if changed[k] != 0 else 5e-324  # one bit
     assert content_digest(values) == content_digest(list(values))
     assert content_digest(values) != content_digest(changed)
 
