@@ -126,11 +126,7 @@ def is_psd(q) -> bool:
             if any(a[i][k] != 0 for i in range(k + 1, n)):
                 return False
             continue
-        for i in range(k + 1, n):
-            f = a[i][k] / pivot
-            if f:
-                for j in range(k + 1, n):
-                    a[i][j] -= f * a[k][j]
+        _eliminate_below(a, k)
     return True
 
 
@@ -145,15 +141,21 @@ def is_positive_definite(q) -> bool:
     if any(len(row) != n for row in a) or any(a[i][j] != a[j][i] for i in range(n) for j in range(i)):
         return False
     for k in range(n):
-        pivot = a[k][k]
-        if pivot <= 0:
+        if a[k][k] <= 0:
             return False
-        for i in range(k + 1, n):
-            f = a[i][k] / pivot
-            if f:
-                for j in range(k + 1, n):
-                    a[i][j] -= f * a[k][j]
+        _eliminate_below(a, k)
     return True
+
+
+def _eliminate_below(a: list, k: int) -> None:
+    """One exact Gaussian elimination step: subtract multiples of row ``k`` (pivot ``a[k][k] != 0``) from the
+    rows below it, on the columns right of ``k`` (the trailing Schur complement), in place."""
+    pivot = a[k][k]
+    for i in range(k + 1, len(a)):
+        f = a[i][k] / pivot
+        if f:
+            for j in range(k + 1, len(a)):
+                a[i][j] -= f * a[k][j]
 
 
 def _rref(rows: list[list[Fraction]], ncols: int):
