@@ -68,7 +68,7 @@ class LadderRung:
         The largest Gram block of the full program.
     solves : int
         SDP solves of the rung (pilot included).
-    seconds : float
+    total_s : float
         Build, solve and validation seconds of the rung.
     """
 
@@ -80,7 +80,7 @@ class LadderRung:
     largest_block: int | None
     full_block: int | None
     solves: int
-    seconds: float
+    total_s: float
 
     @classmethod
     def of(cls, result: "LocalBarrierResult") -> "LadderRung":
@@ -99,7 +99,7 @@ class LadderRung:
         """JSON-ready dictionary of the rung's fields."""
         return {"degree": self.degree, "kappa": self.kappa, "status": self.status, "delta_i": self.delta_i,
                 "variables": self.variables, "largest_block": self.largest_block, "full_block": self.full_block,
-                "solves": self.solves, "seconds": self.seconds}
+                "solves": self.solves, "total_s": self.total_s}
 
 
 @dataclass(frozen=True, eq=False)

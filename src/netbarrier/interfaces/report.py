@@ -289,7 +289,7 @@ def rung_lines(result) -> list[str]:
             full = r.get("full_block")
             size = "-" if block is None else (f"{block}" if full in (None, block) else f"{block}/{full}")
             parts.append(f"degree {r.get('degree')}, κ̃ {r.get('kappa'):g}: {bound}, {r.get('variables') or '-'} "
-                         f"variables, block {size}, {r.get('solves', 0)} solves, {r.get('seconds') or 0:.2f} s")
+                         f"variables, block {size}, {r.get('solves', 0)} solves, {r.get('total_s') or 0:.2f} s")
         if parts:
             out.append(f"{_label(s)}, approach {s.approach}: " + "; ".join(parts))
     return out

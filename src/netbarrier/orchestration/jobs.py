@@ -84,7 +84,7 @@ import numpy as np
 
 from ..enums import Approach, CertificateStatus
 from ..options import CertificationOptions
-from ..certificates.barrier import (LocalBarrierResult, revalidate_local_barrier,
+from ..certificates.barrier import (LadderRung, LocalBarrierResult, revalidate_local_barrier,
     synthesize_local_barrier)
 from ..theory.composition import LocalConstants
 from ..errors import EnvironmentFailure, ModelError, ProblemTooLarge
@@ -225,6 +225,7 @@ def result_to_json(r: LocalBarrierResult) -> dict:
             "constants": None if r.constants is None else asdict(r.constants),
             "infeasible_condition": r.infeasible_condition, "build_s": r.build_s, "solve_s": r.solve_s,
             "verify_s": r.verify_s, "solver": r.solver, "gram_margin": r.gram_margin,
+            "rungs": [rung.to_dict() for rung in r.rungs],
             "verification": None if r.verification is None else
             {"status": r.verification.status.value, "reason": r.verification.reason, "decisions": decisions,
              "exact": list(r.verification.exact_conditions())}}
@@ -243,7 +244,22 @@ def result_from_json(d: dict) -> LocalBarrierResult:
         barrier=None if b is None else Polynomial.from_json(b),
         constants=None if d["constants"] is None else LocalConstants(**d["constants"]),
         verification=verification, infeasible_condition=d["infeasible_condition"], build_s=d["build_s"],
-        solve_s=d["solve_s"], verify_s=d["verify_s"], solver=d["solver"], gram_margin=d["gram_margin"])
+        solve_s=d["solve_s"], verify_s=d["verify_s"], solver=d["solver"], gram_margin=d["gram_margin"],
+        rungs=tuple(_rung_from_json(rung) for rung in d.get("rungs", [])))
+
+
+def _rung_from_json(d: dict) -> LadderRung:
+    """A :class:`LadderRung` from its stored dictionary, every field of the type it must have (ValueError else)."""
+    numbers = {"degree": int, "kappa": float, "delta_i": float, "variables": int, "largest_block": int,
+               "full_block": int, "solves": int, "total_s": float}
+    if set(d) != set(numbers) | {"status"} or not isinstance(d["status"], str):
+        raise ValueError(f"a stored rung has the fields {sorted(d)}")
+    for name, kind in numbers.items():
+        value = d[name]
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
+                                  or (kind is int and not isinstance(value, int))):
+            raise ValueError(f"a stored rung's {name} is {value!r}")
+    return LadderRung(**d)
 
 
 # ------------------------------------------------------------------ cache
@@ -382,8 +398,17 @@ def revalidate_cached(problem: LocalProblem, stored: dict) -> tuple[LocalOutcome
     except (TypeError, ValueError) as exc:  # ModelError included: the decisions do not fit the rebuilt program
         return None, str(exc)
     result = replace(checked, build_s=claim.build_s, solve_s=claim.solve_s, solver=claim.solver,
-                     verify_s=time.perf_counter() - start)
+                     verify_s=time.perf_counter() - start, rungs=_revalidated_rungs(claim.rungs, checked))
     return LocalOutcome(result, local_spsf(p), cached=True), ""
+
+
+def _revalidated_rungs(stored, checked: LocalBarrierResult) -> tuple:
+    """The stored rungs of a cache entry (how it was found: sizes and times, a record), with a bound only on
+    the rung of the re-validated certificate (its re-validated ``delta_i``): the other rungs' bounds were
+    never re-checked, so they are dropped."""
+    mine = (checked.options.degree, float(checked.options.decay))
+    return tuple(replace(rung, delta_i=checked.delta().value if (rung.degree, rung.kappa) == mine
+                         and rung.status == CertificateStatus.VERIFIED.value else None) for rung in stored)
 
 
 # ------------------------------------------------------------------ execution

@@ -158,7 +158,7 @@ def test_report_md_lists_each_rung_of_the_local_search(report):
     result, out, _ = report
     md = (out / "report.md").read_text(encoding="utf-8")
     rungs = result.local_certificates[0].solver["rungs"]
-    assert rungs and all(r["variables"] > 0 and r["largest_block"] > 0 and r["seconds"] > 0 for r in rungs)
+    assert rungs and all(r["variables"] > 0 and r["largest_block"] > 0 and r["total_s"] > 0 for r in rungs)
     assert "Each rung of the local searches" in md
     first = rungs[0]
     assert f"degree {first['degree']}, κ̃ {first['kappa']:g}: " in md and f"{first['variables']} variables" in md

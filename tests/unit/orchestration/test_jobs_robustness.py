@@ -500,3 +500,26 @@ def test_a_certificate_listed_twice_is_validated_once_and_a_tampered_copy_is_ref
     assert [c.verified for c in checks] == [True, True, True, False]
     assert "gamma claimed" in checks[3].message
     assert len(calls) == 3  # the honest copy of the first entry was answered from the memo
+
+
+def test_stored_rungs_survive_a_hit_with_only_the_revalidated_bound(solved, fresh_cache):
+    model, problems, _, honest = solved
+    path = entry_path(fresh_cache, problems[0])
+    winner = dict(json.loads(path.read_text())["result"]["rungs"][0])
+    other = dict(winner, kappa=0.5, delta_i=1e-9)  # a rung whose bound was never re-checked: dropped
+    edit_entry(path, lambda r: r.update(rungs=[other, winner]))
+    report = certify_approach(model, "A", cache=fresh_cache)
+    assert report.stats.cache_hits == 2 and not report.stats.rejected
+    rungs = report.locals[0][3].rungs
+    assert [r.kappa for r in rungs] == [0.5, 0.95] and rungs[0].delta_i is None
+    assert rungs[1].delta_i == report.locals[0][3].delta().value == honest.locals[0][3].delta().value
+
+
+@pytest.mark.parametrize("change", [{"degree": "4"}, {"solves": True}, {"extra": 1}, {"total_s": "fast"}])
+def test_a_malformed_stored_rung_rejects_the_entry(solved, fresh_cache, change):
+    model, problems, _, _ = solved
+    path = entry_path(fresh_cache, problems[0])
+    edit_entry(path, lambda r: r.update(rungs=[dict(r["rungs"][0], **change)]))
+    report = certify_approach(model, "A", cache=fresh_cache)
+    assert (report.stats.cache_hits, report.stats.solved) == (1, 1)
+    assert "unreadable entry" in report.stats.rejected[0] and "rung" in report.stats.rejected[0]

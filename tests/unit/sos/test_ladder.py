@@ -108,7 +108,7 @@ def test_the_ladder_stops_at_the_first_rung_no_better_than_the_last():
     assert [r.kappa for r in best.rungs] == searched
     assert [r.status for r in best.rungs] == ["verified", "unverified", "verified", "verified"]
     assert best.rungs[1].delta_i is None and best.rungs[3].delta_i == pytest.approx(0.25)
-    assert all(isinstance(r, LadderRung) and r.seconds == 1.0 for r in best.rungs if r.delta_i is not None)
+    assert all(isinstance(r, LadderRung) and r.total_s == 1.0 for r in best.rungs if r.delta_i is not None)
     assert best.to_dict()["solver"]["rungs"][2]["delta_i"] == pytest.approx(0.2)
     searched.clear()
     none = climb([0.7, 0.8], _scripted({0.7: None, 0.8: None}, searched))
