@@ -375,4 +375,4 @@ def test_decay_grid_returns_the_best_verified():
     assert tried == list(grid[:len(tried)]) and [r.degree for r in best.rungs] == [4] * len(tried)
     by_kappa = dict(zip(grid, singles))
     assert best.delta().value == pytest.approx(min(by_kappa[k].delta().value for k in tried if by_kappa[k].verified))
-    assert all(r.variables and r.largest_block and r.seconds > 0 for r in best.rungs)
+    assert all(r.variables and r.largest_block and r.total_s > 0 for r in best.rungs)

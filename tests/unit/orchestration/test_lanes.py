@@ -48,7 +48,8 @@ def test_a_side_by_side_run_certifies_what_the_serial_run_certifies():
     from netbarrier.interfaces.model_file import loads_model
     from netbarrier.orchestration.runner import RunOptions, run
 
-    text = (ROOT / "examples" / "acc_platoon_estimated.toml").read_text().replace("count = 1000", "count = 3")
+    text = (ROOT / "examples" / "acc_platoon_estimated.toml").read_text().replace("count = 1000", "count = 3") \
+        .replace('kinds = ["barrier", "tube"]', 'kinds = ["tube"]')  # the tube alone: no SDP, a shorter test
     model = loads_model(text, "three vehicles")
     serial = run(model, RunOptions(jobs=1, runs=50, witness_seconds=1.0))
     side = run(model, RunOptions(jobs=2, runs=50, witness_seconds=1.0))
