@@ -31,6 +31,7 @@ from ..enums import Approach, CertificateKind, DomainMode, MeasurementModel, Rho
 from ..errors import ModelError
 from ..options import CertificationOptions
 from ..math import ParametricPolynomial, Polynomial
+from ..math.memo import BoundedMemo, Unkeyable, content_key
 from ..math.sets import Box, SemialgebraicSet, inflate
 from ..solvers import SolverSettings, SolverStatus
 from ..sos import SOSProgram, solve_program
@@ -506,6 +507,82 @@ def barrier_program(sub, est, ctrl, approach, opts, only=None, drop=None) -> Bar
     if opts.kind == CertificateKind.TIME_VARYING:
         return _time_varying_program(sub, est, ctrl, approach, opts, only, drop)
     f = frame(sub, est, ctrl, approach, opts)
+    keep = (lambda name: (only is None or only == name) and name != drop)
+    if opts.input_bounds:  # the input conditions read the controller: never memoised
+        prog, (barrier, gamma, psi, rho) = _static_conditions(f, opts, only, drop)
+        _add_input_conditions(prog, sub, est, ctrl, f.space, barrier - opts.unsafe_level, approach,
+                              opts.multiplier_degree, keep)
+    else:
+        prog, (barrier, gamma, psi, rho) = static_conditions(f, opts, only, drop)
+    mult = opts.multiplier_degree
+    decrease = opts.decay * barrier + rho * f.inputs_energy + psi - f.expected(barrier, sub)
+
+    def reference(decisions):  # the same polynomial rebuilt numerically from the model (for validation)
+        b = barrier.with_decisions(decisions)
+        values = [float(e.with_decisions(decisions).constant_term()) for e in (rho, psi)]
+        return opts.decay * b + values[0] * f.inputs_energy + values[1] - f.expected(b, sub)
+
+    if keep(f"{f.label}4"):
+        prog.add_nonnegative_on(decrease, f.domain, f"{f.label}4", mult, reference=reference)
+    prog.minimize(gamma + opts.horizon * psi + (opts.horizon * f.in_energy) * rho)
+    return BarrierProgram(prog, barrier, gamma, psi, rho, f.in_energy)
+
+
+_STATIC = BoundedMemo(64 * 2**20)  # per process: static_conditions, by the exact content of what they read
+
+
+def static_conditions(f: Frame, opts: CertificationOptions, only=None, drop=None):
+    """The first part of a static barrier program, the part that reads no dynamics, memoised by content.
+
+    The decision blocks of ``B`` and of the scalars γ, ψ~, ρ~ (with the options' constraints on
+    them), then the conditions 1, 2, 3.k and the exits (those ``only``/``drop`` keep, see
+    :func:`barrier_program`).  They read the frame's label, space, barrier variables, energy,
+    initial set, unsafe regions and exits and the options, and nothing else (not the dynamics,
+    the noise or the controller), so every vehicle of a heterogeneous network whose parameters
+    enter only its dynamics and noise has the same first part: it is built once per process
+    (:data:`_STATIC`, keyed by :func:`~netbarrier.math.memo.content_key` of exactly those inputs) and
+    each program continues from a restored copy (:meth:`SOSProgram.restore`).
+
+    Parameters
+    ----------
+    f : Frame
+        The frame of the approach.
+    opts : CertificationOptions
+        The search options (a static kind).
+    only, drop : str, optional
+        Keep only, or leave out, the condition of this name.
+
+    Returns
+    -------
+    tuple
+        ``(program, (barrier, gamma, psi, rho))``: a program of its own, to be continued.
+    """
+    try:
+        key = content_key(("static-barrier-conditions", f.label, f.space, f.barrier_vars, f.energy, f.initial,
+                           f.unsafe, f.exits, opts, only, drop))
+    except Unkeyable:
+        return _static_conditions(f, opts, only, drop)
+
+    def build():
+        prog, exprs = _static_conditions(f, opts, only, drop)
+        state = prog.snapshot()
+        _read_only(exprs + tuple(c.expression for c in state.equalities + state.inequalities)
+                   + tuple(e for c in state.sos_constraints for e in (c.expression, c.scaled_expression)))
+        return state, exprs
+
+    state, exprs = _STATIC.get(key, build)
+    return SOSProgram.restore(state), exprs
+
+
+def _read_only(expressions) -> None:
+    """Make the arrays of shared (memoised) parametric polynomials read-only: an in-place write fails."""
+    for e in expressions:
+        for array in (e.exponents, e.constant, e.linear.data, e.linear.indices, e.linear.indptr):
+            array.setflags(write=False)
+
+
+def _static_conditions(f: Frame, opts, only, drop):
+    """:func:`static_conditions` computed afresh."""
     prog = SOSProgram(f.space)
     barrier = prog.new_polynomial("B", prog.monomials(f.barrier_vars, opts.degree))
     gamma, psi, rho = _scalars(prog, opts)
@@ -518,19 +595,7 @@ def barrier_program(sub, est, ctrl, approach, opts, only=None, drop=None) -> Bar
     for name, region in f.unsafe + f.exits:
         if keep(name):
             prog.add_nonnegative_on(barrier - lam, region, name, mult)
-    if opts.input_bounds:
-        _add_input_conditions(prog, sub, est, ctrl, f.space, barrier - lam, approach, mult, keep)
-    decrease = opts.decay * barrier + rho * f.inputs_energy + psi - f.expected(barrier, sub)
-
-    def reference(decisions):  # the same polynomial rebuilt numerically from the model (for validation)
-        b = barrier.with_decisions(decisions)
-        values = [float(e.with_decisions(decisions).constant_term()) for e in (rho, psi)]
-        return opts.decay * b + values[0] * f.inputs_energy + values[1] - f.expected(b, sub)
-
-    if keep(f"{f.label}4"):
-        prog.add_nonnegative_on(decrease, f.domain, f"{f.label}4", mult, reference=reference)
-    prog.minimize(gamma + opts.horizon * psi + (opts.horizon * f.in_energy) * rho)
-    return BarrierProgram(prog, barrier, gamma, psi, rho, f.in_energy)
+    return prog, (barrier, gamma, psi, rho)
 
 
 def _scalars(prog, opts):

@@ -17,11 +17,14 @@ import numpy as np
 
 
 def nbytes(value) -> int:
-    """The bytes of the numpy arrays in ``value`` (nested tuples, lists and dataclass fields)."""
+    """The bytes of the numpy arrays in ``value`` (nested tuples, lists and dataclass fields, compressed
+    sparse matrices included)."""
     if isinstance(value, np.ndarray):
         return value.nbytes
     if isinstance(value, (bytes, bytearray)):
         return len(value)
+    if all(isinstance(getattr(value, name, None), np.ndarray) for name in ("data", "indices", "indptr")):
+        return value.data.nbytes + value.indices.nbytes + value.indptr.nbytes  # a compressed sparse matrix
     if isinstance(value, (tuple, list)):
         return sum(nbytes(v) for v in value)
     fields = getattr(value, "__dataclass_fields__", None)
@@ -72,3 +75,96 @@ class BoundedMemo:
 
     def __len__(self) -> int:
         return len(self._entries)
+
+
+# ------------------------------------------------------------ exact content keys
+class Unkeyable(TypeError):
+    """An object has no exact content image (:func:`content_key`): the caller computes afresh."""
+
+
+def content_key(obj) -> bytes:
+    """An exact, typed, prefix-free byte image of ``obj``: equal images mean equal content.
+
+    Numbers by their exact bytes (a float by its IEEE-754 bits, so ``-0.0`` and ``0.0`` differ),
+    strings by UTF-8, arrays by dtype, shape and raw bytes, scipy sparse matrices by format,
+    shape, dtype and their index and data arrays, dataclasses by their qualified type name and
+    every field, enums by type and value, tuples, lists, dicts and sets item by item.  A memo
+    keyed by it returns a stored value only for the same content (two different matrices never
+    share an image; the same matrix stored differently, e.g. with explicit zeros, may have two).
+
+    Parameters
+    ----------
+    obj : object
+        The content.
+
+    Raises
+    ------
+    Unkeyable
+        For an object of any other type (or an object array).
+    """
+    parts: list[bytes] = []
+    _image(obj, parts)
+    return b"".join(parts)
+
+
+def _atom(parts: list, tag: bytes, payload: bytes) -> None:
+    parts.append(tag + len(payload).to_bytes(8, "little") + payload)
+
+
+def _image(obj, parts: list) -> None:
+    """Append the image of ``obj`` to ``parts`` (see :func:`content_key`)."""
+    import enum
+    import struct
+    from dataclasses import fields, is_dataclass
+
+    if obj is None or isinstance(obj, (bool, np.bool_)):
+        _atom(parts, b"N" if obj is None else b"?", b"" if obj is None else bytes([bool(obj)]))
+    elif isinstance(obj, enum.Enum):
+        _atom(parts, b"E", f"{type(obj).__module__}.{type(obj).__qualname__}".encode())
+        _image(obj.value, parts)
+    elif isinstance(obj, (int, np.integer)):
+        _atom(parts, b"i", f"{type(obj).__name__} {int(obj)}".encode())
+    elif isinstance(obj, (float, np.floating)):
+        _atom(parts, b"f", type(obj).__name__.encode() + b" " + struct.pack("<d", float(obj)))
+    elif isinstance(obj, str):
+        _atom(parts, b"s", obj.encode("utf-8", "surrogatepass"))
+    elif isinstance(obj, (bytes, bytearray)):
+        _atom(parts, b"b", bytes(obj))
+    elif isinstance(obj, np.ndarray):
+        _array_image(obj, parts)
+    elif _is_sparse(obj):
+        _atom(parts, b"S", f"{obj.format} {obj.shape}".encode())
+        for name in ("data", "indices", "indptr") if obj.format in ("csr", "csc") else ():
+            _array_image(getattr(obj, name), parts)
+        if obj.format not in ("csr", "csc"):
+            raise Unkeyable(f"a sparse matrix of format {obj.format}")
+    elif is_dataclass(obj) and not isinstance(obj, type):
+        names = [f.name for f in fields(obj)]
+        _atom(parts, b"D", f"{type(obj).__module__}.{type(obj).__qualname__} {names}".encode())
+        for name in names:
+            _image(getattr(obj, name), parts)
+    elif isinstance(obj, (tuple, list)):
+        _atom(parts, b"t" if isinstance(obj, tuple) else b"l", str(len(obj)).encode())
+        for item in obj:
+            _image(item, parts)
+    elif isinstance(obj, (dict, set, frozenset)):
+        items = obj.items() if isinstance(obj, dict) else ((item, None) for item in obj)
+        images = sorted(content_key(k) + content_key(v) for k, v in items)
+        _atom(parts, b"d" if isinstance(obj, dict) else b"{", str(len(images)).encode())
+        parts.extend(images)
+    else:
+        raise Unkeyable(f"an object of type {type(obj).__name__} has no exact content image")
+
+
+def _array_image(array: np.ndarray, parts: list) -> None:
+    if array.dtype.hasobject:
+        raise Unkeyable("an object array")
+    data = np.ascontiguousarray(array)
+    _atom(parts, b"A", f"{data.dtype.str} {data.shape}".encode())
+    _atom(parts, b"a", data.tobytes())
+
+
+def _is_sparse(obj) -> bool:
+    import scipy.sparse as sp
+
+    return sp.issparse(obj)

@@ -256,6 +256,25 @@ class SOSProgram:
             raise SOSProgramError(f"unknown pruning rule {self.pruning!r}; expected one of {PRUNING_RULES}")
         self._names: set[str] = set()
 
+    # ------------------------------------------------------------- snapshots
+    def snapshot(self) -> "ProgramState":
+        """The program as it stands, frozen (its lists as tuples): :meth:`restore` continues from it.
+
+        The conditions and blocks are shared, not copied (they are frozen records, never modified
+        in place); adding to this program or to a restored one afterwards leaves the snapshot as it was."""
+        return ProgramState(self.variables, self.pruning, self.rescale_boxes, tuple(self.blocks),
+                            tuple(self.sos_constraints), tuple(self.equalities), tuple(self.inequalities),
+                            self.objective, self.objective_sign, frozenset(self._names))
+
+    @classmethod
+    def restore(cls, state: "ProgramState") -> "SOSProgram":
+        """A new program equal to the one :meth:`snapshot` froze as ``state`` (its own lists, so it can grow)."""
+        prog = cls(state.variables, state.pruning, state.rescale_boxes, list(state.blocks),
+                   list(state.sos_constraints), list(state.equalities), list(state.inequalities),
+                   state.objective, state.objective_sign)
+        prog._names = set(state.names)
+        return prog
+
     # ------------------------------------------------------------- decisions
     @property
     def width(self) -> int:
@@ -469,6 +488,23 @@ class SOSProgram:
         block = self._add_block(f"{name}/gram", "gram", triangle_size(basis.shape[0]), basis)
         blocks[0], weighted[0] = block, gram_polynomial(block, self.variables)
         return blocks, weighted
+
+
+@dataclass(frozen=True, eq=False)
+class ProgramState:
+    """A frozen :class:`SOSProgram` (:meth:`SOSProgram.snapshot`): its fields, the lists as tuples, and
+    the names it has used (``names``)."""
+
+    variables: tuple[str, ...]
+    pruning: str
+    rescale_boxes: bool
+    blocks: tuple[DecisionBlock, ...]
+    sos_constraints: tuple[SOSConstraint, ...]
+    equalities: tuple[EqualityConstraint, ...]
+    inequalities: tuple[InequalityConstraint, ...]
+    objective: ParametricPolynomial | None
+    objective_sign: float
+    names: frozenset
 
 
 def _scaled_inequalities(domain: SemialgebraicSet, rescaling: Rescaling | None, space) -> list[Polynomial]:
