@@ -193,6 +193,42 @@ def composition_matrix(exponents: np.ndarray, substitutes) -> tuple[np.ndarray, 
     return plan.result_exponents[alive], matrix
 
 
+def composed_coefficients(exponents: np.ndarray, coefficients: np.ndarray, substitutes) -> tuple[np.ndarray, np.ndarray]:
+    """``(U, M @ coefficients)`` of :func:`composition_matrix`, without forming ``M``.
+
+    The numeric composition ``sum_t c_t prod_j F_j^{E_tj}``.  Bit for bit the sparse product: the
+    plan's image terms of one outer monomial are distinct monomials, so ``M`` has no duplicate
+    entry to sum, and its canonical rows list their outer monomials in increasing order, the
+    order in which :func:`numpy.bincount` adds the terms here (a sum from 0.0, one product and one
+    addition per term, as the sparse matrix-vector product does).  A row whose terms all vanish
+    keeps its 0.0, as in ``M @ c``.
+
+    Parameters
+    ----------
+    exponents : ndarray of int, shape (terms, variables)
+        The outer polynomial's exponent matrix ``E``.
+    coefficients : ndarray of float, shape (terms,)
+        Its coefficients ``c``.
+    substitutes : sequence of Polynomial
+        One numeric polynomial ``F_j`` per column of ``exponents``, over common variables.
+    """
+    nz = substitutes[0].nvars if substitutes else 0
+    plan = image_plan(exponents, substitutes)
+    values = vectorised_images(plan, substitutes)
+    if not np.all(np.isfinite(values)):
+        from ..errors import PolynomialError
+
+        raise PolynomialError("polynomial coefficients overflowed to inf or NaN")
+    nonzero = values != 0.0
+    rows = plan.result_rows[nonzero]
+    alive = np.bincount(rows, minlength=plan.result_exponents.shape[0]) > 0
+    if not alive.any():
+        return np.zeros((0, nz), dtype=np.int64), np.zeros(0)
+    renumber = np.cumsum(alive) - 1
+    weights = values[nonzero] * np.asarray(coefficients, dtype=float)[plan.owner[nonzero]]
+    return plan.result_exponents[alive], np.bincount(renumber[rows], weights=weights, minlength=int(alive.sum()))
+
+
 def affine_scaling_matrix(exponents: np.ndarray, shift, scale) -> tuple[np.ndarray, sp.csr_matrix]:
     """:func:`composition_matrix` for the separable map ``z_j = shift_j + scale_j * t_j``.
 

@@ -386,7 +386,7 @@ class Polynomial:
         (in order) or a mapping ``name -> polynomial`` covering every variable
         that occurs in ``self``; all substitutes must share one variable tuple.
         """
-        from .compose import composition_matrix
+        from .compose import composed_coefficients
 
         subs = substitution_list(self.variables, self.used_variables(), substitutes)
         target = subs[0].variables if subs else ()
@@ -395,8 +395,7 @@ class Polynomial:
         renamed = _variable_map(self, subs)
         if renamed is not None:
             return renamed
-        exps, matrix = composition_matrix(self.exponents, subs)
-        return Polynomial._merged(target, exps, matrix @ self.coefficients)
+        return Polynomial._merged(target, *composed_coefficients(self.exponents, self.coefficients, subs))
 
     def rescale(self, shift, scale) -> "Polynomial":
         """``p(shift + scale * t)`` coordinate-wise (same variable names), by binomial expansion."""
