@@ -480,7 +480,7 @@ class BarrierProgram:
     input_energy: float
 
 
-def barrier_program(sub, est, ctrl, approach, opts, only=None, drop=None) -> BarrierProgram:
+def barrier_program(sub, est, ctrl, approach, opts, only=None, drop=None, memoised: bool = True) -> BarrierProgram:
     """Build the SOS program of one approach and kind (see the module table).
 
     For the time-varying kind the barrier is ``B_0 .. B_T`` and :attr:`BarrierProgram.barrier`
@@ -498,6 +498,9 @@ def barrier_program(sub, est, ctrl, approach, opts, only=None, drop=None) -> Bar
         Keep only the condition of this name (for diagnosing infeasibility).
     drop : str, optional
         Leave out the condition of this name.
+    memoised : bool
+        Take the conditions that read no dynamics from the memo of :func:`static_conditions`
+        (default; the program is the same bit for bit); False builds every condition afresh.
 
     Returns
     -------
@@ -513,7 +516,7 @@ def barrier_program(sub, est, ctrl, approach, opts, only=None, drop=None) -> Bar
         _add_input_conditions(prog, sub, est, ctrl, f.space, barrier - opts.unsafe_level, approach,
                               opts.multiplier_degree, keep)
     else:
-        prog, (barrier, gamma, psi, rho) = static_conditions(f, opts, only, drop)
+        prog, (barrier, gamma, psi, rho) = static_conditions(f, opts, only, drop, memoised)
     mult = opts.multiplier_degree
     decrease = opts.decay * barrier + rho * f.inputs_energy + psi - f.expected(barrier, sub)
 
@@ -531,7 +534,7 @@ def barrier_program(sub, est, ctrl, approach, opts, only=None, drop=None) -> Bar
 _STATIC = BoundedMemo(64 * 2**20)  # per process: static_conditions, by the exact content of what they read
 
 
-def static_conditions(f: Frame, opts: CertificationOptions, only=None, drop=None):
+def static_conditions(f: Frame, opts: CertificationOptions, only=None, drop=None, memoised: bool = True):
     """The first part of a static barrier program, the part that reads no dynamics, memoised by content.
 
     The decision blocks of ``B`` and of the scalars γ, ψ~, ρ~ (with the options' constraints on
@@ -551,12 +554,16 @@ def static_conditions(f: Frame, opts: CertificationOptions, only=None, drop=None
         The search options (a static kind).
     only, drop : str, optional
         Keep only, or leave out, the condition of this name.
+    memoised : bool
+        Through the memo (default); False computes afresh and leaves the memo alone.
 
     Returns
     -------
     tuple
         ``(program, (barrier, gamma, psi, rho))``: a program of its own, to be continued.
     """
+    if not memoised:
+        return _static_conditions(f, opts, only, drop)
     try:
         key = content_key(("static-barrier-conditions", f.label, f.space, f.barrier_vars, f.energy, f.initial,
                            f.unsafe, f.exits, opts, only, drop))

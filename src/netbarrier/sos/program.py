@@ -492,8 +492,31 @@ class SOSProgram:
 
 @dataclass(frozen=True, eq=False)
 class ProgramState:
-    """A frozen :class:`SOSProgram` (:meth:`SOSProgram.snapshot`): its fields, the lists as tuples, and
-    the names it has used (``names``)."""
+    """A frozen :class:`SOSProgram` (:meth:`SOSProgram.snapshot`).
+
+    Attributes
+    ----------
+    variables : tuple of str
+        The program's indeterminates.
+    pruning : str
+        Its Gram basis pruning rule.
+    rescale_boxes : bool
+        Whether its Putinar conditions rescale box coordinates.
+    blocks : tuple of DecisionBlock
+        Its decision blocks, in column order.
+    sos_constraints : tuple of SOSConstraint
+        Its SOS and Putinar conditions.
+    equalities : tuple of EqualityConstraint
+        Its coefficient identities.
+    inequalities : tuple of InequalityConstraint
+        Its scalar inequalities.
+    objective : ParametricPolynomial or None
+        Its objective.
+    objective_sign : float
+        ``+1`` to minimise, ``-1`` to maximise.
+    names : frozenset of str
+        Every name the program has used.
+    """
 
     variables: tuple[str, ...]
     pruning: str
