@@ -5,6 +5,9 @@ falsifier's monomial tables depend only on exponent matrices, so same-shaped pro
 them.  A plan of a degree-6 program is about 10 MB, so a memo bounded by a count of entries
 could hold gigabytes; this one evicts the least recently used plans once their bytes (keys
 included) pass ``budget_bytes``, and does not keep a plan larger than a quarter of it.
+
+:func:`content_key` is the exact byte image such memos are keyed by when the inputs are whole
+objects (polynomials, sets, options): equal images mean equal content, bit for bit.
 """
 
 from __future__ import annotations
