@@ -175,7 +175,21 @@ def composition_matrix(exponents: np.ndarray, substitutes) -> tuple[np.ndarray, 
     ``substitutes`` the ``n`` numeric polynomials ``F_j`` over common variables ``z``; a
     non-finite coefficient of the composition raises PolynomialError.  ``U`` holds only the
     monomials with a nonzero entry in ``M``."""
-    nz = substitutes[0].nvars if substitutes else 0
+    plan, values, nonzero, alive, renumber = _live_images(exponents, substitutes)
+    if renumber is None:
+        return _no_terms(substitutes), sp.csr_matrix((0, exponents.shape[0]))
+    matrix = sp.csr_matrix((values[nonzero], (renumber[plan.result_rows[nonzero]], plan.owner[nonzero])),
+                           shape=(int(alive.sum()), exponents.shape[0]))
+    return plan.result_exponents[alive], matrix
+
+
+def _no_terms(substitutes) -> np.ndarray:
+    return np.zeros((0, substitutes[0].nvars if substitutes else 0), dtype=np.int64)
+
+
+def _live_images(exponents: np.ndarray, substitutes):
+    """The plan of a composition, its image values, which are nonzero, the result rows alive, and their
+    renumbering (None when no row is alive); a non-finite value raises PolynomialError."""
     plan = image_plan(exponents, substitutes)
     values = vectorised_images(plan, substitutes)
     if not np.all(np.isfinite(values)):
@@ -183,14 +197,8 @@ def composition_matrix(exponents: np.ndarray, substitutes) -> tuple[np.ndarray, 
 
         raise PolynomialError("polynomial coefficients overflowed to inf or NaN")
     nonzero = values != 0.0
-    rows = plan.result_rows[nonzero]
-    alive = np.bincount(rows, minlength=plan.result_exponents.shape[0]) > 0
-    if not alive.any():
-        return np.zeros((0, nz), dtype=np.int64), sp.csr_matrix((0, exponents.shape[0]))
-    renumber = np.cumsum(alive) - 1
-    matrix = sp.csr_matrix((values[nonzero], (renumber[rows], plan.owner[nonzero])),
-                           shape=(int(alive.sum()), exponents.shape[0]))
-    return plan.result_exponents[alive], matrix
+    alive = np.bincount(plan.result_rows[nonzero], minlength=plan.result_exponents.shape[0]) > 0
+    return plan, values, nonzero, alive, (np.cumsum(alive) - 1 if alive.any() else None)
 
 
 def composed_coefficients(exponents: np.ndarray, coefficients: np.ndarray, substitutes) -> tuple[np.ndarray, np.ndarray]:
@@ -212,21 +220,12 @@ def composed_coefficients(exponents: np.ndarray, coefficients: np.ndarray, subst
     substitutes : sequence of Polynomial
         One numeric polynomial ``F_j`` per column of ``exponents``, over common variables.
     """
-    nz = substitutes[0].nvars if substitutes else 0
-    plan = image_plan(exponents, substitutes)
-    values = vectorised_images(plan, substitutes)
-    if not np.all(np.isfinite(values)):
-        from ..errors import PolynomialError
-
-        raise PolynomialError("polynomial coefficients overflowed to inf or NaN")
-    nonzero = values != 0.0
-    rows = plan.result_rows[nonzero]
-    alive = np.bincount(rows, minlength=plan.result_exponents.shape[0]) > 0
-    if not alive.any():
-        return np.zeros((0, nz), dtype=np.int64), np.zeros(0)
-    renumber = np.cumsum(alive) - 1
+    plan, values, nonzero, alive, renumber = _live_images(exponents, substitutes)
+    if renumber is None:
+        return _no_terms(substitutes), np.zeros(0)
     weights = values[nonzero] * np.asarray(coefficients, dtype=float)[plan.owner[nonzero]]
-    return plan.result_exponents[alive], np.bincount(renumber[rows], weights=weights, minlength=int(alive.sum()))
+    return plan.result_exponents[alive], np.bincount(renumber[plan.result_rows[nonzero]], weights=weights,
+                                                     minlength=int(alive.sum()))
 
 
 def affine_scaling_matrix(exponents: np.ndarray, shift, scale) -> tuple[np.ndarray, sp.csr_matrix]:
