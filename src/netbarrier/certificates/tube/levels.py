@@ -29,7 +29,7 @@ from ...math.intervals import round_down, round_up
 from .orthant import chain_union, orthant_lower, upper_tail
 
 __all__ = ["PAIR_FLOOR", "row_limits", "row_levels", "event_levels", "pair_terms", "significant_pairs",
-           "tree_pairs", "union_bound", "union_tail", "validate_union"]
+           "tree_pairs", "tree_edges", "union_bound", "union_tail", "validate_union"]
 
 _SHRINK = 1.0 - 1e-12
 PAIR_FLOOR = 1e-5
@@ -155,6 +155,12 @@ def _rho(cov_lo, sl_a, su_a, sl_b, su_b):
 
 
 def tree_pairs(levels, rows, mom, plain) -> tuple:
+    """:func:`tree_edges` without the edges' end points: ``(a, b, rho, lower)`` (``levels``, ``rows``, ``mom``,
+    ``plain`` as there)."""
+    return tree_edges(levels, rows, mom, plain)[:4]
+
+
+def tree_edges(levels, rows, mom, plain) -> tuple:
     """The pair terms of a Hunter-Worsley tree over the events: ``(a, b, rho, lower)`` arrays, one per edge.
 
     The events are the finite entries of ``levels`` (shape (T+1, e); column ``j`` is the upper side of
@@ -164,6 +170,7 @@ def tree_pairs(levels, rows, mom, plain) -> tuple:
     candidate's lower bound comes from :func:`~netbarrier.certificates.tube.orthant.orthant_lower`;
     those above ``PAIR_FLOOR`` times the tail sum ``plain`` enter a maximum-weight spanning forest
     (Kruskal), whose edges are returned: subtracting them is Hunter-Worsley for that forest.
+    Returns ``(a, b, rho, lower, ends)``, ``ends`` a list of ``((k, j), (k', j'))`` event pairs.
     """
     T1, e = levels.shape
     half = e // 2
@@ -187,7 +194,7 @@ def tree_pairs(levels, rows, mom, plain) -> tuple:
                 for k in np.nonzero(np.isfinite(thr[:, j]) & np.isfinite(thr[:, j2]) & (rho > 0))[0]:
                     cand.append(((k, j), (k, j2), thr[k, j], thr[k, j2], rho[k]))
     if not cand:
-        return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
+        return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), []
     a = np.array([c[2] for c in cand])
     b = np.array([c[3] for c in cand])
     rho = np.clip(np.array([c[4] for c in cand]), -1.0, 1.0)
@@ -209,7 +216,8 @@ def tree_pairs(levels, rows, mom, plain) -> tuple:
             parent[ra] = rb
             keep.append(idx)
     keep = np.array(keep, dtype=int)
-    return a[keep], b[keep], rho[keep], low[keep]
+    ends = [(tuple(int(x) for x in cand[i][0]), tuple(int(x) for x in cand[i][1])) for i in keep]
+    return a[keep], b[keep], rho[keep], low[keep], ends
 
 
 def union_bound(levels, rows, mom, hunter_worsley=True) -> tuple[float, float]:

@@ -349,12 +349,12 @@ def exact_moments(model: AffineGaussian, T: int) -> dict:
     return out
 
 
-def check_moments(model: AffineGaussian, mom: Moments, T: int) -> list:
+def check_moments(model: AffineGaussian, mom: Moments, T: int, exact: dict | None = None) -> list:
     """Problems found by recomputing the moments ``mom`` of ``model`` over ``T`` steps in exact rationals
-    (:func:`exact_moments`): every float bound must contain the exact value (mean ranges, variances
+    (:func:`exact_moments`, or ``exact`` when given, its result): every float bound must contain the exact value (mean ranges, variances
     from both sides, covariances of consecutive steps and of two rows at one step from below, and
     from above for the latter).  Empty when all are contained."""
-    ex = exact_moments(model, T)
+    ex = exact if exact is not None else exact_moments(model, T)
     problems = []
     low2 = Fraction(SCALE_LOW) ** 2
     q = model.omega.shape[0]

@@ -264,7 +264,8 @@ class _Assembly:
         z_row[self.off[src]:self.off[src + 1]] += coef * omega
         return const + coef * c0
 
-    def system(self, rep_rows):
+    def dynamics(self):
+        """``(A, B, c)`` of the assembled closed loop (object arrays of Fraction)."""
         m, d = self.m, len(self.box)
         zero = Fraction(0)
         A = np.full((m, m), zero, dtype=object)
@@ -279,24 +280,41 @@ class _Assembly:
                 for j in range(td.B.shape[1]):
                     if td.B[r, j] != 0:
                         c[i] = self.substitute(t, j, td.B[r, j], A[i], B[i], c[i])
-        q = len(rep_rows)
-        omega = np.full((q, m), zero, dtype=object)
-        direct = np.full((q, d), zero, dtype=object)
+        return A, B, c
+
+    def row_functionals(self, t, node_rows):
+        """``(omega, direct, const)`` of the rows ``node_rows`` (the type's :func:`affine_rows` entries) of node ``t``."""
+        zero = Fraction(0)
+        q = len(node_rows)
+        omega = np.full((q, self.m), zero, dtype=object)
+        direct = np.full((q, len(self.box)), zero, dtype=object)
         const = np.full(q, zero, dtype=object)
-        td = self.tds[0]
-        for r, row in enumerate(rep_rows):
-            omega[r, :2 * td.cl.n] = np.array(row[2], dtype=object)
+        n = self.tds[t].cl.n
+        for r, row in enumerate(node_rows):
+            omega[r, self.off[t]:self.off[t] + 2 * n] = np.array(row[2], dtype=object)
             k0 = row[4]
             for j, coef in enumerate(row[3]):
                 if coef != 0:
-                    k0 = self.substitute(0, j, coef, omega[r], direct[r], k0)
+                    k0 = self.substitute(t, j, coef, omega[r], direct[r], k0)
             const[r] = k0
+        return omega, direct, const
+
+    def polygon_list(self):
+        """Every node's ``I0`` polygons over the assembled coordinates."""
         polys = []
         for t, td_ in enumerate(self.tds):
             n = td_.cl.n
             for j, verts in enumerate(td_.polygons):
                 polys.append(((int(self.off[t] + j), int(self.off[t] + n + j)), tuple(tuple(v) for v in verts)))
-        return AffineGaussian(A, B, c, omega, direct, const, tuple(polys), tuple(self.box), tuple(self.gauss),
+        return tuple(polys)
+
+    def system(self, rep_rows, nodes=None):
+        """The :class:`AffineGaussian` of the cone with the rows ``rep_rows`` of node 0, or with
+        ``nodes = [(t, rows of t), ...]`` the rows of several nodes stacked in that order."""
+        A, B, c = self.dynamics()
+        parts = [self.row_functionals(t, r) for t, r in (nodes if nodes is not None else [(0, rep_rows)])]
+        omega, direct, const = (np.concatenate([p[i] for p in parts], axis=0) for i in range(3))
+        return AffineGaussian(A, B, c, omega, direct, const, self.polygon_list(), tuple(self.box), tuple(self.gauss),
                               tuple(self.scales))
 
 
