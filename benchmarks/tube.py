@@ -119,19 +119,27 @@ ACC_TEXT = (ROOT / "examples" / "acc_platoon_estimated.toml").read_text()
 MC_SEED = 2026
 
 
-def acc_network(count, scale=1.0, tau=None, topology=None):
-    """The bundled estimated ACC platoon, law A, with ``count`` vehicles, every noise std times ``scale``,
-    another ``tau`` and ``topology``."""
+# The designed law for the estimated platoon at noise x5 (issue 21 target 2): written by
+# `netbarrier synthesize` on a copy of examples/acc_platoon_estimated.toml with both std lines x5
+# (0.05), `--out DIR`, DIR/controller.toml (the SPEC 6.4 design: LQR convex stage, Nelder-Mead local
+# stage scored by the validated tube; its own certified bound 1.1e-4 for N = 1000), 2026 session ring-21.
+DESIGNED_X5 = "0.3125258451132712*d_hat - 0.9602827337099626*v_hat + 0.012536354344146322*w_hat - 0.5406160483158002"
+
+
+def acc_network(count, scale=1.0, tau=None, topology=None, law="A"):
+    """The bundled estimated ACC platoon, law ``law`` (``"D"``: :data:`DESIGNED_X5`), with ``count`` vehicles,
+    every noise std times ``scale``, another ``tau`` and ``topology``."""
     from netbarrier.interfaces.model_file import loads_model
 
     text = ACC_TEXT.replace("count = 1000", f"count = {count}")
+    text = text.replace('B = ["0.09*d_hat', f'D = ["{DESIGNED_X5}"]\nB = ["0.09*d_hat')
     text = text.replace("std = [0.01, 0.01]", f"std = [{0.01 * scale}, {0.01 * scale}]")
     text = text.replace("std = [0.01]", f"std = [{0.01 * scale}]")
     if tau is not None:
         text = text.replace("tau = 0.01", f"tau = {tau}")
     if topology is not None:
         text = text.replace('topology = "chain"', f'topology = "{topology}"')
-    return loads_model(text).network("A")
+    return loads_model(text).network(law)
 
 
 def i0_vertices(sub):
@@ -244,7 +252,8 @@ def _methods(net, domain):
     for label, kw in (("network tube alone (common level, sum)", {"per_row": False, "hunter_worsley": False}),
                       ("+ per-row levels", {"per_row": True, "hunter_worsley": False}),
                       ("+ Hunter-Worsley (common level)", {"per_row": False, "hunter_worsley": True}),
-                      ("all together", {"per_row": True, "hunter_worsley": True})):
+                      ("all together, per cone", {"per_row": True, "hunter_worsley": True, "joint": False}),
+                      ("all together (+ joint bound, N <= 8)", {"per_row": True, "hunter_worsley": True})):
         start = time.perf_counter()
         res = tube.certify_whole_network_tube(net, T, domain, **kw)
         out[label] = (res.delta if res.verified else None, time.perf_counter() - start, res.status.value)
@@ -261,7 +270,26 @@ CASES = (
     ("strong chain tau = 0.5, N = 2", lambda: acc_network(2, 1.0, tau=0.5), "strict", True),
     ("strong chain tau = 0.5, N = 5, noise x0.5", lambda: acc_network(5, 0.5, tau=0.5), "strict", True),
     ("strong ring tau = 0.5, N = 5, noise x0.5", lambda: acc_network(5, 0.5, tau=0.5, topology="ring"), "strict", True),
+    # issue 21 target 2: the designed law at noise x5 (DESIGNED_X5); Monte Carlo runs as in MC_RUNS
+    ("ACC noise x5, designed law, N = 10", lambda: acc_network(10, 5.0, law="D"), "strict", True),
+    ("ACC noise x5, designed law, N = 100", lambda: acc_network(100, 5.0, law="D"), "strict", True),
+    ("ACC noise x5, designed law, N = 1000", lambda: acc_network(1000, 5.0, law="D"), "strict", True),
 )
+MC_RUNS = {  # (monte_carlo keyword arguments, monte_carlo_joint runs): fewer runs for the large networks
+    "ACC noise x5, designed law, N = 10": ({"runs": 1_000_000}, 1_000_000),
+    "ACC noise x5, designed law, N = 100": ({"screen": 5000, "runs": 500_000, "keep": 1}, 500_000),
+    "ACC noise x5, designed law, N = 1000": ({"screen": 1000, "runs": 150_000, "keep": 1}, 30_000),
+}
+
+
+def clopper_pearson(count, runs, level=0.95):
+    """The two-sided ``level`` Clopper-Pearson interval of ``count`` failures in ``runs``."""
+    from scipy.stats import beta
+
+    a = (1 - level) / 2
+    lo = 0.0 if count == 0 else float(beta.ppf(a, count, runs - count + 1))
+    hi = 1.0 if count == runs else float(beta.ppf(1 - a, count + 1, runs - count))
+    return lo, hi
 
 
 def main(legacy=None):
@@ -279,13 +307,15 @@ def main(legacy=None):
         methods = _methods(net, domain)
         truth = None
         if mc and not args.no_mc:
-            same, joint = monte_carlo(net, domain), monte_carlo_joint(net, domain)
+            kw, joint_runs = MC_RUNS.get(label, ({}, 200_000))
+            same, joint = monte_carlo(net, domain, **kw), monte_carlo_joint(net, domain, runs=joint_runs)
             truth = max(same, joint, key=lambda t: t[0])
         for method, (bound, secs, status) in methods.items():
             ratio = None if truth is None or bound is None or truth[0] == 0 else bound / truth[0]
             rows.append({"case": label, "method": method, "status": status, "bound": bound, "seconds": secs,
                          "mc_frequency": None if truth is None else truth[0],
                          "mc_count": None if truth is None else truth[1], "mc_runs": None if truth is None else truth[2],
+                         "mc_clopper_pearson_95": None if truth is None else clopper_pearson(truth[1], truth[2]),
                          "ratio": ratio, "below_truth": bool(bound is not None and truth is not None
                                                               and bound < truth[0])})
             print(f"{label:44s} {method:40s} {status:10s} bound {bound!s:24.24s} MC {truth[0] if truth else '-'!s:10.10s} "

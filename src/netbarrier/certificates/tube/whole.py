@@ -28,6 +28,10 @@ columns' coefficients are structurally zero, every tail and pair term is recompu
 arithmetic (python-flint ``arb``): the float tails must lie above, the pair lower bounds below,
 and trajectories of the cone simulated with the model's own polynomials on the truncation event
 stay inside (:func:`~netbarrier.certificates.tube.whole_sampling.sample_cone`).
+
+A small network (at most ``JOINT_MAX_INSTANCES`` instances) also gets the joint bound of
+:mod:`~netbarrier.certificates.tube.joint` (one union over every instance's events, the supremum over
+the joint ``I0`` instead of the sum of each instance's worst start); the smaller validated bound is reported.
 """
 
 from __future__ import annotations
@@ -48,6 +52,7 @@ from .conditions import format_number
 from .levels import event_levels, row_levels, row_limits, union_bound, validate_union
 from .loop import closed_loop
 from .moments import AffineGaussian, check_moments, float_moments
+from .joint import JOINT_MAX_INSTANCES, solve_joint, validate_joint
 from .whole_sampling import sample_cone
 
 __all__ = ["WholeTubeResult", "certify_whole_network_tube", "cone_classes", "cone_of", "type_data", "solve_cone",
@@ -79,6 +84,10 @@ class WholeTubeResult:
         The instance names (one group: the whole network).
     timings, validation : dict
         Seconds per phase; what the validation checked.
+    joint : dict or None
+        The joint bound of a small network (:mod:`~netbarrier.certificates.tube.joint`): ``bound``,
+        ``sum``, ``pairs``, ``expanded``, ``terminals``; :attr:`delta` is the smaller of it and the
+        per-cone sum when it validated (None: not computed).
     """
 
     status: CertificateStatus
@@ -93,6 +102,7 @@ class WholeTubeResult:
     members: tuple = ()
     timings: dict = field(default_factory=dict)
     validation: dict = field(default_factory=dict)
+    joint: dict = None
 
     @property
     def verified(self) -> bool:
@@ -106,8 +116,12 @@ class WholeTubeResult:
 
     @property
     def delta(self) -> float:
-        """``sum_i P(∪ events of i)`` (Hunter-Worsley when enabled), verified only (else ModelError)."""
-        return self._total("union" if self.hunter_worsley else "sum")
+        """``sum_i P(∪ events of i)`` (Hunter-Worsley when enabled), or the smaller joint bound of a small network,
+        verified only (else ModelError)."""
+        total = self._total("union" if self.hunter_worsley else "sum")
+        if self.joint and self.joint.get("bound") is not None and self.hunter_worsley:
+            return min(total, float(self.joint["bound"]))
+        return total
 
     def _total(self, key):
         if not self.verified:
@@ -121,8 +135,11 @@ class WholeTubeResult:
         leaves = " or a state or estimate leaves its set" if self.approach == "A" else " or an estimate leaves its set"
         event = "some subsystem enters its unsafe set" + (leaves if self.domain == DomainMode.STRICT else "") + \
             (" or an input leaves U" if self.input_bounds else "") + " within T"
-        return Bound(value, "tube, SPEC 2.4 (the network as one affine system)",
-                     "sum_i [sum_k erfc(c_k/sqrt 2)/2 - sum_k P(A_k ∩ A_k+1)] (per-row levels, Hunter-Worsley)",
+        joint = bool(self.joint and self.joint.get("bound") is not None and value == self.joint["bound"])
+        formula = ("sup_{z0 in I0} sum_e erfc(c_e(z0)/sqrt 2)/2 - sum_F P(A ∩ A') (joint over the instances, "
+                   "branch and bound, Hunter-Worsley)") if joint else \
+            "sum_i [sum_k erfc(c_k/sqrt 2)/2 - sum_k P(A_k ∩ A_k+1)] (per-row levels, Hunter-Worsley)"
+        return Bound(value, "tube, SPEC 2.4 (the network as one affine system)", formula,
                      event, {"horizon": self.horizon, "classes": len(self.classes)}, value)
 
     def to_dict(self) -> dict:
@@ -133,7 +150,7 @@ class WholeTubeResult:
                 "delta_sum": self.plain_delta if self.verified else None,
                 "radius": None, "members": [list(m) for m in self.members],
                 "classes": [dict(c) for c in self.classes], "validation": dict(self.validation),
-                "timings": dict(self.timings)}
+                "timings": dict(self.timings), "joint": dict(self.joint) if self.joint else None}
 
 
 # ------------------------------------------------------------------ cones
@@ -407,11 +424,26 @@ def _spot_checks(groups, orders):
     return {max(sigs, key=lambda g: len(groups[g])), max(sigs, key=lambda g: len(orders[g]))}
 
 
+def _joint(network, types, T, domain, input_bounds, state_exits):
+    """The joint bound's summary (:func:`~.joint.solve_joint` and :func:`~.joint.validate_joint`); ``bound`` None
+    when it failed or did not validate (``reason`` says why)."""
+    sol = solve_joint(network, types, T, domain, input_bounds, state_exits)
+    if sol["bound"] is None:
+        return {"bound": None, "reason": sol["failure"]}
+    problems = validate_joint(sol, T)
+    info = {"bound": sol["bound"] if not problems else None, "sum": sol["sum"], "pairs": len(sol["pairs"][4]),
+            "expanded": sol["info"].get("expanded", 0), "terminals": len(sol["terminals"]),
+            "budget_hit": sol["info"].get("budget_hit", False), "instances": len(network)}
+    if problems:
+        info["reason"] = "validation failed (a bug): " + "; ".join(problems[:3])
+    return info
+
+
 # ------------------------------------------------------------------ entry point
 def certify_whole_network_tube(network, horizon: int, domain: str = "strict", input_bounds: bool = False,
                                hunter_worsley: bool = True, validate: bool = True,
                                per_row: bool = True, samples: int = 100, rng=0, approach: str = "A",
-                               max_cones: int = 400) -> WholeTubeResult:
+                               max_cones: int = 400, joint: bool | None = None) -> WholeTubeResult:
     """The network tube: the whole network's closed loop as one affine Gaussian system (see the module).
 
     Parameters
@@ -439,6 +471,11 @@ def certify_whole_network_tube(network, horizon: int, domain: str = "strict", in
     max_cones : int
         More distinct cones than this (a large heterogeneous network): ``unavailable`` with the count
         (the cost is one exact computation per distinct cone).
+    joint : bool, optional
+        Also compute the joint bound (:mod:`~netbarrier.certificates.tube.joint`: the whole network as
+        one system, the supremum over the joint ``I0`` by branch and bound, Hunter-Worsley pairs across
+        instances) and report the smaller validated bound; default (None): for networks of at most
+        ``JOINT_MAX_INSTANCES`` instances, with ``hunter_worsley`` and ``per_row``.
 
     Returns
     -------
@@ -488,6 +525,13 @@ def certify_whole_network_tube(network, horizon: int, domain: str = "strict", in
             validation_s += time.perf_counter() - t0
     timings = {"setup": setup_s, "validation": validation_s, "total": time.perf_counter() - start}
     members = (tuple(inst.name for inst in network.instances),)
+    use_joint = joint if joint is not None else (len(network) <= JOINT_MAX_INSTANCES and hunter_worsley and per_row)
+    joint_info = None
+    if use_joint and not failure and validate and not problems:
+        t0 = time.perf_counter()
+        joint_info = _joint(network, types, T, domain, input_bounds, approach == "A")
+        timings["joint"] = time.perf_counter() - t0
+        timings["total"] = time.perf_counter() - start
     if failure:
         return WholeTubeResult(CertificateStatus.UNVERIFIED, f"unverified: {failure}", T, domain, bool(input_bounds),
                                classes=tuple(classes), hunter_worsley=hunter_worsley, members=members,
@@ -500,7 +544,7 @@ def certify_whole_network_tube(network, horizon: int, domain: str = "strict", in
     res = WholeTubeResult(CertificateStatus.VERIFIED, "", T, domain, bool(input_bounds), classes=tuple(classes),
                           hunter_worsley=hunter_worsley, members=members, approach=approach, timings=timings,
                           validation={"exact_moments": True, "arb_tails": True, "cones": len(classes),
-                                      "samples": sampled, "sample_escapes": 0})
+                                      "samples": sampled, "sample_escapes": 0}, joint=joint_info)
     reason = (f"the network as one affine system: {len(classes)} distinct cones of {len(network)} instances, "
               f"per-row levels (smallest {format_number(min(c['min_level'] for c in classes if c['min_level'] is not None) if any(c['min_level'] is not None for c in classes) else float('inf'))}), "
               f"{'Hunter-Worsley' if hunter_worsley else 'the sum'} over time; exact moments and arb tails validated")
