@@ -58,6 +58,7 @@ def test_branch_and_bound_equals_the_brute_force_maximum_up_to_rounding():
     assert not info["budget_hit"]
 
 
+@pytest.mark.slow
 def test_strong_ring_joint_bound_is_far_below_the_per_cone_sum_and_validates():
     """Ring tau = 0.5, N = 5, noise x0.5: the vehicles' worst starts conflict; the per-cone sum is ~5x the
     joint supremum (Monte Carlo at the critical joint start: 9.4e-4, benchmarks/tube.py)."""
@@ -78,9 +79,9 @@ def test_large_networks_keep_the_per_cone_path():
 
 def _two_vehicle_pairs():
     net = acc_network(2, 1.0, tau=0.5)
-    asm, nodes, model = joint.joint_system(net, _types(net), "strict", False)
+    nodes, keys, model = whole.joint_system(net, _types(net), "strict", False)
     mom = float_moments(model, 10)
-    levels, cols, _, _, failure = joint.joint_events(net, asm, nodes, mom, "strict", False, True)
+    levels, cols, _, _, failure = joint.joint_events(net, nodes, keys, mom, "strict", False, True)
     assert failure is None
     pairs = tree_edges(levels, cols, mom, 0.0)
     q = len(nodes[0][1])
@@ -110,7 +111,7 @@ def test_validator_accepts_true_cross_pairs_and_rejects_forged_ones():
 
 def test_validator_rejects_a_forged_branch_and_bound():
     net = acc_network(2, 1.0, tau=0.5)
-    sol = joint.solve_joint(net, _types(net), 10, "strict", False)
+    sol = joint.solve_joint(net, whole.joint_system(net, _types(net), "strict", False), 10, "strict", False)
     assert joint.validate_joint(sol, 10) == []
     missing = dict(sol, terminals=sol["terminals"][1:])
     assert any("cover" in p for p in joint.validate_joint(missing, 10))
@@ -120,7 +121,6 @@ def test_validator_rejects_a_forged_branch_and_bound():
     assert any("below its terminals" in p for p in joint.validate_joint(dict(sol, bound=sol["bound"] * 0.5), 10))
 
 
-@pytest.mark.slow
 def test_joint_bound_is_above_monte_carlo_at_its_own_worst_start():
     """A strongly coupled 2-vehicle chain (tau = 0.5, noise x2, T = 4): from the start that attains the
     joint supremum (the branch and bound's best leaf), 2e5 closed-loop runs (seed 7) fail less often than
@@ -128,7 +128,7 @@ def test_joint_bound_is_above_monte_carlo_at_its_own_worst_start():
     from netbarrier.analysis.simulate import simulate
 
     net = acc_network(2, 2.0, tau=0.5)
-    sol = joint.solve_joint(net, _types(net), 4, "strict", False)
+    sol = joint.solve_joint(net, whole.joint_system(net, _types(net), "strict", False), 4, "strict", False)
     assert joint.validate_joint(sol, 4) == []
     prefix, _ = max(sol["terminals"], key=lambda t: t[1])
     order, model = sol["info"]["order"], sol["model"]

@@ -47,7 +47,7 @@ from .levels import event_levels, row_levels, row_limits, tree_edges
 from .moments import SCALE_LOW, _ints, _sparse_columns, _sparse_dot, exact_moments, float_moments, check_moments
 from .orthant import MAX_LEVEL, orthant_lower_arb, upper_tail
 
-__all__ = ["JOINT_MAX_INSTANCES", "NODE_BUDGET", "joint_system", "joint_events", "branch_and_bound", "node_bound",
+__all__ = ["JOINT_MAX_INSTANCES", "NODE_BUDGET", "joint_events", "branch_and_bound", "node_bound",
            "solve_joint", "validate_joint", "validate_pairs"]
 
 JOINT_MAX_INSTANCES = 8
@@ -60,33 +60,14 @@ _ACTIVE = 1e-9
 _PAD = 1e-12
 
 
-# ------------------------------------------------------------------ assembly
-def joint_system(network, types, domain, input_bounds):
-    """``(assembly, nodes, model)``: the whole ``network`` (every edge fed) as one affine Gaussian system
-    whose rows are every instance's counted rows (``types``: :func:`~.whole.type_data` per class;
-    ``domain`` / ``input_bounds`` the conditions); ``nodes`` lists ``(instance, its rows)``."""
-    from .whole import _FED, _UNFED, _Assembly, _counted, _incoming
-
-    inc, classes = _incoming(network), network.wiring().classes
-    sig = []
-    for node in range(len(network)):
-        p = len(network.instances[node].subsystem.internal_inputs)
-        ins = tuple((_FED,) + inc[node][j] if j in inc[node] else (_UNFED,) for j in range(p))
-        sig.append((int(classes[node]), ins))
-    asm = _Assembly(network, types, list(range(len(network))), tuple(sig))
-    nodes = [(t, _counted(asm.tds[t].rows, domain, input_bounds)) for t in range(len(network))]
-    return asm, nodes, asm.system(None, nodes)
-
-
-def joint_events(network, asm, nodes, mom, domain, input_bounds, state_exits):
-    """``(levels, cols, groups, s, failure)`` of the joint system: every instance's rows' worst levels
-    (:func:`~.levels.row_levels` with each instance's own limits, for the moments ``mom`` of the
-    assembly ``asm`` with ``nodes`` from :func:`joint_system`, ``domain``, ``input_bounds``,
+# ------------------------------------------------------------------ events
+def joint_events(network, nodes, keys, mom, domain, input_bounds, state_exits):
+    """``(levels, cols, groups, s, failure)`` of the joint system of ``network``: every instance's rows' worst levels
+    (:func:`~.levels.row_levels` with each instance's own limits, for the moments ``mom`` of the rows
+    ``nodes`` with noise-part ``keys`` from :func:`~.whole.joint_system`, ``domain``, ``input_bounds``,
     ``state_exits``), merged per instance and noise part (:func:`~.levels.event_levels`); ``groups``
     the rows of each event column, ``s`` the rows' standard deviations; ``failure`` a message or None."""
-    from .whole import _row_keys
-
-    parts, keys, off = [], [], 0
+    parts, off = [], 0
     for t, rows in nodes:
         sl = slice(off, off + len(rows))
         off += len(rows)
@@ -94,7 +75,6 @@ def joint_events(network, asm, nodes, mom, domain, input_bounds, state_exits):
         lim = row_limits(sub, [r[0] for r in rows], [r[1] for r in rows], mom.mean_lo[:, sl], mom.mean_hi[:, sl],
                          mom.var_hi[:, sl], domain, input_bounds, state_exits)
         parts.append(row_levels(mom.mean_lo[:, sl], mom.mean_hi[:, sl], mom.var_hi[:, sl], *lim))
-        keys += [(t, key) for key in _row_keys(asm.tds[t], rows)]
     c_lo, c_hi, s = (np.concatenate([p[i] for p in parts], axis=1) for i in range(3))
     if (c_lo < 0).any() or (c_hi < 0).any():
         return None, None, None, s, "a mean range of the joint system crosses a limit"
@@ -238,15 +218,15 @@ def _best_levels(levels, events, cmin, D):
     return out
 
 
-def solve_joint(network, types, T, domain, input_bounds, state_exits=True, budget=NODE_BUDGET) -> dict:
+def solve_joint(network, system, T, domain, input_bounds, state_exits=True, budget=NODE_BUDGET) -> dict:
     """The joint bound of ``network`` (see the module): a dict with ``bound`` (None with ``failure``), ``sum``
     (the supremum of the tails), ``pairs`` (``(a, b, rho, lower, ends)`` of the forest), the branch and
-    bound's ``terminals`` and ``info`` and what the validation needs.  ``types``: :func:`~.whole.type_data`
-    per class; ``T``, ``domain``, ``input_bounds``, ``state_exits`` as in
+    bound's ``terminals`` and ``info`` and what the validation needs.  ``system``: ``(nodes, keys, model)`` of
+    :func:`~.whole.joint_system`; ``T``, ``domain``, ``input_bounds``, ``state_exits`` as in
     :func:`~.whole.certify_whole_network_tube`; ``budget``: nodes expanded at most."""
-    asm, nodes, model = joint_system(network, types, domain, input_bounds)
+    nodes, keys, model = system
     mom = float_moments(model, T)
-    levels, cols, groups, s, failure = joint_events(network, asm, nodes, mom, domain, input_bounds, state_exits)
+    levels, cols, groups, s, failure = joint_events(network, nodes, keys, mom, domain, input_bounds, state_exits)
     if failure:
         return {"bound": None, "failure": failure}
     events, D = deficits(model, levels, groups, s, T)

@@ -56,7 +56,7 @@ from .joint import JOINT_MAX_INSTANCES, solve_joint, validate_joint
 from .whole_sampling import sample_cone
 
 __all__ = ["WholeTubeResult", "certify_whole_network_tube", "cone_classes", "cone_of", "type_data", "solve_cone",
-           "validate_cone"]
+           "validate_cone", "joint_system"]
 
 _FED, _UNFED, _CUT = "fed", "unfed", "cut"
 
@@ -424,10 +424,27 @@ def _spot_checks(groups, orders):
     return {max(sigs, key=lambda g: len(groups[g])), max(sigs, key=lambda g: len(orders[g]))}
 
 
+def joint_system(network, types, domain, input_bounds):
+    """``(nodes, keys, model)``: the whole ``network`` (every edge fed) as one affine Gaussian system whose rows
+    are every instance's counted rows (``types``: :func:`type_data` per class; ``domain`` / ``input_bounds``
+    the conditions); ``nodes`` lists ``(instance, its rows)``, ``keys`` each row's ``(instance, noise part)``."""
+    inc, classes = _incoming(network), network.wiring().classes
+    sig = []
+    for node in range(len(network)):
+        p = len(network.instances[node].subsystem.internal_inputs)
+        ins = tuple((_FED,) + inc[node][j] if j in inc[node] else (_UNFED,) for j in range(p))
+        sig.append((int(classes[node]), ins))
+    asm = _Assembly(network, types, list(range(len(network))), tuple(sig))
+    nodes = [(t, _counted(asm.tds[t].rows, domain, input_bounds)) for t in range(len(network))]
+    keys = [(t, key) for t, rows in nodes for key in _row_keys(asm.tds[t], rows)]
+    return nodes, keys, asm.system(None, nodes)
+
+
 def _joint(network, types, T, domain, input_bounds, state_exits):
     """The joint bound's summary (:func:`~.joint.solve_joint` and :func:`~.joint.validate_joint`); ``bound`` None
     when it failed or did not validate (``reason`` says why)."""
-    sol = solve_joint(network, types, T, domain, input_bounds, state_exits)
+    sol = solve_joint(network, joint_system(network, types, domain, input_bounds), T, domain, input_bounds,
+                      state_exits)
     if sol["bound"] is None:
         return {"bound": None, "reason": sol["failure"]}
     problems = validate_joint(sol, T)
