@@ -316,8 +316,12 @@ def main(legacy=None):
                          "mc_frequency": None if truth is None else truth[0],
                          "mc_count": None if truth is None else truth[1], "mc_runs": None if truth is None else truth[2],
                          "mc_clopper_pearson_95": None if truth is None else clopper_pearson(truth[1], truth[2]),
-                         "ratio": ratio, "below_truth": bool(bound is not None and truth is not None
-                                                              and bound < truth[0])})
+                         "ratio": ratio,
+                         # a soundness alarm only when the bound is below the 95 % interval (the point estimate
+                         # of a few hundred failures may well sit above a tight bound)
+                         "below_truth": bool(bound is not None and truth is not None
+                                             and bound < clopper_pearson(truth[1], truth[2])[0]),
+                         "below_point_estimate": bool(bound is not None and truth is not None and bound < truth[0])})
             print(f"{label:44s} {method:40s} {status:10s} bound {bound!s:24.24s} MC {truth[0] if truth else '-'!s:10.10s} "
                   f"ratio {ratio!s:8.6s} {secs:7.2f}s", flush=True)
     from tube_nonlinear import nonlinear_rows  # issue 21 item 6: the nonlinear tube's cases
