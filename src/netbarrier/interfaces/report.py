@@ -197,6 +197,8 @@ def report_warnings(result) -> list[str]:
     for s in result.local_certificates:
         if s.status is CertificateStatus.NO_USEFUL_BOUND:
             warnings.append(f"no certificate: {s.type_name} approach {s.approach}: {s.reason}")
+        elif s.status is CertificateStatus.UNAVAILABLE:  # not searched (skipped, or the kind does not apply)
+            warnings.append(f"not searched: {s.type_name} approach {s.approach} ({s.kind}): {s.reason}")
         elif not s.verified:
             warnings.append(f"unverified certificate: {s.type_name} approach {s.approach}: {s.reason}")
     return warnings + list(result.input_warnings) + list(result.figure_errors)

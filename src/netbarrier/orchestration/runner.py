@@ -136,6 +136,11 @@ def certify(model, approaches, domain, controller=None, jobs=1, cluster=None, ca
     if progress is not None:
         for rep in reports:
             st = rep.stats
+            if st.problems == 0:  # the tube alone, or the local kinds skipped after it: say why
+                why = rep.locals[0][3].reason if rep.locals else "no local certificate kind requested"
+                progress("local problems", f"[{rep.approach}] no local search: {why} ({rep.seconds:.1f} s"
+                         + (", side by side" if side else "") + ")")
+                continue
             progress("local problems", f"[{rep.approach}] {st.distinct}/{st.problems} distinct problems, "
                                        f"{st.cache_hits} from the cache, {st.solved} solved"
                                        + (f"; raised: {', '.join(st.raised)}" if st.raised else "")
