@@ -5,8 +5,8 @@ local pool of distinct problems would idle (fewer distinct subsystems than ``--j
 approaches themselves are what runs in parallel: :class:`Lanes` keeps one spawned worker per extra
 approach for the whole run (its imports are paid once), and each phase maps its per-approach call
 over the lanes.  Results come back in the order of the calls; an exception raised in a worker is
-raised here, as if the call had run in this process, and a call whose worker died runs again here
-(the lanes then narrow to this process).
+raised here, as if the call had run in this process, and a call whose worker died (or could not
+start) runs again here (the lanes then narrow to this process).
 """
 
 from __future__ import annotations
@@ -47,8 +47,15 @@ class Lanes:
         runs in this process with its ``local`` arguments, the others in the workers, side by side (this
         process runs its calls first, then collects the workers')."""
         calls = list(calls)
-        futures = {k: self.pool.submit(c.function, *c.args, **c.kwargs)
-                   for k, c in enumerate(calls) if not self.is_local(k)}
+        futures = {}
+        for k, c in enumerate(calls):
+            if not self.is_local(k):
+                try:
+                    futures[k] = self.pool.submit(c.function, *c.args, **c.kwargs)
+                except (OSError, RuntimeError):  # BrokenProcessPool included: the workers cannot start here
+                    self.close()
+                    futures.clear()
+                    break
         out = [c.function(*c.args, **{**c.kwargs, **c.local}) if k not in futures else None
                for k, c in enumerate(calls)]
         for k, future in futures.items():

@@ -66,3 +66,11 @@ def _untimed(value):
     if isinstance(value, (list, tuple)):
         return [_untimed(v) for v in value]
     return value
+
+
+def test_lanes_whose_workers_cannot_start_run_every_call_here():
+    lanes = Lanes(2)
+    lanes.pool.shutdown()  # a pool that refuses work, as where processes cannot be spawned
+    assert lanes.map([Call(operator.add, (1, 2)), Call(operator.mul, (3, 4))]) == [3, 12]
+    assert not lanes.side_by_side and lanes.is_local(1)
+    lanes.close()
