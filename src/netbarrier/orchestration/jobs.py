@@ -174,7 +174,10 @@ def _canonical(obj):
     if isinstance(obj, enum.Enum):
         return obj.value
     if isinstance(obj, np.ndarray):
-        return {"shape": list(obj.shape), "data": [_canonical(v) for v in obj.ravel().tolist()]}
+        values = obj.ravel().tolist()  # Python numbers: floats as below (0.0 for -0.0), ints and bools as they are
+        data = [0.0 if v == 0 else v for v in values] if obj.dtype.kind == "f" else \
+            values if obj.dtype.kind in "iub" else [_canonical(v) for v in values]
+        return {"shape": list(obj.shape), "data": data}
     if isinstance(obj, (bool, str)) or obj is None:
         return obj
     if isinstance(obj, (int, np.integer)):
