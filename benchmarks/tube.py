@@ -25,6 +25,7 @@ import argparse
 import dataclasses
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -35,6 +36,9 @@ from netbarrier.interfaces.model_file import load_model
 from netbarrier.math.sets import Box
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+from oracles import scaled_acc_text  # noqa: E402
 N = 1000
 T = 10
 TARGET = 1e-5
@@ -131,14 +135,8 @@ def acc_network(count, scale=1.0, tau=None, topology=None, law="A"):
     every noise std times ``scale``, another ``tau`` and ``topology``."""
     from netbarrier.interfaces.model_file import loads_model
 
-    text = ACC_TEXT.replace("count = 1000", f"count = {count}")
+    text = scaled_acc_text(ACC_TEXT, count, scale, tau, topology)
     text = text.replace('B = ["0.09*d_hat', f'D = ["{DESIGNED_X5}"]\nB = ["0.09*d_hat')
-    text = text.replace("std = [0.01, 0.01]", f"std = [{0.01 * scale}, {0.01 * scale}]")
-    text = text.replace("std = [0.01]", f"std = [{0.01 * scale}]")
-    if tau is not None:
-        text = text.replace("tau = 0.01", f"tau = {tau}")
-    if topology is not None:
-        text = text.replace('topology = "chain"', f'topology = "{topology}"')
     return loads_model(text).network(law)
 
 

@@ -160,3 +160,16 @@ def scalar_case_text(dynamics: str, noise, state, unsafe, initial, horizon: int,
         noise=noise_text, domain="strict" if strict else "assumed",
         controllers=f'[types.cell.controllers]\nA = ["{law}"]' if law else "",
         kinds=("" if kinds is None else f"kinds = {kinds}") + "\n" + certificate)
+
+
+def scaled_acc_text(text: str, count: int, scale: float = 1.0, tau=None, topology=None) -> str:
+    """The model file ``text`` of ``examples/acc_platoon_estimated.toml`` with ``count`` vehicles, every noise
+    std (0.01 there) times ``scale``, another interconnection degree ``tau`` and ``topology`` (plain text edits)."""
+    text = text.replace("count = 1000", f"count = {count}")
+    text = text.replace("std = [0.01, 0.01]", f"std = [{0.01 * scale}, {0.01 * scale}]")
+    text = text.replace("std = [0.01]", f"std = [{0.01 * scale}]")
+    if tau is not None:
+        text = text.replace("tau = 0.01", f"tau = {tau}")
+    if topology is not None:
+        text = text.replace('topology = "chain"', f'topology = "{topology}"')
+    return text

@@ -635,21 +635,17 @@ class _Dask:
 
     def _shipped(self, tasks):
         """``tasks`` with each problem's model parts replaced by futures of one scatter (see class doc)."""
-        parts, order = {}, []
+        parts, order, slots = {}, [], []
         for _, _, args in tasks:
             problem = args[0]
             key = (id(problem.subsystem), id(problem.estimator), id(problem.controller))
             if key not in parts:
                 parts[key] = len(order)
                 order.append([problem.subsystem, problem.estimator, problem.controller])
+            slots.append(parts[key])
         futures = self.client.scatter(order, hash=False) if order else []
-        out = []
-        for tag, fn, args in tasks:
-            problem = args[0]
-            shell = replace(problem, subsystem=None, estimator=None, controller=None)
-            key = (id(problem.subsystem), id(problem.estimator), id(problem.controller))
-            out.append((tag, _with_parts, (fn, shell, futures[parts[key]], *args[1:])))
-        return out
+        return [(tag, _with_parts, (fn, replace(args[0], subsystem=None, estimator=None, controller=None),
+                                    futures[slot], *args[1:])) for (tag, fn, args), slot in zip(tasks, slots)]
 
     def results(self, tasks):
         from concurrent.futures import as_completed

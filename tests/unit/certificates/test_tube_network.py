@@ -16,21 +16,14 @@ from netbarrier.certificates.tube import whole
 from netbarrier.certificates.tube.whole import certify_whole_network_tube, cone_classes
 from netbarrier.interfaces.model_file import loads_model
 from netbarrier.validate.verify import CertificateStatus
-from oracles import first_passage_1d, scalar_exact_text
+from oracles import first_passage_1d, scalar_exact_text, scaled_acc_text
 
 ROOT = Path(__file__).resolve().parents[3]
 ACC = (ROOT / "examples" / "acc_platoon_estimated.toml").read_text()
 
 
 def acc_network(count, scale=1.0, tau=None, topology=None):
-    text = ACC.replace("count = 1000", f"count = {count}")
-    text = text.replace("std = [0.01, 0.01]", f"std = [{0.01 * scale}, {0.01 * scale}]")
-    text = text.replace("std = [0.01]", f"std = [{0.01 * scale}]")
-    if tau is not None:
-        text = text.replace("tau = 0.01", f"tau = {tau}")
-    if topology is not None:
-        text = text.replace('topology = "chain"', f'topology = "{topology}"')
-    return loads_model(text).network("A")
+    return loads_model(scaled_acc_text(ACC, count, scale, tau, topology)).network("A")
 
 
 def orthant_truth(a, b, rho):
