@@ -178,8 +178,7 @@ def _run(args) -> int:
 
 def _run_model(model, args, progress) -> int:
     """:func:`_run` on the loaded ``model``, reporting to ``progress`` (None when quiet)."""
-    from ..orchestration.lanes import Lanes
-    from ..orchestration.runner import RunOptions, approaches_side_by_side, run
+    from ..orchestration.runner import RunOptions, approach_lanes, run
     from .outputs import write_outputs
     from .report import guarantee_text, what_to_try, why_trivial
 
@@ -193,8 +192,7 @@ def _run_model(model, args, progress) -> int:
     approaches = options.approaches or model.certificate.approaches
     total = len(approaches) * len(model.distinct_subsystems())
     bar = progress.bar(total, "local problems") if progress else None
-    side = approaches_side_by_side(model, approaches, options.jobs, options.cluster)
-    with Lanes(len(approaches) if side else 1) as lanes:  # kept for the figures
+    with approach_lanes(model, approaches, options.jobs, options.cluster) as lanes:  # kept for the figures
         result = run(model, options, progress, bar, lanes)
         if bar is not None and bar is not progress:
             bar.close()  # a terminal's tqdm bar (off a terminal the reporter counts, and closes last)
@@ -593,7 +591,7 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("model", help="model file (.toml)")
     check.add_argument("--verbose", action="store_true", help="list every distinct subsystem and uncovered edge")
     check.add_argument("--json", action="store_true", help="print one JSON object (summary, warnings, errors)")
-    solvers = command("solvers", "list the installed solver backends")
+    command("solvers", "list the installed solver backends")
     return parser
 
 

@@ -13,6 +13,7 @@ lines.  Each controller's network is built once per run and handed to every step
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
 from dataclasses import dataclass
@@ -23,7 +24,8 @@ from .pipeline import (SYNTHESIZED, ApproachReport, certify_approach, check_cont
     synthesize_controllers)
 from .result import RunResult
 
-__all__ = ["RunOptions", "RunResult", "approaches_side_by_side", "certify", "prepare_controllers", "run"]
+__all__ = ["RunOptions", "RunResult", "approach_lanes", "approaches_side_by_side", "certify", "prepare_controllers",
+           "run"]
 
 
 @dataclass(frozen=True)
@@ -115,36 +117,29 @@ def certify(model, approaches, domain, controller=None, jobs=1, cluster=None, ca
     local problems of each are then solved serially in its lane, and only this process's lane moves ``bar``.
     """
     networks = {} if networks is None else networks
-    own = lanes is None
-    lanes = Lanes(len(approaches) if approaches_side_by_side(model, approaches, jobs, cluster) else 1) if own \
-        else lanes
     for approach in approaches:
         name = controller or approach
         if name not in networks:
             networks[name] = model.network(name)
-    side = lanes.width > 1
-    try:
+    with _given_or_own(lanes, model, approaches, jobs, cluster) as lanes:
+        side = lanes.width > 1
         calls = [Call(certify_approach, (model, approach, domain),
                       {"jobs": 1 if side else jobs, "cluster": cluster, "cache": cache, "controller": controller},
                       {"progress": bar, "network": networks[controller or approach]}) for approach in approaches]
         reports = lanes.map(calls)
         if bar is not None:  # the other lanes' problems, solved where this process's bar cannot see them
             bar.update(sum(rep.stats.problems for k, rep in enumerate(reports) if not lanes.is_local(k)))
-    finally:
-        if own:
-            lanes.close()
     if progress is not None:
         for rep in reports:
             st = rep.stats
+            took = f" ({rep.seconds:.1f} s" + (", side by side" if side else "") + ")"
             if st.problems == 0:  # the tube alone, or the local kinds skipped after it: say why
                 why = rep.locals[0][3].reason if rep.locals else "no local certificate kind requested"
-                progress("local problems", f"[{rep.approach}] no local search: {why} ({rep.seconds:.1f} s"
-                         + (", side by side" if side else "") + ")")
+                progress("local problems", f"[{rep.approach}] no local search: {why}{took}")
                 continue
             progress("local problems", f"[{rep.approach}] {st.distinct}/{st.problems} distinct problems, "
                                        f"{st.cache_hits} from the cache, {st.solved} solved"
-                                       + (f"; raised: {', '.join(st.raised)}" if st.raised else "")
-                                       + f" ({rep.seconds:.1f} s" + (", side by side" if side else "") + ")")
+                                       + (f"; raised: {', '.join(st.raised)}" if st.raised else "") + took)
     return reports
 
 
@@ -154,6 +149,17 @@ def approaches_side_by_side(model, approaches, jobs: int, cluster=None) -> bool:
     ``cluster``, for two or more approaches when the model has fewer distinct subsystems than ``jobs``
     (else the pool of distinct local problems uses the cores)."""
     return cluster is None and jobs >= 2 and len(approaches) >= 2 and len(model.distinct_subsystems()) < jobs
+
+
+def approach_lanes(model, approaches, jobs: int, cluster=None) -> Lanes:
+    """The :class:`~netbarrier.orchestration.lanes.Lanes` of a run of ``model``'s ``approaches`` on ``jobs``
+    processes or the Dask ``cluster``: one lane per approach when :func:`approaches_side_by_side`, else one."""
+    return Lanes(len(approaches) if approaches_side_by_side(model, approaches, jobs, cluster) else 1)
+
+
+def _given_or_own(lanes, model, approaches, jobs, cluster):
+    """``lanes`` as a context that leaves them open (the caller's), or new ones that close on exit."""
+    return approach_lanes(model, approaches, jobs, cluster) if lanes is None else contextlib.nullcontext(lanes)
 
 
 def run(model, options: RunOptions = RunOptions(), progress=None, bar=None, lanes=None) -> RunResult:
@@ -188,11 +194,7 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None, lane
     t = time.perf_counter()
     approaches = tuple(options.approaches or model.certificate.approaches)
     built = {}  # {controller name: Network}, each built once, filled by certify
-    own = lanes is None
-    if own:
-        lanes = Lanes(len(approaches) if approaches_side_by_side(model, approaches, options.jobs, options.cluster)
-                      else 1)
-    try:
+    with _given_or_own(lanes, model, approaches, options.jobs, options.cluster) as lanes:
         reports = certify(model, approaches, domain, controller, options.jobs, options.cluster, options.cache,
                           progress, bar, built, lanes)
         networks = {rep.approach: built[rep.controller] for rep in reports}
@@ -237,9 +239,6 @@ def run(model, options: RunOptions = RunOptions(), progress=None, bar=None, lane
             if witnesses:  # none when no approach could be simulated
                 say("witnesses", "; ".join(f"[{a}] {w.describe()}" for a, w in witnesses.items())
                     + f" ({timings['witness_s']:.1f} s)")
-    finally:
-        if own:
-            lanes.close()
     timings["total_s"] = time.perf_counter() - started
     any_network = next(iter(built.values()), None)  # the paper's case study does not depend on the controller
     published = check_published() if is_paper_case_study(model.network() if any_network is None
