@@ -471,6 +471,19 @@ def _int_in(low, high):
     return parse
 
 
+def _cluster_address(text):
+    """An argparse type: ``local`` or a Dask scheduler address (``SCHEME://HOST:PORT`` or ``HOST:PORT``), checked
+    here even when the run then has no local problem to send (a wrong flag is never silently ignored)."""
+    import re
+
+    from ..orchestration.jobs import DASK_LOCAL
+
+    if text == DASK_LOCAL or re.fullmatch(r"[a-z][a-z0-9+.-]*://\S+|[^\s/:]+:\d+", text):
+        return text
+    raise argparse.ArgumentTypeError(f"expected 'local' or a Dask scheduler address such as tcp://HOST:PORT, "
+                                     f"got {text!r}")
+
+
 def _number(low=None, high=None, low_open=False, high_open=False):
     """An argparse type: a finite number in the given (closed unless ``*_open``) interval."""
     left, right = "(" if low_open or low is None else "[", ")" if high_open or high is None else "]"
@@ -624,7 +637,7 @@ def _add_solve_options(parser):
                         help="certified evaluations of the controller refinement (default 20)")
     parser.add_argument("--jobs", type=_int_in(1, MAX_JOBS), default=1,
                         help="worker processes for the distinct local problems (default 1: serial)")
-    parser.add_argument("--cluster", metavar="tcp://HOST:PORT", default=None,
+    parser.add_argument("--cluster", metavar="tcp://HOST:PORT", default=None, type=_cluster_address,
                         help="solve the local problems on this Dask scheduler, or 'local' for a local Dask cluster "
                              "of --jobs workers (extra 'dask'; replaces the process pool)")
     parser.add_argument("--cache", metavar="DIR", default=None,

@@ -122,3 +122,10 @@ def test_check_shows_what_decides_the_result_and_refuses_a_certain_failure(tmp_p
                                                       "{ lower = [4.0, 2.5], upper = [4.5, 3.0] }"})
     assert main(["check", outside]) == 0
     assert "warning: type vehicle: unsafe box 1 [4, 4.5] x [2.5, 3] lies outside X" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("address", ["nonsense", "", "tcp:// x", "http://", "host:port"])
+def test_a_malformed_cluster_address_is_refused_before_any_work(tmp_path, capsys, address):
+    assert main(["run", small(tmp_path), "--cluster", address, "--no-cache", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "argument --cluster: expected 'local' or a Dask scheduler address" in err[0]
