@@ -33,6 +33,8 @@ KNOWN_PRIVATE: dict[tuple[str, str], str] = {
     ("test_solvers.py", "_symmetric_from_lower"): "unit test of the MOSEK adapter's unpacking",
     ("test_grid_value.py", "_dual"): "the value iteration without its float padding, compared with the exact "
                                      "values and Storm's to 1e-9 relative (the public values are padded)",
+    ("test_grid_value.py", "_rows_of"): "the abstraction's rows by the compiled kernel and by numpy, compared "
+                                        "bit for bit (the public build takes one of them)",
     ("test_tube.py", "_raw"): "tampers with a tube's raw bounds to check that validate_tube catches it",
     ("test_tube_batch.py", "_raw"): "the closed loop and setup of a computed tube, whose moments it tampers with "
                                     "to check that check_moments catches it",

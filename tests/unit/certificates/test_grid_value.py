@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from oracles import exact_interval_values
-from netbarrier.certificates.grid import IntervalRows, bellman_upper, robust_value_iteration
+from netbarrier.certificates.grid import IntervalRows, bellman_upper, kernel, robust_value_iteration
 
 RELATIVE = 1e-9
 """How far from the exact value the unpadded value may be, and the padded one above it (besides its padding)."""
@@ -266,3 +266,111 @@ def test_the_grids_own_abstractions_give_storms_value(dimension, strict):
     rows, row_states, fixed, horizon = _grid_chain(dimension, strict)
     truth = _assert_as_storm(rows, row_states, fixed, horizon)
     assert 0 < max(truth[s] for s in row_states) < 1
+
+
+# --- the compiled kernel (numba) against the numpy path: the same pivot and the same dual, bit for bit
+
+def _both_paths(rows, values, pivot=None):
+    from netbarrier.certificates.grid.value import _dual
+
+    return _dual(rows, values, pivot, compiled=True), _dual(rows, values, pivot, compiled=False)
+
+
+@st.composite
+def _rows_and_values(draw):
+    """Rows with ties, zero and full widths, rows whose lower bounds already hold all the mass (r <= 0)
+    and empty rows, over values that repeat (ties in the greedy's order) or span 1e-12 to 1."""
+    states = draw(st.integers(1, 12))
+    grid = [0.0, 1.0, 1e-12, 3e-9, 0.5]
+    values = np.array([draw(st.sampled_from(grid) | st.floats(0.0, 1.0)) for _ in range(states)])
+    indptr, indices, lower, width = [0], [], [], []
+    for _ in range(draw(st.integers(1, 8))):
+        targets = draw(st.lists(st.integers(0, states - 1), max_size=states, unique=True))
+        free = draw(st.booleans())  # no lower bounds: r = 1, and the widths may sum to several units
+        for _ in targets:
+            lo = 0.0 if free else draw(st.sampled_from([0.0, 0.1, 0.25, 1.0]) | st.floats(0.0, 1.0))
+            lower.append(lo)
+            width.append(draw(st.sampled_from([0.0, 1.0 - lo, 1e-17]) | st.floats(0.0, 1.0 - lo)))
+        indices += targets
+        indptr.append(len(indices))
+    rows = IntervalRows(np.array(indptr), np.array(indices, dtype=np.int64), np.array(lower), np.array(width),
+                        states)
+    return rows, values
+
+
+@settings(max_examples=300, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(_rows_and_values())
+def test_the_compiled_kernel_gives_the_numpy_paths_pivot_and_dual_bit_for_bit(case):
+    rows, values = case
+    (kd, kp), (nd, np_) = _both_paths(rows, values)
+    assert np.array_equal(kp, np_) and np.array_equal(kd, nd), (kp, np_, kd, nd)
+    again = _both_paths(rows, values[::-1].copy())  # the kernel's hints from the first call change no number
+    assert np.array_equal(again[0][0], again[1][0]) and np.array_equal(again[0][1], again[1][1])
+    counts = np.diff(rows.indptr)
+    for k in range(int(counts.max(initial=0))):  # every row split first at its k-th target's value
+        hint = np.where(counts > k, rows.indices[np.minimum(rows.indptr[:-1] + k, max(rows.entries - 1, 0))], -1)
+        hinted = kernel.dual_rows(rows.indptr, rows.indices, rows.lower, rows.width, 1.0 - rows.lower_sums(),
+                                  values, None, hint.astype(np.int64))
+        assert np.array_equal(hinted[1], np_) and np.array_equal(hinted[0], nd), (k, hinted, np_)
+    given_pivot = np.linspace(0.0, 1.0, rows.rows)
+    (gd, gp), (ngd, ngp) = _both_paths(rows, values, given_pivot)
+    assert np.array_equal(gp, given_pivot) and np.array_equal(gd, ngd)
+
+
+def test_the_kernel_finds_the_crossing_of_a_long_row_of_ties_and_tiny_widths():
+    """A row of 10^5 entries: 10^5 - 1 ties at 1e-9 with widths 1e-12 and one value 1 with width 0.5;
+    r = 0.5 + 5e-8 is used up inside the tie group, so the pivot is 1e-9 (not the row's smallest value,
+    which a missed crossing gives: here also 1e-9, so a second row puts 0 below the ties)."""
+    m = 100_000
+    values = np.concatenate([[1.0], np.full(m - 1, 1e-9), [0.0]])
+    indices = np.arange(m + 1, dtype=np.int64)
+    width = np.concatenate([[0.5], np.full(m - 1, 1e-12), [0.4]])
+    lower = np.zeros(m + 1)
+    lower[-1] = 0.5 - 5e-8  # r = 1 - sum p_lo = 0.5 + 5e-8: the ties hold 1e-7 of mass, enough
+    rows = IntervalRows(np.array([0, m + 1]), indices, lower, width, m + 1)
+    (kd, kp), (nd, np_) = _both_paths(rows, values)
+    assert kp[0] == np_[0] == 1e-9
+    assert kd[0] == nd[0]
+
+
+@pytest.mark.parametrize("hint", [-1, 0, 1, 2])
+def test_the_kernels_exact_sums_do_not_overflow_when_a_tie_group_holds_more_than_the_mass(hint):
+    """r = 1 (2^62 in fixed point); above the tie group 0.5, in it 1.5: their sum is 2^63, past int64.
+    The greedy stops in the group: the pivot is its value (the first kernel took the wrapped sum for
+    "short of r" and gave the row's smallest value, 0, a dual of 1.17 for the exact 0.72)."""
+    values = np.array([1.0, 4 / 9, 4 / 9, 0.0])
+    rows = IntervalRows(np.array([0, 4]), np.arange(4, dtype=np.int64), np.zeros(4),
+                        np.array([0.5, 0.5, 1.0, 1.0]), 4)
+    dual, pivot = kernel.dual_rows(rows.indptr, rows.indices, rows.lower, rows.width, np.array([1.0]), values,
+                                   None, np.array([hint], np.int64))
+    assert pivot[0] == 4 / 9
+    assert dual[0] == pytest.approx(0.5 * 1.0 + 0.5 * 4 / 9, rel=1e-15)
+
+
+@pytest.mark.parametrize("case", ["1-D gaussian", "1-D uniform", "2-D gaussian"])
+@pytest.mark.parametrize("strict", [True, False], ids=["strict", "assumed"])
+def test_the_compiled_abstraction_build_gives_the_numpy_products_bit_for_bit(case, strict):
+    """The joint rows (outward-rounded products of the coordinates' slab bounds, the kept entries, the
+    fail and stop entries) from :func:`kernel.joint_rows` and from numpy, on the grid's own models."""
+    from oracles import scalar_case_text
+    from netbarrier.certificates.grid import grid_model, uniform_partition
+    from netbarrier.certificates.grid.abstraction import _rows_of, enclose_over_cells
+    from netbarrier.interfaces.model_file import loads_model
+
+    if case.startswith("1-D"):
+        noise = ("gaussian", 1.0) if "gaussian" in case else ("uniform", -0.5, 0.5)
+        text = scalar_case_text("0.9*x + 0.1*n", noise, (-1.0, 1.0), [(0.9, 1.0)], (-0.3, 0.3), 6, strict)
+        slabs = [57]
+    else:
+        text, slabs = GRID_2D.replace("DOMAIN", "strict" if strict else "assumed"), [13, 9]
+    model = loads_model(text, "case.toml")
+    sub, est = model.subsystem("cell")
+    gm = grid_model(sub, est, model.controller_of("cell", (), "A"))
+    partition = uniform_partition(gm, slabs)
+    lo, hi = partition.bounds()
+    mean_lo, mean_hi = enclose_over_cells(gm.mean, lo, hi, gm.w_lower, gm.w_upper)
+    compiled = _rows_of(gm, partition, mean_lo, mean_hi, strict, 8.5, compiled=True)
+    plain = _rows_of(gm, partition, mean_lo, mean_hi, strict, 8.5, compiled=False)
+    assert compiled[1].size > 4 * partition.cells
+    for got, want in zip(compiled, plain):
+        assert got.dtype.kind == want.dtype.kind and np.array_equal(got, want)

@@ -25,6 +25,7 @@ import numpy as np
 
 from ...math.intervals import enclose_rational, interval_power, round_down, round_up
 from ...math.intervals import CompiledIntervalPolynomial
+from . import kernel
 from .probability import slab_probability_bounds, sqrt_bounds, window_probability_bounds
 from .value import IntervalRows
 
@@ -238,34 +239,41 @@ CHUNK_ROWS = 20_000
 """Rows built at once (the per-coordinate products of a chunk stay a few hundred MB at most)."""
 
 
-def _rows_of(model, partition: Partition, mean_lo, mean_hi, strict: bool, sigmas: float):
-    """``(counts, columns, lower, width)`` of the rows whose cells have the mean enclosures ``[mean_lo, mean_hi]``."""
+def _rows_of(model, partition: Partition, mean_lo, mean_hi, strict: bool, sigmas: float,
+             compiled: bool = kernel.AVAILABLE):
+    """``(counts, columns, lower, width)`` of the rows whose cells have the mean enclosures ``[mean_lo, mean_hi]``
+    (``compiled``: the joint products by :func:`.kernel.joint_rows`, else by numpy; the same numbers)."""
     R = mean_lo.shape[0]
-    cols, keep = np.zeros((R, 1), np.int64), np.ones((R, 1), bool)
-    e_lo, e_hi = np.ones((R, 1)), np.ones((R, 1))
+    per_coordinate = []
     outside, in_lo, in_hi = np.zeros(R), np.ones(R), np.ones(R)
     for d in range(model.dimension):
         slab, valid, p_lo, p_hi, out_d, (i_lo, i_hi) = _coordinate_rows(
             partition.edges[d], mean_lo[:, d], mean_hi[:, d], model.noise[d], model.lower[d], model.upper[d], sigmas)
+        per_coordinate.append((slab, valid, p_lo, p_hi))
+        outside = round_up(outside + out_d)
+        in_lo, in_hi = round_down(in_lo * i_lo), round_up(in_hi * i_hi)
+    exit_lo, exit_hi = np.maximum(round_down(1.0 - in_hi), 0.0), np.minimum(round_up(1.0 - in_lo), 1.0)
+    fail, stop = partition.cells, partition.cells + 1
+    fail_lo = exit_lo if strict else np.zeros(R)
+    fail_hi = np.minimum(1.0, round_up((exit_hi if strict else 0.0) + outside))
+    extra_cols = np.stack([np.full(R, fail)] + ([] if strict else [np.full(R, stop)]), axis=1)
+    extra_lo = np.stack([fail_lo] + ([] if strict else [exit_lo]), axis=1)
+    extra_hi = np.stack([fail_hi] + ([] if strict else [exit_hi]), axis=1)
+    if compiled:
+        return kernel.joint_rows(partition.shape, *zip(*per_coordinate), extra_cols, extra_lo, extra_hi)
+    cols, keep = np.zeros((R, 1), np.int64), np.ones((R, 1), bool)
+    e_lo, e_hi = np.ones((R, 1)), np.ones((R, 1))
+    for d, (slab, valid, p_lo, p_hi) in enumerate(per_coordinate):
         cols = (cols[:, :, None] * partition.shape[d] + slab[:, None, :]).reshape(R, -1)
         keep = (keep[:, :, None] & valid[:, None, :]).reshape(R, -1)
         e_lo = round_down(e_lo[:, :, None] * p_lo[:, None, :]).reshape(R, -1)
         e_hi = round_up(e_hi[:, :, None] * p_hi[:, None, :]).reshape(R, -1)
-        outside = round_up(outside + out_d)
-        in_lo, in_hi = round_down(in_lo * i_lo), round_up(in_hi * i_hi)
-    exit_lo, exit_hi = np.maximum(round_down(1.0 - in_hi), 0.0), np.minimum(round_up(1.0 - in_lo), 1.0)
     e_lo, e_hi = np.maximum(e_lo, 0.0), np.minimum(e_hi, 1.0)
     keep &= e_hi > 0
-    fail, stop = partition.cells, partition.cells + 1
-    fail_lo = exit_lo if strict else np.zeros(R)
-    fail_hi = np.minimum(1.0, round_up((exit_hi if strict else 0.0) + outside))
-    counts = keep.sum(axis=1) + 1 + (0 if strict else 1)
-    extra_cols = [np.full((R, 1), fail)] + ([] if strict else [np.full((R, 1), stop)])
-    extra_lo = [fail_lo[:, None]] + ([] if strict else [exit_lo[:, None]])
-    extra_hi = [fail_hi[:, None]] + ([] if strict else [exit_hi[:, None]])
-    all_cols = np.concatenate([np.where(keep, cols, -1)] + extra_cols, axis=1)
-    all_lo = np.concatenate([e_lo] + extra_lo, axis=1)
-    all_hi = np.concatenate([e_hi] + extra_hi, axis=1)
+    counts = keep.sum(axis=1) + extra_cols.shape[1]
+    all_cols = np.concatenate([np.where(keep, cols, -1), extra_cols], axis=1)
+    all_lo = np.concatenate([e_lo, extra_lo], axis=1)
+    all_hi = np.concatenate([e_hi, extra_hi], axis=1)
     mask = all_cols >= 0
     return counts, all_cols[mask], all_lo[mask], np.maximum(round_up(all_hi[mask] - all_lo[mask]), 0.0)
 

@@ -32,6 +32,8 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
+from . import kernel
+
 __all__ = ["IntervalRows", "robust_value_iteration", "bellman_upper", "lower_value_iteration"]
 
 _UNIT = 2.0 ** -53
@@ -198,10 +200,14 @@ def _pivots(rows: IntervalRows, values, remaining, row_ids):
     return pivot
 
 
-def _dual(rows: IntervalRows, values: np.ndarray, pivot):
+def _dual(rows: IntervalRows, values: np.ndarray, pivot, compiled: bool = kernel.AVAILABLE):
+    """``(dual, pivot)`` unpadded: the compiled kernel (:mod:`.kernel`) or the numpy path, the same numbers."""
+    remaining = 1.0 - rows.lower_sums()
+    if compiled:
+        hint = rows._order_cache.setdefault("hint", np.full(rows.rows, -1, np.int64))
+        return kernel.dual_rows(rows.indptr, rows.indices, rows.lower, rows.width, remaining, values, pivot, hint)
     row_ids = rows.row_ids()
     base = np.bincount(row_ids, weights=rows.lower * values[rows.indices], minlength=rows.rows)
-    remaining = 1.0 - rows.lower_sums()
     if pivot is None:
         pivot = _pivots(rows, values, remaining, row_ids)
     excess = np.maximum(values[rows.indices] - pivot[row_ids], 0.0)

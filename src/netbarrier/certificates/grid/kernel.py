@@ -1,0 +1,279 @@
+"""The compiled robust Bellman step (numba): the same numbers as :mod:`.value`'s numpy path, faster.
+
+One pass per row, in the row's memory, with no sort: the greedy's pivot (SPEC 2.5, the value at
+which the mass ``r = 1 - sum p_lo`` is used up when the largest values are filled first) is found
+by a weighted quickselect (three-way partitions around a median of three), whose sums are the
+same exact fixed-point integers as :func:`.value._pivots` (widths in units of ``2^-62``, rounded
+down).  The pivot does not depend on how ties are ordered, so it is the sorted greedy's, entry for
+entry, and the dual is then summed in CSR order like ``np.bincount`` sums it: the kernel's result
+equals the numpy path's bit for bit (tested), and any pivot is sound anyway (the dual is an upper
+bound for every ``lambda``).
+
+Expected cost ``O(m)`` per row of ``m`` entries (about ``2 m`` element moves), against ``O(m log m)``
+for the per-row sort that the numpy path repeats whenever the order of the values changed.  The
+functions compile on first use and are cached on disk (numba's ``cache=True``); without numba the
+numpy path is used (:data:`AVAILABLE`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+import importlib.util
+from functools import lru_cache
+
+AVAILABLE = importlib.util.find_spec("numba") is not None
+"""Whether the compiled kernel can be used (numba is a dependency; without it the numpy path runs)."""
+
+__all__ = ["AVAILABLE", "dual_rows", "joint_rows"]
+
+_FIXED = 2.0 ** 62
+
+
+def _median_of_three(values, lo, hi):
+    a, b, c = values[lo], values[(lo + hi) // 2], values[hi - 1]
+    if a < b:
+        a, b = b, a
+    if b < c:
+        b = c
+        if a < b:
+            b = a
+    return b
+
+
+def _pivot_of_row(values, widths, count, need, first, work_v, work_w):
+    """The greedy's pivot of one row: ``values[:count]`` with the fixed-point ``widths[:count]`` (int64,
+    each ``<= 2^62``), ``need`` (``<= 2^62``) the mass ``r``; ``first`` a value to split at
+    first (``NaN``: none); ``work_v``, ``work_w`` scratch of ``count`` entries.
+
+    Each round sums, without moving anything, the exact widths above and at a split value ``p``: if
+    the mass runs out among the larger values, they are kept (copied to the front of the scratch);
+    if it runs out at ``p``, ``p`` is the pivot (the greedy stops in that tie group, whatever their
+    order); else their widths are counted as used and the smaller values kept.  Invariant: ``used``
+    (the width of the values above the kept ones) ``< need``; a sum stops growing once it reaches
+    ``need - used``, so no sum overflows.  A good ``first`` (the last step's pivot) ends it in one
+    read-only pass."""
+    smallest = values[0]
+    for k in range(1, count):
+        if values[k] < smallest:
+            smallest = values[k]
+    if need <= 0:
+        return smallest  # r rounds down to no mass: no entry crosses on the integer path either
+    src_v, src_w, n, used = values, widths, count, 0
+    p = first if first == first else _median_of_three(values, 0, count)
+    while n > 0:
+        left = need - used
+        above, at = 0, 0
+        for k in range(n):
+            v = src_v[k]
+            if v > p:
+                if above < left:
+                    above += src_w[k]
+            elif v == p:
+                if at < left:
+                    at += src_w[k]
+        if above >= left:  # the crossing lies among the larger values
+            keep = 0
+            for k in range(n):
+                if src_v[k] > p:
+                    work_v[keep] = src_v[k]
+                    work_w[keep] = src_w[k]
+                    keep += 1
+        elif at >= left - above:  # (above + at itself may pass 2^63)
+            return p  # before the tie group < r <= through it: the greedy stops at p
+        else:
+            used += above + at
+            keep = 0
+            for k in range(n):
+                if src_v[k] < p:
+                    work_v[keep] = src_v[k]
+                    work_w[keep] = src_w[k]
+                    keep += 1
+        src_v, src_w, n = work_v, work_w, keep
+        if n > 0:
+            p = _median_of_three(work_v, 0, n)
+    return smallest  # the rounded-down widths fall short of r: the row's smallest value
+
+
+def _dual_rows(indptr, indices, lower, width, remaining, values, pivot_in, use_pivot, hint, out_dual, out_pivot):
+    rows = indptr.size - 1
+    longest = 0
+    for i in range(rows):
+        longest = max(longest, indptr[i + 1] - indptr[i])
+    gathered = np.empty(longest)  # the row's target values in CSR order
+    fixed = np.empty(longest, np.int64)  # its widths in fixed point
+    work_v = np.empty(longest)  # the selection's scratch
+    work_w = np.empty(longest, np.int64)
+    for i in range(rows):
+        start, stop = indptr[i], indptr[i + 1]
+        count = stop - start
+        r = remaining[i]
+        select = not use_pivot and r > 0.0 and count > 0
+        base = 0.0
+        for k in range(count):
+            v = values[indices[start + k]]
+            gathered[k] = v
+            base += lower[start + k] * v
+        if use_pivot:
+            lam = pivot_in[i]
+        elif not select:
+            lam = 1.0  # nothing left to place (r <= 0): the dual is sum p_lo V + r
+        else:
+            need = np.int64(min(r, 1.0) * _FIXED)
+            for k in range(count):
+                fixed[k] = np.int64(min(max(width[start + k], 0.0), 1.0) * _FIXED)
+            first = values[hint[i]] if hint[i] >= 0 else np.nan
+            lam = _pivot_of_row(gathered, fixed, count, need, first, work_v, work_w)
+        excess = 0.0
+        for k in range(count):
+            v = gathered[k]
+            if v == lam:
+                hint[i] = indices[start + k]
+            e = v - lam
+            if e < 0.0:
+                e = 0.0
+            excess += width[start + k] * e
+        out_dual[i] = base + lam * r + excess
+        out_pivot[i] = lam
+
+
+def _joint_rows(shape, slab, valid, p_lo, p_hi, lengths, extra_cols, extra_lo, extra_hi, indptr, fill,
+                cols, lower, width):
+    """The joint rows (SPEC 2.5): per row, the product over the coordinates of their window slabs
+    (row-major in the windows, as :func:`.abstraction._rows_of` builds them with numpy), the lower
+    and upper products rounded outward (``np.nextafter``) at every factor, the entries kept where every slab is valid
+    and the upper product is positive, then the row's extra entries (fail, stop).  Pass one
+    (``fill`` false) writes each row's count to ``indptr[r + 1]``; pass two writes the entries at
+    ``indptr[r]``."""
+    rows, dims = slab.shape[1], slab.shape[0]
+    idx = np.zeros(dims, np.int64)
+    lo = np.ones(dims + 1)
+    hi = np.ones(dims + 1)
+    col = np.zeros(dims + 1, np.int64)
+    ok = np.ones(dims + 1, np.bool_)
+    for r in range(rows):
+        at = indptr[r] if fill else 0
+        kept = 0
+        for d in range(dims):
+            idx[d] = 0
+        level = 0  # the first coordinate whose factor must be recomputed
+        while True:
+            for d in range(level, dims):
+                j = idx[d]
+                lo[d + 1] = np.nextafter(lo[d] * p_lo[d, r, j], -np.inf)
+                hi[d + 1] = np.nextafter(hi[d] * p_hi[d, r, j], np.inf)
+                col[d + 1] = col[d] * shape[d] + slab[d, r, j]
+                ok[d + 1] = ok[d] and valid[d, r, j]
+            e_lo = max(lo[dims], 0.0)
+            e_hi = min(hi[dims], 1.0)
+            if ok[dims] and e_hi > 0:
+                if fill:
+                    cols[at + kept] = col[dims]
+                    lower[at + kept] = e_lo
+                    width[at + kept] = max(np.nextafter(e_hi - e_lo, np.inf), 0.0)
+                kept += 1
+            d = dims - 1  # the odometer: the last coordinate turns fastest
+            while d >= 0:
+                idx[d] += 1
+                if idx[d] < lengths[d]:
+                    break
+                idx[d] = 0
+                d -= 1
+            if d < 0:
+                break
+            level = d
+        for e in range(extra_cols.shape[1]):
+            if fill:
+                cols[at + kept] = extra_cols[r, e]
+                lower[at + kept] = extra_lo[r, e]
+                width[at + kept] = max(np.nextafter(extra_hi[r, e] - extra_lo[r, e], np.inf), 0.0)
+            kept += 1
+        if not fill:
+            indptr[r + 1] = kept
+
+
+def joint_rows(shape, slabs, valids, lows, highs, extra_cols, extra_lo, extra_hi):
+    """``(counts, columns, lower, width)`` of the joint rows of one chunk, the numbers of
+    :func:`.abstraction._rows_of`'s numpy products exactly (tested).
+
+    Parameters
+    ----------
+    shape : sequence of int
+        Slabs per coordinate.
+    slabs, valids, lows, highs : list of ndarray
+        Per coordinate, shape ``(R, L_d)``: each row's window slabs, whether each is in the window,
+        and the slab probability bounds.
+    extra_cols, extra_lo, extra_hi : ndarray
+        Shape ``(R, E)``: the entries appended to every row (the fail and stop targets).
+    """
+    rows, dims = extra_cols.shape[0], len(slabs)
+    longest = max(a.shape[1] for a in slabs)
+
+    def padded(arrays, dtype, fill):
+        out = np.full((dims, rows, longest), fill, dtype)
+        for d, a in enumerate(arrays):
+            out[d, :, :a.shape[1]] = a
+        return out
+
+    args = (np.asarray(shape, np.int64), padded(slabs, np.int64, 0), padded(valids, np.bool_, False),
+            padded(lows, float, 0.0), padded(highs, float, 0.0), np.array([a.shape[1] for a in slabs], np.int64),
+            np.ascontiguousarray(extra_cols, np.int64), np.ascontiguousarray(extra_lo, float),
+            np.ascontiguousarray(extra_hi, float))
+    indptr = np.zeros(rows + 1, np.int64)
+    build = _compiled_build()
+    build(*args, indptr, False, np.empty(0, np.int64), np.empty(0), np.empty(0))
+    counts = indptr[1:].copy()
+    np.cumsum(counts, out=indptr[1:])
+    cols, lower, width = np.empty(indptr[-1], np.int64), np.empty(indptr[-1]), np.empty(indptr[-1])
+    build(*args, indptr, True, cols, lower, width)
+    return counts, cols, lower, width
+
+
+@lru_cache(maxsize=None)
+def _compiled_build():
+    import numba
+
+    return numba.njit(cache=True, nogil=True)(_joint_rows)
+
+
+@lru_cache(maxsize=None)
+def _compiled():
+    """The compiled row loop (numba imported, and the functions compiled or loaded from its cache,
+    on first use only: importing numba costs about a second, which a run without a grid never pays)."""
+    import numba
+
+    global _pivot_of_row, _median_of_three
+    jit = numba.njit(cache=True, nogil=True)
+    _median_of_three = jit(_median_of_three)
+    _pivot_of_row = jit(_pivot_of_row)
+    return jit(_dual_rows)
+
+
+def dual_rows(indptr, indices, lower, width, remaining, values, pivot=None, hint=None):
+    """``(dual, pivot)`` per row: ``sum_j p_lo,j V_j + lambda r + sum_j w_j (V_j - lambda)_+`` at the
+    greedy's pivot ``lambda`` (or the given ``pivot``), in floats, unpadded (as :func:`.value._dual`).
+
+    Parameters
+    ----------
+    indptr, indices, lower, width : ndarray
+        The CSR rows (:class:`.value.IntervalRows`).
+    remaining : ndarray
+        ``r = 1 - sum_j p_lo,j`` per row.
+    values : ndarray
+        The next step's values of every target.
+    pivot : ndarray, optional
+        ``lambda`` per row; default the greedy's pivot.
+    hint : ndarray of int64, optional
+        Per row, a target whose value to partition around first (``-1``: none); updated in place to
+        a target holding the pivot found, for the next step (the order of the values changes little
+        from step to step).  It changes only the work, never the pivot.
+    """
+    rows = indptr.size - 1
+    out_dual, out_pivot = np.empty(rows), np.empty(rows)
+    given = pivot is not None
+    pivot_in = np.asarray(pivot, float) if given else np.empty(0)
+    if hint is None:
+        hint = np.full(rows, -1, np.int64)
+    _compiled()(indptr, indices, lower, width, np.asarray(remaining, float), np.asarray(values, float),
+               pivot_in, given, hint, out_dual, out_pivot)
+    return out_dual, out_pivot
