@@ -9,7 +9,13 @@ stored entries (and their bytes), seconds, the bound, peak resident memory, and 
 ``ns_per_entry_step`` (value iteration: seconds / (stored entries x T)) and ``build_ns_per_entry``
 (abstraction: seconds / stored entries); a ``certify_grid`` row sums them over its partitions.
 
-Usage: ``python benchmarks/grid_speed.py [--skip-4d]``; the last line is one JSON object.
+With ``--storm`` (stormpy installed), each even-partition row also gives Storm's time and value on the
+same chain: the chain written as a DRN interval DTMC in floats (``Interval``, not the tests' exact
+rationals: a timing peer), parsed (``storm_parse_s``, not compared), then ``P=? [F<=T "unsafe"]`` with
+the uncertainty maximised (``storm_check_s``), its largest value over the initial cells
+(``storm_bound``), and ``iterate_over_storm`` = our value iteration's seconds over Storm's check.
+
+Usage: ``python benchmarks/grid_speed.py [--skip-4d] [--storm]``; the last line is one JSON object.
 """
 
 from __future__ import annotations
@@ -60,7 +66,57 @@ def model_text(d: int, sigma: float) -> str:
                            ulo=", ".join(["0.9"] + ["-1.0"] * (d - 1)), stds=", ".join([str(sigma)] * d))
 
 
-def row(d: int, slabs: int, sigma: float, window: float = 8.5) -> dict:
+def _drn_floats(chain, path: str):
+    """The chain as a DRN interval DTMC with float bounds (``repr`` digits), written fast (numpy text)."""
+    import numpy as np
+
+    rows, cells = chain.rows, chain.partition.cells
+    states = cells + 2
+    row_of = np.full(states, -1, np.int64)
+    row_of[chain.row_states] = np.arange(chain.row_states.size)
+    unsafe = np.zeros(states, bool)
+    unsafe[:cells] = chain.unsafe
+    unsafe[chain.fail] = True
+    initial = np.zeros(states, bool)
+    initial[:cells] = chain.initial
+    upper = rows.lower + rows.width
+    with open(path, "w") as f:
+        f.write("@type: DTMC\n@parameters\n\n@reward_models\n\n@nr_states\n%d\n@nr_choices\n%d\n@model\n" % (states, states))
+        for s in range(states):
+            f.write(f"state {s}{' init' if initial[s] else ''}{' unsafe' if unsafe[s] else ''}\n\taction 0\n")
+            r = row_of[s]
+            if r < 0:
+                f.write(f"\t\t{s} : [1, 1]\n")
+                continue
+            a, b = rows.indptr[r], rows.indptr[r + 1]
+            f.write("".join(f"\t\t{j} : [{lo!r}, {hi!r}]\n" for j, lo, hi in
+                            zip(rows.indices[a:b].tolist(), rows.lower[a:b].tolist(), upper[a:b].tolist())))
+
+
+def storm_row(chain, horizon: int) -> dict:
+    """Storm's parse and check times and its bound on ``chain`` (see the module docstring)."""
+    import os
+    import tempfile
+
+    import numpy as np
+    import stormpy
+
+    with tempfile.TemporaryDirectory() as folder:
+        path = os.path.join(folder, "chain.drn")
+        _drn_floats(chain, path)
+        t0 = time.perf_counter()
+        model = stormpy.build_model_from_drn[stormpy.Interval](path)
+        t1 = time.perf_counter()
+    prop = stormpy.parse_properties(f'P=? [F<={horizon} "unsafe"]')[0]
+    t2 = time.perf_counter()
+    result = stormpy.model_checking(model, prop, uncertainty_resolution_mode=stormpy.UncertaintyResolutionMode.MAXIMIZE)
+    t3 = time.perf_counter()
+    starts = np.flatnonzero(chain.initial)
+    return {"storm_parse_s": t1 - t0, "storm_check_s": t3 - t2,
+            "storm_bound": max(result.get_value(int(s)) for s in starts) if starts.size else 1.0}
+
+
+def row(d: int, slabs: int, sigma: float, window: float = 8.5, storm: bool = False) -> dict:
     model = loads_model(model_text(d, sigma), "grid_speed.toml")
     sub, est = model.subsystem("cell")
     gm = grid_model(sub, est, model.controller_of("cell", (), "A"))
@@ -78,6 +134,11 @@ def row(d: int, slabs: int, sigma: float, window: float = 8.5) -> dict:
            "build_ns_per_entry": (t1 - t0) / entries * 1e9, "matrix_mb": entries * 24 / 2**20, "build_s": t1 - t0, "iterate_s": t2 - t1, "validate_s": t3 - t2,
            "total_s": t3 - t0, "bound": bound, "validated": report["passed"],
            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    if storm:
+        out.update(storm_row(chain, model.horizon))
+        out["iterate_over_storm"] = out["iterate_s"] / out["storm_check_s"]
+        print(f"  Storm: parse {out['storm_parse_s']:.1f} s, check {out['storm_check_s']:.2f} s, bound "
+              f"{out['storm_bound']:.4g}; ours / Storm's check {out['iterate_over_storm']:.2f}", flush=True)
     print(f"d = {d}: {partition.cells} cells, {entries} entries ({out['matrix_mb']:.0f} MB), build {out['build_s']:.1f} s, "
           f"iterate {out['iterate_s']:.1f} s, validate {out['validate_s']:.1f} s, bound {bound:.4g}, "
           f"peak {out['peak_rss_mb']:.0f} MB, {out['ns_per_entry_step']:.1f} ns per entry and step", flush=True)
@@ -106,10 +167,11 @@ def kind_row(d: int, max_cells: int, sigma: float) -> dict:
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skip-4d", action="store_true")
+    parser.add_argument("--storm", action="store_true", help="Storm's time and value on the even partitions' chains")
     args = parser.parse_args()
-    rows = [row(2, 100, 0.05), kind_row(2, 10_000, 0.05)]
+    rows = [row(2, 100, 0.05, storm=args.storm), kind_row(2, 10_000, 0.05)]
     if not args.skip_4d:
-        rows += [row(4, 32, 0.001, window=5.0), kind_row(4, 1_000_000, 0.001)]
+        rows += [row(4, 32, 0.001, window=5.0, storm=args.storm), kind_row(4, 1_000_000, 0.001)]
     print(json.dumps({"rows": rows, "target_2d_s": 10, "target_4d_s": 300}))
 
 
