@@ -16,7 +16,10 @@ What is searched
     Sharing the pair is a choice, not a restriction of the bound: any point of ``I0``
     (per instance) gives a valid lower bound on the supremum, and for the events counted here
     ("some subsystem ...") putting every instance at its own worst pair is the natural
-    candidate.  Internal inputs are not searched: unfed ones take their declared ``w0``, the
+    candidate.  It misses starts that conflict through the coupling (a ring of two vehicles whose
+    worst start has one ahead of and one behind its set point), so a small network, whose joint
+    start has at most :data:`JOINT_DIMENSION` coordinates, searches the joint start instead: every
+    instance is its own class (labelled by its name).  Internal inputs are not searched: unfed ones take their declared ``w0``, the
     others are the neighbours' outputs.
 
 How
@@ -57,6 +60,9 @@ from ..models.network import Network
 from ..math.sets import Box, InitialPairs
 from .simulate import clopper_pearson_interval, simulate
 
+JOINT_DIMENSION = 16
+"""A network whose instances' pairs ``(x, xh)`` have at most this many coordinates in all searches one start
+per instance (the joint start), not one per class."""
 FIRST_STEP = 1.0 / 8  # the search's first step, a fraction of the cube along every coordinate (< 1/4 of the box)
 MIN_STEP = 1.0 / 1024  # it halves after a poll without improvement, down to this (narrow failure regions)
 RESTARTS = 3  # the search restarts from the best few candidates (hints and vertices), best first
@@ -254,6 +260,16 @@ def _classes(network: Network) -> list[_Class]:
     return classes
 
 
+def _per_instance(network: Network, classes: list[_Class]) -> list[_Class]:
+    """Every instance of ``classes`` as its own class (the joint start), in the network's order."""
+    out = []
+    for c in classes:
+        for name in c.members:
+            out.append(_Class(name, c.sub, (name,), (name,)))
+    order = {inst.name: k for k, inst in enumerate(network.instances)}
+    return sorted(out, key=lambda c: order[c.label])
+
+
 def _hinted_candidates(classes, hints: dict) -> list[list[np.ndarray]]:
     """The hinted initial pairs as per-class points (the ``k``-th hint of every class; the centre of ``I0``
     for a class with fewer hints), each mapped into its class's ``I0`` through the unit cube."""
@@ -300,7 +316,7 @@ def find_witness(network: Network, horizon: int, event, runs: int = 1000, search
                  budget: int = 400, rng=0, confidence: float = 0.999, max_vertices: int = 64,
                  max_seconds: float | None = None, memory_budget_mb: float = 512.0,
                  max_instance_runs: int | None = SEARCH_INSTANCE_RUNS, progress=None, hints=None,
-                 restarts: int = RESTARTS) -> Witness:
+                 restarts: int = RESTARTS, joint_dimension: int = JOINT_DIMENSION) -> Witness:
     """Search ``I0`` for the initial pair with the highest frequency of ``event`` (module doc).
 
     Parameters
@@ -344,11 +360,15 @@ def find_witness(network: Network, horizon: int, event, runs: int = 1000, search
     restarts : int
         The local search starts from the best ``restarts`` distinct candidates (hints and vertices, by count),
         one after the other, while ``budget`` and ``max_seconds`` allow (default :data:`RESTARTS`).
+    joint_dimension : int
+        A network of more than one instance whose pairs have at most this many coordinates in all searches
+        the joint start, one pair per instance (default :data:`JOINT_DIMENSION`; 0: always one per class).
     """
     t0 = time.perf_counter()
     event = Event(event) if not isinstance(event, Event) else event
     for label, value, low in (("runs", runs, 1), ("search_runs", search_runs, 1), ("budget", budget, 0),
-                              ("max_vertices", max_vertices, 1), ("restarts", restarts, 1)):
+                              ("max_vertices", max_vertices, 1), ("restarts", restarts, 1),
+                              ("joint_dimension", joint_dimension, 0)):
         if int(value) != value or value < low:
             raise ModelError(f"{label} must be an integer >= {low}, got {value!r}")
     if not 0.5 < confidence < 1:
@@ -362,6 +382,8 @@ def find_witness(network: Network, horizon: int, event, runs: int = 1000, search
         search_runs = min(int(search_runs), max(MIN_SEARCH_RUNS, int(max_instance_runs) // len(network)))
     say = progress or (lambda message: None)
     classes = _classes(network)
+    if len(network) > 1 and sum(2 * c.n * len(c.members) for c in classes) <= joint_dimension:
+        classes = _per_instance(network, classes)
 
     def start_map(points):
         return {key: p.tolist() for c, p in zip(classes, points) for key in c.keys}

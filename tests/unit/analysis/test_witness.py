@@ -73,8 +73,8 @@ def _in_pairs(pairs, x, xh, tol=1e-12):
 def test_acc_paper_setting_strict_witness_leaves_x():
     # SPEC 8: with x_hat(0) anywhere in X_a, every affine law has an initial pair that leaves X;
     # with noise std 0.01 the worst pair fails in (nearly) every run
-    net = _acc(3)
-    w = find_witness(net, 10, Event.UNSAFE_OR_EXIT, runs=1000, search_runs=200, budget=40, rng=0)
+    net = _acc(3)  # one pair shared by the three vehicles (joint_dimension=0; the joint start is tested below)
+    w = find_witness(net, 10, Event.UNSAFE_OR_EXIT, runs=1000, search_runs=200, budget=40, rng=0, joint_dimension=0)
     assert isinstance(w, Witness)
     assert w.lower_bound > 0.9 and w.lower_bound <= w.frequency
     assert w.runs == 1000 and w.count == round(w.frequency * 1000)
@@ -98,7 +98,7 @@ def test_event_never_seen_has_zero_lower_bound():
     assert w.event is Event.UNSAFE_BEFORE_EXIT
     assert w.count == 0 and w.lower_bound == 0.0
     assert "P(unsafe_before_exit) >= 0 " in w.describe()
-    assert w.search_evaluations <= 16 + 8
+    assert w.search_evaluations <= w.search_vertices + 8 and w.search_vertices <= 64  # max_vertices, then the budget
 
 
 def test_linear_gaussian_worst_point_and_exact_probability():
@@ -242,3 +242,24 @@ def test_witness_finds_the_narrow_region_of_certain_failure():
     w = find_witness(net, 5, Event.UNSAFE_BEFORE_EXIT, runs=2000, rng=[1, 0], hints=hint, max_seconds=60)
     assert w.lower_bound >= 0.9, w.describe()
     assert all(-10 <= v <= 10 for v in w.points[0].x0)
+
+
+def test_a_small_ring_searches_the_joint_start_where_the_shared_one_never_fails():
+    """Two vehicles in a ring, strongly coupled (tau = 0.6), velocities starting anywhere in [-0.9, 0.9]:
+    from one pair shared by both the coupling cancels and no run fails; with one ahead and one behind
+    (a joint start, each instance its own pair) the pair fails in every run."""
+    from oracles import scaled_acc_text
+
+    text = scaled_acc_text((EXAMPLES / "acc_platoon_estimated.toml").read_text(), 2, tau=0.6, topology="ring")
+    wide = "initial = { lower = [1.0, -0.9], upper = [1.5, 0.9] }"
+    net = loads_model(text.replace("initial = { lower = [1.0, -0.4], upper = [1.5, 0.4] }", wide), "ring.toml").network("A")
+    kwargs = dict(runs=1000, search_runs=200, budget=60, rng=0)
+    shared = find_witness(net, 10, Event.UNSAFE_OR_EXIT, joint_dimension=0, **kwargs)
+    joint = find_witness(net, 10, Event.UNSAFE_OR_EXIT, **kwargs)
+    assert [p.label for p in shared.points] == ["vehicle"] and shared.count <= 10
+    assert [p.label for p in joint.points] == ["car1", "car2"]
+    assert joint.lower_bound >= 0.9
+    v1, v2 = joint.points[0].x0[1], joint.points[1].x0[1]
+    assert v1 * v2 < 0  # mixed signs: one vehicle faster than its set point, the other slower
+    with pytest.raises(ModelError, match="joint_dimension"):
+        find_witness(net, 10, Event.UNSAFE_OR_EXIT, joint_dimension=-1, **kwargs)
