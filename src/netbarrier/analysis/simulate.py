@@ -195,6 +195,7 @@ class _Group:
         self.h2 = [_Terms(p) for p in sub.measurement]
         self.fh = [_Terms(p) for p in self.est.dynamics]
         self.law = [_Terms(p) for p in self.ctrl.law]
+        self.table = getattr(self.ctrl, "table", None)  # a lookup law (SPEC 6.5): the cell of xh, step k
         wiring = network.wiring()
         p = len(sub.internal_inputs)
         unfed = np.array([constant[float(v)] for v in sub.unfed_values], dtype=np.int64)
@@ -528,7 +529,8 @@ def _simulate_chunk(groups, width, constants, size, horizon, rng, initial, first
             w_in = [signal[:, g.gather[:, j]] for j in range(len(sub.internal_inputs))]
             wh_in = [signal_hat[:, g.gather[:, j]] for j in range(len(sub.internal_inputs))]
             law_vars = xh + [None] * len(sub.inputs) + wh_in + [None] * len(g.est.measurements)
-            u = [law(law_vars, np.empty(shape), scratch) for law in g.law]
+            u = g.table.lookup(k, xh) if g.table is not None else \
+                [law(law_vars, np.empty(shape), scratch) for law in g.law]
             inside = work[id(g)]["member"].in_box(sub.input_set, u, work[id(g)]["tmp"])
             happened("input", ~inside.all(axis=1), k)
             s1 = work[id(g)]["s1"](rng)
