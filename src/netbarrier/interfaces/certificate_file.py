@@ -31,7 +31,8 @@ FORMAT = 4  # 4: every kind (entries carry "kind"; the network tube is an entry 
 # options that say how a certificate was searched, not what it certifies: never a mismatch (kappa~
 # is checked against the model's grid instead)
 HOW_IT_WAS_FOUND = ("kappa", "solver", "margin_first", "solver_tolerance", "solver_max_iterations",
-                    "stop_without_bound", "grid_time_budget_s", "time_budget_s", "target_failure")
+                    "stop_without_bound", "grid_time_budget_s", "time_budget_s", "target_failure",
+                    "strategy_inputs")
 
 
 @dataclass(frozen=True)

@@ -133,7 +133,8 @@ def _cache(args):
 
 # command-line flag -> CertificationOptions field (each validated by the options, like its model key)
 _OPTION_FLAGS = {"solver_tolerance": "--solver-tolerance", "solver_max_iterations": "--solver-max-iterations",
-                 "degree": "--degree", "kinds": "--kinds", "solver": "--solver", "time_budget_s": "--time-budget"}
+                 "degree": "--degree", "kinds": "--kinds", "solver": "--solver", "time_budget_s": "--time-budget",
+                 "strategy_inputs": "--strategy-inputs"}
 
 
 def _load(args):
@@ -204,11 +205,26 @@ def _with_saved_controller(model, args):
     return model.with_estimators(saved.estimators).with_controllers(saved.name, saved.controllers), saved.name
 
 
+def _is_table(path) -> bool:
+    """Whether the controller at ``path`` is a table law (a grid strategy, ``controller.kind = "table"``)."""
+    from .strategy_file import is_table_controller
+
+    return is_table_controller(path)
+
+
 def _run(args) -> int:
     """validate -> local certificates -> compositions -> bounds -> Monte Carlo -> report."""
     _check_out(args.out)
     _apply_memory_budget(args)
     model = _load(args)
+    if getattr(args, "controller", None) is not None and _is_table(args.controller):
+        if args.synthesize:
+            from ..errors import ModelError
+
+            raise ModelError("--controller and --synthesize exclude each other (the law is given)")
+        from .strategy_commands import run_table
+
+        return run_table(model, args)  # a table law (SPEC 6.5): its own certificate and Monte Carlo
     model, args.given_controller = _with_saved_controller(model, args)  # checked before any work (exit 2)
     progress = _reporter(args.quiet)
     try:
@@ -346,6 +362,10 @@ def _synthesize(args) -> int:
     _check_out(args.out)
     _apply_memory_budget(args)
     model = _load(args)
+    if model.certificate.strategy_inputs is not None:  # SPEC 6.5: a grid strategy, written as a table law
+        from .strategy_commands import synthesize_table
+
+        return synthesize_table(model, args)
     why = design_obstacle(model)
     if args.estimator and (args.no_design or why is not None):
         from ..errors import ModelError
@@ -457,6 +477,10 @@ def _verify_controller(args, saved_dir) -> int:
     from ..orchestration.design import certify_saved_law
 
     model = load_model(args.model)
+    if _is_table(saved_dir):
+        from .strategy_commands import verify_table
+
+        return verify_table(model, args, saved_dir)
     saved = read_controller_file(saved_dir, model)
     law = certify_saved_law(model, saved, args.domain)
     claimed = _claimed_bound(controller_path(saved_dir).parent / "controller_certificate.json")
@@ -632,6 +656,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="Monte Carlo runs judging each law, 0..10^7 (default: the model's)")
     syn.add_argument("--seed", type=_int_in(0, MAX_SEED), default=None,
                      help="Monte Carlo seed (default: the model's)")
+    syn.add_argument("--strategy-inputs", dest="strategy_inputs", type=_int_in(1, 1000), default=None, metavar="N",
+                     help="synthesize a grid strategy (SPEC 6.5) over N values per input coordinate instead of "
+                          "designing a law, written as a table law (controller.toml + strategy.json; default: "
+                          "certificate.strategy_inputs, else the design)")
     _add_certificate_options(syn)
     syn.add_argument("--json", action="store_true", help="print one JSON object (file, counts, guarantee)")
     syn.add_argument("--quiet", action="store_true", help="no progress lines or bars")

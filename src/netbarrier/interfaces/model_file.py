@@ -663,13 +663,14 @@ def _estimator(reader, spec, key, sub, params):
 CERTIFICATE_KEYS = ("approaches", "degree", "multiplier_degree", "kappa", "rho_bound", "alpha", "domain", "epsilon",
                     "measurement_model", "solver", "rho", "input_bounds", "kinds", "solver_tolerance",
                     "solver_max_iterations", "grid_max_cells", "grid_time_budget_s", "time_budget_s",
-                    "target_failure")
+                    "target_failure", "strategy_inputs")
 # the TOML type of each key (the values are validated by CertificationOptions)
 _CERTIFICATE_TYPES = {"approaches": "strings", "degree": "int", "multiplier_degree": "int", "rho_bound": "number",
                       "alpha": "number", "domain": "str", "epsilon": "number", "measurement_model": "str",
                       "solver": "str", "rho": "str", "kinds": "strings", "solver_tolerance": "number",
                       "solver_max_iterations": "int", "grid_max_cells": "int", "grid_time_budget_s": "number",
-                      "time_budget_s": "number", "target_failure": "number"}
+                      "time_budget_s": "number", "target_failure": "number",
+                      "strategy_inputs": "int"}
 
 
 def _certificate(reader, spec, horizon: int) -> CertificationOptions:

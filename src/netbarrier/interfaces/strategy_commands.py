@@ -1,0 +1,113 @@
+"""The table-law (grid strategy, SPEC 6.5) side of ``synthesize``, ``run --controller`` and ``verify
+--saved-controller``: :func:`synthesize_table`, :func:`run_table`, :func:`verify_table`.
+
+``synthesize MODEL --strategy-inputs N`` (or ``[certificate] strategy_inputs = N``) synthesizes every
+distinct subsystem's strategy, certifies the written table and writes ``controller.toml`` (the
+header), ``strategy.json`` (the tables) and ``strategy_certificate.json`` (the report, never read
+back); ``run MODEL --controller DIR`` recomputes the tables' certificates from the model and runs the
+Monte Carlo of the tables; ``verify MODEL --saved-controller DIR`` recomputes the certificates only.
+Exit 0 when the union bound is verified and below 1, else 1; a table that does not fit exits 2.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from ..enums import BoundSide
+from ..math.rounding import format_bound
+
+__all__ = ["synthesize_table", "run_table", "verify_table", "report_lines"]
+
+
+def _bound_text(value) -> str:
+    return "none" if value is None else format_bound(value, BoundSide.UPPER, 4)
+
+
+def report_lines(report) -> list[str]:
+    """The lines printed for a :class:`~netbarrier.orchestration.strategies.StrategyReport`: one per distinct
+    subsystem (status, bound rounded up, cells, inputs, seconds), the union and the Monte Carlo."""
+    lines = []
+    for (type_name, _), r in report.results.items():
+        seconds = r.build_s + r.solve_s + r.verify_s
+        lines.append(f"  {type_name}: strategy {r.status.value}, bound {_bound_text(r.bound if r.verified else None)}"
+                     f" ({r.cells} cells, {len(r.inputs)} inputs, sees {', '.join(r.observed) or '-'}, "
+                     f"{seconds:.1f} s)" + ("" if r.verified else f": {r.reason}"))
+    if report.bound is None:
+        lines.append(f"no guarantee: {report.reason}")
+    else:
+        lines.append(f"strategy bound {_bound_text(report.bound)} on {report.event} (sound union over "
+                     f"{sum(report.counts.values())} instances, {report.results[next(iter(report.results))].domain} "
+                     f"mode)")
+    f = report.frequency
+    if f is not None:
+        lines.append(f"Monte Carlo of the written tables: {f.count}/{f.runs} runs (frequency {f.frequency:.4g}, 95 % "
+                     f"upper {f.upper_bound:.4g})" + (" CONTRADICTS the bound" if report.contradicted else ""))
+    return lines
+
+
+def _finish(report, args, out=None) -> int:
+    if getattr(args, "json", False):
+        print(json.dumps(report.to_dict(), default=str))
+    elif not getattr(args, "quiet", False):
+        print("\n".join(report_lines(report)))
+    if report.contradicted:
+        print("netbarrier: internal error: the Monte Carlo contradicts the strategy's verified bound", file=sys.stderr)
+        return 1
+    return 0 if report.bound is not None and report.bound < 1 else 1
+
+
+def synthesize_table(model, args) -> int:
+    """``synthesize`` with a strategy: the tables written under ``args.out`` (see the module doc)."""
+    from ..orchestration.strategies import judge_strategies, synthesize_strategies
+    from .strategy_file import write_strategy_files
+
+    count = model.certificate.strategy_inputs
+    results = synthesize_strategies(model, count, args.domain)
+    runs = model.simulation.runs if args.runs is None else args.runs
+    report = judge_strategies(model, results, runs, args.seed, args.domain)
+    out = Path(args.out or ".")
+    header = "netbarrier grid strategy (SPEC 6.5): a table law; the bounds below are information only, " \
+             "recomputed by `netbarrier verify MODEL --saved-controller DIR`\n" + "\n".join(report_lines(report))
+    written = all(r.law is not None for r in results.values())
+    if written:
+        path = write_strategy_files(out, model, results, "strategy", header)
+        (out / "strategy_certificate.json").write_text(json.dumps(report.to_dict(), indent=1, default=str))
+        if not args.quiet and not args.json:
+            print(f"controller: {out / 'controller.toml'} (table {path})")
+    elif not args.quiet:
+        print("netbarrier: no strategy was written (some subsystem has none)", file=sys.stderr)
+    return _finish(report, args)
+
+
+def run_table(model, args) -> int:
+    """``run --controller DIR`` for a table law: certificates recomputed, Monte Carlo of the tables, optional
+    ``summary.json`` under ``args.out``."""
+    from ..orchestration.strategies import certify_strategies, judge_strategies
+    from .strategy_file import read_strategy_file
+
+    saved = read_strategy_file(args.controller, model)
+    results = certify_strategies(model, saved, args.domain)
+    runs = model.simulation.runs if args.runs is None else args.runs
+    report = judge_strategies(model, results, runs, args.seed, args.domain)
+    if args.out:
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        (Path(args.out) / "summary.json").write_text(json.dumps(report.to_dict(), indent=1, default=str))
+    if not args.quiet and not args.json:
+        print(f"{saved.path}: table law {saved.name!r}, certificates recomputed from the model")
+    return _finish(report, args)
+
+
+def verify_table(model, args, saved_dir) -> int:
+    """``verify --saved-controller DIR`` for a table law: every table's certificate recomputed (nothing read from
+    disk believed but the table itself, checked against the model)."""
+    from ..orchestration.strategies import certify_strategies, judge_strategies
+    from .strategy_file import read_strategy_file
+
+    saved = read_strategy_file(saved_dir, model)
+    results = certify_strategies(model, saved, args.domain)
+    report = judge_strategies(model, results, 0, None, args.domain)
+    if not args.json:
+        print(f"{saved.path}: table law {saved.name!r} (recomputed from the model, nothing on disk believed)")
+    return _finish(report, args)
