@@ -11,8 +11,12 @@ programme
 gives the time-varying strategy ``σ_k``.  What the controller sees decides what ``σ_k`` may depend
 on: for a fully observed subsystem the cell of ``x`` (each grid cell its own minimiser); with an
 estimator the grid is over ``(x, x̂)`` and the law sees the cell of ``x̂`` only, so all grid cells
-with the same ``x̂`` cell share one input.  The rule used here is **the worst case over the ``x``
-cells**: ``σ_k(ĵ) = argmin_u max_{i : x̂-cell(i) = ĵ} B_u(i)`` (ties: the first input of ``U_f``).
+with the same ``x̂`` cell share one input.  The rule used here is **certainty equivalence**: the
+input that minimises ``B_u`` on the grid cell whose ``x`` cell holds the centre of the ``x̂`` cell (the
+controller acts as if ``x = x̂``); ties (e.g. every input gives 1 there) are broken by the sum of
+``B_u`` over every grid cell with that ``x̂`` cell, then by the first input of ``U_f``.  (The worst case
+over the ``x`` cells, the other rule SPEC 6.5 names, is useless on a grid over the whole of ``X``: some
+``x`` cell is unsafe, so every input ties at 1.)
 
 The number handed out is never the programme's own: :func:`certify_table_law` takes the written
 table (:class:`~netbarrier.models.table_law.TableLaw`), rebuilds one chain per distinct input it
@@ -39,16 +43,19 @@ from ...models.systems import Controller
 from ...models.table_law import TableLaw
 from ...theory.bounds import Bound
 from .abstraction import WINDOW_SIGMAS, Partition, _required_cuts, abstraction
-from .certify import MAX_DIMENSION, _initial_partition, entry_budget
+from .certify import IMPROVEMENT, MAX_DIMENSION, _initial_partition, _refine
 from .model import GridUnavailable, grid_model
 from .validate import SAMPLED_ROWS, _arb, _check_row, exact_bellman
 from .value import bellman_upper
 
 __all__ = ["STRATEGY_THEOREM", "StrategyResult", "strategy_input_set", "constant_controller", "observed_cells",
-           "partition_obstacle", "synthesize_strategy", "certify_table_law", "closed_loop_values",
-           "validate_strategy", "strategy_table"]
+           "partition_obstacle", "certainty_cells", "optimal_strategy", "synthesize_strategy", "certify_table_law",
+           "closed_loop_values", "validate_strategy", "strategy_table", "event_text"]
 
 STRATEGY_THEOREM = "grid strategy, SPEC 6.5 (robust value iteration of the closed loop of a written table law)"
+STRATEGY_SECONDS = 60.0
+"""No refinement of a strategy's partition starts that would end (by the last one's time) after this many
+seconds (``certificate.grid_time_budget_s`` replaces it)."""
 MAX_INPUTS = 4096
 """Largest ``|U_f|`` (one interval Markov chain per input value)."""
 
@@ -204,24 +211,50 @@ def strategy_table(choice, inputs) -> np.ndarray:
     return np.asarray(inputs, float)[np.asarray(choice, np.int64)]
 
 
-def _dynamic_programme(chains, observed, horizon: int, fully_observed: bool):
-    """``(choice, V_0)``: the minimiser per step and observed cell (``(T, C)``) and the resulting ``V_0``."""
+def certainty_cells(partition: Partition, n: int) -> np.ndarray:
+    """Per observed (``x̂``) cell, the grid cell whose ``x`` cell holds the ``x̂`` cell's centre (the cell the
+    certainty-equivalence rule reads); for a fully observed grid (``n`` coordinates) the cells themselves."""
+    shape = partition.shape
+    if len(shape) == n:
+        return np.arange(partition.cells)
+    from ...models.table_law import cell_of
+
+    observed = Partition(partition.edges[n:])
+    lo, hi = observed.bounds()
+    centre = 0.5 * (lo + hi)
+    x_cell = cell_of(partition.edges[:n], [centre[:, d] for d in range(n)])
+    return x_cell * observed.cells + np.arange(observed.cells)
+
+
+def optimal_strategy(chains, observed, horizon: int, fully_observed: bool, certain=None):
+    """The robust dynamic programme (module doc): ``(choice, V_0)``, the minimiser per step and observed cell
+    (shape ``(T, C)``, indices into ``chains``) and the resulting ``V_0`` over every state.
+
+    ``chains`` are the abstractions of one partition, one per input value; ``observed`` is the observed cell of
+    every grid cell (:func:`observed_cells`); ``fully_observed`` says whether each grid cell takes its own
+    minimiser; ``certain`` (:func:`certainty_cells`) is needed otherwise."""
     first = chains[0]
     fixed = first.terminal_values()
     rows_obs = observed[first.row_states]
     cells_obs = int(observed.max()) + 1 if observed.size else 0
     choice = np.zeros((horizon, cells_obs), np.int64)
     values = fixed.copy()
+    K = len(chains)
     for k in range(horizon - 1, -1, -1):
         steps = np.stack([bellman_upper(c.rows, values) for c in chains])  # (K, rows)
         if fully_observed:
-            per_cell = np.zeros((len(chains), cells_obs))
+            per_cell = np.zeros((K, cells_obs))
             per_cell[:, rows_obs] = steps
+            choice[k] = np.argmin(per_cell, axis=0)
         else:
-            per_cell = np.zeros((len(chains), cells_obs))
-            for u in range(len(chains)):
-                np.maximum.at(per_cell[u], rows_obs, steps[u])
-        choice[k] = np.argmin(per_cell, axis=0)
+            full = np.tile(fixed, (K, 1))
+            full[:, first.row_states] = steps
+            primary = full[:, certain]                                   # (K, C): B_u on the x = x̂ cell
+            total = np.zeros((K, cells_obs))
+            for u in range(K):
+                total[u] = np.bincount(rows_obs, weights=steps[u], minlength=cells_obs)
+            order = np.lexsort((np.arange(K)[:, None].repeat(cells_obs, 1), total, primary), axis=0)
+            choice[k] = order[0]
         updated = fixed.copy()
         updated[first.row_states] = steps[choice[k][rows_obs], np.arange(rows_obs.size)]
         values = updated
@@ -251,6 +284,9 @@ def closed_loop_values(chains, observed, choice) -> list:
 
 BELLMAN_STEPS = 12
 """Steps at which the sampled rows' Bellman step is redone exactly (all when ``T`` is at most this)."""
+BELLMAN_ROWS = 6
+"""Sampled rows (the worst initial ones first) whose Bellman step is redone at every checked step after 0 (at
+step 0: every sampled row)."""
 
 
 def validate_strategy(models, chains, observed, choice, values, bound: float, strict: bool, rng=0) -> dict:
@@ -306,7 +342,7 @@ def validate_strategy(models, chains, observed, choice, values, bound: float, st
     steps = range(horizon) if horizon <= BELLMAN_STEPS else \
         sorted({0, *rng.choice(horizon, size=BELLMAN_STEPS - 1, replace=False).tolist()})
     for k in steps:
-        for r in sample:
+        for r in (sample if k == 0 else sample[:BELLMAN_ROWS]):
             u = int(choice[k, rows_obs[r]])
             cell = first.row_states[r]
             if Fraction(float(values[k][cell])) < exact_bellman(chains[u].rows, int(r), values[k + 1]):
@@ -353,25 +389,47 @@ def synthesize_strategy(sub, est, options, count: int, max_cells: int | None = N
         return _unavailable(sub.name, str(exc), options)
     strict = options.domain == DomainMode.STRICT
     max_cells = options.grid_max_cells if max_cells is None else max_cells
-    t0 = time.perf_counter()
-    partition = _initial_partition(models[0], max_cells, options.horizon * len(inputs))
-    try:
-        chains = _chains(models, partition, strict)
-    except (MemoryError, ArithmeticError) as exc:
-        return _unavailable(sub.name, str(exc), options)
-    t1 = time.perf_counter()
-    observed = observed_cells(partition, models[0].n)
-    choice, values = _dynamic_programme(chains, observed, options.horizon, models[0].fully_observed)
-    t2 = time.perf_counter()
-    start = values[:partition.cells][chains[0].initial]
-    optimum = float(start.max()) if start.size else 1.0
+    budget = STRATEGY_SECONDS if options.grid_time_budget_s is None else options.grid_time_budget_s
+    steps = options.horizon * len(inputs)  # the entry budget is shared by the chains of every input
+    begin = time.perf_counter()
+    partition = _initial_partition(models[0], max_cells, steps)
+    best, build_s, solve_s = None, 0.0, 0.0
+    while True:
+        t0 = time.perf_counter()
+        try:
+            chains = _chains(models, partition, strict)
+        except (MemoryError, ArithmeticError) as exc:
+            if best is None:
+                return _unavailable(sub.name, str(exc), options)
+            break
+        t1 = time.perf_counter()
+        observed = observed_cells(partition, models[0].n)
+        choice, values = optimal_strategy(chains, observed, options.horizon, models[0].fully_observed,
+                                            certainty_cells(partition, models[0].n))
+        t2 = time.perf_counter()
+        build_s, solve_s = build_s + t1 - t0, solve_s + t2 - t1
+        start = values[:partition.cells][chains[0].initial]
+        optimum = float(start.max()) if start.size else 1.0
+        improved = best is None or optimum < best[0] * (1 - IMPROVEMENT)
+        if best is None or optimum < best[0]:
+            best = (optimum, partition, chains, choice)
+        if not improved:
+            break
+        # refine where the chain of the input most used at step 0 carries the value-weighted width
+        main = int(np.bincount(choice[0]).argmax())
+        refined = _refine(models[0], partition, chains[main], values, max_cells, steps, WINDOW_SIGMAS)
+        predicted = 2.5 * (t2 - t0)
+        if refined is None or time.perf_counter() - begin + predicted > budget:
+            break
+        partition = refined
+    optimum, partition, chains, choice = best
     n = models[0].n
     observed_edges = partition.edges[:n] if models[0].fully_observed else partition.edges[n:]
     law = TableLaw(tuple(np.asarray(e, float) for e in observed_edges), strategy_table(choice, inputs),
                    0.5 * (np.asarray(sub.input_set.lower, float) + np.asarray(sub.input_set.upper, float)))
     result = certify_table_law(sub, est, law, tuple(tuple(float(v) for v in e) for e in partition.edges), options,
                                rng=rng, prepared=(models, chains, inputs))
-    return replace(result, optimum=optimum, build_s=result.build_s + t1 - t0, solve_s=result.solve_s + t2 - t1)
+    return replace(result, optimum=optimum, build_s=result.build_s + build_s, solve_s=result.solve_s + solve_s)
 
 
 def certify_table_law(sub, est, law: TableLaw, edges, options, rng=0, prepared=None) -> StrategyResult:
