@@ -26,7 +26,7 @@ def _bound_text(value) -> str:
 
 
 def report_lines(report) -> list[str]:
-    """The lines printed for a :class:`~netbarrier.orchestration.strategies.StrategyReport`: one per distinct
+    """The lines printed for ``report``, a :class:`~netbarrier.orchestration.strategies.StrategyReport`: one per distinct
     subsystem (status, bound rounded up, cells, inputs, seconds), the union and the Monte Carlo."""
     lines = []
     for (type_name, _), r in report.results.items():
@@ -59,7 +59,7 @@ def _finish(report, args, out=None) -> int:
 
 
 def synthesize_table(model, args) -> int:
-    """``synthesize`` with a strategy: the tables written under ``args.out`` (see the module doc)."""
+    """``synthesize`` with a strategy for ``model`` (the parsed ``args``): the tables written under ``args.out``."""
     from ..orchestration.strategies import judge_strategies, synthesize_strategies
     from .strategy_file import write_strategy_files
 
@@ -82,8 +82,8 @@ def synthesize_table(model, args) -> int:
 
 
 def run_table(model, args) -> int:
-    """``run --controller DIR`` for a table law: certificates recomputed, Monte Carlo of the tables, optional
-    ``summary.json`` under ``args.out``."""
+    """``run --controller DIR`` for a table law on ``model`` (the parsed ``args``): certificates recomputed, Monte
+    Carlo of the tables, optional ``summary.json`` under ``args.out``."""
     from ..orchestration.strategies import certify_strategies, judge_strategies
     from .strategy_file import read_strategy_file
 
@@ -100,8 +100,8 @@ def run_table(model, args) -> int:
 
 
 def verify_table(model, args, saved_dir) -> int:
-    """``verify --saved-controller DIR`` for a table law: every table's certificate recomputed (nothing read from
-    disk believed but the table itself, checked against the model)."""
+    """``verify --saved-controller DIR`` for a table law (``saved_dir``) on ``model`` with the parsed ``args``: every
+    table's certificate recomputed (nothing read from disk believed but the table itself, checked against the model)."""
     from ..orchestration.strategies import certify_strategies, judge_strategies
     from .strategy_file import read_strategy_file
 

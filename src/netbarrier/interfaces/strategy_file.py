@@ -79,7 +79,8 @@ def write_strategy_files(out, model, results: dict, name: str = "strategy", head
     """Write ``out/controller.toml`` (the header) and ``out/strategy.json`` (the tables) and return the table's path.
 
     ``results`` is ``{(type, parameters): StrategyResult}`` (each with its ``law``, ``edges`` and ``inputs``) for
-    every distinct subsystem of ``model``; ``header`` becomes comments of ``controller.toml``."""
+    every distinct subsystem of ``model``; ``name`` is the law's name and ``header`` becomes comments of
+    ``controller.toml``."""
     entries = []
     for (type_name, params), result in results.items():
         law = result.law

@@ -88,6 +88,18 @@ class TableLaw:
 class TableController(Controller):
     """A :class:`~netbarrier.models.systems.Controller` whose input comes from a :class:`TableLaw`
     (``table``), not from its polynomial ``law`` (empty).  Only the simulator and the grid strategy
-    certificate understand it; no polynomial kind may certify it."""
+    certificate understand it; no polynomial kind may certify it.
+
+    Attributes
+    ----------
+    law : tuple
+        Empty (no polynomial).
+    name : str
+        The controller's name.
+    synthesized : bool
+        True (designed by netbarrier).
+    table : TableLaw
+        The lookup law.
+    """
 
     table: TableLaw | None = None

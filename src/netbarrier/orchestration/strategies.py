@@ -40,6 +40,8 @@ class StrategyReport:
         The event the bound and the frequency are about (an :class:`~netbarrier.theory.events.Event` value).
     monte_carlo : MonteCarloResult or None
         The runs of the written tables (None: none asked).
+    extra : dict
+        More JSON-ready entries of :meth:`to_dict` (e.g. the affine law judged beside the strategy).
     """
 
     model: str
@@ -95,8 +97,9 @@ def synthesize_strategies(model, count: int, domain=None, progress=None) -> dict
 
 
 def certify_strategies(model, saved, domain=None) -> dict:
-    """``{(type, parameters): StrategyResult}``: the recomputed certificate of every table of ``saved``
-    (:class:`~netbarrier.interfaces.strategy_file.SavedStrategy`-like: ``laws`` and ``partitions`` by key)."""
+    """``{(type, parameters): StrategyResult}``: the recomputed certificate, on ``model`` in the domain mode ``domain``
+    (default the model's), of every table of ``saved`` (``laws`` and ``partitions`` by key, as
+    :class:`~netbarrier.interfaces.strategy_file.SavedStrategy` holds them)."""
     opts = _options(model, domain)
     out = {}
     for key, law in saved.laws.items():
@@ -106,13 +109,13 @@ def certify_strategies(model, saved, domain=None) -> dict:
 
 
 def table_controllers(results: dict, name: str = "strategy") -> dict:
-    """``{(type, parameters): TableController}`` of the tables of ``results`` (``{key: StrategyResult}``)."""
+    """``{(type, parameters): TableController}`` called ``name`` of the tables of ``results`` (``{key: StrategyResult}``)."""
     return {key: TableController((), name, True, table=r.law) for key, r in results.items() if r.law is not None}
 
 
 def judge_strategies(model, results: dict, runs: int, seed=None, domain=None) -> StrategyReport:
     """The union bound of ``results`` over the instances of ``model`` and ``runs`` Monte Carlo runs of the written
-    tables (seeded by ``seed``, default the model's; ``runs = 0``: none)."""
+    tables (seeded by ``seed``, default the model's; ``runs = 0``: none), in the domain mode ``domain``."""
     from ..analysis.simulate import simulate
 
     opts = _options(model, domain)

@@ -61,7 +61,7 @@ MAX_INPUTS = 4096
 
 
 def strategy_input_set(sub, count: int) -> np.ndarray:
-    """``U_f``, shape ``(K, m)``: ``count`` evenly spaced values per input coordinate of ``U`` (ends
+    """``U_f`` of the subsystem ``sub``, shape ``(K, m)``: ``count`` evenly spaced values per input coordinate of ``U`` (ends
     included; ``count = 1``: the centre) and every combination, the first coordinate slowest."""
     lo, hi = np.asarray(sub.input_set.lower, float), np.asarray(sub.input_set.upper, float)
     if count == 1:
@@ -77,7 +77,7 @@ def constant_controller(sub, est, value) -> Controller:
 
 
 def observed_cells(partition: Partition, n: int) -> np.ndarray:
-    """Per grid cell, the index of the cell the controller sees: the grid cell itself when the grid has ``n``
+    """Per grid cell of ``partition``, the index of the cell the controller sees: the grid cell itself when it has ``n``
     coordinates (fully observed), else the cell of the last ``n`` coordinates (the estimate ``x̂``)."""
     shape = partition.shape
     cells = np.arange(partition.cells)
@@ -212,8 +212,8 @@ def strategy_table(choice, inputs) -> np.ndarray:
 
 
 def certainty_cells(partition: Partition, n: int) -> np.ndarray:
-    """Per observed (``x̂``) cell, the grid cell whose ``x`` cell holds the ``x̂`` cell's centre (the cell the
-    certainty-equivalence rule reads); for a fully observed grid (``n`` coordinates) the cells themselves."""
+    """Per observed (``x̂``) cell of ``partition``, the grid cell whose ``x`` cell holds the ``x̂`` cell's centre (the
+    cell the certainty-equivalence rule reads); for a fully observed grid (``n`` coordinates) the cells themselves."""
     shape = partition.shape
     if len(shape) == n:
         return np.arange(partition.cells)
@@ -232,7 +232,7 @@ def optimal_strategy(chains, observed, horizon: int, fully_observed: bool, certa
 
     ``chains`` are the abstractions of one partition, one per input value; ``observed`` is the observed cell of
     every grid cell (:func:`observed_cells`); ``fully_observed`` says whether each grid cell takes its own
-    minimiser; ``certain`` (:func:`certainty_cells`) is needed otherwise."""
+    minimiser; ``certain`` (:func:`certainty_cells`) is needed otherwise; ``horizon`` is T."""
     first = chains[0]
     fixed = first.terminal_values()
     rows_obs = observed[first.row_states]
@@ -437,8 +437,8 @@ def certify_table_law(sub, est, law: TableLaw, edges, options, rng=0, prepared=N
     ``edges`` (cut points per grid coordinate), under ``options`` (domain mode, T): the chains of the inputs the
     table uses are built from the model (``prepared``, ``(models, chains, inputs)`` of the synthesis, saves
     building them twice), the closed loop iterated (:func:`closed_loop_values`) and checked
-    (:func:`validate_strategy`).  A table or partition that does not fit gives an ``unverified`` result with the
-    reason (the file reader refuses them first, naming the key)."""
+    (:func:`validate_strategy`, its rows picked by ``rng``).  A table or partition that does not fit gives an
+    ``unverified`` result with the reason (the file reader refuses them first, naming the key)."""
     t0 = time.perf_counter()
     table = np.asarray(law.inputs, float)
     if table.ndim != 3 or table.shape[0] != options.horizon or table.shape[2] != len(sub.inputs):
