@@ -79,6 +79,8 @@ def test_one_search_reads_its_kind_and_decay_and_a_grid_must_be_narrowed_first()
     ("kinds", ("barrier", "grd"), "distinct kinds among barrier, time-varying, tube, grid"),
     ("grid_max_cells", 1, "an integer in 2..10000000"),
     ("grid_time_budget_s", 0.0, "a positive number"),
+    ("strategy_inputs", 0, "an integer in 1..1000"),
+    ("strategy_inputs", 2.5, "an integer in 1..1000"),
     ("domain", "loose", "'strict' or 'assumed'"),
     ("rho", None, "'bounded' or 'fixed' or 'free' or 'zero'"),
     ("synthesis_input_share", 1.0, "a number in [0, 1)"),

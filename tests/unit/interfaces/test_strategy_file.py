@@ -113,3 +113,18 @@ def test_a_tampered_table_exits_2_naming_the_file_and_the_key(written, capsys, c
         assert main(command) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "strategy.json: " + key in err, err
+
+
+@pytest.mark.parametrize("line, message", [
+    ("strategy_inputs = 0", "certificate.strategy_inputs"),
+    ('strategy_inputs = "five"', "certificate.strategy_inputs"),
+])
+def test_a_bad_strategy_inputs_key_exits_2_naming_it(tmp_path, capsys, line, message):
+    model = tmp_path / "bad.toml"
+    model.write_text(CHAIN.replace("strategy_inputs = 3", line))
+    assert main(["synthesize", str(model), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err, err
+    model.write_text(CHAIN)
+    assert main(["synthesize", str(model), "--strategy-inputs", "0", "--quiet"]) == 2
+    assert "--strategy-inputs" in capsys.readouterr().err
