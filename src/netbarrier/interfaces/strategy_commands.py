@@ -58,8 +58,39 @@ def _finish(report, args, out=None) -> int:
     return 0 if report.bound is not None and report.bound < 1 else 1
 
 
+def _affine_design(model, args):
+    """The designed affine law's :class:`~netbarrier.orchestration.design.DesignReport` (SPEC 6.4), or None when
+    the tube design does not apply to ``model`` (or ``--no-design``); ``args`` are the parsed flags."""
+    from ..analysis.design import design_obstacle
+    from ..orchestration.design import design_controllers
+
+    if getattr(args, "no_design", False) or design_obstacle(model) is not None:
+        return None
+    return design_controllers(model, args.domain, runs=args.runs, seed=args.seed, budget=args.budget,
+                              seconds_per_type=args.seconds_per_type, estimator=args.estimator)
+
+
+def _write_design(design, out) -> Path:
+    """Write the designed affine law as ``synthesize`` does without a strategy; its ``controller.toml`` path."""
+    from .controller_file import write_controller_file
+    from .design_report import controller_header, design_figures, design_markdown
+
+    path = write_controller_file(out, design.model, design.design.controllers, design.designed.controller,
+                                 controller_header(design), design.design.estimators)
+    (out / "controller_certificate.json").write_text(json.dumps(design.to_dict(), indent=1, default=str))
+    figures, errors = design_figures(design, out)
+    for error in errors:
+        print(f"netbarrier: warning: {error}", file=sys.stderr)
+    (out / "controller_report.md").write_text(design_markdown(design, figures))
+    return path
+
+
 def synthesize_table(model, args) -> int:
-    """``synthesize`` with a strategy for ``model`` (the parsed ``args``): the tables written under ``args.out``."""
+    """``synthesize`` with a strategy for ``model`` (the parsed ``args``): the tables written under ``args.out``.
+
+    For an affine-Gaussian model the tube design (SPEC 6.4) runs too and the two are judged side by side, each by
+    its own validated bound: the smaller is written as the controller, the other stays in
+    ``strategy_certificate.json`` (``affine`` entry) and on the printed lines."""
     from ..orchestration.strategies import judge_strategies, synthesize_strategies
     from .strategy_file import write_strategy_files
 
@@ -67,18 +98,46 @@ def synthesize_table(model, args) -> int:
     results = synthesize_strategies(model, count, args.domain)
     runs = model.simulation.runs if args.runs is None else args.runs
     report = judge_strategies(model, results, runs, args.seed, args.domain)
+    design = _affine_design(model, args)
+    affine = None
+    if design is not None:
+        d = design.designed
+        affine = {"bound": d.bound if d.verified else None, "event": d.event, "controller": d.controller,
+                  "laws": d.laws}
+    affine_wins = affine is not None and affine["bound"] is not None and \
+        (report.bound is None or affine["bound"] < report.bound)
+    from dataclasses import replace
+
+    report = replace(report, extra={"affine": affine, "written": "affine" if affine_wins else "strategy"})
     out = Path(args.out or ".")
+    lines = report_lines(report)
+    if affine is not None:
+        lines.append(f"designed affine law: bound {_bound_text(affine['bound'])} on {affine['event']}; written: "
+                     f"{report.extra['written']} (the smaller validated bound)")
     header = "netbarrier grid strategy (SPEC 6.5): a table law; the bounds below are information only, " \
-             "recomputed by `netbarrier verify MODEL --saved-controller DIR`\n" + "\n".join(report_lines(report))
+             "recomputed by `netbarrier verify MODEL --saved-controller DIR`\n" + "\n".join(lines)
     written = all(r.law is not None for r in results.values())
-    if written:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "strategy_certificate.json").write_text(json.dumps(report.to_dict(), indent=1, default=str))
+    if affine_wins:
+        path = _write_design(design, out)
+        where = f"controller: {path} (the designed affine law)"
+    elif written:
         path = write_strategy_files(out, model, results, "strategy", header)
-        (out / "strategy_certificate.json").write_text(json.dumps(report.to_dict(), indent=1, default=str))
-        if not args.quiet and not args.json:
-            print(f"controller: {out / 'controller.toml'} (table {path})")
+        where = f"controller: {out / 'controller.toml'} (table {path})"
+    else:
+        where = None
+        if not args.quiet:
+            print("netbarrier: no strategy was written (some subsystem has none)", file=sys.stderr)
+    if getattr(args, "json", False):
+        print(json.dumps(report.to_dict(), default=str))
     elif not args.quiet:
-        print("netbarrier: no strategy was written (some subsystem has none)", file=sys.stderr)
-    return _finish(report, args)
+        print("\n".join(lines + ([where] if where else [])))
+    if report.contradicted:
+        print("netbarrier: internal error: the Monte Carlo contradicts the strategy's verified bound", file=sys.stderr)
+        return 1
+    best = affine["bound"] if affine_wins else report.bound
+    return 0 if best is not None and best < 1 else 1
 
 
 def run_table(model, args) -> int:

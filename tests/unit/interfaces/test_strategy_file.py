@@ -128,3 +128,26 @@ def test_a_bad_strategy_inputs_key_exits_2_naming_it(tmp_path, capsys, line, mes
     model.write_text(CHAIN)
     assert main(["synthesize", str(model), "--strategy-inputs", "0", "--quiet"]) == 2
     assert "--strategy-inputs" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_for_an_affine_subsystem_the_designed_law_and_the_strategy_are_judged_and_the_better_written(tmp_path,
+                                                                                                    capsys):
+    text = CHAIN.replace('internal_inputs = ["w"]\n', "").replace(" + 0.05*w", "") \
+        .replace('internal_input = { lower = [-1.0], upper = [1.0] }\n', "") \
+        .replace('process_noise = ["n"]', 'process_noise = ["n"]\nmeasurement_noise = ["m"]\nmeasurement = ["x + m"]') \
+        .replace('kind = "exact"', 'kind = "luenberger"\ngain = [[0.8]]') \
+        .replace('process = { kind = "gaussian", std = [0.25] }',
+                 'process = { kind = "gaussian", std = [0.1] }\nmeasurement = { kind = "gaussian", std = [0.05] }') \
+        .replace('topology = "chain"\nconnection = { output = 0, input = 0 }', 'topology = "none"') \
+        .replace("count = 3", "count = 1").replace("grid_max_cells = 60", "grid_max_cells = 300")
+    model = tmp_path / "estimated.toml"
+    model.write_text(text)
+    out = tmp_path / "ctrl"
+    assert main(["synthesize", str(model), "--out", str(out), "--seconds-per-type", "5", "--budget", "5",
+                 "--runs", "500", "--quiet"]) == 0
+    judged = json.loads((out / "strategy_certificate.json").read_text())
+    strategy, affine = judged["bound"], judged["affine"]["bound"]
+    assert affine is not None and judged["subsystems"][0]["status"] in ("verified", "no-useful-bound")
+    assert judged["written"] == ("affine" if strategy is None or affine < strategy else "strategy")
+    assert is_table_controller(out) == (judged["written"] == "strategy")
