@@ -56,6 +56,8 @@ STRATEGY_THEOREM = "grid strategy, SPEC 6.5 (robust value iteration of the close
 STRATEGY_SECONDS = 60.0
 """No refinement of a strategy's partition starts that would end (by the last one's time) after this many
 seconds (``certificate.grid_time_budget_s`` replaces it)."""
+NEAR_ONE = 0.99
+"""While the bound is at least this, the partition is refined whatever the improvement (within the budgets)."""
 MAX_INPUTS = 4096
 """Largest ``|U_f|`` (one interval Markov chain per input value)."""
 
@@ -410,7 +412,8 @@ def synthesize_strategy(sub, est, options, count: int, max_cells: int | None = N
         build_s, solve_s = build_s + t1 - t0, solve_s + t2 - t1
         start = values[:partition.cells][chains[0].initial]
         optimum = float(start.max()) if start.size else 1.0
-        improved = best is None or optimum < best[0] * (1 - IMPROVEMENT)
+        # a bound near 1 improves little in relative terms while a finer grid may still make it useful
+        improved = best is None or optimum < best[0] * (1 - IMPROVEMENT) or min(optimum, best[0]) >= NEAR_ONE
         if best is None or optimum < best[0]:
             best = (optimum, partition, chains, choice)
         if not improved:
