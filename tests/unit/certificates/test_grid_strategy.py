@@ -231,3 +231,22 @@ def test_validation_rejects_a_value_below_the_exact_bellman_step_and_a_low_claim
     tampered[0][initial] *= 0.5  # every initial cell's value halved, and the halved maximum claimed
     report = validate_strategy(models, chains, observed, choice, tampered, bound * 0.5, True)
     assert not report["passed"] and "exact Bellman step" in report["failure"]
+
+
+def test_a_saved_grid_partition_that_cuts_through_the_unsafe_set_is_refused():
+    """A cell straddling a face of X_b is not an unsafe cell (its value would start at 0): a forged partition
+    with no cut at 0.8 gave a "verified" 0.0013 below the honest grid's 0.0024 before recheck_grid checked it."""
+    import numpy as np
+
+    from netbarrier.certificates.grid.certify import recheck_grid
+
+    text = SCALAR.replace('inputs = ["u"]', "inputs = []").replace("1.1*x + u + n", "0.9*x + n") \
+        .replace("input = { lower = [-0.5], upper = [0.5] }", "input = { lower = [], upper = [] }") \
+        .replace("std = [0.2]", "std = [0.1]")
+    model = loads_model(text, "free.toml")
+    sub, est = model.subsystem("cell")
+    cuts = sorted(set(np.round(np.linspace(-0.79, 0.79, 159), 6).tolist()) | {-1.0, 1.0, -0.3, 0.3})
+    forged = recheck_grid(sub, est, None, model.certificate, [cuts], 8.5, 1.0)
+    assert forged.status is CertificateStatus.UNVERIFIED and "straddle" in forged.reason
+    honest = recheck_grid(sub, est, None, model.certificate, [sorted(set(cuts) | {-0.8, 0.8})], 8.5, 1.0)
+    assert honest.verified

@@ -388,6 +388,13 @@ def recheck_grid(sub, est, ctrl, options: CertificationOptions, edges, sigmas: f
             or any(c[0] != lo or c[-1] != hi for c, lo, hi in zip(cuts, model.lower, model.upper)):
         return GridResult(Approach.A, sub.name, CertificateStatus.UNVERIFIED, "the saved partition does not fit "
                           "the model's grid domain", options)
+    # a cell that straddles a face of an unsafe box is not flagged unsafe (its value would start at 0): every
+    # partition must cut at those faces, as every partition the search builds does
+    from .abstraction import _required_cuts
+
+    if any(np.setdiff1d(required, c).size for required, c in zip(_required_cuts(model), cuts)):
+        return GridResult(Approach.A, sub.name, CertificateStatus.UNVERIFIED, "the saved partition does not cut at "
+                          "every face of the unsafe and initial boxes (a cell would straddle the unsafe set)", options)
     t0 = time.perf_counter()
     chain = abstraction(model, Partition(tuple(cuts)), options.domain == DomainMode.STRICT, options.input_bounds,
                         float(sigmas))
