@@ -151,3 +151,22 @@ def test_for_an_affine_subsystem_the_designed_law_and_the_strategy_are_judged_an
     assert affine is not None and judged["subsystems"][0]["status"] in ("verified", "no-useful-bound")
     assert judged["written"] == ("affine" if strategy is None or affine < strategy else "strategy")
     assert is_table_controller(out) == (judged["written"] == "strategy")
+
+
+@pytest.mark.slow
+def test_a_heterogeneous_network_gets_one_table_per_distinct_subsystem_and_their_union(tmp_path, capsys):
+    text = CHAIN.replace('process_noise = ["n"]', 'process_noise = ["n"]\nparameters = { c = 0.05 }') \
+        .replace("0.05*w", "c*w").replace("count = 3", "count = 2") \
+        .replace("[certificate]", '[network.random_parameters]\nseed = 3\nc = { distribution = "uniform", lower = '
+                                  '0.0, upper = 0.1 }\n[certificate]')
+    model = tmp_path / "mixed.toml"
+    model.write_text(text)
+    out = tmp_path / "ctrl"
+    assert main(["synthesize", str(model), "--out", str(out), "--runs", "0", "--quiet"]) == 0
+    entries = json.loads((out / "strategy.json").read_text())["subsystems"]
+    assert len(entries) == 2 and entries[0]["parameters"] != entries[1]["parameters"]
+    claimed = json.loads((out / "strategy_certificate.json").read_text())
+    assert claimed["bound"] == pytest.approx(sum(s["bound"] for s in claimed["subsystems"]), rel=1e-12)
+    capsys.readouterr()
+    assert main(["verify", str(model), "--saved-controller", str(out), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["bound"] == claimed["bound"]
