@@ -95,7 +95,7 @@ def synthesize_table(model, args) -> int:
     from .strategy_file import write_strategy_files
 
     count = model.certificate.strategy_inputs
-    results = synthesize_strategies(model, count, args.domain)
+    results = synthesize_strategies(model, count, args.domain, jobs=getattr(args, "jobs", 1) or 1)
     runs = model.simulation.runs if args.runs is None else args.runs
     report = judge_strategies(model, results, runs, args.seed, args.domain)
     design = _affine_design(model, args)

@@ -82,17 +82,31 @@ def _options(model, domain):
     return opts if domain is None else replace(opts, domain=DomainMode(domain))
 
 
-def synthesize_strategies(model, count: int, domain=None, progress=None) -> dict:
+def _synthesize_one(sub, est, opts, count):
+    """:func:`~netbarrier.certificates.grid.strategy.synthesize_strategy` (a picklable top-level call for a worker)."""
+    return synthesize_strategy(sub, est, opts, count)
+
+
+def synthesize_strategies(model, count: int, domain=None, progress=None, jobs: int = 1) -> dict:
     """``{(type, parameters): StrategyResult}``: every distinct subsystem's strategy over ``U_f`` of ``count``
     values per input coordinate (:func:`~netbarrier.certificates.grid.strategy.synthesize_strategy`), in the
-    domain mode ``domain`` (default the model's); ``progress`` (optional) is called with a line per subsystem."""
+    domain mode ``domain`` (default the model's); ``progress`` (optional) is called with a line per subsystem;
+    ``jobs > 1`` solves the distinct subsystems in a spawned process pool
+    (:func:`~netbarrier.orchestration.jobs.spawn_pool`) of at most that many workers."""
     opts = _options(model, domain)
+    keys = list(model.distinct_keys())
     out = {}
-    for key in model.distinct_keys():
-        sub, est = model.subsystem(*key)
-        out[key] = synthesize_strategy(sub, est, opts, count)
-        if progress:
-            progress("strategy", f"{key[0]}: {out[key].status.value}, bound {out[key].bound}")
+    if jobs > 1 and len(keys) > 1:
+        from .jobs import spawn_pool
+
+        with spawn_pool(min(jobs, len(keys))) as pool:
+            futures = {key: pool.submit(_synthesize_one, *model.subsystem(*key), opts, count) for key in keys}
+            out = {key: future.result() for key, future in futures.items()}
+    else:
+        out = {key: synthesize_strategy(*model.subsystem(*key), opts, count) for key in keys}
+    if progress:
+        for key, r in out.items():
+            progress("strategy", f"{key[0]}: {r.status.value}, bound {r.bound}")
     return out
 
 
