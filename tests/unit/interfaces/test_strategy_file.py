@@ -170,3 +170,28 @@ def test_a_heterogeneous_network_gets_one_table_per_distinct_subsystem_and_their
     capsys.readouterr()
     assert main(["verify", str(model), "--saved-controller", str(out), "--json"]) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["bound"] == claimed["bound"]
+
+
+def test_the_simulator_applies_the_written_table_at_the_cell_of_the_estimate(written):
+    """Every recorded input is the table's entry at that step and at the cell of the recorded state, or the
+    declared outside input once the state has left X (what the certificate counts as a failure)."""
+    import numpy as np
+
+    from netbarrier.analysis.simulate import simulate
+    from netbarrier.models.table_law import TableController
+
+    model_path, out, _ = written
+    model = loads_model(CHAIN, str(model_path))
+    saved = read_strategy_file(out, model)
+    (key, law), = saved.laws.items()
+    controllers = {key: TableController((), "strategy", True, table=law)}
+    network = model.with_controllers("strategy", controllers).network("strategy")
+    name = network.instances[1].name
+    mc = simulate(network, 200, model.horizon, rng=5, record=name, record_runs=50)
+    x, u = mc.states[:, :-1, 0], mc.inputs[:, :, 0]
+    for k in range(model.horizon):
+        inside = (x[:, k] >= -1.0) & (x[:, k] <= 1.0)
+        expected = law.lookup(k, [x[:, k]])[0]
+        assert np.array_equal(u[:, k], expected)
+        assert np.all(u[~inside, k] == law.outside[0])
+        assert np.all(np.isin(u[inside, k], law.inputs[k, :, 0]))
