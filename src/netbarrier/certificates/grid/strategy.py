@@ -43,7 +43,8 @@ from ...models.systems import Controller
 from ...models.table_law import TableLaw
 from ...theory.bounds import Bound
 from .abstraction import WINDOW_SIGMAS, Partition, _required_cuts, abstraction
-from .certify import IMPROVEMENT, MAX_DIMENSION, _initial_partition, _refine
+from .certify import (IMPROVEMENT, MAX_DIMENSION, RELEVANT, _initial_partition, entry_budget, estimated_entries,
+                      refinement_weights)
 from .model import GridUnavailable, grid_model
 from .validate import SAMPLED_ROWS, _arb, _check_row, exact_bellman
 from .value import bellman_upper
@@ -372,6 +373,27 @@ def _status(name, bound, report, options, **common) -> StrategyResult:
                           bound=bound, **base)
 
 
+def _refine(model, partition: Partition, chain, values, max_cells: int, horizon: int, budget: float):
+    """The grid kind's refinement (:mod:`~netbarrier.certificates.grid.certify`): halve every slab whose weight is
+    at least :data:`~netbarrier.certificates.grid.certify.RELEVANT` of its coordinate's largest, heaviest first, as
+    many as ``max_cells`` and the estimated-entry ``budget`` (shared by the chains of every input) allow; None when
+    nothing fits.  ``chain`` and ``values`` give the weights over ``horizon`` steps."""
+    weights = refinement_weights(chain, values, horizon)
+    refined = partition
+    for d, w in enumerate(weights):
+        n = w.size
+        room = int(np.floor(n * (max_cells / refined.cells - 1)))
+        relevant = int(np.sum(w >= RELEVANT * w.max())) if w.max() > 0 else n
+        chosen = np.argsort(-w, kind="stable")[:min(room, relevant)]
+        while chosen.size:
+            candidate = refined.split(d, chosen)
+            if estimated_entries(model, candidate) <= budget:
+                refined = candidate
+                break
+            chosen = chosen[:chosen.size // 2]
+    return None if refined.cells == partition.cells else refined
+
+
 def synthesize_strategy(sub, est, options, count: int, max_cells: int | None = None, rng=0) -> StrategyResult:
     """Synthesize the grid strategy of ``sub`` (with the estimator ``est``) over ``U_f`` of ``count`` values per
     input coordinate (:func:`strategy_input_set`), then certify the table it writes (:func:`certify_table_law`).
@@ -420,7 +442,7 @@ def synthesize_strategy(sub, est, options, count: int, max_cells: int | None = N
             break
         # refine where the chain of the input most used at step 0 carries the value-weighted width
         main = int(np.bincount(choice[0]).argmax())
-        refined = _refine(models[0], partition, chains[main], values, max_cells, steps, WINDOW_SIGMAS)
+        refined = _refine(models[0], partition, chains[main], values, max_cells, options.horizon, entry_budget(steps))
         predicted = 2.5 * (t2 - t0)
         if refined is None or time.perf_counter() - begin + predicted > budget:
             break
