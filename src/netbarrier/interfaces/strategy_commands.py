@@ -30,6 +30,9 @@ def report_lines(report) -> list[str]:
     subsystem (status, bound rounded up, cells, inputs, seconds), the union and the Monte Carlo."""
     lines = []
     for (type_name, _), r in report.results.items():
+        if r.law is None:
+            lines.append(f"  {type_name}: strategy {r.status.value}: {r.reason}")
+            continue
         seconds = r.build_s + r.solve_s + r.verify_s
         lines.append(f"  {type_name}: strategy {r.status.value}, bound {_bound_text(r.bound if r.verified else None)}"
                      f" ({r.cells} cells, {len(r.inputs)} inputs, sees {', '.join(r.observed) or '-'}, "
