@@ -4,6 +4,8 @@ import importlib.util
 import math
 from pathlib import Path
 
+import pytest
+
 BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
 
 
@@ -43,3 +45,18 @@ def test_solved_and_timed_out_peers_give_their_ratios():
     zero = row(build=0.0, solve=0.0)  # a zero time divides nothing
     sos_core.apply_peer(zero, sos_core.peer_outcome((1.0, 1.0, 0.25)), 600.0)
     assert sos_core.acc_speedup([zero]) == (None, False) and "ratio" not in sos_core.row_line(zero)
+
+
+@pytest.mark.slow
+def test_the_controlled_van_der_pol_strategy_is_certified_below_a_percent_and_its_runs_stay_below():
+    """Issue 31's nonlinear target: the grid strategy of the controlled van der Pol row (where the input held at 0
+    gives no useful bound) is certified <= 0.01 and the Monte Carlo of its written table stays below the bound."""
+    from netbarrier.interfaces.model_file import loads_model
+    from netbarrier.orchestration.strategies import judge_strategies, synthesize_strategies
+
+    bench = load("grid_strategies")
+    model = loads_model(bench.VAN_DER_POL, "vdp.toml")
+    results = synthesize_strategies(model, 4)
+    report = judge_strategies(model, results, 2000)
+    assert report.bound is not None and report.bound <= 0.01
+    assert report.frequency.frequency <= report.bound and not report.contradicted
