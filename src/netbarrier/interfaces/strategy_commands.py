@@ -170,6 +170,19 @@ def verify_table(model, args, saved_dir) -> int:
     saved = read_strategy_file(saved_dir, model)
     results = certify_strategies(model, saved, args.domain)
     report = judge_strategies(model, results, 0, None, args.domain)
+    claimed = _claimed(Path(saved.path).parent / "strategy_certificate.json")
     if not args.json:
-        print(f"{saved.path}: table law {saved.name!r} (recomputed from the model, nothing on disk believed)")
+        print(f"{saved.path}: table law {saved.name!r} (recomputed from the model, nothing on disk believed)"
+              + ("" if claimed is None else f"; the saved certificate claimed {_bound_text(claimed)}"))
     return _finish(report, args)
+
+
+def _claimed(path):
+    """The union bound a saved ``strategy_certificate.json`` at ``path`` claims (shown, never used), or None."""
+    import math
+
+    try:
+        value = json.loads(path.read_text())["bound"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return float(value) if isinstance(value, (int, float)) and math.isfinite(value) else None
