@@ -127,6 +127,9 @@ class CertificationOptions:
     target_failure : float or None
         A failure probability in ``(0, 1)`` that is good enough (default None): when the tube's
         validated bound meets it, the local kinds are not searched.
+    reach : str or None
+        The reach-avoid form of the specification (SPEC 2.7), set from the model's targets: None (safety),
+        ``"single"`` or ``"network"`` (:attr:`netbarrier.models.model.Model.reach`).
     strategy_inputs : int or None
         Values per input coordinate of the finite input set ``U_f`` of a grid strategy (SPEC 6.5),
         1..1000 (default None: ``synthesize`` designs laws; a number: it synthesizes the strategy).
@@ -163,6 +166,7 @@ class CertificationOptions:
     time_budget_s: float | None = None
     target_failure: float | None = None
     strategy_inputs: int | None = None
+    reach: str | None = None
 
     def __post_init__(self):
         def set_(name, value):  # a frozen dataclass normalises its own fields only here
@@ -193,6 +197,8 @@ class CertificationOptions:
             raise OptionError("solver_tolerance", f"is {tol!r}", "a number in [1e-14, 1e-3]")
         _check_int(self.solver_max_iterations, "solver_max_iterations", 1, 100_000)
         _check_int(self.grid_max_cells, "grid_max_cells", 2, 10**7)
+        if self.reach not in (None, "single", "network"):
+            raise OptionError("reach", f"is {self.reach!r}", 'None, "single" or "network"')
         if self.strategy_inputs is not None:
             _check_int(self.strategy_inputs, "strategy_inputs", 1, 1000)
         if self.grid_time_budget_s is not None:

@@ -495,7 +495,8 @@ def _simulate_chunk(groups, width, constants, size, horizon, rng, initial, first
         work[id(g)] = {"scratch": np.empty(shape), "member": _Membership(shape),
                        "hit": np.empty(shape, dtype=bool), "tmp": np.empty(shape, dtype=bool),
                        "s1": _NoiseDraw(g.sub.process_noise_model, shape),
-                       "s2": _NoiseDraw(g.sub.measurement_noise_model, shape)}
+                       "s2": _NoiseDraw(g.sub.measurement_noise_model, shape),
+                       "reached": np.full(shape, g.sub.target_set is None)}  # no target: nothing to reach
     rec = None
     signal = np.zeros((size, width))
     signal_hat = np.zeros((size, width))
@@ -503,9 +504,14 @@ def _simulate_chunk(groups, width, constants, size, horizon, rng, initial, first
         signal[:, column] = signal_hat[:, column] = value
     for k in range(horizon + 1):
         all_unsafe_now = np.ones(size, dtype=bool)
+        all_reached_now = np.ones(size, dtype=bool)
         for g in groups:
             w = work[id(g)]
             member, hit, tmp = w["member"], w["hit"], w["tmp"]
+            if g.sub.target_set is not None:
+                for box in g.sub.target_set.boxes:
+                    w["reached"] |= member.in_box(box, states[id(g)], tmp)
+            all_reached_now &= w["reached"].all(axis=1)
             hit.fill(False)
             for box in g.sub.unsafe_set.boxes:
                 hit |= member.in_box(box, states[id(g)], tmp)
@@ -514,6 +520,7 @@ def _simulate_chunk(groups, width, constants, size, horizon, rng, initial, first
             happened("state_exit", ~member.in_box(g.sub.state_set, states[id(g)], hit).all(axis=1), k)
             happened("estimate_exit", ~member.in_box(g.sub.state_set, estimates[id(g)], hit).all(axis=1), k)
         happened("all_unsafe", all_unsafe_now, k)
+        happened("reached", all_reached_now, k)
         if rec is not None or (record_index is not None and record_runs > 0):
             rec = _record(rec, groups, states, estimates, None, record_index, record_runs)
         if k == horizon:

@@ -6,6 +6,8 @@ The reference for every key (type and default) is the README section "Model file
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import reprlib
 from pathlib import Path
 
@@ -32,7 +34,7 @@ REQUIRED = object()
 TOP_KEYS = ("model", "types", "network", "certificate", "simulation")
 TYPE_KEYS = ("states", "inputs", "internal_inputs", "process_noise", "measurement_noise", "parameters", "dynamics",
              "internal_output", "measurement", "sets", "noise", "estimator", "controllers", "unfed_inputs")
-SET_KEYS = ("state", "input", "internal_input", "initial", "initial_estimate", "initial_error", "unsafe")
+SET_KEYS = ("state", "input", "internal_input", "initial", "initial_estimate", "initial_error", "unsafe", "target")
 TOPOLOGIES = ("chain", "ring", "two-way-ring", "star", "grid", "edges", "none")
 SOLVERS = tuple(BACKENDS)  # certificate.solver: a known backend name (installed or not)
 
@@ -233,6 +235,11 @@ def loads_model(text: str, file: str = "<string>") -> Model:
                             f"types.{type_name}.noise.measurement is unbounded (its Y2 box would not hold every "
                             f"measurement)", '"error-bounded", or uniform measurement noise')
     model_obj = Model(name, file, tuple(instances), tuple(edges), certificate, simulation, built)
+    if model_obj.reach is not None:
+        if Approach.B in certificate.approaches:
+            reader.fail("certificate.approaches", "approach B bounds the estimate alone, but a reach-avoid target "
+                        "is a set of true states", 'approaches = ["A"]')
+        model_obj = replace(model_obj, certificate=replace(certificate, reach=model_obj.reach))
     try:
         model_obj.network()
     except ModelError as exc:
@@ -548,6 +555,23 @@ def _build_type(reader, type_name, spec, overrides):
         reader.fail(f"{sk}.initial", "X_a is not inside the state set X", "initial bounds within the state bounds")
     if unsafe.intersects(initial):
         reader.fail(f"{sk}.unsafe", "X_b intersects the initial set X_a", "unsafe boxes disjoint from X_a")
+    target = None
+    if "target" in sets:
+        target_list = sets["target"] if isinstance(sets["target"], list) else [sets["target"]]
+        if not target_list or len(target_list) > MAX_LIST:
+            reader.fail(f"{sk}.target", f"has {len(target_list)} boxes", f"one box or a list of 1 to {MAX_LIST}")
+        boxes = []
+        for k, raw in enumerate(target_list):
+            box = _box(reader, raw, f"{sk}.target[{k}]", states)
+            if not all(lo >= slo and hi <= shi for lo, hi, slo, shi in zip(box.lower, box.upper, state_set.lower,
+                                                                          state_set.upper)):
+                reader.fail(f"{sk}.target[{k}]", "the target box is not inside the state set X",
+                            "target bounds within the state bounds")
+            if unsafe.intersects(box):
+                reader.fail(f"{sk}.target[{k}]", "the target box meets the unsafe set X_b",
+                            "target boxes disjoint from every unsafe box (closed boxes: no shared face)")
+            boxes.append(box)
+        target = BoxUnion(tuple(boxes))
     initial_estimate = _box(reader, sets["initial_estimate"], f"{sk}.initial_estimate", states) \
         if "initial_estimate" in sets else None
     if initial_estimate is not None and not all(lo >= slo and hi <= shi for lo, hi, slo, shi in zip(
@@ -582,7 +606,7 @@ def _build_type(reader, type_name, spec, overrides):
     try:
         sub = Subsystem(type_name, tuple(states), tuple(inputs), tuple(internal), tuple(s1), tuple(s2), dynamics,
                         h1, h2, state_set, input_set, internal_set, initial, unsafe, process, measure,
-                        initial_estimate, initial_error, None if unfed is None else tuple(unfed))
+                        initial_estimate, initial_error, None if unfed is None else tuple(unfed), target)
     except ModelError as exc:
         reader.fail(key, str(exc))
     est = _estimator(reader, reader.get(spec, "estimator", key, "table-any"), f"{key}.estimator", sub, params)

@@ -39,6 +39,7 @@ __all__ = ["MEANING", "guarantee_text", "html_report", "markdown", "md_escape", 
            "summary_card", "tube_certificates", "verdict_line", "what_to_try", "why_trivial", "excluded_exits"]
 
 UP, DOWN = BoundSide.UPPER, BoundSide.LOWER
+REACH_EVENTS = frozenset(e.value for e in Event if e.reach)
 TERMINAL_DIGITS = 10  # the terminal line: the failure bound's digits (and those after the safety's nines)
 
 
@@ -94,9 +95,14 @@ def guarantee_text(g) -> str:
     witness = g.witness
     seen = "" if witness is None else f"; witnessed failure >= {_down(witness.lower_bound, 3)} (statistical)"
     if g.verified:
-        return (f"safety >= {_certified_safety(g, TERMINAL_DIGITS, TERMINAL_DIGITS)} (failure <= "
+        return (f"{_success(g)} >= {_certified_safety(g, TERMINAL_DIGITS, TERMINAL_DIGITS)} (failure <= "
                 f"{_up(g.failure_probability_upper_bound, TERMINAL_DIGITS)}, {g.theorem}{seen})")
     return "no guarantee" + seen
+
+
+def _success(g) -> str:
+    """What the complement of ``g``'s event is called: "reach-avoid" for a target (SPEC 2.7), else "safety"."""
+    return "reach-avoid" if g.event_id in REACH_EVENTS else "safety"
 
 
 def verdict_line(g, strong=str, text=str) -> str:
@@ -106,7 +112,7 @@ def verdict_line(g, strong=str, text=str) -> str:
     marks a number (bold in either) and ``text`` escapes the words around it (plain by default)."""
     words = BADGES.get(g.status, (str(g.status),))[0]
     if g.verified:
-        return (text(f"Approach {g.approach}: Certified: the safety probability is at least ")
+        return (text(f"Approach {g.approach}: Certified: the {_success(g)} probability is at least ")
                 + strong(_certified_safety(g)) + text(", the failure probability at most ")
                 + strong(_up(g.failure_probability_upper_bound)) + text(f', for the event "{g.event}" ({g.theorem}).'))
     return text(f'Approach {g.approach}: No guarantee ({words}): nothing below 1 is certified for the event '

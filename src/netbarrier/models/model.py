@@ -63,6 +63,15 @@ class Model:
         """T, the number of steps every bound is over (``[model] horizon``, kept in the options)."""
         return self.certificate.horizon
 
+    @property
+    def reach(self) -> str | None:
+        """The reach-avoid form of the specification (SPEC 2.7): None (safety: no type has a target),
+        ``"single"`` (one instance: reaching its target ends the run) or ``"network"`` (every instance must
+        reach its target by T and stay in its safe set throughout)."""
+        if not any(sub.target_set is not None for sub, _, _ in self._built.values()):
+            return None
+        return "single" if len(self.instances) == 1 else "network"
+
     def subsystem(self, type_name: str, parameters: tuple = ()) -> tuple:
         """``(Subsystem, Estimator)`` of the distinct subsystem ``(type_name, parameters)``."""
         sub, est, _ = self._built[(type_name, parameters)]
@@ -186,6 +195,9 @@ class Model:
                          f"{len(sub.measurement)}, controllers {sorted(ctrls) or 'none'}")
             lines.append(f"    X = {_box_text(sub.state_set)}, X_a = {_box_text(sub.initial_set)}, U = "
                          f"{_box_text(sub.input_set)}, X_b = " + " u ".join(_box_text(b) for b in sub.unsafe_set.boxes))
+            if sub.target_set is not None:
+                lines.append("    reach-avoid target G = " + " u ".join(_box_text(b) for b in sub.target_set.boxes)
+                             + f" ({self.reach}: SPEC 2.7; only the grid kind bounds it)")
             estimate = sub.initial_estimate_set
             error = sub.initial_error_set
             lines.append(f"    initial estimate X^_a = {_box_text(estimate) if estimate is not None else 'X_a'}, "

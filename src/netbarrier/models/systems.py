@@ -70,6 +70,9 @@ class Subsystem:
     unfed_inputs : tuple of float or None
         ``w0``, the value of each internal input that no edge feeds (default None: 0); every
         local certificate holds only for ``w in W``, so a network refuses ``w0`` outside ``W``.
+    target_set : BoxUnion or None
+        ``G``, a reach-avoid target (SPEC 2.7): boxes inside ``X``, disjoint from ``X_b`` (default None:
+        a safety specification).
     """
 
     name: str
@@ -91,6 +94,7 @@ class Subsystem:
     initial_estimate_set: Box | None = None
     initial_error_set: Box | None = None
     unfed_inputs: tuple[float, ...] | None = None
+    target_set: BoxUnion | None = None
 
     def __post_init__(self):
         names = [tuple(getattr(self, f)) for f in ("states", "inputs", "internal_inputs", "process_noise",
@@ -143,6 +147,14 @@ class Subsystem:
             raise ModelError(f"subsystem {self.name!r}: the initial set X_a must lie inside the state set X")
         if self.unsafe_set.intersects(self.initial_set):
             raise ModelError(f"subsystem {self.name!r}: the initial set X_a intersects the unsafe set X_b")
+        if self.target_set is not None:
+            if self.target_set.variables != self.states or not self.target_set.boxes:
+                raise ModelError(f"subsystem {self.name!r}: target_set must be boxes over the states {list(self.states)}")
+            for k, box in enumerate(self.target_set.boxes):
+                if not box_contains(self.state_set, box):
+                    raise ModelError(f"subsystem {self.name!r}: target box {k} is not inside the state set X")
+                if self.unsafe_set.intersects(box):
+                    raise ModelError(f"subsystem {self.name!r}: target box {k} meets the unsafe set X_b")
 
     @property
     def initial_pairs(self) -> InitialPairs:

@@ -76,6 +76,8 @@ class Kind:
         or None when it does."""
         if problem.approach not in self.approaches:
             return f"the {self.kind.value} kind bounds approach {', '.join(self.approaches)} only"
+        if problem.options.reach is not None and self.kind != CertificateKind.GRID:
+            return f"the {self.kind.value} kind bounds safety only, not a reach-avoid target (SPEC 2.7: the grid does)"
         return None if self.applies is None else self.applies(problem)
 
     def cost(self, problem) -> Cost:

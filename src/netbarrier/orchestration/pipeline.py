@@ -294,7 +294,7 @@ def certify_approach(model: Model, approach: str, domain: str | None = None, pro
     range_problems = model.range_problems()
     sound = _sound(model, approach, opts, problems, locals_, spsfs, range_problems)
     if tube is not None:
-        sound = _best_of(sound, tube, certified_event(approach, opts.domain, opts.input_bounds))
+        sound = _best_of(sound, tube, certified_event(approach, opts.domain, opts.input_bounds, opts.reach))
     guarantees = [sound, replace(_paper_max(model, approach, locals_, spsfs, network), event_id=Event.ALL_UNSAFE.value)]
     return ApproachReport(approach, controller, locals_, spsfs, guarantees, range_problems,
                           time.perf_counter() - start, stats, alternatives, tube)
@@ -313,6 +313,13 @@ def _network_tube(model: Model, network, opts, approach, kind, automatic: bool):
 
     from ..certificates.tube import estimated_seconds
 
+    if opts.reach is not None:
+        tube = unavailable_network_tube(model.horizon, model.certificate.domain, (
+            "the tube bounds safety only, not a reach-avoid target (SPEC 2.7: the grid does)"))
+        if not automatic and tuple(model.certificate.kinds) == (kind.kind,):
+            raise ModelError('certificate.kinds = ["tube"]: the tube bounds safety only, not the reach-avoid '
+                             'target of this model; name "grid" or leave certificate.kinds out')
+        return tube
     seconds = min(estimated_seconds(network, model.horizon))  # the cheaper computation, at least, must fit
     if automatic and seconds > AUTOMATIC_BUDGET_S:  # it runs first: time_budget_s is spent after it
         return unavailable_network_tube(model.horizon, model.certificate.domain, (
@@ -440,9 +447,9 @@ def _best_of(sound: Guarantee, tube, event) -> Guarantee:
 
 
 def _sound(model, approach, opts, local, locals_, spsfs, problems) -> Guarantee:
-    event = certified_event(approach, opts.domain, opts.input_bounds)
+    event = certified_event(approach, opts.domain, opts.input_bounds, opts.reach)
     warnings = []
-    if opts.domain == DomainMode.ASSUMED:
+    if opts.domain == DomainMode.ASSUMED and opts.reach is None:
         warnings.append("assumed domain mode: leaving the state set is not certified; the bound is on the "
                         "failure happening before any exit (not a conditional probability)")
     base = dict(event_id=event.value)

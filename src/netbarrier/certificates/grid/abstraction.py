@@ -27,6 +27,7 @@ from ...math.intervals import enclose_rational, interval_power, round_down, roun
 from ...math.intervals import CompiledIntervalPolynomial
 from . import kernel
 from .probability import slab_probability_bounds, sqrt_bounds, window_probability_bounds
+from .reach import target_cells
 from .value import IntervalRows
 
 __all__ = ["WINDOW_SIGMAS", "MAX_ENTRIES", "Partition", "Abstraction", "abstraction", "uniform_partition",
@@ -78,7 +79,7 @@ def _required_cuts(model) -> list:
         pts = [model.lower[d], model.upper[d]]
         j = d % model.n
         if d < model.n:
-            for lo, hi in model.unsafe:
+            for lo, hi in tuple(model.unsafe) + tuple(model.target):
                 pts += [lo[j], hi[j]]
             pts += [model.initial_state[0][j], model.initial_state[1][j]]
         else:
@@ -140,6 +141,8 @@ class Abstraction:
         Cells that meet ``I0``.
     mean_lo, mean_hi : ndarray
         The mean enclosures of the safe cells, shape ``(rows, dim)``.
+    target : ndarray of bool
+        Cells inside a box of the reach-avoid target ``G`` (none for safety).
     """
 
     partition: Partition
@@ -150,6 +153,11 @@ class Abstraction:
     initial: np.ndarray
     mean_lo: np.ndarray
     mean_hi: np.ndarray
+    target: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.target is None:
+            object.__setattr__(self, "target", np.zeros(self.partition.cells, bool))
 
     @property
     def fail(self) -> int:
@@ -299,4 +307,5 @@ def abstraction(model, partition: Partition, strict: bool, check_inputs: bool = 
     indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     rows = IntervalRows(indptr, *(np.concatenate([p[i] for p in parts]) if parts else np.zeros(0)
                                   for i in (1, 2, 3)), partition.cells + 2)
-    return Abstraction(partition, rows, row_states, unsafe, violation & ~unsafe, initial, mean_lo, mean_hi)
+    return Abstraction(partition, rows, row_states, unsafe, violation & ~unsafe, initial, mean_lo, mean_hi,
+                       target_cells(model, lo, hi) & ~unsafe)

@@ -24,6 +24,7 @@ from ...theory.composition import LocalConstants
 from .abstraction import MAX_ENTRIES, WINDOW_SIGMAS, Abstraction, Partition, abstraction, uniform_partition
 from .model import GridUnavailable, grid_model
 from .probability import sqrt_bounds
+from .reach import value_chain
 from .validate import validate_grid
 from .value import lower_value_iteration, robust_value_iteration
 
@@ -149,21 +150,17 @@ def grid_unavailable(subsystem: str, options: CertificationOptions, reason: str)
     return GridResult(Approach.A, subsystem, CertificateStatus.UNAVAILABLE, f"grid kind skipped: {reason}", options)
 
 
-def grid_bound(chain: Abstraction, horizon: int, check_inputs: bool):
-    """``(delta, V_0, V_1)``: the largest ``V_0`` over the cells of ``chain`` that meet ``I0``, ``V_0`` and ``V_1``.
+def grid_bound(chain: Abstraction, horizon: int, check_inputs: bool, reach: str | None = None):
+    """``(delta, V_0, V_1)``: the largest ``V_0`` over the initial cells of ``chain``, ``V_0`` and ``V_1``.
 
-    ``horizon`` is T and ``check_inputs`` whether the cells whose input may leave ``U`` count as failures
-    before T."""
-    values, following = robust_value_iteration(chain.rows, chain.row_states, chain.terminal_values(), horizon,
-                                                _failing(chain) if check_inputs else None, with_next=True)
-    start = values[:chain.partition.cells][chain.initial]
+    ``horizon`` is T, ``check_inputs`` whether the cells whose input may leave ``U`` count as failures
+    before T, and ``reach`` the reach-avoid form (None: safety; the values are then over the states of
+    :func:`~netbarrier.certificates.grid.reach.value_chain`)."""
+    vc = value_chain(chain, reach, check_inputs)
+    values, following = robust_value_iteration(vc.rows, vc.row_states, vc.fixed, horizon, vc.failing,
+                                                with_next=True)
+    start = values[vc.starts]
     return (float(start.max()) if start.size else 1.0), values, following
-
-
-def _failing(chain: Abstraction):
-    out = np.zeros(chain.partition.cells + 2, bool)
-    out[:chain.partition.cells] = chain.input_violation
-    return out
 
 
 def refinement_weights(chain: Abstraction, values: np.ndarray, horizon: int) -> list:
@@ -326,7 +323,7 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
                 return grid_unavailable(sub.name, options, str(exc))
             break
         t1 = time.perf_counter()
-        bound, values, following = grid_bound(chain, options.horizon, options.input_bounds)
+        bound, values, following = grid_bound(chain, options.horizon, options.input_bounds, options.reach)
         t2 = time.perf_counter()
         build_s, solve_s = build_s + t1 - t0, solve_s + t2 - t1
         history.append({"cells": partition.cells, "entries": chain.rows.entries, "bound": bound,
@@ -351,7 +348,7 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
             break
         partition = refined
     result = _validated(sub.name, model, options, best, tuple(history), build_s, solve_s, rng,
-                        _hints(model, *coarsest, options.horizon, best[0]))
+                        _hints(model, *coarsest, options, best[0]))
     return replace(result, stopped=stopped, reason=f"{result.reason}; the refinement stopped: {stopped}",
                    edges=tuple(tuple(float(v) for v in e) for e in best[1].partition.edges), sigmas=best_sigmas)
 
@@ -399,11 +396,11 @@ def recheck_grid(sub, est, ctrl, options: CertificationOptions, edges, sigmas: f
     chain = abstraction(model, Partition(tuple(cuts)), options.domain == DomainMode.STRICT, options.input_bounds,
                         float(sigmas))
     t1 = time.perf_counter()
-    bound, values, following = grid_bound(chain, options.horizon, options.input_bounds)
+    bound, values, following = grid_bound(chain, options.horizon, options.input_bounds, options.reach)
     history = ({"cells": chain.partition.cells, "entries": chain.rows.entries, "bound": bound,
                 "seconds": time.perf_counter() - t0},)
     result = _validated(sub.name, model, options, (bound, chain, values, following), history, t1 - t0,
-                        time.perf_counter() - t1, rng, _hints(model, chain, values, options.horizon, bound))
+                        time.perf_counter() - t1, rng, _hints(model, chain, values, options, bound))
     if result.verified and not bound <= claimed:
         return replace(result, status=CertificateStatus.UNVERIFIED,
                        reason=f"the saved bound {claimed!r} is below the partition's validated bound {bound!r}")
@@ -436,7 +433,7 @@ HINTS = 32
 """How many witness hints a grid result keeps."""
 
 
-def _hints(model, chain: Abstraction, values, horizon: int, bound: float) -> tuple:
+def _hints(model, chain: Abstraction, values, options, bound: float) -> tuple:
     """The centres ``(x, xh)`` of the :data:`HINTS` initial cells of ``chain`` (the coarsest partition: cheap)
     where the danger is largest: by the minimising adversary's value (where failure is likely under
     every distribution of the intervals), then by ``V_0``; none when the certified ``bound`` is too
@@ -444,7 +441,8 @@ def _hints(model, chain: Abstraction, values, horizon: int, bound: float) -> tup
     cells = np.flatnonzero(chain.initial & ~chain.unsafe)
     if not cells.size or bound < 1e-4:
         return ()
-    certain = lower_value_iteration(chain.rows, chain.row_states, chain.terminal_values(), horizon)
+    vc = value_chain(chain, options.reach, False)
+    certain = lower_value_iteration(vc.rows, vc.row_states, vc.fixed, options.horizon)
     order = cells[np.lexsort((-values[cells], -certain[cells]))[:HINTS]]
     lo, hi = chain.partition.bounds()
     centres = 0.5 * (lo[order] + hi[order])

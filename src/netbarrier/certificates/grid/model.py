@@ -84,6 +84,8 @@ class GridModel:
         ``X_a`` and ``X̂_a`` (the latter unused when fully observed).
     initial_error : (ndarray, ndarray) or None
         ``E0``, the box of ``xh - x`` (None: unbounded).
+    target : tuple of (ndarray, ndarray)
+        The boxes of the reach-avoid target ``G`` over ``x`` (empty: safety).
     """
 
     name: str
@@ -102,6 +104,7 @@ class GridModel:
     initial_state: tuple
     initial_estimate: tuple
     initial_error: tuple | None
+    target: tuple = ()
 
     @property
     def dimension(self) -> int:
@@ -202,4 +205,6 @@ def grid_model(sub, est, ctrl, domain_box=None) -> GridModel:
         np.zeros(0) if W is None else np.asarray(W.lower, float), np.zeros(0) if W is None else np.asarray(W.upper, float),
         tuple((np.asarray(b.lower, float), np.asarray(b.upper, float)) for b in sub.unsafe_set.boxes),
         (pairs.state.lower, pairs.state.upper), (pairs.estimate.lower, pairs.estimate.upper),
-        None if pairs.error is None else (pairs.error.lower, pairs.error.upper))
+        None if pairs.error is None else (pairs.error.lower, pairs.error.upper),
+        () if sub.target_set is None else
+        tuple((np.asarray(b.lower, float), np.asarray(b.upper, float)) for b in sub.target_set.boxes))

@@ -28,6 +28,7 @@ from fractions import Fraction
 import numpy as np
 
 from ...enums import DomainMode
+from .reach import value_chain
 
 __all__ = ["SAMPLED_ROWS", "SAMPLED_ENTRIES", "exact_bellman", "validate_grid"]
 
@@ -194,6 +195,7 @@ def validate_grid(model, chain, bound: float, first_values, next_values, options
         return report
     failing = chain.input_violation if options.input_bounds else np.zeros(chain.partition.cells, bool)
     v0, v1 = np.asarray(first_values, float), np.asarray(next_values, float)
+    vc = value_chain(chain, options.reach, options.input_bounds)  # the rows the values were iterated on
     if np.any(v0[:chain.partition.cells][chain.unsafe] < 1) or v0[chain.fail] < 1:
         report["failure"] = "an unsafe cell or the failure state has a value below 1"
         return report
@@ -207,16 +209,19 @@ def validate_grid(model, chain, bound: float, first_values, next_values, options
         report["rows_checked"] += 1
         report["entries_checked"] += int(min(SAMPLED_ENTRIES, rows.indptr[r + 1] - rows.indptr[r]))
         cell = chain.row_states[r]
-        if failing[cell]:
-            if v0[cell] < 1:
-                report["failure"] = f"cell {cell}: an input may leave U there, yet its value is below 1"
+        copies = [int(r)] if options.reach is None else np.flatnonzero(vc.base_rows == r).tolist()
+        for q in copies:  # each copy of the abstraction's row in the iterated chain (two, or none, for reach-avoid)
+            state = int(vc.row_states[q])
+            if failing[cell]:
+                if v0[state] < 1:
+                    report["failure"] = f"cell {cell}: an input may leave U there, yet its value is below 1"
+                    return report
+                continue
+            if Fraction(float(v0[state])) < exact_bellman(vc.rows, q, v1):
+                report["failure"] = f"cell {cell}: the value iteration is below the exact Bellman step"
                 return report
-            continue
-        if Fraction(float(v0[cell])) < exact_bellman(rows, int(r), v1):
-            report["failure"] = f"cell {cell}: the value iteration is below the exact Bellman step"
-            return report
-        report["bellman_checked"] += 1
-    start = v0[:chain.partition.cells][chain.initial]
+            report["bellman_checked"] += 1
+    start = v0[vc.starts]
     if start.size and float(start.max()) > bound:
         report["failure"] = f"the claimed bound {bound!r} is below the recomputed {float(start.max())!r}"
         return report

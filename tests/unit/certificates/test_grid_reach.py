@@ -1,0 +1,162 @@
+"""Reach-avoid on the grid (SPEC 2.7, issue 30 item 2): the single-system event (reaching the target ends the
+run) and the network event (reach by T and stay safe throughout) against exact truths by fine quadrature,
+the simulator's events on a deterministic run, and the bad inputs."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.stats import norm
+
+from netbarrier.analysis.simulate import simulate
+from netbarrier.certificates.grid import certify_grid
+from netbarrier.interfaces.cli import main
+from netbarrier.interfaces.model_file import loads_model
+from netbarrier.theory.events import Event, certified_event
+
+DRIFT, SIGMA = 0.25, 0.2
+X_LO, X_HI, UNSAFE_HI, TARGET_LO = -1.0, 2.0, -0.8, 1.2
+
+MODEL = """
+[model]
+name = "reach_1d"
+horizon = {T}
+[types.cell]
+states = ["x"]
+inputs = []
+process_noise = ["n"]
+dynamics = ["x + {drift} + {sigma}*n"]
+internal_output = ["x"]
+[types.cell.sets]
+state = {{ lower = [-1.0], upper = [2.0] }}
+input = {{ lower = [], upper = [] }}
+initial = {{ lower = [-0.2], upper = [0.2] }}
+unsafe = [{{ lower = [-1.0], upper = [-0.8] }}]
+target = {target}
+[types.cell.noise]
+process = {{ kind = "gaussian", std = [1.0] }}
+[types.cell.estimator]
+kind = "exact"
+[network]
+type = "cell"
+count = {count}
+topology = "none"
+[certificate]
+domain = "{domain}"
+approaches = ["A"]
+grid_max_cells = 600
+{kinds}
+[simulation]
+runs = 4000
+seed = 3
+"""
+
+
+def _text(count=1, T=8, target="[{ lower = [1.2], upper = [2.0] }]", domain="strict", kinds="", sigma=SIGMA):
+    return MODEL.format(T=T, drift=DRIFT, sigma=sigma, target=target, count=count, domain=domain, kinds=kinds)
+
+
+def _truth(x0, T, network: bool, n=1501):
+    """``P(fail)`` from ``x0`` by quadrature of the transition density on a fine grid: failure is leaving
+    ``X`` or entering ``X_b``; single: not reaching the target (absorbing) within T; network: not reached
+    by T, or failing at any time (after reaching: must stay in ``X`` off ``X_b``)."""
+    mid = np.linspace(UNSAFE_HI, TARGET_LO, n)      # neither unsafe nor target
+    tgt = np.linspace(TARGET_LO, X_HI, n)           # the target (safe)
+
+    def weights(ys):
+        w = np.full(n, ys[1] - ys[0])
+        w[0] = w[-1] = w[0] / 2
+        return w
+
+    def kernel(x, ys):  # trapezoid weights times the density of x+ at ys from each x
+        m = np.asarray(x, float)[:, None] + DRIFT
+        return norm.pdf((ys[None, :] - m) / SIGMA) / SIGMA * weights(ys)
+
+    def out(x):
+        m = np.asarray(x, float) + DRIFT
+        return norm.cdf((UNSAFE_HI - m) / SIGMA) + norm.sf((X_HI - m) / SIGMA)
+
+    k_mm, k_mt, k_tm, k_tt = kernel(mid, mid), kernel(mid, tgt), kernel(tgt, mid), kernel(tgt, tgt)
+    o_mid, o_tgt = out(mid), out(tgt)
+    v_mid, r_mid, r_tgt = np.ones(n), np.zeros(n), np.zeros(n)  # V_T: unreached 1, reached and safe 0
+    for _ in range(T - 1):
+        into_target = k_mt @ r_tgt if network else 0.0
+        v_mid = o_mid + k_mm @ v_mid + into_target
+        if network:  # the reached copy: stay safe until T
+            r_mid, r_tgt = o_mid + k_mm @ r_mid + k_mt @ r_tgt, o_tgt + k_tm @ r_mid + k_tt @ r_tgt
+    x0 = np.atleast_1d(x0)
+    into_target = kernel(x0, tgt) @ r_tgt if network else 0.0
+    return out(x0) + kernel(x0, mid) @ v_mid + into_target
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("network", [False, True], ids=["single", "network"])
+def test_the_grid_bounds_the_reach_avoid_event_from_above_and_close(network):
+    model = loads_model(_text(count=2 if network else 1), "reach.toml")
+    assert model.reach == ("network" if network else "single")
+    sub, est = model.subsystem("cell")
+    result = certify_grid(sub, est, None, model.certificate, max_cells=600)
+    truth = float(_truth(np.linspace(-0.2, 0.2, 21), 8, network).max())
+    assert result.verified, result.reason
+    assert truth <= result.bound <= 1.15 * truth, (result.bound, truth)
+    if network:  # staying safe after reaching costs something: the network event is the larger
+        assert truth > float(_truth(np.linspace(-0.2, 0.2, 21), 8, False).max()) + 1e-3
+
+
+def test_the_events_decide_reach_avoid_from_the_first_times_by_hand():
+    """Zero noise, x(0) = 0, steps of 0.25: x = 1.25 at k = 5 is the first time in G = [1.2, 2]."""
+    text = _text(sigma=0.0).replace("initial = { lower = [-0.2], upper = [0.2] }", "initial = { lower = [0.0], upper = [0.0] }")
+    net = loads_model(text, "reach.toml").network("A")
+    for horizon, missed in ((4, True), (5, False), (8, False)):
+        r = simulate(net, 3, horizon, rng=0)
+        assert r.events["unsafe_or_exit_before_target"].count == (3 if missed else 0), horizon
+        assert r.events["miss_or_unsafe_or_exit"].count == (3 if missed else 0), horizon
+    # after reaching, the single event is over; the network event still counts leaving X (x = 2.25 at k = 9)
+    r = simulate(net, 3, 9, rng=0)
+    assert r.events["unsafe_or_exit_before_target"].count == 0 and r.events["miss_or_unsafe_or_exit"].count == 3
+    assert certified_event("A", "assumed", False, "single") is Event.UNSAFE_OR_EXIT_BEFORE_TARGET
+    assert certified_event("A", "strict", True, "network") is Event.MISS_OR_UNSAFE_OR_INPUT_OR_EXIT
+
+
+@pytest.mark.slow
+def test_a_reach_avoid_run_certifies_with_the_grid_and_its_monte_carlo_lies_below(tmp_path, capsys):
+    path = tmp_path / "reach.toml"
+    path.write_text(_text(count=2, T=6))  # T = 6: reached by k = 5, before the drift leaves X (k = 8)
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 0
+    printed = capsys.readouterr().out
+    assert "reach-avoid >= " in printed and "does not reach its target" in printed
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    sound = summary["guarantees"][0]
+    assert sound["status"] == "verified" and sound["event_id"] == "miss_or_unsafe_or_exit"
+    frequency = summary["monte_carlo"]["A"]["events"]["miss_or_unsafe_or_exit"]["frequency"]
+    assert 0.05 < frequency <= sound["failure_probability_upper_bound"]
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "the barrier kind bounds safety only, not a reach-avoid target" in report
+    assert "the tube bounds safety only" in report
+
+
+@pytest.mark.parametrize("target, kinds, approaches, match", [
+    ("[{ lower = [1.2], upper = [2.5] }]", "", None, "target[0]: the target box is not inside the state set X"),
+    ("[{ lower = [-0.8], upper = [0.0] }]", "", None, "target[0]: the target box meets the unsafe set X_b"),
+    ("[]", "", None, "target"),
+    ("[{ lower = [1.2], upper = [2.0] }]", 'kinds = ["tube"]', None, "the tube bounds safety only"),
+    ("[{ lower = [1.2], upper = [2.0] }]", 'kinds = ["barrier"]', None, "bounds safety only"),
+])
+def test_bad_reach_avoid_inputs_exit_2_with_one_line(tmp_path, capsys, target, kinds, approaches, match):
+    path = tmp_path / "reach.toml"
+    path.write_text(_text(target=target, kinds=kinds))
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert match in err and "Traceback" not in err and len(err.splitlines()) == 1, err
+
+
+def test_approach_b_is_refused_for_a_target(tmp_path, capsys):
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[3] / "examples" / "acc_platoon_estimated.toml").read_text()
+    assert 'approaches = ["A", "B"]' in text
+    unsafe = "unsafe = [                                                    # X_b"
+    path = tmp_path / "reach.toml"
+    path.write_text(text.replace(unsafe, "target = [{ lower = [1.5, -0.5], upper = [2.5, 0.5] }]\n" + unsafe))
+    assert main(["check", str(path)]) == 2
+    assert "a reach-avoid target is a set of true states" in capsys.readouterr().err
