@@ -34,8 +34,8 @@ __all__ = ["Cost", "Kind", "KINDS", "LOCAL", "NETWORK", "GridJobs", "local_searc
 
 LOCAL, NETWORK = "local", "network"
 
-NANOSECONDS_PER_ENTRY_STEP = 100.0  # the grid's robust value iteration, per stored entry and step (measured 40-190)
-BUILD_NANOSECONDS_PER_ENTRY = 1000.0  # the grid's abstraction, per stored entry (interval CDFs, outward rounded)
+NANOSECONDS_PER_ENTRY_STEP = 30.0  # the grid's robust value iteration, per stored entry and step (compiled kernel: 8-29 measured)
+BUILD_NANOSECONDS_PER_ENTRY = 400.0  # the grid's abstraction, per stored entry (interval CDFs, outward rounded; 60-260 measured)
 BYTES_PER_ENTRY = 32  # lower bound, width, column index and a share of the row structure
 GRID_REFINEMENTS = 3  # partitions a grid search typically tries
 SECONDS_PER_GRAM_CUBE = 2e-7  # an interior-point solve per cube of the Gram order (ACC degree 4: order 28, ~0.3 s)
