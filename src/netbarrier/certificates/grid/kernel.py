@@ -137,36 +137,38 @@ def _dual_rows(indptr, indices, lower, width, remaining, values, pivot_in, use_p
         out_pivot[i] = lam
 
 
-def _joint_rows(shape, slab, valid, p_lo, p_hi, lengths, extra_cols, extra_lo, extra_hi, indptr, fill,
+def _joint_rows(shape, slab, valid_count, p_lo, p_hi, extra_cols, extra_lo, extra_hi, indptr, fill,
                 cols, lower, width):
     """The joint rows (SPEC 2.5): per row, the product over the coordinates of their window slabs
     (row-major in the windows, as :func:`.abstraction._rows_of` builds them with numpy), the lower
-    and upper products rounded outward (``np.nextafter``) at every factor, the entries kept where every slab is valid
-    and the upper product is positive, then the row's extra entries (fail, stop).  Pass one
-    (``fill`` false) writes each row's count to ``indptr[r + 1]``; pass two writes the entries at
-    ``indptr[r]``."""
+    and upper products rounded outward (``np.nextafter``) at every factor, the entries kept where the
+    upper product is positive, then the row's extra entries (fail, stop).  Each coordinate's valid
+    slabs are a prefix of its window (``valid_count[d, r]`` of them): the products run over those only.
+    Pass one (``fill`` false) writes each row's count to ``indptr[r + 1]``; pass two writes the entries
+    at ``indptr[r]``."""
     rows, dims = slab.shape[1], slab.shape[0]
     idx = np.zeros(dims, np.int64)
     lo = np.ones(dims + 1)
     hi = np.ones(dims + 1)
     col = np.zeros(dims + 1, np.int64)
-    ok = np.ones(dims + 1, np.bool_)
     for r in range(rows):
         at = indptr[r] if fill else 0
         kept = 0
+        empty = False
         for d in range(dims):
             idx[d] = 0
+            if valid_count[d, r] == 0:
+                empty = True
         level = 0  # the first coordinate whose factor must be recomputed
-        while True:
+        while not empty:
             for d in range(level, dims):
                 j = idx[d]
                 lo[d + 1] = np.nextafter(lo[d] * p_lo[d, r, j], -np.inf)
                 hi[d + 1] = np.nextafter(hi[d] * p_hi[d, r, j], np.inf)
                 col[d + 1] = col[d] * shape[d] + slab[d, r, j]
-                ok[d + 1] = ok[d] and valid[d, r, j]
             e_lo = max(lo[dims], 0.0)
             e_hi = min(hi[dims], 1.0)
-            if ok[dims] and e_hi > 0:
+            if e_hi > 0:
                 if fill:
                     cols[at + kept] = col[dims]
                     lower[at + kept] = e_lo
@@ -175,7 +177,7 @@ def _joint_rows(shape, slab, valid, p_lo, p_hi, lengths, extra_cols, extra_lo, e
             d = dims - 1  # the odometer: the last coordinate turns fastest
             while d >= 0:
                 idx[d] += 1
-                if idx[d] < lengths[d]:
+                if idx[d] < valid_count[d, r]:
                     break
                 idx[d] = 0
                 d -= 1
@@ -215,8 +217,11 @@ def joint_rows(shape, slabs, valids, lows, highs, extra_cols, extra_lo, extra_hi
             out[d, :, :a.shape[1]] = a
         return out
 
-    args = (np.asarray(shape, np.int64), padded(slabs, np.int64, 0), padded(valids, np.bool_, False),
-            padded(lows, float, 0.0), padded(highs, float, 0.0), np.array([a.shape[1] for a in slabs], np.int64),
+    valid_count = np.stack([v.sum(axis=1) for v in valids]).astype(np.int64)
+    if not all(np.array_equal(v, np.arange(v.shape[1])[None, :] < c[:, None]) for v, c in zip(valids, valid_count)):
+        raise ValueError("each coordinate's valid window slabs must be a prefix of its window")
+    args = (np.asarray(shape, np.int64), padded(slabs, np.int64, 0), valid_count,
+            padded(lows, float, 0.0), padded(highs, float, 0.0),
             np.ascontiguousarray(extra_cols, np.int64), np.ascontiguousarray(extra_lo, float),
             np.ascontiguousarray(extra_hi, float))
     indptr = np.zeros(rows + 1, np.int64)
