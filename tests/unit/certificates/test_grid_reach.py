@@ -160,3 +160,14 @@ def test_approach_b_is_refused_for_a_target(tmp_path, capsys):
     path.write_text(text.replace(unsafe, "target = [{ lower = [1.5, -0.5], upper = [2.5, 0.5] }]\n" + unsafe))
     assert main(["check", str(path)]) == 2
     assert "a reach-avoid target is a set of true states" in capsys.readouterr().err
+
+
+def test_grid_strategies_say_they_do_not_bound_a_reach_avoid_target():
+    from netbarrier.certificates.grid.strategy import synthesize_strategy
+
+    text = _text().replace('inputs = []', 'inputs = ["u"]').replace("x + 0.25 + 0.2*n", "x + u + 0.2*n")
+    text = text.replace("input = { lower = [], upper = [] }", "input = { lower = [-0.3], upper = [0.3] }")
+    model = loads_model(text + '[types.cell.controllers]\nA = ["0.25"]\n', "reach.toml")
+    sub, est = model.subsystem("cell")
+    result = synthesize_strategy(sub, est, model.certificate, 3)
+    assert result.status.value == "unavailable" and "reach-avoid" in result.reason

@@ -63,6 +63,10 @@ MAX_INPUTS = 4096
 """Largest ``|U_f|`` (one interval Markov chain per input value)."""
 
 
+REACH_UNSUPPORTED = ("grid strategies bound the safety event only: a reach-avoid target (SPEC 2.7) is not "
+                     "synthesized or certified for a table law yet")
+
+
 def strategy_input_set(sub, count: int) -> np.ndarray:
     """``U_f`` of the subsystem ``sub``, shape ``(K, m)``: ``count`` evenly spaced values per input coordinate of ``U`` (ends
     included; ``count = 1``: the centre) and every combination, the first coordinate slowest."""
@@ -404,6 +408,8 @@ def synthesize_strategy(sub, est, options, count: int, max_cells: int | None = N
     """
     if not sub.inputs:
         return _unavailable(sub.name, "the subsystem has no input to choose", options)
+    if options.reach is not None:
+        return _unavailable(sub.name, REACH_UNSUPPORTED, options)
     inputs = strategy_input_set(sub, count)
     if len(inputs) > MAX_INPUTS:
         return _unavailable(sub.name, f"|U_f| = {len(inputs)} input values (at most {MAX_INPUTS})", options)
@@ -464,6 +470,9 @@ def certify_table_law(sub, est, law: TableLaw, edges, options, rng=0, prepared=N
     building them twice), the closed loop iterated (:func:`closed_loop_values`) and checked
     (:func:`validate_strategy`, its rows picked by ``rng``).  A table or partition that does not fit gives an
     ``unverified`` result with the reason (the file reader refuses them first, naming the key)."""
+    if options.reach is not None:
+        return StrategyResult(sub.name, CertificateStatus.UNAVAILABLE, REACH_UNSUPPORTED, horizon=options.horizon,
+                              domain=str(options.domain))
     t0 = time.perf_counter()
     table = np.asarray(law.inputs, float)
     if table.ndim != 3 or table.shape[0] != options.horizon or table.shape[2] != len(sub.inputs):
