@@ -33,7 +33,7 @@ class InputCheck:
         ``hi_j`` or ``lo_j``.
     certified : bool
         Whether the SOS program certified ``l_j <= hi_j`` (or ``l_j >= lo_j``) on ``X x W``
-        (estimates), validated.
+        (estimates), validated; a constant law is compared exactly (its point: the domain's centre).
     worst_value : float
         The law's value at ``worst_point``: the largest (upper) or smallest (lower) value found.
     worst_point : dict
@@ -84,6 +84,12 @@ def check_input_bounds(sub: Subsystem, est: Estimator, ctrl: Controller, rng=0, 
         idx = [est.space.index(n) for n in names]
         poly = Polynomial(names, law.exponents[:, idx], law.coefficients)
         for side, bound, sign in (("upper", sub.input_set.upper[j], 1.0), ("lower", sub.input_set.lower[j], -1.0)):
+            if poly.is_constant():  # a constant law: compared exactly (no program: its constraint may be 0)
+                value = float(poly.coefficients.sum()) if poly.nterms else 0.0
+                inside = value <= bound if sign > 0 else value >= bound
+                out.append(InputCheck(u, side, float(bound), bool(inside), value,
+                                      dict(zip(names, map(float, domain.center)))))
+                continue
             prog = SOSProgram(names)
             slack = prog.new_scalar("slack", nonnegative=True)
             prog.add_nonnegative_on(sign * (bound - poly) + 0.0 * slack, domain, f"{u}-{side}")

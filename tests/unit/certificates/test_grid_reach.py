@@ -171,3 +171,33 @@ def test_grid_strategies_say_they_do_not_bound_a_reach_avoid_target():
     sub, est = model.subsystem("cell")
     result = synthesize_strategy(sub, est, model.certificate, 3)
     assert result.status.value == "unavailable" and "reach-avoid" in result.reason
+
+
+def test_a_constant_law_on_the_bound_of_u_passes_the_input_check_exactly():
+    """u = -1 with U = [-1, 1]: its lower constraint is the zero polynomial (the SOS program refused it,
+    and the run exited 2); now compared exactly: inside on both sides; u = -1.5 is outside below."""
+    from netbarrier.certificates.input_bounds import check_input_bounds
+
+    text = _text().replace('inputs = []', 'inputs = ["u"]').replace("x + 0.25 + 0.2*n", "x + 0.1*u + 0.2*n")
+    text = text.replace("input = { lower = [], upper = [] }", "input = { lower = [-1.0], upper = [1.0] }")
+    for law, inside in (("-1.0", (True, True)), ("-1.5", (True, False))):
+        model = loads_model(text + f'[types.cell.controllers]\nA = ["{law}"]\n', "reach.toml")
+        sub, est = model.subsystem("cell")
+        checks = check_input_bounds(sub, est, model.controller_of("cell", (), "A"))
+        assert [c.side for c in checks] == ["upper", "lower"]
+        assert tuple(c.certified for c in checks) == inside
+
+
+def test_a_refinement_that_runs_out_of_entries_keeps_the_best_partition(monkeypatch):
+    """The next partition above MAX_ENTRIES ended the search with an UnboundLocalError (its reason was
+    never set): now the last built partition's validated bound stands, and the reason says why it stopped."""
+    import importlib
+
+    abstraction_module = importlib.import_module("netbarrier.certificates.grid.abstraction")
+
+    model = loads_model(_text(), "reach.toml")
+    sub, est = model.subsystem("cell")
+    monkeypatch.setattr(abstraction_module, "MAX_ENTRIES", 60_000)
+    result = certify_grid(sub, est, None, model.certificate, max_cells=600)
+    assert result.verified and "the next partition could not be built" in result.stopped
+    assert result.entries <= 60_000 and len(result.history) >= 2

@@ -321,6 +321,7 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
         except (MemoryError, ArithmeticError) as exc:
             if best is None:
                 return grid_unavailable(sub.name, options, str(exc))
+            stopped = f"the next partition could not be built ({exc})"
             break
         t1 = time.perf_counter()
         bound, values, following = grid_bound(chain, options.horizon, options.input_bounds, options.reach)
