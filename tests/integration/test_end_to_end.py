@@ -178,3 +178,32 @@ def test_the_bundled_examples_exit_0_exactly_when_they_have_a_guarantee(example,
     if status == 0:  # every certified example gets a small bound (platoon and ring: the tube; rooms: the grid)
         sound = next(g for g in result.guarantees if g.sound and g.verified)
         assert sound.failure_probability_upper_bound < 1e-6
+
+
+ARCH_COMP = sorted((ROOT / "examples" / "arch_comp").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", ARCH_COMP, ids=[p.stem for p in ARCH_COMP])
+def test_the_arch_comp_models_load_and_name_their_source_and_deviations(path, capsys):
+    """Every ARCH-COMP file checks (exit 0), says where it comes from and what it changes, and is listed in the
+    folder's README (benchmarks/arch_comp.py runs them)."""
+    from netbarrier.interfaces.cli import main
+
+    assert len(ARCH_COMP) >= 4
+    assert main(["check", str(path)]) == 0
+    header = path.read_text().split("[model]")[0]
+    assert "ARCH-COMP" in header and "Deviations:" in header and ("IMPaCT" in header or "ArchComp" in header)
+    assert f"`{path.name}`" in (path.parent / "README.md").read_text()
+    if "target = " in path.read_text():
+        assert "reach-avoid target G" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_the_arch_comp_integrator_chain_safety_is_certified_below_1e_10():
+    from netbarrier.interfaces.model_file import load_model
+    from netbarrier.orchestration.runner import RunOptions, run
+
+    result = run(load_model(ROOT / "examples" / "arch_comp" / "integrator_chain_2d_safety.toml"),
+                 RunOptions(runs=200, witness_seconds=1))
+    sound = next(g for g in result.guarantees if g.sound)
+    assert result.exit_status == 0 and sound.verified and sound.failure_probability_upper_bound < 1e-10
