@@ -1,6 +1,6 @@
 """The ARCH-COMP stochastic models this project covers (``examples/arch_comp/``; issue 30 item 4).  Not a test.
 
-Each model runs as ``netbarrier run MODEL --out DIR --quiet`` in a fresh interpreter (so its peak memory
+Each model runs as ``netbarrier run MODEL --out DIR --quiet --no-cache`` in a fresh interpreter (so its peak memory
 is its own), and gives one row: the kind used, the certified bound on the failure event (or the status),
 the wall time, the peak resident memory, the grid's cells and entries, the Monte Carlo frequency of the
 same event from the witness's worst initial pair (its statistical lower bound beside it) and from
@@ -27,7 +27,7 @@ MODELS = sorted((ROOT / "examples" / "arch_comp").glob("*.toml"))
 _CHILD = """
 import json, resource, sys
 from netbarrier.interfaces.cli import main
-rc = main(["run", sys.argv[1], "--out", sys.argv[2], "--quiet"])
+rc = main(["run", sys.argv[1], "--out", sys.argv[2], "--quiet", "--no-cache"])
 print(json.dumps({"rc": rc, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
 
