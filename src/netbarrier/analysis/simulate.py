@@ -27,6 +27,7 @@ from ..errors import CannotSample, ModelError
 from ..theory.events import FIRST_TIMES, Event
 from ..models.network import Network
 from ..math import Polynomial
+from ..math.expression import Expression
 
 CACHE_ELEMENTS = 50_000
 
@@ -141,7 +142,13 @@ class MonteCarloResult:
 
 
 class _Terms:
-    """A polynomial compiled for in-place evaluation on arrays indexed like its variables."""
+    """A polynomial compiled for in-place evaluation on arrays indexed like its variables (an expression,
+    SPEC 2.5.3, is evaluated by its own float tree)."""
+
+    def __new__(cls, poly):
+        if isinstance(poly, Expression):
+            return _ExpressionTerms(poly)
+        return super().__new__(cls)
 
     def __init__(self, poly: Polynomial):
         self.terms = []
@@ -177,6 +184,17 @@ class _Terms:
             first = False
         if first:
             out.fill(0.0)
+        return out
+
+
+class _ExpressionTerms:
+    """An expression evaluated in floats on arrays indexed like its variables (the same call as :class:`_Terms`)."""
+
+    def __init__(self, expr):
+        self.expr = expr
+
+    def __call__(self, arrays, out, scratch):
+        out[...] = self.expr.evaluate_arrays(arrays)
         return out
 
 

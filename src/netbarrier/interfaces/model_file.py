@@ -26,7 +26,8 @@ from ..math.sets import Box, BoxUnion, InitialPairs
 from ..models.systems import (Subsystem, exact_estimator, hat, kalman_gain, luenberger, make_controller,
     make_estimator, place_observer_gain)
 from ..solvers import BACKENDS
-from .expressions import MAX_MAGNITUDE, parse_polynomial
+from .expressions import MAX_MAGNITUDE
+from .functions import check_domain, parse_expression
 
 REQUIRED = object()
 TOP_KEYS = ("model", "types", "network", "certificate", "simulation")
@@ -511,9 +512,9 @@ def _build_type(reader, type_name, spec, overrides):
         out = []
         for k, text in enumerate(texts):
             try:
-                out.append(parse_polynomial(text, allowed, params).embed(space))
+                out.append(parse_expression(text, allowed, params).embed(space))
             except ModelError as exc:
-                reader.fail(f"{key}.{name}[{k}]", str(exc), f"a polynomial in {', '.join(allowed)}")
+                reader.fail(f"{key}.{name}[{k}]", str(exc), f"an expression in {', '.join(allowed)}")
         return tuple(out)
 
     dynamics = exprs("dynamics", len(states), states + inputs + internal + s1, "state")
@@ -585,6 +586,12 @@ def _build_type(reader, type_name, spec, overrides):
                         initial_estimate, initial_error, None if unfed is None else tuple(unfed))
     except ModelError as exc:
         reader.fail(key, str(exc))
+    boxes = _subsystem_boxes(sub)
+    for name, exprs_, where in (("dynamics", dynamics, "X x U x W x the process noise's support"),
+                                ("internal_output", h1, "X"),
+                                ("measurement", h2, "X x the measurement noise's support")):
+        for k, e in enumerate(exprs_):
+            _domain(reader, e, boxes, f"{key}.{name}[{k}]", where)
     est = _estimator(reader, reader.get(spec, "estimator", key, "table-any"), f"{key}.estimator", sub, params)
     ctrls = {}
     raw_ctrls = reader.get(spec, "controllers", key, "table-any", {})
@@ -599,9 +606,10 @@ def _build_type(reader, type_name, spec, overrides):
         laws = []
         for k, text in enumerate(texts):
             try:
-                laws.append(parse_polynomial(text, allowed, params).embed(est.space))
+                laws.append(parse_expression(text, allowed, params).embed(est.space))
             except ModelError as exc:
-                reader.fail(f"{ckey}[{k}]", str(exc), f"a polynomial in the estimates {', '.join(allowed)}")
+                reader.fail(f"{ckey}[{k}]", str(exc), f"an expression in the estimates {', '.join(allowed)}")
+            _domain(reader, laws[-1], _law_boxes(sub), f"{ckey}[{k}]", "X̂ x Ŵ (the state and internal-input sets)")
         try:
             ctrls[cname] = make_controller(sub, est, tuple(laws), cname)
         except (ValueError, ArithmeticError) as exc:
@@ -609,6 +617,35 @@ def _build_type(reader, type_name, spec, overrides):
     if not inputs and not ctrls:  # verification only: the empty law, under each approach's name
         ctrls = {name: make_controller(sub, est, (), name) for name in ("A", "B")}
     return sub, est, ctrls
+
+
+def _noise_support(model, names):
+    if isinstance(model, UniformNoise):
+        return {n: (float(a), float(b)) for n, a, b in zip(names, model.lower, model.upper)}
+    return {n: (-np.inf, np.inf) for n in names}
+
+
+def _subsystem_boxes(sub) -> dict:
+    """``name -> (lower, upper)`` of every variable of ``sub``: ``X``, ``U``, ``W`` and the noise supports."""
+    boxes = {}
+    for box in (sub.state_set, sub.input_set, sub.internal_input_set):
+        if box is not None:
+            boxes.update({n: (float(a), float(b)) for n, a, b in zip(box.variables, box.lower, box.upper)})
+    boxes.update(_noise_support(sub.process_noise_model, sub.process_noise))
+    boxes.update(_noise_support(sub.measurement_noise_model, sub.measurement_noise))
+    return boxes
+
+
+def _law_boxes(sub) -> dict:
+    """The boxes of the estimates a law may read: ``X`` for ``xh``, ``W`` for ``wh``."""
+    return {hat(n): v for n, v in _subsystem_boxes(sub).items() if n in sub.states + sub.internal_inputs}
+
+
+def _domain(reader, expr, boxes, key, where):
+    """Exit 2 (one line) when ``expr`` leaves a function's domain on the sets ``where`` names."""
+    problem = check_domain(expr, boxes)
+    if problem:
+        reader.fail(key, f"{problem} on {where}", "an expression defined on the whole set")
 
 
 def _estimator(reader, spec, key, sub, params):
@@ -648,9 +685,9 @@ def _estimator(reader, spec, key, sub, params):
             polys = []
             for k, text in enumerate(texts):
                 try:
-                    polys.append(parse_polynomial(text, space, params))
+                    polys.append(parse_expression(text, space, params))
                 except ModelError as exc:
-                    reader.fail(f"{key}.dynamics[{k}]", str(exc), f"a polynomial in {', '.join(space)}")
+                    reader.fail(f"{key}.dynamics[{k}]", str(exc), f"an expression in {', '.join(space)}")
             return make_estimator(sub, tuple(polys), measurements)
     except ModelFileError:
         raise

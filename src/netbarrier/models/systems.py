@@ -18,6 +18,7 @@ import numpy as np
 from ..errors import ModelError, SOSProgramError
 from .noise import GaussianNoise, Noise
 from ..math import Polynomial
+from ..math.expression import Expression
 from ..math.sets import Box, BoxUnion, InitialPairs, box_contains
 
 
@@ -29,8 +30,8 @@ def hat(name: str) -> str:
 def _check_polys(polys, space, allowed, what) -> tuple[Polynomial, ...]:
     out = []
     for k, p in enumerate(polys):
-        if not isinstance(p, Polynomial):
-            raise ModelError(f"{what}[{k}] must be a Polynomial, got {type(p).__name__}")
+        if not isinstance(p, (Polynomial, Expression)):
+            raise ModelError(f"{what}[{k}] must be a Polynomial or an Expression, got {type(p).__name__}")
         if p.variables != space:
             p = p.embed(space)
         stray = [v for v in p.used_variables() if v not in allowed]
@@ -318,3 +319,19 @@ def kalman_gain(sub: Subsystem, state=None, input=None) -> np.ndarray:
     R = H @ sub.measurement_noise_model.covariance @ H.T
     P = solve_discrete_are(A.T, C.T, Q, R)
     return A @ P @ C.T @ np.linalg.inv(C @ P @ C.T + R)
+
+
+def nonpolynomial_map(sub: Subsystem, est: Estimator | None = None, ctrl: Controller | None = None) -> str | None:
+    """The first map of ``sub`` (with its estimator ``est`` and controller ``ctrl``) that is not a polynomial
+    (an :class:`~netbarrier.math.expression.Expression`, SPEC 2.5.3), named as ``type.field[k] = text``; None
+    when every map is a polynomial."""
+    groups = [("dynamics", sub.dynamics), ("internal_output", sub.internal_output), ("measurement", sub.measurement)]
+    if est is not None and not est.exact:
+        groups.append(("estimator.dynamics", est.dynamics))
+    if ctrl is not None:
+        groups.append((f"controllers.{ctrl.name}", ctrl.law))
+    for field, maps in groups:
+        for k, m in enumerate(maps):
+            if isinstance(m, Expression):
+                return f"{sub.name}.{field}[{k}] = {m}"
+    return None

@@ -83,6 +83,14 @@ class Kind:
         return self.estimate(problem)
 
 
+def _polynomial_obstacle(problem) -> str | None:
+    """The SOS kinds need polynomial maps (SPEC 2.5.3): the reason when ``problem`` has another one."""
+    from ..models.systems import nonpolynomial_map
+
+    where = nonpolynomial_map(problem.subsystem, problem.estimator, problem.controller)
+    return None if where is None else f"the SOS kinds need polynomial maps; {where} is not a polynomial"
+
+
 def _grid_obstacle(problem) -> str | None:
     from ..certificates.grid.certify import grid_obstacle
 
@@ -102,6 +110,8 @@ def _barrier_cost(problem) -> Cost:
     """The barrier's cost from its Gram blocks (an interior-point solve grows as the cube of their order)."""
     from ..certificates.barrier import estimate_program_size
 
+    if _polynomial_obstacle(problem) is not None:  # not searched: nothing to estimate
+        return Cost(0.0, 0.0)
     size = estimate_program_size(problem.subsystem, problem.estimator, problem.controller, problem.approach,
                                  problem.options)
     rungs = len(problem.decays) if problem.decays else 1
@@ -111,8 +121,9 @@ def _barrier_cost(problem) -> Cost:
 
 KINDS = {
     CertificateKind.TUBE: Kind(CertificateKind.TUBE, NETWORK),
-    CertificateKind.BARRIER: Kind(CertificateKind.BARRIER, LOCAL, estimate=_barrier_cost),
-    CertificateKind.TIME_VARYING: Kind(CertificateKind.TIME_VARYING, LOCAL, estimate=_barrier_cost),
+    CertificateKind.BARRIER: Kind(CertificateKind.BARRIER, LOCAL, applies=_polynomial_obstacle, estimate=_barrier_cost),
+    CertificateKind.TIME_VARYING: Kind(CertificateKind.TIME_VARYING, LOCAL, applies=_polynomial_obstacle,
+                                       estimate=_barrier_cost),
     CertificateKind.GRID: Kind(CertificateKind.GRID, LOCAL, (Approach.A,), _grid_obstacle, _grid_cost),
 }
 """Every kind, by member, in the order they are tried (SPEC 2.6): the network tube first, which may make the

@@ -25,6 +25,8 @@ import numpy as np
 
 from ...math.intervals import enclose_rational, interval_power, round_down, round_up
 from ...math.intervals import CompiledIntervalPolynomial
+from ...math.enclosure import enclose
+from ...math.expression import Expression
 from .probability import slab_probability_bounds, sqrt_bounds, window_probability_bounds
 from .value import IntervalRows
 
@@ -98,9 +100,10 @@ def uniform_partition(model, slabs_per_coordinate) -> Partition:
 
 
 def enclose_over_cells(polys, cells_lo, cells_hi, w_lo, w_hi):
-    """Outward-rounded enclosures ``(lo, hi)`` (shape ``(M, len(polys))``) of the rational ``polys`` over
+    """Outward-rounded enclosures ``(lo, hi)`` (shape ``(M, len(polys))``) of the rational ``polys`` (or
+    expressions, :func:`netbarrier.math.enclosure.enclose`) over
     ``coordinates + w + wh`` on every cell ``[cells_lo, cells_hi]`` (shape ``(M, dim)``) times
-    ``W x W``, ``W = [w_lo, w_hi]``; an overflow gives ``(-inf, inf)``."""
+    ``W x W``, ``W = [w_lo, w_hi]``; an overflow (or a domain left) gives ``(-inf, inf)``."""
     M = cells_lo.shape[0]
     box_lo = np.concatenate([cells_lo, np.broadcast_to(np.concatenate([w_lo, w_lo]), (M, 2 * w_lo.size))], axis=1)
     box_hi = np.concatenate([cells_hi, np.broadcast_to(np.concatenate([w_hi, w_hi]), (M, 2 * w_hi.size))], axis=1)
@@ -114,7 +117,10 @@ def enclose_over_cells(polys, cells_lo, cells_hi, w_lo, w_hi):
     out_lo, out_hi = np.zeros((M, len(polys))), np.zeros((M, len(polys)))
     with np.errstate(over="ignore", invalid="ignore"):
         for k, q in enumerate(polys):
-            lo, hi = CompiledIntervalPolynomial(q)(powers, (M,))
+            if isinstance(q, Expression):  # SPEC 2.5.3: arb functions, outward (nan outside a domain)
+                lo, hi = enclose(q, box_lo, box_hi)
+            else:
+                lo, hi = CompiledIntervalPolynomial(q)(powers, (M,))
             bad = ~(np.isfinite(lo) & np.isfinite(hi))
             out_lo[:, k], out_hi[:, k] = np.where(bad, -np.inf, lo), np.where(bad, np.inf, hi)
     return out_lo, out_hi

@@ -159,9 +159,18 @@ def grid_model(sub, est, ctrl, domain_box=None) -> GridModel:
     """The :class:`GridModel` of the subsystem ``sub`` with the estimator ``est`` and the controller ``ctrl``.
 
     ``domain_box`` is the internal-input box ``W`` (default: the subsystem's).  Raises
-    :class:`GridUnavailable` when the kind does not apply (see the module docstring).
+    :class:`GridUnavailable` when the kind does not apply (see the module docstring).  A closed loop with a
+    non-polynomial map (SPEC 2.5.3) is built by
+    :func:`~netbarrier.certificates.grid.expression_model.expression_grid_model`: its means are expressions.
     """
+    from .expression_model import expression_grid_model, is_expression_loop
+
+    def build(names, means, gains, law, components):
+        return _assemble(sub, names, means, gains, law, components, domain_box)
+
     try:
+        if is_expression_loop(sub, est, ctrl):
+            return expression_grid_model(sub, est, ctrl, domain_box, build)
         cl = closed_loop(sub, est, ctrl)
     except ModelError as exc:
         raise GridUnavailable(str(exc)) from None
@@ -170,17 +179,11 @@ def grid_model(sub, est, ctrl, domain_box=None) -> GridModel:
     exact = cl.exact_estimate
     names = sub.states if exact else sub.states + tuple(f"{s}_hat" for s in sub.states)
     next_maps = cl.true_next if exact else cl.true_next + cl.est_next
-    variances = _exact_variances(sub)
-    means, noises, used = [], [], {}
+    means, all_gains = [], []
     for q, name in zip(next_maps, names):
         mean, gains = _split_noise(q, base, name)
-        for j in gains:
-            if j in used:
-                raise GridUnavailable(f"the noise component {cl.components[j].name!r} enters both {used[j]}+ and "
-                                      f"{name}+ (correlated coordinates)")
-            used[j] = name
         means.append(mean)
-        noises.append(_coordinate_noise(gains, cl.components, variances, name))
+        all_gains.append(gains)
     g = len(names)
     nv = g + 2 * p
     var = [RationalPolynomial.var(nv, i) for i in range(nv)]
@@ -189,6 +192,22 @@ def grid_model(sub, est, ctrl, domain_box=None) -> GridModel:
     xhs = xs if exact else var[n:2 * n]
     subs = xs + xhs + var[g:g + 2 * p] + [zero] * len(cl.components)
     project = (lambda q: q.compose(subs)) if len(subs) else (lambda q: q)
+    return build(names, tuple(project(m) for m in means), all_gains, tuple(project(q) for q in cl.law),
+                 cl.components)
+
+
+def _assemble(sub, names, means, all_gains, law, components, domain_box) -> GridModel:
+    """The :class:`GridModel` from the projected ``means`` and ``law`` and each coordinate's noise gains."""
+    variances = _exact_variances(sub)
+    noises, used = [], {}
+    for gains, name in zip(all_gains, names):
+        for j in gains:
+            if j in used:
+                raise GridUnavailable(f"the noise component {components[j].name!r} enters both {used[j]}+ and "
+                                      f"{name}+ (correlated coordinates)")
+            used[j] = name
+        noises.append(_coordinate_noise(gains, components, variances, name))
+    n, g = sub.n_states, len(names)
     W = domain_box if domain_box is not None else sub.internal_input_set
     X = sub.state_set
     for label, box in (("state set X", X), ("input set U", sub.input_set)):
@@ -197,7 +216,7 @@ def grid_model(sub, est, ctrl, domain_box=None) -> GridModel:
     pairs = sub.initial_pairs
     return GridModel(
         sub.name, names, n, np.tile(X.lower, g // n), np.tile(X.upper, g // n),
-        tuple(project(m) for m in means), tuple(noises), tuple(project(q) for q in cl.law),
+        tuple(means), tuple(noises), tuple(law),
         np.asarray(sub.input_set.lower, float), np.asarray(sub.input_set.upper, float),
         np.zeros(0) if W is None else np.asarray(W.lower, float), np.zeros(0) if W is None else np.asarray(W.upper, float),
         tuple((np.asarray(b.lower, float), np.asarray(b.upper, float)) for b in sub.unsafe_set.boxes),

@@ -4,7 +4,8 @@ Nothing of the construction's float arithmetic is reused.  For a sample of rows 
 meet ``I0`` and give the bound first, then random ones):
 
 1. the mean's natural interval extension over the cell and ``W x W`` is recomputed in exact
-   rationals (``fractions.Fraction``, no rounding) and must lie inside the float enclosure;
+   rationals (``fractions.Fraction``, no rounding; a non-polynomial mean's functions in ``arb`` at
+   128 bits, :func:`~netbarrier.math.enclosure.enclose_exact`) and must lie inside the float enclosure;
 2. the bounds of :data:`SAMPLED_ENTRIES` stored entries (the largest, then random ones) are recomputed at the float mean range's ends in ``arb`` ball
    arithmetic (python-flint, 128 bits; ``erfc`` with rigorous error bounds) for a Gaussian
    coordinate, in exact rationals for a uniform one: the stored lower bound must not exceed the
@@ -28,6 +29,8 @@ from fractions import Fraction
 import numpy as np
 
 from ...enums import DomainMode
+from ...math.enclosure import enclose_exact
+from ...math.expression import Expression
 
 __all__ = ["SAMPLED_ROWS", "SAMPLED_ENTRIES", "exact_bellman", "validate_grid"]
 
@@ -126,7 +129,13 @@ def _check_row(model, chain, r, strict, arb, fmpq, bounds, rng):
     box = [(Fraction(float(lo[cell, d])), Fraction(float(hi[cell, d]))) for d in range(model.dimension)]
     box += [(Fraction(float(a)), Fraction(float(b))) for a, b in zip(model.w_lower, model.w_upper)] * 2
     for d, q in enumerate(model.mean):
-        m_lo, m_hi = _exact_enclosure(q, box)
+        if isinstance(q, Expression):  # SPEC 2.5.3: exact rationals, the functions in arb at 128 bits
+            exact = enclose_exact(q, box)
+            if exact is None:
+                return f"cell {cell}: the mean of coordinate {model.coordinates[d]} leaves a function's domain"
+            m_lo, m_hi = exact
+        else:
+            m_lo, m_hi = _exact_enclosure(q, box)
         if Fraction(float(chain.mean_lo[r, d])) > m_lo or Fraction(float(chain.mean_hi[r, d])) < m_hi:
             return f"cell {cell}: the float mean enclosure of coordinate {model.coordinates[d]} misses the exact one"
     shape, edges = chain.partition.shape, chain.partition.edges

@@ -716,6 +716,13 @@ def best_network_tube(network, horizon: int, domain: str = "strict", input_bound
     cheap one always runs, so small networks get the smaller bound either way), and with ``budget_s`` the second
     runs only when its estimate fits in what is left of it (the result's reason then says it was skipped).
     """
+    from ...models.systems import nonpolynomial_map
+
+    for inst in network.instances:  # SPEC 2.5.3: the tubes compose the closed loop as exact polynomials
+        where = nonpolynomial_map(inst.subsystem, inst.estimator, inst.controller)
+        if where is not None:
+            return unavailable_network_tube(horizon, domain, f"the tube kinds need polynomial maps; {where} is not "
+                                                             f"a polynomial")
     local_s, whole_s = estimated_seconds(network, horizon)
     start = time.perf_counter()
 
