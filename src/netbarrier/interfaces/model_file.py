@@ -645,7 +645,8 @@ def _domain(reader, expr, boxes, key, where):
     """Exit 2 (one line) when ``expr`` leaves a function's domain on the sets ``where`` names."""
     problem = check_domain(expr, boxes)
     if problem:
-        reader.fail(key, f"{problem} on {where}", "an expression defined on the whole set")
+        ranges = ", ".join(f"{v} in [{boxes[v][0]:g}, {boxes[v][1]:g}]" for v in expr.used_variables() if v in boxes)
+        reader.fail(key, f"{problem} on the set {ranges} ({where})", "an expression defined on the whole set")
 
 
 def _estimator(reader, spec, key, sub, params):

@@ -208,12 +208,13 @@ def domain_violation(expr: Expression, lo, hi) -> str | None:
                 text = _show(node, expr.variables)
                 name = node[1] if op == "call" else op
                 reason = None
+                shown = f"[{a_lo:.6g}, {a_hi:.6g}]" if abs(a_lo) > 1e-300 else f"[0, {a_hi:.6g}]"
                 if name == "log" and not a_lo > 0:
-                    reason = f"its argument reaches {a_lo:.6g} <= 0"
+                    reason = f"its argument's range {shown} reaches 0 or below"
                 elif name == "sqrt" and not a_lo >= 0:
-                    reason = f"its argument reaches {a_lo:.6g} < 0"
+                    reason = f"its argument's range {shown} reaches below 0"
                 elif name == "rpow" and not (a_lo >= 0 if node[2] > 0 else a_lo > 0):
-                    reason = f"a non-integer power of a base that reaches {a_lo:.6g}"
+                    reason = f"a non-integer power of a base whose range {shown} reaches below 0"
                 elif name == "div" and not (a_lo > 0 or a_hi < 0):
                     reason = f"the divisor's range [{a_lo:.6g}, {a_hi:.6g}] holds 0"
                 elif name == "tan" and bool(_extremum_possible(np.array([a_lo]), np.array([a_hi]), Fraction(1, 2),

@@ -396,6 +396,8 @@ def _show(node, variables, parent=0):
         right = node[2]
         if right[0] == "neg":
             text = f"{_show(node[1], variables, 1)} - {_show(right[1], variables, 2)}"
+        elif right[0] == "const" and right[1] < 0:
+            text = f"{_show(node[1], variables, 1)} - {-right[1]!r}"
         else:
             text = f"{_show(node[1], variables, 1)} + {_show(right, variables, 1)}"
     elif op == "neg":

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..errors import ModelError
 from ..options import CertificationOptions
-from .systems import linearize
+from .systems import linearize, nonpolynomial_map
 from .network import Edge, Instance, Network, check_internal_input_ranges
 from ..math.sets import Box
 
@@ -197,6 +197,11 @@ class Model:
             lines.append(f"    noise: process {_noise_text(sub.process_noise_model)}; measurement "
                          f"{_noise_text(sub.measurement_noise_model)}")
             lines.append(f"    estimator: {_estimator_text(sub, est)}")
+            where = next((w for w in (nonpolynomial_map(sub, est, c) for c in ctrls.values()) if w),
+                         nonpolynomial_map(sub, est))
+            if where:  # SPEC 2.5.3
+                lines.append(f"    not polynomial ({where}): the SOS kinds (barrier, time-varying) and the tubes do "
+                             f"not apply; the grid does")
         c = self.certificate
         lines.append(f"  certificate: approaches {[a.value for a in c.approaches]}, kinds {[k.value for k in c.kinds]}, "
                      f"degree {c.degree}, domain {c.domain.value}, horizon {c.horizon}, epsilon {c.epsilon:g}, kappa "

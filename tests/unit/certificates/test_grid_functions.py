@@ -1,0 +1,74 @@
+"""The grid kind on non-polynomial models (SPEC 2.5.3): bounds above and close to the numerical truth of the
+scalar chain (Nyström quadrature of the kernel), the arb re-check of the mean, and the kinds that say they do
+not apply."""
+
+import numpy as np
+import pytest
+
+from oracles import first_passage_general, scalar_case_text
+from netbarrier.certificates.grid import abstraction, certify_grid, grid_model, uniform_partition, validate_grid
+from netbarrier.certificates.grid.certify import grid_bound
+from netbarrier.enums import CertificateStatus
+from netbarrier.interfaces.cli import main
+from netbarrier.interfaces.model_file import loads_model
+from netbarrier.math.expression import Expression
+from netbarrier.options import CertificationOptions
+
+SLOW = pytest.mark.slow  # over ~1.5 s each (the refinement to 600 cells)
+CASES = [  # (dynamics, law, oracle mean)
+    pytest.param(("0.5*sin(2*x) + 0.1*n", None, lambda x: 0.5 * np.sin(2 * x)), marks=SLOW),
+    pytest.param(("0.9*tanh(1.2*x) + 0.1*n", None, lambda x: 0.9 * np.tanh(1.2 * x)), marks=SLOW),
+    ("max(-0.5, min(0.5, 1.3*x)) + 0.1*n", None, lambda x: np.clip(1.3 * x, -0.5, 0.5)),
+    pytest.param(("1.2*x + u + 0.1*n", "-0.6*atan(2*x_hat)", lambda x: 1.2 * x - 0.6 * np.arctan(2 * x)), marks=SLOW),
+    pytest.param(("piecewise(x, 0.8*x, 0.6*x) + exp(-4*x^2)*0.05 + 0.1*n", None,
+                  lambda x: np.where(x >= 0, 0.8 * x, 0.6 * x) + 0.05 * np.exp(-4 * x ** 2)), marks=SLOW),
+]
+
+
+def _model(dynamics, law, T=10):
+    return loads_model(scalar_case_text(dynamics, ("gaussian", 1.0), (-1.0, 1.0), [(-1.0, -0.9), (0.9, 1.0)],
+                                        (-0.3, 0.3), T, True, law), "functions.toml")
+
+
+def _parts(model):
+    sub, est = model.subsystem("cell")
+    return sub, est, model.controller_of("cell", (), "A")
+
+
+@pytest.mark.parametrize("case", CASES, ids=["sin", "tanh", "saturation", "atan-law", "piecewise-exp"])
+def test_the_grid_bound_of_a_non_polynomial_chain_is_above_and_close_to_the_truth(case):
+    dynamics, law, mean = case
+    model = _model(dynamics, law)
+    result = certify_grid(*_parts(model), model.certificate.for_search(kind="grid"), max_cells=600,
+                          time_budget_s=120.0)
+    assert result.status is CertificateStatus.VERIFIED, result.reason
+    truth = first_passage_general(mean, ("gaussian", 0.1), (-1.0, 1.0), [(-1.0, -0.9), (0.9, 1.0)], 10,
+                                  np.linspace(-0.3, 0.3, 13), True, nodes=500).max()
+    assert truth * (1 - 1e-3) <= result.bound <= 1.6 * truth + 1e-9, (result.bound, truth)
+    assert result.validation["passed"] and result.validation["bellman_checked"] > 0
+
+
+def test_the_arb_recheck_rejects_a_mean_enclosure_that_misses_the_exact_one():
+    model = _model("0.5*sin(2*x) + 0.1*n", None, T=5)
+    gm = grid_model(*_parts(model))
+    assert isinstance(gm.mean[0], Expression)
+    chain = abstraction(gm, uniform_partition(gm, [60]), True)
+    bound, v0, v1 = grid_bound(chain, 5, False)
+    opts = CertificationOptions(horizon=5)
+    assert validate_grid(gm, chain, bound, v0, v1, opts)["passed"]
+    chain.mean_hi[:] = chain.mean_lo  # every enclosure shrunk to its lower end: wrong wherever sin varies
+    report = validate_grid(gm, chain, bound, v0, v1, opts)
+    assert not report["passed"] and "misses the exact one" in report["failure"]
+
+
+def test_the_sos_kinds_named_for_a_non_polynomial_model_exit_2_with_one_line(tmp_path, capsys):
+    text = scalar_case_text("0.5*sin(2*x) + 0.1*n", ("gaussian", 1.0), (-1.0, 1.0), [(-1.0, -0.9), (0.9, 1.0)],
+                            (-0.3, 0.3), 5, True, None, kinds='["barrier"]')
+    path = tmp_path / "sin.toml"
+    path.write_text(text)
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "the SOS kinds need polynomial maps" in err and "sin(2.0*x)" in err
+    assert main(["check", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "not polynomial (cell.dynamics[0] = 0.5*sin(2.0*x) + 0.1*n)" in out and "do not apply" in out
