@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..math import Polynomial
+from ..math.expression import Expression
 from ..math.sets import Box
 from ..sos import SOSProgram, solve_program
 from ..models.systems import Controller, Estimator, Subsystem, hat
@@ -66,6 +67,28 @@ def _worst(poly: Polynomial, box: Box, sign: float, rng) -> tuple[float, np.ndar
     return float(poly.evaluate(best)), best
 
 
+SUBDIVISION_CELLS = 4096
+"""Cells of ``X x W`` on which a non-polynomial law's enclosure is checked against ``U``."""
+
+
+def _enclosed_within(expr, box: Box, side: str, bound: float) -> bool:
+    """Whether the arb enclosure of ``expr`` on every cell of a uniform subdivision of ``box`` is on the right
+    ``side`` of ``bound`` (sound: every point of the box lies in some cell)."""
+    from ..math.enclosure import enclose
+
+    n = max(1, len(box.lower))
+    per = max(1, int(round(SUBDIVISION_CELLS ** (1.0 / n))))
+    edges = [np.linspace(a, b, per + 1) for a, b in zip(box.lower, box.upper)]
+    index = np.indices((per,) * len(edges)).reshape(len(edges), -1)
+    lo = np.stack([e[i] for e, i in zip(edges, index)], axis=1)
+    hi = np.stack([e[i + 1] for e, i in zip(edges, index)], axis=1)
+    lo[:, :], hi[:, :] = np.minimum(lo, hi), np.maximum(lo, hi)
+    e_lo, e_hi = enclose(expr, lo, hi)
+    if np.any(np.isnan(e_lo)):
+        return False
+    return bool(np.all(e_hi <= bound)) if side == "upper" else bool(np.all(e_lo >= bound))
+
+
 def check_input_bounds(sub: Subsystem, est: Estimator, ctrl: Controller, rng=0, solver: str = "clarabel"):
     """One :class:`InputCheck` per input and side (see module doc).
 
@@ -81,6 +104,13 @@ def check_input_bounds(sub: Subsystem, est: Estimator, ctrl: Controller, rng=0, 
     out = []
     for j, u in enumerate(sub.inputs):
         law = ctrl.law[j]
+        if isinstance(law, Expression):  # SPEC 2.5.3: arb enclosures on a subdivision of X x W, no SOS
+            expr = law.embed(names)
+            for side, bound, sign in (("upper", sub.input_set.upper[j], 1.0), ("lower", sub.input_set.lower[j], -1.0)):
+                value, point = _worst(expr, domain, sign, rng)
+                out.append(InputCheck(u, side, float(bound), _enclosed_within(expr, domain, side, float(bound)),
+                                      value, dict(zip(names, map(float, point)))))
+            continue
         idx = [est.space.index(n) for n in names]
         poly = Polynomial(names, law.exponents[:, idx], law.coefficients)
         for side, bound, sign in (("upper", sub.input_set.upper[j], 1.0), ("lower", sub.input_set.lower[j], -1.0)):

@@ -30,7 +30,7 @@ import numpy as np
 from .expression import Expression, _show
 from .intervals import enclose_rational, interval_multiply, interval_power, round_down, round_up
 
-__all__ = ["enclose", "enclose_exact", "domain_violation"]
+__all__ = ["enclose", "enclose_exact", "domain_violation", "centred_form_applies"]
 
 _PREC = 128
 _MONOTONE = ("exp", "log", "sqrt", "tanh", "atan")
@@ -170,9 +170,56 @@ def _enc(node, lo, hi, memo, arb):
     return value
 
 
-def enclose(expr: Expression, lo, hi):
+def centred_form_applies(expr: Expression) -> bool:
+    """Whether the mean-value form may be used for ``expr``: it is continuous wherever defined (no
+    ``piecewise``, whose branches may not meet; ``abs``, ``min`` and ``max`` are Lipschitz, their
+    derivatives' enclosures hold the one-sided derivatives at a kink, so the mean-value theorem holds with
+    the interval derivative)."""
+    def has_piecewise(node):
+        if node[0] == "call":
+            return node[1] == "piecewise" or any(has_piecewise(a) for a in node[2])
+        if node[0] in ("const", "rconst", "var"):
+            return False
+        if node[0] in ("pow", "rpow"):
+            return has_piecewise(node[1])
+        return any(has_piecewise(a) for a in node[1:])
+    return not has_piecewise(expr.root)
+
+
+def _centre(lo, hi):
+    """A point of each box: the float midpoint, inside ``[lo, hi]`` for finite ends."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        c = lo + (hi - lo) / 2
+    return np.clip(c, lo, hi)
+
+
+def enclose(expr: Expression, lo, hi, centred: bool = True):
     """Outward enclosures ``(lo, hi)`` (shape ``(M,)``) of ``expr`` over the boxes ``[lo, hi]`` (shape
-    ``(M, nvars)``); ``nan`` where a box leaves a function's domain (see the module docstring)."""
+    ``(M, nvars)``); ``nan`` where a box leaves a function's domain (see the module docstring).
+
+    With ``centred`` (and :func:`centred_form_applies`) the natural extension is intersected with the
+    mean-value form ``f(c) + sum_j f_j'([box]) [box_j - c_j]`` at the box's midpoint ``c`` (tighter on small
+    boxes: the dependency of repeated variables cancels to first order)."""
+    natural = _enclose_natural(expr, lo, hi)
+    if not centred or not centred_form_applies(expr):
+        return natural
+    lo, hi = np.atleast_2d(np.asarray(lo, float)), np.atleast_2d(np.asarray(hi, float))
+    c = _centre(lo, hi)
+    f_lo, f_hi = _enclose_natural(expr, c, c)
+    for name in expr.used_variables():
+        j = expr.variables.index(name)
+        d_lo, d_hi = _enclose_natural(expr.diff(name), lo, hi)
+        with np.errstate(over="ignore", invalid="ignore"):
+            t_lo, t_hi = interval_multiply(d_lo, d_hi, round_down(lo[:, j] - c[:, j]), round_up(hi[:, j] - c[:, j]))
+            f_lo, f_hi = round_down(f_lo + t_lo), round_up(f_hi + t_hi)
+    n_lo, n_hi = natural
+    ok = ~(np.isnan(f_lo) | np.isnan(f_hi))
+    out_lo = np.where(ok, np.maximum(n_lo, f_lo), n_lo)
+    out_hi = np.where(ok, np.minimum(n_hi, f_hi), n_hi)
+    return out_lo, out_hi
+
+
+def _enclose_natural(expr: Expression, lo, hi):
     arb, _ = _flint()
     lo, hi = np.atleast_2d(np.asarray(lo, float)), np.atleast_2d(np.asarray(hi, float))
     with np.errstate(over="ignore", invalid="ignore"):
@@ -189,7 +236,7 @@ def domain_violation(expr: Expression, lo, hi) -> str | None:
     """The text of the first sub-expression of ``expr`` whose function leaves its domain somewhere on the
     box ``[lo, hi]`` (one box, shape ``(nvars,)``), with the reason; None when there is none."""
     arb, _ = _flint()
-    lo2, hi2 = np.asarray(lo, float).reshape(1, -1), np.asarray(hi, float).reshape(1, -1)
+    lo2, hi2 = np.asarray(lo, float).reshape(1, -1), np.asarray(hi, float).reshape(1, -1)  # natural extension
     memo = {}
     found = []
 
@@ -323,9 +370,32 @@ def _exact(node, box, arb, fmpq, memo):
     return value
 
 
-def enclose_exact(expr: Expression, box) -> tuple | None:
+def enclose_exact(expr: Expression, box, centred: bool = True) -> tuple | None:
     """The enclosure ``(lo, hi)`` (exact ``Fraction`` ends) of ``expr`` over ``box`` (one ``(lo, hi)`` pair of
     numbers per variable, taken exactly), in exact arithmetic with ``arb`` functions; None outside a
-    function's domain."""
+    function's domain.  ``centred``: intersected with the mean-value form at the same midpoint as
+    :func:`enclose`'s (checked to lie in the box), computed here exactly."""
     arb, fmpq = _flint()
-    return _exact(expr.root, [(Fraction(a), Fraction(b)) for a, b in box], arb, fmpq, {})
+    box = [(Fraction(a), Fraction(b)) for a, b in box]
+    natural = _exact(expr.root, box, arb, fmpq, {})
+    if natural is None or not centred or not centred_form_applies(expr):
+        return natural
+    floats = [(float(a), float(b)) for a, b in box]
+    if any(not (math.isfinite(a) and math.isfinite(b)) for a, b in floats):
+        return natural
+    centre = [Fraction(float(_centre(np.array([a]), np.array([b]))[0])) for a, b in floats]
+    if not all(a <= c <= b for (a, b), c in zip(box, centre)):
+        return natural
+    value = _exact(expr.root, [(c, c) for c in centre], arb, fmpq, {})
+    if value is None:
+        return natural
+    lo, hi = value
+    for name in expr.used_variables():
+        j = expr.variables.index(name)
+        d = _exact(expr.diff(name).root, box, arb, fmpq, {})
+        if d is None:
+            return natural
+        a, b = box[j][0] - centre[j], box[j][1] - centre[j]
+        products = (d[0] * a, d[0] * b, d[1] * a, d[1] * b)
+        lo, hi = lo + min(products), hi + max(products)
+    return max(natural[0], lo), min(natural[1], hi)
