@@ -8,7 +8,7 @@ each noise variable is ``mu + L xi`` (the exact whitening of
 ``sum_j (sum_k g_k L_kj) xi_j`` and ``sum_k g_k mu_k`` joins the mean exactly.  The means and the
 law are :class:`~netbarrier.math.expression.Expression` s over ``coordinates + w + wh``, enclosed
 over cells by :func:`netbarrier.math.enclosure.enclose`.  A noise inside a function or multiplied by
-a state: :class:`~netbarrier.certificates.grid.model.GridUnavailable`.
+a state: :class:`NoiseNotAdditive` (the grid kind does not apply).
 """
 
 from __future__ import annotations
@@ -20,7 +20,11 @@ from ...math.expression import ZERO, Expression, _const, add, as_expression
 from ...models.systems import hat
 from ..tube.closed_loop import noise_substitutions
 
-__all__ = ["expression_grid_model"]
+__all__ = ["NoiseNotAdditive", "expression_grid_model", "is_expression_loop"]
+
+
+class NoiseNotAdditive(Exception):
+    """The noise does not enter a coordinate additively with a constant gain; ``str(exc)`` says where."""
 
 
 def _noise_free(node, noise: set) -> bool:
@@ -55,9 +59,7 @@ def _split(node, noise: set, coordinate: str):
         m, g = _split(node[1], noise, coordinate)
         scale = 1 / (node[2][1] if node[2][0] == "rconst" else Fraction(node[2][1]))
         return (("div", m, node[2]) if m != ZERO else ZERO), {k: scale * v for k, v in g.items()}
-    from ..grid.model import GridUnavailable
-
-    raise GridUnavailable(f"the noise does not enter {coordinate}+ additively with a constant gain (it is inside "
+    raise NoiseNotAdditive(f"the noise does not enter {coordinate}+ additively with a constant gain (it is inside "
                           f"a function or multiplied by a state, an input or another noise)")
 
 

@@ -26,6 +26,7 @@ from ...math.intervals import RationalPolynomial
 from ...models.noise import GaussianNoise
 from ..tube.closed_loop import closed_loop
 from ..tube.closed_loop import exact_ldl
+from .expression_model import NoiseNotAdditive, expression_grid_model, is_expression_loop
 
 __all__ = ["GridUnavailable", "CoordinateNoise", "GridModel", "grid_model"]
 
@@ -163,8 +164,6 @@ def grid_model(sub, est, ctrl, domain_box=None) -> GridModel:
     non-polynomial map (SPEC 2.5.3) is built by
     :func:`~netbarrier.certificates.grid.expression_model.expression_grid_model`: its means are expressions.
     """
-    from .expression_model import expression_grid_model, is_expression_loop
-
     def build(names, means, gains, law, components):
         return _assemble(sub, names, means, gains, law, components, domain_box)
 
@@ -172,7 +171,7 @@ def grid_model(sub, est, ctrl, domain_box=None) -> GridModel:
         if is_expression_loop(sub, est, ctrl):
             return expression_grid_model(sub, est, ctrl, domain_box, build)
         cl = closed_loop(sub, est, ctrl)
-    except ModelError as exc:
+    except (ModelError, NoiseNotAdditive) as exc:
         raise GridUnavailable(str(exc)) from None
     n, p = cl.n, cl.p
     base = 2 * n + 2 * p
