@@ -10,7 +10,9 @@
 
 ``NAME`` must be a declared variable or parameter; anything else (functions,
 undeclared names, ``/`` by a variable, non-integer powers) is an
-:class:`ExpressionError` that points at the offending position.
+:class:`ExpressionError` that points at the offending position.  Model files are read through
+:func:`netbarrier.interfaces.functions.parse_expression`, which sends every polynomial text here
+and builds an expression tree (SPEC 2.5.3) for the others.
 
 Limits (README "Limits"), checked *before* any work that could exhaust memory or time:
 at most :data:`MAX_LENGTH` characters, :data:`MAX_DEPTH` nested parentheses and unary
