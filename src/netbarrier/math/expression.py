@@ -141,6 +141,7 @@ class Expression:
     root: tuple
 
     is_polynomial = False
+    __array_ufunc__ = None  # numpy scalars and arrays defer to the reflected operators below
 
     def __post_init__(self):
         object.__setattr__(self, "variables", tuple(self.variables))

@@ -72,3 +72,24 @@ def test_the_sos_kinds_named_for_a_non_polynomial_model_exit_2_with_one_line(tmp
     assert main(["check", str(path)]) == 0
     out = capsys.readouterr().out
     assert "not polynomial (cell.dynamics[0] = 0.5*sin(2.0*x) + 0.1*n)" in out and "do not apply" in out
+
+
+@pytest.mark.slow
+def test_a_non_polynomial_grid_certificate_round_trips_through_the_cache_and_the_certificate_file(tmp_path,
+                                                                                                  capsys):
+    path = tmp_path / "sin.toml"
+    path.write_text(scalar_case_text("0.5*sin(2*x) + 0.3*n", ("gaussian", 1.0), (-1.0, 1.0),
+                                     [(-1.0, -0.9), (0.9, 1.0)], (-0.3, 0.3), 5, True, None,
+                                     certificate="grid_max_cells = 300"))
+    cache = tmp_path / "cache"
+    for k in range(2):  # solved, then read back from the cache and re-checked on its saved partition
+        assert main(["run", str(path), "--out", str(tmp_path / f"out{k}"), "--cache", str(cache), "--json",
+                     "--quiet"]) == 0
+    first, second = (line for line in capsys.readouterr().out.strip().splitlines() if line.startswith("{"))
+    import json
+
+    bounds = [json.loads(t)["guarantees"][0]["failure_probability_upper_bound"] for t in (first, second)]
+    assert bounds[0] == bounds[1] and 0 < bounds[0] < 1
+    assert main(["synthesize", "--no-design", str(path), "--out", str(tmp_path / "saved"), "--quiet"]) == 0
+    assert main(["verify", str(tmp_path / "saved" / "certificates.json"), str(path)]) == 0
+    assert "grid" in capsys.readouterr().out

@@ -29,6 +29,11 @@ It stops with a failure (a result, not an exception) when the mean range alone f
 when the remainder's width exceeds the tube box (the linearisation no longer describes the loop),
 or when an enclosure overflows.  A noise that enters non-additively or has no tail formula raises
 :class:`~netbarrier.errors.ModelError` (the kind does not apply).
+
+A non-polynomial model (SPEC 2.5.3: ``sin``, ``min``, ...) is not taken here: the closed loop is composed as
+exact polynomials, so :func:`~netbarrier.certificates.tube.network.best_network_tube` says in one line that
+the tube kinds do not apply.  (Not done yet: a remainder enclosed by
+:func:`netbarrier.math.enclosure.enclose` over the tube's sub-boxes would extend this tube to such loops.)
 """
 
 from __future__ import annotations
