@@ -26,6 +26,7 @@ from ..errors import ModelError
 from ..math import Polynomial
 from ..models.systems import make_controller
 from ..validate.memo import remembered, verdict_memo
+from .functions import expression_from_json
 
 FORMAT = 4  # 4: every kind (entries carry "kind"; the network tube is an entry of its own)
 # options that say how a certificate was searched, not what it certifies: never a mismatch (kappa~
@@ -151,7 +152,7 @@ def _verify_entry(model, entry, expected_options, trust_saved_controller) -> Sav
     if entry["status"] != CertificateStatus.VERIFIED:
         return SavedCheck(label, False, f"saved as {entry['status']}, nothing to verify")
     sub, est = model.subsystem(entry["type"], params)
-    saved_law = tuple(Polynomial.from_json(p) for p in entry["controller"]["laws"])
+    saved_law = tuple(expression_from_json(p) for p in entry["controller"]["laws"])  # SPEC 2.5.3: or a tree
     synthesized = bool(entry["controller"]["synthesized"])
     note = ""
     if synthesized:
@@ -163,7 +164,8 @@ def _verify_entry(model, entry, expected_options, trust_saved_controller) -> Sav
         note = " (controller taken from the certificate file, as asked)"
     else:
         ctrl = model.controller_of(entry["type"], params, entry["controller"]["name"])
-        if len(ctrl.law) != len(saved_law) or not all(a.equals(b) for a, b in zip(ctrl.law, saved_law)):
+        if len(ctrl.law) != len(saved_law) or not all(type(a) is type(b) and a.equals(b)
+                                                      for a, b in zip(ctrl.law, saved_law)):
             return SavedCheck(label, False, f"the saved controller {entry['controller']['name']!r} differs from the "
                                             f"model's law of that name: the certificate is for another law")
     saved_options = CertificationOptions(**entry["options"])

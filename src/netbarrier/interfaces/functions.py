@@ -27,10 +27,10 @@ import numpy as np
 
 from ..math import Polynomial
 from ..math.enclosure import domain_violation
-from ..math.expression import FUNCTIONS, Expression, add, call, mul, neg
+from ..math.expression import FUNCTIONS, Expression, add, as_expression, call, mul, neg
 from .expressions import MAX_DEPTH, MAX_EXPONENT, MAX_LENGTH, MAX_MAGNITUDE, ExpressionError, parse_polynomial
 
-__all__ = ["MAX_NODES", "parse_expression", "check_domain"]
+__all__ = ["MAX_NODES", "parse_expression", "check_domain", "expression_from_json"]
 
 MAX_NODES = 20_000
 """Largest number of nodes of one expression tree."""
@@ -213,3 +213,12 @@ def check_domain(expr, boxes: Mapping[str, tuple]) -> str | None:
     lo = np.array([boxes[v][0] if v in boxes else -np.inf for v in expr.variables], float)
     hi = np.array([boxes[v][1] if v in boxes else np.inf for v in expr.variables], float)
     return domain_violation(expr, lo, hi)
+
+
+def expression_from_json(data):
+    """A law saved by ``to_json``: a :class:`Polynomial` (exponents and coefficients) or an
+    :class:`Expression` (its text, parsed again by this grammar)."""
+    if isinstance(data, dict) and "expression" in data:
+        result = parse_expression(str(data["expression"]), tuple(data["variables"]))
+        return result if isinstance(result, Expression) else as_expression(result, tuple(data["variables"]))
+    return Polynomial.from_json(data)

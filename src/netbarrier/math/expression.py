@@ -269,8 +269,13 @@ class Expression:
         return f"Expression({self.variables}, {self})"
 
     def to_json(self) -> dict:
-        """A JSON image: the variables and the text of the tree."""
+        """A JSON image: the variables and the text of the tree (read back by the model grammar,
+        :func:`netbarrier.interfaces.functions.expression_from_json`)."""
         return {"variables": list(self.variables), "expression": str(self)}
+
+    def equals(self, other) -> bool:
+        """Whether ``other`` is an expression over the same variables with the same printed tree."""
+        return isinstance(other, Expression) and other.variables == self.variables and str(other) == str(self)
 
 
 def is_expression(obj) -> bool:

@@ -93,3 +93,17 @@ def test_a_non_polynomial_grid_certificate_round_trips_through_the_cache_and_the
     assert main(["synthesize", "--no-design", str(path), "--out", str(tmp_path / "saved"), "--quiet"]) == 0
     assert main(["verify", str(tmp_path / "saved" / "certificates.json"), str(path)]) == 0
     assert "grid" in capsys.readouterr().out
+
+
+def test_a_saved_certificate_with_a_saturated_law_verifies_and_refuses_another_law(tmp_path, capsys):
+    law = "max(-0.8, min(0.8, -0.6*x_hat))"
+    text = scalar_case_text("1.2*x + u + 0.3*n", ("gaussian", 1.0), (-1.0, 1.0), [(-1.0, -0.9), (0.9, 1.0)],
+                            (-0.3, 0.3), 5, True, law, certificate="grid_max_cells = 300\ninput_bounds = true")
+    path, other = tmp_path / "sat.toml", tmp_path / "other.toml"
+    path.write_text(text)
+    other.write_text(text.replace("-0.6*x_hat", "-0.5*x_hat"))
+    assert main(["synthesize", "--no-design", str(path), "--out", str(tmp_path / "saved"), "--quiet"]) == 0
+    saved = tmp_path / "saved" / "certificates.json"
+    assert main(["verify", str(saved), str(path)]) == 0
+    assert main(["verify", str(saved), str(other)]) == 1
+    assert "differs from the model's law" in capsys.readouterr().out
