@@ -13,7 +13,7 @@ from netbarrier.interfaces.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
 
-FACTOR = 2.2  # the bound over the witnessed frequency (measured: pendulum 1.7, unicycles 2.0)
+FACTOR = 2.0  # the bound over the witnessed frequency (measured: pendulum 1.70, unicycles 1.84)
 
 
 @pytest.mark.slow
