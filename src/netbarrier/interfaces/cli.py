@@ -226,6 +226,10 @@ def _run_model(model, args, progress) -> int:
     if progress:
         progress("model", f"{model.name}: {len(model.instances)} instances, {len(model.distinct_subsystems())} "
                           f"distinct subsystems, horizon {model.horizon}")
+        from ..models.model import NONPOLYNOMIAL_LINE
+
+        for where in model.nonpolynomial_maps()[:1]:  # SPEC 2.5.3: one line
+            progress("model", NONPOLYNOMIAL_LINE.format(where))
     given = getattr(args, "given_controller", None)
     options = RunOptions(approaches=tuple(args.approach) if args.approach else None, domain=args.domain,
                          runs=args.runs, seed=args.seed, jobs=args.jobs, cluster=args.cluster, cache=_cache(args),

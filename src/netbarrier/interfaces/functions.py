@@ -216,7 +216,7 @@ def check_domain(expr, boxes: Mapping[str, tuple]) -> str | None:
 
 
 def expression_from_json(data):
-    """A law saved by ``to_json``: a :class:`Polynomial` (exponents and coefficients) or an
+    """The law ``data`` saved by ``to_json``: a :class:`Polynomial` (exponents and coefficients) or an
     :class:`Expression` (its text, parsed again by this grammar)."""
     if isinstance(data, dict) and "expression" in data:
         result = parse_expression(str(data["expression"]), tuple(data["variables"]))

@@ -689,6 +689,9 @@ def _estimator(reader, spec, key, sub, params):
                     polys.append(parse_expression(text, space, params))
                 except ModelError as exc:
                     reader.fail(f"{key}.dynamics[{k}]", str(exc), f"an expression in {', '.join(space)}")
+                boxes = dict(_law_boxes(sub))
+                boxes.update({n: v for n, v in _subsystem_boxes(sub).items() if n in sub.inputs})
+                _domain(reader, polys[-1], boxes, f"{key}.dynamics[{k}]", "X for the estimates, U, W; y unbounded")
             return make_estimator(sub, tuple(polys), measurements)
     except ModelFileError:
         raise

@@ -197,16 +197,19 @@ class Model:
             lines.append(f"    noise: process {_noise_text(sub.process_noise_model)}; measurement "
                          f"{_noise_text(sub.measurement_noise_model)}")
             lines.append(f"    estimator: {_estimator_text(sub, est)}")
-            where = next((w for w in (nonpolynomial_map(sub, est, c) for c in ctrls.values()) if w),
-                         nonpolynomial_map(sub, est))
+            where = _nonpolynomial(sub, est, ctrls)
             if where:  # SPEC 2.5.3
-                lines.append(f"    not polynomial ({where}): the SOS kinds (barrier, time-varying) and the tubes do "
-                             f"not apply; the grid does")
+                lines.append(f"    {NONPOLYNOMIAL_LINE.format(where)}")
         c = self.certificate
         lines.append(f"  certificate: approaches {[a.value for a in c.approaches]}, kinds {[k.value for k in c.kinds]}, "
                      f"degree {c.degree}, domain {c.domain.value}, horizon {c.horizon}, epsilon {c.epsilon:g}, kappa "
                      f"{list(c.kappa_values) if isinstance(c.kappa, tuple) else c.kappa}, solver {c.solver}")
         return "\n".join(lines)
+
+    def nonpolynomial_maps(self) -> list[str]:
+        """One ``type.field[k] = text`` per distinct subsystem with a non-polynomial map (SPEC 2.5.3: the SOS
+        kinds and the tubes do not apply to it)."""
+        return [w for w in (_nonpolynomial(sub, est, ctrls) for sub, est, ctrls in self._built.values()) if w]
 
     def _fed_inputs(self, counts: dict) -> dict:
         """``{(type, parameters): (internal inputs fed by an edge, internal inputs)}``; ``counts`` is the
@@ -272,3 +275,12 @@ def _error_spectral_radius(sub, est) -> float | None:
 
 def _box_text(box: Box) -> str:
     return " x ".join(f"[{lo:g}, {hi:g}]" for lo, hi in zip(box.lower, box.upper))
+
+
+NONPOLYNOMIAL_LINE = "not polynomial ({}): the SOS kinds (barrier, time-varying) and the tubes do not apply; the grid does"
+"""What ``check``, the run and the report say of a type with a non-polynomial map."""
+
+
+def _nonpolynomial(sub, est, ctrls) -> str | None:
+    return next((w for w in (nonpolynomial_map(sub, est, c) for c in ctrls.values()) if w), None) or \
+        nonpolynomial_map(sub, est)
