@@ -21,13 +21,14 @@ Domain checks over the model's sets are :func:`check_domain`'s.
 from __future__ import annotations
 
 import re
+from functools import lru_cache
 from typing import Mapping
 
 import numpy as np
 
 from ..math import Polynomial
 from ..math.enclosure import domain_violation
-from ..math.expression import FUNCTIONS, Expression, add, as_expression, call, mul, neg
+from ..math.expression import FUNCTIONS, Expression, _used, add, as_expression, call, mul, neg
 from .expressions import MAX_DEPTH, MAX_EXPONENT, MAX_LENGTH, MAX_MAGNITUDE, ExpressionError, parse_polynomial
 
 __all__ = ["MAX_NODES", "parse_expression", "check_domain", "expression_from_json"]
@@ -113,7 +114,7 @@ class _TreeParser:
             else:
                 if rhs[0] == "const" and rhs[1] == 0:
                     raise self.error("division by zero", where)
-                if rhs[0] != "const":
+                if _used(rhs, set()):  # a constant divisor (``x/(2/3)``, ``x/2^2``) keeps it a polynomial
                     self.polynomial = False
                 value = self.node(("div", value, rhs), where)
         return value
@@ -197,11 +198,25 @@ def parse_expression(text: str, variables, parameters: Mapping[str, float] | Non
     :class:`Expression` (see the module docstring); ``parameters`` binds names to numbers."""
     if not isinstance(text, str):
         raise ExpressionError(f"an expression must be a string, got {type(text).__name__}")
+    if _polynomial_text(text, tuple(variables), tuple(sorted(parameters or {}))):
+        return parse_polynomial(text, variables, parameters)
     parser = _TreeParser(text, variables, parameters or {})
     root = parser.parse()
     if parser.polynomial:
         return parse_polynomial(text, variables, parameters)
     return Expression(tuple(variables), root)
+
+
+@lru_cache(maxsize=4096)
+def _polynomial_text(text: str, variables: tuple, names: tuple) -> bool:
+    """Whether ``text`` parses as a polynomial in ``variables`` with the parameters ``names`` (their values do
+    not matter); False also when it does not parse (the caller's own parse then says why)."""
+    try:
+        parser = _TreeParser(text, variables, dict.fromkeys(names, 1.0))
+        parser.parse()
+    except ExpressionError:
+        return False
+    return parser.polynomial
 
 
 def check_domain(expr, boxes: Mapping[str, tuple]) -> str | None:

@@ -164,7 +164,7 @@ def test_expressions_compose_differentiate_and_print_back():
 def test_polynomial_text_parses_to_the_polynomial_bit_for_bit():
     from netbarrier.interfaces.expressions import parse_polynomial
 
-    for text in ["x - y + 0.1*x*y", "(x + 2*y)^3/7", "-x^2 + 1e-3", "2*(x - 0.5)*(y + 0.25)"]:
+    for text in ["x - y + 0.1*x*y", "(x + 2*y)^3/7", "-x^2 + 1e-3", "2*(x - 0.5)*(y + 0.25)", "x/(2/3)", "y/2^2"]:
         a, b = parse_expression(text, ("x", "y")), parse_polynomial(text, ("x", "y"))
         assert isinstance(a, Polynomial) and a.equals(b) and np.array_equal(a.coefficients, b.coefficients)
     assert isinstance(parse_expression("x/y", ("x", "y")), Expression)
