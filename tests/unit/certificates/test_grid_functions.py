@@ -15,13 +15,14 @@ from netbarrier.math.expression import Expression
 from netbarrier.options import CertificationOptions
 
 SLOW = pytest.mark.slow  # over ~1.5 s each (the refinement to 600 cells)
-CASES = [  # (dynamics, law, oracle mean)
-    pytest.param(("0.5*sin(2*x) + 0.1*n", None, lambda x: 0.5 * np.sin(2 * x)), marks=SLOW),
-    pytest.param(("0.9*tanh(1.2*x) + 0.1*n", None, lambda x: 0.9 * np.tanh(1.2 * x)), marks=SLOW),
-    ("max(-0.5, min(0.5, 1.3*x)) + 0.1*n", None, lambda x: np.clip(1.3 * x, -0.5, 0.5)),
-    pytest.param(("1.2*x + u + 0.1*n", "-0.6*atan(2*x_hat)", lambda x: 1.2 * x - 0.6 * np.arctan(2 * x)), marks=SLOW),
+CASES = [  # (dynamics, law, oracle mean, noise std); measured bound / truth: 1.11, 1.13, 1.007, 1.009, 1.10
+    pytest.param(("0.5*sin(2*x) + 0.1*n", None, lambda x: 0.5 * np.sin(2 * x), 0.1), marks=SLOW),
+    pytest.param(("0.9*tanh(1.2*x) + 0.1*n", None, lambda x: 0.9 * np.tanh(1.2 * x), 0.1), marks=SLOW),
+    ("max(-0.5, min(0.5, 1.3*x)) + 0.1*n", None, lambda x: np.clip(1.3 * x, -0.5, 0.5), 0.1),
+    pytest.param(("1.2*x + u + 0.25*n", "-0.6*atan(2*x_hat)", lambda x: 1.2 * x - 0.6 * np.arctan(2 * x), 0.25),
+                 marks=SLOW),
     pytest.param(("piecewise(x, 0.8*x, 0.6*x) + exp(-4*x^2)*0.05 + 0.1*n", None,
-                  lambda x: np.where(x >= 0, 0.8 * x, 0.6 * x) + 0.05 * np.exp(-4 * x ** 2)), marks=SLOW),
+                  lambda x: np.where(x >= 0, 0.8 * x, 0.6 * x) + 0.05 * np.exp(-4 * x ** 2), 0.1), marks=SLOW),
 ]
 
 
@@ -37,14 +38,15 @@ def _parts(model):
 
 @pytest.mark.parametrize("case", CASES, ids=["sin", "tanh", "saturation", "atan-law", "piecewise-exp"])
 def test_the_grid_bound_of_a_non_polynomial_chain_is_above_and_close_to_the_truth(case):
-    dynamics, law, mean = case
+    dynamics, law, mean, std = case
     model = _model(dynamics, law)
     result = certify_grid(*_parts(model), model.certificate.for_search(kind="grid"), max_cells=600,
                           time_budget_s=120.0)
     assert result.status is CertificateStatus.VERIFIED, result.reason
-    truth = first_passage_general(mean, ("gaussian", 0.1), (-1.0, 1.0), [(-1.0, -0.9), (0.9, 1.0)], 10,
+    truth = first_passage_general(mean, ("gaussian", std), (-1.0, 1.0), [(-1.0, -0.9), (0.9, 1.0)], 10,
                                   np.linspace(-0.3, 0.3, 13), True, nodes=500).max()
-    assert truth * (1 - 1e-3) <= result.bound <= 1.6 * truth + 1e-9, (result.bound, truth)
+    assert truth > 1e-6  # a probability the grid must resolve, not its tail floor
+    assert truth * (1 - 1e-3) <= result.bound <= 1.3 * truth, (result.bound, truth)
     assert result.validation["passed"] and result.validation["bellman_checked"] > 0
 
 
