@@ -13,7 +13,8 @@
 a function, a division by a non-constant or a non-integer power is a polynomial and goes through
 :func:`netbarrier.interfaces.expressions.parse_polynomial` unchanged (its limits, its
 result); any other becomes a :class:`~netbarrier.math.expression.Expression`, whose tree is
-limited to :data:`MAX_NODES` nodes and nested at most ``MAX_DEPTH`` deep.  An unknown function, a
+limited to :data:`MAX_NODES` nodes, parentheses and calls nested at most ``MAX_DEPTH`` deep and
+:data:`MAX_TREE_DEPTH` levels (long sums and products are built balanced).  An unknown function, a
 wrong number of arguments, an undeclared name: :class:`ExpressionError` naming the position.
 Domain checks over the model's sets are :func:`check_domain`'s.
 """
@@ -31,10 +32,13 @@ from ..math.enclosure import domain_violation
 from ..math.expression import FUNCTIONS, Expression, _used, add, as_expression, call, mul, neg
 from .expressions import MAX_DEPTH, MAX_EXPONENT, MAX_LENGTH, MAX_MAGNITUDE, ExpressionError, parse_polynomial
 
-__all__ = ["MAX_NODES", "parse_expression", "check_domain", "expression_from_json"]
+__all__ = ["MAX_NODES", "MAX_TREE_DEPTH", "parse_expression", "check_domain", "expression_from_json"]
 
 MAX_NODES = 20_000
 """Largest number of nodes of one expression tree."""
+MAX_TREE_DEPTH = 60
+"""Deepest expression tree (sums and products are balanced; the closed loop nests a few, far below Python's
+recursion limit)."""
 
 _TOKEN = re.compile(r"\s*(?:(?P<num>(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)|(?P<name>[A-Za-z_][A-Za-z0-9_]*)"
                     r"|(?P<op>\*\*|[-+*/^(),]))")
@@ -96,28 +100,37 @@ class _TreeParser:
             raise self.error(f"unexpected {self.peek()[1]!r}")
         return value
 
+    def balanced(self, items, build, where):
+        """``items`` combined by ``build`` as a balanced tree (a long sum stays shallow)."""
+        while len(items) > 1:
+            items = [self.node(build(items[k], items[k + 1]), where) if k + 1 < len(items) else items[k]
+                     for k in range(0, len(items), 2)]
+        return items[0]
+
     def expr(self):
-        value = self.term()
+        start = self.peek()[2]
+        terms = [self.term()]
         while self.is_op("+", "-"):
             _, op, where = self.take()
             rhs = self.term()
-            value = self.node(add(value, rhs if op == "+" else neg(rhs)), where)
-        return value
+            terms.append(rhs if op == "+" else self.node(neg(rhs), where))
+        return self.balanced(terms, add, start)
 
     def term(self):
-        value = self.unary()
+        start = self.peek()[2]
+        factors = [self.unary()]
         while self.is_op("*", "/"):
             _, op, where = self.take()
             rhs = self.unary()
             if op == "*":
-                value = self.node(mul(value, rhs), where)
+                factors.append(rhs)
             else:
                 if rhs[0] == "const" and rhs[1] == 0:
                     raise self.error("division by zero", where)
                 if _used(rhs, set()):  # a constant divisor (``x/(2/3)``, ``x/2^2``) keeps it a polynomial
                     self.polynomial = False
-                value = self.node(("div", value, rhs), where)
-        return value
+                factors = [self.node(("div", self.balanced(factors, mul, start), rhs), where)]
+        return self.balanced(factors, mul, start)
 
     def unary(self):
         if self.is_op("+", "-"):
@@ -204,7 +217,19 @@ def parse_expression(text: str, variables, parameters: Mapping[str, float] | Non
     root = parser.parse()
     if parser.polynomial:
         return parse_polynomial(text, variables, parameters)
+    depth = _depth(root)
+    if depth > MAX_TREE_DEPTH:
+        raise ExpressionError(f"the expression tree is {depth} levels deep (limit {MAX_TREE_DEPTH}) in "
+                              f"{text[:200]!r}")
     return Expression(tuple(variables), root)
+
+
+def _depth(node) -> int:
+    op = node[0]
+    if op in ("const", "rconst", "var"):
+        return 1
+    children = node[2] if op == "call" else node[1:2] if op in ("pow", "rpow") else node[1:]
+    return 1 + max((_depth(c) for c in children), default=0)
 
 
 @lru_cache(maxsize=4096)
