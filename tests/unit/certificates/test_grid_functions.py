@@ -4,6 +4,7 @@ not apply."""
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from oracles import first_passage_general, scalar_case_text
 from netbarrier.certificates.grid import abstraction, certify_grid, grid_model, uniform_partition, validate_grid
@@ -109,3 +110,24 @@ def test_a_saved_certificate_with_a_saturated_law_verifies_and_refuses_another_l
     assert main(["verify", str(saved), str(path)]) == 0
     assert main(["verify", str(saved), str(other)]) == 1
     assert "differs from the model's law" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+@settings(max_examples=6, deadline=None)
+@given(a=st.floats(0.2, 0.9), b=st.floats(0.5, 3.0), c=st.floats(-0.4, 0.4), s=st.floats(0.5, 1.2),
+       std=st.floats(0.08, 0.25))
+def test_no_false_guarantee_on_random_non_polynomial_chains(a, b, c, s, std):
+    """The grid bound is never below the quadrature truth (soundness on a family of random means)."""
+    a, b, c, s, std = (round(v, 3) for v in (a, b, c, s, std))
+    dynamics = f"{a}*sin({b}*x) + {c}*tanh(x) + max(-{s}, min({s}, 0.3*x)) - 0.3*x + {std}*n"
+
+    def mean(x):
+        return a * np.sin(b * x) + c * np.tanh(x) + np.clip(0.3 * x, -s, s) - 0.3 * x
+
+    model = _model(dynamics, None, T=6)
+    result = certify_grid(*_parts(model), model.certificate.for_search(kind="grid"), max_cells=300,
+                          time_budget_s=120.0)
+    assert result.status is CertificateStatus.VERIFIED, result.reason
+    truth = first_passage_general(mean, ("gaussian", std), (-1.0, 1.0), [(-1.0, -0.9), (0.9, 1.0)], 6,
+                                  np.linspace(-0.3, 0.3, 25), True, nodes=500).max()
+    assert result.bound >= truth * (1 - 1e-3), (dynamics, result.bound, truth)

@@ -288,7 +288,8 @@ def abstraction(model, partition: Partition, strict: bool, check_inputs: bool = 
     row_states = np.flatnonzero(~unsafe)
     mean_lo, mean_hi = enclose_over_cells(model.mean, lo[row_states], hi[row_states], model.w_lower, model.w_upper)
     if not (np.all(np.isfinite(mean_lo)) and np.all(np.isfinite(mean_hi))):
-        raise ArithmeticError("the mean map overflows on some cell")
+        raise ArithmeticError("the mean map overflows (or, for an expression, leaves a function's domain) on some "
+                              "cell")
     if entry_estimate(model, partition, mean_lo, mean_hi, window_sigmas) > MAX_ENTRIES:
         raise MemoryError(f"the abstraction would store more than {MAX_ENTRIES} transition entries")
     parts = [_rows_of(model, partition, mean_lo[k:k + CHUNK_ROWS], mean_hi[k:k + CHUNK_ROWS], strict, window_sigmas)
