@@ -29,7 +29,7 @@ import numpy as np
 
 from ..math import Polynomial
 from ..math.enclosure import domain_violation
-from ..math.expression import FUNCTIONS, Expression, _used, add, as_expression, call, mul, neg
+from ..math.expression import FUNCTIONS, Expression, add, as_expression, call, mul, neg, used_indices
 from .expressions import MAX_DEPTH, MAX_EXPONENT, MAX_LENGTH, MAX_MAGNITUDE, ExpressionError, parse_polynomial
 
 __all__ = ["MAX_NODES", "MAX_TREE_DEPTH", "parse_expression", "check_domain", "expression_from_json"]
@@ -127,7 +127,7 @@ class _TreeParser:
             else:
                 if rhs[0] == "const" and rhs[1] == 0:
                     raise self.error("division by zero", where)
-                if _used(rhs, set()):  # a constant divisor (``x/(2/3)``, ``x/2^2``) keeps it a polynomial
+                if used_indices(rhs):  # a constant divisor (``x/(2/3)``, ``x/2^2``) keeps it a polynomial
                     self.polynomial = False
                 factors = [self.node(("div", self.balanced(factors, mul, start), rhs), where)]
         return self.balanced(factors, mul, start)

@@ -28,7 +28,8 @@ import numpy as np
 from ..errors import PolynomialError
 from .polynomial import Polynomial
 
-__all__ = ["FUNCTIONS", "Expression", "as_expression", "is_expression"]
+__all__ = ["FUNCTIONS", "Expression", "as_expression", "is_expression", "used_indices", "const_node", "add", "mul",
+           "neg", "call"]
 
 FUNCTIONS = {"sin": (1, 1), "cos": (1, 1), "tan": (1, 1), "exp": (1, 1), "log": (1, 1), "sqrt": (1, 1),
              "tanh": (1, 1), "atan": (1, 1), "abs": (1, 1), "min": (2, None), "max": (2, None),
@@ -83,6 +84,16 @@ def neg(a):
 def call(name, *args):
     """The node ``name(args...)`` of a function of :data:`FUNCTIONS`."""
     return ("call", name, tuple(args))
+
+
+def used_indices(node) -> set:
+    """The variable indices that occur in the tree ``node``."""
+    return _used(node, set())
+
+
+def const_node(value) -> tuple:
+    """The node of the number ``value``: ``("const", float)`` when it is a float exactly, else ``("rconst", q)``."""
+    return _const(value)
 
 
 def _poly_node(poly: Polynomial, index: Mapping[str, int]):

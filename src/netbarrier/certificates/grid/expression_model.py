@@ -16,7 +16,7 @@ from __future__ import annotations
 from fractions import Fraction
 
 from ...errors import ModelError
-from ...math.expression import ZERO, Expression, _const, add, as_expression
+from ...math.expression import ZERO, Expression, add, as_expression, const_node, used_indices
 from ...models.systems import hat
 from ..tube.closed_loop import noise_substitutions
 
@@ -28,9 +28,7 @@ class NoiseNotAdditive(Exception):
 
 
 def _noise_free(node, noise: set) -> bool:
-    from ...math.expression import _used
-
-    return not (_used(node, set()) & noise)
+    return not (used_indices(node) & noise)
 
 
 def _split(node, noise: set, coordinate: str):
@@ -116,7 +114,7 @@ def expression_grid_model(sub, est, ctrl, domain_box, build):
             for j, l in terms.items():
                 comp_gains[j] = comp_gains.get(j, Fraction(0)) + g * l
         comp_gains = {j: v for j, v in comp_gains.items() if v != 0}
-        root = add(mean, _const(shift)) if shift != 0 else mean
+        root = add(mean, const_node(shift)) if shift != 0 else mean
         means.append(Expression(space, root).embed(target))
         gains_all.append(comp_gains)
     law = tuple(Expression(space, l.root).embed(target) for l in law)
