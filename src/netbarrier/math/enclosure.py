@@ -123,7 +123,8 @@ def _float_call(name, args, arb):
 
 
 def _rpow_float(lo, hi, p: float, arb):
-    fn = (lambda x: x ** arb(p)) if p > 0 else (lambda x: x ** arb(p))
+    exponent = arb(p)  # the float p, exactly
+    fn = lambda x: x ** exponent  # noqa: E731  (monotone in x >= 0: increasing for p > 0, else decreasing)
     ok = lo >= 0 if p > 0 else lo > 0
     f_lo, f_hi = _arb_values(np.maximum(lo, 0.0), fn, arb)
     g_lo, g_hi = _arb_values(np.maximum(hi, 0.0), fn, arb)
