@@ -75,6 +75,10 @@ def test_the_sos_kinds_named_for_a_non_polynomial_model_exit_2_with_one_line(tmp
     assert main(["check", str(path)]) == 0
     out = capsys.readouterr().out
     assert "not polynomial (cell.dynamics[0] = 0.5*sin(2.0*x) + 0.1*n)" in out and "do not apply" in out
+    path.write_text(text.replace('kinds = ["barrier"]', 'kinds = ["tube"]'))
+    assert main(["run", str(path), "--out", str(tmp_path / "out2"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "the tube kinds need polynomial maps" in err
 
 
 @pytest.mark.slow
