@@ -74,19 +74,12 @@ SUBDIVISION_CELLS = 4096
 def _enclosed_within(expr, box: Box, side: str, bound: float) -> bool:
     """Whether the arb enclosure of ``expr`` on every cell of a uniform subdivision of ``box`` is on the right
     ``side`` of ``bound`` (sound: every point of the box lies in some cell)."""
-    from ..math.enclosure import enclose
+    from ..math.enclosure import enclose_on_subdivision
 
-    n = max(1, len(box.lower))
-    per = max(1, int(round(SUBDIVISION_CELLS ** (1.0 / n))))
-    edges = [np.linspace(a, b, per + 1) for a, b in zip(box.lower, box.upper)]
-    index = np.indices((per,) * len(edges)).reshape(len(edges), -1)
-    lo = np.stack([e[i] for e, i in zip(edges, index)], axis=1)
-    hi = np.stack([e[i + 1] for e, i in zip(edges, index)], axis=1)
-    lo[:, :], hi[:, :] = np.minimum(lo, hi), np.maximum(lo, hi)
-    e_lo, e_hi = enclose(expr, lo, hi)
-    if np.any(np.isnan(e_lo)):
+    lo, hi = enclose_on_subdivision(expr, box.lower, box.upper, SUBDIVISION_CELLS)
+    if np.isnan(lo):
         return False
-    return bool(np.all(e_hi <= bound)) if side == "upper" else bool(np.all(e_lo >= bound))
+    return bool(hi <= bound) if side == "upper" else bool(lo >= bound)
 
 
 def check_input_bounds(sub: Subsystem, est: Estimator, ctrl: Controller, rng=0, solver: str = "clarabel"):

@@ -30,7 +30,7 @@ import numpy as np
 from .expression import Expression, _show
 from .intervals import enclose_rational, interval_multiply, interval_power, round_down, round_up
 
-__all__ = ["enclose", "enclose_exact", "domain_violation", "centred_form_applies"]
+__all__ = ["enclose", "enclose_exact", "domain_violation", "centred_form_applies", "enclose_on_subdivision"]
 
 _PREC = 128
 _MONOTONE = ("exp", "log", "sqrt", "tanh", "atan")
@@ -218,6 +218,25 @@ def enclose(expr: Expression, lo, hi, centred: bool = True):
     out_lo = np.where(ok, np.maximum(n_lo, f_lo), n_lo)
     out_hi = np.where(ok, np.minimum(n_hi, f_hi), n_hi)
     return out_lo, out_hi
+
+
+def enclose_on_subdivision(expr: Expression, lower, upper, cells: int = 4096):
+    """An outward enclosure ``(lo, hi)`` of ``expr``'s range over the box ``[lower, upper]`` (one end per
+    variable): the hull of :func:`enclose` on a uniform subdivision into about ``cells`` sub-boxes (every point
+    of the box lies in one of them); ``(nan, nan)`` when some sub-box leaves a function's domain."""
+    lower, upper = np.asarray(lower, float).reshape(-1), np.asarray(upper, float).reshape(-1)
+    n = max(1, lower.size)
+    per = max(1, int(round(cells ** (1.0 / n))))
+    edges = [np.linspace(a, b, per + 1) for a, b in zip(lower, upper)]
+    for e, a, b in zip(edges, lower, upper):  # the ends exactly, the cuts inside
+        e[0], e[-1] = a, b
+    index = np.indices((per,) * len(edges)).reshape(len(edges), -1)
+    lo = np.stack([e[i] for e, i in zip(edges, index)], axis=1) if edges else np.zeros((1, 0))
+    hi = np.stack([e[i + 1] for e, i in zip(edges, index)], axis=1) if edges else np.zeros((1, 0))
+    e_lo, e_hi = enclose(expr, lo, hi)
+    if np.any(np.isnan(e_lo)) or np.any(np.isnan(e_hi)):
+        return float("nan"), float("nan")
+    return float(e_lo.min()), float(e_hi.max())
 
 
 def _enclose_natural(expr: Expression, lo, hi):

@@ -16,6 +16,8 @@ import numpy as np
 
 from ..errors import ModelError
 from ..math import Polynomial
+from ..math.enclosure import enclose_on_subdivision
+from ..math.expression import Expression
 from ..math.intervals import enclose_rational
 from ..math.sets import Box
 from .systems import Controller, Estimator, Subsystem
@@ -325,9 +327,13 @@ def check_internal_input_ranges(network: Network) -> list[str]:
         dst = network.instances[int(wiring.representatives[dst_cls])].subsystem
         if (src_cls, output) not in ranges:
             h = src.internal_output[output]
-            h = h.embed(src.space) if h.variables != src.space else h
-            states_only = Polynomial(src.states, h.exponents[:, : src.n_states], h.coefficients)
-            ranges[(src_cls, output)] = polynomial_range(states_only, src.state_set)
+            if isinstance(h, Expression):  # SPEC 2.5.3: arb enclosures on a subdivision of X (outward)
+                lo, hi = enclose_on_subdivision(h.embed(src.states), src.state_set.lower, src.state_set.upper)
+                ranges[(src_cls, output)] = (-np.inf, np.inf) if np.isnan(lo) else (lo, hi)
+            else:
+                h = h.embed(src.space) if h.variables != src.space else h
+                states_only = Polynomial(src.states, h.exponents[:, : src.n_states], h.coefficients)
+                ranges[(src_cls, output)] = polynomial_range(states_only, src.state_set)
         lo, hi = ranges[(src_cls, output)]
         w = dst.internal_input_set
         wl, wu = float(w.lower[j]), float(w.upper[j])

@@ -60,3 +60,15 @@ def test_a_long_sum_with_a_function_is_a_shallow_tree_and_deep_nesting_is_refuse
     assert e.evaluate(np.array([[0.5, 0.0]]))[0] == pytest.approx(np.sin(0.5) + 2000)
     with pytest.raises(ExpressionError, match="nested more than 64 deep"):
         parse_expression("sin(" * 70 + "x" + ")" * 70, ("x", "y"))
+
+
+def test_the_range_check_encloses_a_non_polynomial_output_over_x():
+    from netbarrier.interfaces.model_file import loads_model
+
+    text = (ROOT / "examples" / "unicycles.toml").read_text()
+    assert 'internal_output = ["y"]' in text
+    inside = loads_model(text.replace('internal_output = ["y"]', 'internal_output = ["sin(y)"]'), "u.toml")
+    assert inside.range_problems() == []  # sin over [-0.4, 0.4] stays in W = [-0.4, 0.4]
+    outside = loads_model(text.replace('internal_output = ["y"]', 'internal_output = ["2*sin(y)"]'), "u.toml")
+    problems = outside.range_problems()
+    assert len(problems) == 2 and "[-0.778837, 0.778837]" in problems[0]  # 2 sin(0.4) = 0.7788...
