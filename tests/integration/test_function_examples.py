@@ -13,9 +13,9 @@ from netbarrier.interfaces.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
 
-# the bound over the witnessed frequency: measured 1.70 (pendulum) and 1.84 (unicycles) when the grid refines
-# twice; the examples' grid_time_budget_s stops a loaded machine's refinement one partition earlier (2.7-2.8)
-FACTOR = 3.0
+# the bound over the witnessed frequency: measured 1.63 (pendulum) and 1.84 (unicycles); the examples' cell cap
+# (not a time budget) ends the refinement, so every machine gets the same partition
+FACTOR = 2.0
 
 
 @pytest.mark.slow
