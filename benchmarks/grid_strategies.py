@@ -14,6 +14,12 @@ same subsystem with the input held at the centre of ``U`` (``strategy_inputs = 1
   ``tau*u`` added to the velocity, ``u in [-2, 2]``, ``X = [-3, 3] x [-4, 4]``, ``X_a = [-1, 1]^2``, unsafe
   ``|x0| >= 2`` (the free limit cycle's amplitude is about 2), T = 20, strict mode.
 
+* ``arch_comp_building_automation_4d``, ``arch_comp_integrator_chain_2d``: the ARCH-COMP models of
+  ``examples/arch_comp/`` (the building automation matrices of ``cs1_bas``; IMPaCT's 2-D integrator chain),
+  their deviations in the files' headers;
+* ``pendulum``: ``examples/pendulum.toml`` (``sin`` in the dynamics; its saturated law's own grid bound is in
+  the README).
+
 Usage: ``python benchmarks/grid_strategies.py [--runs M] [--inputs N]``; the last line is one JSON object.
 """
 
@@ -22,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 
 from netbarrier.analysis.simulate import clopper_pearson_interval
 from netbarrier.interfaces.model_file import loads_model
@@ -125,8 +132,13 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=20000, help="Monte Carlo runs per row (default 20000)")
     parser.add_argument("--inputs", type=int, default=4, help="strategy_inputs per input coordinate (default 4)")
     args = parser.parse_args()
+    examples = Path(__file__).resolve().parents[1] / "examples"
     rows = [row("building_automation_input", BUILDING, args.inputs, args.runs),
             row("van_der_pol_controlled", VAN_DER_POL, args.inputs, args.runs)]
+    for name, path in (("arch_comp_building_automation_4d", "arch_comp/building_automation_4d_safety.toml"),
+                       ("arch_comp_integrator_chain_2d", "arch_comp/integrator_chain_2d_safety.toml"),
+                       ("pendulum", "pendulum.toml")):
+        rows.append(row(name, (examples / path).read_text(), args.inputs, args.runs))
     print(json.dumps({"benchmark": "grid_strategies", "rows": rows}))
 
 
