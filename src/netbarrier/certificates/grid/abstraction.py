@@ -26,6 +26,7 @@ import numpy as np
 from ...math.intervals import enclose_rational, interval_power, round_down, round_up
 from ...math.intervals import CompiledIntervalPolynomial
 from . import kernel
+from .factored import marginals
 from .probability import slab_probability_bounds, sqrt_bounds, window_probability_bounds
 from .value import IntervalRows
 
@@ -140,6 +141,8 @@ class Abstraction:
         Cells that meet ``I0``.
     mean_lo, mean_hi : ndarray
         The mean enclosures of the safe cells, shape ``(rows, dim)``.
+    marginals : Marginals or None
+        The factored transitions of the same rows (SPEC 2.5.1, :mod:`.factored`), or None.
     """
 
     partition: Partition
@@ -150,6 +153,7 @@ class Abstraction:
     initial: np.ndarray
     mean_lo: np.ndarray
     mean_hi: np.ndarray
+    marginals: object = None
 
     @property
     def fail(self) -> int:
@@ -279,11 +283,12 @@ def _rows_of(model, partition: Partition, mean_lo, mean_hi, strict: bool, sigmas
 
 
 def abstraction(model, partition: Partition, strict: bool, check_inputs: bool = False,
-                window_sigmas: float = WINDOW_SIGMAS) -> Abstraction:
+                window_sigmas: float = WINDOW_SIGMAS, with_marginals: bool = True) -> Abstraction:
     """The interval Markov chain of ``model`` (a :class:`~netbarrier.certificates.grid.model.GridModel`)
     on ``partition``; ``strict`` sends exits to ``FAIL`` (else ``STOP``); ``check_inputs`` marks the cells
     whose input may leave ``U``; targets within ``window_sigmas`` standard deviations of a cell's mean
-    range are stored (the rest of the mass goes to ``FAIL``).  Raises ``MemoryError`` beyond
+    range are stored (the rest of the mass goes to ``FAIL``); ``with_marginals`` also stores the factored
+    transitions (:mod:`.factored`, SPEC 2.5.1).  Raises ``MemoryError`` beyond
     :data:`MAX_ENTRIES` entries."""
     lo, hi = partition.bounds()
     unsafe, initial, violation = _flags(model, lo, hi, check_inputs)
@@ -299,4 +304,5 @@ def abstraction(model, partition: Partition, strict: bool, check_inputs: bool = 
     indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     rows = IntervalRows(indptr, *(np.concatenate([p[i] for p in parts]) if parts else np.zeros(0)
                                   for i in (1, 2, 3)), partition.cells + 2)
-    return Abstraction(partition, rows, row_states, unsafe, violation & ~unsafe, initial, mean_lo, mean_hi)
+    factored = marginals(model, partition, mean_lo, mean_hi, strict, window_sigmas) if with_marginals else None
+    return Abstraction(partition, rows, row_states, unsafe, violation & ~unsafe, initial, mean_lo, mean_hi, factored)

@@ -153,9 +153,10 @@ def grid_bound(chain: Abstraction, horizon: int, check_inputs: bool):
     """``(delta, V_0, V_1)``: the largest ``V_0`` over the cells of ``chain`` that meet ``I0``, ``V_0`` and ``V_1``.
 
     ``horizon`` is T and ``check_inputs`` whether the cells whose input may leave ``U`` count as failures
-    before T."""
+    before T.  Where ``chain`` has marginals, every step is the smaller of the joint and the factored one."""
     values, following = robust_value_iteration(chain.rows, chain.row_states, chain.terminal_values(), horizon,
-                                                _failing(chain) if check_inputs else None, with_next=True)
+                                                _failing(chain) if check_inputs else None, with_next=True,
+                                                marginals=chain.marginals)
     start = values[:chain.partition.cells][chain.initial]
     return (float(start.max()) if start.size else 1.0), values, following
 

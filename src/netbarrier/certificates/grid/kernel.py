@@ -25,7 +25,7 @@ from functools import lru_cache
 AVAILABLE = importlib.util.find_spec("numba") is not None
 """Whether the compiled kernel can be used (numba is a dependency; without it the numpy path runs)."""
 
-__all__ = ["AVAILABLE", "dual_rows", "joint_rows"]
+__all__ = ["AVAILABLE", "dual_rows", "joint_rows", "factored_rows"]
 
 _FIXED = 2.0 ** 62
 
@@ -277,3 +277,132 @@ def dual_rows(indptr, indices, lower, width, remaining, values, pivot=None, hint
     _compiled()(indptr, indices, lower, width, np.asarray(remaining, float), np.asarray(values, float),
                pivot_in, given, hint, out_dual, out_pivot)
     return out_dual, out_pivot
+
+
+_UNIT = 2.0 ** -53
+
+
+def _level_step(values, lower, width, count, pad, need_scale, fixed, work_v, work_w):
+    """One robust step of a one-dimensional row (``values``, ``lower``, ``width`` of ``count`` entries): the
+    dual at the exact greedy's pivot, padded as :func:`.value.bellman_upper` (``pad``), at most 1."""
+    base = 0.0
+    low = 0.0
+    for k in range(count):
+        base += lower[k] * values[k]
+        low += lower[k]
+    r = 1.0 - low
+    if r > 0.0:
+        need = np.int64(min(r, 1.0) * need_scale)
+        for k in range(count):
+            fixed[k] = np.int64(min(max(width[k], 0.0), 1.0) * need_scale)
+        lam = _pivot_of_row(values, fixed, count, need, np.nan, work_v, work_w)
+    else:
+        lam = 1.0  # nothing left to place: the dual is sum p_lo V + r
+    excess = 0.0
+    for k in range(count):
+        e = values[k] - lam
+        if e > 0.0:
+            excess += width[k] * e
+    dual = base + lam * r + excess
+    if pad:
+        dual += (2.0 * (count + 3) * _UNIT * dual + 2.0 * (count + 2) * _UNIT * abs(lam)
+                 + (count + 3) * 2.0 ** -1060)
+    return min(1.0, dual)
+
+
+def _factored_rows(strides, first, length, lower, width, tail, exit_lo, exit_w, exit_value, values, pad, out):
+    """The nested robust step (SPEC 2.5.1) of every row: gather ``values`` over the row's window product
+    (row-major, the last coordinate fastest), then reduce the last coordinate by the one-dimensional step over
+    (its window slabs, the in-domain tail [value 1], the exit [``exit_value``]), then the one before, down to
+    one number per row, written to ``out``."""
+    dims, rows = first.shape[0], first.shape[1]
+    longest = lower.shape[2]
+    size = 1
+    for r in range(rows):
+        total = 1
+        for d in range(dims):
+            total *= length[d, r]
+        size = max(size, total)
+    buf = np.empty(size)
+    vals = np.empty(longest + 2)
+    low = np.empty(longest + 2)
+    wid = np.empty(longest + 2)
+    fixed = np.empty(longest + 2, np.int64)
+    work_v = np.empty(longest + 2)
+    work_w = np.empty(longest + 2, np.int64)
+    idx = np.zeros(dims, np.int64)
+    for r in range(rows):
+        total = 1
+        for d in range(dims):
+            total *= length[d, r]
+            idx[d] = 0
+        for k in range(total):  # the odometer over the window product
+            col = 0
+            for d in range(dims):
+                col += (first[d, r] + idx[d]) * strides[d]
+            buf[k] = values[col]
+            d = dims - 1
+            while d >= 0:
+                idx[d] += 1
+                if idx[d] < length[d, r]:
+                    break
+                idx[d] = 0
+                d -= 1
+        n = total
+        for d in range(dims - 1, -1, -1):
+            L = length[d, r]
+            outer = n // L
+            for k in range(L):
+                low[k] = lower[d, r, k]
+                wid[k] = width[d, r, k]
+            low[L], wid[L] = 0.0, tail[d, r]
+            low[L + 1], wid[L + 1] = exit_lo[d, r], exit_w[d, r]
+            for o in range(outer):
+                for k in range(L):
+                    vals[k] = buf[o * L + k]
+                vals[L] = 1.0
+                vals[L + 1] = exit_value
+                buf[o] = _level_step(vals, low, wid, L + 2, pad, _FIXED, fixed, work_v, work_w)
+            n = outer
+        out[r] = buf[0]
+
+
+@lru_cache(maxsize=None)
+def _compiled_factored():
+    """The compiled nested step (after :func:`_compiled`, which compiles the pivot selection it calls)."""
+    import numba
+
+    global _level_step
+    _compiled()
+    jit = numba.njit(cache=True, nogil=True)
+    _level_step = jit(_level_step)
+    return jit(_factored_rows)
+
+
+def factored_rows(strides, first, length, lower, width, tail, exit_lo, exit_w, exit_value, values, pad=True):
+    """The nested per-coordinate robust step (SPEC 2.5.1) of every row, an upper bound of
+    ``max_{q_1..q_n} sum_j prod_d q_d(j_d) V(j)`` over the marginal interval sets (padded when ``pad``).
+
+    Parameters
+    ----------
+    strides : ndarray of int64
+        Per coordinate, the cell-index stride (C order).
+    first, length : ndarray of int64
+        Shape ``(dims, R)``: each row's first window slab and window length per coordinate.
+    lower, width : ndarray
+        Shape ``(dims, R, L)``: the window slabs' lower bounds and widths (entries past ``length`` unused).
+    tail : ndarray
+        Shape ``(dims, R)``: the upper bound of the in-domain mass outside the window (lower bound 0).
+    exit_lo, exit_w : ndarray
+        Shape ``(dims, R)``: the exit mass along each coordinate, lower bound and width.
+    exit_value : float
+        The value of an exit (1 strict, 0 assumed).
+    values : ndarray
+        The next step's values of every state.
+    pad : bool
+        Pad every level's float dual (default True); unpadded for the tests' comparison with exact values.
+    """
+    out = np.empty(first.shape[1])
+    _compiled_factored()(np.asarray(strides, np.int64), first, length, lower, width, tail, exit_lo, exit_w,
+                         float(exit_value), np.asarray(values, float), bool(pad), out)
+    return out

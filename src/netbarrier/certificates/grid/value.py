@@ -244,21 +244,30 @@ def lower_value_iteration(rows: IntervalRows, row_states, fixed_values, horizon:
     return values
 
 
-def robust_value_iteration(rows: IntervalRows, row_states, fixed_values, horizon: int,
-                           failing_before_last=None, with_next: bool = False):
+def robust_value_iteration(rows: IntervalRows | None, row_states, fixed_values, horizon: int,
+                           failing_before_last=None, with_next: bool = False, marginals=None):
     """``V_0`` over all states after ``horizon`` robust Bellman steps from ``V_T = fixed_values``
     (``with_next``: the pair ``(V_0, V_1)``, for the independent check of the last step).
 
     ``rows`` (:class:`IntervalRows`) are the transitions; ``row_states`` names the state of each row (the others keep ``fixed_values``: absorbing
     failures at 1, stops at 0); ``failing_before_last`` (boolean over the states, optional) marks
-    states that count as failures at every step ``k < T`` but not at ``T`` (an input outside ``U``).
+    states that count as failures at every step ``k < T`` but not at ``T`` (an input outside ``U``).  With
+    ``marginals`` (:class:`.factored.Marginals` of the same rows) each step takes, per state, the smaller of
+    the joint step and the factored one (SPEC 2.5.1): both bound the true expectation from above given the
+    next values, so their minimum does; ``rows`` None: the factored step alone.
     """
     values = np.asarray(fixed_values, float).copy()
     previous = values
     for k in range(horizon - 1, -1, -1):
         previous = values
         updated = np.asarray(fixed_values, float).copy()
-        updated[row_states] = bellman_upper(rows, values)
+        step = bellman_upper(rows, values) if rows is not None else None
+        if marginals is not None:
+            from .factored import factored_upper
+
+            factored = factored_upper(marginals, values)
+            step = factored if step is None else np.minimum(step, factored)
+        updated[row_states] = step
         if failing_before_last is not None:
             updated[failing_before_last] = 1.0
         values = updated
