@@ -288,7 +288,7 @@ def abstraction(model, partition: Partition, strict: bool, check_inputs: bool = 
     on ``partition``; ``strict`` sends exits to ``FAIL`` (else ``STOP``); ``check_inputs`` marks the cells
     whose input may leave ``U``; targets within ``window_sigmas`` standard deviations of a cell's mean
     range are stored (the rest of the mass goes to ``FAIL``); ``with_marginals`` also stores the factored
-    transitions (:mod:`.factored`, SPEC 2.5.1).  Raises ``MemoryError`` beyond
+    transitions (:mod:`.factored`, SPEC 2.5.1) when there are two coordinates or more.  Raises ``MemoryError`` beyond
     :data:`MAX_ENTRIES` entries."""
     lo, hi = partition.bounds()
     unsafe, initial, violation = _flags(model, lo, hi, check_inputs)
@@ -304,5 +304,6 @@ def abstraction(model, partition: Partition, strict: bool, check_inputs: bool = 
     indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     rows = IntervalRows(indptr, *(np.concatenate([p[i] for p in parts]) if parts else np.zeros(0)
                                   for i in (1, 2, 3)), partition.cells + 2)
-    factored = marginals(model, partition, mean_lo, mean_hi, strict, window_sigmas) if with_marginals else None
+    factored = (marginals(model, partition, mean_lo, mean_hi, strict, window_sigmas)
+                if with_marginals and model.dimension > 1 else None)  # in 1-D the joint rows are the marginals
     return Abstraction(partition, rows, row_states, unsafe, violation & ~unsafe, initial, mean_lo, mean_hi, factored)

@@ -15,6 +15,12 @@ meet ``I0`` and give the bound first, then random ones):
    must be the largest ``V_0`` over the cells that meet ``I0``, and ``V_0 = 1`` on the unsafe
    cells and ``FAIL``.
 
+With factored transitions (SPEC 2.5.1, :mod:`.factored`): every marginal of a sampled row (each
+window slab, the tail's upper bound, the exit's interval) is recomputed with rigorous rational
+ends (exact for a uniform noise, the ends of ``arb`` balls for a Gaussian), every row's windows
+and sums are checked, and a sampled ``V_0`` below the exact joint step must be at least the exact
+nested step (the sorted greedy in rationals per level, :func:`exact_factored`).
+
 On every row: ``sum p_lo <= 1 <= sum p_hi`` (float sums with their rounding error allowed for
 in the unfavourable direction).  Finally the bounds of the refinement history must not increase
 where the partition got finer (a coarser partition never gives a lower bound) beyond ``1e-9``
@@ -29,7 +35,8 @@ import numpy as np
 
 from ...enums import DomainMode
 
-__all__ = ["SAMPLED_ROWS", "SAMPLED_ENTRIES", "exact_bellman", "validate_grid"]
+__all__ = ["SAMPLED_ROWS", "SAMPLED_ENTRIES", "FACTORED_EXACT_LIMIT", "exact_bellman", "exact_factored",
+           "validate_grid"]
 
 SAMPLED_ROWS = 24
 SAMPLED_ENTRIES = 48
@@ -95,6 +102,73 @@ def _coordinate_range(arb, fmpq, noise, a, b, mu_lo, mu_hi):
         return min(float(v.lower()) for v in low), float(p(peak).upper())
     vals = [_uniform_p(noise, a, b, mu) for mu in (mu_lo, mu_hi)]
     return min(vals), _uniform_p(noise, a, b, peak)
+
+
+def _point(x) -> Fraction:
+    """The exact value of an ``arb`` point (an endpoint of a ball), or a ``Fraction`` as it is."""
+    if isinstance(x, Fraction):
+        return x
+    mantissa, exponent = x.man_exp()
+    return Fraction(int(mantissa)) * Fraction(2) ** int(exponent)
+
+
+def _exact_range(arb, fmpq, noise, a, b, mu_lo, mu_hi) -> tuple[Fraction, Fraction]:
+    """Rational ``(lo, hi)`` with ``lo <= P(a <= mu + s <= b) <= hi`` for every ``mu`` in ``[mu_lo, mu_hi]``: the
+    ends of :func:`_coordinate_range`'s balls taken exactly (no rounding to floats)."""
+    a, b, mu_lo, mu_hi = (Fraction(float(v)) for v in (a, b, mu_lo, mu_hi))
+    if not noise.gaussian:
+        centre = (noise.lower + noise.upper) / 2
+        peak = min(max((a + b) / 2 - centre, mu_lo), mu_hi)
+        return min(_uniform_p(noise, a, b, mu) for mu in (mu_lo, mu_hi)), _uniform_p(noise, a, b, peak)
+    peak = min(max((a + b) / 2, mu_lo), mu_hi)
+    p = lambda mu: _gaussian_p(arb, fmpq, noise.variance, a, b, mu)  # noqa: E731
+    low = min(_point(p(mu).lower()) for mu in (mu_lo, mu_hi))
+    return max(low, Fraction(0)), min(_point(p(peak).upper()), Fraction(1))
+
+
+def _check_marginals_shape(m, slack_ulps: float = 2.0 ** -52) -> str | None:
+    """The failure text of the structural checks of every row's marginals (windows inside the partition, the
+    lower bounds summing to at most 1 and the upper ones to at least 1, float sums allowed for), or None."""
+    shape = np.asarray(m.shape)[:, None]
+    if np.any(m.first < 0) or np.any(m.length < 1) or np.any(m.first + m.length > shape):
+        return "a marginal's window leaves the partition"
+    if np.any(m.lower < 0) or np.any(m.width < 0) or np.any(m.tail < 0) or np.any(m.exit_lo < 0) \
+            or np.any(m.exit_width < 0):
+        return "a marginal has a negative bound"
+    slack = (m.length + 4) * slack_ulps
+    low = m.lower.sum(axis=2) + m.exit_lo
+    high = low + m.width.sum(axis=2) + m.tail + m.exit_width
+    if np.any(low > 1 + slack) or np.any(high < 1 - slack):
+        return "a marginal's lower bounds sum above 1 or its upper bounds below 1"
+    return None
+
+
+def _check_marginals(model, chain, r, arb, fmpq) -> str | None:
+    """The failure text of row ``r``'s marginals (SPEC 2.5.1) recomputed rigorously (exact rationals, the ends
+    of ``arb`` balls): every window slab, the tail's upper bound, the exit's interval; or None."""
+    m, cell = chain.marginals, chain.row_states[r]
+    for d in range(model.dimension):
+        edges, noise = chain.partition.edges[d], model.noise[d]
+        mu = (chain.mean_lo[r, d], chain.mean_hi[r, d])
+        first, L = int(m.first[d, r]), int(m.length[d, r])
+        for k in range(L):
+            lo, hi = _exact_range(arb, fmpq, noise, edges[first + k], edges[first + k + 1], *mu)
+            stored_lo = Fraction(float(m.lower[d, r, k]))
+            if stored_lo > lo or stored_lo + Fraction(float(m.width[d, r, k])) < hi:
+                return (f"cell {cell}: the marginal of {model.coordinates[d]} on slab {first + k} does not enclose "
+                        f"the recomputed [{float(lo):.6g}, {float(hi):.6g}]")
+        tail = Fraction(0)
+        if first > 0:
+            tail += _exact_range(arb, fmpq, noise, model.lower[d], edges[first], *mu)[1]
+        if first + L < edges.size - 1:
+            tail += _exact_range(arb, fmpq, noise, edges[first + L], model.upper[d], *mu)[1]
+        if Fraction(float(m.tail[d, r])) < tail:
+            return f"cell {cell}: the marginal of {model.coordinates[d]} understates the mass outside its window"
+        in_lo, in_hi = _exact_range(arb, fmpq, noise, model.lower[d], model.upper[d], *mu)
+        exit_lo = Fraction(float(m.exit_lo[d, r]))
+        if exit_lo > 1 - in_hi or exit_lo + Fraction(float(m.exit_width[d, r])) < 1 - in_lo:
+            return f"cell {cell}: the marginal of {model.coordinates[d]} does not enclose the exit mass"
+    return None
 
 
 def _sampled_rows(chain, values, rng) -> np.ndarray:
@@ -175,23 +249,76 @@ def exact_bellman(rows, r, values) -> Fraction:
     return total + max(remaining, Fraction(0))  # unplaced mass (impossible for sound rows) counted as failure
 
 
+def _greedy(lower, width, values) -> Fraction:
+    """The exact one-dimensional robust step (the sorted greedy in rationals), at most 1; unplaced mass
+    (impossible for sound intervals) counted as failure."""
+    total = sum(l * v for l, v in zip(lower, values))
+    remaining = 1 - sum(lower)
+    for j in sorted(range(len(values)), key=lambda j: -values[j]):
+        if remaining <= 0:
+            break
+        q = min(width[j], remaining)
+        total, remaining = total + q * values[j], remaining - q
+    return min(total + max(remaining, Fraction(0)), Fraction(1))
+
+
+FACTORED_EXACT_LIMIT = 200_000
+"""The largest window product (``prod_d L_d``) whose nested step the check redoes in rationals."""
+
+
+def exact_factored(marginals, r, values) -> Fraction:
+    """The exact nested maximum (SPEC 2.5.1) of row ``r`` of ``marginals`` at the next ``values``: the sorted
+    greedy in rationals per level, the last coordinate first, on the stored floats taken exactly (each level
+    capped at 1, as the true values are)."""
+    m = marginals
+    dims = len(m.shape)
+    lengths = [int(m.length[d, r]) for d in range(dims)]
+    stride = np.ones(dims, np.int64)
+    for d in range(dims - 2, -1, -1):
+        stride[d] = stride[d + 1] * m.shape[d + 1]
+    index = np.indices(lengths).reshape(dims, -1)
+    cols = sum((int(m.first[d, r]) + index[d]) * int(stride[d]) for d in range(dims))
+    level = [Fraction(float(values[c])) for c in cols]
+    exit_value = Fraction(1 if m.strict else 0)
+    for d in range(dims - 1, -1, -1):
+        L = lengths[d]
+        lower = [Fraction(float(x)) for x in m.lower[d, r, :L]] + [Fraction(0), Fraction(float(m.exit_lo[d, r]))]
+        width = [Fraction(float(x)) for x in m.width[d, r, :L]] + [Fraction(float(m.tail[d, r])),
+                                                                  Fraction(float(m.exit_width[d, r]))]
+        level = [_greedy(lower, width, level[o * L:(o + 1) * L] + [Fraction(1), exit_value])
+                 for o in range(len(level) // L)]
+    return level[0]
+
+
 def validate_grid(model, chain, bound: float, first_values, next_values, options, history=(), rng=0) -> dict:
     """Check the grid certificate of ``model`` on the abstraction ``chain`` with the claimed ``bound``,
     the values ``V_0`` (``first_values``) and ``V_1`` (``next_values``) the iteration reached, under
     ``options`` (domain, T, inputs); ``history`` is the refinement's list of ``{cells, bound}`` and
     ``rng`` picks the random rows and entries.
 
-    Returns ``{"passed", "failure", "rows_checked", "entries_checked", "bellman_checked"}``.
+    Where ``chain`` has marginals (SPEC 2.5.1), every row's are checked for shape and sums, the sampled
+    rows' recomputed (:func:`_check_marginals`), and a sampled ``V_0`` below the exact joint step must be at
+    least the exact nested step (:func:`exact_factored`): ``V_0 >= min(joint, factored)``, both exact.
+
+    Returns ``{"passed", "failure", "rows_checked", "entries_checked", "bellman_checked", "marginals_checked",
+    "factored_checked"}``.
     """
     rng = np.random.default_rng(rng)
     arb, fmpq = _arb()
     strict = options.domain == DomainMode.STRICT
     rows = chain.rows
-    report = {"passed": False, "failure": None, "rows_checked": 0, "entries_checked": 0, "bellman_checked": 0}
+    report = {"passed": False, "failure": None, "rows_checked": 0, "entries_checked": 0, "bellman_checked": 0,
+              "marginals_checked": 0, "factored_checked": 0}
     slack = (np.diff(rows.indptr) + 2) * 2.0 ** -52
     if np.any(rows.lower_sums() > 1 + slack) or np.any(rows.upper_sums() < 1 - slack):
         report["failure"] = "a row's lower bounds sum above 1 or its upper bounds below 1"
         return report
+    factored = getattr(chain, "marginals", None)
+    if factored is not None:
+        failure = _check_marginals_shape(factored)
+        if failure:
+            report["failure"] = failure
+            return report
     failing = chain.input_violation if options.input_bounds else np.zeros(chain.partition.cells, bool)
     v0, v1 = np.asarray(first_values, float), np.asarray(next_values, float)
     if np.any(v0[:chain.partition.cells][chain.unsafe] < 1) or v0[chain.fail] < 1:
@@ -204,6 +331,12 @@ def validate_grid(model, chain, bound: float, first_values, next_values, options
         if failure:
             report["failure"] = failure
             return report
+        if factored is not None:
+            failure = _check_marginals(model, chain, int(r), arb, fmpq)
+            if failure:
+                report["failure"] = failure
+                return report
+            report["marginals_checked"] += 1
         report["rows_checked"] += 1
         report["entries_checked"] += int(min(SAMPLED_ENTRIES, rows.indptr[r + 1] - rows.indptr[r]))
         cell = chain.row_states[r]
@@ -212,9 +345,13 @@ def validate_grid(model, chain, bound: float, first_values, next_values, options
                 report["failure"] = f"cell {cell}: an input may leave U there, yet its value is below 1"
                 return report
             continue
-        if Fraction(float(v0[cell])) < exact_bellman(rows, int(r), v1):
-            report["failure"] = f"cell {cell}: the value iteration is below the exact Bellman step"
-            return report
+        stored = Fraction(float(v0[cell]))
+        if stored < exact_bellman(rows, int(r), v1):  # then the factored step must hold it (SPEC 2.5.1)
+            if factored is None or np.prod(factored.length[:, r], dtype=float) > FACTORED_EXACT_LIMIT \
+                    or stored < exact_factored(factored, int(r), v1):
+                report["failure"] = f"cell {cell}: the value iteration is below the exact Bellman step"
+                return report
+            report["factored_checked"] += 1
         report["bellman_checked"] += 1
     start = v0[:chain.partition.cells][chain.initial]
     if start.size and float(start.max()) > bound:
