@@ -282,6 +282,19 @@ def _rows_of(model, partition: Partition, mean_lo, mean_hi, strict: bool, sigmas
     return counts, all_cols[mask], all_lo[mask], np.maximum(round_up(all_hi[mask] - all_lo[mask]), 0.0)
 
 
+MARGINAL_CHUNK_ROWS = 200_000
+"""Rows whose marginals are computed at once (bounds the temporaries of the slab probabilities)."""
+
+
+def _marginals_of(model, partition: Partition, mean_lo, mean_hi, strict: bool, sigmas: float):
+    """The factored transitions (:func:`.factored.marginals`) of the rows with the mean enclosures given."""
+    pieces = [[_coordinate_rows(partition.edges[d], mean_lo[k:k + MARGINAL_CHUNK_ROWS, d],
+                                mean_hi[k:k + MARGINAL_CHUNK_ROWS, d], model.noise[d], model.lower[d],
+                                model.upper[d], sigmas) for d in range(model.dimension)]
+              for k in range(0, mean_lo.shape[0], MARGINAL_CHUNK_ROWS)]
+    return marginals(partition.shape, pieces, strict)
+
+
 def abstraction(model, partition: Partition, strict: bool, check_inputs: bool = False,
                 window_sigmas: float = WINDOW_SIGMAS, with_marginals: bool = True) -> Abstraction:
     """The interval Markov chain of ``model`` (a :class:`~netbarrier.certificates.grid.model.GridModel`)
@@ -304,6 +317,6 @@ def abstraction(model, partition: Partition, strict: bool, check_inputs: bool = 
     indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     rows = IntervalRows(indptr, *(np.concatenate([p[i] for p in parts]) if parts else np.zeros(0)
                                   for i in (1, 2, 3)), partition.cells + 2)
-    factored = (marginals(model, partition, mean_lo, mean_hi, strict, window_sigmas)
+    factored = (_marginals_of(model, partition, mean_lo, mean_hi, strict, window_sigmas)
                 if with_marginals and model.dimension > 1 else None)  # in 1-D the joint rows are the marginals
     return Abstraction(partition, rows, row_states, unsafe, violation & ~unsafe, initial, mean_lo, mean_hi, factored)

@@ -27,11 +27,7 @@ import numpy as np
 from . import kernel
 from .probability import round_down, round_up
 
-__all__ = ["Marginals", "marginals", "factored_upper", "strides", "CHUNK_ROWS"]
-
-CHUNK_ROWS = 200_000
-"""Rows whose marginals are computed at once (bounds the temporaries of the slab probabilities)."""
-
+__all__ = ["Marginals", "marginals", "factored_upper", "strides"]
 
 @dataclass(frozen=True, eq=False)
 class Marginals:
@@ -91,19 +87,13 @@ class Marginals:
         return self.lower[d, r, :L] + self.width[d, r, :L]
 
 
-def marginals(model, partition, mean_lo, mean_hi, strict: bool, sigmas: float) -> Marginals:
-    """The marginals of the rows whose cells have the mean enclosures ``[mean_lo, mean_hi]`` (shape
-    ``(R, dim)``) in ``partition`` of the grid ``model``, windows of ``sigmas`` standard deviations (the
-    same windows and bounds as the joint rows); ``strict`` makes an exit a failure."""
-    from .abstraction import _coordinate_rows
-
-    R, dims = mean_lo.shape[0], model.dimension
-    pieces = []
-    for k in range(0, max(R, 1), CHUNK_ROWS):
-        lo, hi = mean_lo[k:k + CHUNK_ROWS], mean_hi[k:k + CHUNK_ROWS]
-        pieces.append([_coordinate_rows(partition.edges[d], lo[:, d], hi[:, d], model.noise[d], model.lower[d],
-                                        model.upper[d], sigmas) for d in range(dims)])
-    longest = max(p[d][0].shape[1] for p in pieces for d in range(dims)) if R else 1
+def marginals(shape, pieces, strict: bool) -> Marginals:
+    """The marginals of a partition of ``shape`` from ``pieces``: per chunk of rows, per coordinate, the tuple
+    ``(slab, valid, p_lo, p_hi, outside, (in_lo, in_hi))`` that :func:`.abstraction._coordinate_rows` computes
+    for the joint rows (the same windows and bounds); ``strict`` makes an exit a failure."""
+    dims = len(shape)
+    R = sum(p[0][0].shape[0] for p in pieces)
+    longest = max((p[d][0].shape[1] for p in pieces for d in range(dims)), default=1)
     first = np.zeros((dims, R), np.int64)
     length = np.zeros((dims, R), np.int64)
     lower = np.zeros((dims, R, longest))
@@ -125,7 +115,7 @@ def marginals(model, partition, mean_lo, mean_hi, strict: bool, sigmas: float) -
             exit_lo[d, at:at + n] = e_lo
             exit_width[d, at:at + n] = np.maximum(round_up(e_hi - e_lo), 0.0)
         at += n
-    return Marginals(tuple(partition.shape), first, length, lower, width, tail, exit_lo, exit_width, bool(strict))
+    return Marginals(tuple(shape), first, length, lower, width, tail, exit_lo, exit_width, bool(strict))
 
 
 def strides(shape) -> np.ndarray:
