@@ -7,7 +7,11 @@ per dimension: one even partition of the target size (then the value iteration a
 check), and the grid kind itself (``certify_grid``, refining up to that many cells).  Each row: cells,
 stored entries (and their bytes), seconds, the bound, peak resident memory, and the per-entry costs
 ``ns_per_entry_step`` (value iteration: seconds / (stored entries x T)) and ``build_ns_per_entry``
-(abstraction: seconds / stored entries); a ``certify_grid`` row sums them over its partitions.
+(abstraction: seconds / stored entries); a ``certify_grid`` row sums them over its partitions.  An
+even-partition row also gives the joint and the factored value iterations alone (SPEC 2.5.1):
+``bound_joint``, ``bound_factored`` (``bound`` is their per-step minimum, what the kind certifies),
+their seconds, ``marginal_entries`` and ``marginals_mb`` (what the factored transitions store) and
+``factored_ns_per_value_step`` (seconds / (window-product values read x T)).
 
 With ``--storm`` (stormpy installed), each even-partition row also gives Storm's time and value on the
 same chain: the chain written as a DRN interval DTMC in floats (``Interval``, not the tests' exact
@@ -116,6 +120,27 @@ def storm_row(chain, horizon: int) -> dict:
             "storm_bound": max(result.get_value(int(s)) for s in starts) if starts.size else 1.0}
 
 
+def _split_bounds(chain, horizon: int) -> dict:
+    """The joint and the factored value iterations alone (``grid_bound`` takes their minimum per step): their
+    bounds, seconds, and costs per stored entry (joint) or per window-product value read (factored)."""
+    from netbarrier.certificates.grid.value import robust_value_iteration
+
+    cells, fixed = chain.partition.cells, chain.terminal_values()
+    t0 = time.perf_counter()
+    joint = robust_value_iteration(chain.rows, chain.row_states, fixed, horizon)
+    t1 = time.perf_counter()
+    out = {"bound_joint": float(joint[:cells][chain.initial].max()), "iterate_joint_s": t1 - t0,
+           "ns_per_entry_step": (t1 - t0) / (chain.rows.entries * horizon) * 1e9}
+    m = chain.marginals
+    if m is not None:
+        factored = robust_value_iteration(None, chain.row_states, fixed, horizon, marginals=m)
+        t2 = time.perf_counter()
+        out.update(bound_factored=float(factored[:cells][chain.initial].max()), iterate_factored_s=t2 - t1,
+                   marginal_entries=m.entries, marginals_mb=m.nbytes / 2**20,
+                   factored_ns_per_value_step=(t2 - t1) / (m.product_entries * horizon) * 1e9)
+    return out
+
+
 def row(d: int, slabs: int, sigma: float, window: float = 8.5, storm: bool = False) -> dict:
     model = loads_model(model_text(d, sigma), "grid_speed.toml")
     sub, est = model.subsystem("cell")
@@ -130,18 +155,21 @@ def row(d: int, slabs: int, sigma: float, window: float = 8.5, storm: bool = Fal
     t3 = time.perf_counter()
     entries = chain.rows.entries
     out = {"dimension": d, "sigma": sigma, "window_sigmas": window, "cells": partition.cells, "entries": entries,
-           "stored_entries": entries, "ns_per_entry_step": (t2 - t1) / (entries * model.horizon) * 1e9,
-           "build_ns_per_entry": (t1 - t0) / entries * 1e9, "matrix_mb": entries * 24 / 2**20, "build_s": t1 - t0, "iterate_s": t2 - t1, "validate_s": t3 - t2,
-           "total_s": t3 - t0, "bound": bound, "validated": report["passed"],
-           "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+           "stored_entries": entries, "build_ns_per_entry": (t1 - t0) / entries * 1e9,
+           "matrix_mb": entries * 24 / 2**20, "build_s": t1 - t0, "iterate_s": t2 - t1, "validate_s": t3 - t2,
+           "total_s": t3 - t0, "bound": bound, "validated": report["passed"]}
+    out.update(_split_bounds(chain, model.horizon))
+    out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     if storm:
         out.update(storm_row(chain, model.horizon))
         out["iterate_over_storm"] = out["iterate_s"] / out["storm_check_s"]
         print(f"  Storm: parse {out['storm_parse_s']:.1f} s, check {out['storm_check_s']:.2f} s, bound "
               f"{out['storm_bound']:.4g}; ours / Storm's check {out['iterate_over_storm']:.2f}", flush=True)
     print(f"d = {d}: {partition.cells} cells, {entries} entries ({out['matrix_mb']:.0f} MB), build {out['build_s']:.1f} s, "
-          f"iterate {out['iterate_s']:.1f} s, validate {out['validate_s']:.1f} s, bound {bound:.4g}, "
-          f"peak {out['peak_rss_mb']:.0f} MB, {out['ns_per_entry_step']:.1f} ns per entry and step", flush=True)
+          f"iterate {out['iterate_s']:.1f} s, validate {out['validate_s']:.1f} s, bound {bound:.4g} (joint "
+          f"{out['bound_joint']:.4g}, factored {out.get('bound_factored', float('nan')):.4g}, marginals "
+          f"{out.get('marginals_mb', 0.0):.1f} MB), peak {out['peak_rss_mb']:.0f} MB, "
+          f"{out['ns_per_entry_step']:.1f} ns per entry and step", flush=True)
     return out
 
 

@@ -282,20 +282,16 @@ def dual_rows(indptr, indices, lower, width, remaining, values, pivot=None, hint
 _UNIT = 2.0 ** -53
 
 
-def _level_step(values, lower, width, count, pad, need_scale, fixed, work_v, work_w):
-    """One robust step of a one-dimensional row (``values``, ``lower``, ``width`` of ``count`` entries): the
-    dual at the exact greedy's pivot, padded as :func:`.value.bellman_upper` (``pad``), at most 1."""
+def _level_step(values, lower, width, fixed, count, r, need, pad, hint, work_v, work_w):
+    """One robust step of a one-dimensional row (``values``, ``lower``, ``width`` of ``count`` entries, the
+    widths in fixed point ``fixed``, ``r = 1 - sum lower`` and ``need`` its fixed point): ``(step, pivot)``,
+    the dual at the exact greedy's pivot (found splitting first at ``hint``, NaN: none; the hint changes the
+    work, never the pivot), padded as :func:`.value.bellman_upper` when ``pad``, at most 1."""
     base = 0.0
-    low = 0.0
     for k in range(count):
         base += lower[k] * values[k]
-        low += lower[k]
-    r = 1.0 - low
     if r > 0.0:
-        need = np.int64(min(r, 1.0) * need_scale)
-        for k in range(count):
-            fixed[k] = np.int64(min(max(width[k], 0.0), 1.0) * need_scale)
-        lam = _pivot_of_row(values, fixed, count, need, np.nan, work_v, work_w)
+        lam = _pivot_of_row(values, fixed, count, need, hint, work_v, work_w)
     else:
         lam = 1.0  # nothing left to place: the dual is sum p_lo V + r
     excess = 0.0
@@ -307,7 +303,7 @@ def _level_step(values, lower, width, count, pad, need_scale, fixed, work_v, wor
     if pad:
         dual += (2.0 * (count + 3) * _UNIT * dual + 2.0 * (count + 2) * _UNIT * abs(lam)
                  + (count + 3) * 2.0 ** -1060)
-    return min(1.0, dual)
+    return min(1.0, dual), lam
 
 
 def _factored_rows(strides, first, length, lower, width, tail, exit_lo, exit_w, exit_value, values, pad, out):
@@ -331,39 +327,53 @@ def _factored_rows(strides, first, length, lower, width, tail, exit_lo, exit_w, 
     work_v = np.empty(longest + 2)
     work_w = np.empty(longest + 2, np.int64)
     idx = np.zeros(dims, np.int64)
+    last = dims - 1
     for r in range(rows):
-        total = 1
-        for d in range(dims):
-            total *= length[d, r]
+        inner = length[last, r]
+        outer = 1
+        for d in range(last):
+            outer *= length[d, r]
             idx[d] = 0
-        for k in range(total):  # the odometer over the window product
-            col = 0
-            for d in range(dims):
+        at = 0
+        for o in range(outer):  # the odometer over the outer coordinates, the last one contiguous
+            col = first[last, r] * strides[last]
+            for d in range(last):
                 col += (first[d, r] + idx[d]) * strides[d]
-            buf[k] = values[col]
-            d = dims - 1
+            for k in range(inner):
+                buf[at] = values[col + k * strides[last]]
+                at += 1
+            d = last - 1
             while d >= 0:
                 idx[d] += 1
                 if idx[d] < length[d, r]:
                     break
                 idx[d] = 0
                 d -= 1
-        n = total
-        for d in range(dims - 1, -1, -1):
+        n = at
+        for d in range(last, -1, -1):
             L = length[d, r]
-            outer = n // L
+            blocks = n // L
+            sum_low = 0.0
             for k in range(L):
                 low[k] = lower[d, r, k]
                 wid[k] = width[d, r, k]
+                sum_low += low[k]
             low[L], wid[L] = 0.0, tail[d, r]
             low[L + 1], wid[L + 1] = exit_lo[d, r], exit_w[d, r]
-            for o in range(outer):
+            sum_low += low[L + 1]
+            remaining = 1.0 - sum_low
+            need = np.int64(min(max(remaining, 0.0), 1.0) * _FIXED)
+            for k in range(L + 2):
+                fixed[k] = np.int64(min(max(wid[k], 0.0), 1.0) * _FIXED)
+            hint = np.nan
+            for o in range(blocks):
                 for k in range(L):
                     vals[k] = buf[o * L + k]
                 vals[L] = 1.0
                 vals[L + 1] = exit_value
-                buf[o] = _level_step(vals, low, wid, L + 2, pad, _FIXED, fixed, work_v, work_w)
-            n = outer
+                step, hint = _level_step(vals, low, wid, fixed, L + 2, remaining, need, pad, hint, work_v, work_w)
+                buf[o] = step
+            n = blocks
         out[r] = buf[0]
 
 
