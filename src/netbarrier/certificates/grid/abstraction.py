@@ -30,8 +30,8 @@ from .factored import marginals
 from .probability import slab_probability_bounds, sqrt_bounds, window_probability_bounds
 from .value import IntervalRows
 
-__all__ = ["WINDOW_SIGMAS", "MAX_ENTRIES", "Partition", "Abstraction", "abstraction", "uniform_partition",
-           "enclose_over_cells", "entry_estimate"]
+__all__ = ["WINDOW_SIGMAS", "MAX_ENTRIES", "MAX_MARGINAL_BYTES", "Partition", "Abstraction", "abstraction",
+           "uniform_partition", "enclose_over_cells", "entry_estimate", "marginal_bytes"]
 
 WINDOW_SIGMAS = 8.5
 """Targets within this many standard deviations of a cell's mean range are stored (``Q(8.5) < 1e-17``)."""
@@ -129,8 +129,9 @@ class Abstraction:
     Attributes
     ----------
     partition : Partition
-    rows : IntervalRows
-        One row per safe cell (``row_states``), over ``M + 2`` targets.
+    rows : IntervalRows or None
+        One row per safe cell (``row_states``), over ``M + 2`` targets; None in a factored-only abstraction
+        (``marginals`` alone).
     row_states : ndarray
         The cell of each row.
     unsafe : ndarray of bool
@@ -154,6 +155,11 @@ class Abstraction:
     mean_lo: np.ndarray
     mean_hi: np.ndarray
     marginals: object = None
+
+    @property
+    def entries(self) -> int:
+        """The stored transition entries: the joint rows' (the marginals' intervals when there are none)."""
+        return self.rows.entries if self.rows is not None else self.marginals.entries
 
     @property
     def fail(self) -> int:
@@ -295,22 +301,46 @@ def _marginals_of(model, partition: Partition, mean_lo, mean_hi, strict: bool, s
     return marginals(partition.shape, pieces, strict)
 
 
+MAX_MARGINAL_BYTES = 1_500_000_000
+"""Largest size of the factored transitions of a factored-only abstraction (SPEC 2.5.1)."""
+
+
+def marginal_bytes(model, partition: Partition, mean_lo, mean_hi, sigmas: float = WINDOW_SIGMAS) -> int:
+    """About the bytes the marginals of ``partition`` store (padded to the longest window), for the budget."""
+    longest = max(int(_windows(partition.edges[d], mean_lo[:, d], mean_hi[:, d], model.noise[d], sigmas)[1].max())
+                  for d in range(model.dimension)) if mean_lo.shape[0] else 1
+    return mean_lo.shape[0] * model.dimension * (16 * longest + 40)
+
+
 def abstraction(model, partition: Partition, strict: bool, check_inputs: bool = False,
-                window_sigmas: float = WINDOW_SIGMAS, with_marginals: bool = True) -> Abstraction:
+                window_sigmas: float = WINDOW_SIGMAS, with_marginals: bool = True, joint: bool | None = None
+                ) -> Abstraction:
     """The interval Markov chain of ``model`` (a :class:`~netbarrier.certificates.grid.model.GridModel`)
     on ``partition``; ``strict`` sends exits to ``FAIL`` (else ``STOP``); ``check_inputs`` marks the cells
     whose input may leave ``U``; targets within ``window_sigmas`` standard deviations of a cell's mean
     range are stored (the rest of the mass goes to ``FAIL``); ``with_marginals`` also stores the factored
-    transitions (:mod:`.factored`, SPEC 2.5.1) when there are two coordinates or more.  Raises ``MemoryError`` beyond
-    :data:`MAX_ENTRIES` entries."""
+    transitions (:mod:`.factored`, SPEC 2.5.1) when there are two coordinates or more; ``joint`` whether to
+    store the joint rows (default: while they fit :data:`MAX_ENTRIES`, else, with two coordinates or more,
+    the marginals alone: ``rows`` None).  Raises ``MemoryError`` beyond :data:`MAX_ENTRIES` joint entries
+    (or :data:`MAX_MARGINAL_BYTES` of marginals)."""
     lo, hi = partition.bounds()
     unsafe, initial, violation = _flags(model, lo, hi, check_inputs)
     row_states = np.flatnonzero(~unsafe)
     mean_lo, mean_hi = enclose_over_cells(model.mean, lo[row_states], hi[row_states], model.w_lower, model.w_upper)
     if not (np.all(np.isfinite(mean_lo)) and np.all(np.isfinite(mean_hi))):
         raise ArithmeticError("the mean map overflows on some cell")
-    if entry_estimate(model, partition, mean_lo, mean_hi, window_sigmas) > MAX_ENTRIES:
+    fits = entry_estimate(model, partition, mean_lo, mean_hi, window_sigmas) <= MAX_ENTRIES
+    if joint is None:
+        joint = fits or model.dimension == 1 or not with_marginals
+    if joint and not fits:
         raise MemoryError(f"the abstraction would store more than {MAX_ENTRIES} transition entries")
+    if not joint:
+        if model.dimension == 1 or not with_marginals:
+            raise ValueError("an abstraction without joint rows needs the marginals (two coordinates or more)")
+        if marginal_bytes(model, partition, mean_lo, mean_hi, window_sigmas) > MAX_MARGINAL_BYTES:
+            raise MemoryError(f"the marginals would take more than {MAX_MARGINAL_BYTES / 1e9:g} GB")
+        return Abstraction(partition, None, row_states, unsafe, violation & ~unsafe, initial, mean_lo, mean_hi,
+                           _marginals_of(model, partition, mean_lo, mean_hi, strict, window_sigmas))
     parts = [_rows_of(model, partition, mean_lo[k:k + CHUNK_ROWS], mean_hi[k:k + CHUNK_ROWS], strict, window_sigmas)
              for k in range(0, row_states.size, CHUNK_ROWS)]
     counts = np.concatenate([c for c, *_ in parts]) if parts else np.zeros(0, np.int64)

@@ -28,7 +28,8 @@ from .validate import validate_grid
 from .value import lower_value_iteration, robust_value_iteration
 
 __all__ = ["GRID_THEOREM", "MAX_DIMENSION", "IMPROVEMENT", "GridResult", "certify_grid", "describe_grid", "grid_bound",
-           "grid_entries", "grid_obstacle", "recheck_grid", "refinement_weights", "grid_unavailable"]
+           "grid_entries", "grid_obstacle", "recheck_grid", "refinement_weights", "grid_unavailable", "fits_budget",
+           "FACTORED_STEPS"]
 
 GRID_THEOREM = "grid, SPEC 2.5 (robust value iteration of an interval Markov chain)"
 MAX_DIMENSION = 4
@@ -178,6 +179,8 @@ def refinement_weights(chain: Abstraction, values: np.ndarray, horizon: int) -> 
     """
     import scipy.sparse as sp
 
+    if chain.rows is None:
+        return _factored_weights(chain, values)
     rows, cells = chain.rows, chain.partition.cells
     row_ids = rows.row_ids()
     gap = np.bincount(row_ids, weights=rows.width * values[rows.indices], minlength=rows.rows)
@@ -194,6 +197,35 @@ def refinement_weights(chain: Abstraction, values: np.ndarray, horizon: int) -> 
     per_cell[chain.row_states] = occupation * gap
     grid = per_cell.reshape(chain.partition.shape)
     return [grid.sum(axis=tuple(a for a in range(grid.ndim) if a != d)) for d in range(grid.ndim)]
+
+
+def _factored_weights(chain: Abstraction, values: np.ndarray) -> list:
+    """:func:`refinement_weights` of a factored-only abstraction: a cell's looseness is its value times the
+    total width of its marginals (no occupation: the lower kernel is not stored), summed over each slab."""
+    m, cells = chain.marginals, chain.partition.cells
+    spread = m.width.sum(axis=(0, 2)) + m.tail.sum(axis=0) + m.exit_width.sum(axis=0)
+    per_cell = np.zeros(cells)
+    per_cell[chain.row_states] = spread * values[chain.row_states]
+    grid = per_cell.reshape(chain.partition.shape)
+    return [grid.sum(axis=tuple(a for a in range(grid.ndim) if a != d)) for d in range(grid.ndim)]
+
+
+def _work(chain: Abstraction) -> int:
+    """The values one Bellman step reads: the joint entries, or the marginals' window products."""
+    return chain.rows.entries if chain.rows is not None else chain.marginals.product_entries
+
+
+FACTORED_STEPS = 1_000_000_000
+"""The refinement's budget of window-product values times the horizon for a factored-only abstraction
+(about 20 s of value iteration), where the joint rows would exceed :func:`entry_budget`."""
+
+
+def fits_budget(model, partition: Partition, horizon: int, sigmas: float = WINDOW_SIGMAS) -> bool:
+    """Whether a partition fits the refinement's budgets: the joint entries within :func:`entry_budget`, or
+    (two coordinates or more) the window products within :data:`FACTORED_STEPS` over the horizon (the
+    factored-only abstraction; its memory is checked when it is built)."""
+    entries = estimated_entries(model, partition, sigmas)
+    return entries <= entry_budget(horizon) or (model.dimension > 1 and entries * horizon <= FACTORED_STEPS)
 
 
 ENTRY_STEPS = 100_000_000
@@ -330,7 +362,7 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
         bound, values, following = grid_bound(chain, options.horizon, options.input_bounds)
         t2 = time.perf_counter()
         build_s, solve_s = build_s + t1 - t0, solve_s + t2 - t1
-        history.append({"cells": partition.cells, "entries": chain.rows.entries, "bound": bound,
+        history.append({"cells": partition.cells, "entries": chain.entries, "bound": bound,
                         "seconds": t2 - t0})
         improved = best is None or bound < best[0] * (1 - IMPROVEMENT)
         if best is None or bound < best[0]:
@@ -346,7 +378,7 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
                        f"entries (grid_max_cells, the entry budget)")
             break
         # the next partition's time, predicted from this one's per stored entry (twice: it grows faster)
-        predicted = 2 * (t2 - t0) * estimated_entries(model, refined, sigmas) / max(1, chain.rows.entries)
+        predicted = 2 * (t2 - t0) * estimated_entries(model, refined, sigmas) / max(1, _work(chain))
         if time_budget_s is not None and time.perf_counter() - start + predicted > time_budget_s:
             stopped = f"the next partition would end after the time budget of {time_budget_s:g} s"
             break
@@ -401,7 +433,7 @@ def recheck_grid(sub, est, ctrl, options: CertificationOptions, edges, sigmas: f
                         float(sigmas))
     t1 = time.perf_counter()
     bound, values, following = grid_bound(chain, options.horizon, options.input_bounds)
-    history = ({"cells": chain.partition.cells, "entries": chain.rows.entries, "bound": bound,
+    history = ({"cells": chain.partition.cells, "entries": chain.entries, "bound": bound,
                 "seconds": time.perf_counter() - t0},)
     result = _validated(sub.name, model, options, (bound, chain, values, following), history, t1 - t0,
                         time.perf_counter() - t1, rng, _hints(model, chain, values, options.horizon, bound))
@@ -426,7 +458,7 @@ def _refine(model, partition: Partition, chain: Abstraction, values, max_cells: 
         chosen = np.argsort(-w, kind="stable")[:min(room, relevant)]
         while chosen.size:
             candidate = refined.split(d, chosen)
-            if estimated_entries(model, candidate, sigmas) <= entry_budget(horizon):
+            if fits_budget(model, candidate, horizon, sigmas):
                 refined = candidate
                 break
             chosen = chosen[:chosen.size // 2]
@@ -443,7 +475,7 @@ def _hints(model, chain: Abstraction, values, horizon: int, bound: float) -> tup
     every distribution of the intervals), then by ``V_0``; none when the certified ``bound`` is too
     small for a witness to see a failure."""
     cells = np.flatnonzero(chain.initial & ~chain.unsafe)
-    if not cells.size or bound < 1e-4:
+    if not cells.size or bound < 1e-4 or chain.rows is None:  # (the minimising adversary needs the joint rows)
         return ()
     certain = lower_value_iteration(chain.rows, chain.row_states, chain.terminal_values(), horizon)
     order = cells[np.lexsort((-values[cells], -certain[cells]))[:HINTS]]
@@ -459,7 +491,7 @@ def _validated(name, model, options, best, history, build_s, solve_s, rng, hints
     t0 = time.perf_counter()
     report = validate_grid(model, chain, bound, values, following, options, history, rng=rng)
     verify_s = time.perf_counter() - t0
-    common = dict(cells=chain.partition.cells, entries=chain.rows.entries, history=history, validation=report,
+    common = dict(cells=chain.partition.cells, entries=chain.entries, history=history, validation=report,
                   build_s=build_s, solve_s=solve_s, verify_s=verify_s, hints=hints)
     if not report["passed"]:
         return GridResult(Approach.A, name, CertificateStatus.UNVERIFIED,
@@ -468,5 +500,6 @@ def _validated(name, model, options, best, history, build_s, solve_s, rng, hints
         return GridResult(Approach.A, name, CertificateStatus.NO_USEFUL_BOUND,
                           f"the grid's bound is 1 on {chain.partition.cells} cells", options, bound=bound, **common)
     return GridResult(Approach.A, name, CertificateStatus.VERIFIED,
-                      f"{chain.partition.cells} cells, {chain.rows.entries} transition entries, validated",
+                      f"{chain.partition.cells} cells, {chain.entries} transition entries"
+                      + ("" if chain.rows is not None else " (factored only)") + ", validated",
                       options, bound=bound, **common)

@@ -206,7 +206,8 @@ def _models(sub, est, inputs):
 
 
 def _chains(models, partition, strict):
-    return [abstraction(m, partition, strict, False, WINDOW_SIGMAS) for m in models]
+    # the joint rows alone: the programme and its check use them (the factored step is not used here yet)
+    return [abstraction(m, partition, strict, False, WINDOW_SIGMAS, with_marginals=False) for m in models]
 
 
 def strategy_table(choice, inputs) -> np.ndarray:

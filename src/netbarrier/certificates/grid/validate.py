@@ -176,7 +176,7 @@ def _sampled_rows(chain, values, rng) -> np.ndarray:
     v0 = values[:cells][chain.row_states]
     start = chain.initial[chain.row_states]
     worst = np.flatnonzero(start)[np.argsort(-v0[start])][:SAMPLED_ROWS // 2]
-    rest = np.setdiff1d(np.arange(chain.rows.rows), worst)
+    rest = np.setdiff1d(np.arange(chain.row_states.size), worst)
     picked = rng.choice(rest, size=min(rest.size, SAMPLED_ROWS - worst.size), replace=False) if rest.size else rest
     return np.concatenate([worst, picked]).astype(int)
 
@@ -193,8 +193,8 @@ def _entries_to_check(chain, r, rng):
     return np.concatenate([top, rng.choice(rest, SAMPLED_ENTRIES - top.size, replace=False)])
 
 
-def _check_row(model, chain, r, strict, arb, fmpq, bounds, rng):
-    """The failure text of row ``r`` (checks 1 and 2), or None."""
+def _check_mean(model, chain, r, bounds):
+    """The failure text of row ``r``'s mean enclosure (check 1), or None."""
     lo, hi = bounds
     cell = chain.row_states[r]
     box = [(Fraction(float(lo[cell, d])), Fraction(float(hi[cell, d]))) for d in range(model.dimension)]
@@ -203,6 +203,15 @@ def _check_row(model, chain, r, strict, arb, fmpq, bounds, rng):
         m_lo, m_hi = _exact_enclosure(q, box)
         if Fraction(float(chain.mean_lo[r, d])) > m_lo or Fraction(float(chain.mean_hi[r, d])) < m_hi:
             return f"cell {cell}: the float mean enclosure of coordinate {model.coordinates[d]} misses the exact one"
+    return None
+
+
+def _check_row(model, chain, r, strict, arb, fmpq, bounds, rng):
+    """The failure text of row ``r`` (checks 1 and 2; check 1 alone without joint rows), or None."""
+    failure = _check_mean(model, chain, r, bounds)
+    if failure or chain.rows is None:
+        return failure
+    cell = chain.row_states[r]
     shape, edges = chain.partition.shape, chain.partition.edges
     start, stop = chain.rows.indptr[r], chain.rows.indptr[r + 1]
     for k in _entries_to_check(chain, r, rng):
@@ -306,14 +315,17 @@ def validate_grid(model, chain, bound: float, first_values, next_values, options
     rng = np.random.default_rng(rng)
     arb, fmpq = _arb()
     strict = options.domain == DomainMode.STRICT
-    rows = chain.rows
+    rows, factored = chain.rows, getattr(chain, "marginals", None)
     report = {"passed": False, "failure": None, "rows_checked": 0, "entries_checked": 0, "bellman_checked": 0,
               "marginals_checked": 0, "factored_checked": 0}
-    slack = (np.diff(rows.indptr) + 2) * 2.0 ** -52
-    if np.any(rows.lower_sums() > 1 + slack) or np.any(rows.upper_sums() < 1 - slack):
-        report["failure"] = "a row's lower bounds sum above 1 or its upper bounds below 1"
+    if rows is None and factored is None:
+        report["failure"] = "the abstraction has neither joint rows nor marginals"
         return report
-    factored = getattr(chain, "marginals", None)
+    if rows is not None:
+        slack = (np.diff(rows.indptr) + 2) * 2.0 ** -52
+        if np.any(rows.lower_sums() > 1 + slack) or np.any(rows.upper_sums() < 1 - slack):
+            report["failure"] = "a row's lower bounds sum above 1 or its upper bounds below 1"
+            return report
     if factored is not None:
         failure = _check_marginals_shape(factored)
         if failure:
@@ -338,7 +350,8 @@ def validate_grid(model, chain, bound: float, first_values, next_values, options
                 return report
             report["marginals_checked"] += 1
         report["rows_checked"] += 1
-        report["entries_checked"] += int(min(SAMPLED_ENTRIES, rows.indptr[r + 1] - rows.indptr[r]))
+        if rows is not None:
+            report["entries_checked"] += int(min(SAMPLED_ENTRIES, rows.indptr[r + 1] - rows.indptr[r]))
         cell = chain.row_states[r]
         if failing[cell]:
             if v0[cell] < 1:
@@ -346,7 +359,7 @@ def validate_grid(model, chain, bound: float, first_values, next_values, options
                 return report
             continue
         stored = Fraction(float(v0[cell]))
-        if stored < exact_bellman(rows, int(r), v1):  # then the factored step must hold it (SPEC 2.5.1)
+        if rows is None or stored < exact_bellman(rows, int(r), v1):  # then the factored step must hold it
             if factored is None or np.prod(factored.length[:, r], dtype=float) > FACTORED_EXACT_LIMIT \
                     or stored < exact_factored(factored, int(r), v1):
                 report["failure"] = f"cell {cell}: the value iteration is below the exact Bellman step"
@@ -358,7 +371,10 @@ def validate_grid(model, chain, bound: float, first_values, next_values, options
         report["failure"] = f"the claimed bound {bound!r} is below the recomputed {float(start.max())!r}"
         return report
     # the value iteration's padding (module value) grows with the row lengths: allowed for, as it is sound
-    padding = 16.0 * (np.diff(rows.indptr).max() + 2) * 2.0 ** -53 * options.horizon
+    longest = np.diff(rows.indptr).max() if rows is not None else 0
+    if factored is not None:  # each of the nested levels pads its own step
+        longest = max(longest, len(factored.shape) * (factored.lower.shape[2] + 4))
+    padding = 16.0 * (longest + 2) * 2.0 ** -53 * options.horizon
     for earlier, later in zip(history, history[1:]):
         if later["cells"] > earlier["cells"] and earlier["bound"] < later["bound"] * (1 - 1e-9) - padding:
             report["failure"] = (f"a coarser partition ({earlier['cells']} cells) gave a lower bound "
