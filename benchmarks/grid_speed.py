@@ -126,11 +126,13 @@ def _split_bounds(chain, horizon: int) -> dict:
     from netbarrier.certificates.grid.value import robust_value_iteration
 
     cells, fixed = chain.partition.cells, chain.terminal_values()
-    t0 = time.perf_counter()
-    joint = robust_value_iteration(chain.rows, chain.row_states, fixed, horizon)
-    t1 = time.perf_counter()
-    out = {"bound_joint": float(joint[:cells][chain.initial].max()), "iterate_joint_s": t1 - t0,
-           "ns_per_entry_step": (t1 - t0) / (chain.rows.entries * horizon) * 1e9}
+    out = {}
+    t0 = t1 = time.perf_counter()
+    if chain.rows is not None:
+        joint = robust_value_iteration(chain.rows, chain.row_states, fixed, horizon)
+        t1 = time.perf_counter()
+        out = {"bound_joint": float(joint[:cells][chain.initial].max()), "iterate_joint_s": t1 - t0,
+               "ns_per_entry_step": (t1 - t0) / (chain.rows.entries * horizon) * 1e9}
     m = chain.marginals
     if m is not None:
         factored = robust_value_iteration(None, chain.row_states, fixed, horizon, marginals=m)
@@ -141,22 +143,24 @@ def _split_bounds(chain, horizon: int) -> dict:
     return out
 
 
-def row(d: int, slabs: int, sigma: float, window: float = 8.5, storm: bool = False) -> dict:
+def row(d: int, slabs: int, sigma: float, window: float = 8.5, storm: bool = False, joint: bool | None = None) -> dict:
     model = loads_model(model_text(d, sigma), "grid_speed.toml")
     sub, est = model.subsystem("cell")
     gm = grid_model(sub, est, model.controller_of("cell", (), "A"))
     partition = uniform_partition(gm, [slabs] * d)
     t0 = time.perf_counter()
-    chain = abstraction(gm, partition, True, window_sigmas=window)
+    chain = abstraction(gm, partition, True, window_sigmas=window, joint=joint)
     t1 = time.perf_counter()
     bound, v0, v1 = grid_bound(chain, model.horizon, False)
     t2 = time.perf_counter()
     report = validate_grid(gm, chain, bound, v0, v1, model.certificate.for_search(kind="grid"))
     t3 = time.perf_counter()
-    entries = chain.rows.entries
-    out = {"dimension": d, "sigma": sigma, "window_sigmas": window, "cells": partition.cells, "entries": entries,
+    entries = chain.entries
+    out = {"dimension": d, "sigma": sigma, "window_sigmas": window, "transitions": "joint and factored" if
+           chain.rows is not None and chain.marginals is not None else "joint" if chain.rows is not None else
+           "factored", "cells": partition.cells, "entries": entries,
            "stored_entries": entries, "build_ns_per_entry": (t1 - t0) / entries * 1e9,
-           "matrix_mb": entries * 24 / 2**20, "build_s": t1 - t0, "iterate_s": t2 - t1, "validate_s": t3 - t2,
+           "matrix_mb": (chain.rows.entries * 24 if chain.rows is not None else 0) / 2**20, "build_s": t1 - t0, "iterate_s": t2 - t1, "validate_s": t3 - t2,
            "total_s": t3 - t0, "bound": bound, "validated": report["passed"]}
     out.update(_split_bounds(chain, model.horizon))
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -167,9 +171,9 @@ def row(d: int, slabs: int, sigma: float, window: float = 8.5, storm: bool = Fal
               f"{out['storm_bound']:.4g}; ours / Storm's check {out['iterate_over_storm']:.2f}", flush=True)
     print(f"d = {d}: {partition.cells} cells, {entries} entries ({out['matrix_mb']:.0f} MB), build {out['build_s']:.1f} s, "
           f"iterate {out['iterate_s']:.1f} s, validate {out['validate_s']:.1f} s, bound {bound:.4g} (joint "
-          f"{out['bound_joint']:.4g}, factored {out.get('bound_factored', float('nan')):.4g}, marginals "
+          f"{out.get('bound_joint', float('nan')):.4g}, factored {out.get('bound_factored', float('nan')):.4g}, marginals "
           f"{out.get('marginals_mb', 0.0):.1f} MB), peak {out['peak_rss_mb']:.0f} MB, "
-          f"{out['ns_per_entry_step']:.1f} ns per entry and step", flush=True)
+          f"{out.get('ns_per_entry_step', float('nan')):.1f} ns per entry and step", flush=True)
     return out
 
 

@@ -68,6 +68,20 @@ def test_the_nested_step_is_the_exact_nested_maximum_from_above(seed, shape, row
         assert abs(unpadded[r] - float(exact)) <= RELATIVE * float(exact) + 1e-300, (unpadded[r], float(exact))
 
 
+@settings(max_examples=15, deadline=None, derandomize=True)
+@given(st.integers(0, 2**32 - 1), st.lists(st.integers(8, 30), min_size=1, max_size=2), st.booleans())
+def test_the_nested_step_on_long_windows_is_the_exact_nested_maximum_from_above(seed, shape, strict):
+    # windows longer than the insertion sort's (kernel.SMALL_ROW): the weighted quickselect finds the pivot
+    rng = np.random.default_rng(seed)
+    m = random_marginals(rng, shape, 2, strict)
+    values = random_values(rng, int(np.prod(shape)))
+    padded, unpadded = factored_upper(m, values), factored_upper(m, values, pad=False)
+    for r in range(2):
+        exact = exact_factored(m, r, values)
+        assert Fraction(float(padded[r])) >= exact
+        assert abs(unpadded[r] - float(exact)) <= RELATIVE * float(exact) + 1e-300, (unpadded[r], float(exact))
+
+
 def test_the_nested_step_by_hand():
     # one coordinate, two slabs with values 0.2 and 0.6, bounds [0.3, 0.5] and [0.2, 0.4], tail [0, 0.1],
     # exit [0.1, 0.2] at 0 (assumed): the greedy puts 0.1 on the tail, 0.2 on the second slab, the rest 0
@@ -186,7 +200,7 @@ def test_the_factored_value_is_above_monte_carlo_on_a_coupled_2d_model_in_assume
 def test_the_independent_check_rejects_a_tampered_marginal_and_a_lowered_value():
     model, parts = _two_d()
     gm = grid_model(*parts)
-    chain = abstraction(gm, uniform_partition(gm, [24, 24]), True)
+    chain = abstraction(gm, uniform_partition(gm, [16, 16]), True)
     opts = model.certificate.for_search(kind="grid")
     bound, v0, v1 = grid_bound(chain, T, False)
     report = validate_grid(gm, chain, bound, v0, v1, opts)

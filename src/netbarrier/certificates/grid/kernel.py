@@ -280,37 +280,25 @@ def dual_rows(indptr, indices, lower, width, remaining, values, pivot=None, hint
 
 
 _UNIT = 2.0 ** -53
+_TINY = 2.0 ** -1020
+"""The absolute padding of a level (``bellman_upper``'s ``(m + 3) 2^-1060``, rounded up to a normal number for
+every ``m < 2^40``: arithmetic on subnormal numbers is a hundred times slower)."""
 
 
-def _level_step(values, lower, width, fixed, count, r, need, pad, hint, work_v, work_w):
-    """One robust step of a one-dimensional row (``values``, ``lower``, ``width`` of ``count`` entries, the
-    widths in fixed point ``fixed``, ``r = 1 - sum lower`` and ``need`` its fixed point): ``(step, pivot)``,
-    the dual at the exact greedy's pivot (found splitting first at ``hint``, NaN: none; the hint changes the
-    work, never the pivot), padded as :func:`.value.bellman_upper` when ``pad``, at most 1."""
-    base = 0.0
-    for k in range(count):
-        base += lower[k] * values[k]
-    if r > 0.0:
-        lam = _pivot_of_row(values, fixed, count, need, hint, work_v, work_w)
-    else:
-        lam = 1.0  # nothing left to place: the dual is sum p_lo V + r
-    excess = 0.0
-    for k in range(count):
-        e = values[k] - lam
-        if e > 0.0:
-            excess += width[k] * e
-    dual = base + lam * r + excess
-    if pad:
-        dual += (2.0 * (count + 3) * _UNIT * dual + 2.0 * (count + 2) * _UNIT * abs(lam)
-                 + (count + 3) * 2.0 ** -1060)
-    return min(1.0, dual), lam
+SMALL_ROW = 12
+"""Levels of at most this many entries find the greedy's pivot by an insertion sort and a walk of the exact
+fixed-point widths (the first value where the running width reaches ``r``; ties stop in their group whatever
+their order, so it is :func:`_pivot_of_row`'s pivot), longer ones by :func:`_pivot_of_row`."""
 
 
 def _factored_rows(strides, first, length, lower, width, tail, exit_lo, exit_w, exit_value, values, pad, out):
     """The nested robust step (SPEC 2.5.1) of every row: gather ``values`` over the row's window product
     (row-major, the last coordinate fastest), then reduce the last coordinate by the one-dimensional step over
     (its window slabs, the in-domain tail [value 1], the exit [``exit_value``]), then the one before, down to
-    one number per row, written to ``out``."""
+    one number per row, written to ``out``.  Each block's step is the dual ``sum p_lo V + lambda r +
+    sum w (V - lambda)_+`` at the exact greedy's pivot (fixed-point widths, as :func:`_dual_rows`), padded
+    when ``pad`` as :func:`.value.bellman_upper` pads a row of the block's length (its absolute term rounded
+    up to :data:`_TINY`), at most 1."""
     dims, rows = first.shape[0], first.shape[1]
     longest = lower.shape[2]
     size = 1
@@ -366,13 +354,47 @@ def _factored_rows(strides, first, length, lower, width, tail, exit_lo, exit_w, 
             for k in range(L + 2):
                 fixed[k] = np.int64(min(max(wid[k], 0.0), 1.0) * _FIXED)
             hint = np.nan
-            for o in range(blocks):
+            count = L + 2
+            for o in range(blocks):  # one robust step per block (written out here: a call per block costs more)
                 for k in range(L):
                     vals[k] = buf[o * L + k]
                 vals[L] = 1.0
                 vals[L + 1] = exit_value
-                step, hint = _level_step(vals, low, wid, fixed, L + 2, remaining, need, pad, hint, work_v, work_w)
-                buf[o] = step
+                base = 0.0
+                for k in range(count):
+                    base += low[k] * vals[k]
+                if remaining <= 0.0:
+                    lam = 1.0  # nothing left to place: the dual is sum p_lo V + r
+                elif count <= SMALL_ROW:  # the greedy's pivot by an insertion sort (SMALL_ROW)
+                    for k in range(count):
+                        v, w = vals[k], fixed[k]
+                        j = k
+                        while j > 0 and work_v[j - 1] < v:
+                            work_v[j] = work_v[j - 1]
+                            work_w[j] = work_w[j - 1]
+                            j -= 1
+                        work_v[j] = v
+                        work_w[j] = w
+                    lam = work_v[count - 1]
+                    if need > 0:
+                        used = 0
+                        for k in range(count):
+                            if work_w[k] >= need - used:
+                                lam = work_v[k]
+                                break
+                            used += work_w[k]
+                else:
+                    lam = _pivot_of_row(vals, fixed, count, need, hint, work_v, work_w)
+                hint = lam
+                excess = 0.0
+                for k in range(count):
+                    e = vals[k] - lam
+                    if e > 0.0:
+                        excess += wid[k] * e
+                dual = base + lam * remaining + excess
+                if pad:
+                    dual += 2.0 * (count + 3) * _UNIT * dual + 2.0 * (count + 2) * _UNIT * abs(lam) + _TINY
+                buf[o] = min(1.0, dual)
             n = blocks
         out[r] = buf[0]
 
@@ -382,11 +404,8 @@ def _compiled_factored():
     """The compiled nested step (after :func:`_compiled`, which compiles the pivot selection it calls)."""
     import numba
 
-    global _level_step
     _compiled()
-    jit = numba.njit(cache=True, nogil=True)
-    _level_step = jit(_level_step)
-    return jit(_factored_rows)
+    return numba.njit(cache=True, nogil=True)(_factored_rows)
 
 
 def factored_rows(strides, first, length, lower, width, tail, exit_lo, exit_w, exit_value, values, pad=True):
