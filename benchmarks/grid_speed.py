@@ -203,7 +203,8 @@ def main():
     args = parser.parse_args()
     rows = [row(2, 100, 0.05, storm=args.storm), kind_row(2, 10_000, 0.05)]
     if not args.skip_4d:
-        rows += [row(4, 32, 0.001, window=5.0, storm=args.storm), kind_row(4, 1_000_000, 0.001)]
+        rows += [row(4, 32, 0.001, window=5.0, storm=args.storm), row(4, 32, 0.001, window=5.0, joint=False),
+                 kind_row(4, 1_000_000, 0.001)]
     print(json.dumps({"rows": rows, "target_2d_s": 10, "target_4d_s": 300}))
 
 

@@ -29,7 +29,7 @@ from .value import lower_value_iteration, robust_value_iteration
 
 __all__ = ["GRID_THEOREM", "MAX_DIMENSION", "IMPROVEMENT", "GridResult", "certify_grid", "describe_grid", "grid_bound",
            "grid_entries", "grid_obstacle", "recheck_grid", "refinement_weights", "grid_unavailable", "fits_budget",
-           "FACTORED_STEPS"]
+           "joint_rows_fit", "FACTORED_STEPS"]
 
 GRID_THEOREM = "grid, SPEC 2.5 (robust value iteration of an interval Markov chain)"
 MAX_DIMENSION = 4
@@ -220,6 +220,12 @@ FACTORED_STEPS = 1_000_000_000
 (about 20 s of value iteration), where the joint rows would exceed :func:`entry_budget`."""
 
 
+def joint_rows_fit(model, partition: Partition, horizon: int, sigmas: float) -> bool:
+    """Whether the refinement stores the joint rows of ``partition`` (within :func:`entry_budget`, or one
+    coordinate), else the marginals alone (SPEC 2.5.1); :func:`recheck_grid` makes the same choice."""
+    return model.dimension == 1 or estimated_entries(model, partition, sigmas) <= entry_budget(horizon)
+
+
 def fits_budget(model, partition: Partition, horizon: int, sigmas: float = WINDOW_SIGMAS) -> bool:
     """Whether a partition fits the refinement's budgets: the joint entries within :func:`entry_budget`, or
     (two coordinates or more) the window products within :data:`FACTORED_STEPS` over the horizon (the
@@ -353,10 +359,12 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
     while True:
         t0 = time.perf_counter()
         try:
-            chain = abstraction(model, partition, strict, options.input_bounds, sigmas)
+            chain = abstraction(model, partition, strict, options.input_bounds, sigmas,
+                                joint=joint_rows_fit(model, partition, options.horizon, sigmas))
         except (MemoryError, ArithmeticError) as exc:
             if best is None:
                 return grid_unavailable(sub.name, options, str(exc))
+            stopped = f"the next partition could not be built ({exc})"
             break
         t1 = time.perf_counter()
         bound, values, following = grid_bound(chain, options.horizon, options.input_bounds)
@@ -429,8 +437,9 @@ def recheck_grid(sub, est, ctrl, options: CertificationOptions, edges, sigmas: f
         return GridResult(Approach.A, sub.name, CertificateStatus.UNVERIFIED, "the saved partition does not cut at "
                           "every face of the unsafe and initial boxes (a cell would straddle the unsafe set)", options)
     t0 = time.perf_counter()
-    chain = abstraction(model, Partition(tuple(cuts)), options.domain == DomainMode.STRICT, options.input_bounds,
-                        float(sigmas))
+    partition = Partition(tuple(cuts))
+    chain = abstraction(model, partition, options.domain == DomainMode.STRICT, options.input_bounds, float(sigmas),
+                        joint=joint_rows_fit(model, partition, options.horizon, float(sigmas)))
     t1 = time.perf_counter()
     bound, values, following = grid_bound(chain, options.horizon, options.input_bounds)
     history = ({"cells": chain.partition.cells, "entries": chain.entries, "bound": bound,
