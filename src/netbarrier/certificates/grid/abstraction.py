@@ -306,7 +306,9 @@ MAX_MARGINAL_BYTES = 1_500_000_000
 
 
 def marginal_bytes(model, partition: Partition, mean_lo, mean_hi, sigmas: float = WINDOW_SIGMAS) -> int:
-    """About the bytes the marginals of ``partition`` store (padded to the longest window), for the budget."""
+    """About the bytes the marginals of ``partition`` store (padded to the longest window), for the budget: the
+    grid ``model``, the cells' mean enclosures ``[mean_lo, mean_hi]`` and windows of ``sigmas`` standard
+    deviations."""
     longest = max(int(_windows(partition.edges[d], mean_lo[:, d], mean_hi[:, d], model.noise[d], sigmas)[1].max())
                   for d in range(model.dimension)) if mean_lo.shape[0] else 1
     return mean_lo.shape[0] * model.dimension * (16 * longest + 40)

@@ -221,13 +221,15 @@ FACTORED_STEPS = 1_000_000_000
 
 
 def joint_rows_fit(model, partition: Partition, horizon: int, sigmas: float) -> bool:
-    """Whether the refinement stores the joint rows of ``partition`` (within :func:`entry_budget`, or one
-    coordinate), else the marginals alone (SPEC 2.5.1); :func:`recheck_grid` makes the same choice."""
+    """Whether the refinement stores the joint rows of ``partition`` for the grid ``model`` (within
+    :func:`entry_budget` of the ``horizon``, windows of ``sigmas`` standard deviations, or one coordinate),
+    else the marginals alone (SPEC 2.5.1); :func:`recheck_grid` makes the same choice."""
     return model.dimension == 1 or estimated_entries(model, partition, sigmas) <= entry_budget(horizon)
 
 
 def fits_budget(model, partition: Partition, horizon: int, sigmas: float = WINDOW_SIGMAS) -> bool:
-    """Whether a partition fits the refinement's budgets: the joint entries within :func:`entry_budget`, or
+    """Whether ``partition`` of the grid ``model`` (windows of ``sigmas`` standard deviations) fits the
+    refinement's budgets for ``horizon`` steps: the joint entries within :func:`entry_budget`, or
     (two coordinates or more) the window products within :data:`FACTORED_STEPS` over the horizon (the
     factored-only abstraction; its memory is checked when it is built)."""
     entries = estimated_entries(model, partition, sigmas)
