@@ -7,6 +7,7 @@ the closed loop in grid form    :mod:`.model`: ``z+ = m(z, w, wh) + noise``, ind
 one-dimensional probabilities   :mod:`.probability`: Gaussian / uniform slab probabilities over a mean
                                 range, outward rounded (quasi-concavity of log-concave convolutions)
 the interval Markov chain       :mod:`.abstraction`: rectilinear partition, sparse interval rows, exits
+factored transitions            :mod:`.factored`: per-coordinate marginal intervals, the nested step (SPEC 2.5.1)
 robust value iteration          :mod:`.value`: sorted-greedy pivot, the LP dual as the sound value
 refinement and the result       :mod:`.certify`: :func:`certify_grid`, :class:`GridResult`
 independent check               :mod:`.validate`: exact rationals and ``arb`` balls on sampled rows
