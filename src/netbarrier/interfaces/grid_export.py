@@ -12,6 +12,8 @@ before T but not at T: ``P=? [F<=T "unsafe"]`` then ignores it, so Storm's value
 ``grid_export.json`` records, per subsystem, the model, type, parameters, cells, entries, T, the file name
 and netbarrier's validated bound: Storm's ``P=? [F<=T "unsafe"]`` with the uncertainty maximised, at most
 over the ``init`` states, is that bound's unpadded value (the bound is that value plus its float padding).
+With two grid coordinates or more the bound may come from the factored transitions (SPEC 2.5.1), which
+the file does not hold: ``joint_bound`` is then the joint rows' own value, the one Storm's matches.
 """
 
 from __future__ import annotations
@@ -109,6 +111,8 @@ def export_grids(model, out) -> dict:
     dictionary.  Raises :class:`~netbarrier.errors.ModelError` when the grid does not apply to some subsystem
     (nothing is written)."""
     from ..certificates.grid import Partition, abstraction, certify_grid, grid_model
+    from dataclasses import replace
+
     from ..certificates.grid.certify import grid_bound
     from ..enums import CertificateKind, DomainMode
     from ..errors import ModelError
@@ -135,14 +139,18 @@ def export_grids(model, out) -> dict:
         if result.edges:
             gm = grid_model(sub, est, ctrl)
             chain = abstraction(gm, Partition(tuple(np.asarray(e, float) for e in result.edges)), strict,
-                                options.input_bounds, float(result.sigmas))
+                                options.input_bounds, float(result.sigmas), joint=True)  # DRN needs the joint rows
             rebuilt = grid_bound(chain, options.horizon, options.input_bounds)[0]
+            # Storm sees the joint rows alone: its value is the joint iteration's (the bound may be the smaller
+            # factored one, SPEC 2.5.1)
+            joint_bound = rebuilt if chain.marginals is None else \
+                grid_bound(replace(chain, marginals=None), options.horizon, options.input_bounds)[0]
             name = _file_name(type_name, index, counts[type_name])
             (out / name).write_text(drn_text(chain, options.horizon, options.input_bounds))
             record.update(file=name, cells=int(chain.partition.cells), entries=int(chain.rows.entries),
                           states=int(chain.partition.cells) + 2, fail_state=int(chain.fail),
                           stop_state=int(chain.stop), coordinates=list(gm.coordinates),
-                          rebuilt_bound=rebuilt,
+                          rebuilt_bound=rebuilt, joint_bound=joint_bound,
                           input_violation_label=bool(options.input_bounds and chain.input_violation.any()))
         entries.append(record)
     sidecar = {"model": model.name, "horizon": options.horizon,
