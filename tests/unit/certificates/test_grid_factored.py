@@ -10,7 +10,7 @@ from hypothesis import given, settings, strategies as st
 
 from oracles import first_passage_general
 from netbarrier.certificates.grid import abstraction, certify_grid, grid_model, uniform_partition, validate_grid
-from netbarrier.certificates.grid.certify import grid_bound
+from netbarrier.certificates.grid.certify import grid_bound, refinement_weights
 from netbarrier.certificates.grid.factored import Marginals, factored_upper
 from netbarrier.certificates.grid.validate import exact_factored
 from netbarrier.certificates.grid.value import robust_value_iteration
@@ -223,3 +223,26 @@ def test_the_independent_check_rejects_a_tampered_marginal_and_a_lowered_value()
     if m.first[1, r] > 0 or m.first[1, r] + m.length[1, r] < chain.partition.shape[1]:
         tail = validate_grid(gm, chain, bound, v0, v1, opts)
         assert not tail["passed"] and "outside its window" in tail["failure"]
+
+
+def test_a_factored_only_abstraction_is_iterated_refined_and_checked_without_joint_rows():
+    model, parts = _two_d()
+    gm = grid_model(*parts)
+    partition = uniform_partition(gm, [16, 16])
+    both = abstraction(gm, partition, True)
+    alone = abstraction(gm, partition, True, joint=False)
+    assert alone.rows is None and alone.entries == alone.marginals.entries < both.rows.entries
+    opts = model.certificate.for_search(kind="grid")
+    bound, v0, v1 = grid_bound(alone, T, False)
+    factored = robust_value_iteration(None, both.row_states, both.terminal_values(), T, marginals=both.marginals)
+    assert bound == pytest.approx(factored[:partition.cells][both.initial].max(), rel=1e-15)
+    assert grid_bound(both, T, False)[0] <= bound
+    report = validate_grid(gm, alone, bound, v0, v1, opts)
+    assert report["passed"] and report["entries_checked"] == 0 and report["factored_checked"] == report["bellman_checked"]
+    weights = refinement_weights(alone, v0, T)
+    assert [w.shape for w in weights] == [(n,) for n in partition.shape] and all(w.max() > 0 for w in weights)
+    low = v0.copy()
+    low[:partition.cells][alone.initial] *= 0.9
+    assert not validate_grid(gm, alone, float(low[:partition.cells][alone.initial].max()), low, v1, opts)["passed"]
+    with pytest.raises(ValueError):
+        abstraction(gm, partition, True, joint=False, with_marginals=False)
