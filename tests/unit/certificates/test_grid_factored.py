@@ -238,7 +238,8 @@ def test_a_factored_only_abstraction_is_iterated_refined_and_checked_without_joi
     assert bound == pytest.approx(factored[:partition.cells][both.initial].max(), rel=1e-15)
     assert grid_bound(both, T, False)[0] <= bound
     report = validate_grid(gm, alone, bound, v0, v1, opts)
-    assert report["passed"] and report["entries_checked"] == 0 and report["factored_checked"] == report["bellman_checked"]
+    assert report["passed"] and report["entries_checked"] == 0
+    assert report["factored_checked"] == report["bellman_checked"] > 0
     weights = refinement_weights(alone, v0, T)
     assert [w.shape for w in weights] == [(n,) for n in partition.shape] and all(w.max() > 0 for w in weights)
     low = v0.copy()
