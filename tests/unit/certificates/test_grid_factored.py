@@ -2,6 +2,7 @@
 exact-rational evaluation on random factored chains, the factored value between the exact truth and the
 joint value on 2-D models, and the independent check rejecting a tampered marginal and a lowered value."""
 
+from dataclasses import replace
 from fractions import Fraction
 
 import numpy as np
@@ -245,5 +246,9 @@ def test_a_factored_only_abstraction_is_iterated_refined_and_checked_without_joi
     low = v0.copy()
     low[:partition.cells][alone.initial] *= 0.9
     assert not validate_grid(gm, alone, float(low[:partition.cells][alone.initial].max()), low, v1, opts)["passed"]
+    # marginals built for the assumed mode (an exit worth 0) do not certify a strict bound
+    flipped = replace(alone, marginals=replace(alone.marginals, strict=False))
+    wrong = validate_grid(gm, flipped, bound, v0, v1, opts)
+    assert not wrong["passed"] and "exit value" in wrong["failure"]
     with pytest.raises(ValueError):
         abstraction(gm, partition, True, joint=False, with_marginals=False)

@@ -15,6 +15,10 @@ upper bound, a Gaussian tail, about ``1e-17``) is added to ``FAIL``'s upper boun
 to the worst state only raises the value).  The exit mass ``P(z+ outside the domain)`` is
 ``[1 - prod_d hi_d, 1 - prod_d lo_d]`` over the in-domain probabilities; it goes to ``FAIL``
 (strict) or ``STOP`` (assumed).
+
+With two coordinates or more the abstraction also keeps the factored transitions (SPEC 2.5.1,
+:mod:`.factored`): the same per-coordinate window bounds, the window's outside mass and the exit
+along each coordinate, as marginal interval sets; where the joint rows would not fit, those alone.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ import numpy as np
 from ...math.intervals import enclose_rational, interval_power, round_down, round_up
 from ...math.intervals import CompiledIntervalPolynomial
 from . import kernel
-from .factored import marginals
+from .factored import Marginals, marginals
 from .probability import slab_probability_bounds, sqrt_bounds, window_probability_bounds
 from .value import IntervalRows
 
@@ -154,7 +158,7 @@ class Abstraction:
     initial: np.ndarray
     mean_lo: np.ndarray
     mean_hi: np.ndarray
-    marginals: object = None
+    marginals: Marginals | None = None
 
     @property
     def entries(self) -> int:

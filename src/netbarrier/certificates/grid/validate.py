@@ -328,6 +328,10 @@ def validate_grid(model, chain, bound: float, first_values, next_values, options
             return report
     if factored is not None:
         failure = _check_marginals_shape(factored)
+        if tuple(factored.shape) != tuple(chain.partition.shape) or factored.rows != chain.row_states.size:
+            failure = "the marginals do not match the partition"
+        elif factored.strict != strict:
+            failure = "the marginals' exit value is not the domain mode's"
         if failure:
             report["failure"] = failure
             return report
