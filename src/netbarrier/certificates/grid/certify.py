@@ -61,7 +61,8 @@ class GridResult:
     cells, entries : int
         The size of the partition and of the transition matrix that gave ``bound``.
     history : tuple of dict
-        One entry per partition tried: ``cells``, ``entries``, ``bound``, ``seconds``.
+        One entry per partition tried: ``cells``, ``entries``, ``bound``, ``seconds``, ``factored_only`` (the
+        marginals alone, no joint rows).
     validation : dict
         The independent check's report (:func:`~netbarrier.certificates.grid.validate.validate_grid`).
     build_s, solve_s, verify_s : float
@@ -373,7 +374,7 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
         t2 = time.perf_counter()
         build_s, solve_s = build_s + t1 - t0, solve_s + t2 - t1
         history.append({"cells": partition.cells, "entries": chain.entries, "bound": bound,
-                        "seconds": t2 - t0})
+                        "seconds": t2 - t0, "factored_only": chain.rows is None})
         improved = best is None or bound < best[0] * (1 - IMPROVEMENT)
         if best is None or bound < best[0]:
             best, best_sigmas = (bound, chain, values, following), sigmas
@@ -445,7 +446,7 @@ def recheck_grid(sub, est, ctrl, options: CertificationOptions, edges, sigmas: f
     t1 = time.perf_counter()
     bound, values, following = grid_bound(chain, options.horizon, options.input_bounds)
     history = ({"cells": chain.partition.cells, "entries": chain.entries, "bound": bound,
-                "seconds": time.perf_counter() - t0},)
+                "seconds": time.perf_counter() - t0, "factored_only": chain.rows is None},)
     result = _validated(sub.name, model, options, (bound, chain, values, following), history, t1 - t0,
                         time.perf_counter() - t1, rng, _hints(model, chain, values, options.horizon, bound))
     if result.verified and not bound <= claimed:

@@ -380,6 +380,8 @@ def validate_grid(model, chain, bound: float, first_values, next_values, options
         longest = max(longest, len(factored.shape) * (factored.lower.shape[2] + 4))
     padding = 16.0 * (longest + 2) * 2.0 ** -53 * options.horizon
     for earlier, later in zip(history, history[1:]):
+        if earlier.get("factored_only", False) != later.get("factored_only", False):
+            continue  # the joint rows' step may be the lower one on the coarser partition: no order between them
         if later["cells"] > earlier["cells"] and earlier["bound"] < later["bound"] * (1 - 1e-9) - padding:
             report["failure"] = (f"a coarser partition ({earlier['cells']} cells) gave a lower bound "
                                  f"{earlier['bound']:.6g} than a finer one ({later['cells']} cells, "
