@@ -252,3 +252,20 @@ def test_a_factored_only_abstraction_is_iterated_refined_and_checked_without_joi
     assert not wrong["passed"] and "exit value" in wrong["failure"]
     with pytest.raises(ValueError):
         abstraction(gm, partition, True, joint=False, with_marginals=False)
+
+
+def test_a_saved_partition_beyond_the_entry_budget_is_rechecked_from_the_marginals_alone(monkeypatch):
+    import netbarrier.certificates.grid.certify as certify
+
+    model, parts = _two_d()
+    gm = grid_model(*parts)
+    partition = uniform_partition(gm, [10, 10])
+    opts = model.certificate.for_search(kind="grid")
+    edges = [list(e) for e in partition.edges]
+    both = certify.recheck_grid(*parts, opts, edges, 8.5, 1.0)
+    monkeypatch.setattr(certify, "entry_budget", lambda horizon: 1.0)  # no joint rows fit
+    alone = certify.recheck_grid(*parts, opts, edges, 8.5, 1.0)
+    assert both.verified and alone.verified and "factored only" in alone.reason
+    assert both.bound <= alone.bound and alone.history[0]["factored_only"]
+    assert alone.bound == pytest.approx(grid_bound(abstraction(gm, partition, True, joint=False), T, False)[0],
+                                        rel=1e-15)
