@@ -15,6 +15,10 @@ upper bound, a Gaussian tail, about ``1e-17``) is added to ``FAIL``'s upper boun
 to the worst state only raises the value).  The exit mass ``P(z+ outside the domain)`` is
 ``[1 - prod_d hi_d, 1 - prod_d lo_d]`` over the in-domain probabilities; it goes to ``FAIL``
 (strict) or ``STOP`` (assumed).
+
+With two coordinates or more the abstraction also keeps the factored transitions (SPEC 2.5.1,
+:mod:`.factored`): the same per-coordinate window bounds, the window's outside mass and the exit
+along each coordinate, as marginal interval sets; where the joint rows would not fit, those alone.
 """
 
 from __future__ import annotations
@@ -28,12 +32,13 @@ from ...math.intervals import CompiledIntervalPolynomial
 from ...math.enclosure import enclose
 from ...math.expression import Expression
 from . import kernel
+from .factored import Marginals, marginals
 from .probability import slab_probability_bounds, sqrt_bounds, window_probability_bounds
 from .reach import target_cells
 from .value import IntervalRows
 
-__all__ = ["WINDOW_SIGMAS", "MAX_ENTRIES", "Partition", "Abstraction", "abstraction", "uniform_partition",
-           "enclose_over_cells", "entry_estimate"]
+__all__ = ["WINDOW_SIGMAS", "MAX_ENTRIES", "MAX_MARGINAL_BYTES", "Partition", "Abstraction", "abstraction",
+           "uniform_partition", "enclose_over_cells", "entry_estimate", "marginal_bytes"]
 
 WINDOW_SIGMAS = 8.5
 """Targets within this many standard deviations of a cell's mean range are stored (``Q(8.5) < 1e-17``)."""
@@ -135,8 +140,9 @@ class Abstraction:
     Attributes
     ----------
     partition : Partition
-    rows : IntervalRows
-        One row per safe cell (``row_states``), over ``M + 2`` targets.
+    rows : IntervalRows or None
+        One row per safe cell (``row_states``), over ``M + 2`` targets; None in a factored-only abstraction
+        (``marginals`` alone).
     row_states : ndarray
         The cell of each row.
     unsafe : ndarray of bool
@@ -147,6 +153,8 @@ class Abstraction:
         Cells that meet ``I0``.
     mean_lo, mean_hi : ndarray
         The mean enclosures of the safe cells, shape ``(rows, dim)``.
+    marginals : Marginals or None
+        The factored transitions of the same rows (SPEC 2.5.1, :mod:`.factored`), or None.
     target : ndarray of bool
         Cells inside a box of the reach-avoid target ``G`` (none for safety).
     """
@@ -159,11 +167,17 @@ class Abstraction:
     initial: np.ndarray
     mean_lo: np.ndarray
     mean_hi: np.ndarray
+    marginals: Marginals | None = None
     target: np.ndarray | None = None
 
     def __post_init__(self):
         if self.target is None:
             object.__setattr__(self, "target", np.zeros(self.partition.cells, bool))
+
+    @property
+    def entries(self) -> int:
+        """The stored transition entries: the joint rows' (the marginals' intervals when there are none)."""
+        return self.rows.entries if self.rows is not None else self.marginals.entries
 
     @property
     def fail(self) -> int:
@@ -292,13 +306,43 @@ def _rows_of(model, partition: Partition, mean_lo, mean_hi, strict: bool, sigmas
     return counts, all_cols[mask], all_lo[mask], np.maximum(round_up(all_hi[mask] - all_lo[mask]), 0.0)
 
 
+MARGINAL_CHUNK_ROWS = 200_000
+"""Rows whose marginals are computed at once (bounds the temporaries of the slab probabilities)."""
+
+
+def _marginals_of(model, partition: Partition, mean_lo, mean_hi, strict: bool, sigmas: float):
+    """The factored transitions (:func:`.factored.marginals`) of the rows with the mean enclosures given."""
+    pieces = [[_coordinate_rows(partition.edges[d], mean_lo[k:k + MARGINAL_CHUNK_ROWS, d],
+                                mean_hi[k:k + MARGINAL_CHUNK_ROWS, d], model.noise[d], model.lower[d],
+                                model.upper[d], sigmas) for d in range(model.dimension)]
+              for k in range(0, mean_lo.shape[0], MARGINAL_CHUNK_ROWS)]
+    return marginals(partition.shape, pieces, strict)
+
+
+MAX_MARGINAL_BYTES = 1_500_000_000
+"""Largest size of the factored transitions of a factored-only abstraction (SPEC 2.5.1)."""
+
+
+def marginal_bytes(model, partition: Partition, mean_lo, mean_hi, sigmas: float = WINDOW_SIGMAS) -> int:
+    """About the bytes the marginals of ``partition`` store (padded to the longest window), for the budget: the
+    grid ``model``, the cells' mean enclosures ``[mean_lo, mean_hi]`` and windows of ``sigmas`` standard
+    deviations."""
+    longest = max(int(_windows(partition.edges[d], mean_lo[:, d], mean_hi[:, d], model.noise[d], sigmas)[1].max())
+                  for d in range(model.dimension)) if mean_lo.shape[0] else 1
+    return mean_lo.shape[0] * model.dimension * (16 * longest + 40)
+
+
 def abstraction(model, partition: Partition, strict: bool, check_inputs: bool = False,
-                window_sigmas: float = WINDOW_SIGMAS) -> Abstraction:
+                window_sigmas: float = WINDOW_SIGMAS, with_marginals: bool = True, joint: bool | None = None
+                ) -> Abstraction:
     """The interval Markov chain of ``model`` (a :class:`~netbarrier.certificates.grid.model.GridModel`)
     on ``partition``; ``strict`` sends exits to ``FAIL`` (else ``STOP``); ``check_inputs`` marks the cells
     whose input may leave ``U``; targets within ``window_sigmas`` standard deviations of a cell's mean
-    range are stored (the rest of the mass goes to ``FAIL``).  Raises ``MemoryError`` beyond
-    :data:`MAX_ENTRIES` entries."""
+    range are stored (the rest of the mass goes to ``FAIL``); ``with_marginals`` also stores the factored
+    transitions (:mod:`.factored`, SPEC 2.5.1) when there are two coordinates or more; ``joint`` whether to
+    store the joint rows (default: while they fit :data:`MAX_ENTRIES`, else, with two coordinates or more,
+    the marginals alone: ``rows`` None).  Raises ``MemoryError`` beyond :data:`MAX_ENTRIES` joint entries
+    (or :data:`MAX_MARGINAL_BYTES` of marginals)."""
     lo, hi = partition.bounds()
     unsafe, initial, violation = _flags(model, lo, hi, check_inputs)
     row_states = np.flatnonzero(~unsafe)
@@ -306,13 +350,26 @@ def abstraction(model, partition: Partition, strict: bool, check_inputs: bool = 
     if not (np.all(np.isfinite(mean_lo)) and np.all(np.isfinite(mean_hi))):
         raise ArithmeticError("the mean map overflows (or, for an expression, leaves a function's domain) on some "
                               "cell")
-    if entry_estimate(model, partition, mean_lo, mean_hi, window_sigmas) > MAX_ENTRIES:
+    fits = entry_estimate(model, partition, mean_lo, mean_hi, window_sigmas) <= MAX_ENTRIES
+    if joint is None:
+        joint = fits or model.dimension == 1 or not with_marginals
+    if joint and not fits:
         raise MemoryError(f"the abstraction would store more than {MAX_ENTRIES} transition entries")
+    if not joint:
+        if model.dimension == 1 or not with_marginals:
+            raise ValueError("an abstraction without joint rows needs the marginals (two coordinates or more)")
+        if marginal_bytes(model, partition, mean_lo, mean_hi, window_sigmas) > MAX_MARGINAL_BYTES:
+            raise MemoryError(f"the marginals would take more than {MAX_MARGINAL_BYTES / 1e9:g} GB")
+        return Abstraction(partition, None, row_states, unsafe, violation & ~unsafe, initial, mean_lo, mean_hi,
+                           _marginals_of(model, partition, mean_lo, mean_hi, strict, window_sigmas),
+                           target_cells(model, lo, hi) & ~unsafe)
     parts = [_rows_of(model, partition, mean_lo[k:k + CHUNK_ROWS], mean_hi[k:k + CHUNK_ROWS], strict, window_sigmas)
              for k in range(0, row_states.size, CHUNK_ROWS)]
     counts = np.concatenate([c for c, *_ in parts]) if parts else np.zeros(0, np.int64)
     indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     rows = IntervalRows(indptr, *(np.concatenate([p[i] for p in parts]) if parts else np.zeros(0)
                                   for i in (1, 2, 3)), partition.cells + 2)
+    factored = (_marginals_of(model, partition, mean_lo, mean_hi, strict, window_sigmas)
+                if with_marginals and model.dimension > 1 else None)  # in 1-D the joint rows are the marginals
     return Abstraction(partition, rows, row_states, unsafe, violation & ~unsafe, initial, mean_lo, mean_hi,
-                       target_cells(model, lo, hi) & ~unsafe)
+                       factored, target_cells(model, lo, hi) & ~unsafe)

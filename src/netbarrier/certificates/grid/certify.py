@@ -24,12 +24,13 @@ from ...theory.composition import LocalConstants
 from .abstraction import MAX_ENTRIES, WINDOW_SIGMAS, Abstraction, Partition, abstraction, uniform_partition
 from .model import GridUnavailable, grid_model
 from .probability import sqrt_bounds
-from .reach import value_chain
+from .reach import effective_reach, value_chain
 from .validate import validate_grid
 from .value import lower_value_iteration, robust_value_iteration
 
 __all__ = ["GRID_THEOREM", "MAX_DIMENSION", "IMPROVEMENT", "GridResult", "certify_grid", "describe_grid", "grid_bound",
-           "grid_entries", "grid_obstacle", "recheck_grid", "refinement_weights", "grid_unavailable"]
+           "grid_entries", "grid_obstacle", "recheck_grid", "refinement_weights", "grid_unavailable", "fits_budget",
+           "joint_rows_fit", "FACTORED_STEPS"]
 
 GRID_THEOREM = "grid, SPEC 2.5 (robust value iteration of an interval Markov chain)"
 MAX_DIMENSION = 4
@@ -61,7 +62,8 @@ class GridResult:
     cells, entries : int
         The size of the partition and of the transition matrix that gave ``bound``.
     history : tuple of dict
-        One entry per partition tried: ``cells``, ``entries``, ``bound``, ``seconds``.
+        One entry per partition tried: ``cells``, ``entries``, ``bound``, ``seconds``, ``factored_only`` (the
+        marginals alone, no joint rows).
     validation : dict
         The independent check's report (:func:`~netbarrier.certificates.grid.validate.validate_grid`).
     build_s, solve_s, verify_s : float
@@ -155,10 +157,11 @@ def grid_bound(chain: Abstraction, horizon: int, check_inputs: bool, reach: str 
 
     ``horizon`` is T, ``check_inputs`` whether the cells whose input may leave ``U`` count as failures
     before T, and ``reach`` the reach-avoid form (None: safety; the values are then over the states of
-    :func:`~netbarrier.certificates.grid.reach.value_chain`)."""
+    :func:`~netbarrier.certificates.grid.reach.value_chain`).  Where ``chain`` has marginals (safety), every
+    step is the smaller of the joint and the factored one."""
     vc = value_chain(chain, reach, check_inputs)
     values, following = robust_value_iteration(vc.rows, vc.row_states, vc.fixed, horizon, vc.failing,
-                                                with_next=True)
+                                                with_next=True, marginals=chain.marginals if reach is None else None)
     start = values[vc.starts]
     return (float(start.max()) if start.size else 1.0), values, following
 
@@ -174,6 +177,8 @@ def refinement_weights(chain: Abstraction, values: np.ndarray, horizon: int) -> 
     """
     import scipy.sparse as sp
 
+    if chain.rows is None:
+        return _factored_weights(chain, values)
     rows, cells = chain.rows, chain.partition.cells
     row_ids = rows.row_ids()
     gap = np.bincount(row_ids, weights=rows.width * values[rows.indices], minlength=rows.rows)
@@ -190,6 +195,43 @@ def refinement_weights(chain: Abstraction, values: np.ndarray, horizon: int) -> 
     per_cell[chain.row_states] = occupation * gap
     grid = per_cell.reshape(chain.partition.shape)
     return [grid.sum(axis=tuple(a for a in range(grid.ndim) if a != d)) for d in range(grid.ndim)]
+
+
+def _factored_weights(chain: Abstraction, values: np.ndarray) -> list:
+    """:func:`refinement_weights` of a factored-only abstraction: a cell's looseness is its value times the
+    total width of its marginals (no occupation: the lower kernel is not stored), summed over each slab."""
+    m, cells = chain.marginals, chain.partition.cells
+    spread = m.width.sum(axis=(0, 2)) + m.tail.sum(axis=0) + m.exit_width.sum(axis=0)
+    per_cell = np.zeros(cells)
+    per_cell[chain.row_states] = spread * values[chain.row_states]
+    grid = per_cell.reshape(chain.partition.shape)
+    return [grid.sum(axis=tuple(a for a in range(grid.ndim) if a != d)) for d in range(grid.ndim)]
+
+
+def _work(chain: Abstraction) -> int:
+    """The values one Bellman step reads: the joint entries, or the marginals' window products."""
+    return chain.rows.entries if chain.rows is not None else chain.marginals.product_entries
+
+
+FACTORED_STEPS = 1_000_000_000
+"""The refinement's budget of window-product values times the horizon for a factored-only abstraction
+(about 20 s of value iteration), where the joint rows would exceed :func:`entry_budget`."""
+
+
+def joint_rows_fit(model, partition: Partition, horizon: int, sigmas: float) -> bool:
+    """Whether the refinement stores the joint rows of ``partition`` for the grid ``model`` (within
+    :func:`entry_budget` of the ``horizon``, windows of ``sigmas`` standard deviations, or one coordinate),
+    else the marginals alone (SPEC 2.5.1); :func:`recheck_grid` makes the same choice."""
+    return model.dimension == 1 or estimated_entries(model, partition, sigmas) <= entry_budget(horizon)
+
+
+def fits_budget(model, partition: Partition, horizon: int, sigmas: float = WINDOW_SIGMAS) -> bool:
+    """Whether ``partition`` of the grid ``model`` (windows of ``sigmas`` standard deviations) fits the
+    refinement's budgets for ``horizon`` steps: the joint entries within :func:`entry_budget`, or
+    (two coordinates or more) the window products within :data:`FACTORED_STEPS` over the horizon (the
+    factored-only abstraction; its memory is checked when it is built)."""
+    entries = estimated_entries(model, partition, sigmas)
+    return entries <= entry_budget(horizon) or (model.dimension > 1 and entries * horizon <= FACTORED_STEPS)
 
 
 ENTRY_STEPS = 100_000_000
@@ -310,6 +352,7 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
     if model is None:
         return grid_unavailable(sub.name, options, reason)
     strict = options.domain == DomainMode.STRICT
+    reach = effective_reach(model, options)
     start = time.perf_counter()
     partition = _initial_partition(model, max_cells, options.horizon)
     best, coarsest, history, build_s, solve_s = None, None, [], 0.0, 0.0
@@ -317,18 +360,19 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
     while True:
         t0 = time.perf_counter()
         try:
-            chain = abstraction(model, partition, strict, options.input_bounds, sigmas)
+            chain = abstraction(model, partition, strict, options.input_bounds, sigmas,  # reach-avoid: joint rows
+                                joint=reach is not None or joint_rows_fit(model, partition, options.horizon, sigmas))
         except (MemoryError, ArithmeticError) as exc:
             if best is None:
                 return grid_unavailable(sub.name, options, str(exc))
             stopped = f"the next partition could not be built ({exc})"
             break
         t1 = time.perf_counter()
-        bound, values, following = grid_bound(chain, options.horizon, options.input_bounds, options.reach)
+        bound, values, following = grid_bound(chain, options.horizon, options.input_bounds, reach)
         t2 = time.perf_counter()
         build_s, solve_s = build_s + t1 - t0, solve_s + t2 - t1
-        history.append({"cells": partition.cells, "entries": chain.rows.entries, "bound": bound,
-                        "seconds": t2 - t0})
+        history.append({"cells": partition.cells, "entries": chain.entries, "bound": bound,
+                        "seconds": t2 - t0, "factored_only": chain.rows is None})
         improved = best is None or bound < best[0] * (1 - IMPROVEMENT)
         if best is None or bound < best[0]:
             best, best_sigmas = (bound, chain, values, following), sigmas
@@ -343,7 +387,7 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
                        f"entries (grid_max_cells, the entry budget)")
             break
         # the next partition's time, predicted from this one's per stored entry (twice: it grows faster)
-        predicted = 2 * (t2 - t0) * estimated_entries(model, refined, sigmas) / max(1, chain.rows.entries)
+        predicted = 2 * (t2 - t0) * estimated_entries(model, refined, sigmas) / max(1, _work(chain))
         if time_budget_s is not None and time.perf_counter() - start + predicted > time_budget_s:
             stopped = f"the next partition would end after the time budget of {time_budget_s:g} s"
             break
@@ -394,12 +438,14 @@ def recheck_grid(sub, est, ctrl, options: CertificationOptions, edges, sigmas: f
         return GridResult(Approach.A, sub.name, CertificateStatus.UNVERIFIED, "the saved partition does not cut at "
                           "every face of the unsafe and initial boxes (a cell would straddle the unsafe set)", options)
     t0 = time.perf_counter()
-    chain = abstraction(model, Partition(tuple(cuts)), options.domain == DomainMode.STRICT, options.input_bounds,
-                        float(sigmas))
+    partition = Partition(tuple(cuts))
+    chain = abstraction(model, partition, options.domain == DomainMode.STRICT, options.input_bounds, float(sigmas),
+                        joint=effective_reach(model, options) is not None
+                        or joint_rows_fit(model, partition, options.horizon, float(sigmas)))
     t1 = time.perf_counter()
-    bound, values, following = grid_bound(chain, options.horizon, options.input_bounds, options.reach)
-    history = ({"cells": chain.partition.cells, "entries": chain.rows.entries, "bound": bound,
-                "seconds": time.perf_counter() - t0},)
+    bound, values, following = grid_bound(chain, options.horizon, options.input_bounds, effective_reach(model, options))
+    history = ({"cells": chain.partition.cells, "entries": chain.entries, "bound": bound,
+                "seconds": time.perf_counter() - t0, "factored_only": chain.rows is None},)
     result = _validated(sub.name, model, options, (bound, chain, values, following), history, t1 - t0,
                         time.perf_counter() - t1, rng, _hints(model, chain, values, options, bound))
     if result.verified and not bound <= claimed:
@@ -423,7 +469,7 @@ def _refine(model, partition: Partition, chain: Abstraction, values, max_cells: 
         chosen = np.argsort(-w, kind="stable")[:min(room, relevant)]
         while chosen.size:
             candidate = refined.split(d, chosen)
-            if estimated_entries(model, candidate, sigmas) <= entry_budget(horizon):
+            if fits_budget(model, candidate, horizon, sigmas):
                 refined = candidate
                 break
             chosen = chosen[:chosen.size // 2]
@@ -440,9 +486,9 @@ def _hints(model, chain: Abstraction, values, options, bound: float) -> tuple:
     every distribution of the intervals), then by ``V_0``; none when the certified ``bound`` is too
     small for a witness to see a failure."""
     cells = np.flatnonzero(chain.initial & ~chain.unsafe)
-    if not cells.size or bound < 1e-4:
+    if not cells.size or bound < 1e-4 or chain.rows is None:  # (the minimising adversary needs the joint rows)
         return ()
-    vc = value_chain(chain, options.reach, False)
+    vc = value_chain(chain, effective_reach(model, options), False)
     certain = lower_value_iteration(vc.rows, vc.row_states, vc.fixed, options.horizon)
     order = cells[np.lexsort((-values[cells], -certain[cells]))[:HINTS]]
     lo, hi = chain.partition.bounds()
@@ -457,7 +503,7 @@ def _validated(name, model, options, best, history, build_s, solve_s, rng, hints
     t0 = time.perf_counter()
     report = validate_grid(model, chain, bound, values, following, options, history, rng=rng)
     verify_s = time.perf_counter() - t0
-    common = dict(cells=chain.partition.cells, entries=chain.rows.entries, history=history, validation=report,
+    common = dict(cells=chain.partition.cells, entries=chain.entries, history=history, validation=report,
                   build_s=build_s, solve_s=solve_s, verify_s=verify_s, hints=hints)
     if not report["passed"]:
         return GridResult(Approach.A, name, CertificateStatus.UNVERIFIED,
@@ -466,5 +512,6 @@ def _validated(name, model, options, best, history, build_s, solve_s, rng, hints
         return GridResult(Approach.A, name, CertificateStatus.NO_USEFUL_BOUND,
                           f"the grid's bound is 1 on {chain.partition.cells} cells", options, bound=bound, **common)
     return GridResult(Approach.A, name, CertificateStatus.VERIFIED,
-                      f"{chain.partition.cells} cells, {chain.rows.entries} transition entries, validated",
+                      f"{chain.partition.cells} cells, {chain.entries} transition entries"
+                      + ("" if chain.rows is not None else " (factored only)") + ", validated",
                       options, bound=bound, **common)

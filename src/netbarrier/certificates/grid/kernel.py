@@ -25,7 +25,7 @@ from functools import lru_cache
 AVAILABLE = importlib.util.find_spec("numba") is not None
 """Whether the compiled kernel can be used (numba is a dependency; without it the numpy path runs)."""
 
-__all__ = ["AVAILABLE", "dual_rows", "joint_rows"]
+__all__ = ["AVAILABLE", "dual_rows", "joint_rows", "factored_rows"]
 
 _FIXED = 2.0 ** 62
 
@@ -282,3 +282,161 @@ def dual_rows(indptr, indices, lower, width, remaining, values, pivot=None, hint
     _compiled()(indptr, indices, lower, width, np.asarray(remaining, float), np.asarray(values, float),
                pivot_in, given, hint, out_dual, out_pivot)
     return out_dual, out_pivot
+
+
+_UNIT = 2.0 ** -53
+_TINY = 2.0 ** -1020
+"""The absolute padding of a level (``bellman_upper``'s ``(m + 3) 2^-1060``, rounded up to a normal number for
+every ``m < 2^40``: arithmetic on subnormal numbers is a hundred times slower)."""
+
+
+SMALL_ROW = 12
+"""Levels of at most this many entries find the greedy's pivot by an insertion sort and a walk of the exact
+fixed-point widths (the first value where the running width reaches ``r``; ties stop in their group whatever
+their order, so it is :func:`_pivot_of_row`'s pivot), longer ones by :func:`_pivot_of_row`."""
+
+
+def _factored_rows(strides, first, length, lower, width, tail, exit_lo, exit_w, exit_value, values, pad, out):
+    """The nested robust step (SPEC 2.5.1) of every row: gather ``values`` over the row's window product
+    (row-major, the last coordinate fastest), then reduce the last coordinate by the one-dimensional step over
+    (its window slabs, the in-domain tail [value 1], the exit [``exit_value``]), then the one before, down to
+    one number per row, written to ``out``.  Each block's step is the dual ``sum p_lo V + lambda r +
+    sum w (V - lambda)_+`` at the exact greedy's pivot (fixed-point widths, as :func:`_dual_rows`), padded
+    when ``pad`` as :func:`.value.bellman_upper` pads a row of the block's length (its absolute term rounded
+    up to :data:`_TINY`), at most 1."""
+    dims, rows = first.shape[0], first.shape[1]
+    longest = lower.shape[2]
+    size = 1
+    for r in range(rows):
+        total = 1
+        for d in range(dims):
+            total *= length[d, r]
+        size = max(size, total)
+    buf = np.empty(size)
+    vals = np.empty(longest + 2)
+    low = np.empty(longest + 2)
+    wid = np.empty(longest + 2)
+    fixed = np.empty(longest + 2, np.int64)
+    work_v = np.empty(longest + 2)
+    work_w = np.empty(longest + 2, np.int64)
+    idx = np.zeros(dims, np.int64)
+    last = dims - 1
+    for r in range(rows):
+        inner = length[last, r]
+        outer = 1
+        for d in range(last):
+            outer *= length[d, r]
+            idx[d] = 0
+        at = 0
+        for o in range(outer):  # the odometer over the outer coordinates, the last one contiguous
+            col = first[last, r] * strides[last]
+            for d in range(last):
+                col += (first[d, r] + idx[d]) * strides[d]
+            for k in range(inner):
+                buf[at] = values[col + k * strides[last]]
+                at += 1
+            d = last - 1
+            while d >= 0:
+                idx[d] += 1
+                if idx[d] < length[d, r]:
+                    break
+                idx[d] = 0
+                d -= 1
+        n = at
+        for d in range(last, -1, -1):
+            L = length[d, r]
+            blocks = n // L
+            sum_low = 0.0
+            for k in range(L):
+                low[k] = lower[d, r, k]
+                wid[k] = width[d, r, k]
+                sum_low += low[k]
+            low[L], wid[L] = 0.0, tail[d, r]
+            low[L + 1], wid[L + 1] = exit_lo[d, r], exit_w[d, r]
+            sum_low += low[L + 1]
+            remaining = 1.0 - sum_low
+            need = np.int64(min(max(remaining, 0.0), 1.0) * _FIXED)
+            for k in range(L + 2):
+                fixed[k] = np.int64(min(max(wid[k], 0.0), 1.0) * _FIXED)
+            hint = np.nan
+            count = L + 2
+            for o in range(blocks):  # one robust step per block (written out here: a call per block costs more)
+                for k in range(L):
+                    vals[k] = buf[o * L + k]
+                vals[L] = 1.0
+                vals[L + 1] = exit_value
+                base = 0.0
+                for k in range(count):
+                    base += low[k] * vals[k]
+                if remaining <= 0.0:
+                    lam = 1.0  # nothing left to place: the dual is sum p_lo V + r
+                elif count <= SMALL_ROW:  # the greedy's pivot by an insertion sort (SMALL_ROW)
+                    for k in range(count):
+                        v, w = vals[k], fixed[k]
+                        j = k
+                        while j > 0 and work_v[j - 1] < v:
+                            work_v[j] = work_v[j - 1]
+                            work_w[j] = work_w[j - 1]
+                            j -= 1
+                        work_v[j] = v
+                        work_w[j] = w
+                    lam = work_v[count - 1]
+                    if need > 0:
+                        used = 0
+                        for k in range(count):
+                            if work_w[k] >= need - used:
+                                lam = work_v[k]
+                                break
+                            used += work_w[k]
+                else:
+                    lam = _pivot_of_row(vals, fixed, count, need, hint, work_v, work_w)
+                hint = lam
+                excess = 0.0
+                for k in range(count):
+                    e = vals[k] - lam
+                    if e > 0.0:
+                        excess += wid[k] * e
+                dual = base + lam * remaining + excess
+                if pad:
+                    dual += 2.0 * (count + 3) * _UNIT * dual + 2.0 * (count + 2) * _UNIT * abs(lam) + _TINY
+                buf[o] = min(1.0, dual)
+            n = blocks
+        out[r] = buf[0]
+
+
+@lru_cache(maxsize=None)
+def _compiled_factored():
+    """The compiled nested step (after :func:`_compiled`, which compiles the pivot selection it calls)."""
+    import numba
+
+    _compiled()
+    return numba.njit(cache=True, nogil=True)(_factored_rows)
+
+
+def factored_rows(strides, first, length, lower, width, tail, exit_lo, exit_w, exit_value, values, pad=True):
+    """The nested per-coordinate robust step (SPEC 2.5.1) of every row, an upper bound of
+    ``max_{q_1..q_n} sum_j prod_d q_d(j_d) V(j)`` over the marginal interval sets (padded when ``pad``).
+
+    Parameters
+    ----------
+    strides : ndarray of int64
+        Per coordinate, the cell-index stride (C order).
+    first, length : ndarray of int64
+        Shape ``(dims, R)``: each row's first window slab and window length per coordinate.
+    lower, width : ndarray
+        Shape ``(dims, R, L)``: the window slabs' lower bounds and widths (entries past ``length`` unused).
+    tail : ndarray
+        Shape ``(dims, R)``: the upper bound of the in-domain mass outside the window (lower bound 0).
+    exit_lo, exit_w : ndarray
+        Shape ``(dims, R)``: the exit mass along each coordinate, lower bound and width.
+    exit_value : float
+        The value of an exit (1 strict, 0 assumed).
+    values : ndarray
+        The next step's values of every state.
+    pad : bool
+        Pad every level's float dual (default True); unpadded for the tests' comparison with exact values.
+    """
+    out = np.empty(first.shape[1])
+    _compiled_factored()(np.asarray(strides, np.int64), first, length, lower, width, tail, exit_lo, exit_w,
+                         float(exit_value), np.asarray(values, float), bool(pad), out)
+    return out

@@ -27,7 +27,7 @@ import numpy as np
 
 from .value import IntervalRows
 
-__all__ = ["ValueChain", "value_chain", "target_cells"]
+__all__ = ["ValueChain", "effective_reach", "value_chain", "target_cells"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -36,8 +36,8 @@ class ValueChain:
 
     Attributes
     ----------
-    rows : IntervalRows
-        The transitions of the states ``row_states``.
+    rows : IntervalRows or None
+        The transitions of the states ``row_states`` (None: a factored-only abstraction, safety only).
     row_states : ndarray
         The state of each row; the other states keep ``fixed``.
     fixed : ndarray
@@ -71,6 +71,13 @@ def target_cells(model, lo, hi) -> np.ndarray:
     return inside
 
 
+def effective_reach(model, options) -> str | None:
+    """The reach-avoid form the grid of ``model`` (a grid model) bounds under ``options``: ``options.reach``
+    when the subsystem has a target, else None (a type without a target in a reach-avoid network counts as
+    reached from the start, so its event is the safety one: unsafe or out of ``X`` at any time up to T)."""
+    return options.reach if getattr(model, "target", ()) else None
+
+
 def _renumbered(rows: IntervalRows, columns, mapping) -> IntervalRows:
     return IntervalRows(rows.indptr, mapping[rows.indices], rows.lower, rows.width, columns)
 
@@ -85,8 +92,10 @@ def value_chain(chain, reach: str | None, check_inputs: bool) -> ValueChain:
     if reach is None:
         failing = np.zeros(cells + 2, bool)
         failing[:cells] = violation
-        return ValueChain(rows, chain.row_states, chain.terminal_values(), initial,
-                          failing if check_inputs else None, np.arange(rows.rows), None)
+        return ValueChain(rows, chain.row_states, chain.terminal_values(), initial, failing if check_inputs else None,
+                          np.arange(chain.row_states.size), None)
+    if rows is None:
+        raise ValueError("a reach-avoid value chain needs the abstraction's joint rows (not the marginals alone)")
     target = chain.target
     if reach == "single":
         keep = np.flatnonzero(~target[chain.row_states])
