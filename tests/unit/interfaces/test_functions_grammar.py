@@ -16,7 +16,7 @@ from netbarrier.math.enclosure import enclose
 from netbarrier.math.expression import Expression
 
 ROOT = Path(__file__).resolve().parents[3]
-NONPOLYNOMIAL = {"pendulum.toml", "unicycles.toml"}
+NONPOLYNOMIAL = {"pendulum.toml", "unicycles.toml", "patrol_robot_reach.toml"}
 EXAMPLES = [pytest.param(p, id=p.name, marks=[pytest.mark.slow] if "heterogeneous" in p.name else [])
             for p in sorted((ROOT / "examples").rglob("*.toml"))]  # 1000 distinct types load in about 1.4 s
 
