@@ -196,7 +196,6 @@ class Expression:
         if missing:
             raise PolynomialError(f"the substitution misses the variables {missing}")
         target = next((s.variables for s in substitutes.values() if isinstance(s, (Polynomial, Expression))), ())
-        index = {v: j for j, v in enumerate(target)}
         nodes = {}
         for name in used:
             s = substitutes[name]

@@ -21,7 +21,7 @@ from ...errors import ModelError
 from ...options import CertificationOptions
 from ...theory.bounds import Bound
 from ...theory.composition import LocalConstants
-from .abstraction import MAX_ENTRIES, WINDOW_SIGMAS, Abstraction, Partition, abstraction, uniform_partition
+from .abstraction import MAX_ENTRIES, WINDOW_SIGMAS, _required_cuts, Abstraction, Partition, abstraction, uniform_partition
 from .model import GridUnavailable, grid_model
 from .probability import sqrt_bounds
 from .reach import effective_reach, value_chain
@@ -29,6 +29,7 @@ from .validate import validate_grid
 from .value import lower_value_iteration, robust_value_iteration
 
 __all__ = ["GRID_THEOREM", "MAX_DIMENSION", "IMPROVEMENT", "GridResult", "certify_grid", "describe_grid", "grid_bound",
+           "halve_relevant",
            "grid_entries", "grid_obstacle", "recheck_grid", "refinement_weights", "grid_unavailable", "fits_budget",
            "joint_rows_fit", "FACTORED_STEPS"]
 
@@ -432,8 +433,6 @@ def recheck_grid(sub, est, ctrl, options: CertificationOptions, edges, sigmas: f
                           "the model's grid domain", options)
     # a cell that straddles a face of an unsafe box is not flagged unsafe (its value would start at 0): every
     # partition must cut at those faces, as every partition the search builds does
-    from .abstraction import _required_cuts
-
     if any(np.setdiff1d(required, c).size for required, c in zip(_required_cuts(model), cuts)):
         return GridResult(Approach.A, sub.name, CertificateStatus.UNVERIFIED, "the saved partition does not cut at "
                           "every face of the unsafe and initial boxes (a cell would straddle the unsafe set)", options)
@@ -455,12 +454,11 @@ def recheck_grid(sub, est, ctrl, options: CertificationOptions, edges, sigmas: f
                    stopped="re-validated from the saved partition")
 
 
-def _refine(model, partition: Partition, chain: Abstraction, values, max_cells: int, horizon: int,
-            sigmas: float) -> Partition | None:
-    """Halve every slab whose weight is at least :data:`RELEVANT` of its coordinate's largest, heaviest first,
-    as many as ``max_cells`` and the entry budget allow (halving all of them is what reliably tightens the
-    bound; the weights only spare the slabs that carry no part of it)."""
-    weights = refinement_weights(chain, values, horizon)
+def halve_relevant(weights, partition: Partition, max_cells: int, fits) -> Partition | None:
+    """Halve every slab of ``partition`` whose weight is at least :data:`RELEVANT` of its coordinate's largest,
+    heaviest first, as many as ``max_cells`` and ``fits(candidate)`` (the budget) allow; None when nothing changes.  Halving
+    all of them is what reliably tightens the bound; the ``weights`` (one array per coordinate, e.g.
+    :func:`refinement_weights`) only spare the slabs that carry no part of it."""
     refined = partition
     for d, w in enumerate(weights):
         n = w.size
@@ -469,11 +467,18 @@ def _refine(model, partition: Partition, chain: Abstraction, values, max_cells: 
         chosen = np.argsort(-w, kind="stable")[:min(room, relevant)]
         while chosen.size:
             candidate = refined.split(d, chosen)
-            if fits_budget(model, candidate, horizon, sigmas):
+            if fits(candidate):
                 refined = candidate
                 break
             chosen = chosen[:chosen.size // 2]
     return None if refined.cells == partition.cells else refined
+
+
+def _refine(model, partition: Partition, chain: Abstraction, values, max_cells: int, horizon: int,
+            sigmas: float) -> Partition | None:
+    """:func:`halve_relevant` by the chain's :func:`refinement_weights`, within the grid's budgets."""
+    return halve_relevant(refinement_weights(chain, values, horizon), partition, max_cells,
+                          lambda candidate: fits_budget(model, candidate, horizon, sigmas))
 
 
 HINTS = 32

@@ -43,7 +43,7 @@ from ...models.systems import Controller
 from ...models.table_law import TableLaw
 from ...theory.bounds import Bound
 from .abstraction import WINDOW_SIGMAS, Partition, _required_cuts, abstraction
-from .certify import (IMPROVEMENT, MAX_DIMENSION, RELEVANT, _initial_partition, entry_budget, estimated_entries,
+from .certify import (IMPROVEMENT, MAX_DIMENSION, _initial_partition, halve_relevant, entry_budget, estimated_entries,
                       refinement_weights)
 from .model import GridUnavailable, grid_model
 from .validate import SAMPLED_ROWS, _arb, _check_row, exact_bellman
@@ -379,24 +379,11 @@ def _status(name, bound, report, options, **common) -> StrategyResult:
 
 
 def _refine(model, partition: Partition, chain, values, max_cells: int, horizon: int, budget: float):
-    """The grid kind's refinement (:mod:`~netbarrier.certificates.grid.certify`): halve every slab whose weight is
-    at least :data:`~netbarrier.certificates.grid.certify.RELEVANT` of its coordinate's largest, heaviest first, as
-    many as ``max_cells`` and the estimated-entry ``budget`` (shared by the chains of every input) allow; None when
-    nothing fits.  ``chain`` and ``values`` give the weights over ``horizon`` steps."""
-    weights = refinement_weights(chain, values, horizon)
-    refined = partition
-    for d, w in enumerate(weights):
-        n = w.size
-        room = int(np.floor(n * (max_cells / refined.cells - 1)))
-        relevant = int(np.sum(w >= RELEVANT * w.max())) if w.max() > 0 else n
-        chosen = np.argsort(-w, kind="stable")[:min(room, relevant)]
-        while chosen.size:
-            candidate = refined.split(d, chosen)
-            if estimated_entries(model, candidate) <= budget:
-                refined = candidate
-                break
-            chosen = chosen[:chosen.size // 2]
-    return None if refined.cells == partition.cells else refined
+    """The grid kind's refinement (:func:`~netbarrier.certificates.grid.certify.halve_relevant`) within
+    ``max_cells`` and the estimated-entry ``budget`` (shared by the chains of every input); None when nothing
+    fits.  ``chain`` and ``values`` give the weights over ``horizon`` steps."""
+    return halve_relevant(refinement_weights(chain, values, horizon), partition, max_cells,
+                          lambda candidate: estimated_entries(model, candidate) <= budget)
 
 
 def synthesize_strategy(sub, est, options, count: int, max_cells: int | None = None, rng=0) -> StrategyResult:

@@ -336,9 +336,6 @@ def node_bound_arb(lo, hi, Dfree) -> float:
     two = arb(2).sqrt()
 
     def q(c):
-        return arb(0) if c >= MAX_LEVEL else (arb(float(c)) / two).erfc() / 2
-
-    def q(c):
         return (arb(float(c)) / two).erfc() / 2
 
     total = sum((q(c) for c in lo), arb(0))

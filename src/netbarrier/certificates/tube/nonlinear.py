@@ -326,7 +326,7 @@ def _initial_box(cl: ClosedLoop, setup: TubeSetup, nz):
 def _slope(nl: NonlinearLoop, zlo, zhi, dref):
     """The least-squares slope of ``F0(., dbar)`` over the box ``[zlo, zhi]`` (3-point Gauss-Legendre per
     coordinate): floats, any matrix is sound; this one keeps the remainder small over the whole box."""
-    nz, nd = nl.nz, nl.nd
+    nz = nl.nz
     nodes = np.array([-np.sqrt(0.6), 0.0, np.sqrt(0.6)])
     weights = np.array([5.0, 8.0, 5.0]) / 18.0
     grid = np.array(np.meshgrid(*[nodes] * nz, indexing="ij")).reshape(nz, -1).T
