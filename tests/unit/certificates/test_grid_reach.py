@@ -201,3 +201,27 @@ def test_a_refinement_that_runs_out_of_entries_keeps_the_best_partition(monkeypa
     result = certify_grid(sub, est, None, model.certificate, max_cells=600)
     assert result.verified and "the next partition could not be built" in result.stopped
     assert result.entries <= 60_000 and len(result.history) >= 2
+
+
+def test_a_reach_avoid_refinement_stays_within_the_joint_budget():
+    """Reach-avoid renumbers the joint rows, so its refinement may not count on a factored-only abstraction:
+    with ``factored=False`` the budget is the joint entries' alone (a finer, factored-only partition made the
+    next build fail and the search stop a partition early: van der Pol 0.966 instead of 0.918)."""
+    from pathlib import Path
+
+    from netbarrier.certificates.grid import grid_model, uniform_partition
+    from netbarrier.certificates.grid.certify import entry_budget, estimated_entries, fits_budget
+    from netbarrier.interfaces.model_file import load_model
+
+    model = load_model(Path(__file__).resolve().parents[3] / "examples" / "arch_comp" / "van_der_pol_reach.toml")
+    sub, est = model.subsystem("oscillator")
+    gm = grid_model(sub, est, None)
+    T = model.horizon
+    seen = set()
+    for slabs in range(20, 400, 20):
+        p = uniform_partition(gm, [slabs, slabs])
+        joint_only = fits_budget(gm, p, T, factored=False)
+        assert joint_only == (estimated_entries(gm, p) <= entry_budget(T))
+        assert fits_budget(gm, p, T) >= joint_only
+        seen.add((joint_only, fits_budget(gm, p, T)))
+    assert (False, True) in seen  # a partition only the factored budget admits

@@ -226,13 +226,15 @@ def joint_rows_fit(model, partition: Partition, horizon: int, sigmas: float) -> 
     return model.dimension == 1 or estimated_entries(model, partition, sigmas) <= entry_budget(horizon)
 
 
-def fits_budget(model, partition: Partition, horizon: int, sigmas: float = WINDOW_SIGMAS) -> bool:
+def fits_budget(model, partition: Partition, horizon: int, sigmas: float = WINDOW_SIGMAS,
+                factored: bool = True) -> bool:
     """Whether ``partition`` of the grid ``model`` (windows of ``sigmas`` standard deviations) fits the
-    refinement's budgets for ``horizon`` steps: the joint entries within :func:`entry_budget`, or
-    (two coordinates or more) the window products within :data:`FACTORED_STEPS` over the horizon (the
-    factored-only abstraction; its memory is checked when it is built)."""
+    refinement's budgets for ``horizon`` steps: the joint entries within :func:`entry_budget`, or, when
+    ``factored`` (a factored-only abstraction may serve: safety) and with two coordinates or more, the
+    window products within :data:`FACTORED_STEPS` over the horizon (its memory is checked when it is built)."""
     entries = estimated_entries(model, partition, sigmas)
-    return entries <= entry_budget(horizon) or (model.dimension > 1 and entries * horizon <= FACTORED_STEPS)
+    return entries <= entry_budget(horizon) or (factored and model.dimension > 1
+                                                 and entries * horizon <= FACTORED_STEPS)
 
 
 ENTRY_STEPS = 100_000_000
@@ -382,7 +384,7 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
             stopped = f"the last refinement improved the bound by less than {IMPROVEMENT:.0%}"
             break
         sigmas = window_sigmas(best[0], options.horizon, model.dimension)  # this refinement's and the next chain's
-        refined = _refine(model, partition, chain, values, max_cells, options.horizon, sigmas)
+        refined = _refine(model, partition, chain, values, max_cells, options.horizon, sigmas, reach is None)
         if refined is None:
             stopped = (f"no finer partition fits {max_cells} cells and {entry_budget(options.horizon):.3g} "
                        f"entries (grid_max_cells, the entry budget)")
@@ -475,10 +477,11 @@ def halve_relevant(weights, partition: Partition, max_cells: int, fits) -> Parti
 
 
 def _refine(model, partition: Partition, chain: Abstraction, values, max_cells: int, horizon: int,
-            sigmas: float) -> Partition | None:
-    """:func:`halve_relevant` by the chain's :func:`refinement_weights`, within the grid's budgets."""
+            sigmas: float, factored: bool = True) -> Partition | None:
+    """:func:`halve_relevant` by the chain's :func:`refinement_weights`, within the grid's budgets
+    (:func:`fits_budget`; ``factored`` False: the joint rows' alone, as reach-avoid needs them)."""
     return halve_relevant(refinement_weights(chain, values, horizon), partition, max_cells,
-                          lambda candidate: fits_budget(model, candidate, horizon, sigmas))
+                          lambda candidate: fits_budget(model, candidate, horizon, sigmas, factored))
 
 
 HINTS = 32
