@@ -225,3 +225,50 @@ def test_a_reach_avoid_refinement_stays_within_the_joint_budget():
         assert fits_budget(gm, p, T) >= joint_only
         seen.add((joint_only, fits_budget(gm, p, T)))
     assert (False, True) in seen  # a partition only the factored budget admits
+
+
+REACH_2D = """
+[model]
+name = "reach_2d"
+horizon = 8
+[types.cell]
+states = ["x", "y"]
+inputs = []
+process_noise = ["n1", "n2"]
+dynamics = ["x + 0.2 + 0.1*n1", "0.9*y + 0.1*n2"]
+internal_output = ["x"]
+[types.cell.sets]
+state = { lower = [-1.0, -1.0], upper = [2.0, 1.0] }
+input = { lower = [], upper = [] }
+initial = { lower = [-0.2, -0.2], upper = [0.2, 0.2] }
+unsafe = [{ lower = [-1.0, -1.0], upper = [-0.8, -0.8] }]
+target = [{ lower = [1.2, -0.3], upper = [2.0, 0.3] }]
+[types.cell.noise]
+process = { kind = "gaussian", std = [1.0, 1.0] }
+[types.cell.estimator]
+kind = "exact"
+[network]
+type = "cell"
+count = 1
+topology = "none"
+[certificate]
+domain = "assumed"
+approaches = ["A"]
+grid_max_cells = 3000
+"""
+
+
+@pytest.mark.slow
+def test_a_single_systems_reach_avoid_uses_the_factored_step_and_stays_above_its_monte_carlo():
+    """2-D, one instance: the target cells absorbing at 0 in the factored step too (the marginals' exits count
+    as failures: assumed mode is strict for reach-avoid); the validation redoes the exact nested step where it
+    decided, and the worst start's Monte Carlo stays below the bound."""
+    model = loads_model(REACH_2D, "reach2d.toml")
+    sub, est = model.subsystem("cell")
+    result = certify_grid(sub, est, None, model.certificate, max_cells=3000)
+    assert result.verified and result.validation["factored_checked"] > 0, result.reason
+    net = model.network("A")
+    worst = max((simulate(net, 20000, 8, rng=k, start={"cell": [x, y, x, y]})
+                 .events["unsafe_or_exit_before_target"].frequency, (x, y))
+                for k, (x, y) in enumerate([(-0.2, -0.2), (-0.2, 0.2), (0.2, -0.2), (-0.2, 0.0)]))
+    assert 0.01 < worst[0] <= result.bound <= 3 * worst[0], (worst, result.bound)

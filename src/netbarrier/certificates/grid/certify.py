@@ -159,10 +159,12 @@ def grid_bound(chain: Abstraction, horizon: int, check_inputs: bool, reach: str 
     ``horizon`` is T, ``check_inputs`` whether the cells whose input may leave ``U`` count as failures
     before T, and ``reach`` the reach-avoid form (None: safety; the values are then over the states of
     :func:`~netbarrier.certificates.grid.reach.value_chain`).  Where ``chain`` has marginals (safety), every
-    step is the smaller of the joint and the factored one."""
+    step is the smaller of the joint and the factored one (a network's reach-avoid chain renumbers the joint
+    rows into two copies: the joint step alone there)."""
     vc = value_chain(chain, reach, check_inputs)
     values, following = robust_value_iteration(vc.rows, vc.row_states, vc.fixed, horizon, vc.failing,
-                                                with_next=True, marginals=chain.marginals if reach is None else None)
+                                                with_next=True, marginals=None if reach == "network" else chain.marginals,
+                                                marginal_rows=vc.base_rows)
     start = values[vc.starts]
     return (float(start.max()) if start.size else 1.0), values, following
 
@@ -224,6 +226,16 @@ def joint_rows_fit(model, partition: Partition, horizon: int, sigmas: float) -> 
     :func:`entry_budget` of the ``horizon``, windows of ``sigmas`` standard deviations, or one coordinate),
     else the marginals alone (SPEC 2.5.1); :func:`recheck_grid` makes the same choice."""
     return model.dimension == 1 or estimated_entries(model, partition, sigmas) <= entry_budget(horizon)
+
+
+def _joint_choice(model, partition: Partition, horizon: int, sigmas: float, reach) -> bool | None:
+    """The ``joint`` argument of :func:`~.abstraction.abstraction` for the refinement and its re-check (the same
+    choice in both): a network's reach-avoid needs the joint rows (True); else False beyond the joint budget
+    (the marginals alone), and within it None (the joint rows, unless their exact count passes
+    :data:`~.abstraction.MAX_ENTRIES`: then the marginals alone)."""
+    if reach == "network":
+        return True
+    return None if joint_rows_fit(model, partition, horizon, sigmas) else False
 
 
 def fits_budget(model, partition: Partition, horizon: int, sigmas: float = WINDOW_SIGMAS,
@@ -354,8 +366,8 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
     model, reason = _applicable_model(sub, est, ctrl)
     if model is None:
         return grid_unavailable(sub.name, options, reason)
-    strict = options.domain == DomainMode.STRICT
     reach = effective_reach(model, options)
+    strict = options.domain == DomainMode.STRICT or reach is not None  # reach-avoid: leaving X always fails
     start = time.perf_counter()
     partition = _initial_partition(model, max_cells, options.horizon)
     best, coarsest, history, build_s, solve_s = None, None, [], 0.0, 0.0
@@ -363,8 +375,8 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
     while True:
         t0 = time.perf_counter()
         try:
-            chain = abstraction(model, partition, strict, options.input_bounds, sigmas,  # reach-avoid: joint rows
-                                joint=reach is not None or joint_rows_fit(model, partition, options.horizon, sigmas))
+            chain = abstraction(model, partition, strict, options.input_bounds, sigmas,
+                                joint=_joint_choice(model, partition, options.horizon, sigmas, reach))
         except (MemoryError, ArithmeticError) as exc:
             if best is None:
                 return grid_unavailable(sub.name, options, str(exc))
@@ -384,7 +396,7 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
             stopped = f"the last refinement improved the bound by less than {IMPROVEMENT:.0%}"
             break
         sigmas = window_sigmas(best[0], options.horizon, model.dimension)  # this refinement's and the next chain's
-        refined = _refine(model, partition, chain, values, max_cells, options.horizon, sigmas, reach is None)
+        refined = _refine(model, partition, chain, values, max_cells, options.horizon, sigmas, reach != "network")
         if refined is None:
             stopped = (f"no finer partition fits {max_cells} cells and {entry_budget(options.horizon):.3g} "
                        f"entries (grid_max_cells, the entry budget)")
@@ -440,11 +452,12 @@ def recheck_grid(sub, est, ctrl, options: CertificationOptions, edges, sigmas: f
                           "every face of the unsafe and initial boxes (a cell would straddle the unsafe set)", options)
     t0 = time.perf_counter()
     partition = Partition(tuple(cuts))
-    chain = abstraction(model, partition, options.domain == DomainMode.STRICT, options.input_bounds, float(sigmas),
-                        joint=effective_reach(model, options) is not None
-                        or joint_rows_fit(model, partition, options.horizon, float(sigmas)))
+    reach = effective_reach(model, options)
+    chain = abstraction(model, partition, options.domain == DomainMode.STRICT or reach is not None,
+                        options.input_bounds, float(sigmas),
+                        joint=_joint_choice(model, partition, options.horizon, float(sigmas), reach))
     t1 = time.perf_counter()
-    bound, values, following = grid_bound(chain, options.horizon, options.input_bounds, effective_reach(model, options))
+    bound, values, following = grid_bound(chain, options.horizon, options.input_bounds, reach)
     history = ({"cells": chain.partition.cells, "entries": chain.entries, "bound": bound,
                 "seconds": time.perf_counter() - t0, "factored_only": chain.rows is None},)
     result = _validated(sub.name, model, options, (bound, chain, values, following), history, t1 - t0,

@@ -9,7 +9,8 @@ states, rows and fixed values whose robust value iteration bounds the event:
   never reaches ``G``, whatever the domain mode);
 * reach-avoid in a network (``"network"``): two copies of the cells, *unreached* (the cells, then
   ``FAIL`` and ``STOP``) and *reached* (offset ``M + 2``); a transition into a target cell goes to its
-  reached copy; ``V_T = 1`` on the unreached copies and 0 on the reached safe cells; unsafe cells,
+  reached copy (the joint rows only: the factored step does not know the copies); ``V_T = 1`` on the
+  unreached copies and 0 on the reached safe cells; unsafe cells,
   ``FAIL`` and ``STOP`` are 1 in both, so the bound covers "not reached by T, or unsafe or out of
   ``X`` at any time up to T".
 
@@ -94,16 +95,16 @@ def value_chain(chain, reach: str | None, check_inputs: bool) -> ValueChain:
         failing[:cells] = violation
         return ValueChain(rows, chain.row_states, chain.terminal_values(), initial, failing if check_inputs else None,
                           np.arange(chain.row_states.size), None)
-    if rows is None:
-        raise ValueError("a reach-avoid value chain needs the abstraction's joint rows (not the marginals alone)")
     target = chain.target
-    if reach == "single":
+    if reach == "single":  # (the marginals' rows follow base_rows: the factored step serves this chain too)
         keep = np.flatnonzero(~target[chain.row_states])
-        starts_of = np.repeat(np.arange(rows.rows), np.diff(rows.indptr))
-        entries = np.isin(starts_of, keep)
-        counts = np.diff(rows.indptr)[keep]
-        kept = IntervalRows(np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), rows.indices[entries],
-                            rows.lower[entries], rows.width[entries], cells + 2)
+        kept = None
+        if rows is not None:
+            starts_of = np.repeat(np.arange(rows.rows), np.diff(rows.indptr))
+            entries = np.isin(starts_of, keep)
+            counts = np.diff(rows.indptr)[keep]
+            kept = IntervalRows(np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), rows.indices[entries],
+                                rows.lower[entries], rows.width[entries], cells + 2)
         fixed = np.ones(cells + 2)
         fixed[:cells][target] = 0.0
         failing = np.zeros(cells + 2, bool)
@@ -112,6 +113,8 @@ def value_chain(chain, reach: str | None, check_inputs: bool) -> ValueChain:
                           reach)
     if reach != "network":
         raise ValueError(f"reach must be None, 'single' or 'network', got {reach!r}")
+    if rows is None:
+        raise ValueError("a network's reach-avoid chain needs the abstraction's joint rows (not the marginals alone)")
     offset = cells + 2
     columns = 2 * cells + 2
     to_unreached = np.arange(cells + 2)

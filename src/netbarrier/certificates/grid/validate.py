@@ -324,7 +324,8 @@ def validate_grid(model, chain, bound: float, first_values, next_values, options
     """
     rng = np.random.default_rng(rng)
     arb, fmpq = _arb()
-    strict = options.domain == DomainMode.STRICT
+    reach = effective_reach(model, options)
+    strict = options.domain == DomainMode.STRICT or reach is not None  # reach-avoid: leaving X always fails
     rows, factored = chain.rows, getattr(chain, "marginals", None)
     report = {"passed": False, "failure": None, "rows_checked": 0, "entries_checked": 0, "bellman_checked": 0,
               "marginals_checked": 0, "factored_checked": 0}
@@ -347,7 +348,6 @@ def validate_grid(model, chain, bound: float, first_values, next_values, options
             return report
     failing = chain.input_violation if options.input_bounds else np.zeros(chain.partition.cells, bool)
     v0, v1 = np.asarray(first_values, float), np.asarray(next_values, float)
-    reach = effective_reach(model, options)
     vc = value_chain(chain, reach, options.input_bounds)  # the states and rows the values were iterated on
     if np.any(v0[:chain.partition.cells][chain.unsafe] < 1) or v0[chain.fail] < 1:
         report["failure"] = "an unsafe cell or the failure state has a value below 1"
@@ -369,31 +369,23 @@ def validate_grid(model, chain, bound: float, first_values, next_values, options
         if rows is not None:
             report["entries_checked"] += int(min(SAMPLED_ENTRIES, rows.indptr[r + 1] - rows.indptr[r]))
         cell = chain.row_states[r]
-        if reach is None:  # safety: the abstraction's own row, by its joint or its factored step
-            if failing[cell]:
-                if v0[cell] < 1:
-                    report["failure"] = f"cell {cell}: an input may leave U there, yet its value is below 1"
-                    return report
-                continue
-            stored = Fraction(float(v0[cell]))
-            if rows is None or stored < exact_bellman(rows, int(r), v1):  # then the factored step must hold it
-                if factored is None or np.prod(factored.length[:, r], dtype=float) > FACTORED_EXACT_LIMIT \
-                        or stored < exact_factored(factored, int(r), v1):
-                    report["failure"] = f"cell {cell}: the value iteration is below the exact Bellman step"
-                    return report
-                report["factored_checked"] += 1
-            report["bellman_checked"] += 1
-            continue
-        for q in np.flatnonzero(vc.base_rows == r).tolist():  # reach-avoid: each copy of the row (two, or none)
+        # each copy of the abstraction's row in the iterated chain: safety one, a network's reach-avoid two
+        # (joint step only), a single system's reach-avoid one or none (a target cell is absorbing at 0)
+        for q in np.flatnonzero(vc.base_rows == r).tolist():
             state = int(vc.row_states[q])
             if failing[cell]:
                 if v0[state] < 1:
                     report["failure"] = f"cell {cell}: an input may leave U there, yet its value is below 1"
                     return report
                 continue
-            if Fraction(float(v0[state])) < exact_bellman(vc.rows, q, v1):
-                report["failure"] = f"cell {cell}: the value iteration is below the exact Bellman step"
-                return report
+            stored = Fraction(float(v0[state]))
+            if vc.rows is None or stored < exact_bellman(vc.rows, q, v1):  # then the factored step must hold it
+                if reach == "network" or factored is None \
+                        or np.prod(factored.length[:, r], dtype=float) > FACTORED_EXACT_LIMIT \
+                        or stored < exact_factored(factored, int(r), v1):
+                    report["failure"] = f"cell {cell}: the value iteration is below the exact Bellman step"
+                    return report
+                report["factored_checked"] += 1
             report["bellman_checked"] += 1
     start = v0[vc.starts]
     if start.size and float(start.max()) > bound:

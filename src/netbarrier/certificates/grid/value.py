@@ -245,7 +245,7 @@ def lower_value_iteration(rows: IntervalRows, row_states, fixed_values, horizon:
 
 
 def robust_value_iteration(rows: IntervalRows | None, row_states, fixed_values, horizon: int,
-                           failing_before_last=None, with_next: bool = False, marginals=None):
+                           failing_before_last=None, with_next: bool = False, marginals=None, marginal_rows=None):
     """``V_0`` over all states after ``horizon`` robust Bellman steps from ``V_T = fixed_values``
     (``with_next``: the pair ``(V_0, V_1)``, for the independent check of the last step).
 
@@ -254,7 +254,8 @@ def robust_value_iteration(rows: IntervalRows | None, row_states, fixed_values, 
     states that count as failures at every step ``k < T`` but not at ``T`` (an input outside ``U``).  With
     ``marginals`` (:class:`.factored.Marginals` of the same rows) each step takes, per state, the smaller of
     the joint step and the factored one (SPEC 2.5.1): both bound the true expectation from above given the
-    next values, so their minimum does; ``rows`` None: the factored step alone.
+    next values, so their minimum does; ``rows`` None: the factored step alone.  ``marginal_rows`` picks, per
+    row, the marginals' row it uses (default: the same index; a reach-avoid chain keeps a subset).
     """
     values = np.asarray(fixed_values, float).copy()
     previous = values
@@ -266,6 +267,8 @@ def robust_value_iteration(rows: IntervalRows | None, row_states, fixed_values, 
             from .factored import factored_upper
 
             factored = factored_upper(marginals, values)
+            if marginal_rows is not None:
+                factored = factored[marginal_rows]
             step = factored if step is None else np.minimum(step, factored)
         updated[row_states] = step
         if failing_before_last is not None:
