@@ -1,10 +1,13 @@
-"""The compiled robust Bellman step (numba): the same numbers as :mod:`.value`'s numpy path, faster.
+"""The compiled grid loops (numba): the robust Bellman step (:func:`dual_rows`, the same numbers as
+:mod:`.value`'s numpy path), the joint-row build (:func:`joint_rows`, the same entries as
+:func:`.abstraction._rows_of`'s numpy products) and the nested step of factored transitions
+(:func:`factored_rows`, SPEC 2.5.1).
 
-One pass per row, in the row's memory, with no sort: the greedy's pivot (SPEC 2.5, the value at
-which the mass ``r = 1 - sum p_lo`` is used up when the largest values are filled first) is found
-by a weighted quickselect (three-way partitions around a median of three), whose sums are the
-same exact fixed-point integers as :func:`.value._pivots` (widths in units of ``2^-62``, rounded
-down).  The pivot does not depend on how ties are ordered, so it is the sorted greedy's, entry for
+The Bellman step makes one pass per row, in the row's memory, with no sort: the greedy's pivot (SPEC 2.5,
+the value at which the mass ``r = 1 - sum p_lo`` is used up when the largest values are filled first) is
+found by a weighted quickselect (each round sums, without moving anything, the exact widths above and at
+a split value, then keeps one side; the first split is the last step's pivot), whose sums are the same
+exact fixed-point integers as :func:`.value._pivots` (widths in units of ``2^-62``, rounded down).  The pivot does not depend on how ties are ordered, so it is the sorted greedy's, entry for
 entry, and the dual is then summed in CSR order like ``np.bincount`` sums it: the kernel's result
 equals the numpy path's bit for bit (tested), and any pivot is sound anyway (the dual is an upper
 bound for every ``lambda``).
@@ -17,10 +20,10 @@ numpy path is used (:data:`AVAILABLE`).
 
 from __future__ import annotations
 
-import numpy as np
-
 import importlib.util
 from functools import lru_cache
+
+import numpy as np
 
 AVAILABLE = importlib.util.find_spec("numba") is not None
 """Whether the compiled kernel can be used (numba is a dependency; without it the numpy path runs)."""
