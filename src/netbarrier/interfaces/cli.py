@@ -77,7 +77,7 @@ def _check(args) -> int:
 
 def _export_grid(args) -> int:
     """Write each distinct subsystem's grid abstraction (the partition its certificate chose) as Storm DRN
-    with interval probabilities, and grid_export.json (exit 1 when some grid is not verified)."""
+    with interval probabilities, and grid_export.json (exit 1 when some grid is not verified or not written)."""
     from .grid_export import SIDECAR, export_grids, grid_export_obstacles
     from .model_file import load_model
     from ..errors import ModelError
@@ -88,7 +88,7 @@ def _export_grid(args) -> int:
         raise ModelError(obstacles[0] + (f" (and {len(obstacles) - 1} more)" if len(obstacles) > 1 else ""))
     _check_out(args.out)
     sidecar = export_grids(model, args.out)
-    verified = all(s["status"] == "verified" for s in sidecar["subsystems"])
+    verified = all(s["status"] == "verified" and s["file"] for s in sidecar["subsystems"])
     if args.json:
         print(json.dumps({"out": str(args.out), "sidecar": SIDECAR, **sidecar}))
     elif not args.quiet:

@@ -94,9 +94,12 @@ def grid_export_obstacles(model) -> list[str]:
     out = []
     for type_name, params, sub, est, ctrl in _subsystems(model):
         why = grid_obstacle(sub, est, ctrl)
+        tag = repr(type_name) + (f" {dict(params)}" if params else "")
         if why is not None:
-            tag = repr(type_name) + (f" {dict(params)}" if params else "")
             out.append(f"type {tag}: the grid does not apply ({why})")
+        elif sub.target_set is not None:
+            out.append(f"type {tag}: a reach-avoid target is not exported (the file holds the safety chain, labels "
+                       f"init and unsafe; SPEC 2.7)")
     return out
 
 
@@ -138,8 +141,14 @@ def export_grids(model, out) -> dict:
                   "bound": result.bound, "file": None, "cells": 0, "entries": 0}
         if result.edges:
             gm = grid_model(sub, est, ctrl)
-            chain = abstraction(gm, Partition(tuple(np.asarray(e, float) for e in result.edges)), strict,
-                                options.input_bounds, float(result.sigmas), joint=True)  # DRN needs the joint rows
+            try:
+                chain = abstraction(gm, Partition(tuple(np.asarray(e, float) for e in result.edges)), strict,
+                                    options.input_bounds, float(result.sigmas), joint=True)  # DRN: the joint rows
+            except MemoryError as exc:  # a factored-only certificate (SPEC 2.5.1) beyond the joint rows' limit
+                record["reason"] = (f"{result.reason}; not written: the certificate's partition keeps only the "
+                                    f"marginals, and its joint rows, which the file needs, are too many ({exc})")
+                entries.append(record)
+                continue
             rebuilt = grid_bound(chain, options.horizon, options.input_bounds)[0]
             # Storm sees the joint rows alone: its value is the joint iteration's (the bound may be the smaller
             # factored one, SPEC 2.5.1)

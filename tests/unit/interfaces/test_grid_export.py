@@ -110,3 +110,34 @@ def test_export_grid_unwritable_out_exits_4(tmp_path, capsys):
     path = _model(tmp_path)
     assert main(["export-grid", str(path), "--out", "/proc/netbarrier-export", "--quiet"]) == 4
     assert "cannot be written" in capsys.readouterr().err
+
+
+def test_a_reach_avoid_model_is_not_exported_with_one_line(tmp_path, capsys):
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[3] / "examples" / "arch_comp" / "van_der_pol_reach.toml"
+    assert main(["export-grid", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "a reach-avoid target is not exported" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_factored_only_certificate_is_not_written_and_says_why(tmp_path, monkeypatch, capsys):
+    """A 2-D certificate whose partition keeps only the marginals (its joint rows above MAX_ENTRIES): the DRN
+    needs the joint rows, so nothing is written for it, the sidecar says why, and the exit status is 1."""
+    import importlib
+    from pathlib import Path
+
+    abstraction_module = importlib.import_module("netbarrier.certificates.grid.abstraction")
+    text = (Path(__file__).resolve().parents[3] / "examples" / "arch_comp" / "van_der_pol_reach.toml").read_text()
+    text = text.replace("target = [{ lower = [-1.2, -2.9], upper = [-0.9, -2.0] }]\n", "").replace(
+        "horizon = 12", "horizon = 3").replace('kinds = ["grid"]', 'kinds = ["grid"]\ngrid_max_cells = 2500')
+    path = tmp_path / "vdp_safety.toml"
+    path.write_text(text)
+    monkeypatch.setattr(abstraction_module, "MAX_ENTRIES", 20_000)
+    assert main(["export-grid", str(path), "--out", str(tmp_path / "out")]) == 1
+    sidecar = json.loads((tmp_path / "out" / "grid_export.json").read_text())
+    (record,) = sidecar["subsystems"]
+    assert record["status"] == "verified" and record["file"] is None
+    assert "keeps only the marginals" in record["reason"]
+    assert "nothing written" in capsys.readouterr().out
