@@ -115,8 +115,8 @@ def test_export_grid_unwritable_out_exits_4(tmp_path, capsys):
 def test_a_reach_avoid_model_is_not_exported_with_one_line(tmp_path, capsys):
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[3] / "examples" / "arch_comp" / "van_der_pol_reach.toml"
-    assert main(["export-grid", str(path), "--out", str(tmp_path / "out")]) == 2
+    example = Path(__file__).resolve().parents[3] / "examples" / "arch_comp" / "van_der_pol_reach.toml"
+    assert main(["export-grid", str(example), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
     assert "a reach-avoid target is not exported" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "out").exists()
@@ -132,10 +132,10 @@ def test_a_factored_only_certificate_is_not_written_and_says_why(tmp_path, monke
     text = (Path(__file__).resolve().parents[3] / "examples" / "arch_comp" / "van_der_pol_reach.toml").read_text()
     text = text.replace("target = [{ lower = [-1.2, -2.9], upper = [-0.9, -2.0] }]\n", "").replace(
         "horizon = 12", "horizon = 3").replace('kinds = ["grid"]', 'kinds = ["grid"]\ngrid_max_cells = 2500')
-    path = tmp_path / "vdp_safety.toml"
-    path.write_text(text)
+    safety = tmp_path / "vdp_safety.toml"
+    safety.write_text(text)
     monkeypatch.setattr(abstraction_module, "MAX_ENTRIES", 20_000)
-    assert main(["export-grid", str(path), "--out", str(tmp_path / "out")]) == 1
+    assert main(["export-grid", str(safety), "--out", str(tmp_path / "out")]) == 1
     sidecar = json.loads((tmp_path / "out" / "grid_export.json").read_text())
     (record,) = sidecar["subsystems"]
     assert record["status"] == "verified" and record["file"] is None
