@@ -54,21 +54,31 @@ MAX_PRODUCT = 1_000_000   # term products of one multiplication
 MAX_WORK = 10_000_000     # term products and sums of one whole expression
 
 
-class _Parser:
-    def __init__(self, text: str, variables, parameters: Mapping[str, float]):
-        self.text, self.variables, self.parameters = text, tuple(variables), dict(parameters)
+class TokenStream:
+    """The tokens of one expression text and the reading position, shared by both grammars (this module's
+    polynomials and :mod:`~netbarrier.interfaces.functions`' trees): the length limit, the tokenizer (the
+    class's ``TOKEN`` pattern), positioned errors, :meth:`peek` and :meth:`take`.
+
+    Parameters
+    ----------
+    text : str
+        The expression (at most :data:`MAX_LENGTH` characters).
+    """
+
+    TOKEN = _TOKEN
+
+    def __init__(self, text: str):
+        self.text = text
         if len(text) > MAX_LENGTH:
             raise ExpressionError(f"the expression has {len(text)} characters (limit {MAX_LENGTH}): "
                                   f"{text[:40]!r}...")
+        self.pos, self.depth = 0, 0
         self.tokens = self._tokenize(text)
-        self.pos = 0
-        self.depth = 0
-        self.work = 0
 
     def _tokenize(self, text):
         tokens, i, end = [], 0, len(text.rstrip())
         while i < end:
-            m = _TOKEN.match(text, i)
+            m = self.TOKEN.match(text, i)
             if not m or m.end() == i:
                 raise self.error(f"unexpected character {text[i:].lstrip()[:1]!r}", i)
             kind = m.lastgroup
@@ -77,10 +87,29 @@ class _Parser:
         tokens.append(("end", "", len(text)))
         return tokens
 
-    def error(self, message, position=None):
+    def error(self, message, position=None) -> ExpressionError:
+        """An :class:`ExpressionError` with ``message`` at ``position`` (default: the current token's)."""
         position = self.tokens[self.pos][2] if position is None else position
         shown = self.text if len(self.text) <= 200 else self.text[:200] + "..."
         return ExpressionError(f"{message} at position {position} in {shown!r}")
+
+    def peek(self):
+        """The current token ``(kind, text, position)``."""
+        return self.tokens[self.pos]
+
+    def take(self):
+        """The current token, moving past it (the end token stays)."""
+        tok = self.tokens[self.pos]
+        if tok[0] != "end":
+            self.pos += 1
+        return tok
+
+
+class _Parser(TokenStream):
+    def __init__(self, text: str, variables, parameters: Mapping[str, float]):
+        self.variables, self.parameters = tuple(variables), dict(parameters)
+        self.work = 0
+        super().__init__(text)
 
     def enter(self, where):
         self.depth += 1
@@ -134,15 +163,6 @@ class _Parser:
         for _ in range(k - 1):  # one factor at a time: each step needs (terms so far) x (terms of base)
             result = self.mul(result, base, where)
         return result
-
-    def peek(self):
-        return self.tokens[self.pos]
-
-    def take(self):
-        tok = self.tokens[self.pos]
-        if tok[0] != "end":
-            self.pos += 1
-        return tok
 
     def parse(self) -> Polynomial:
         if self.peek()[0] == "end":

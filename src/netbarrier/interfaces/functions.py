@@ -30,7 +30,8 @@ import numpy as np
 from ..math import Polynomial
 from ..math.enclosure import domain_violation
 from ..math.expression import FUNCTIONS, Expression, add, as_expression, call, mul, neg, used_indices
-from .expressions import MAX_DEPTH, MAX_EXPONENT, MAX_LENGTH, MAX_MAGNITUDE, ExpressionError, parse_polynomial
+from .expressions import (MAX_DEPTH, MAX_EXPONENT, MAX_MAGNITUDE, ExpressionError, TokenStream,
+                          parse_polynomial)
 
 __all__ = ["MAX_NODES", "MAX_TREE_DEPTH", "parse_expression", "check_domain", "expression_from_json"]
 
@@ -44,30 +45,13 @@ _TOKEN = re.compile(r"\s*(?:(?P<num>(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)|(?P<na
                     r"|(?P<op>\*\*|[-+*/^(),]))")
 
 
-class _TreeParser:
+class _TreeParser(TokenStream):
+    TOKEN = _TOKEN
+
     def __init__(self, text: str, variables, parameters: Mapping[str, float]):
-        self.text, self.variables, self.parameters = text, tuple(variables), dict(parameters)
-        if len(text) > MAX_LENGTH:
-            raise ExpressionError(f"the expression has {len(text)} characters (limit {MAX_LENGTH}): "
-                                  f"{text[:40]!r}...")
-        self.tokens, self.pos, self.depth, self.nodes = self._tokenize(text), 0, 0, 0
-        self.polynomial = True
-
-    def _tokenize(self, text):
-        tokens, i, end = [], 0, len(text.rstrip())
-        while i < end:
-            m = _TOKEN.match(text, i)
-            if not m or m.end() == i:
-                raise self.error(f"unexpected character {text[i:].lstrip()[:1]!r}", i)
-            tokens.append((m.lastgroup, m.group(m.lastgroup), m.start(m.lastgroup)))
-            i = m.end()
-        tokens.append(("end", "", len(text)))
-        return tokens
-
-    def error(self, message, position=None):
-        position = self.tokens[self.pos][2] if position is None else position
-        shown = self.text if len(self.text) <= 200 else self.text[:200] + "..."
-        return ExpressionError(f"{message} at position {position} in {shown!r}")
+        self.variables, self.parameters = tuple(variables), dict(parameters)
+        self.nodes, self.polynomial = 0, True
+        super().__init__(text)
 
     def node(self, value, where):
         self.nodes += 1
@@ -79,15 +63,6 @@ class _TreeParser:
         self.depth += 1
         if self.depth > MAX_DEPTH:
             raise self.error(f"parentheses, calls and unary signs are nested more than {MAX_DEPTH} deep", where)
-
-    def peek(self):
-        return self.tokens[self.pos]
-
-    def take(self):
-        tok = self.tokens[self.pos]
-        if tok[0] != "end":
-            self.pos += 1
-        return tok
 
     def is_op(self, *ops):
         return self.peek()[0] == "op" and self.peek()[1] in ops
