@@ -701,8 +701,9 @@ def _guarantees_table(result) -> str:
                      safety, seen, ("num", bracket)])
         classes.append("certified" if g.sound and g.verified else None)
     meaning = "".join(f"<li><b>{_e(k)}</b>: {_e(v)}.</li>" for k, v in MEANING.items())
+    success = "reach-avoid" if any(g.event_id in REACH_EVENTS for g in result.guarantees) else "safety"
     return (_table(["approach", "semantics", "event", "status", "&delta; (certificate)", "&theta; estimation",
-                    "failure &le; &delta; + &theta;", "safety", "witnessed failure (statistical)",
+                    "failure &le; &delta; + &theta;", success, "witnessed failure (statistical)",
                     "bracket"], rows, classes)
             + '<p class="note">The bracket is [witnessed lower bound, certified upper bound] on the failure '
               "probability of the sound guarantee's event (1 when nothing is certified).</p>"

@@ -48,9 +48,10 @@ from .jobs import RunStats
 
 MEANING = {
     CompositionSemantics.SOUND_UNION:
-        "a lower bound on the probability that no subsystem becomes unsafe (and, in strict mode, none leaves "
-        "its state set) within the horizon; it follows from local certificates that passed the independent "
-        "validation, combined by a union bound (SPEC 4.2)",
+        "a lower bound on the probability that its event does not happen within the horizon: for safety, no "
+        "subsystem becomes unsafe (and, in strict mode, none leaves its state set); for a reach-avoid target, "
+        "the target is reached without failing (SPEC 2.7); it follows from local certificates that passed the "
+        "independent validation, combined by a union bound (SPEC 4.2)",
     CompositionSemantics.PAPER_MAX:
         "the paper's own composition (Thms 5.2/5.3); NOT a guarantee for noisy subsystems and it bounds the "
         "event that all subsystems are unsafe at once (SPEC 4.1); shown for comparison",
