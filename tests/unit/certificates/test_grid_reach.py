@@ -133,6 +133,8 @@ def test_a_reach_avoid_run_certifies_with_the_grid_and_its_monte_carlo_lies_belo
     report = (tmp_path / "out" / "report.md").read_text()
     assert "the barrier kind bounds safety only, not a reach-avoid target" in report
     assert "the tube bounds safety only" in report
+    assert "for a reach-avoid target, the target is reached without failing" in report
+    assert "<th>reach-avoid</th>" in (tmp_path / "out" / "report.html").read_text()
 
 
 @pytest.mark.parametrize("target, kinds, approaches, match", [
