@@ -24,13 +24,12 @@ from ...theory.composition import LocalConstants
 from .abstraction import MAX_ENTRIES, WINDOW_SIGMAS, _required_cuts, Abstraction, Partition, abstraction, uniform_partition
 from .model import GridUnavailable, grid_model
 from .probability import sqrt_bounds
-from .reach import effective_reach, value_chain
+from .reach import effective_reach, exits_fail, value_chain
 from .validate import validate_grid
 from .value import lower_value_iteration, robust_value_iteration
 
 __all__ = ["GRID_THEOREM", "MAX_DIMENSION", "IMPROVEMENT", "GridResult", "certify_grid", "describe_grid", "grid_bound",
-           "halve_relevant",
-           "grid_entries", "grid_obstacle", "recheck_grid", "refinement_weights", "grid_unavailable", "fits_budget",
+           "halve_relevant", "grid_entries", "grid_obstacle", "recheck_grid", "refinement_weights", "grid_unavailable", "fits_budget",
            "joint_rows_fit", "FACTORED_STEPS"]
 
 GRID_THEOREM = "grid, SPEC 2.5 (robust value iteration of an interval Markov chain)"
@@ -367,7 +366,7 @@ def certify_grid(sub, est, ctrl, options: CertificationOptions, max_cells: int =
     if model is None:
         return grid_unavailable(sub.name, options, reason)
     reach = effective_reach(model, options)
-    strict = options.domain == DomainMode.STRICT or reach is not None  # reach-avoid: leaving X always fails
+    strict = exits_fail(options, reach)
     start = time.perf_counter()
     partition = _initial_partition(model, max_cells, options.horizon)
     best, coarsest, history, build_s, solve_s = None, None, [], 0.0, 0.0
@@ -453,8 +452,7 @@ def recheck_grid(sub, est, ctrl, options: CertificationOptions, edges, sigmas: f
     t0 = time.perf_counter()
     partition = Partition(tuple(cuts))
     reach = effective_reach(model, options)
-    chain = abstraction(model, partition, options.domain == DomainMode.STRICT or reach is not None,
-                        options.input_bounds, float(sigmas),
+    chain = abstraction(model, partition, exits_fail(options, reach), options.input_bounds, float(sigmas),
                         joint=_joint_choice(model, partition, options.horizon, float(sigmas), reach))
     t1 = time.perf_counter()
     bound, values, following = grid_bound(chain, options.horizon, options.input_bounds, reach)

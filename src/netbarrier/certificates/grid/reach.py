@@ -26,9 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...enums import DomainMode
 from .value import IntervalRows
 
-__all__ = ["ValueChain", "effective_reach", "value_chain", "target_cells"]
+__all__ = ["ValueChain", "effective_reach", "exits_fail", "value_chain", "target_cells"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,6 +78,12 @@ def effective_reach(model, options) -> str | None:
     when the subsystem has a target, else None (a type without a target in a reach-avoid network counts as
     reached from the start, so its event is the safety one: unsafe or out of ``X`` at any time up to T)."""
     return options.reach if getattr(model, "target", ()) else None
+
+
+def exits_fail(options, reach: str | None) -> bool:
+    """Whether the grid's abstraction sends leaving ``X`` to ``FAIL``: in strict mode, and for every reach-avoid
+    form (the target lies inside ``X``, so leaving it never reaches it), whatever the domain mode."""
+    return options.domain == DomainMode.STRICT or reach is not None
 
 
 def _renumbered(rows: IntervalRows, columns, mapping) -> IntervalRows:

@@ -34,10 +34,9 @@ from fractions import Fraction
 
 import numpy as np
 
-from ...enums import DomainMode
 from ...math.enclosure import enclose_exact
 from ...math.expression import Expression
-from .reach import effective_reach, value_chain
+from .reach import effective_reach, exits_fail, value_chain
 
 __all__ = ["SAMPLED_ROWS", "SAMPLED_ENTRIES", "FACTORED_EXACT_LIMIT", "exact_bellman", "exact_factored",
            "validate_grid"]
@@ -325,7 +324,7 @@ def validate_grid(model, chain, bound: float, first_values, next_values, options
     rng = np.random.default_rng(rng)
     arb, fmpq = _arb()
     reach = effective_reach(model, options)
-    strict = options.domain == DomainMode.STRICT or reach is not None  # reach-avoid: leaving X always fails
+    strict = exits_fail(options, reach)
     rows, factored = chain.rows, getattr(chain, "marginals", None)
     report = {"passed": False, "failure": None, "rows_checked": 0, "entries_checked": 0, "bellman_checked": 0,
               "marginals_checked": 0, "factored_checked": 0}
