@@ -81,8 +81,9 @@ def effective_reach(model, options) -> str | None:
 
 
 def exits_fail(options, reach: str | None) -> bool:
-    """Whether the grid's abstraction sends leaving ``X`` to ``FAIL``: in strict mode, and for every reach-avoid
-    form (the target lies inside ``X``, so leaving it never reaches it), whatever the domain mode."""
+    """Whether the grid's abstraction sends leaving ``X`` to ``FAIL``: in strict mode (``options.domain``), and for
+    every reach-avoid form ``reach`` (the target lies inside ``X``, so leaving it never reaches it), whatever the
+    domain mode."""
     return options.domain == DomainMode.STRICT or reach is not None
 
 
